@@ -1,0 +1,100 @@
+"""Reading and writing images: linear EXR through OpenImageIO (never Mitsuba's EXR writer, which can hang with a
+small thread pool), sRGB-encoded PNG for looking at. Writes are atomic: a temporary file in the target folder is
+renamed into place, so no half-written image is ever left behind."""
+
+from __future__ import annotations
+
+import os
+import tempfile
+
+import numpy as np
+
+from .errors import InputError
+
+__all__ = ["write_image", "read_exr", "srgb_encode", "atomic_path"]
+
+
+def srgb_encode(linear: np.ndarray) -> np.ndarray:
+    """The sRGB transfer function (IEC 61966-2-1) of linear values clipped to [0, 1]."""
+    x = np.clip(np.nan_to_num(linear, nan=0.0, posinf=1.0), 0.0, 1.0)
+    return np.where(x <= 0.0031308, 12.92 * x, 1.055 * np.power(x, 1 / 2.4) - 0.055)
+
+
+class atomic_path:
+    """Context manager giving a temporary path beside `path`; on success it is renamed to `path`."""
+
+    def __init__(self, path: str, suffix: str = ""):
+        self.path = path
+        self.suffix = suffix or os.path.splitext(path)[1]
+
+    def __enter__(self) -> str:
+        folder = os.path.dirname(os.path.abspath(self.path))
+        if not os.path.isdir(folder):
+            raise InputError(f"{self.path}: output folder {folder} does not exist")
+        if not os.access(folder, os.W_OK):
+            raise InputError(f"{self.path}: output folder {folder} is not writable")
+        fd, self.tmp = tempfile.mkstemp(prefix=".phongval-", suffix=self.suffix, dir=folder)
+        os.close(fd)
+        return self.tmp
+
+    def __exit__(self, exc_type, exc, tb):
+        if exc_type is None:
+            os.replace(self.tmp, self.path)
+        elif os.path.exists(self.tmp):
+            os.unlink(self.tmp)
+        return False
+
+
+def write_image(path: str, image: np.ndarray, channels: list[str] | None = None,
+                metadata: dict[str, str] | None = None) -> None:
+    """Write (H, W, C) `image`: .exr as linear float32 (named channels, string metadata), .png as 8-bit sRGB."""
+    import OpenImageIO as oiio
+
+    ext = os.path.splitext(path)[1].lower()
+    if ext not in (".exr", ".png"):
+        raise InputError(f"{path}: output must end in .exr (linear radiance) or .png (sRGB)")
+    img = np.asarray(image)
+    if img.ndim == 2:
+        img = img[..., None]
+    H, W, C = img.shape
+    with atomic_path(path) as tmp:
+        if ext == ".exr":
+            spec = oiio.ImageSpec(W, H, C, oiio.FLOAT)
+            if channels:
+                spec.channelnames = tuple(channels)
+            elif C == 3:
+                spec.channelnames = ("R", "G", "B")
+            spec.attribute("compression", "zip")
+            for k, v in (metadata or {}).items():
+                spec.attribute(k, str(v))
+            data = np.ascontiguousarray(img, dtype=np.float32)
+        else:
+            spec = oiio.ImageSpec(W, H, C, oiio.UINT8)
+            data = np.ascontiguousarray(np.round(srgb_encode(img) * 255), dtype=np.uint8)
+        out = oiio.ImageOutput.create(tmp)
+        if out is None or not out.open(tmp, spec):
+            raise InputError(f"{path}: cannot write image ({oiio.geterror()})")
+        ok = out.write_image(data)
+        out.close()
+        if not ok:
+            raise InputError(f"{path}: writing the image failed ({oiio.geterror()})")
+
+
+def read_exr(path: str) -> tuple[np.ndarray, list[str], dict[str, str]]:
+    """Read an EXR: (H, W, C) float32 pixels, channel names and the string metadata."""
+    import OpenImageIO as oiio
+
+    if not os.path.isfile(path):
+        raise InputError(f"{path}: image file not found")
+    inp = oiio.ImageInput.open(path)
+    if inp is None:
+        raise InputError(f"{path}: not a readable image ({oiio.geterror()})")
+    try:
+        spec = inp.spec()
+        data = inp.read_image(format=oiio.FLOAT)
+        if data is None:
+            raise InputError(f"{path}: image data could not be read ({inp.geterror()})")
+        meta = {a.name: str(a.value) for a in spec.extra_attribs}
+        return np.asarray(data).reshape(spec.height, spec.width, spec.nchannels), list(spec.channelnames), meta
+    finally:
+        inp.close()
