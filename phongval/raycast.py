@@ -9,37 +9,94 @@ scene (`ray_offset`), and the offset never exceeds half the distance to the ligh
 from __future__ import annotations
 
 import math
-import os
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
+import numba as nb
 import numpy as np
 
 from .scene import Camera, Scene
 
-__all__ = ["GBuffer", "RayCaster", "camera_rays", "pixel_samples", "ray_offset", "OFFSET_RELATIVE"]
+__all__ = ["GBuffer", "RayCaster", "camera_rays", "tile_rays", "pixel_samples", "ray_offset", "OFFSET_RELATIVE"]
 
 OFFSET_RELATIVE = 1e-5  # shadow-ray offset, relative to max(|p|_inf, scene extent): ~100x float32 rounding
-_THREADS = max(1, min(2, os.cpu_count() or 1))
+
+
+@nb.njit(cache=True, inline="always")
+def _sample_position(i, y0, width, k, offx, offy):
+    """Sample i of the tile starting at row y0: (pixel index, film x, film y). The k*k stratified samples of a
+    pixel are contiguous, pixels row-major."""
+    k2 = k * k
+    pixel = i // k2
+    sub = i - pixel * k2
+    sj = sub // k
+    si = sub - sj * k
+    py = y0 + pixel // width
+    px = pixel - (pixel // width) * width
+    return py * width + px, px + (si + 0.5) / k + offx, py + (sj + 0.5) / k + offy
+
+
+@nb.njit(parallel=True, cache=True)
+def _pixel_samples(y0, width, k, offx, offy, pix, fx, fy):
+    for ii in nb.prange(pix.shape[0]):
+        i = np.int64(ii)
+        pix[i], fx[i], fy[i] = _sample_position(i, y0, width, k, offx, offy)
+
+
+@nb.njit(cache=True, inline="always")
+def _camera_dir(R, tx, ty, full_w, full_h, fx, fy):
+    """Mitsuba's perspective ray direction through film position (fx, fy) and |local direction| (1 / cos)."""
+    lx = (1.0 - 2.0 * fx / full_w) * tx
+    ly = (1.0 - 2.0 * fy / full_h) * ty
+    norm = math.sqrt(lx * lx + ly * ly + 1.0)
+    return ((R[0, 0] * lx + R[0, 1] * ly + R[0, 2]) / norm, (R[1, 0] * lx + R[1, 1] * ly + R[1, 2]) / norm,
+            (R[2, 0] * lx + R[2, 1] * ly + R[2, 2]) / norm, norm)
+
+
+@nb.njit(parallel=True, cache=True)
+def _camera_dirs(R, tx, ty, full_w, full_h, fx, fy, near, far, d, tnear, tfar):
+    for ii in nb.prange(fx.shape[0]):
+        i = np.int64(ii)
+        d[i, 0], d[i, 1], d[i, 2], norm = _camera_dir(R, tx, ty, full_w, full_h, fx[i], fy[i])
+        tnear[i] = near * norm
+        tfar[i] = far * norm
+
+
+@nb.njit(parallel=True, cache=True)
+def _camera_tile(R, tx, ty, full_w, full_h, y0, width, k, offx, offy, near, far, d, tnear, tfar):
+    for ii in nb.prange(d.shape[0]):
+        i = np.int64(ii)
+        _, fx, fy = _sample_position(i, y0, width, k, offx, offy)
+        d[i, 0], d[i, 1], d[i, 2], norm = _camera_dir(R, tx, ty, full_w, full_h, fx, fy)
+        tnear[i] = near * norm
+        tfar[i] = far * norm
+
+
+def _row_range(camera: Camera, rows: slice | None) -> tuple[int, int]:
+    rows = rows or slice(0, camera.height)
+    y0, y1, _ = rows.indices(camera.height)
+    return y0, max(y0, y1)
 
 
 def pixel_samples(camera: Camera, supersample: int, rows: slice | None = None) -> tuple[np.ndarray, np.ndarray,
                                                                                         np.ndarray]:
     """Film sample positions for a stratified k x k supersample of each pixel (k = 1: the pixel centre).
 
-    Returns (pixel index into the (H*W) image, film x, film y), each shape (N,), samples of a pixel contiguous.
-    Film coordinates are in pixels of the full film, the crop offset included."""
+    Returns (pixel index into the (H*W) image, film x, film y), each shape (N,), the k*k samples of a pixel
+    contiguous and pixels in row-major order. Film coordinates are in pixels of the full film, crop offset
+    included."""
     k = int(supersample)
-    rows = rows or slice(0, camera.height)
-    ys = np.arange(camera.height)[rows]
-    xs = np.arange(camera.width)
-    off = (np.arange(k) + 0.5) / k
-    # order: pixel-major (y, x), then sub-sample (j, i)
-    py, px, sj, si = np.meshgrid(ys, xs, off, off, indexing="ij")
-    pix = (py * camera.width + px).reshape(-1)
-    fx = (px + si + camera.crop_offset[0]).reshape(-1)
-    fy = (py + sj + camera.crop_offset[1]).reshape(-1)
+    y0, y1 = _row_range(camera, rows)
+    n = (y1 - y0) * camera.width * k * k
+    pix, fx, fy = np.empty(n, np.int64), np.empty(n), np.empty(n)
+    _pixel_samples(y0, camera.width, k, float(camera.crop_offset[0]), float(camera.crop_offset[1]), pix, fx, fy)
     return pix, fx, fy
+
+
+def _camera_frame(camera: Camera):
+    tx = math.tan(math.radians(camera.x_fov) / 2)
+    ty = tx * camera.full_height / camera.full_width
+    return (np.ascontiguousarray(camera.to_world[:3, :3]), tx, ty, float(camera.full_width),
+            float(camera.full_height))
 
 
 def camera_rays(camera: Camera, fx: np.ndarray, fy: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray,
@@ -47,22 +104,240 @@ def camera_rays(camera: Camera, fx: np.ndarray, fy: np.ndarray) -> tuple[np.ndar
     """Rays of Mitsuba's perspective camera through film positions (fx, fy) in pixels.
 
     With u = fx / W, v = fy / H: d ~ (1 - 2u) tan(x_fov/2) left + (1 - 2v) tan(x_fov/2) H/W up + dir.
-    Returns origins (N, 3), unit directions (N, 3), tnear (N,) and tfar (N,) from the near and far clip planes
-    (Mitsuba starts rays on the near plane: t = near_clip / cos)."""
-    tx = math.tan(math.radians(camera.x_fov) / 2)
-    ty = tx * camera.full_height / camera.full_width
-    u = fx / camera.full_width
-    v = fy / camera.full_height
-    local = np.stack([(1 - 2 * u) * tx, (1 - 2 * v) * ty, np.ones_like(u)], axis=-1)
-    norm = np.sqrt(np.einsum("ij,ij->i", local, local))
-    d = (local @ camera.to_world[:3, :3].T) / norm[:, None]
-    o = np.broadcast_to(camera.origin, d.shape)
-    return o, d, camera.near_clip * norm, camera.far_clip * norm
+    Returns origins (N, 3) (a broadcast view: every ray starts at the camera), unit directions (N, 3), tnear (N,)
+    and tfar (N,) from the near and far clip planes (Mitsuba starts rays on the near plane: t = near_clip / cos)."""
+    n = len(fx)
+    d, tnear, tfar = np.empty((n, 3)), np.empty(n), np.empty(n)
+    _camera_dirs(*_camera_frame(camera), np.asarray(fx, np.float64), np.asarray(fy, np.float64),
+                 camera.near_clip, camera.far_clip, d, tnear, tfar)
+    return np.broadcast_to(camera.origin, d.shape), d, tnear, tfar
+
+
+def tile_rays(camera: Camera, supersample: int, rows: slice | None = None):
+    """Camera rays of the k x k samples of whole pixel rows, in pixel_samples order: (o (1, 3), d, tnear, tfar)."""
+    k = int(supersample)
+    y0, y1 = _row_range(camera, rows)
+    n = (y1 - y0) * camera.width * k * k
+    d, tnear, tfar = np.empty((n, 3)), np.empty(n), np.empty(n)
+    _camera_tile(*_camera_frame(camera), y0, camera.width, k, float(camera.crop_offset[0]),
+                 float(camera.crop_offset[1]), camera.near_clip, camera.far_clip, d, tnear, tfar)
+    return camera.origin[None, :].copy(), d, tnear, tfar
 
 
 def ray_offset(p: np.ndarray, extent: float) -> np.ndarray:
     """Shadow-ray origin offset for hit points p (N, 3): OFFSET_RELATIVE * max(|p|_inf, extent)."""
     return OFFSET_RELATIVE * np.maximum(np.abs(p).max(axis=1), extent)
+
+
+_SPHERE, _DISK, _CYLINDER = 0, 1, 2
+_KIND_CODE = {"sphere": _SPHERE, "disk": _DISK, "cylinder": _CYLINDER}
+
+
+@nb.njit(cache=True, inline="always")
+def _quadric_t(kind, A, ox, oy, oz, dx, dy, dz, tmin, tmax):
+    """Nearest t in (tmin, tmax) where the ray meets the unit quadric of `kind` in the frame A (3, 4) = from_world."""
+    olx = A[0, 0] * ox + A[0, 1] * oy + A[0, 2] * oz + A[0, 3]
+    oly = A[1, 0] * ox + A[1, 1] * oy + A[1, 2] * oz + A[1, 3]
+    olz = A[2, 0] * ox + A[2, 1] * oy + A[2, 2] * oz + A[2, 3]
+    dlx = A[0, 0] * dx + A[0, 1] * dy + A[0, 2] * dz
+    dly = A[1, 0] * dx + A[1, 1] * dy + A[1, 2] * dz
+    dlz = A[2, 0] * dx + A[2, 1] * dy + A[2, 2] * dz
+    inf = np.inf
+    if kind == _DISK:
+        if dlz == 0.0:
+            return inf
+        tt = -olz / dlz
+        x = olx + tt * dlx
+        y = oly + tt * dly
+        if x * x + y * y <= 1.0 and tt > tmin and tt < tmax:
+            return tt
+        return inf
+    if kind == _SPHERE:
+        a = dlx * dlx + dly * dly + dlz * dlz
+        tc = -(olx * dlx + oly * dly + olz * dlz) / a
+        cx = olx + tc * dlx
+        cy = oly + tc * dly
+        cz = olz + tc * dlz
+        h2 = 1.0 - (cx * cx + cy * cy + cz * cz)
+        if h2 < 0.0:
+            return inf
+        dt = math.sqrt(h2 / a)
+        if tc - dt > tmin and tc - dt < tmax:
+            return tc - dt
+        if tc + dt > tmin and tc + dt < tmax:
+            return tc + dt
+        return inf
+    # cylinder x^2 + y^2 = 1, 0 <= z <= 1
+    a = dlx * dlx + dly * dly
+    if a == 0.0:
+        return inf
+    tc = -(olx * dlx + oly * dly) / a
+    cx = olx + tc * dlx
+    cy = oly + tc * dly
+    h2 = 1.0 - (cx * cx + cy * cy)
+    if h2 < 0.0:
+        return inf
+    dt = math.sqrt(h2 / a)
+    for tt in (tc - dt, tc + dt):
+        z = olz + tt * dlz
+        if tt > tmin and tt < tmax and z >= 0.0 and z <= 1.0:
+            return tt
+    return inf
+
+
+@nb.njit(cache=True, inline="always")
+def _nearest(ox, oy, oz, dx, dy, dz, tnear, tfar, tri, v0, ng, q_kind, q_from):
+    """Refine Embree's triangle hit in float64 and test the analytic shapes: (t, triangle or -1, quadric or -1)."""
+    best = np.inf
+    if tri >= 0:
+        den = dx * ng[tri, 0] + dy * ng[tri, 1] + dz * ng[tri, 2]
+        num = (v0[tri, 0] - ox) * ng[tri, 0] + (v0[tri, 1] - oy) * ng[tri, 1] + (v0[tri, 2] - oz) * ng[tri, 2]
+        if den != 0.0 and num / den > 0.0:
+            best = num / den
+        else:
+            tri = -1
+    qhit = -1
+    for qi in range(q_kind.shape[0]):
+        tq = _quadric_t(q_kind[qi], q_from[qi], ox, oy, oz, dx, dy, dz, tnear, min(best, tfar))
+        if tq < best:
+            best = tq
+            qhit = qi
+    if qhit >= 0:
+        tri = -1
+    return best, tri, qhit
+
+
+@nb.njit(cache=True, inline="always")
+def _barycentrics(tri, px, py, pz, v0, e1, e2):
+    wx, wy, wz = px - v0[tri, 0], py - v0[tri, 1], pz - v0[tri, 2]
+    d11 = e1[tri, 0] ** 2 + e1[tri, 1] ** 2 + e1[tri, 2] ** 2
+    d22 = e2[tri, 0] ** 2 + e2[tri, 1] ** 2 + e2[tri, 2] ** 2
+    d12 = e1[tri, 0] * e2[tri, 0] + e1[tri, 1] * e2[tri, 1] + e1[tri, 2] * e2[tri, 2]
+    w1 = wx * e1[tri, 0] + wy * e1[tri, 1] + wz * e1[tri, 2]
+    w2 = wx * e2[tri, 0] + wy * e2[tri, 1] + wz * e2[tri, 2]
+    det = d11 * d22 - d12 * d12
+    b1 = (d22 * w1 - d12 * w2) / det if det > 0 else 0.0
+    b2 = (d11 * w2 - d12 * w1) / det if det > 0 else 0.0
+    b1 = min(max(b1, 0.0), 1.0)
+    b2 = min(max(b2, 0.0), 1.0 - b1)
+    return b1, b2, d11, d22
+
+
+@nb.njit(cache=True, inline="always")
+def _normals(tri, qhit, px, py, pz, v0, e1, e2, ng, F, VN, has_vn, q_kind, q_from, q_flip):
+    """Geometric and shading normals at a hit (float64), and the barycentrics (b1, b2) when computed."""
+    b1 = b2 = 0.0
+    if qhit < 0:
+        gx, gy, gz = ng[tri, 0], ng[tri, 1], ng[tri, 2]
+        sx, sy, sz = gx, gy, gz
+        if has_vn[tri]:
+            b1, b2, _, _ = _barycentrics(tri, px, py, pz, v0, e1, e2)
+            b0 = 1.0 - b1 - b2
+            f0, f1, f2 = F[tri, 0], F[tri, 1], F[tri, 2]
+            nx = b0 * VN[f0, 0] + b1 * VN[f1, 0] + b2 * VN[f2, 0]
+            ny = b0 * VN[f0, 1] + b1 * VN[f1, 1] + b2 * VN[f2, 1]
+            nz = b0 * VN[f0, 2] + b1 * VN[f1, 2] + b2 * VN[f2, 2]
+            ln = math.sqrt(nx * nx + ny * ny + nz * nz)
+            if ln > 0.0 and ln < np.inf:
+                sx, sy, sz = nx / ln, ny / ln, nz / ln
+        return gx, gy, gz, sx, sy, sz, b1, b2
+    A = q_from[qhit]
+    lx = A[0, 0] * px + A[0, 1] * py + A[0, 2] * pz + A[0, 3]
+    ly = A[1, 0] * px + A[1, 1] * py + A[1, 2] * pz + A[1, 3]
+    lz = A[2, 0] * px + A[2, 1] * py + A[2, 2] * pz + A[2, 3]
+    kind = q_kind[qhit]
+    if kind == _SPHERE:
+        nlx, nly, nlz = lx, ly, lz
+    elif kind == _DISK:
+        nlx, nly, nlz = 0.0, 0.0, 1.0
+    else:
+        nlx, nly, nlz = lx, ly, 0.0
+    # normals transform with the inverse transpose of to_world's linear part: A[:3, :3]^T
+    nx = A[0, 0] * nlx + A[1, 0] * nly + A[2, 0] * nlz
+    ny = A[0, 1] * nlx + A[1, 1] * nly + A[2, 1] * nlz
+    nz = A[0, 2] * nlx + A[1, 2] * nly + A[2, 2] * nlz
+    ln = math.sqrt(nx * nx + ny * ny + nz * nz)
+    sgn = -1.0 if q_flip[qhit] else 1.0
+    gx, gy, gz = sgn * nx / ln, sgn * ny / ln, sgn * nz / ln
+    return gx, gy, gz, gx, gy, gz, b1, b2
+
+
+@nb.njit(parallel=True, cache=True)
+def _surface(o, d, tnear, tfar, prim, v0, e1, e2, ng, area2, F, VN, has_vn, tri_mat, tri_shape, tri_local,
+             q_kind, q_from, q_mat, q_flip, q_scale, n_meshes, want_edges, t, p, n_geo, n_sh, shape, material,
+             prim_out, bary, edge):
+    n = d.shape[0]
+    step = math.radians(15.0)
+    ostep = np.int64(1) if o.shape[0] > 1 else np.int64(0)
+    for ii in nb.prange(n):
+        i = np.int64(ii)
+        oi = i * ostep
+        ox, oy, oz = o[oi, 0], o[oi, 1], o[oi, 2]
+        dx, dy, dz = d[i, 0], d[i, 1], d[i, 2]
+        best, tri, qhit = _nearest(ox, oy, oz, dx, dy, dz, tnear[i], tfar[i], prim[i], v0, ng, q_kind, q_from)
+        t[i] = best
+        shape[i] = -1
+        material[i] = -1
+        prim_out[i] = -1
+        edge[i] = np.inf
+        bary[i, 0] = 0.0
+        bary[i, 1] = 0.0
+        if best == np.inf:
+            for c in range(3):
+                p[i, c] = 0.0
+                n_geo[i, c] = 0.0
+                n_sh[i, c] = 0.0
+            continue
+        px, py, pz = ox + best * dx, oy + best * dy, oz + best * dz
+        p[i, 0], p[i, 1], p[i, 2] = px, py, pz
+        (n_geo[i, 0], n_geo[i, 1], n_geo[i, 2], n_sh[i, 0], n_sh[i, 1], n_sh[i, 2], b1, b2) = _normals(
+            tri, qhit, px, py, pz, v0, e1, e2, ng, F, VN, has_vn, q_kind, q_from, q_flip)
+        if qhit < 0:
+            material[i] = tri_mat[tri]
+            shape[i] = tri_shape[tri]
+            prim_out[i] = tri_local[tri]
+            if want_edges or has_vn[tri]:
+                b1, b2, d11, d22 = _barycentrics(tri, px, py, pz, v0, e1, e2)
+                bary[i, 0] = b1
+                bary[i, 1] = b2
+                if want_edges:
+                    # distance to the nearest edge: barycentric times the triangle's height over that edge
+                    b0 = 1.0 - b1 - b2
+                    l0 = math.sqrt((e2[tri, 0] - e1[tri, 0]) ** 2 + (e2[tri, 1] - e1[tri, 1]) ** 2
+                                   + (e2[tri, 2] - e1[tri, 2]) ** 2)
+                    ar = area2[tri]
+                    edge[i] = min(b0 * ar / l0 if l0 > 0 else 0.0, b1 * ar / math.sqrt(d22) if d22 > 0 else 0.0,
+                                  b2 * ar / math.sqrt(d11) if d11 > 0 else 0.0)
+        else:
+            material[i] = q_mat[qhit]
+            shape[i] = n_meshes + qhit
+            A = q_from[qhit]
+            lx = A[0, 0] * px + A[0, 1] * py + A[0, 2] * pz + A[0, 3]
+            ly = A[1, 0] * px + A[1, 1] * py + A[1, 2] * pz + A[1, 3]
+            lz = A[2, 0] * px + A[2, 1] * py + A[2, 2] * pz + A[2, 3]
+            r = math.sqrt(lx * lx + ly * ly + lz * lz)
+            theta = math.acos(min(max(lz / r, -1.0), 1.0)) if r > 0 else 0.0
+            phi = math.atan2(ly, lx)
+            bary[i, 0] = theta
+            bary[i, 1] = phi
+            if want_edges:
+                da = min(abs((theta + step / 2) % step - step / 2), abs((phi + step / 2) % step - step / 2))
+                edge[i] = da * q_scale[qhit]
+
+
+@nb.njit(parallel=True, cache=True)
+def _quadrics_occluded(o, d, tmax, q_kind, q_from, occ):
+    ostep = np.int64(1) if o.shape[0] > 1 else np.int64(0)
+    for ii in nb.prange(d.shape[0]):
+        i = np.int64(ii)
+        if occ[i]:
+            continue
+        oi = i * ostep
+        for qi in range(q_kind.shape[0]):
+            if _quadric_t(q_kind[qi], q_from[qi], o[oi, 0], o[oi, 1], o[oi, 2], d[i, 0], d[i, 1], d[i, 2], 0.0,
+                          tmax[i]) < np.inf:
+                occ[i] = True
+                break
 
 
 @dataclass(frozen=True)
@@ -91,256 +366,131 @@ class GBuffer:
         return len(self.pixel)
 
 
+def _origins(o: np.ndarray) -> np.ndarray:
+    """Ray origins as a contiguous (N, 3) array, or (1, 3) when every ray shares one (a broadcast view)."""
+    o = np.atleast_2d(o)
+    if o.shape[0] > 1 and o.strides[0] == 0:
+        o = o[:1]
+    return np.ascontiguousarray(o, dtype=np.float64)
+
+
 class RayCaster:
-    """Intersection against a Scene. Built once (Embree BVH over all meshes); thread-safe for queries."""
+    """Intersection against a Scene: one Embree BVH over all meshes (float32, refined in float64) plus the
+    analytic shapes. Built once; queries are thread-safe."""
 
     def __init__(self, scene: Scene):
-        from embreex import rtcore_scene as rtcs
-        from embreex.mesh_construction import TriangleMesh as EmbreeMesh
+        from ._embree import EmbreeTriangles
 
         self.scene = scene
         self.extent = scene.extent
+        self.n_meshes = len(scene.meshes)
         verts, faces, normals, shape_of, mat_of, local = [], [], [], [], [], []
         base = 0
         for si, m in enumerate(scene.meshes):
-            F = m.faces
-            if len(F) == 0:
+            if len(m.faces) == 0:
                 continue
             verts.append(m.vertices)
-            faces.append(F + base)
-            nrm = m.normals if m.normals is not None else np.full_like(m.vertices, np.nan)
-            normals.append(nrm)
-            shape_of.append(np.full(len(F), si))
-            mat_of.append(np.full(len(F), m.material))
-            local.append(np.arange(len(F)))
+            faces.append(m.faces + base)
+            normals.append(m.normals if m.normals is not None else np.full_like(m.vertices, np.nan))
+            shape_of.append(np.full(len(m.faces), si))
+            mat_of.append(np.full(len(m.faces), m.material))
+            local.append(np.arange(len(m.faces)))
             base += len(m.vertices)
-        self.n_meshes = len(scene.meshes)
         if verts:
             V = np.concatenate(verts)
-            F = np.concatenate(faces)
-            self._N = np.concatenate(normals)
-            self._tri_shape = np.concatenate(shape_of)
-            self._tri_mat = np.concatenate(mat_of)
-            self._tri_local = np.concatenate(local)
-            self._F = F
-            self._v0 = V[F[:, 0]]
-            self._e1 = V[F[:, 1]] - self._v0
-            self._e2 = V[F[:, 2]] - self._v0
-            cr = np.cross(self._e1, self._e2)
-            ln = np.linalg.norm(cr, axis=1)
-            self._area2 = ln
-            with np.errstate(invalid="ignore", divide="ignore"):
-                self._ng = np.where(ln[:, None] > 0, cr / ln[:, None], 0.0)
-            # vertex normals: NaN or zero-length ones fall back to the face normal
-            self._has_vn = np.all(np.isfinite(self._N[F]), axis=(1, 2)) & np.all(
-                np.linalg.norm(self._N[F], axis=2) > 0, axis=1)
-            self._embree = rtcs.EmbreeScene()
-            EmbreeMesh(self._embree, V.astype(np.float32), F.astype(np.int32))
+            F = np.concatenate(faces).astype(np.int64)
+            self._VN = np.ascontiguousarray(np.concatenate(normals))
+            self._tri_shape = np.concatenate(shape_of).astype(np.int64)
+            self._tri_mat = np.concatenate(mat_of).astype(np.int64)
+            self._tri_local = np.concatenate(local).astype(np.int64)
         else:
-            self._embree = None
-            self._F = np.zeros((0, 3), np.int64)
-        self._quadrics = scene.quadrics
-        self._q_from = [q.from_world for q in scene.quadrics]
-        self._pool = ThreadPoolExecutor(_THREADS) if _THREADS > 1 else None
+            V = np.zeros((0, 3))
+            F = np.zeros((0, 3), np.int64)
+            self._VN = np.zeros((0, 3))
+            self._tri_shape = self._tri_mat = self._tri_local = np.zeros(0, np.int64)
+        self._F = F
+        self._v0 = V[F[:, 0]]
+        self._e1 = V[F[:, 1]] - self._v0
+        self._e2 = V[F[:, 2]] - self._v0
+        cr = np.cross(self._e1, self._e2)
+        self._area2 = np.linalg.norm(cr, axis=1)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            self._ng = np.where(self._area2[:, None] > 0, cr / self._area2[:, None], 0.0)
+        vn = self._VN[F] if len(F) else np.zeros((0, 3, 3))
+        self._has_vn = (np.all(np.isfinite(vn), axis=(1, 2)) & np.all(np.linalg.norm(vn, axis=2) > 0, axis=1)
+                        if len(F) else np.zeros(0, bool))
+        # zero-area triangles can never be hit (Embree skips them as well); keep them out of the BVH
+        self._embree = EmbreeTriangles(V, F[self._area2 > 0]) if np.any(self._area2 > 0) else None
+        self._embree_rows = np.nonzero(self._area2 > 0)[0]
+        qs = scene.quadrics
+        self._q_kind = np.array([_KIND_CODE[q.kind] for q in qs], np.int64)
+        self._q_from = np.ascontiguousarray(np.array([q.from_world[:3, :] for q in qs]).reshape(len(qs), 3, 4))
+        self._q_mat = np.array([q.material for q in qs], np.int64)
+        self._q_flip = np.array([q.flip_normals for q in qs], np.bool_)
+        self._q_scale = np.array([np.linalg.norm(q.to_world[:3, :3], axis=0).mean() for q in qs], np.float64)
 
-    # ------------------------------------------------------------------------------------------- embree queries
-    def _embree_run(self, o32, d32, dists, query):
-        n = len(o32)
-        if self._pool is None or n < 20000:
-            return self._embree.run(o32, d32, dists=dists, query=query)
-        cuts = np.linspace(0, n, _THREADS + 1).astype(int)
-        futs = [self._pool.submit(self._embree.run, o32[a:b], d32[a:b], dists[a:b], query)
-                for a, b in zip(cuts[:-1], cuts[1:])]
-        return np.concatenate([f.result() for f in futs])
+    def _triangles(self, o, d, tnear, tfar) -> np.ndarray:
+        from ._embree import trace_first
 
-    def _triangles_first(self, o, d, tnear, tfar):
-        """Nearest triangle hit: (t, global triangle index or -1), refined in float64."""
-        n = len(o)
-        t = np.full(n, np.inf)
-        tri = np.full(n, -1, np.int64)
-        if self._embree is None or n == 0:
-            return t, tri
-        # Embree's tnear is not exposed by embreex: start rays at the near plane instead
-        o_near = o + d * tnear[:, None]
-        o32 = np.ascontiguousarray(o_near, dtype=np.float32)
-        d32 = np.ascontiguousarray(d, dtype=np.float32)
-        dist = np.ascontiguousarray(np.minimum(tfar - tnear, np.finfo(np.float32).max), dtype=np.float32)
-        prim = self._embree_run(o32, d32, dist, "INTERSECT").astype(np.int64)
+        if self._embree is None:
+            return np.full(len(d), -1, np.int64)
+        prim = trace_first(self._embree, o, d, tnear, tfar)
         hit = prim >= 0
-        idx = np.nonzero(hit)[0]
-        pr = prim[idx]
-        # float64 refinement: distance to the triangle's plane along the ray
-        ng = self._ng[pr]
-        denom = np.einsum("ij,ij->i", d[idx], ng)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            tt = np.einsum("ij,ij->i", self._v0[pr] - o[idx], ng) / denom
-        ok = np.isfinite(tt) & (tt > 0)
-        t[idx[ok]] = tt[ok]
-        tri[idx[ok]] = pr[ok]
-        return t, tri
+        prim[hit] = self._embree_rows[prim[hit]]
+        return prim
 
-    # ----------------------------------------------------------------------------------------- analytic shapes
-    def _quadric_t(self, qi, o, d, tmin, tmax):
-        """Nearest t in (tmin, tmax) where the ray meets quadric qi (inf if none), float64."""
-        q = self._quadrics[qi]
-        A = self._q_from[qi]
-        ol = o @ A[:3, :3].T + A[:3, 3]
-        dl = d @ A[:3, :3].T
-        t = np.full(len(o), np.inf)
-        with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
-            if q.kind == "disk":
-                tt = -ol[:, 2] / dl[:, 2]
-                pl = ol + tt[:, None] * dl
-                ok = (pl[:, 0] ** 2 + pl[:, 1] ** 2 <= 1) & (tt > tmin) & (tt < tmax)
-                t[ok] = tt[ok]
-                return t
-            if q.kind == "sphere":
-                a = np.einsum("ij,ij->i", dl, dl)
-                tc = -np.einsum("ij,ij->i", ol, dl) / a
-                c = ol + tc[:, None] * dl
-                h2 = 1 - np.einsum("ij,ij->i", c, c)
-                dt = np.sqrt(h2 / a)
-                roots = (tc - dt, tc + dt)
-                valid = lambda tt: (h2 >= 0) & (tt > tmin) & (tt < tmax)  # noqa: E731
-            else:  # cylinder x^2 + y^2 = 1, 0 <= z <= 1
-                o2, d2 = ol[:, :2], dl[:, :2]
-                a = np.einsum("ij,ij->i", d2, d2)
-                tc = -np.einsum("ij,ij->i", o2, d2) / a
-                c = o2 + tc[:, None] * d2
-                h2 = 1 - np.einsum("ij,ij->i", c, c)
-                dt = np.sqrt(h2 / a)
-                roots = (tc - dt, tc + dt)
-
-                def valid(tt):
-                    z = ol[:, 2] + tt * dl[:, 2]
-                    return (h2 >= 0) & (tt > tmin) & (tt < tmax) & (z >= 0) & (z <= 1)
-            for tt in roots[::-1]:  # the nearer root wins
-                ok = valid(tt)
-                t[ok] = tt[ok]
-        return t
-
-    def _quadric_geometry(self, qi, p):
-        """Outward unit normals (N, 3) and local (theta, phi) at points p on quadric qi."""
-        q = self._quadrics[qi]
-        A = self._q_from[qi]
-        pl = p @ A[:3, :3].T + A[:3, 3]
-        if q.kind == "sphere":
-            nl = pl
-        elif q.kind == "disk":
-            nl = np.tile([0.0, 0.0, 1.0], (len(p), 1))
-        else:
-            nl = np.stack([pl[:, 0], pl[:, 1], np.zeros(len(p))], -1)
-        n = nl @ A[:3, :3]  # inverse transpose of to_world's linear part
-        n /= np.linalg.norm(n, axis=1, keepdims=True)
-        if q.flip_normals:
-            n = -n
-        r = np.linalg.norm(pl, axis=1)
-        theta = np.arccos(np.clip(pl[:, 2] / np.maximum(r, 1e-300), -1, 1))
-        phi = np.arctan2(pl[:, 1], pl[:, 0])
-        return n, np.stack([theta, phi], -1)
-
-    # ------------------------------------------------------------------------------------------------- public
     def intersect(self, o: np.ndarray, d: np.ndarray, tnear: np.ndarray, tfar: np.ndarray,
-                  pixel: np.ndarray | None = None) -> GBuffer:
-        """Nearest hits of rays (o (N,3), unit d (N,3)) in (tnear, tfar) as a GBuffer."""
+                  pixel: np.ndarray | None = None, want_edges: bool = False) -> GBuffer:
+        """Nearest hits of rays (o (N,3) or (1,3), unit d (N,3)) in (tnear, tfar) as a GBuffer (with distances to
+        the nearest triangle edge, for wireframes, when want_edges)."""
+        d = np.ascontiguousarray(d, dtype=np.float64)
+        o = _origins(o)
         n = len(d)
-        o = np.ascontiguousarray(np.broadcast_to(o, d.shape), dtype=np.float64)
-        t, tri = self._triangles_first(o, d, tnear, tfar)
-        shape = np.where(tri >= 0, self._tri_shape[tri] if len(self._F) else -1, -1)
-        qhit = np.full(n, -1)
-        for qi in range(len(self._quadrics)):
-            tq = self._quadric_t(qi, o, d, tnear, np.minimum(t, tfar))
-            closer = tq < t
-            t[closer] = tq[closer]
-            qhit[closer] = qi
-            tri[closer] = -1
-        hit = np.isfinite(t)
-        shape = np.where(qhit >= 0, self.n_meshes + qhit, np.where(tri >= 0, shape, -1))
-        p = o + d * np.where(hit, t, 0.0)[:, None]
-        n_geo = np.zeros((n, 3))
-        n_sh = np.zeros((n, 3))
-        bary = np.zeros((n, 2))
-        edge = np.full(n, np.inf)  # distance to the nearest triangle edge (or grid line), world units
-        material = np.full(n, -1, np.int64)
-        ti = np.nonzero(tri >= 0)[0]
-        if len(ti):
-            pr = tri[ti]
-            material[ti] = self._tri_mat[pr]
-            n_geo[ti] = self._ng[pr]
-            # barycentrics of the refined point (float64)
-            w = p[ti] - self._v0[pr]
-            e1, e2 = self._e1[pr], self._e2[pr]
-            d11 = np.einsum("ij,ij->i", e1, e1)
-            d12 = np.einsum("ij,ij->i", e1, e2)
-            d22 = np.einsum("ij,ij->i", e2, e2)
-            w1 = np.einsum("ij,ij->i", w, e1)
-            w2 = np.einsum("ij,ij->i", w, e2)
-            det = d11 * d22 - d12 * d12
-            with np.errstate(invalid="ignore", divide="ignore"):
-                b1 = (d22 * w1 - d12 * w2) / det
-                b2 = (d11 * w2 - d12 * w1) / det
-            b1 = np.clip(np.nan_to_num(b1), 0, 1)
-            b2 = np.clip(np.nan_to_num(b2), 0, 1 - b1)
-            b0 = 1 - b1 - b2
-            bary[ti] = np.stack([b1, b2], -1)
-            Fi = self._F[pr]
-            vn = (b0[:, None] * self._N[Fi[:, 0]] + b1[:, None] * self._N[Fi[:, 1]] + b2[:, None] * self._N[Fi[:, 2]])
-            ln = np.linalg.norm(vn, axis=1)
-            good = self._has_vn[pr] & (ln > 0) & np.isfinite(ln)
-            with np.errstate(invalid="ignore", divide="ignore"):
-                n_sh[ti] = np.where(good[:, None], vn / ln[:, None], n_geo[ti])
-            # heights of the triangle over each edge: 2 area / |edge|
-            area2 = self._area2[pr]
-            e0 = np.linalg.norm(e2 - e1, axis=1)
-            with np.errstate(invalid="ignore", divide="ignore"):
-                hts = np.stack([area2 / e0, area2 / np.linalg.norm(e2, axis=1),
-                                area2 / np.linalg.norm(e1, axis=1)], -1)
-            edge[ti] = np.min(np.stack([b0, b1, b2], -1) * hts, axis=1)
-        for qi, q in enumerate(self._quadrics):
-            sel = np.nonzero(qhit == qi)[0]
-            if len(sel) == 0:
-                continue
-            ng, tp = self._quadric_geometry(qi, p[sel])
-            n_geo[sel] = ng
-            n_sh[sel] = ng
-            bary[sel] = tp
-            material[sel] = q.material
-            # wireframe of an analytic shape: parameter lines every 15 degrees
-            step = math.radians(15)
-            scale = np.linalg.norm(q.to_world[:3, :3], axis=0).mean()
-            dist_ang = np.minimum(np.abs((tp[:, 0] + step / 2) % step - step / 2),
-                                  np.abs((tp[:, 1] + step / 2) % step - step / 2))
-            edge[sel] = dist_ang * scale
-        view = -d
-        return GBuffer(pixel=np.arange(n) if pixel is None else pixel, hit=hit, t=t, p=p, n_geo=n_geo, n_sh=n_sh,
-                       view=view, shape=shape, material=material,
-                       prim=np.where(tri >= 0, self._tri_local[tri] if len(self._F) else -1, -1), bary=bary,
-                       edge=edge)
+        tnear = np.ascontiguousarray(np.broadcast_to(tnear, (n,)), dtype=np.float64)
+        tfar = np.ascontiguousarray(np.broadcast_to(tfar, (n,)), dtype=np.float64)
+        prim = self._triangles(o, d, tnear, tfar)
+        t = np.empty(n)
+        p = np.empty((n, 3))
+        n_geo = np.empty((n, 3))
+        n_sh = np.empty((n, 3))
+        shape = np.empty(n, np.int64)
+        material = np.empty(n, np.int64)
+        prim_out = np.empty(n, np.int64)
+        bary = np.empty((n, 2))
+        edge = np.empty(n)
+        _surface(o, d, tnear, tfar, prim, self._v0, self._e1, self._e2, self._ng, self._area2, self._F, self._VN,
+                 self._has_vn, self._tri_mat, self._tri_shape, self._tri_local, self._q_kind, self._q_from,
+                 self._q_mat, self._q_flip, self._q_scale, self.n_meshes, want_edges, t, p, n_geo, n_sh, shape,
+                 material, prim_out, bary, edge)
+        return GBuffer(pixel=np.arange(n) if pixel is None else pixel, hit=np.isfinite(t), t=t, p=p, n_geo=n_geo,
+                       n_sh=n_sh, view=-d, shape=shape, material=material, prim=prim_out, bary=bary, edge=edge)
 
-    def occluded(self, o: np.ndarray, d: np.ndarray, tmax: np.ndarray) -> np.ndarray:
-        """True where a ray from o along unit d meets any surface in (0, tmax)."""
-        n = len(o)
-        occ = np.zeros(n, bool)
-        if n == 0:
-            return occ
+    def occluded(self, o: np.ndarray, d: np.ndarray, tmax: np.ndarray, mask: np.ndarray | None = None
+                 ) -> np.ndarray:
+        """True where a ray from o (N,3) along unit d (N,3) meets any surface in (0, tmax); rays where `mask` is
+        False are not traced (reported unoccluded)."""
+        from ._embree import trace_occluded
+
+        d = np.ascontiguousarray(d, dtype=np.float64)
+        o = _origins(o)
+        tmax = np.ascontiguousarray(np.broadcast_to(tmax, (len(d),)), dtype=np.float64)
         if self._embree is not None:
-            o32 = np.ascontiguousarray(o, dtype=np.float32)
-            d32 = np.ascontiguousarray(d, dtype=np.float32)
-            dist = np.ascontiguousarray(np.minimum(tmax, np.finfo(np.float32).max), dtype=np.float32)
-            occ |= self._embree_run(o32, d32, dist, "OCCLUDED") >= 0
-        rest = ~occ
-        if len(self._quadrics) and rest.any():
-            idx = np.nonzero(rest)[0]
-            for qi in range(len(self._quadrics)):
-                tq = self._quadric_t(qi, o[idx], d[idx], 0.0, tmax[idx])
-                occ[idx[np.isfinite(tq)]] = True
+            occ = trace_occluded(self._embree, o, d, tmax, mask)
+        else:
+            occ = np.zeros(len(d), np.bool_)
+        if len(self._q_kind):
+            skip = occ.copy() if mask is None else occ | ~np.asarray(mask, np.bool_)
+            _quadrics_occluded(o, d, tmax, self._q_kind, self._q_from, skip)
+            occ |= skip if mask is None else (skip & np.asarray(mask, np.bool_))
         return occ
 
-    def primary(self, supersample: int = 1, rows: slice | None = None) -> GBuffer:
+    def primary(self, supersample: int = 1, rows: slice | None = None, want_edges: bool = False) -> GBuffer:
         """The G-buffer of the camera's k x k stratified samples for the given pixel rows."""
-        pix, fx, fy = pixel_samples(self.scene.camera, supersample, rows)
-        o, d, tn, tf = camera_rays(self.scene.camera, fx, fy)
-        return self.intersect(o, d, tn, tf, pixel=pix)
+        cam = self.scene.camera
+        o, d, tn, tf = tile_rays(cam, supersample, rows)
+        y0, _ = _row_range(cam, rows)
+        pix = y0 * cam.width + np.arange(len(d)) // (supersample * supersample)
+        return self.intersect(o, d, tn, tf, pixel=pix, want_edges=want_edges)
 
     def footprint(self, g: GBuffer) -> np.ndarray:
         """The width of one pixel at each hit, world units (for wireframe lines)."""

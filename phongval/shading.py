@@ -19,67 +19,155 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import numba as nb
 import numpy as np
 
-from .raycast import GBuffer, RayCaster, ray_offset
+from .raycast import GBuffer, RayCaster, _nearest, _normals
 from .scene import DirectionalLight, PhongParams, PointLight, Scene, SpotLight
 
 __all__ = ["light_terms", "spot_falloff", "specular_power", "SampleTerms", "sample_terms", "shade_samples",
            "render", "Basis", "compute_basis", "RENDER_MODES", "DEFAULT_TILE_SAMPLES"]
 
 RENDER_MODES = ("lit", "unlit", "wireframe")
-DEFAULT_TILE_SAMPLES = 1 << 18  # camera samples per tile: bounds memory at any resolution and supersampling
+DEFAULT_TILE_SAMPLES = 1 << 16  # camera samples x lights per tile: bounds memory, keeps a tile in cache
 WIREFRAME_WIDTH = 1.0  # line width in pixels
 
 
-def _dot(a, b):
-    return np.einsum("ij,ij->i", a, b)
+_POINT, _SPOT, _DIRECTIONAL = 0, 1, 2
+_FALLOFF_MITSUBA, _FALLOFF_SEED = 0, 1
 
 
-def specular_power(h: np.ndarray, n: float) -> np.ndarray:
-    """(V.R)^n from h = 1 - V.R, stable for h -> 0 and n up to 1e6+; 0 where V.R <= 0 (h >= 1)."""
-    h = np.asarray(h, dtype=np.float64)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        out = np.exp(n * np.log1p(-np.minimum(h, 1.0)))
-    return np.where(h < 1.0, out, 0.0)
+@nb.njit(cache=True, inline="always")
+def _pow1m(h, n):
+    """(1 - h)^n for h = 1 - cos, as exp(n log1p(-h)); 0 where cos <= 0 (h >= 1)."""
+    if h >= 1.0:
+        return 0.0
+    return math.exp(n * math.log1p(-h))
+
+
+@nb.njit(cache=True, inline="always")
+def _falloff(model, cutoff, beam, sd, cos_t, omc):
+    """Spot falloff at angle theta from the axis, from cos(theta) and 1 - cos(theta) (computed stably)."""
+    theta = 2.0 * math.asin(math.sqrt(min(max(0.5 * omc, 0.0), 1.0)))
+    if model == _FALLOFF_MITSUBA:
+        # Mitsuba (src/emitters/spot.cpp): 1 inside the beam, linear in the angle down to 0 at the cutoff
+        if not cos_t > math.cos(cutoff):
+            return 0.0
+        if cos_t >= math.cos(beam) or cutoff <= beam:
+            return 1.0
+        return (cutoff - theta) / (cutoff - beam)
+    if theta > cutoff or cos_t <= 0.0:
+        return 0.0
+    return _pow1m(omc, sd)
+
+
+@nb.vectorize(["float64(float64, float64)"], cache=True)
+def specular_power(h, n):
+    """(V.R)^n from h = 1 - V.R (NumPy ufunc), stable for h -> 0 and n up to 1e6+; 0 where V.R <= 0."""
+    return _pow1m(h, n)
 
 
 def spot_falloff(light: SpotLight, cos_theta: np.ndarray, one_minus_cos: np.ndarray) -> np.ndarray:
-    """The spot falloff at angle theta from the axis, given cos(theta) and 1 - cos(theta) (computed stably)."""
-    sin_half = np.sqrt(np.clip(one_minus_cos / 2, 0, 1))
-    theta = 2 * np.arcsin(sin_half)
-    inside = theta <= light.cutoff
-    if light.falloff == "mitsuba":
-        # Mitsuba (src/emitters/spot.cpp): 1 inside the beam, linear in the angle down to 0 at the cutoff
-        width = light.cutoff - light.beam_width
-        ramp = (light.cutoff - theta) / width if width > 0 else np.ones_like(theta)
-        f = np.where(cos_theta >= math.cos(light.beam_width), 1.0, ramp)
-        return np.where(cos_theta > math.cos(light.cutoff), f, 0.0)
-    f = np.where(cos_theta > 0, np.exp(light.sd * np.log1p(-np.minimum(one_minus_cos, 1.0))), 0.0)
-    return np.where(inside, f, 0.0)
+    """The spot falloff of `light` at angle theta from its axis, given cos(theta) and 1 - cos(theta)."""
+    model = _FALLOFF_MITSUBA if light.falloff == "mitsuba" else _FALLOFF_SEED
+    c = np.asarray(cos_theta, np.float64).reshape(-1)
+    h = np.asarray(one_minus_cos, np.float64).reshape(-1)
+    return np.array([_falloff(model, light.cutoff, light.beam_width, light.sd, ci, hi) for ci, hi in zip(c, h)])
+
+
+def _light_code(light):
+    """(kind, position, direction, intensity, attenuation, cutoff, beam, falloff model, sd) for the kernels."""
+    if isinstance(light, DirectionalLight):
+        return (_DIRECTIONAL, np.zeros(3), np.asarray(light.direction, float), np.asarray(light.irradiance, float),
+                np.zeros(3), 0.0, 0.0, 0, 0.0)
+    att = np.asarray(light.attenuation, float)
+    if isinstance(light, SpotLight):
+        model = _FALLOFF_MITSUBA if light.falloff == "mitsuba" else _FALLOFF_SEED
+        return (_SPOT, np.asarray(light.position, float), np.asarray(light.direction, float),
+                np.asarray(light.intensity, float), att, float(light.cutoff), float(light.beam_width), model,
+                float(light.sd))
+    return (_POINT, np.asarray(light.position, float), np.zeros(3), np.asarray(light.intensity, float), att,
+            0.0, 0.0, 0, 0.0)
+
+
+@nb.njit(cache=True, inline="always")
+def _light_sample(kind, pos, dirn, inten, att, cutoff, beam, model, sd, px, py, pz, Nx, Ny, Nz, Vx, Vy, Vz,
+                  gx, gy, gz, extent, offset_rel):
+    """One light at one point: unit L towards the light, distance, the seed's I_L (attenuation, falloff), N.L,
+    h = 1 - V.R, the shadow ray (origin offset along the geometric normal towards the light, tmax short of the
+    light) and whether the light contributes (N.L > 0 and I_L > 0)."""
+    if kind == _DIRECTIONAL:
+        lx, ly, lz = -dirn[0], -dirn[1], -dirn[2]
+        dd = np.inf
+        scale = 1.0
+    else:
+        vx, vy, vz = pos[0] - px, pos[1] - py, pos[2] - pz
+        dd = math.sqrt(vx * vx + vy * vy + vz * vz)
+        if dd > 0.0:
+            lx, ly, lz = vx / dd, vy / dd, vz / dd
+            a = att[0] + dd * (att[1] + att[2] * dd)
+            scale = 1.0 / a if a > 0.0 else 0.0
+        else:  # a light exactly at the point: direction undefined, no contribution
+            lx = ly = lz = 0.0
+            scale = 0.0
+        if kind == _SPOT and scale > 0.0:
+            cos_t = -(lx * dirn[0] + ly * dirn[1] + lz * dirn[2])
+            wx, wy, wz = dirn[0] + lx, dirn[1] + ly, dirn[2] + lz  # |D + L|^2 = 2 (1 - cos theta)
+            scale *= _falloff(model, cutoff, beam, sd, cos_t, 0.5 * (wx * wx + wy * wy + wz * wz))
+    ir, ig, ib = scale * inten[0], scale * inten[1], scale * inten[2]
+    nl = Nx * lx + Ny * ly + Nz * lz
+    if not (nl > 0.0) or not (ir > 0.0 or ig > 0.0 or ib > 0.0):
+        return lx, ly, lz, dd, ir, ig, ib, 0.0, np.inf, px, py, pz, 0.0, False
+    rx, ry, rz = 2 * nl * Nx - lx, 2 * nl * Ny - ly, 2 * nl * Nz - lz
+    ex, ey, ez = Vx - rx, Vy - ry, Vz - rz
+    h = 0.5 * (ex * ex + ey * ey + ez * ez)  # 1 - V.R for unit V and R, without cancellation
+    eps = min(offset_rel * max(abs(px), abs(py), abs(pz), extent), 0.5 * dd)
+    sgn = -1.0 if gx * lx + gy * ly + gz * lz < 0.0 else 1.0
+    tmax = dd - 2.0 * eps if dd < np.inf else np.inf
+    return (lx, ly, lz, dd, ir, ig, ib, nl, h, px + sgn * eps * gx, py + sgn * eps * gy, pz + sgn * eps * gz,
+            tmax, True)
+
+
+@nb.njit(parallel=True, cache=True)
+def _light_kernel(kind, pos, dirn, inten, att, cutoff, beam, model, sd, p, N, V, ng, active, extent, offset_rel,
+                  L, dist, I, ndl, h, origin, tmax, lit):
+    for ii in nb.prange(p.shape[0]):
+        i = np.int64(ii)
+        (L[i, 0], L[i, 1], L[i, 2], dist[i], I[i, 0], I[i, 1], I[i, 2], ndl[i], h[i], origin[i, 0], origin[i, 1],
+         origin[i, 2], tmax[i], lit[i]) = _light_sample(
+            kind, pos, dirn, inten, att, cutoff, beam, model, sd, p[i, 0], p[i, 1], p[i, 2], N[i, 0], N[i, 1],
+            N[i, 2], V[i, 0], V[i, 1], V[i, 2], ng[i, 0], ng[i, 1], ng[i, 2], extent, offset_rel)
+        if not active[i]:
+            lit[i] = False
+            ndl[i] = 0.0
+            h[i] = np.inf
+
+
+@nb.njit(parallel=True, cache=True)
+def _accumulate_light(li, ndl, I, h, lit, occ, diffuse, spec_h, spec_w):
+    for ii in nb.prange(ndl.shape[0]):
+        i = np.int64(ii)
+        if lit[i] and not occ[i]:
+            for c in range(3):
+                diffuse[i, c] += ndl[i] * I[i, c]
+                spec_w[i, li, c] = I[i, c]
+            spec_h[i, li] = h[i]
 
 
 def light_terms(light, p: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """For points p (N, 3): unit L towards the light (N, 3), distance (N,) (inf for directional), and the seed's
     I_L (N, 3) with attenuation and spot falloff (0 where undefined, e.g. a light exactly at the point)."""
-    if isinstance(light, DirectionalLight):
-        L = np.broadcast_to(-light.direction, p.shape)
-        return L, np.full(len(p), np.inf), np.broadcast_to(light.irradiance, p.shape)
-    vec = light.position - p
-    dist = np.sqrt(_dot(vec, vec))
-    with np.errstate(invalid="ignore", divide="ignore"):
-        L = vec / dist[:, None]
-        c, l, q = light.attenuation
-        att = c + dist * (l + q * dist)
-        scale = np.where((dist > 0) & (att > 0), 1.0 / att, 0.0)
-    L = np.where(dist[:, None] > 0, L, 0.0)
-    if isinstance(light, SpotLight):
-        D = light.direction
-        cos_t = -(L @ D)
-        w = D + L  # D - (-L): |D + L|^2 = 2 (1 - cos theta)
-        omc = 0.5 * _dot(w, w)
-        scale = scale * spot_falloff(light, cos_t, omc)
-    return L, dist, scale[:, None] * light.intensity
+    p = np.ascontiguousarray(p, np.float64)
+    n = len(p)
+    out = _light_buffers(n)
+    zeros = np.zeros((n, 3))
+    _light_kernel(*_light_code(light), p, zeros, zeros, zeros, np.zeros(n, np.bool_), 1.0, 0.0, *out)
+    return out[0], out[1], out[2]
+
+
+def _light_buffers(n):
+    return (np.empty((n, 3)), np.empty(n), np.empty((n, 3)), np.empty(n), np.empty(n), np.empty((n, 3)),
+            np.empty(n), np.empty(n, np.bool_))
 
 
 @dataclass(frozen=True)
@@ -107,49 +195,65 @@ class SampleTerms:
         return np.einsum("nl,nlc->nc", pw, self.spec_w)
 
 
+def _orient(scene: Scene, g: GBuffer):
+    """Shading normal N (flipped towards the viewer for two-sided materials), reflect and emit masks."""
+    twosided = np.array([m.twosided for m in scene.materials] + [False])
+    cos_v = np.einsum("ij,ij->i", g.n_sh, g.view)
+    ts = twosided[g.material] & g.hit
+    back = ts & (cos_v < 0)
+    N = np.where(back[:, None], -g.n_sh, g.n_sh)
+    reflect = g.hit & ((cos_v > 0) | back)
+    emit = g.hit & (cos_v > 0)
+    return N, reflect, emit
+
+
 def sample_terms(caster: RayCaster, g: GBuffer, shadows: bool = True) -> SampleTerms:
     """The per-light Phong basis at each sample of G-buffer g (shadow rays cast to every light)."""
+    from .raycast import OFFSET_RELATIVE
+
     scene = caster.scene
     n = len(g)
-    twosided = np.array([m.twosided for m in scene.materials] + [False])
-    mat = g.material
-    cos_v = _dot(g.n_sh, g.view)
-    ts = twosided[mat] & g.hit
-    N = np.where((ts & (cos_v < 0))[:, None], -g.n_sh, g.n_sh)
-    reflect = g.hit & ((cos_v > 0) | (ts & (cos_v < 0)))
-    emit = g.hit & (cos_v > 0)
+    N, reflect, emit = _orient(scene, g)
     nl = len(scene.lights)
     diffuse = np.zeros((n, 3))
     spec_h = np.full((n, nl), np.inf)
     spec_w = np.zeros((n, nl, 3))
-    idx = np.nonzero(reflect)[0]
-    if len(idx) and nl:
-        p, Ni, V, ng = g.p[idx], N[idx], g.view[idx], g.n_geo[idx]
-        off = ray_offset(p, caster.extent)
-        for li, light in enumerate(scene.lights):
-            L, dist, I = light_terms(light, p)
-            ndl = _dot(Ni, L)
-            lit = (ndl > 0) & np.any(I > 0, axis=1)
-            if shadows and lit.any():
-                s = np.nonzero(lit)[0]
-                side = np.sign(_dot(ng[s], L[s]))
-                side = np.where(side == 0, 1.0, side)
-                eps = np.minimum(off[s], 0.5 * dist[s])
-                origin = p[s] + ng[s] * (side * eps)[:, None]
-                tmax = np.where(np.isfinite(dist[s]), dist[s] - 2 * eps, np.inf)
-                blocked = caster.occluded(origin, np.ascontiguousarray(L[s]), tmax)
-                lit[s[blocked]] = False
-            s = np.nonzero(lit)[0]
-            if len(s) == 0:
-                continue
-            Ls, Ns, Vs, Is = L[s], Ni[s], V[s], I[s]
-            diffuse[idx[s]] += ndl[s][:, None] * Is
-            R = 2 * ndl[s][:, None] * Ns - Ls
-            w = Vs - R
-            spec_h[idx[s], li] = 0.5 * _dot(w, w)
-            spec_w[idx[s], li] = Is
-    return SampleTerms(pixel=g.pixel, material=mat, hit=g.hit, reflect=reflect, emit=emit, diffuse=diffuse,
+    buf = _light_buffers(n)
+    p = np.ascontiguousarray(g.p)
+    V = np.ascontiguousarray(g.view)
+    for li, light in enumerate(scene.lights):
+        _light_kernel(*_light_code(light), p, N, V, g.n_geo, reflect, caster.extent, OFFSET_RELATIVE, *buf)
+        L, dist, I, ndl, h, origin, tmax, lit = buf
+        occ = caster.occluded(origin, L, tmax, mask=lit) if shadows else np.zeros(n, np.bool_)
+        _accumulate_light(li, ndl, I, h, lit, occ, diffuse, spec_h, spec_w)
+    return SampleTerms(pixel=g.pixel, material=g.material, hit=g.hit, reflect=reflect, emit=emit, diffuse=diffuse,
                        spec_h=spec_h, spec_w=spec_w)
+
+
+@nb.njit(parallel=True, cache=True)
+def _shade_kernel(material, hit, reflect, emit, diffuse, spec_h, spec_w, k_e, k_a, k_d, k_s, k_n, ambient,
+                  background, out):
+    for ii in nb.prange(material.shape[0]):
+        i = np.int64(ii)
+        if not hit[i]:
+            for c in range(3):
+                out[i, c] = background[c]
+            continue
+        m = material[i]
+        n = k_n[m]
+        for c in range(3):
+            v = k_d[m, c] * diffuse[i, c]
+            if emit[i]:
+                v += k_e[m, c]
+            if reflect[i]:
+                v += k_a[m, c] * ambient[c]
+            if k_s[m, c] != 0.0:
+                s = 0.0
+                for li in range(spec_h.shape[1]):
+                    if spec_w[i, li, c] != 0.0:
+                        s += _pow1m(spec_h[i, li], n) * spec_w[i, li, c]
+                v += k_s[m, c] * s
+            out[i, c] = v
 
 
 def _param_table(scene: Scene, params: dict[str, PhongParams] | None):
@@ -163,18 +267,140 @@ def _param_table(scene: Scene, params: dict[str, PhongParams] | None):
 def shade_samples(scene: Scene, terms: SampleTerms, params: dict[str, PhongParams] | None = None) -> np.ndarray:
     """The seed's radiance at each sample, shape (N, 3); misses show the constant emitter's radiance."""
     k = _param_table(scene, params)
-    m = terms.material
-    out = (k["k_e"][m] * terms.emit[:, None]
-           + k["k_a"][m] * scene.ambient * terms.reflect[:, None]
-           + k["k_d"][m] * terms.diffuse
-           + k["k_s"][m] * terms.specular(k["n"][m]))
-    out[~terms.hit] = scene.ambient / math.pi
+    out = np.empty((len(terms.material), 3))
+    _shade_kernel(terms.material, terms.hit, terms.reflect, terms.emit, terms.diffuse, terms.spec_h, terms.spec_w,
+                  k["k_e"], k["k_a"], k["k_d"], k["k_s"], k["n"], np.asarray(scene.ambient, float),
+                  np.asarray(scene.ambient, float) / math.pi, out)
     return out
 
 
+def _pack_lights(lights):
+    codes = [_light_code(light) for light in lights]
+    nl = len(codes)
+    kind = np.array([c[0] for c in codes], np.int64)
+    vec = lambda j: np.array([c[j] for c in codes], np.float64).reshape(nl, 3)  # noqa: E731
+    sca = lambda j: np.array([c[j] for c in codes], np.float64)  # noqa: E731
+    return (kind, vec(1), vec(2), vec(3), vec(4), sca(5), sca(6), np.array([c[7] for c in codes], np.int64), sca(8))
+
+
+@nb.njit(parallel=True, cache=True)
+def _lit_tile(o, d, tnear, tfar, prim, v0, e1, e2, ng, F, VN, has_vn, tri_mat, q_kind, q_from, q_mat, q_flip,
+              twosided, k_e, k_a, k_d, k_s, k_n, ambient, background, l_kind, l_pos, l_dir, l_int, l_att, l_cut,
+              l_beam, l_model, l_sd, extent, offset_rel, shadows, base, contrib, s_orig, s_dir, s_tmax, s_mask):
+    """The lit render of one tile, fused: nearest hit, orientation, and per light the unshadowed Phong term
+    (K_D (N.L) + K_S (V.R)^n) I_L and its shadow ray; `base` gets K_E and K_A I_AL (or the background)."""
+    nl = l_kind.shape[0]
+    for ii in nb.prange(d.shape[0]):
+        i = np.int64(ii)
+        ox, oy, oz = o[0, 0], o[0, 1], o[0, 2]
+        dx, dy, dz = d[i, 0], d[i, 1], d[i, 2]
+        for li in range(nl):
+            s_mask[i * nl + li] = False
+            for c in range(3):
+                contrib[i, li, c] = 0.0
+        best, tri, qhit = _nearest(ox, oy, oz, dx, dy, dz, tnear[i], tfar[i], prim[i], v0, ng, q_kind, q_from)
+        if best == np.inf:
+            for c in range(3):
+                base[i, c] = background[c]
+            continue
+        px, py, pz = ox + best * dx, oy + best * dy, oz + best * dz
+        gx, gy, gz, nx, ny, nz, _, _ = _normals(tri, qhit, px, py, pz, v0, e1, e2, ng, F, VN, has_vn, q_kind,
+                                                q_from, q_flip)
+        m = tri_mat[tri] if qhit < 0 else q_mat[qhit]
+        cos_v = -(nx * dx + ny * dy + nz * dz)
+        emit = cos_v > 0.0
+        reflect = emit
+        if twosided[m] and cos_v < 0.0:
+            nx, ny, nz = -nx, -ny, -nz
+            reflect = True
+        for c in range(3):
+            base[i, c] = (k_e[m, c] if emit else 0.0) + (k_a[m, c] * ambient[c] if reflect else 0.0)
+        if not reflect:
+            continue
+        n = k_n[m]
+        has_spec = k_s[m, 0] != 0.0 or k_s[m, 1] != 0.0 or k_s[m, 2] != 0.0
+        for li in range(nl):
+            (lx, ly, lz, dd, ir, ig, ib, ndl, h, sx, sy, sz, tmax, lit) = _light_sample(
+                l_kind[li], l_pos[li], l_dir[li], l_int[li], l_att[li], l_cut[li], l_beam[li], l_model[li],
+                l_sd[li], px, py, pz, nx, ny, nz, -dx, -dy, -dz, gx, gy, gz, extent, offset_rel)
+            if not lit:
+                continue
+            spec = _pow1m(h, n) if has_spec else 0.0
+            cr = (k_d[m, 0] * ndl + k_s[m, 0] * spec) * ir
+            cg = (k_d[m, 1] * ndl + k_s[m, 1] * spec) * ig
+            cb = (k_d[m, 2] * ndl + k_s[m, 2] * spec) * ib
+            if shadows:
+                contrib[i, li, 0], contrib[i, li, 1], contrib[i, li, 2] = cr, cg, cb
+                j = i * nl + li
+                s_orig[j, 0], s_orig[j, 1], s_orig[j, 2] = sx, sy, sz
+                s_dir[j, 0], s_dir[j, 1], s_dir[j, 2] = lx, ly, lz
+                s_tmax[j] = tmax
+                s_mask[j] = True
+            else:
+                base[i, 0] += cr
+                base[i, 1] += cg
+                base[i, 2] += cb
+
+
+@nb.njit(parallel=True, cache=True)
+def _combine(base, contrib, occ, k2, out):
+    """Pixel = mean over its k2 contiguous samples of base + sum of the unoccluded light terms."""
+    nl = contrib.shape[1]
+    for pp in nb.prange(out.shape[0]):
+        p = np.int64(pp)
+        for c in range(3):
+            acc = 0.0
+            for s in range(p * k2, (p + 1) * k2):
+                v = base[s, c]
+                for li in range(nl):
+                    if not occ[s * nl + li]:
+                        v += contrib[s, li, c]
+                acc += v
+            out[p, c] = acc / k2
+
+
+class _LitBuffers:
+    """Work arrays of the fused lit path, allocated once per render and reused by every tile."""
+
+    def __init__(self, n: int, nl: int):
+        self.base = np.empty((n, 3))
+        self.contrib = np.empty((n, nl, 3))
+        self.s_orig = np.empty((n * nl, 3))
+        self.s_dir = np.empty((n * nl, 3))
+        self.s_tmax = np.empty(n * nl)
+        self.s_mask = np.empty(n * nl, np.bool_)
+
+    def view(self, n: int, nl: int):
+        return (self.base[:n], self.contrib[:n], self.s_orig[:n * nl], self.s_dir[:n * nl], self.s_tmax[:n * nl],
+                self.s_mask[:n * nl])
+
+
+def _render_lit_tile(caster: RayCaster, k: dict, supersample: int, rows: slice, shadows: bool, out: np.ndarray,
+                     buffers: _LitBuffers):
+    from .raycast import OFFSET_RELATIVE, tile_rays
+
+    scene = caster.scene
+    o, d, tn, tf = tile_rays(scene.camera, supersample, rows)
+    prim = caster._triangles(o, d, tn, tf)
+    n = len(d)
+    lights = k["lights"]
+    nl = len(lights[0])
+    base, contrib, s_orig, s_dir, s_tmax, s_mask = buffers.view(n, nl)
+    c = caster
+    _lit_tile(o, d, tn, tf, prim, c._v0, c._e1, c._e2, c._ng, c._F, c._VN, c._has_vn, c._tri_mat, c._q_kind,
+              c._q_from, c._q_mat, c._q_flip, k["twosided"], k["k_e"], k["k_a"], k["k_d"], k["k_s"], k["n"],
+              k["ambient"], k["background"], *lights, c.extent, OFFSET_RELATIVE, shadows, base, contrib, s_orig,
+              s_dir, s_tmax, s_mask)
+    occ = caster.occluded(s_orig, s_dir, s_tmax, mask=s_mask) if shadows and nl else np.zeros(n * nl, np.bool_)
+    _combine(base, contrib, occ, supersample * supersample, out)
+
+
 def _tiles(scene: Scene, supersample: int, tile_samples: int):
+    """Row ranges holding about tile_samples camera samples (divided among the lights: memory per tile is
+    ~ samples x lights)."""
     cam = scene.camera
-    rows_per_tile = max(1, tile_samples // max(1, cam.width * supersample * supersample))
+    per_row = cam.width * supersample * supersample * max(1, len(scene.lights))
+    rows_per_tile = max(1, tile_samples // per_row)
     for y0 in range(0, cam.height, rows_per_tile):
         yield slice(y0, min(cam.height, y0 + rows_per_tile))
 
@@ -196,21 +422,34 @@ def render(scene: Scene, mode: str = "lit", params: dict[str, PhongParams] | Non
     img = np.zeros((cam.height * cam.width, 3))
     colors = np.stack([m.color for m in scene.materials] + [np.zeros(3)])
     k = _param_table(scene, params)
-    for rows in _tiles(scene, supersample, tile_samples):
-        g = caster.primary(supersample, rows)
+    if mode == "lit":
+        k["lights"] = _pack_lights(scene.lights)
+        k["twosided"] = np.array([m.twosided for m in scene.materials] + [False])
+        k["ambient"] = np.asarray(scene.ambient, float)
+        k["background"] = k["ambient"] / math.pi
+    tiles = list(_tiles(scene, supersample, tile_samples))
+    if mode == "lit":
+        most = max(t.stop - t.start for t in tiles) * cam.width * supersample ** 2
+        buffers = _LitBuffers(most, len(scene.lights))
+    for rows in tiles:
         if mode == "lit":
-            vals = shade_samples(scene, sample_terms(caster, g, shadows), params)
-        elif mode == "unlit":
+            _render_lit_tile(caster, k, supersample, rows, shadows, img[rows.start * cam.width:rows.stop * cam.width],
+                             buffers)
+            if progress:
+                progress(rows.stop, cam.height)
+            continue
+        g = caster.primary(supersample, rows, want_edges=(mode == "wireframe"))
+        if mode == "unlit":
             vals = colors[g.material] + k["k_e"][g.material]
             vals[~g.hit] = 0.0
         else:
             line = g.edge < 0.5 * WIREFRAME_WIDTH * caster.footprint(g)
             vals = np.where((g.hit & line)[:, None], np.maximum(colors[g.material], 0.25), 0.0)
-        for c in range(3):
-            img[:, c] += np.bincount(g.pixel, weights=vals[:, c], minlength=len(img))
+        # the k*k samples of a pixel are contiguous and tiles hold whole rows (pixel_samples)
+        img[rows.start * cam.width:rows.stop * cam.width] = vals.reshape(-1, supersample ** 2, 3).mean(axis=1)
         if progress:
             progress(rows.stop, cam.height)
-    return (img / supersample ** 2).reshape(cam.height, cam.width, 3)
+    return img.reshape(cam.height, cam.width, 3)
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,152 @@
+"""The phongval command line. It parses arguments and calls the library; bad input becomes one line on stderr and
+exit status 2, never a traceback."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+import warnings
+
+__all__ = ["main", "load_params"]
+
+DEFAULT_SCENE = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "reference_scenes",
+                             "diffuse_sphere_point.xml")
+
+
+def _progress(label: str):
+    """A progress callback printing `label: NN%` on stderr, only once the work has taken over 0.5 s."""
+    start = time.perf_counter()
+    state = {"shown": False}
+
+    def cb(done, total):
+        if time.perf_counter() - start < 0.5 and done < total:
+            return
+        state["shown"] = True
+        end = "\n" if done >= total else "\r"
+        print(f"{label}: {100 * done / max(total, 1):5.1f}%  ({time.perf_counter() - start:.1f} s)", end=end,
+              file=sys.stderr, flush=True)
+
+    return cb
+
+
+def load_params(path: str, scene) -> dict:
+    """Phong parameters from JSON: {"materials": {NAME: {k_e, k_a, k_d, k_s, n}}} (or the inner mapping alone).
+    Values missing for a material keep its BSDF-derived starting values; unknown material names are an error."""
+    from .errors import InputError
+    from .scene import PhongParams
+
+    if not os.path.isfile(path):
+        raise InputError(f"{path}: parameter file not found")
+    try:
+        with open(path) as f:
+            data = json.load(f)
+    except json.JSONDecodeError as exc:
+        raise InputError(f"{path}: not valid JSON ({exc.msg} at line {exc.lineno})") from None
+    if not isinstance(data, dict):
+        raise InputError(f"{path}: expected a JSON object of materials")
+    mats = data.get("materials", data)
+    if not isinstance(mats, dict):
+        raise InputError(f"{path}: 'materials' must be an object mapping material names to parameters")
+    names = {m.name: m for m in scene.materials}
+    out = {}
+    for name, vals in mats.items():
+        if name not in names:
+            raise InputError(f"{path}: material {name!r} is not in the scene (it has {', '.join(names)})")
+        if not isinstance(vals, dict):
+            raise InputError(f"{path}: materials.{name} must be an object of k_e, k_a, k_d, k_s, n")
+        vals = vals.get("optimum", vals) if isinstance(vals.get("optimum"), dict) else vals
+        out[name] = PhongParams.from_dict(vals, where=f"{path}: materials.{name}", base=names[name].phong)
+    return out
+
+
+def _resolution(text: str):
+    try:
+        w, h = (int(v) for v in text.lower().split("x"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected WIDTHxHEIGHT, got {text!r}") from None
+    if w < 1 or h < 1:
+        raise argparse.ArgumentTypeError(f"expected positive WIDTHxHEIGHT, got {text!r}")
+    return w, h
+
+
+def _positive_int(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
+    if v < 1:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}")
+    return v
+
+
+def _add_scene_options(p: argparse.ArgumentParser):
+    p.add_argument("--resolution", type=_resolution, metavar="WxH", help="override the film size")
+    p.add_argument("--area-samples", type=_positive_int, default=16, metavar="N",
+                   help="point-light patches per area emitter (default 16)")
+    p.add_argument("--spot-falloff", choices=("mitsuba", "seed"), default="mitsuba",
+                   help="spot falloff model: Mitsuba's linear ramp (exact) or the seed's (D.L)^sd (default mitsuba)")
+
+
+def cmd_render(args) -> int:
+    from .imageio import write_image
+    from .scene import load_scene
+    from .shading import render
+
+    scene = load_scene(args.scene, area_light_samples=args.area_samples, spot_falloff=args.spot_falloff,
+                       resolution=args.resolution)
+    params = load_params(args.params, scene) if args.params else None
+    ext = os.path.splitext(args.out)[1].lower()
+    if ext not in (".exr", ".png"):
+        from .errors import InputError
+        raise InputError(f"--out {args.out}: expected a file ending in .exr (linear) or .png (sRGB)")
+    t0 = time.perf_counter()
+    img = render(scene, args.mode, params=params, supersample=args.supersample, shadows=not args.no_shadows,
+                 progress=_progress(f"render {os.path.basename(args.scene)}"))
+    dt = time.perf_counter() - t0
+    write_image(args.out, img, metadata={"phongval:scene": scene.path, "phongval:mode": args.mode,
+                                         "phongval:supersample": args.supersample})
+    cam = scene.camera
+    print(f"{args.out}: {cam.width}x{cam.height} {args.mode}, k={args.supersample}, "
+          f"{len(scene.lights)} lights, {dt:.2f} s")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="phongval", description="How far is Phong from physically based light "
+                                 "transport? Mitsuba 3 references against the seed's Phong model.")
+    sub = ap.add_subparsers(dest="command", required=True)
+    r = sub.add_parser("render", help="render a scene with phongval's Phong ray caster")
+    r.add_argument("scene", nargs="?", default=DEFAULT_SCENE, help="Mitsuba 3 XML scene")
+    r.add_argument("--mode", choices=("lit", "unlit", "wireframe"), default="lit")
+    r.add_argument("--params", metavar="PARAMS.json", help="Phong parameters per material (see README)")
+    r.add_argument("--supersample", type=_positive_int, default=1, metavar="K",
+                   help="stratified K x K samples per pixel (default 1: the pixel centre)")
+    r.add_argument("--no-shadows", action="store_true", help="do not cast shadow rays")
+    r.add_argument("--out", required=True, metavar="OUT.exr|OUT.png")
+    _add_scene_options(r)
+    r.set_defaults(func=cmd_render)
+    return ap
+
+
+def main(argv: list[str] | None = None) -> int:
+    from .errors import PhongvalError
+
+    ap = build_parser()
+    args = ap.parse_args(argv)
+    warnings.simplefilter("default")
+    warnings.formatwarning = lambda msg, cat, *a, **k: f"phongval: warning: {msg}\n"
+    try:
+        return args.func(args)
+    except PhongvalError as exc:
+        print(f"phongval: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("phongval: interrupted; nothing was written", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())
