@@ -18,6 +18,9 @@ import os
 
 import numba as nb
 import numpy as np
+from llvmlite import ir
+from numba import types
+from numba.extending import intrinsic
 
 __all__ = ["EmbreeTriangles", "trace_first", "trace_occluded", "PACKET"]
 
@@ -65,8 +68,25 @@ def _load_library():
 
 
 _lib = _load_library()
-_intersect16 = _lib.rtcIntersect16
-_occluded16 = _lib.rtcOccluded16
+# Addresses of the packet functions, passed to the kernels as integers so that numba can cache them (a kernel
+# that refers to a ctypes function object cannot be cached, and would be compiled again in every process).
+_INTERSECT16 = ctypes.cast(_lib.rtcIntersect16, ctypes.c_void_p).value
+_OCCLUDED16 = ctypes.cast(_lib.rtcOccluded16, ctypes.c_void_p).value
+
+
+@intrinsic
+def _call_packet(typingctx, fn, valid, scene, rays, args):
+    """Call the C function at address `fn` as void fn(const int*, RTCScene, void*, void*)."""
+    sig = types.void(types.intp, types.intp, types.intp, types.intp, types.intp)
+
+    def codegen(context, builder, signature, llargs):
+        i8p = ir.IntType(8).as_pointer()
+        fnty = ir.FunctionType(ir.VoidType(), [i8p, i8p, i8p, i8p])
+        fptr = builder.inttoptr(llargs[0], fnty.as_pointer())
+        builder.call(fptr, [builder.inttoptr(a, i8p) for a in llargs[1:]])
+        return context.get_dummy_value()
+
+    return sig, codegen
 
 
 class EmbreeTriangles:
@@ -141,8 +161,8 @@ def _fill_ray(rb, rbi, j, o, d, i, tnear, tfar):
     rbi[176 + j] = 0
 
 
-@nb.njit(parallel=True, nogil=True)
-def _trace_first(scene, args, o, d, tnear, tfar, prim, chunks):
+@nb.njit(parallel=True, nogil=True, cache=True)
+def _trace_first(fn, scene, args, o, d, tnear, tfar, prim, chunks):
     n = d.shape[0]
     per = (n + chunks - 1) // chunks
     f32max = np.float32(3.4e38)
@@ -162,13 +182,13 @@ def _trace_first(scene, args, o, d, tnear, tfar, prim, chunks):
                     valid[j] = -1
                 else:
                     valid[j] = 0
-            _intersect16(valid.ctypes.data, scene, rb.ctypes.data, args)
+            _call_packet(fn, valid.ctypes.data, scene, rb.ctypes.data, args)
             for j in range(m):
                 prim[s + j] = np.int64(rbi[272 + j]) if rbi[288 + j] != _INVALID else -1
 
 
-@nb.njit(parallel=True, nogil=True)
-def _trace_occluded(scene, args, o, d, tmax, mask, occ, chunks):
+@nb.njit(parallel=True, nogil=True, cache=True)
+def _trace_occluded(fn, scene, args, o, d, tmax, mask, occ, chunks):
     n = d.shape[0]
     per = (n + chunks - 1) // chunks
     f32max = np.float32(3.4e38)
@@ -190,7 +210,7 @@ def _trace_occluded(scene, args, o, d, tmax, mask, occ, chunks):
                     valid[j] = 0
             if active == 0:
                 continue
-            _occluded16(valid.ctypes.data, scene, rb.ctypes.data, args)
+            _call_packet(fn, valid.ctypes.data, scene, rb.ctypes.data, args)
             for j in range(m):
                 if valid[j] != 0:
                     occ[s + j] = not (rb[128 + j] >= 0.0)  # Embree sets tfar = -inf for occluded rays
@@ -201,7 +221,7 @@ def trace_first(tris: EmbreeTriangles, o: np.ndarray, d: np.ndarray, tnear: np.n
     """Nearest triangle (primID, -1 if none) for rays o (N,3) or (1,3), d (N,3) float64, in [tnear, tfar]."""
     prim = np.empty(len(d), np.int64)
     if len(d):
-        _trace_first(tris.handle, tris.args, o, d, tnear, tfar, prim, _chunks(len(d)))
+        _trace_first(_INTERSECT16, tris.handle, tris.args, o, d, tnear, tfar, prim, _chunks(len(d)))
     return prim
 
 
@@ -212,5 +232,5 @@ def trace_occluded(tris: EmbreeTriangles, o: np.ndarray, d: np.ndarray, tmax: np
     occ = np.zeros(len(d), np.bool_)
     if len(d):
         m = np.ones(len(d), np.bool_) if mask is None else np.ascontiguousarray(mask, dtype=np.bool_)
-        _trace_occluded(tris.handle, tris.args, o, d, tmax, m, occ, _chunks(len(d)))
+        _trace_occluded(_OCCLUDED16, tris.handle, tris.args, o, d, tmax, m, occ, _chunks(len(d)))
     return occ

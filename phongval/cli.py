@@ -22,7 +22,7 @@ def _progress(label: str):
     state = {"shown": False}
 
     def cb(done, total):
-        if time.perf_counter() - start < 0.5 and done < total:
+        if time.perf_counter() - start < 0.5 and not state["shown"]:
             return
         state["shown"] = True
         end = "\n" if done >= total else "\r"
@@ -91,17 +91,21 @@ def _add_scene_options(p: argparse.ArgumentParser):
 
 
 def cmd_render(args) -> int:
-    from .imageio import write_image
+    from .imageio import check_output, write_image
     from .scene import load_scene
     from .shading import render
 
-    scene = load_scene(args.scene, area_light_samples=args.area_samples, spot_falloff=args.spot_falloff,
-                       resolution=args.resolution)
-    params = load_params(args.params, scene) if args.params else None
     ext = os.path.splitext(args.out)[1].lower()
     if ext not in (".exr", ".png"):
         from .errors import InputError
         raise InputError(f"--out {args.out}: expected a file ending in .exr (linear) or .png (sRGB)")
+    if os.path.isdir(args.out):
+        from .errors import InputError
+        raise InputError(f"--out {args.out}: is a folder; expected an image file name")
+    scene = load_scene(args.scene, area_light_samples=args.area_samples, spot_falloff=args.spot_falloff,
+                       resolution=args.resolution)
+    params = load_params(args.params, scene) if args.params else None
+    check_output(args.out)  # before the long work; creates a missing output folder
     t0 = time.perf_counter()
     img = render(scene, args.mode, params=params, supersample=args.supersample, shadows=not args.no_shadows,
                  progress=_progress(f"render {os.path.basename(args.scene)}"))

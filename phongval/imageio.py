@@ -11,13 +11,20 @@ import numpy as np
 
 from .errors import InputError
 
-__all__ = ["write_image", "read_exr", "srgb_encode", "atomic_path"]
+__all__ = ["write_image", "read_exr", "srgb_encode", "atomic_path", "check_output"]
 
 
 def srgb_encode(linear: np.ndarray) -> np.ndarray:
     """The sRGB transfer function (IEC 61966-2-1) of linear values clipped to [0, 1]."""
     x = np.clip(np.nan_to_num(linear, nan=0.0, posinf=1.0), 0.0, 1.0)
     return np.where(x <= 0.0031308, 12.92 * x, 1.055 * np.power(x, 1 / 2.4) - 0.055)
+
+
+def check_output(path: str) -> None:
+    """Fail early, before any long work, when `path` cannot be written: create its folder, test writing there."""
+    with atomic_path(path):
+        pass
+    os.unlink(path)
 
 
 class atomic_path:
@@ -30,10 +37,16 @@ class atomic_path:
     def __enter__(self) -> str:
         folder = os.path.dirname(os.path.abspath(self.path))
         if not os.path.isdir(folder):
-            raise InputError(f"{self.path}: output folder {folder} does not exist")
+            try:
+                os.makedirs(folder, exist_ok=True)
+            except OSError as exc:
+                raise InputError(f"{self.path}: cannot create output folder {folder} ({exc.strerror})") from None
         if not os.access(folder, os.W_OK):
             raise InputError(f"{self.path}: output folder {folder} is not writable")
-        fd, self.tmp = tempfile.mkstemp(prefix=".phongval-", suffix=self.suffix, dir=folder)
+        try:
+            fd, self.tmp = tempfile.mkstemp(prefix=".phongval-", suffix=self.suffix, dir=folder)
+        except OSError as exc:
+            raise InputError(f"{self.path}: cannot write in {folder} ({exc.strerror})") from None
         os.close(fd)
         return self.tmp
 

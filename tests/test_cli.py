@@ -1,0 +1,112 @@
+"""`phongval render` as a user runs it: outputs, and one-line errors with a non-zero exit and nothing written."""
+
+import json
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from phongval.imageio import read_exr, srgb_encode
+from phongval.scene import load_scene
+from phongval.shading import render
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+SCENE = os.path.join(ROOT, "reference_scenes", "diffuse_sphere_point.xml")
+EXR_TOL = 1e-6  # EXR stores float32: relative rounding of float64 radiance
+
+
+def run(*args, cwd=None):
+    return subprocess.run([sys.executable, "-m", "phongval", *args], capture_output=True, text=True, cwd=cwd,
+                          timeout=300)
+
+
+@pytest.mark.parametrize("mode", ["lit", "unlit", "wireframe"])
+def test_render_modes_write_png_and_exr(tmp_path, mode):
+    exr = tmp_path / f"{mode}.exr"
+    png = tmp_path / "sub" / f"{mode}.png"  # a missing output folder is created
+    for out in (exr, png):
+        r = run("render", SCENE, "--mode", mode, "--supersample", "2", "--resolution", "40x30", "--out", str(out))
+        assert r.returncode == 0, r.stderr
+        assert out.is_file()
+    img, channels, meta = read_exr(str(exr))
+    assert channels == ["R", "G", "B"] and img.shape == (30, 40, 3)
+    ref = render(load_scene(SCENE, resolution=(40, 30)), mode, supersample=2)
+    np.testing.assert_allclose(img, ref, rtol=EXR_TOL, atol=EXR_TOL * ref.max())
+    assert meta["phongval:mode"] == mode
+    if mode == "lit":
+        # PNG is the sRGB encoding of the same radiance, 8 bits
+        import OpenImageIO as oiio
+        buf = oiio.ImageBuf(str(png))
+        px = np.asarray(buf.get_pixels(oiio.UINT8)).astype(float)
+        assert np.abs(px - np.round(srgb_encode(ref) * 255)).max() <= 1
+
+
+def test_params_file_changes_the_material(tmp_path):
+    params = tmp_path / "p.json"
+    params.write_text(json.dumps({"materials": {"clay": {"k_d": [0, 0, 0], "k_a": 0}}}))
+    out = tmp_path / "o.exr"
+    assert run("render", SCENE, "--params", str(params), "--resolution", "40x30", "--out", str(out)).returncode == 0
+    img, _, _ = read_exr(str(out))
+    scene = load_scene(SCENE, resolution=(40, 30))
+    base = render(scene)
+    ball = scene.material_index("clay")
+    from phongval.raycast import RayCaster
+    g = RayCaster(scene).primary(1)
+    on_ball = (g.material == ball).reshape(30, 40)
+    assert on_ball.any()
+    assert np.all(img[on_ball] == 0)  # K_D = K_A = K_S = 0 on the sphere: black
+    np.testing.assert_allclose(img[~on_ball], base[~on_ball], rtol=EXR_TOL, atol=1e-7)  # the floor unchanged
+
+
+BAD_XML = {
+    "syntax": '<scene version="3.0.0"><shape type="sphere"></scene>',
+    "plugin": '<scene version="3.0.0"><shape type="sphere"><bsdf type="phong"/></shape></scene>',
+    "mesh": '<scene version="3.0.0"><shape type="ply"><string name="filename" value="missing.ply"/></shape></scene>',
+    "resolution": '<scene version="3.0.0"><sensor type="perspective"><film type="hdrfilm">'
+                  '<integer name="width" value="0"/></film></sensor></scene>',
+}
+
+
+@pytest.mark.parametrize("case,expect", [("syntax", "mismatch"), ("plugin", '"phong"'), ("mesh", "missing.ply"),
+                                         ("resolution", "bad.xml")])
+def test_bad_scenes_give_one_line_and_no_output(tmp_path, case, expect):
+    xml = tmp_path / "bad.xml"
+    xml.write_text(BAD_XML[case])
+    out = tmp_path / "o.png"
+    r = run("render", str(xml), "--out", str(out))
+    assert r.returncode == 2
+    lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1 and lines[0].startswith("phongval: error: "), r.stderr
+    assert expect in lines[0] and "bad.xml" in lines[0]
+    assert not out.exists() and list(tmp_path.iterdir()) == [xml]  # nothing half-written
+
+
+@pytest.mark.parametrize("args,expect", [
+    (["render", "nope.xml", "--out", "o.png"], "nope.xml: scene file not found"),
+    (["render", SCENE, "--out", "o.tiff"], "expected a file ending in .exr"),
+    (["render", SCENE, "--params", "missing.json", "--out", "o.png"], "missing.json: parameter file not found"),
+    (["render", SCENE, "--out", "/proc/version/o.png"], "cannot create output folder"),
+])
+def test_bad_arguments_give_one_line(tmp_path, args, expect):
+    r = run(*args, cwd=tmp_path)
+    assert r.returncode == 2
+    lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1 and expect in lines[0], r.stderr
+    assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("content,expect", [
+    ("{not json", "not valid JSON"),
+    ('{"materials": {"nosuch": {"k_d": 0.1}}}', "'nosuch' is not in the scene"),
+    ('{"materials": {"clay": {"k_d": [0.1, -1, 0]}}}', "materials.clay.k_d"),
+    ('{"materials": {"clay": {"n": "high"}}}', "materials.clay.n"),
+    ('{"materials": {"clay": {"kd": 0.1}}}', "unknown key 'kd'"),
+])
+def test_bad_params_files(tmp_path, content, expect):
+    p = tmp_path / "p.json"
+    p.write_text(content)
+    r = run("render", SCENE, "--params", str(p), "--out", str(tmp_path / "o.png"))
+    assert r.returncode == 2 and expect in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr
+    assert not (tmp_path / "o.png").exists()
