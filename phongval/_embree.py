@@ -22,7 +22,8 @@ from llvmlite import ir
 from numba import types
 from numba.extending import intrinsic
 
-__all__ = ["EmbreeTriangles", "trace_first", "trace_occluded", "PACKET"]
+__all__ = ["EmbreeTriangles", "trace_first", "trace_occluded", "PACKET", "packet_buffers", "set_ray", "packet_prim",
+           "packet_occluded", "call_packet", "INTERSECT16", "OCCLUDED16"]
 
 PACKET = 16
 _INVALID = np.uint32(0xFFFFFFFF)
@@ -70,12 +71,12 @@ def _load_library():
 _lib = _load_library()
 # Addresses of the packet functions, passed to the kernels as integers so that numba can cache them (a kernel
 # that refers to a ctypes function object cannot be cached, and would be compiled again in every process).
-_INTERSECT16 = ctypes.cast(_lib.rtcIntersect16, ctypes.c_void_p).value
-_OCCLUDED16 = ctypes.cast(_lib.rtcOccluded16, ctypes.c_void_p).value
+INTERSECT16 = ctypes.cast(_lib.rtcIntersect16, ctypes.c_void_p).value
+OCCLUDED16 = ctypes.cast(_lib.rtcOccluded16, ctypes.c_void_p).value
 
 
 @intrinsic
-def _call_packet(typingctx, fn, valid, scene, rays, args):
+def call_packet(typingctx, fn, valid, scene, rays, args):
     """Call the C function at address `fn` as void fn(const int*, RTCScene, void*, void*)."""
     sig = types.void(types.intp, types.intp, types.intp, types.intp, types.intp)
 
@@ -136,7 +137,7 @@ def _chunks(n: int) -> int:
 
 
 @nb.njit(inline="always")
-def _packet_buffers():
+def packet_buffers():
     raw = np.zeros(1024 + 16, np.float32)
     valid = np.zeros(PACKET + 16, np.int32)
     off = ((64 - (raw.ctypes.data % 64)) % 64) // 4
@@ -145,29 +146,48 @@ def _packet_buffers():
 
 
 @nb.njit(inline="always")
-def _fill_ray(rb, rbi, j, o, d, i, tnear, tfar):
-    oi = np.int64(i) * np.int64(o.shape[0] > 1)
-    rb[j] = o[oi, 0]
-    rb[16 + j] = o[oi, 1]
-    rb[32 + j] = o[oi, 2]
+def set_ray(rb, rbi, j, ox, oy, oz, dx, dy, dz, tnear, tfar):
+    """Write ray j of a 16-ray packet (float32 SoA words, see the module docstring)."""
+    rb[j] = ox
+    rb[16 + j] = oy
+    rb[32 + j] = oz
     rb[48 + j] = tnear
-    rb[64 + j] = d[i, 0]
-    rb[80 + j] = d[i, 1]
-    rb[96 + j] = d[i, 2]
+    rb[64 + j] = dx
+    rb[80 + j] = dy
+    rb[96 + j] = dz
     rb[112 + j] = 0.0
-    rb[128 + j] = tfar
+    rb[128 + j] = min(tfar, 3.4e38)
     rbi[144 + j] = _INVALID
     rbi[160 + j] = 0
     rbi[176 + j] = 0
+    rbi[272 + j] = _INVALID
+    rbi[288 + j] = _INVALID
+
+
+@nb.njit(inline="always")
+def packet_prim(rbi, j):
+    """The primID hit by ray j of a traced packet, or -1."""
+    return np.int64(rbi[272 + j]) if rbi[288 + j] != _INVALID else np.int64(-1)
+
+
+@nb.njit(inline="always")
+def packet_occluded(rb, j):
+    """Whether ray j of a packet traced by rtcOccluded16 was blocked (Embree sets its tfar to -inf)."""
+    return not (rb[128 + j] >= 0.0)
+
+
+@nb.njit(inline="always")
+def _fill_ray(rb, rbi, j, o, d, i, tnear, tfar):
+    oi = np.int64(i) * np.int64(o.shape[0] > 1)
+    set_ray(rb, rbi, j, o[oi, 0], o[oi, 1], o[oi, 2], d[i, 0], d[i, 1], d[i, 2], tnear, tfar)
 
 
 @nb.njit(parallel=True, nogil=True, cache=True)
 def _trace_first(fn, scene, args, o, d, tnear, tfar, prim, chunks):
     n = d.shape[0]
     per = (n + chunks - 1) // chunks
-    f32max = np.float32(3.4e38)
     for c in nb.prange(chunks):
-        rb, valid = _packet_buffers()
+        rb, valid = packet_buffers()
         rbi = rb.view(np.uint32)
         a = c * per
         b = min(n, a + per)
@@ -176,24 +196,21 @@ def _trace_first(fn, scene, args, o, d, tnear, tfar, prim, chunks):
             for j in range(PACKET):
                 if j < m:
                     i = s + j
-                    _fill_ray(rb, rbi, j, o, d, i, tnear[i], min(tfar[i], f32max))
-                    rbi[272 + j] = _INVALID
-                    rbi[288 + j] = _INVALID
+                    _fill_ray(rb, rbi, j, o, d, i, tnear[i], tfar[i])
                     valid[j] = -1
                 else:
                     valid[j] = 0
-            _call_packet(fn, valid.ctypes.data, scene, rb.ctypes.data, args)
+            call_packet(fn, valid.ctypes.data, scene, rb.ctypes.data, args)
             for j in range(m):
-                prim[s + j] = np.int64(rbi[272 + j]) if rbi[288 + j] != _INVALID else -1
+                prim[s + j] = packet_prim(rbi, j)
 
 
 @nb.njit(parallel=True, nogil=True, cache=True)
 def _trace_occluded(fn, scene, args, o, d, tmax, mask, occ, chunks):
     n = d.shape[0]
     per = (n + chunks - 1) // chunks
-    f32max = np.float32(3.4e38)
     for c in nb.prange(chunks):
-        rb, valid = _packet_buffers()
+        rb, valid = packet_buffers()
         rbi = rb.view(np.uint32)
         a = c * per
         b = min(n, a + per)
@@ -203,34 +220,35 @@ def _trace_occluded(fn, scene, args, o, d, tmax, mask, occ, chunks):
             for j in range(PACKET):
                 if j < m and mask[s + j]:
                     i = s + j
-                    _fill_ray(rb, rbi, j, o, d, i, 0.0, min(tmax[i], f32max))
+                    _fill_ray(rb, rbi, j, o, d, i, 0.0, tmax[i])
                     valid[j] = -1
                     active += 1
                 else:
                     valid[j] = 0
             if active == 0:
                 continue
-            _call_packet(fn, valid.ctypes.data, scene, rb.ctypes.data, args)
+            call_packet(fn, valid.ctypes.data, scene, rb.ctypes.data, args)
             for j in range(m):
                 if valid[j] != 0:
-                    occ[s + j] = not (rb[128 + j] >= 0.0)  # Embree sets tfar = -inf for occluded rays
+                    occ[s + j] = packet_occluded(rb, j)
 
 
 def trace_first(tris: EmbreeTriangles, o: np.ndarray, d: np.ndarray, tnear: np.ndarray,
-                tfar: np.ndarray) -> np.ndarray:
+                tfar: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
     """Nearest triangle (primID, -1 if none) for rays o (N,3) or (1,3), d (N,3) float64, in [tnear, tfar]."""
-    prim = np.empty(len(d), np.int64)
+    prim = np.empty(len(d), np.int64) if out is None else out[:len(d)]
     if len(d):
-        _trace_first(_INTERSECT16, tris.handle, tris.args, o, d, tnear, tfar, prim, _chunks(len(d)))
+        _trace_first(INTERSECT16, tris.handle, tris.args, o, d, tnear, tfar, prim, _chunks(len(d)))
     return prim
 
 
 def trace_occluded(tris: EmbreeTriangles, o: np.ndarray, d: np.ndarray, tmax: np.ndarray,
-                   mask: np.ndarray | None = None) -> np.ndarray:
+                   mask: np.ndarray | None = None, out: np.ndarray | None = None) -> np.ndarray:
     """True where a ray o (N,3), d (N,3) float64 meets a triangle in [0, tmax]; rays where `mask` is False are
     not traced (and reported unoccluded)."""
-    occ = np.zeros(len(d), np.bool_)
+    occ = np.zeros(len(d), np.bool_) if out is None else out[:len(d)]
+    occ[:] = False
     if len(d):
         m = np.ones(len(d), np.bool_) if mask is None else np.ascontiguousarray(mask, dtype=np.bool_)
-        _trace_occluded(_OCCLUDED16, tris.handle, tris.args, o, d, tmax, m, occ, _chunks(len(d)))
+        _trace_occluded(OCCLUDED16, tris.handle, tris.args, o, d, tmax, m, occ, _chunks(len(d)))
     return occ

@@ -149,6 +149,7 @@ class TriangleMesh:
     faces: np.ndarray
     normals: np.ndarray | None
     material: int
+    index: int = -1  # position in Mitsuba's scene.shapes()
 
 
 @dataclass(frozen=True)
@@ -160,6 +161,7 @@ class Quadric:
     to_world: np.ndarray
     material: int
     flip_normals: bool = False
+    index: int = -1  # position in Mitsuba's scene.shapes()
 
     @property
     def from_world(self) -> np.ndarray:
@@ -629,7 +631,7 @@ def load_scene(path: str, area_light_samples: int = DEFAULT_AREA_LIGHT_SAMPLES, 
             N = None
             if shape.has_vertex_normals():
                 N = np.array(shape.vertex_normals_buffer(), dtype=np.float64).reshape(-1, 3)
-            meshes.append(TriangleMesh(name=sname, vertices=V, faces=F, normals=N, material=mid))
+            meshes.append(TriangleMesh(name=sname, vertices=V, faces=F, normals=N, material=mid, index=si))
             geo = (V, F)
         else:
             kind = kinds.get(int(shape.shape_type()))
@@ -638,7 +640,7 @@ def load_scene(path: str, area_light_samples: int = DEFAULT_AREA_LIGHT_SAMPLES, 
                                  f"mesh, sphere, disk or cylinder")
             tw = _matrix(mi.traverse(shape)["to_world"])
             flip = "flip_normals = 1" in str(shape) or "flip_normals = true" in str(shape).lower()
-            quadrics.append(Quadric(name=sname, kind=kind, to_world=tw, material=mid, flip_normals=flip))
+            quadrics.append(Quadric(name=sname, kind=kind, to_world=tw, material=mid, flip_normals=flip, index=si))
             geo = _tessellate_quadric(kind, tw)
         if emitter is not None:
             ep = mi.traverse(emitter)

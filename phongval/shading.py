@@ -22,7 +22,8 @@ from dataclasses import dataclass
 import numba as nb
 import numpy as np
 
-from .raycast import GBuffer, RayCaster, _nearest, _normals
+from ._embree import PACKET, call_packet, packet_buffers, packet_occluded, packet_prim, set_ray
+from .raycast import GBuffer, RayCaster, _camera_dir, _nearest, _normals, _quadric_t
 from .scene import DirectionalLight, PhongParams, PointLight, Scene, SpotLight
 
 __all__ = ["light_terms", "spot_falloff", "specular_power", "SampleTerms", "sample_terms", "shade_samples",
@@ -104,7 +105,8 @@ def _light_sample(kind, pos, dirn, inten, att, cutoff, beam, model, sd, px, py, 
         vx, vy, vz = pos[0] - px, pos[1] - py, pos[2] - pz
         dd = math.sqrt(vx * vx + vy * vy + vz * vz)
         if dd > 0.0:
-            lx, ly, lz = vx / dd, vy / dd, vz / dd
+            inv = 1.0 / dd
+            lx, ly, lz = vx * inv, vy * inv, vz * inv
             a = att[0] + dd * (att[1] + att[2] * dd)
             scale = 1.0 / a if a > 0.0 else 0.0
         else:  # a light exactly at the point: direction undefined, no contribution
@@ -284,115 +286,171 @@ def _pack_lights(lights):
 
 
 @nb.njit(parallel=True, cache=True)
-def _lit_tile(o, d, tnear, tfar, prim, v0, e1, e2, ng, F, VN, has_vn, tri_mat, q_kind, q_from, q_mat, q_flip,
+def _lit_rows(fn_isect, fn_occl, tris, args, has_tris, R, tx, ty, full_w, full_h, origin, near, far, y0, y1, width, k,
+              offx, offy, embree_rows, v0, e1, e2, ng, F, VN, has_vn, tri_mat, q_kind, q_from, q_mat, q_flip,
               twosided, k_e, k_a, k_d, k_s, k_n, ambient, background, l_kind, l_pos, l_dir, l_int, l_att, l_cut,
-              l_beam, l_model, l_sd, extent, offset_rel, shadows, base, contrib, s_orig, s_dir, s_tmax, s_mask):
-    """The lit render of one tile, fused: nearest hit, orientation, and per light the unshadowed Phong term
-    (K_D (N.L) + K_S (V.R)^n) I_L and its shadow ray; `base` gets K_E and K_A I_AL (or the background)."""
+              l_beam, l_model, l_sd, extent, offset_rel, shadows, nchunks, out):
+    """The lit image of pixel rows y0..y1, fused: each thread takes whole pixels and, 16 camera samples at a time,
+    traces a primary packet, refines the hits in float64, shades them, traces one shadow packet per light, and
+    adds the mean of each pixel's k*k samples into `out` (row-major pixels of the band, zeroed by the caller)."""
+    npix = (y1 - y0) * width
+    k2 = k * k
+    inv_k = 1.0 / k
+    inv_k2 = 1.0 / k2
     nl = l_kind.shape[0]
-    for ii in nb.prange(d.shape[0]):
-        i = np.int64(ii)
-        ox, oy, oz = o[0, 0], o[0, 1], o[0, 2]
-        dx, dy, dz = d[i, 0], d[i, 1], d[i, 2]
-        for li in range(nl):
-            s_mask[i * nl + li] = False
-            for c in range(3):
-                contrib[i, li, c] = 0.0
-        best, tri, qhit = _nearest(ox, oy, oz, dx, dy, dz, tnear[i], tfar[i], prim[i], v0, ng, q_kind, q_from)
-        if best == np.inf:
-            for c in range(3):
-                base[i, c] = background[c]
-            continue
-        px, py, pz = ox + best * dx, oy + best * dy, oz + best * dz
-        gx, gy, gz, nx, ny, nz, _, _ = _normals(tri, qhit, px, py, pz, v0, e1, e2, ng, F, VN, has_vn, q_kind,
-                                                q_from, q_flip)
-        m = tri_mat[tri] if qhit < 0 else q_mat[qhit]
-        cos_v = -(nx * dx + ny * dy + nz * dz)
-        emit = cos_v > 0.0
-        reflect = emit
-        if twosided[m] and cos_v < 0.0:
-            nx, ny, nz = -nx, -ny, -nz
-            reflect = True
-        for c in range(3):
-            base[i, c] = (k_e[m, c] if emit else 0.0) + (k_a[m, c] * ambient[c] if reflect else 0.0)
-        if not reflect:
-            continue
-        n = k_n[m]
-        has_spec = k_s[m, 0] != 0.0 or k_s[m, 1] != 0.0 or k_s[m, 2] != 0.0
-        for li in range(nl):
-            (lx, ly, lz, dd, ir, ig, ib, ndl, h, sx, sy, sz, tmax, lit) = _light_sample(
-                l_kind[li], l_pos[li], l_dir[li], l_int[li], l_att[li], l_cut[li], l_beam[li], l_model[li],
-                l_sd[li], px, py, pz, nx, ny, nz, -dx, -dy, -dz, gx, gy, gz, extent, offset_rel)
-            if not lit:
-                continue
-            spec = _pow1m(h, n) if has_spec else 0.0
-            cr = (k_d[m, 0] * ndl + k_s[m, 0] * spec) * ir
-            cg = (k_d[m, 1] * ndl + k_s[m, 1] * spec) * ig
-            cb = (k_d[m, 2] * ndl + k_s[m, 2] * spec) * ib
-            if shadows:
-                contrib[i, li, 0], contrib[i, li, 1], contrib[i, li, 2] = cr, cg, cb
-                j = i * nl + li
-                s_orig[j, 0], s_orig[j, 1], s_orig[j, 2] = sx, sy, sz
-                s_dir[j, 0], s_dir[j, 1], s_dir[j, 2] = lx, ly, lz
-                s_tmax[j] = tmax
-                s_mask[j] = True
-            else:
-                base[i, 0] += cr
-                base[i, 1] += cg
-                base[i, 2] += cb
+    per = (npix + nchunks - 1) // nchunks
+    ox, oy, oz = origin[0], origin[1], origin[2]
+    for cc in nb.prange(nchunks):
+        c = np.int64(cc)
+        rb, valid = packet_buffers()
+        rbi = rb.view(np.uint32)
+        sb, svalid = packet_buffers()
+        sbi = sb.view(np.uint32)
+        D = np.empty((PACKET, 3))
+        P = np.empty((PACKET, 3))
+        NN = np.empty((PACKET, 3))
+        G = np.empty((PACKET, 3))
+        SO = np.empty((PACKET, 3))
+        SD = np.empty((PACKET, 3))
+        ST = np.empty(PACKET)
+        TN = np.empty(PACKET)
+        TF = np.empty(PACKET)
+        acc = np.empty((PACKET, 3))
+        con = np.empty((PACKET, 3))
+        pix = np.empty(PACKET, np.int64)
+        mat = np.empty(PACKET, np.int64)
+        live = np.zeros(PACKET, np.bool_)
+        s0 = min(npix, c * per) * k2
+        s1 = min(npix, (c + 1) * per) * k2
+        # walk (pixel, sub-sample) with counters: no integer division per sample
+        pp = s0 // k2
+        col = pp % width
+        row = y0 + pp // width
+        si = 0
+        sj = 0
+        for s in range(s0, s1, PACKET):
+            m = min(PACKET, s1 - s)
+            for j in range(PACKET):
+                valid[j] = 0
+                if j < m:
+                    pix[j] = pp
+                    fx = col + (si + 0.5) * inv_k + offx
+                    fy = row + (sj + 0.5) * inv_k + offy
+                    si += 1
+                    if si == k:
+                        si = 0
+                        sj += 1
+                        if sj == k:
+                            sj = 0
+                            pp += 1
+                            col += 1
+                            if col == width:
+                                col = 0
+                                row += 1
+                    D[j, 0], D[j, 1], D[j, 2], norm = _camera_dir(R, tx, ty, full_w, full_h, fx, fy)
+                    TN[j] = near * norm
+                    TF[j] = far * norm
+                    if has_tris:
+                        set_ray(rb, rbi, j, ox, oy, oz, D[j, 0], D[j, 1], D[j, 2], TN[j], TF[j])
+                        valid[j] = -1
+            if has_tris:
+                call_packet(fn_isect, valid.ctypes.data, tris, rb.ctypes.data, args)
+            for j in range(m):
+                tri = packet_prim(rbi, j) if has_tris else np.int64(-1)
+                if tri >= 0:
+                    tri = embree_rows[tri]
+                dx, dy, dz = D[j, 0], D[j, 1], D[j, 2]
+                best, tri, qhit = _nearest(ox, oy, oz, dx, dy, dz, TN[j], TF[j], tri, v0, ng, q_kind, q_from)
+                live[j] = False
+                if best == np.inf:
+                    for ch in range(3):
+                        acc[j, ch] = background[ch]
+                    continue
+                px, py, pz = ox + best * dx, oy + best * dy, oz + best * dz
+                gx, gy, gz, nx, ny, nz, _, _ = _normals(tri, qhit, px, py, pz, v0, e1, e2, ng, F, VN, has_vn,
+                                                        q_kind, q_from, q_flip)
+                mm = tri_mat[tri] if qhit < 0 else q_mat[qhit]
+                cos_v = -(nx * dx + ny * dy + nz * dz)
+                emit = cos_v > 0.0
+                reflect = emit
+                if twosided[mm] and cos_v < 0.0:
+                    nx, ny, nz = -nx, -ny, -nz
+                    reflect = True
+                for ch in range(3):
+                    acc[j, ch] = (k_e[mm, ch] if emit else 0.0) + (k_a[mm, ch] * ambient[ch] if reflect else 0.0)
+                live[j] = reflect
+                mat[j] = mm
+                P[j, 0], P[j, 1], P[j, 2] = px, py, pz
+                NN[j, 0], NN[j, 1], NN[j, 2] = nx, ny, nz
+                G[j, 0], G[j, 1], G[j, 2] = gx, gy, gz
+            for li in range(nl):
+                traced = False
+                for j in range(PACKET):
+                    svalid[j] = 0
+                    if j >= m or not live[j]:
+                        continue
+                    mm = mat[j]
+                    (lx, ly, lz, dd, ir, ig, ib, ndl, h, sx, sy, sz, tmax, lit) = _light_sample(
+                        l_kind[li], l_pos[li], l_dir[li], l_int[li], l_att[li], l_cut[li], l_beam[li], l_model[li],
+                        l_sd[li], P[j, 0], P[j, 1], P[j, 2], NN[j, 0], NN[j, 1], NN[j, 2], -D[j, 0], -D[j, 1],
+                        -D[j, 2], G[j, 0], G[j, 1], G[j, 2], extent, offset_rel)
+                    if not lit:
+                        continue
+                    spec = 0.0
+                    if k_s[mm, 0] != 0.0 or k_s[mm, 1] != 0.0 or k_s[mm, 2] != 0.0:
+                        spec = _pow1m(h, k_n[mm])
+                    con[j, 0] = (k_d[mm, 0] * ndl + k_s[mm, 0] * spec) * ir
+                    con[j, 1] = (k_d[mm, 1] * ndl + k_s[mm, 1] * spec) * ig
+                    con[j, 2] = (k_d[mm, 2] * ndl + k_s[mm, 2] * spec) * ib
+                    if not shadows:
+                        for ch in range(3):
+                            acc[j, ch] += con[j, ch]
+                        continue
+                    SO[j, 0], SO[j, 1], SO[j, 2] = sx, sy, sz
+                    SD[j, 0], SD[j, 1], SD[j, 2] = lx, ly, lz
+                    ST[j] = tmax
+                    svalid[j] = -1
+                    traced = True
+                    if has_tris:
+                        set_ray(sb, sbi, j, sx, sy, sz, lx, ly, lz, 0.0, tmax)
+                if not traced:
+                    continue
+                if has_tris:
+                    call_packet(fn_occl, svalid.ctypes.data, tris, sb.ctypes.data, args)
+                for j in range(m):
+                    if svalid[j] == 0:
+                        continue
+                    blocked = has_tris and packet_occluded(sb, j)
+                    qi = 0
+                    while not blocked and qi < q_kind.shape[0]:
+                        blocked = _quadric_t(q_kind[qi], q_from[qi], SO[j, 0], SO[j, 1], SO[j, 2], SD[j, 0],
+                                             SD[j, 1], SD[j, 2], 0.0, ST[j]) < np.inf
+                        qi += 1
+                    if not blocked:
+                        for ch in range(3):
+                            acc[j, ch] += con[j, ch]
+            for j in range(m):
+                for ch in range(3):
+                    out[pix[j], ch] += acc[j, ch] * inv_k2
 
 
-@nb.njit(parallel=True, cache=True)
-def _combine(base, contrib, occ, k2, out):
-    """Pixel = mean over its k2 contiguous samples of base + sum of the unoccluded light terms."""
-    nl = contrib.shape[1]
-    for pp in nb.prange(out.shape[0]):
-        p = np.int64(pp)
-        for c in range(3):
-            acc = 0.0
-            for s in range(p * k2, (p + 1) * k2):
-                v = base[s, c]
-                for li in range(nl):
-                    if not occ[s * nl + li]:
-                        v += contrib[s, li, c]
-                acc += v
-            out[p, c] = acc / k2
+def _render_lit_rows(caster: RayCaster, k: dict, supersample: int, rows: slice, shadows: bool, out: np.ndarray):
+    from ._embree import INTERSECT16, OCCLUDED16
+    from .raycast import OFFSET_RELATIVE, _camera_frame
 
-
-class _LitBuffers:
-    """Work arrays of the fused lit path, allocated once per render and reused by every tile."""
-
-    def __init__(self, n: int, nl: int):
-        self.base = np.empty((n, 3))
-        self.contrib = np.empty((n, nl, 3))
-        self.s_orig = np.empty((n * nl, 3))
-        self.s_dir = np.empty((n * nl, 3))
-        self.s_tmax = np.empty(n * nl)
-        self.s_mask = np.empty(n * nl, np.bool_)
-
-    def view(self, n: int, nl: int):
-        return (self.base[:n], self.contrib[:n], self.s_orig[:n * nl], self.s_dir[:n * nl], self.s_tmax[:n * nl],
-                self.s_mask[:n * nl])
-
-
-def _render_lit_tile(caster: RayCaster, k: dict, supersample: int, rows: slice, shadows: bool, out: np.ndarray,
-                     buffers: _LitBuffers):
-    from .raycast import OFFSET_RELATIVE, tile_rays
-
-    scene = caster.scene
-    o, d, tn, tf = tile_rays(scene.camera, supersample, rows)
-    prim = caster._triangles(o, d, tn, tf)
-    n = len(d)
-    lights = k["lights"]
-    nl = len(lights[0])
-    base, contrib, s_orig, s_dir, s_tmax, s_mask = buffers.view(n, nl)
+    cam = caster.scene.camera
     c = caster
-    _lit_tile(o, d, tn, tf, prim, c._v0, c._e1, c._e2, c._ng, c._F, c._VN, c._has_vn, c._tri_mat, c._q_kind,
-              c._q_from, c._q_mat, c._q_flip, k["twosided"], k["k_e"], k["k_a"], k["k_d"], k["k_s"], k["n"],
-              k["ambient"], k["background"], *lights, c.extent, OFFSET_RELATIVE, shadows, base, contrib, s_orig,
-              s_dir, s_tmax, s_mask)
-    occ = caster.occluded(s_orig, s_dir, s_tmax, mask=s_mask) if shadows and nl else np.zeros(n * nl, np.bool_)
-    _combine(base, contrib, occ, supersample * supersample, out)
+    tris = c._embree
+    out[:] = 0.0
+    npix = (rows.stop - rows.start) * cam.width
+    R, tx, ty, fw, fh = _camera_frame(cam)
+    _lit_rows(INTERSECT16, OCCLUDED16, tris.handle if tris else 0, tris.args if tris else 0, tris is not None,
+              R, tx, ty, fw, fh, np.asarray(cam.origin, np.float64), cam.near_clip, cam.far_clip, rows.start,
+              rows.stop, cam.width, supersample, float(cam.crop_offset[0]), float(cam.crop_offset[1]),
+              c._embree_rows, c._v0, c._e1, c._e2, c._ng, c._F, c._VN, c._has_vn, c._tri_mat, c._q_kind, c._q_from,
+              c._q_mat, c._q_flip, k["twosided"], k["k_e"], k["k_a"], k["k_d"], k["k_s"], k["n"], k["ambient"],
+              k["background"], *k["lights"], c.extent, OFFSET_RELATIVE, shadows,
+              max(1, min(npix, 8 * nb.get_num_threads())), out)
 
 
 def _tiles(scene: Scene, supersample: int, tile_samples: int):
@@ -427,14 +485,9 @@ def render(scene: Scene, mode: str = "lit", params: dict[str, PhongParams] | Non
         k["twosided"] = np.array([m.twosided for m in scene.materials] + [False])
         k["ambient"] = np.asarray(scene.ambient, float)
         k["background"] = k["ambient"] / math.pi
-    tiles = list(_tiles(scene, supersample, tile_samples))
-    if mode == "lit":
-        most = max(t.stop - t.start for t in tiles) * cam.width * supersample ** 2
-        buffers = _LitBuffers(most, len(scene.lights))
-    for rows in tiles:
+    for rows in _tiles(scene, supersample, tile_samples):
         if mode == "lit":
-            _render_lit_tile(caster, k, supersample, rows, shadows, img[rows.start * cam.width:rows.stop * cam.width],
-                             buffers)
+            _render_lit_rows(caster, k, supersample, rows, shadows, img[rows.start * cam.width:rows.stop * cam.width])
             if progress:
                 progress(rows.stop, cam.height)
             continue

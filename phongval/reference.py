@@ -1,0 +1,351 @@
+"""Physical references from Mitsuba 3, made to correspond with the ray caster pixel for pixel.
+
+A reference is the mean of B independent batches (different seeds) and the per-pixel variance of that mean. What
+correspondence needs is forced, and every change to the scene's own settings is recorded as an override:
+- the sensor is replaced by one built from phongval's Camera (same to_world, x_fov, clip planes, film size and crop)
+  with a box reconstruction filter (pixels independent: a pixel is the box integral over its area) and the
+  `independent` sampler at the requested spp and seed;
+- the integrator is `path` (max_depth configurable) or phongval's own `direct`: one shadow ray to every point, spot
+  and directional light per sample (no random choice of emitter, so delta lights add no noise), area and
+  environment emitters sampled, emission of visible emitters added.
+References are cached, content-addressed by the bytes of the scene and every file it references and by every
+setting; entries are written atomically and checked when read.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import math
+import os
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .errors import InputError, PhongvalError
+from .scene import Scene, file_digest
+
+__all__ = ["Reference", "ReferenceCache", "render_reference", "render_aov", "Correspondence", "check_correspondence",
+           "INTEGRATORS", "default_cache_dir", "load_reference", "save_reference", "REFERENCE_FORMAT"]
+
+INTEGRATORS = ("path", "direct")
+REFERENCE_FORMAT = 1  # bump when the stored layout or the rendering recipe changes
+DEFAULT_MAX_DEPTH = 8
+
+
+def default_cache_dir() -> str:
+    """$PHONGVAL_CACHE, else $XDG_CACHE_HOME/phongval, else ~/.cache/phongval."""
+    if os.environ.get("PHONGVAL_CACHE"):
+        return os.environ["PHONGVAL_CACHE"]
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return os.path.join(base, "phongval")
+
+
+@dataclass(frozen=True)
+class Reference:
+    """A Mitsuba reference: mean (H, W, 3) and variance of the mean (H, W, 3), float64, and its metadata.
+    nonfinite (H, W) bool marks pixels whose mean or variance is NaN or Inf: such a reference is never fitted."""
+    mean: np.ndarray
+    variance: np.ndarray
+    meta: dict = field(default_factory=dict)
+
+    @property
+    def nonfinite(self) -> np.ndarray:
+        return ~(np.all(np.isfinite(self.mean), axis=-1) & np.all(np.isfinite(self.variance), axis=-1))
+
+    def check_finite(self, where: str) -> None:
+        bad = self.nonfinite
+        if bad.any():
+            ys, xs = np.nonzero(bad)
+            raise PhongvalError(f"{where}: {int(bad.sum())} pixels are NaN or Inf (first at x={xs[0]}, y={ys[0]}); "
+                                f"a reference with non-finite pixels is not used")
+
+
+# --------------------------------------------------------------------------------------------- Mitsuba side
+_REGISTERED: set[str] = set()
+
+
+def _register_direct(mi):
+    """Register phongval's deterministic direct-lighting integrator for the current variant."""
+    if mi.variant() in _REGISTERED:
+        return
+    import drjit as dr
+
+    class PhongvalDirect(mi.SamplingIntegrator):
+        """Direct lighting with shadows: every emitter is sampled once per camera sample (delta lights exactly,
+        area and environment emitters by one light sample each), plus emission seen by the camera."""
+
+        def __init__(self, props=None):
+            super().__init__(props if props is not None else mi.Properties())
+
+        def sample(self, scene, sampler, ray, medium=None, active=True):
+            si = scene.ray_intersect(ray, active)
+            valid = si.is_valid()
+            result = mi.Spectrum(0.0)
+            env = scene.environment()
+            if env is not None:
+                result += dr.select(~valid, env.eval(si, ~valid), 0.0)
+            result += dr.select(valid, si.emitter(scene, valid).eval(si, valid), 0.0)
+            bsdf = si.bsdf(ray)
+            ctx = mi.BSDFContext()
+            for em in scene.emitters():
+                ds, weight = em.sample_direction(si, sampler.next_2d(valid), valid)
+                ok = valid & (ds.pdf > 0)
+                vis = ~scene.ray_test(si.spawn_ray_to(ds.p), ok)
+                f = bsdf.eval(ctx, si, si.to_local(ds.d), ok)
+                result += dr.select(ok & vis, f * weight, 0.0)
+            return result, valid, []
+
+    mi.register_integrator("phongval_direct", lambda props: PhongvalDirect(props))
+    _REGISTERED.add(mi.variant())
+
+
+def _sensor_dict(mi, scene: Scene, sampler: dict) -> dict:
+    cam = scene.camera
+    film = {"type": "hdrfilm", "width": cam.full_width, "height": cam.full_height, "rfilter": {"type": "box"},
+            "pixel_format": "rgb", "component_format": "float32"}
+    if (cam.width, cam.height) != (cam.full_width, cam.full_height):
+        film.update(crop_offset_x=cam.crop_offset[0], crop_offset_y=cam.crop_offset[1], crop_width=cam.width,
+                    crop_height=cam.height)
+    return {"type": "perspective", "fov": float(cam.x_fov), "fov_axis": "x",
+            "to_world": mi.ScalarTransform4f(np.asarray(cam.to_world, dtype=np.float64)),
+            "near_clip": float(cam.near_clip), "far_clip": float(cam.far_clip), "film": film, "sampler": sampler}
+
+
+def _load_mitsuba_scene(mi, scene: Scene):
+    from ._mitsuba import clean_mitsuba_message
+
+    try:
+        return mi.load_file(scene.path, optimize=False)
+    except Exception as exc:  # noqa: BLE001 - Mitsuba raises RuntimeError for every load failure
+        raise InputError(f"{scene.path}: {clean_mitsuba_message(exc)}") from None
+
+
+def _overrides(ms, integrator: str, spp: int) -> list[str]:
+    """What phongval changes relative to the scene's own sensor and integrator, as readable lines."""
+    out = []
+    sensor = ms.sensors()[0]
+    rf = sensor.film().rfilter().class_name()
+    if rf != "BoxFilter":
+        out.append(f"reconstruction filter {rf} replaced by box (pixels must be independent)")
+    sampler = sensor.sampler()
+    if sampler.class_name() != "IndependentSampler":
+        out.append(f"sampler {sampler.class_name()} replaced by independent")
+    if sampler.sample_count() != spp:
+        out.append(f"sample count {sampler.sample_count()} replaced by {spp}")
+    integ = ms.integrator()
+    own = integ.class_name() if integ is not None else "none"
+    want = {"path": "PathIntegrator", "direct": "phongval_direct"}[integrator]
+    if own != want:
+        out.append(f"integrator {own} replaced by {integrator if integrator == 'path' else 'phongval direct'}")
+    return out
+
+
+def _versions() -> dict:
+    import drjit
+    import mitsuba
+
+    return {"mitsuba": mitsuba.__version__, "drjit": drjit.__version__}
+
+
+def _request(scene: Scene, integrator: str, spp: int, batches: int, seed: int, max_depth: int, variant: str) -> dict:
+    cam = scene.camera
+    return {"format": REFERENCE_FORMAT, "scene_digest": file_digest(scene.source_files), "integrator": integrator,
+            "max_depth": max_depth if integrator == "path" else None, "spp": spp, "batches": batches, "seed": seed,
+            "resolution": [cam.width, cam.height], "film": [cam.full_width, cam.full_height],
+            "crop_offset": list(cam.crop_offset), "variant": variant, **_versions()}
+
+
+def request_key(request: dict) -> str:
+    return hashlib.sha256(json.dumps(request, sort_keys=True).encode()).hexdigest()[:32]
+
+
+def render_reference(scene: Scene, integrator: str = "direct", spp: int = 64, batches: int = 8, seed: int = 0,
+                     max_depth: int | None = None, variant: str | None = None, cache: "ReferenceCache | None" = None,
+                     progress=None) -> Reference:
+    """Render (or take from `cache`) the Mitsuba reference of `scene`: `batches` independent renders of
+    ceil(spp / batches) samples per pixel each, seeds seed, seed+1, ...; mean and variance of the mean."""
+    from ._mitsuba import choose_variant, mitsuba
+
+    if integrator not in INTEGRATORS:
+        raise InputError(f"--integrator: expected one of {', '.join(INTEGRATORS)}, got {integrator!r}")
+    if spp < 1:
+        raise InputError(f"--spp: expected a positive number of samples per pixel, got {spp}")
+    if batches < 2:
+        raise InputError(f"--batches: expected at least 2 batches (the noise estimate needs them), got {batches}")
+    if max_depth is None:
+        max_depth = int(scene.integrator_params.get("max_depth", DEFAULT_MAX_DEPTH)) if scene.integrator == "path" \
+            else DEFAULT_MAX_DEPTH
+    variant = choose_variant(variant)
+    per_batch = math.ceil(spp / batches)
+    request = _request(scene, integrator, per_batch * batches, batches, seed, max_depth, variant)
+    key = request_key(request)
+    if cache is not None:
+        hit = cache.get(key)
+        if hit is not None:
+            return hit
+    mi = mitsuba(variant)
+    ms = _load_mitsuba_scene(mi, scene)
+    overrides = _overrides(ms, integrator, per_batch * batches)
+    if integrator == "direct":
+        _register_direct(mi)
+        integ = mi.load_dict({"type": "phongval_direct"})
+    else:
+        integ = mi.load_dict({"type": "path", "max_depth": int(max_depth)})
+    sensor = mi.load_dict(_sensor_dict(mi, scene, {"type": "independent", "sample_count": per_batch}))
+    t0 = time.perf_counter()
+    total = None
+    sq = None
+    for b in range(batches):
+        img = np.array(mi.render(ms, sensor=sensor, integrator=integ, spp=per_batch, seed=seed + b),
+                       dtype=np.float64)[..., :3]
+        total = img if total is None else total + img
+        sq = img * img if sq is None else sq + img * img
+        if progress:
+            progress(b + 1, batches)
+    elapsed = time.perf_counter() - t0
+    mean = total / batches
+    # unbiased sample variance of the batch means, divided by B: the variance of the overall mean
+    var = np.maximum(sq - batches * mean * mean, 0.0) / (batches - 1) / batches
+    meta = {**request, "key": key, "render_seconds": elapsed, "overrides": overrides,
+            "spp_per_batch": per_batch, "scene": scene.path}
+    ref = Reference(mean=mean, variance=var, meta=meta)
+    if cache is not None:
+        cache.put(key, ref)
+    return ref
+
+
+# ---------------------------------------------------------------------------------------------- storage
+_CHANNELS = ["R", "G", "B", "var.R", "var.G", "var.B"]
+
+
+def save_reference(path: str, ref: Reference) -> None:
+    """One multi-channel EXR (float32): R, G, B = mean, var.R, var.G, var.B = variance of the mean, and the
+    metadata as JSON in the string attribute phongval:meta. Written atomically (OpenImageIO)."""
+    from .imageio import write_image
+
+    data = np.concatenate([ref.mean, ref.variance], axis=-1)
+    write_image(path, data, channels=_CHANNELS, metadata={"phongval:meta": json.dumps(ref.meta, sort_keys=True)})
+
+
+def load_reference(path: str, expect_shape: tuple[int, int] | None = None) -> Reference:
+    """Read a reference EXR written by save_reference (or any EXR with R, G, B and var.R, var.G, var.B)."""
+    from .imageio import read_exr
+
+    data, channels, attrs = read_exr(path)
+    missing = [c for c in _CHANNELS if c not in channels]
+    if missing:
+        raise InputError(f"{path}: reference EXR lacks channel {missing[0]}; expected {', '.join(_CHANNELS)}")
+    idx = [channels.index(c) for c in _CHANNELS]
+    data = data[..., idx].astype(np.float64)
+    if expect_shape is not None and data.shape[:2] != tuple(expect_shape):
+        raise InputError(f"{path}: reference is {data.shape[1]}x{data.shape[0]}, the scene renders "
+                         f"{expect_shape[1]}x{expect_shape[0]}; expected the same size")
+    try:
+        meta = json.loads(attrs.get("phongval:meta", "{}"))
+    except json.JSONDecodeError:
+        raise InputError(f"{path}: metadata phongval:meta is not valid JSON") from None
+    return Reference(mean=data[..., :3], variance=data[..., 3:], meta=meta)
+
+
+class ReferenceCache:
+    """Content-addressed references in `root/references/<key>.exr`. A truncated or corrupt entry is detected on
+    read (unreadable, wrong channels, or a key that does not match its name), removed and rendered again."""
+
+    def __init__(self, root: str | None = None):
+        self.root = os.path.join(root or default_cache_dir(), "references")
+
+    def path(self, key: str) -> str:
+        return os.path.join(self.root, f"{key}.exr")
+
+    def get(self, key: str) -> Reference | None:
+        p = self.path(key)
+        if not os.path.isfile(p):
+            return None
+        try:
+            ref = load_reference(p)
+            if ref.meta.get("key") != key:
+                raise InputError(f"{p}: key mismatch")
+            return dataclasses.replace(ref, meta={**ref.meta, "cache": "hit", "cache_path": p})
+        except (PhongvalError, OSError, ValueError):
+            import warnings
+
+            warnings.warn(f"cache entry {p} is corrupt; rendering it again", RuntimeWarning, stacklevel=2)
+            try:
+                os.unlink(p)
+            except OSError:
+                pass
+            return None
+
+    def put(self, key: str, ref: Reference) -> str:
+        os.makedirs(self.root, exist_ok=True)
+        p = self.path(key)
+        save_reference(p, dataclasses.replace(ref, meta={**ref.meta, "key": key}))
+        return p
+
+
+# ---------------------------------------------------------------------------------------- correspondence
+def render_aov(scene: Scene, variant: str | None = None) -> dict:
+    """Mitsuba's view of the pixel centres: position (H, W, 3), shading normal (H, W, 3) and shape index (H, W)
+    (position in scene.shapes(), -1 where nothing is hit), from the `aov` integrator with one sample per pixel at
+    the pixel centre (stratified sampler without jitter)."""
+    from ._mitsuba import choose_variant, mitsuba
+
+    mi = mitsuba(choose_variant(variant))
+    ms = _load_mitsuba_scene(mi, scene)
+    sensor = mi.load_dict(_sensor_dict(mi, scene, {"type": "stratified", "sample_count": 1, "jitter": False}))
+    aov = mi.load_dict({"type": "aov", "aovs": "pp:position,nn:sh_normal,si:shape_index"})
+    mi.render(ms, sensor=sensor, integrator=aov, spp=1)
+    parts = dict(sensor.film().bitmap().split())
+    shape = np.array(parts["si"], dtype=np.float64).reshape(scene.camera.height, scene.camera.width)
+    return {"position": np.array(parts["pp"], dtype=np.float64), "normal": np.array(parts["nn"], dtype=np.float64),
+            "shape": np.rint(shape).astype(np.int64) - 1}  # the aov's shape index counts from 1; 0 is a miss
+
+
+@dataclass(frozen=True)
+class Correspondence:
+    """How exactly the ray caster's G-buffer at pixel centres matches Mitsuba's AOVs."""
+    pixels: int
+    hit_pixels: int
+    mask_mismatches: int
+    shape_mismatches: int
+    max_position_error: float  # relative to the scene's extent
+    max_normal_error: float  # 1 - |n_caster . n_mitsuba|, worst pixel
+    position_tolerance: float = 1e-5
+
+    @property
+    def passed(self) -> bool:
+        return (self.mask_mismatches == 0 and self.shape_mismatches == 0
+                and self.max_position_error <= self.position_tolerance and self.max_normal_error <= 1e-5)
+
+    def to_dict(self) -> dict:
+        return {**dataclasses.asdict(self), "passed": self.passed}
+
+
+def check_correspondence(scene: Scene, caster=None, variant: str | None = None, aov: dict | None = None
+                         ) -> Correspondence:
+    """Compare Mitsuba's AOVs with the caster's G-buffer at pixel centres."""
+    from .raycast import RayCaster
+
+    caster = caster or RayCaster(scene)
+    aov = aov or render_aov(scene, variant)
+    cam = scene.camera
+    g = caster.primary(1)
+    shapes = np.array([m.index for m in scene.meshes] + [q.index for q in scene.quadrics] + [-1])
+    ours = shapes[g.shape].reshape(cam.height, cam.width)
+    theirs = aov["shape"]
+    hit_o = ours >= 0
+    hit_t = theirs >= 0
+    both = hit_o & hit_t
+    p = g.p.reshape(cam.height, cam.width, 3)
+    n = g.n_sh.reshape(cam.height, cam.width, 3)
+    pos_err = float(np.max(np.linalg.norm(p[both] - aov["position"][both], axis=-1))) / scene.extent if both.any() \
+        else 0.0
+    nrm = aov["normal"][both]
+    nrm = nrm / np.maximum(np.linalg.norm(nrm, axis=-1, keepdims=True), 1e-300)
+    n_err = float(np.max(1 - np.abs(np.einsum("ij,ij->i", n[both], nrm)))) if both.any() else 0.0
+    return Correspondence(pixels=int(ours.size), hit_pixels=int(both.sum()), mask_mismatches=int((hit_o != hit_t).sum()),
+                          shape_mismatches=int((both & (ours != theirs)).sum()), max_position_error=pos_err,
+                          max_normal_error=max(n_err, 0.0))
