@@ -34,6 +34,7 @@ DEFAULT_TILE_SAMPLES = 1 << 16  # camera samples x lights per tile: bounds memor
 WIREFRAME_WIDTH = 1.0  # line width in pixels
 
 
+_BLOCK = 64  # pixels per work item of the fused lit kernel
 _POINT, _SPOT, _DIRECTIONAL = 0, 1, 2
 _FALLOFF_MITSUBA, _FALLOFF_SEED = 0, 1
 
@@ -289,18 +290,20 @@ def _pack_lights(lights):
 def _lit_rows(fn_isect, fn_occl, tris, args, has_tris, R, tx, ty, full_w, full_h, origin, near, far, y0, y1, width, k,
               offx, offy, embree_rows, v0, e1, e2, ng, F, VN, has_vn, tri_mat, q_kind, q_from, q_mat, q_flip,
               twosided, k_e, k_a, k_d, k_s, k_n, ambient, background, l_kind, l_pos, l_dir, l_int, l_att, l_cut,
-              l_beam, l_model, l_sd, extent, offset_rel, shadows, nchunks, out):
+              l_beam, l_model, l_sd, extent, offset_rel, shadows, nthreads, out):
     """The lit image of pixel rows y0..y1, fused: each thread takes whole pixels and, 16 camera samples at a time,
     traces a primary packet, refines the hits in float64, shades them, traces one shadow packet per light, and
-    adds the mean of each pixel's k*k samples into `out` (row-major pixels of the band, zeroed by the caller)."""
+    writes the mean of each pixel's k*k samples into `out` (row-major pixels of the band)."""
     npix = (y1 - y0) * width
     k2 = k * k
     inv_k = 1.0 / k
     inv_k2 = 1.0 / k2
     nl = l_kind.shape[0]
-    per = (npix + nchunks - 1) // nchunks
+    nblocks = (npix + _BLOCK - 1) // _BLOCK
     ox, oy, oz = origin[0], origin[1], origin[2]
-    for cc in nb.prange(nchunks):
+    # blocks of _BLOCK pixels are dealt to the threads in turn (block b to thread b mod T): balanced whatever the
+    # scene, with a static schedule
+    for cc in nb.prange(nthreads):
         c = np.int64(cc)
         rb, valid = packet_buffers()
         rbi = rb.view(np.uint32)
@@ -320,118 +323,123 @@ def _lit_rows(fn_isect, fn_occl, tris, args, has_tris, R, tx, ty, full_w, full_h
         pix = np.empty(PACKET, np.int64)
         mat = np.empty(PACKET, np.int64)
         live = np.zeros(PACKET, np.bool_)
-        s0 = min(npix, c * per) * k2
-        s1 = min(npix, (c + 1) * per) * k2
-        # walk (pixel, sub-sample) with counters: no integer division per sample
-        pp = s0 // k2
-        col = pp % width
-        row = y0 + pp // width
-        si = 0
-        sj = 0
-        for s in range(s0, s1, PACKET):
-            m = min(PACKET, s1 - s)
-            for j in range(PACKET):
-                valid[j] = 0
-                if j < m:
-                    pix[j] = pp
-                    fx = col + (si + 0.5) * inv_k + offx
-                    fy = row + (sj + 0.5) * inv_k + offy
-                    si += 1
-                    if si == k:
-                        si = 0
-                        sj += 1
-                        if sj == k:
-                            sj = 0
-                            pp += 1
-                            col += 1
-                            if col == width:
-                                col = 0
-                                row += 1
-                    D[j, 0], D[j, 1], D[j, 2], norm = _camera_dir(R, tx, ty, full_w, full_h, fx, fy)
-                    TN[j] = near * norm
-                    TF[j] = far * norm
-                    if has_tris:
-                        set_ray(rb, rbi, j, ox, oy, oz, D[j, 0], D[j, 1], D[j, 2], TN[j], TF[j])
-                        valid[j] = -1
-            if has_tris:
-                call_packet(fn_isect, valid.ctypes.data, tris, rb.ctypes.data, args)
-            for j in range(m):
-                tri = packet_prim(rbi, j) if has_tris else np.int64(-1)
-                if tri >= 0:
-                    tri = embree_rows[tri]
-                dx, dy, dz = D[j, 0], D[j, 1], D[j, 2]
-                best, tri, qhit = _nearest(ox, oy, oz, dx, dy, dz, TN[j], TF[j], tri, v0, ng, q_kind, q_from)
-                live[j] = False
-                if best == np.inf:
-                    for ch in range(3):
-                        acc[j, ch] = background[ch]
-                    continue
-                px, py, pz = ox + best * dx, oy + best * dy, oz + best * dz
-                gx, gy, gz, nx, ny, nz, _, _ = _normals(tri, qhit, px, py, pz, v0, e1, e2, ng, F, VN, has_vn,
-                                                        q_kind, q_from, q_flip)
-                mm = tri_mat[tri] if qhit < 0 else q_mat[qhit]
-                cos_v = -(nx * dx + ny * dy + nz * dz)
-                emit = cos_v > 0.0
-                reflect = emit
-                if twosided[mm] and cos_v < 0.0:
-                    nx, ny, nz = -nx, -ny, -nz
-                    reflect = True
-                for ch in range(3):
-                    acc[j, ch] = (k_e[mm, ch] if emit else 0.0) + (k_a[mm, ch] * ambient[ch] if reflect else 0.0)
-                live[j] = reflect
-                mat[j] = mm
-                P[j, 0], P[j, 1], P[j, 2] = px, py, pz
-                NN[j, 0], NN[j, 1], NN[j, 2] = nx, ny, nz
-                G[j, 0], G[j, 1], G[j, 2] = gx, gy, gz
-            for li in range(nl):
-                traced = False
+        for blk in range(c, nblocks, nthreads):
+            s0 = blk * _BLOCK * k2
+            s1 = min(npix, (blk + 1) * _BLOCK) * k2
+            for q in range(blk * _BLOCK, min(npix, (blk + 1) * _BLOCK)):
+                out[q, 0] = 0.0
+                out[q, 1] = 0.0
+                out[q, 2] = 0.0
+            # walk (pixel, sub-sample) with counters: no integer division per sample
+            pp = blk * _BLOCK
+            col = pp % width
+            row = y0 + pp // width
+            si = 0
+            sj = 0
+            for s in range(s0, s1, PACKET):
+                m = min(PACKET, s1 - s)
                 for j in range(PACKET):
-                    svalid[j] = 0
-                    if j >= m or not live[j]:
-                        continue
-                    mm = mat[j]
-                    (lx, ly, lz, dd, ir, ig, ib, ndl, h, sx, sy, sz, tmax, lit) = _light_sample(
-                        l_kind[li], l_pos[li], l_dir[li], l_int[li], l_att[li], l_cut[li], l_beam[li], l_model[li],
-                        l_sd[li], P[j, 0], P[j, 1], P[j, 2], NN[j, 0], NN[j, 1], NN[j, 2], -D[j, 0], -D[j, 1],
-                        -D[j, 2], G[j, 0], G[j, 1], G[j, 2], extent, offset_rel)
-                    if not lit:
-                        continue
-                    spec = 0.0
-                    if k_s[mm, 0] != 0.0 or k_s[mm, 1] != 0.0 or k_s[mm, 2] != 0.0:
-                        spec = _pow1m(h, k_n[mm])
-                    con[j, 0] = (k_d[mm, 0] * ndl + k_s[mm, 0] * spec) * ir
-                    con[j, 1] = (k_d[mm, 1] * ndl + k_s[mm, 1] * spec) * ig
-                    con[j, 2] = (k_d[mm, 2] * ndl + k_s[mm, 2] * spec) * ib
-                    if not shadows:
-                        for ch in range(3):
-                            acc[j, ch] += con[j, ch]
-                        continue
-                    SO[j, 0], SO[j, 1], SO[j, 2] = sx, sy, sz
-                    SD[j, 0], SD[j, 1], SD[j, 2] = lx, ly, lz
-                    ST[j] = tmax
-                    svalid[j] = -1
-                    traced = True
-                    if has_tris:
-                        set_ray(sb, sbi, j, sx, sy, sz, lx, ly, lz, 0.0, tmax)
-                if not traced:
-                    continue
+                    valid[j] = 0
+                    if j < m:
+                        pix[j] = pp
+                        fx = col + (si + 0.5) * inv_k + offx
+                        fy = row + (sj + 0.5) * inv_k + offy
+                        si += 1
+                        if si == k:
+                            si = 0
+                            sj += 1
+                            if sj == k:
+                                sj = 0
+                                pp += 1
+                                col += 1
+                                if col == width:
+                                    col = 0
+                                    row += 1
+                        D[j, 0], D[j, 1], D[j, 2], norm = _camera_dir(R, tx, ty, full_w, full_h, fx, fy)
+                        TN[j] = near * norm
+                        TF[j] = far * norm
+                        if has_tris:
+                            set_ray(rb, rbi, j, ox, oy, oz, D[j, 0], D[j, 1], D[j, 2], TN[j], TF[j])
+                            valid[j] = -1
                 if has_tris:
-                    call_packet(fn_occl, svalid.ctypes.data, tris, sb.ctypes.data, args)
+                    call_packet(fn_isect, valid.ctypes.data, tris, rb.ctypes.data, args)
                 for j in range(m):
-                    if svalid[j] == 0:
-                        continue
-                    blocked = has_tris and packet_occluded(sb, j)
-                    qi = 0
-                    while not blocked and qi < q_kind.shape[0]:
-                        blocked = _quadric_t(q_kind[qi], q_from[qi], SO[j, 0], SO[j, 1], SO[j, 2], SD[j, 0],
-                                             SD[j, 1], SD[j, 2], 0.0, ST[j]) < np.inf
-                        qi += 1
-                    if not blocked:
+                    tri = packet_prim(rbi, j) if has_tris else np.int64(-1)
+                    if tri >= 0:
+                        tri = embree_rows[tri]
+                    dx, dy, dz = D[j, 0], D[j, 1], D[j, 2]
+                    best, tri, qhit = _nearest(ox, oy, oz, dx, dy, dz, TN[j], TF[j], tri, v0, ng, q_kind, q_from)
+                    live[j] = False
+                    if best == np.inf:
                         for ch in range(3):
-                            acc[j, ch] += con[j, ch]
-            for j in range(m):
-                for ch in range(3):
-                    out[pix[j], ch] += acc[j, ch] * inv_k2
+                            acc[j, ch] = background[ch]
+                        continue
+                    px, py, pz = ox + best * dx, oy + best * dy, oz + best * dz
+                    gx, gy, gz, nx, ny, nz, _, _ = _normals(tri, qhit, px, py, pz, v0, e1, e2, ng, F, VN, has_vn,
+                                                            q_kind, q_from, q_flip)
+                    mm = tri_mat[tri] if qhit < 0 else q_mat[qhit]
+                    cos_v = -(nx * dx + ny * dy + nz * dz)
+                    emit = cos_v > 0.0
+                    reflect = emit
+                    if twosided[mm] and cos_v < 0.0:
+                        nx, ny, nz = -nx, -ny, -nz
+                        reflect = True
+                    for ch in range(3):
+                        acc[j, ch] = (k_e[mm, ch] if emit else 0.0) + (k_a[mm, ch] * ambient[ch] if reflect else 0.0)
+                    live[j] = reflect
+                    mat[j] = mm
+                    P[j, 0], P[j, 1], P[j, 2] = px, py, pz
+                    NN[j, 0], NN[j, 1], NN[j, 2] = nx, ny, nz
+                    G[j, 0], G[j, 1], G[j, 2] = gx, gy, gz
+                for li in range(nl):
+                    traced = False
+                    for j in range(PACKET):
+                        svalid[j] = 0
+                        if j >= m or not live[j]:
+                            continue
+                        mm = mat[j]
+                        (lx, ly, lz, dd, ir, ig, ib, ndl, h, sx, sy, sz, tmax, lit) = _light_sample(
+                            l_kind[li], l_pos[li], l_dir[li], l_int[li], l_att[li], l_cut[li], l_beam[li], l_model[li],
+                            l_sd[li], P[j, 0], P[j, 1], P[j, 2], NN[j, 0], NN[j, 1], NN[j, 2], -D[j, 0], -D[j, 1],
+                            -D[j, 2], G[j, 0], G[j, 1], G[j, 2], extent, offset_rel)
+                        if not lit:
+                            continue
+                        spec = 0.0
+                        if k_s[mm, 0] != 0.0 or k_s[mm, 1] != 0.0 or k_s[mm, 2] != 0.0:
+                            spec = _pow1m(h, k_n[mm])
+                        con[j, 0] = (k_d[mm, 0] * ndl + k_s[mm, 0] * spec) * ir
+                        con[j, 1] = (k_d[mm, 1] * ndl + k_s[mm, 1] * spec) * ig
+                        con[j, 2] = (k_d[mm, 2] * ndl + k_s[mm, 2] * spec) * ib
+                        if not shadows:
+                            for ch in range(3):
+                                acc[j, ch] += con[j, ch]
+                            continue
+                        SO[j, 0], SO[j, 1], SO[j, 2] = sx, sy, sz
+                        SD[j, 0], SD[j, 1], SD[j, 2] = lx, ly, lz
+                        ST[j] = tmax
+                        svalid[j] = -1
+                        traced = True
+                        if has_tris:
+                            set_ray(sb, sbi, j, sx, sy, sz, lx, ly, lz, 0.0, tmax)
+                    if not traced:
+                        continue
+                    if has_tris:
+                        call_packet(fn_occl, svalid.ctypes.data, tris, sb.ctypes.data, args)
+                    for j in range(m):
+                        if svalid[j] == 0:
+                            continue
+                        blocked = has_tris and packet_occluded(sb, j)
+                        qi = 0
+                        while not blocked and qi < q_kind.shape[0]:
+                            blocked = _quadric_t(q_kind[qi], q_from[qi], SO[j, 0], SO[j, 1], SO[j, 2], SD[j, 0],
+                                                 SD[j, 1], SD[j, 2], 0.0, ST[j]) < np.inf
+                            qi += 1
+                        if not blocked:
+                            for ch in range(3):
+                                acc[j, ch] += con[j, ch]
+                for j in range(m):
+                    for ch in range(3):
+                        out[pix[j], ch] += acc[j, ch] * inv_k2
 
 
 def _render_lit_rows(caster: RayCaster, k: dict, supersample: int, rows: slice, shadows: bool, out: np.ndarray):
@@ -441,8 +449,6 @@ def _render_lit_rows(caster: RayCaster, k: dict, supersample: int, rows: slice, 
     cam = caster.scene.camera
     c = caster
     tris = c._embree
-    out[:] = 0.0
-    npix = (rows.stop - rows.start) * cam.width
     R, tx, ty, fw, fh = _camera_frame(cam)
     _lit_rows(INTERSECT16, OCCLUDED16, tris.handle if tris else 0, tris.args if tris else 0, tris is not None,
               R, tx, ty, fw, fh, np.asarray(cam.origin, np.float64), cam.near_clip, cam.far_clip, rows.start,
@@ -450,7 +456,7 @@ def _render_lit_rows(caster: RayCaster, k: dict, supersample: int, rows: slice, 
               c._embree_rows, c._v0, c._e1, c._e2, c._ng, c._F, c._VN, c._has_vn, c._tri_mat, c._q_kind, c._q_from,
               c._q_mat, c._q_flip, k["twosided"], k["k_e"], k["k_a"], k["k_d"], k["k_s"], k["n"], k["ambient"],
               k["background"], *k["lights"], c.extent, OFFSET_RELATIVE, shadows,
-              max(1, min(npix, 8 * nb.get_num_threads())), out)
+              nb.get_num_threads(), out)
 
 
 def _tiles(scene: Scene, supersample: int, tile_samples: int):
@@ -477,7 +483,7 @@ def render(scene: Scene, mode: str = "lit", params: dict[str, PhongParams] | Non
         raise InputError(f"--supersample: expected an integer >= 1, got {supersample}")
     caster = caster or RayCaster(scene)
     cam = scene.camera
-    img = np.zeros((cam.height * cam.width, 3))
+    img = np.empty((cam.height * cam.width, 3))  # every pixel is written by its band
     colors = np.stack([m.color for m in scene.materials] + [np.zeros(3)])
     k = _param_table(scene, params)
     if mode == "lit":
@@ -485,7 +491,9 @@ def render(scene: Scene, mode: str = "lit", params: dict[str, PhongParams] | Non
         k["twosided"] = np.array([m.twosided for m in scene.materials] + [False])
         k["ambient"] = np.asarray(scene.ambient, float)
         k["background"] = k["ambient"] / math.pi
-    for rows in _tiles(scene, supersample, tile_samples):
+    # the fused lit path needs no per-tile memory: its bands only pace the progress reports
+    band = max(tile_samples, 1 << 18) if mode == "lit" else tile_samples
+    for rows in _tiles(scene, supersample, band):
         if mode == "lit":
             _render_lit_rows(caster, k, supersample, rows, shadows, img[rows.start * cam.width:rows.stop * cam.width])
             if progress:
