@@ -10,6 +10,8 @@ import sys
 import time
 import warnings
 
+import numpy as np
+
 __all__ = ["main", "load_params"]
 
 DEFAULT_SCENE = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "reference_scenes",
@@ -118,6 +120,92 @@ def cmd_render(args) -> int:
     return 0
 
 
+def _cache(args):
+    from .reference import ReferenceCache
+
+    return None if args.no_cache else ReferenceCache(args.cache_dir)
+
+
+def _add_reference_options(p: argparse.ArgumentParser, spp: int = 64, batches: int = 8):
+    p.add_argument("--integrator", choices=("path", "direct"), default=None,
+                   help="Mitsuba integrator (default: the scene's own when it is path or direct, else path)")
+    p.add_argument("--spp", type=_positive_int, default=spp, metavar="N", help=f"samples per pixel (default {spp})")
+    p.add_argument("--batches", type=_positive_int, default=batches, metavar="B",
+                   help=f"independent batches for the noise estimate (default {batches})")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--max-depth", type=int, default=None, metavar="D", help="path tracer depth (default: the scene's)")
+    p.add_argument("--variant", default=None, help="Mitsuba variant (default llvm_ad_rgb, else scalar_rgb)")
+    p.add_argument("--cache-dir", default=None, metavar="DIR",
+                   help="reference cache (default $PHONGVAL_CACHE or ~/.cache/phongval)")
+    p.add_argument("--no-cache", action="store_true", help="neither read nor write the reference cache")
+
+
+def cmd_reference(args) -> int:
+    from .imageio import check_output
+    from .reference import render_reference, save_reference
+    from .scene import load_scene
+
+    if not args.out.lower().endswith(".exr"):
+        from .errors import InputError
+        raise InputError(f"--out {args.out}: expected a file ending in .exr (mean and variance channels)")
+    scene = load_scene(args.scene, area_light_samples=args.area_samples, spot_falloff=args.spot_falloff,
+                       resolution=args.resolution)
+    integrator = args.integrator or (scene.integrator if scene.integrator in ("path", "direct") else "path")
+    check_output(args.out)
+    ref = render_reference(scene, integrator, spp=args.spp, batches=args.batches, seed=args.seed,
+                           max_depth=args.max_depth, variant=args.variant, cache=_cache(args),
+                           progress=_progress(f"reference {os.path.basename(args.scene)}"))
+    save_reference(args.out, ref)
+    m = ref.meta
+    how = "cache hit" if m.get("cache") == "hit" else f"rendered in {m['render_seconds']:.2f} s"
+    print(f"{args.out}: {m['resolution'][0]}x{m['resolution'][1]} {integrator}, {m['spp']} spp in "
+          f"{m['batches']} batches, {m['variant']}, {how}")
+    for line in m.get("overrides", []):
+        print(f"  override: {line}")
+    bad = ref.nonfinite
+    if bad.any():
+        ys, xs = np.nonzero(bad)
+        print(f"phongval: warning: {args.out}: {int(bad.sum())} pixels are NaN or Inf (first at x={xs[0]}, "
+              f"y={ys[0]}); this reference will not be used for fitting", file=sys.stderr)
+    return 0
+
+
+def cmd_regress(args) -> int:
+    from . import regress
+
+    if args.update_golden:
+        for p in regress.write_golden():
+            print(f"wrote {p}")
+        return 0
+    failures = 0
+    cache = _cache(args)
+    print(f"(a) caster against Mitsuba direct references ({args.spp} spp, {args.batches} batches, k={args.supersample}):")
+    for name in regress.PHONG_EXACT_SCENES:
+        path = os.path.join(regress.SCENES_DIR, name)
+        zt, info = regress.regress_scene(path, spp=args.spp, batches=args.batches, supersample=args.supersample,
+                                         variant=args.variant, cache=cache, out_dir=args.out)
+        from .reference import check_correspondence
+        from .scene import load_scene
+
+        corr = check_correspondence(load_scene(path), variant=args.variant)
+        ok = info["ok"] and corr.passed
+        failures += not ok
+        print(f"  {'PASS' if ok else 'FAIL'} {name}: {100 * info['pass_fraction']:.2f}% of pixels within "
+              f"|t| <= {info['threshold']:.1f} (t, {info['dof']} dof, Bonferroni, alpha {regress.ALPHA}), max |t| "
+              f"{info['max_abs_t']:.1f}; correspondence: {corr.mask_mismatches} mask and {corr.shape_mismatches} "
+              f"shape mismatches, position {corr.max_position_error:.1e} of the scene size")
+        for p in info.get("written", []):
+            print(f"    wrote {p}")
+    print(f"(b) caster against its golden arrays (relative tolerance {regress.GOLDEN_RTOL:g}):")
+    for name in regress.GOLDEN_SCENES:
+        g = regress.golden_check(name)
+        failures += not g["ok"]
+        worst = max(g["max_rel_diff"].values())
+        print(f"  {'PASS' if g['ok'] else 'FAIL'} {name}: largest relative difference {worst:.1e}")
+    print(f"{failures} failed" if failures else "all passed")
+    return 1 if failures else 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="phongval", description="How far is Phong from physically based light "
                                  "transport? Mitsuba 3 references against the seed's Phong model.")
@@ -132,6 +220,24 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--out", required=True, metavar="OUT.exr|OUT.png")
     _add_scene_options(r)
     r.set_defaults(func=cmd_render)
+
+    f = sub.add_parser("reference", help="render a Mitsuba reference (mean and noise), cached")
+    f.add_argument("scene", nargs="?", default=DEFAULT_SCENE, help="Mitsuba 3 XML scene")
+    f.add_argument("--out", required=True, metavar="REF.exr")
+    _add_reference_options(f)
+    _add_scene_options(f)
+    f.set_defaults(func=cmd_reference)
+
+    g = sub.add_parser("regress", help="regression check of the ray caster (Mitsuba Z-tests and golden arrays)")
+    g.add_argument("--spp", type=_positive_int, default=256, metavar="N")
+    g.add_argument("--batches", type=_positive_int, default=16, metavar="B")
+    g.add_argument("--supersample", type=_positive_int, default=8, metavar="K")
+    g.add_argument("--variant", default=None)
+    g.add_argument("--out", default="regress-failures", metavar="DIR", help="where difference images go on failure")
+    g.add_argument("--cache-dir", default=None, metavar="DIR")
+    g.add_argument("--no-cache", action="store_true")
+    g.add_argument("--update-golden", action="store_true", help="rewrite the golden arrays from the current caster")
+    g.set_defaults(func=cmd_regress)
     return ap
 
 

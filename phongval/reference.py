@@ -87,7 +87,11 @@ def _register_direct(mi):
             env = scene.environment()
             if env is not None:
                 result += dr.select(~valid, env.eval(si, ~valid), 0.0)
-            result += dr.select(valid, si.emitter(scene, valid).eval(si, valid), 0.0)
+            hit_emitter = si.emitter(scene, valid)
+            if hit_emitter is not None:  # scalar variants give None where the surface emits nothing
+                result += dr.select(valid, hit_emitter.eval(si, valid), 0.0)
+            if isinstance(valid, bool) and not valid:  # scalar variants: no BSDF to evaluate on a miss
+                return result, valid, []
             bsdf = si.bsdf(ray)
             ctx = mi.BSDFContext()
             for em in scene.emitters():
@@ -289,7 +293,7 @@ class ReferenceCache:
 # ---------------------------------------------------------------------------------------- correspondence
 def render_aov(scene: Scene, variant: str | None = None) -> dict:
     """Mitsuba's view of the pixel centres: position (H, W, 3), shading normal (H, W, 3) and shape index (H, W)
-    (position in scene.shapes(), -1 where nothing is hit), from the `aov` integrator with one sample per pixel at
+    (position in Mitsuba's scene.shapes(), -1 where nothing is hit), from the `aov` integrator with one sample per pixel at
     the pixel centre (stratified sampler without jitter)."""
     from ._mitsuba import choose_variant, mitsuba
 
@@ -299,9 +303,21 @@ def render_aov(scene: Scene, variant: str | None = None) -> dict:
     aov = mi.load_dict({"type": "aov", "aovs": "pp:position,nn:sh_normal,si:shape_index"})
     mi.render(ms, sensor=sensor, integrator=aov, spp=1)
     parts = dict(sensor.film().bitmap().split())
-    shape = np.array(parts["si"], dtype=np.float64).reshape(scene.camera.height, scene.camera.width)
+    value = np.rint(np.array(parts["si"], dtype=np.float64)).astype(np.int64)
+    value = value.reshape(scene.camera.height, scene.camera.width)
+    # The aov's shape index is the shape's registry id in JIT variants (process-wide, so it keeps growing from
+    # scene to scene) and its position + 1 in scalar variants; 0 is a miss. Map it to positions in shapes().
+    ids = {}
+    for pos, shape in enumerate(ms.shapes()):
+        if mi.variant().startswith("scalar"):
+            ids[pos + 1] = pos
+        else:
+            import drjit as dr
+
+            ids[int(dr.reinterpret_array(mi.UInt32, mi.ShapePtr(shape))[0])] = pos
+    lut = np.vectorize(lambda v: ids.get(int(v), -1), otypes=[np.int64])
     return {"position": np.array(parts["pp"], dtype=np.float64), "normal": np.array(parts["nn"], dtype=np.float64),
-            "shape": np.rint(shape).astype(np.int64) - 1}  # the aov's shape index counts from 1; 0 is a miss
+            "shape": lut(value)}
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,205 @@
+"""Mitsuba references: correspondence with the caster, honest noise, the cache, variants, and the regression
+check of the caster (which must pass on Phong-exact scenes and must fail when the caster is wrong)."""
+
+import dataclasses
+import os
+import subprocess
+import sys
+import warnings
+
+import numpy as np
+import pytest
+
+import phongval._mitsuba as pm
+from phongval import regress
+from phongval.errors import InputError, PhongvalError
+from phongval.imageio import write_image
+from phongval.reference import (ReferenceCache, check_correspondence, load_reference, render_reference,
+                                save_reference)
+from phongval.scene import PhongParams, load_scene
+from phongval.shading import render
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+SCENES = os.path.join(ROOT, "reference_scenes")
+CORR_TOL = 1e-5  # issue 3: positions within 1e-5 of the scene size, zero mask mismatches
+
+
+def scene_path(name):
+    return os.path.join(SCENES, name)
+
+
+@pytest.mark.parametrize("name", sorted(f for f in os.listdir(SCENES) if f.endswith(".xml")))
+def test_correspondence_on_bundled_scenes(name):
+    c = check_correspondence(load_scene(scene_path(name)))
+    assert c.mask_mismatches == 0 and c.shape_mismatches == 0
+    assert c.max_position_error <= CORR_TOL and c.max_normal_error <= 1e-5
+    assert c.hit_pixels > 0
+
+
+def test_correspondence_with_analytic_shapes_and_crop(tmp_path):
+    from test_render_paths import MIXED
+
+    xml = MIXED.replace('<integer name="height" value="36"/>', '<integer name="height" value="36"/>'
+                        '<integer name="crop_offset_x" value="6"/><integer name="crop_offset_y" value="4"/>'
+                        '<integer name="crop_width" value="30"/><integer name="crop_height" value="25"/>')
+    p = tmp_path / "mixed.xml"
+    p.write_text(xml)
+    scene = load_scene(str(p))
+    assert (scene.camera.width, scene.camera.height) == (30, 25)
+    c = check_correspondence(scene)
+    assert c.mask_mismatches == 0 and c.shape_mismatches == 0 and c.max_position_error <= CORR_TOL
+
+
+@pytest.mark.parametrize("name", regress.PHONG_EXACT_SCENES)
+def test_caster_agrees_with_mitsuba_where_phong_is_exact(tmp_path, name):
+    zt, info = regress.regress_scene(scene_path(name), cache=ReferenceCache(str(tmp_path)))
+    assert zt.pass_fraction >= regress.PASS_FRACTION, info
+
+
+def test_regression_check_can_fail(tmp_path):
+    # K_D 2% too large on the sphere: a systematic error the t-test must see in far more than 0.5% of pixels
+    scene = load_scene(scene_path("diffuse_sphere_point.xml"))
+    ref = render_reference(scene, "direct", spp=256, batches=16, cache=ReferenceCache(str(tmp_path)))
+    clay = scene.materials[scene.material_index("clay")].phong
+    wrong = render(scene, supersample=8, params={"clay": dataclasses.replace(clay, k_d=clay.k_d * 1.02)})
+    assert not regress.z_test(ref.mean, ref.variance, wrong, 16).ok
+    # and the seed's (D.L)^sd falloff is not Mitsuba's spot
+    spot = load_scene(scene_path("diffuse_spot.xml"), spot_falloff="seed")
+    ref = render_reference(spot, "direct", spp=256, batches=16, cache=ReferenceCache(str(tmp_path)))
+    assert not regress.z_test(ref.mean, ref.variance, render(spot, supersample=8), 16).ok
+
+
+def test_noise_estimate_is_honest():
+    # Two independent references of a path-traced rough plastic scene (different seeds): if the variance of each
+    # mean is unbiased, E[(m1 - m2)^2] = E[v1 + v2], so the ratio of the sums over all pixels is ~1. Measured over
+    # four seed pairs: 0.97-0.99 at 256 spp, 0.93-1.04 at 64 spp (heavy-tailed path-tracing noise); NOISE_TOL
+    # covers that scatter, while a variance missing its 1/B (B = 16) would give 1/16.
+    NOISE_TOL = 0.1
+    scene = load_scene(scene_path("roughplastic_sphere_spot.xml"), resolution=(80, 60))
+    a = render_reference(scene, "path", spp=256, batches=16, seed=0, max_depth=3)
+    b = render_reference(scene, "path", spp=256, batches=16, seed=500, max_depth=3)
+    ratio = ((a.mean - b.mean) ** 2).sum() / (a.variance + b.variance).sum()
+    assert abs(ratio - 1) < NOISE_TOL
+    assert np.mean(a.variance > 0) > 0.5  # noise is measured where the scene is lit
+
+
+def test_cache_hit_corruption_and_keys(tmp_path):
+    cache = ReferenceCache(str(tmp_path))
+    scene = load_scene(scene_path("diffuse_spot.xml"), resolution=(40, 30))
+    first = render_reference(scene, "direct", spp=16, batches=4, cache=cache)
+    assert first.meta.get("cache") != "hit"
+    entries = os.listdir(cache.root)
+    assert len(entries) == 1 and entries[0].endswith(".exr")  # one entry, no temporary files left
+    second = render_reference(scene, "direct", spp=16, batches=4, cache=cache)
+    assert second.meta["cache"] == "hit"
+    np.testing.assert_array_equal(second.mean, first.mean.astype(np.float32))
+    # a truncated entry is detected, removed and rendered again
+    path = cache.path(first.meta["key"])
+    with open(path, "r+b") as f:
+        f.truncate(os.path.getsize(path) // 3)
+    with warnings.catch_warnings(record=True) as w:
+        warnings.simplefilter("always")
+        third = render_reference(scene, "direct", spp=16, batches=4, cache=cache)
+    assert any("corrupt" in str(x.message) for x in w)
+    assert third.meta.get("cache") != "hit" and np.allclose(third.mean, first.mean)
+    assert load_reference(path).meta["key"] == first.meta["key"]
+    # every setting is part of the key
+    other = render_reference(scene, "direct", spp=32, batches=4, cache=cache)
+    assert other.meta["key"] != first.meta["key"]
+
+
+def test_referenced_files_change_the_key(tmp_path):
+    import shutil
+
+    for f in ("diffuse_mesh_two_lights.xml", "meshes/icosphere3.ply"):
+        os.makedirs(tmp_path / os.path.dirname(f), exist_ok=True)
+        shutil.copy(scene_path(f), tmp_path / f)
+    from phongval.reference import _request, request_key
+
+    key = lambda: request_key(_request(load_scene(str(tmp_path / "diffuse_mesh_two_lights.xml")), "direct", 8, 2,  # noqa: E731
+                                       0, 8, "llvm_ad_rgb"))
+    k0 = key()
+    from benchmarks.scenes import icosphere, write_ply
+
+    V, F = icosphere(3)
+    write_ply(str(tmp_path / "meshes/icosphere3.ply"), V * 1.001, F, V)  # the same mesh, 0.1% larger
+    assert key() != k0
+
+
+def test_overrides_are_recorded(tmp_path):
+    p = tmp_path / "g.xml"
+    p.write_text(open(scene_path("diffuse_sphere_point.xml")).read()
+                 .replace('<rfilter type="box"/>', '<rfilter type="gaussian"/>')
+                 .replace('<sampler type="independent">', '<sampler type="stratified">'))
+    ref = render_reference(load_scene(str(p), resolution=(20, 15)), "direct", spp=8, batches=2)
+    text = " ".join(ref.meta["overrides"])
+    assert "GaussianFilter replaced by box" in text and "StratifiedSampler replaced by independent" in text
+
+
+def test_variant_falls_back_to_scalar_with_a_warning(monkeypatch):
+    monkeypatch.setattr(pm, "probe_variant", lambda v: v.startswith("scalar"))
+    with pytest.warns(RuntimeWarning, match="falling back"):
+        assert pm.choose_variant() == "scalar_rgb"
+    with pytest.raises(InputError, match="not a Mitsuba variant"):
+        pm.choose_variant("llvm_nonsense")
+
+
+def test_llvm_probe_runs_here():
+    # the project's set-up installs libllvm19; the llvm variant must then work (and be chosen by default)
+    assert pm.probe_variant("llvm_ad_rgb")
+
+
+def test_scalar_variant_renders_the_same_reference():
+    scene = load_scene(scene_path("diffuse_directional.xml"), resolution=(12, 9))
+    s = render_reference(scene, "direct", spp=4, batches=2, variant="scalar_rgb")
+    assert s.meta["variant"] == "scalar_rgb" and np.all(np.isfinite(s.mean))
+    # directional light on diffuse surfaces is deterministic per sample: both variants measure the same radiance
+    # (up to the pixel jitter, which the box-filter estimate of 4 samples leaves in silhouette pixels)
+    ll = render_reference(scene, "direct", spp=4, batches=2, variant="llvm_ad_rgb")
+    assert np.median(np.abs(s.mean - ll.mean)) < 1e-6
+
+
+def test_nonfinite_and_wrong_size_references(tmp_path):
+    mean = np.ones((6, 8, 3))
+    mean[2, 5, 1] = np.nan
+    p = tmp_path / "r.exr"
+    save_reference(str(p), dataclasses.replace(render_reference.__globals__["Reference"](mean=mean,
+                                                                                         variance=mean * 0 + 1e-4)))
+    ref = load_reference(str(p))
+    with pytest.raises(PhongvalError, match=r"1 pixels are NaN or Inf \(first at x=5, y=2\)"):
+        ref.check_finite(str(p))
+    with pytest.raises(InputError, match="reference is 8x6, the scene renders 10x6"):
+        load_reference(str(p), expect_shape=(6, 10))
+    plain = tmp_path / "plain.exr"
+    write_image(str(plain), mean)
+    with pytest.raises(InputError, match="lacks channel var.R"):
+        load_reference(str(plain))
+
+
+def test_golden_arrays_match():
+    for name in regress.GOLDEN_SCENES:
+        g = regress.golden_check(name)
+        assert g["ok"], g
+
+
+def test_cli_reference(tmp_path):
+    out = tmp_path / "ref.exr"
+    env = {**os.environ, "PHONGVAL_CACHE": str(tmp_path / "cache")}
+    cmd = [sys.executable, "-m", "phongval", "reference", scene_path("diffuse_spot.xml"), "--integrator", "direct",
+           "--spp", "16", "--batches", "4", "--resolution", "40x30", "--out", str(out)]
+    r1 = subprocess.run(cmd, capture_output=True, text=True, env=env)
+    assert r1.returncode == 0, r1.stderr
+    assert "rendered in" in r1.stdout and "override: sample count 64 replaced by 16" in r1.stdout
+    r2 = subprocess.run(cmd, capture_output=True, text=True, env=env)
+    assert r2.returncode == 0 and "cache hit" in r2.stdout
+    ref = load_reference(str(out), expect_shape=(30, 40))
+    assert ref.meta["integrator"] == "direct" and ref.meta["spp"] == 16 and ref.meta["batches"] == 4
+    bad = subprocess.run([sys.executable, "-m", "phongval", "reference", str(tmp_path / "none.xml"), "--out",
+                          str(tmp_path / "x.exr")], capture_output=True, text=True, env=env)
+    assert bad.returncode == 2 and bad.stderr.count("\n") == 1 and "none.xml" in bad.stderr
+
+
+def test_cli_regress_passes():
+    r = subprocess.run([sys.executable, "-m", "phongval", "regress", "--no-cache"], capture_output=True, text=True)
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert r.stdout.count("PASS") == len(regress.PHONG_EXACT_SCENES) + len(regress.GOLDEN_SCENES)
