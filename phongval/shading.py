@@ -520,7 +520,8 @@ class Basis:
     coverage (M, H, W): fraction of the pixel's samples on m that reflect; emission (M, H, W): fraction seeing
     m's front; diffuse (M, H, W, 3): mean of sum_i (N.L_i) I_i v_i over the pixel's samples (0 off m);
     specular(m, n) -> (H, W, 3) the same mean of sum_i (V.R_i)^n I_i v_i; pure (M, H, W) bool: every sample of the
-    pixel is on m (no silhouette or material boundary inside the pixel)."""
+    pixel is on m (no silhouette or material boundary inside the pixel); miss (H, W): the fraction of samples that
+    hit nothing and show the background radiance I_AL / pi."""
     shape: tuple[int, int]
     supersample: int
     coverage: np.ndarray
@@ -528,6 +529,7 @@ class Basis:
     diffuse: np.ndarray
     pure: np.ndarray
     ambient: np.ndarray
+    miss: np.ndarray  # (H, W) fraction of the pixel's samples that hit nothing (they show the background)
     _spec: tuple  # per material: (pixel (S,), h (S, n_l), w (S, n_l, 3)) of its reflecting samples
 
     def specular(self, m: int, shininess: float) -> np.ndarray:
@@ -541,7 +543,7 @@ class Basis:
 
     def radiance(self, params: list[PhongParams]) -> np.ndarray:
         """Re-shade from the basis: sum over materials of K_E E + K_A I_AL A + K_D D + K_S S(n), (H, W, 3)."""
-        out = np.zeros(self.shape + (3,))
+        out = self.miss[..., None] * (self.ambient / math.pi)  # misses show the constant emitter's radiance
         for m, p in enumerate(params):
             out += (p.k_e * self.emission[m][..., None] + p.k_a * self.ambient * self.coverage[m][..., None]
                     + p.k_d * self.diffuse[m])
@@ -562,10 +564,12 @@ def compute_basis(scene: Scene, supersample: int = 1, shadows: bool = True, cast
     emi = np.zeros((M, npx))
     cnt = np.zeros((M, npx))
     dif = np.zeros((M, npx, 3))
+    miss = np.zeros(npx)
     spec = [[] for _ in range(M)]
     for rows in _tiles(scene, supersample, tile_samples):
         g = caster.primary(supersample, rows)
         t = sample_terms(caster, g, shadows)
+        miss += np.bincount(g.pixel, weights=(~g.hit).astype(float), minlength=npx)
         for m in range(M):
             on = t.material == m
             if not on.any():
@@ -587,4 +591,5 @@ def compute_basis(scene: Scene, supersample: int = 1, shadows: bool = True, cast
             packed.append((np.zeros(0, np.int64), np.zeros((0, nl)), np.zeros((0, nl, 3))))
     return Basis(shape=(H, W), supersample=supersample, coverage=(cov / k2).reshape(M, H, W),
                  emission=(emi / k2).reshape(M, H, W), diffuse=(dif / k2).reshape(M, H, W, 3),
-                 pure=(cnt == k2).reshape(M, H, W), ambient=scene.ambient, _spec=tuple(packed))
+                 pure=(cnt == k2).reshape(M, H, W), ambient=scene.ambient, miss=(miss / k2).reshape(H, W),
+                 _spec=tuple(packed))

@@ -69,3 +69,24 @@ def test_tiling_does_not_change_the_image():
     b = render(scene, supersample=2, tile_samples=700)
     c = render(scene, supersample=2, tile_samples=1 << 20)
     assert np.array_equal(a, b) and np.array_equal(b, c)
+
+
+def test_basis_reshades_to_the_lit_render(tmp_path):
+    # The per-term basis (coverage, emission, diffuse, specular(n)) recombined with any Phong parameters equals
+    # the lit render with those parameters: the model is linear in K_E, K_A, K_D, K_S for fixed n.
+    from phongval.scene import PhongParams
+    from phongval.shading import compute_basis
+
+    path = tmp_path / "mixed.xml"
+    path.write_text(MIXED)
+    scene = load_scene(str(path), resolution=(40, 30), area_light_samples=4)
+    basis = compute_basis(scene, supersample=2, tile_samples=500)
+    rng = np.random.default_rng(3)
+    for n in (1.0, 37.0, 2e4):
+        params = [PhongParams(k_e=rng.uniform(0, 1, 3), k_a=rng.uniform(0, 0.3, 3), k_d=rng.uniform(0, 0.3, 3),
+                              k_s=rng.uniform(0, 2, 3), shininess=n) for _ in scene.materials]
+        lit = render(scene, "lit", params={m.name: p for m, p in zip(scene.materials, params)}, supersample=2)
+        again = basis.radiance(params)
+        np.testing.assert_allclose(again, lit, rtol=1e-10, atol=1e-12 * lit.max())
+    # pure pixels: all k*k samples on one material
+    assert basis.pure.sum() > 0 and np.all(basis.coverage[basis.pure] <= 1)
