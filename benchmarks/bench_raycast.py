@@ -25,17 +25,11 @@ import numpy as np
 HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.dirname(HERE))
 
+from benchmarks.timing import median_time  # noqa: E402
+
 from benchmarks.scenes import sphere_on_plane  # noqa: E402
 
 
-def median_time(fn, repeat: int) -> float:
-    fn()  # warm-up (JIT, caches)
-    ts = []
-    for _ in range(repeat):
-        t = time.perf_counter()
-        fn()
-        ts.append(time.perf_counter() - t)
-    return float(np.median(ts))
 
 
 def peak_memory_child(xml: str, supersample: int) -> dict:
