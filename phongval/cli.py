@@ -23,13 +23,22 @@ def _progress(label: str):
     start = time.perf_counter()
     state = {"shown": False}
 
+    tty = sys.stderr.isatty()
+    state["quarter"] = -1
+
     def cb(done, total):
         if time.perf_counter() - start < 0.5 and not state["shown"]:
             return
+        frac = done / max(total, 1)
+        if not tty:  # a log file: one line per quarter, not a stream of carriage returns
+            q = int(frac * 4)
+            if q == state["quarter"]:
+                return
+            state["quarter"] = q
         state["shown"] = True
-        end = "\n" if done >= total else "\r"
-        print(f"{label}: {100 * done / max(total, 1):5.1f}%  ({time.perf_counter() - start:.1f} s)", end=end,
-              file=sys.stderr, flush=True)
+        end = "\n" if (done >= total or not tty) else "\r"
+        print(f"{label}: {100 * frac:5.1f}%  ({time.perf_counter() - start:.1f} s)", end=end, file=sys.stderr,
+              flush=True)
 
     return cb
 
@@ -59,7 +68,8 @@ def load_params(path: str, scene) -> dict:
             raise InputError(f"{path}: material {name!r} is not in the scene (it has {', '.join(names)})")
         if not isinstance(vals, dict):
             raise InputError(f"{path}: materials.{name} must be an object of k_e, k_a, k_d, k_s, n")
-        vals = vals.get("optimum", vals) if isinstance(vals.get("optimum"), dict) else vals
+        if isinstance(vals.get("optimum"), dict):  # a fit.json: take each material's optimum
+            vals = {k: v for k, v in vals["optimum"].items() if k in ("k_a", "k_d", "k_s", "n") and v is not None}
         out[name] = PhongParams.from_dict(vals, where=f"{path}: materials.{name}", base=names[name].phong)
     return out
 
@@ -206,6 +216,95 @@ def cmd_regress(args) -> int:
     return 1 if failures else 0
 
 
+def _reference_for(scene, args):
+    """The reference a fit uses: --reference, else rendered (or taken from the cache)."""
+    from .reference import load_reference, render_reference
+
+    if getattr(args, "reference", None):
+        ref = load_reference(args.reference, expect_shape=(scene.camera.height, scene.camera.width))
+        ref.check_finite(args.reference)
+        integrator = ref.meta.get("integrator") or args.integrator or "path"
+        return ref, integrator
+    integrator = args.integrator or (scene.integrator if scene.integrator in ("path", "direct") else "path")
+    ref = render_reference(scene, integrator, spp=args.spp, batches=args.batches, seed=args.seed,
+                           max_depth=args.max_depth, variant=args.variant, cache=_cache(args),
+                           progress=_progress(f"reference {os.path.basename(args.scene)}"))
+    ref.check_finite(f"reference of {args.scene}")
+    return ref, integrator
+
+
+def run_fits(scene, args, ref, integrator):
+    """Fit every fittable material (or --material); returns (fits {name: FitResult}, skipped {name: reason})."""
+    from .errors import PhongvalError
+    from .fitting import FitConfig, fit_material, material_data
+    from .shading import compute_basis
+
+    names = [args.material] if args.material else [m.name for m in scene.materials]
+    if args.material:
+        scene.material_index(args.material)  # a clear error for an unknown name
+    t0 = time.perf_counter()
+    basis = compute_basis(scene, supersample=args.supersample)
+    t_basis = time.perf_counter() - t0
+    config = FitConfig(walkers=args.walkers, max_steps=args.steps, seed=args.seed, posterior=not args.no_posterior)
+    fits, skipped = {}, {}
+    for name in names:
+        mat = scene.materials[scene.material_index(name)]
+        if not mat.fittable:
+            skipped[name] = mat.reason
+            continue
+        try:
+            data = material_data(scene, basis, ref, name, integrator)
+        except PhongvalError as exc:
+            skipped[name] = str(exc)
+            continue
+        fits[name] = fit_material(data, config, progress=_progress(f"posterior {name}"))
+        fits[name].timings["basis_s"] = t_basis
+    return fits, skipped
+
+
+def _fmt(v, w=9):
+    return "-".rjust(w) if v is None else f"{v:{w}.4g}"
+
+
+def print_fit_table(fits: dict, skipped: dict):
+    print(f"{'material':18s} {'model':7s} {'K_A (g)':>9s} {'K_D (g)':>9s} {'K_S (g)':>9s} {'n':>9s} "
+          f"{'+-n 68%':>17s} {'red.chi2':>9s} {'sig_model':>9s} {'ESS':>6s}")
+    for name, f in fits.items():
+        o = f.optimum
+        post = f.posterior
+        n68 = post.get("n", {}).get("ci68") if post else None
+        n68s = f"[{n68[0]:.4g}, {n68[1]:.4g}]" if n68 else "-"
+        ess = f.diagnostics.get("ess")
+        print(f"{name[:18]:18s} {f.model:7s} {_fmt(o['k_a'][1])} {_fmt(o['k_d'][1])} {_fmt(o['k_s'][1])} "
+              f"{_fmt(o['n'])} {n68s:>17s} {_fmt(f.chi2['reduced_chi2'])} {_fmt(o['sigma_model'])} "
+              f"{(f'{ess:6.0f}' if ess else '     -')}")
+    for name, why in skipped.items():
+        print(f"{name[:18]:18s} not fitted: {why}")
+
+
+def cmd_fit(args) -> int:
+    from .imageio import atomic_path, check_output
+    from .scene import load_scene
+
+    if not args.out.lower().endswith(".json"):
+        from .errors import InputError
+        raise InputError(f"--out {args.out}: expected a file ending in .json")
+    scene = load_scene(args.scene, area_light_samples=args.area_samples, spot_falloff=args.spot_falloff,
+                       resolution=args.resolution)
+    check_output(args.out)
+    ref, integrator = _reference_for(scene, args)
+    fits, skipped = run_fits(scene, args, ref, integrator)
+    doc = {"scene": scene.path, "integrator": integrator, "supersample": args.supersample,
+           "reference": {k: v for k, v in ref.meta.items() if k != "scene"},
+           "materials": {n: f.to_dict() for n, f in fits.items()}, "not_fitted": skipped}
+    with atomic_path(args.out) as tmp:
+        with open(tmp, "w") as fh:
+            json.dump(doc, fh, indent=1, default=float)
+    print_fit_table(fits, skipped)
+    print(f"wrote {args.out}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="phongval", description="How far is Phong from physically based light "
                                  "transport? Mitsuba 3 references against the seed's Phong model.")
@@ -227,6 +326,20 @@ def build_parser() -> argparse.ArgumentParser:
     _add_reference_options(f)
     _add_scene_options(f)
     f.set_defaults(func=cmd_reference)
+
+    t = sub.add_parser("fit", help="fit Phong parameters per material to a Mitsuba reference, with uncertainty")
+    t.add_argument("scene", nargs="?", default=DEFAULT_SCENE, help="Mitsuba 3 XML scene")
+    t.add_argument("--reference", metavar="REF.exr", help="a reference from `phongval reference` (else rendered)")
+    t.add_argument("--material", metavar="ID", help="fit only this material")
+    t.add_argument("--walkers", type=_positive_int, default=32, metavar="W")
+    t.add_argument("--steps", type=_positive_int, default=20000, metavar="S", help="cap on posterior steps")
+    t.add_argument("--supersample", type=_positive_int, default=4, metavar="K",
+                   help="caster samples per pixel side for the basis (default 4)")
+    t.add_argument("--no-posterior", action="store_true", help="optimum and model choice only")
+    t.add_argument("--out", required=True, metavar="fit.json")
+    _add_reference_options(t, spp=256, batches=16)
+    _add_scene_options(t)
+    t.set_defaults(func=cmd_fit)
 
     g = sub.add_parser("regress", help="regression check of the ray caster (Mitsuba Z-tests and golden arrays)")
     g.add_argument("--spp", type=_positive_int, default=256, metavar="N")

@@ -1,0 +1,790 @@
+"""Fitting the seed's Phong parameters to a physical reference, with honest uncertainty.
+
+For material m and channel c, over the pixels fully covered by m (every k x k sample on m and reflecting):
+
+    y_pc ~ K_A,c A_c + K_D,c D_pc + K_S,c S_pc(n),    sigma_pc^2 = var_pc + sigma_model^2
+
+with A_c the ambient basis (I_AL,c; or 1 for a path reference of a scene without ambient light, so that K_A is the
+indirect radiance; absent for a direct reference without ambient light), D and S(n) the caster's basis terms, and the
+known emission K_E E_p subtracted from y. sigma_model, a nuisance parameter shared by the channels, is the model
+discrepancy: without it the posterior of an approximate model is absurdly narrow.
+
+Sufficient statistics. The reference variances are quantized to bins of VARIANCE_BIN (10%) in log sigma^2 -- finer
+than their own uncertainty (a variance from B batches is uncertain by sqrt(2/(B-1)), 37% for B = 16) -- and
+the likelihood is defined with the quantized values. Within a bin every weight 1/(sigma_b^2 + sigma_model^2) is the
+same, so the Gram sums sum_p b_p b_p^T, sum_p b_p y_p and sum_p y_p^2 per (bin, channel) are exact. Only the entries
+with S(n) depend on n; they are tabulated with piecewise Chebyshev interpolation in log10 n (CHEB_SEGMENTS per
+decade, CHEB_NODES nodes each), accurate to ~1e-12 relative (tests/test_fitting.py checks it against the direct
+pixel sum). A likelihood evaluation then costs O(bins), whatever the image size.
+
+Optimum (variable projection). For fixed (n, sigma_model) the linear K >= 0 solve a 3-variable non-negative least
+squares exactly (all active sets are enumerated), so nlopt searches only log10 n and log10 sigma_model: a global
+stage (GN_DIRECT_L, deterministic) and local polishes (LN_BOBYQA) from the best points found.
+
+Posterior (emcee, differential-evolution moves). Flat priors on K >= 0, log-uniform on n in [N_MIN, N_MAX] and on
+sigma_model in [SIGMA_MODEL_FLOOR x median noise, 10 x the rms signal]; walkers start in a ball around the optimum
+shaped by the Laplace approximation; the run stops when the chain is longer than 50 autocorrelation times (emcee's
+own criterion) or at a cap, which is reported as not converged.
+
+Leaving out what the data cannot support: a term whose basis column is (nearly) zero on the material's pixels is
+fixed at 0 with the reason (no highlight visible -> K_S and n; no ambient light and a direct reference -> K_A); the
+nested models (D, A+D, D+S, A+D+S) are compared by BIC and the choice is reported.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numba as nb
+import numpy as np
+
+from .errors import InputError, PhongvalError
+
+__all__ = ["MaterialData", "material_data", "SufficientStats", "FitConfig", "FitResult", "fit_material",
+           "profile_optimum", "N_MIN", "N_MAX", "VARIANCE_BIN", "MODELS"]
+
+N_MIN, N_MAX = 0.1, 1e6
+VARIANCE_BIN = 0.1  # width of the variance bins in natural log (10%)
+F32_FLOOR = 1e-6  # relative float32 rounding floor of the reference (as in regress)
+SIGMA_MODEL_FLOOR = 1e-2  # lower bound of sigma_model, relative to the median noise: below it sigma_model is unmeasurable
+CHEB_SEGMENTS = 2  # per decade of n
+CHEB_NODES = 24
+TERMS = ("A", "D", "S")
+MODELS = ("D", "A+D", "D+S", "A+D+S")
+PARAM_NAMES = {"A": "k_a", "D": "k_d", "S": "k_s"}
+
+
+# ---------------------------------------------------------------------------------------------------- data
+@dataclass(frozen=True)
+class MaterialData:
+    """The fit's data for one material. y, var (P, 3); A (3,) ambient basis per channel; D (P, 3); the specular
+    samples: spix (S,) index into the P pixels, h (S, n_l) = 1 - V.R, w (S, n_l, 3) = I_L v / k^2."""
+    material: str
+    pixels: np.ndarray
+    y: np.ndarray
+    var: np.ndarray
+    A: np.ndarray
+    D: np.ndarray
+    spix: np.ndarray
+    h: np.ndarray
+    w: np.ndarray
+    ambient_kind: str  # "I_AL", "unit" or "none"
+
+    @property
+    def n_pixels(self) -> int:
+        return len(self.pixels)
+
+    def specular(self, n: float) -> np.ndarray:
+        """S_pc(n) = mean over the pixel's samples of sum_l (V.R_l)^n I_l v_l, shape (P, 3)."""
+        out = np.zeros((self.n_pixels, 3))
+        _accumulate_specular(self.spix, self.h, self.w, float(n), out)
+        return out
+
+
+@nb.njit(cache=True)
+def _accumulate_specular(spix, h, w, n, out):
+    for s in range(spix.shape[0]):
+        p = spix[s]
+        for li in range(h.shape[1]):
+            hh = h[s, li]
+            if hh < 1.0:
+                f = math.exp(n * math.log1p(-hh))
+                for c in range(3):
+                    out[p, c] += f * w[s, li, c]
+
+
+def material_data(scene, basis, reference, material: str, integrator: str) -> MaterialData:
+    """Collect the pixels fully covered by `material`, its basis and the reference there."""
+    m = scene.material_index(material)
+    mat = scene.materials[m]
+    if not mat.fittable:
+        raise InputError(f"material {material!r}: not fittable ({mat.reason})")
+    H, W = basis.shape
+    if reference.mean.shape[:2] != (H, W):
+        raise InputError(f"reference is {reference.mean.shape[1]}x{reference.mean.shape[0]}, the scene renders "
+                         f"{W}x{H}; expected the same size")
+    reference.check_finite("reference")
+    sel = basis.pure[m] & (basis.coverage[m] >= 1.0 - 1e-12)
+    flat = np.nonzero(sel.reshape(-1))[0]
+    if len(flat) == 0:
+        raise PhongvalError(f"material {material!r}: no pixel is fully covered by it; nothing to fit")
+    y = reference.mean.reshape(-1, 3)[flat] - mat.phong.k_e * basis.emission[m].reshape(-1)[flat, None]
+    var = reference.variance.reshape(-1, 3)[flat] + (F32_FLOOR * np.abs(reference.mean.reshape(-1, 3)[flat])) ** 2
+    if np.any(basis.ambient > 0):
+        A, kind = np.asarray(basis.ambient, float), "I_AL"
+    elif integrator == "path":
+        A, kind = np.ones(3), "unit"
+    else:
+        A, kind = np.zeros(3), "none"
+    D = basis.diffuse[m].reshape(-1, 3)[flat]
+    pix, h, w = basis._spec[m]
+    lut = np.full(H * W, -1, np.int64)
+    lut[flat] = np.arange(len(flat))
+    keep = lut[pix] >= 0
+    return MaterialData(material=material, pixels=flat, y=y, var=var, A=A, D=D, spix=lut[pix][keep],
+                        h=np.ascontiguousarray(h[keep]),
+                        w=np.ascontiguousarray(w[keep] / basis.supersample ** 2), ambient_kind=kind)
+
+
+# ---------------------------------------------------------------------------------------- statistics
+def _cheb_nodes(a: float, b: float, q: int) -> np.ndarray:
+    k = np.arange(q)
+    return 0.5 * (a + b) + 0.5 * (b - a) * np.cos(np.pi * (k + 0.5) / q)
+
+
+def _cheb_coefficients(values: np.ndarray) -> np.ndarray:
+    """Chebyshev coefficients from values at the q Chebyshev nodes (first axis)."""
+    q = values.shape[0]
+    k = np.arange(q)
+    T = np.cos(np.pi * np.outer(np.arange(q), k + 0.5) / q)  # T_j(x_k)
+    c = (2.0 / q) * np.tensordot(T, values, axes=(1, 0))
+    c[0] *= 0.5
+    return c
+
+
+def _cheb_eval(coeffs: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """Clenshaw: coeffs (q, ...) at x in [-1, 1] (shape (W,)) -> (W, ...)."""
+    b1 = np.zeros((len(x),) + coeffs.shape[1:])
+    b2 = np.zeros_like(b1)
+    xx = x.reshape((-1,) + (1,) * (coeffs.ndim - 1))
+    for j in range(coeffs.shape[0] - 1, 0, -1):
+        b1, b2 = 2 * xx * b1 - b2 + coeffs[j], b1
+    return xx * b1 - b2 + coeffs[0]
+
+
+@dataclass(frozen=True)
+class SufficientStats:
+    """Per (variance bin, channel) sums that make a likelihood evaluation O(bins).
+
+    var_b (B, 3): the quantized variance of bin b in channel c (1 where empty); count (B, 3); fixed (B, 3, 6):
+    sums of A^2, A D, D^2, A y, D y, y^2; the n-dependent sums of S A, S D, S S, S y are interpolated by
+    `spec(u)` with u = log10 n."""
+    var_b: np.ndarray
+    count: np.ndarray
+    fixed: np.ndarray
+    cheb: np.ndarray  # (segments, q, B, 3, 4)
+    u_lo: float
+    seg_width: float
+    has_S: bool
+
+    def spec(self, u: np.ndarray) -> np.ndarray:
+        """(W, B, 3, 4): sums of S A, S D, S S, S y at u = log10 n (W values)."""
+        u = np.clip(np.atleast_1d(np.asarray(u, float)), self.u_lo, self.u_lo + self.seg_width * len(self.cheb))
+        seg = np.clip(((u - self.u_lo) / self.seg_width).astype(int), 0, len(self.cheb) - 1)
+        x = 2 * (u - (self.u_lo + seg * self.seg_width)) / self.seg_width - 1
+        out = np.empty((len(u),) + self.cheb.shape[2:])
+        for s in np.unique(seg):
+            i = seg == s
+            out[i] = _cheb_eval(self.cheb[s], x[i])
+        return out
+
+
+def _bin_sums(idx: np.ndarray, nb_: int, vals: np.ndarray) -> np.ndarray:
+    """Sum vals (P, 3, K) into bins idx (P, 3) -> (nb_, 3, K)."""
+    out = np.zeros((nb_, 3, vals.shape[2]))
+    for c in range(3):
+        for k in range(vals.shape[2]):
+            out[:, c, k] = np.bincount(idx[:, c], weights=vals[:, c, k], minlength=nb_)
+    return out
+
+
+def sufficient_stats(data: MaterialData) -> SufficientStats:
+    lv = np.log(np.maximum(data.var, 1e-300))
+    level = np.floor(lv / VARIANCE_BIN + 0.5).astype(np.int64)  # the quantized log variance
+    levels, idx = np.unique(level, return_inverse=True)  # only occupied bins are kept
+    idx = idx.reshape(level.shape)
+    nbins = len(levels)
+    count = _bin_sums(idx, nbins, np.ones(data.var.shape + (1,)))[..., 0]
+    var_b = np.where(count > 0, np.exp(levels * VARIANCE_BIN)[:, None], 1.0)
+    A = np.broadcast_to(data.A, data.y.shape)
+    fixed = _bin_sums(idx, nbins, np.stack([A * A, A * data.D, data.D * data.D, A * data.y, data.D * data.y,
+                                            data.y * data.y], -1))
+    has_S = len(data.spix) > 0
+    u_lo, u_hi = math.log10(N_MIN), math.log10(N_MAX)
+    nseg = int(round((u_hi - u_lo) * CHEB_SEGMENTS))
+    width = (u_hi - u_lo) / nseg
+    cheb = np.zeros((nseg, CHEB_NODES, nbins, 3, 4))
+    if has_S:
+        for s in range(nseg):
+            nodes = _cheb_nodes(u_lo + s * width, u_lo + (s + 1) * width, CHEB_NODES)
+            vals = np.empty((CHEB_NODES, nbins, 3, 4))
+            for j, u in enumerate(nodes):
+                S = data.specular(10.0 ** u)
+                vals[j] = _bin_sums(idx, nbins, np.stack([S * A, S * data.D, S * S, S * data.y], -1))
+            # nodes run from the segment's top to its bottom (cos), matching _cheb_coefficients' x_k
+            cheb[s] = _cheb_coefficients(vals)
+    return SufficientStats(var_b=var_b, count=count, fixed=fixed, cheb=cheb, u_lo=u_lo, seg_width=width,
+                           has_S=has_S)
+
+
+def gram(stats: SufficientStats, u: np.ndarray, s2: np.ndarray):
+    """Weighted Gram matrices G (W, 3, 3, 3) [walker, channel, term, term], vectors g (W, 3, 3), yy (W, 3) and
+    the log-determinant term sum_p log(sigma_p^2 + s^2) (W, 3), for W pairs (u = log10 n, s2 = sigma_model^2)."""
+    w = 1.0 / (stats.var_b[None] + np.asarray(s2, float)[:, None, None])  # (W, B, 3)
+    w = np.where(stats.count[None] > 0, w, 0.0)
+    f = np.einsum("wbc,bck->wck", w, stats.fixed)
+    Wn = len(w)
+    G = np.zeros((Wn, 3, 3, 3))
+    g = np.zeros((Wn, 3, 3))
+    G[:, :, 0, 0] = f[..., 0]
+    G[:, :, 0, 1] = G[:, :, 1, 0] = f[..., 1]
+    G[:, :, 1, 1] = f[..., 2]
+    g[:, :, 0] = f[..., 3]
+    g[:, :, 1] = f[..., 4]
+    yy = f[..., 5]
+    if stats.has_S:
+        sp = np.einsum("wbc,wbck->wck", w, stats.spec(u))
+        G[:, :, 2, 0] = G[:, :, 0, 2] = sp[..., 0]
+        G[:, :, 2, 1] = G[:, :, 1, 2] = sp[..., 1]
+        G[:, :, 2, 2] = sp[..., 2]
+        g[:, :, 2] = sp[..., 3]
+    logdet = np.einsum("bc,wbc->wc", stats.count, np.log(stats.var_b[None] + np.asarray(s2, float)[:, None, None]))
+    return G, g, yy, logdet
+
+
+@nb.njit(cache=True)
+def _spec_at(cheb, u, u_lo, width, out):
+    """The n-dependent sums at one u = log10 n into out (B, 3, 4): sum_j T_j(x) c_j, with T_j from the
+    three-term recurrence (|T_j| <= 1) and the sum taken elementwise over the contiguous coefficients."""
+    nseg = cheb.shape[0]
+    seg = int((u - u_lo) / width)
+    seg = min(max(seg, 0), nseg - 1)
+    x = 2.0 * (u - (u_lo + seg * width)) / width - 1.0
+    x = min(max(x, -1.0), 1.0)
+    q = cheb.shape[1]
+    flat = out.reshape(-1)
+    c = cheb[seg].reshape(q, -1)
+    m = flat.shape[0]
+    for i in range(m):
+        flat[i] = c[0, i]
+    t_prev = 1.0
+    t = x
+    for j in range(1, q):
+        for i in range(m):
+            flat[i] += t * c[j, i]
+        t_prev, t = t, 2.0 * x * t - t_prev
+
+
+@nb.njit(cache=True)
+def _assemble(u, s2, var_b, count, fixed, cheb, u_lo, width, has_S, spec, G, g, yy):
+    """Weighted Gram G (3, 3, 3) [channel, term, term], g (3, 3), yy (3,); returns sum_p log(var_p + s2)."""
+    if has_S:
+        _spec_at(cheb, u, u_lo, width, spec)
+    logdet = 0.0
+    for c in range(3):
+        for i in range(3):
+            g[c, i] = 0.0
+            for j in range(3):
+                G[c, i, j] = 0.0
+        yy[c] = 0.0
+        for b in range(var_b.shape[0]):
+            n_ = count[b, c]
+            if n_ <= 0:
+                continue
+            w = 1.0 / (var_b[b, c] + s2)
+            logdet += n_ * math.log(var_b[b, c] + s2)
+            f = fixed[b, c]
+            G[c, 0, 0] += w * f[0]
+            G[c, 0, 1] += w * f[1]
+            G[c, 1, 1] += w * f[2]
+            g[c, 0] += w * f[3]
+            g[c, 1] += w * f[4]
+            yy[c] += w * f[5]
+            if has_S:
+                G[c, 0, 2] += w * spec[b, c, 0]
+                G[c, 1, 2] += w * spec[b, c, 1]
+                G[c, 2, 2] += w * spec[b, c, 2]
+                g[c, 2] += w * spec[b, c, 3]
+        G[c, 1, 0] = G[c, 0, 1]
+        G[c, 2, 0] = G[c, 0, 2]
+        G[c, 2, 1] = G[c, 1, 2]
+    return logdet
+
+
+@nb.njit(cache=True)
+def _solve_sub(G, g, mask, th):
+    """Solve G_FF theta_F = g_F for the set F = bits of mask (<= 3 unknowns), Gaussian elimination. False if
+    singular."""
+    idx = np.empty(3, np.int64)
+    m = 0
+    for i in range(3):
+        if mask & (1 << i):
+            idx[m] = i
+            m += 1
+    a = np.empty((3, 4))
+    for r in range(m):
+        for c in range(m):
+            a[r, c] = G[idx[r], idx[c]]
+        a[r, m] = g[idx[r]]
+    for col in range(m):
+        piv = col
+        for r in range(col + 1, m):
+            if abs(a[r, col]) > abs(a[piv, col]):
+                piv = r
+        if abs(a[piv, col]) <= 1e-300:
+            return False
+        if piv != col:
+            for c in range(m + 1):
+                a[col, c], a[piv, c] = a[piv, c], a[col, c]
+        for r in range(col + 1, m):
+            f = a[r, col] / a[col, col]
+            for c in range(col, m + 1):
+                a[r, c] -= f * a[col, c]
+    for i in range(3):
+        th[i] = 0.0
+    for r in range(m - 1, -1, -1):
+        v = a[r, m]
+        for c in range(r + 1, m):
+            v -= a[r, c] * th[idx[c]]
+        th[idx[r]] = v / a[r, r]
+    return True
+
+
+@nb.njit(cache=True)
+def _nnls3(G, g, free_mask, best):
+    """Exact non-negative least squares over the terms in free_mask: every active set is tried (<= 7)."""
+    th = np.empty(3)
+    best_val = 0.0
+    for i in range(3):
+        best[i] = 0.0
+    for mask in range(1, 8):
+        if mask & ~free_mask:
+            continue
+        if not _solve_sub(G, g, mask, th):
+            continue
+        ok = True
+        for i in range(3):
+            if th[i] < 0.0:
+                ok = False
+        if not ok:
+            continue
+        val = 0.0
+        for i in range(3):
+            for j in range(3):
+                val += th[i] * G[i, j] * th[j]
+            val -= 2.0 * th[i] * g[i]
+        if val < best_val:
+            best_val = val
+            for i in range(3):
+                best[i] = th[i]
+    return best_val
+
+
+@nb.njit(cache=True)
+def _profile(u, s2, var_b, count, fixed, cheb, u_lo, width, has_S, free_mask, thetas):
+    """(chi^2, sum log var) at (u, s2) with the linear parameters solved exactly (written to thetas (3, 3))."""
+    spec = np.empty((var_b.shape[0], 3, 4))
+    G = np.empty((3, 3, 3))
+    g = np.empty((3, 3))
+    yy = np.empty(3)
+    logdet = _assemble(u, s2, var_b, count, fixed, cheb, u_lo, width, has_S, spec, G, g, yy)
+    chi2 = 0.0
+    for c in range(3):
+        chi2 += yy[c] + _nnls3(G[c], g[c], free_mask, thetas[c])
+    return chi2, logdet
+
+
+@nb.njit(cache=True, parallel=True)
+def _log_posterior(theta, u, s2, var_b, count, fixed, cheb, u_lo, width, has_S, out):
+    """-(chi^2 + sum log var)/2 for W walkers: theta (W, 3, 3), u (W,), s2 (W,)."""
+    for ww in nb.prange(theta.shape[0]):
+        wk = np.int64(ww)
+        spec = np.empty((var_b.shape[0], 3, 4))
+        G = np.empty((3, 3, 3))
+        g = np.empty((3, 3))
+        yy = np.empty(3)
+        logdet = _assemble(u[wk], s2[wk], var_b, count, fixed, cheb, u_lo, width, has_S, spec, G, g, yy)
+        chi2 = 0.0
+        for c in range(3):
+            chi2 += yy[c]
+            for i in range(3):
+                ti = theta[wk, c, i]
+                chi2 -= 2.0 * ti * g[c, i]
+                for j in range(3):
+                    chi2 += ti * G[c, i, j] * theta[wk, c, j]
+        out[wk] = -0.5 * (chi2 + logdet)
+
+
+# ------------------------------------------------------------------------------------------------- fit
+@dataclass(frozen=True)
+class FitConfig:
+    """Settings of a fit. walkers/max_steps for emcee; starts = local polishes after the global stage."""
+    walkers: int = 32
+    max_steps: int = 20000
+    min_steps: int = 1000
+    global_evals: int = 300
+    starts: int = 4
+    seed: int = 0
+    posterior: bool = True
+
+
+@dataclass(frozen=True)
+class FitResult:
+    """The fit of one material (see fit.json in README.md for every key)."""
+    material: str
+    model: str
+    reason: str
+    left_out: dict
+    models: dict
+    optimum: dict
+    posterior: dict
+    correlations: dict
+    chi2: dict
+    diagnostics: dict
+    n_pixels: int
+    timings: dict
+    ambient_kind: str
+    extra: dict = field(default_factory=dict)
+
+    def to_dict(self) -> dict:
+        return {"material": self.material, "model": self.model, "model_reason": self.reason,
+                "left_out": self.left_out, "models": self.models, "optimum": self.optimum,
+                "posterior": self.posterior, "correlations": self.correlations, "chi2": self.chi2,
+                "diagnostics": self.diagnostics, "pixels": self.n_pixels, "timings": self.timings,
+                "ambient_basis": self.ambient_kind, **self.extra}
+
+
+class _Problem:
+    """The profile likelihood of one model (a subset of the terms A, D, S) on the sufficient statistics."""
+
+    def __init__(self, stats: SufficientStats, terms: tuple[str, ...], s_bounds: tuple[float, float]):
+        self.stats = stats
+        self.terms = terms
+        self.free = tuple(TERMS.index(t) for t in terms)
+        self.free_mask = sum(1 << i for i in self.free)
+        self.has_S = "S" in terms
+        self.v_lo, self.v_hi = math.log10(s_bounds[0]), math.log10(s_bounds[1])
+        self.N = float(np.nansum(stats.count))
+        self.evals = 0
+
+    def linear(self, u: float, v: float):
+        st = self.stats
+        thetas = np.zeros((3, 3))
+        chi2, logdet = _profile(float(u), 10.0 ** (2 * v), st.var_b, st.count, st.fixed, st.cheb, st.u_lo,
+                                st.seg_width, self.has_S and st.has_S, self.free_mask, thetas)
+        return thetas, max(float(chi2), 0.0), float(logdet)
+
+    def neg_loglike(self, u: float, v: float) -> float:
+        """-log L profiled over the linear parameters (constants dropped)."""
+        self.evals += 1
+        _, chi2, logdet = self.linear(u, v)
+        return 0.5 * (chi2 + logdet)
+
+    def k(self) -> int:
+        return 3 * len(self.terms) + (1 if self.has_S else 0) + 1
+
+
+def profile_optimum(problem: _Problem, config: FitConfig, u_fixed: float = 0.0) -> tuple[float, float, float]:
+    """(u, v, -log L) at the optimum: GN_DIRECT_L over the box, then LN_BOBYQA from the best `starts` points."""
+    import nlopt
+
+    dims = 2 if problem.has_S else 1
+    lo = [math.log10(N_MIN), problem.v_lo][2 - dims:]
+    hi = [math.log10(N_MAX), problem.v_hi][2 - dims:]
+    seen: list[tuple[float, list[float]]] = []
+
+    def f(x, grad):
+        u, v = (x[0], x[1]) if dims == 2 else (u_fixed, x[0])
+        val = problem.neg_loglike(u, v)
+        seen.append((val, list(x)))
+        return val
+
+    g = nlopt.opt(nlopt.GN_DIRECT_L, dims)
+    g.set_lower_bounds(lo)
+    g.set_upper_bounds(hi)
+    g.set_min_objective(f)
+    g.set_maxeval(config.global_evals)
+    try:
+        g.optimize([0.5 * (a + b) for a, b in zip(lo, hi)])
+    except (nlopt.RoundoffLimited, RuntimeError):
+        pass
+    seen.sort(key=lambda t: t[0])
+    starts, picked = [], []
+    for val, x in seen:  # the best distinct points
+        if all(np.max(np.abs(np.subtract(x, p)) / np.subtract(hi, lo)) > 0.05 for p in picked):
+            picked.append(x)
+            starts.append(x)
+        if len(starts) >= config.starts:
+            break
+    best = (seen[0][0], seen[0][1])
+    for x0 in starts:
+        loc = nlopt.opt(nlopt.LN_BOBYQA, dims)
+        loc.set_lower_bounds(lo)
+        loc.set_upper_bounds(hi)
+        loc.set_min_objective(f)
+        loc.set_xtol_abs(1e-10)
+        loc.set_ftol_abs(1e-12)
+        loc.set_maxeval(400)
+        try:
+            x = loc.optimize(x0)
+            val = loc.last_optimum_value()
+        except (nlopt.RoundoffLimited, RuntimeError):
+            val, x = min(seen, key=lambda t: t[0])
+        if val < best[0]:
+            best = (val, list(x))
+    x = best[1]
+    u, v = (x[0], x[1]) if dims == 2 else (u_fixed, x[0])
+    return u, v, best[0]
+
+
+def _profile_flatness(problem: _Problem, v: float) -> float:
+    """Range of -log L over n (on a grid, sigma_model fixed): ~0 means n (and K_S) are not constrained."""
+    us = np.linspace(math.log10(N_MIN), math.log10(N_MAX), 57)
+    vals = [problem.neg_loglike(u, v) for u in us]
+    return float(max(vals) - min(vals))
+
+
+def _column_strength(stats: SufficientStats, term: int, s2: float) -> float:
+    """max over n of sqrt(sum_p w_p b_p^2) for basis column `term`: the change in chi^2^(1/2) per unit K."""
+    us = np.linspace(math.log10(N_MIN), math.log10(N_MAX), 29) if term == 2 else np.array([0.0])
+    G, _, _, _ = gram(stats, us, np.full(len(us), s2))
+    return float(np.sqrt(np.max(G[:, :, term, term])))
+
+
+def fit_material(data: MaterialData, config: FitConfig = FitConfig(), progress=None) -> FitResult:
+    """Optimum, model choice and posterior of the Phong parameters of one material."""
+    t0 = time.perf_counter()
+    stats = sufficient_stats(data)
+    t_stats = time.perf_counter() - t0
+    scale = float(np.sqrt(np.mean(data.y ** 2))) or 1.0
+    noise = float(np.sqrt(np.median(data.var)))
+    s_bounds = (max(1e-6 * scale, SIGMA_MODEL_FLOOR * noise, 1e-300), 10 * scale)
+    left_out: dict[str, str] = {}
+    available = ["D"]
+    s2_probe = s_bounds[0] ** 2
+    if data.ambient_kind == "none":
+        left_out["k_a"] = "no ambient light in the scene and a direct reference: K_A I_AL is 0 on every pixel"
+    else:
+        available.append("A")
+    if not stats.has_S or _column_strength(stats, 2, s2_probe) < 1.0:
+        left_out["k_s, n"] = ("no highlight visible: K_S = 1 would change chi^2 by less than 1 for every n"
+                              if stats.has_S else "no light reaches the material's pixels")
+    else:
+        available.append("S")
+    if _column_strength(stats, 1, s2_probe) < 1.0:
+        raise PhongvalError(f"material {data.material!r}: no light reaches its pixels (the diffuse basis is 0); "
+                            f"nothing to fit")
+    models = {}
+    t1 = time.perf_counter()
+    for name in MODELS:
+        terms = tuple(name.split("+"))
+        if any(t not in available for t in terms):
+            continue
+        prob = _Problem(stats, terms, s_bounds)
+        u, v, nll = profile_optimum(prob, config)
+        thetas, chi2, _ = prob.linear(u, v)
+        N = 3 * data.n_pixels
+        models[name] = {"terms": terms, "u": u, "v": v, "neg_loglike": nll, "k": prob.k(),
+                        "bic": 2 * nll + prob.k() * math.log(N), "aic": 2 * nll + 2 * prob.k(),
+                        "evals": prob.evals, "thetas": thetas, "chi2": chi2, "problem": prob}
+    t_opt = time.perf_counter() - t1
+    choice = min(models, key=lambda m: models[m]["bic"])
+    best = models[choice]
+    listing = ", ".join(f"{m} ({models[m]['bic']:.1f})" for m in models)
+    reason = f"lowest BIC among {listing}"
+    if "S" in best["terms"]:
+        flat = _profile_flatness(best["problem"], best["v"])
+        if flat < 0.5:
+            # the profile in n is flat: the highlight does not constrain n; fall back to the best model without S
+            alt = [m for m in models if "S" not in models[m]["terms"]]
+            if alt:
+                choice = min(alt, key=lambda m: models[m]["bic"])
+                best = models[choice]
+                left_out["k_s, n"] = f"the profile likelihood is flat in n (range {flat:.2f} in log L)"
+                reason += f"; {choice} kept since n is not constrained"
+    for t, key in (("A", "k_a"), ("S", "k_s, n")):
+        if t in available and t not in best["terms"] and key not in left_out:
+            bigger = "+".join(x for x in TERMS if x in best["terms"] or x == t)
+            if bigger in models:
+                left_out[key] = (f"not supported by the data: BIC {models[choice]['bic']:.1f} for {choice} against "
+                                 f"{models[bigger]['bic']:.1f} for {bigger}")
+    prob = best["problem"]
+    thetas = best["thetas"]
+    u, v = best["u"], best["v"]
+    # noise-only figures: chi^2 with sigma_model = 0 at the optimum's K and n
+    G0, g0, yy0, _ = gram(stats, np.array([u]), np.array([0.0]))
+    chi2_noise = float(sum(thetas[c] @ G0[0, c] @ thetas[c] - 2 * thetas[c] @ g0[0, c] + yy0[0, c]
+                           for c in range(3)))
+    N = 3 * data.n_pixels
+    dof = max(N - best["k"], 1)
+    optimum = {PARAM_NAMES[t]: thetas[:, TERMS.index(t)].tolist() for t in TERMS}
+    for t in TERMS:
+        if t not in best["terms"]:
+            optimum[PARAM_NAMES[t]] = [0.0, 0.0, 0.0]
+    optimum["n"] = 10.0 ** u if "S" in best["terms"] else None
+    optimum["sigma_model"] = 10.0 ** v
+    chi2 = {"chi2": best["chi2"], "dof": dof, "reduced_chi2": best["chi2"] / dof,
+            "chi2_noise_only": chi2_noise, "reduced_chi2_noise_only": chi2_noise / dof,
+            "aic": best["aic"], "bic": best["bic"], "neg_loglike": best["neg_loglike"]}
+    posterior, correlations, diagnostics = {}, {}, {"posterior": "not run"}
+    t2 = time.perf_counter()
+    if config.posterior:
+        posterior, correlations, diagnostics = _sample_posterior(prob, thetas, u, v, config, progress)
+    t_post = time.perf_counter() - t2
+    return FitResult(
+        material=data.material, model=choice, reason=reason, left_out=left_out,
+        models={m: {k: models[m][k] for k in ("k", "bic", "aic", "neg_loglike", "chi2", "evals")} for m in models},
+        optimum=optimum, posterior=posterior, correlations=correlations, chi2=chi2, diagnostics=diagnostics,
+        n_pixels=data.n_pixels, ambient_kind=data.ambient_kind,
+        timings={"statistics_s": t_stats, "optimum_s": t_opt, "posterior_s": t_post,
+                 "evaluations": sum(models[m]["evals"] for m in models)})
+
+
+# ------------------------------------------------------------------------------------------- posterior
+class _LogPosterior:
+    """Vectorised log posterior over walkers: x = (K per free term and channel..., [u], v)."""
+
+    def __init__(self, prob: _Problem):
+        self.prob = prob
+        self.nlin = 3 * len(prob.terms)
+        self.u_lo, self.u_hi = math.log10(N_MIN), math.log10(N_MAX)
+
+    def unpack(self, x):
+        x = np.atleast_2d(x)
+        W = len(x)
+        theta = np.zeros((W, 3, 3))
+        for j, t in enumerate(self.prob.free):
+            theta[:, :, t] = x[:, 3 * j:3 * j + 3]
+        u = x[:, self.nlin] if self.prob.has_S else np.zeros(W)
+        v = x[:, -1]
+        return theta, u, v
+
+    def __call__(self, x):
+        theta, u, v = self.unpack(x)
+        ok = (np.all(theta >= 0, axis=(1, 2)) & (v >= self.prob.v_lo) & (v <= self.prob.v_hi)
+              & (u >= self.u_lo) & (u <= self.u_hi))
+        out = np.full(len(theta), -np.inf)
+        if not ok.any():
+            return out
+        st = self.prob.stats
+        res = np.empty(int(ok.sum()))
+        _log_posterior(np.ascontiguousarray(theta[ok]), np.ascontiguousarray(u[ok]), 10.0 ** (2 * v[ok]), st.var_b,
+                       st.count, st.fixed, st.cheb, st.u_lo, st.seg_width, self.prob.has_S and st.has_S, res)
+        out[ok] = res
+        return np.where(np.isfinite(out), out, -np.inf)
+
+
+def _split_rhat(chains: np.ndarray) -> float:
+    """Rank-normalised split R-hat (Vehtari et al. 2021) of chains (n_chain, n_draw), max of bulk and folded."""
+    from scipy import stats as st
+
+    n = chains.shape[1] // 2
+    if n < 4:
+        return float("nan")
+    split = np.concatenate([chains[:, :n], chains[:, n:2 * n]])
+
+    def rhat(c):
+        r = st.rankdata(c.reshape(-1)).reshape(c.shape)
+        z = st.norm.ppf((r - 0.375) / (c.size + 0.25))
+        m = z.shape[1]
+        means = z.mean(axis=1)
+        B = m * means.var(ddof=1)
+        Wv = z.var(axis=1, ddof=1).mean()
+        return math.sqrt(((m - 1) / m * Wv + B / m) / Wv) if Wv > 0 else float("nan")
+
+    med = np.median(split)
+    return max(rhat(split), rhat(np.abs(split - med)))
+
+
+def _sample_posterior(prob: _Problem, thetas: np.ndarray, u: float, v: float, config: FitConfig, progress):
+    import emcee
+
+    lp = _LogPosterior(prob)
+    names = [f"{PARAM_NAMES[t]}.{c}" for t in prob.terms for c in "rgb"]
+    if prob.has_S:
+        names.append("log10_n")
+    names.append("log10_sigma_model")
+    x0 = np.concatenate([thetas[:, t] for t in prob.free] + ([np.array([u])] if prob.has_S else [])
+                        + [np.array([v])])
+    ndim = len(x0)
+    rng = np.random.default_rng(config.seed)
+    cov = _laplace_covariance(lp, x0, prob)
+    nw = max(config.walkers, 2 * ndim + 2)
+    start = rng.multivariate_normal(x0, cov * 0.25, size=nw) if cov is not None else \
+        x0 + 1e-4 * (np.abs(x0) + 1e-6) * rng.standard_normal((nw, ndim))
+    nlin = 3 * len(prob.terms)
+    start[:, :nlin] = np.abs(start[:, :nlin])  # reflect into K >= 0
+    start[:, -1] = np.clip(start[:, -1], prob.v_lo, prob.v_hi)
+    if prob.has_S:
+        start[:, nlin] = np.clip(start[:, nlin], math.log10(N_MIN), math.log10(N_MAX))
+    # differential-evolution moves (80% DE, 20% snooker): on an 8-parameter rough-plastic posterior they cut the
+    # autocorrelation time from 161 to 50 steps and the run from 6.6 s to 1.9 s against emcee's default stretch move
+    moves = [(emcee.moves.DEMove(), 0.8), (emcee.moves.DESnookerMove(), 0.2)]
+    sampler = emcee.EnsembleSampler(nw, ndim, lp, vectorize=True, moves=moves)
+    sampler.random_state = np.random.RandomState(config.seed).get_state()  # emcee's own generator, seeded
+    state = start
+    steps = 0
+    converged = False
+    tau = np.full(ndim, np.nan)
+    chunk = 500
+    while steps < config.max_steps:
+        state = sampler.run_mcmc(state, chunk, progress=False)
+        steps += chunk
+        if progress:
+            progress(min(steps, config.max_steps), config.max_steps)
+        if steps < config.min_steps:
+            continue
+        try:
+            tau = sampler.get_autocorr_time(tol=50)
+            converged = True
+            break
+        except emcee.autocorr.AutocorrError:
+            tau = sampler.get_autocorr_time(tol=0)
+    if progress:
+        progress(config.max_steps, config.max_steps)
+    tmax = float(np.nanmax(tau))
+    burn = int(min(steps // 2, math.ceil(2 * tmax))) if np.isfinite(tmax) else steps // 2
+    chain = sampler.get_chain(discard=burn)  # (steps, walkers, ndim)
+    flat = chain.reshape(-1, ndim)
+    ess = float(flat.shape[0] / tmax) if np.isfinite(tmax) and tmax > 0 else float("nan")
+    rhat = max(_split_rhat(chain[:, :, i].T) for i in range(ndim))
+    q = np.percentile(flat, [2.5, 16, 50, 84, 97.5], axis=0)
+    samples = flat.copy()
+    post = {}
+    for i, name in enumerate(names):
+        post[name] = {"median": float(q[2, i]), "ci68": [float(q[1, i]), float(q[3, i])],
+                      "ci95": [float(q[0, i]), float(q[4, i])], "std": float(flat[:, i].std()),
+                      "stderr": float(0.5 * (q[3, i] - q[1, i]))}
+    for key, col in (("n", "log10_n"), ("sigma_model", "log10_sigma_model")):
+        if col in post:
+            p = post[col]
+            post[key] = {"median": 10 ** p["median"], "ci68": [10 ** p["ci68"][0], 10 ** p["ci68"][1]],
+                         "ci95": [10 ** p["ci95"][0], 10 ** p["ci95"][1]]}
+    corr = np.corrcoef(samples.T) if ndim > 1 else np.ones((1, 1))
+    diagnostics = {"converged": converged, "steps": steps, "walkers": nw, "burn_in": burn,
+                   "tau": {n_: float(t) for n_, t in zip(names, tau)}, "tau_max": tmax,
+                   "acceptance_fraction": float(np.mean(sampler.acceptance_fraction)),
+                   "ess": ess, "rhat_max": float(rhat),
+                   "criterion": "chain longer than 50 autocorrelation times (emcee get_autocorr_time(tol=50))",
+                   "reason": "" if converged else f"cap of {config.max_steps} steps reached before 50 tau"}
+    correlations = {"names": names, "matrix": np.nan_to_num(corr).tolist(),
+                    "samples_thinned": samples[:: max(1, int(tmax // 2) if np.isfinite(tmax) else 1)][:4000].tolist()}
+    return post, correlations, diagnostics
+
+
+def _laplace_covariance(lp: _LogPosterior, x0: np.ndarray, prob: _Problem):
+    """Inverse of the numerical Hessian of -log p at x0 (None when it is not positive definite)."""
+    nd = len(x0)
+    h = 1e-4 * np.maximum(np.abs(x0), 1e-3)
+    H = np.zeros((nd, nd))
+    for i in range(nd):
+        for j in range(i, nd):
+            pts = []
+            for si, sj in ((1, 1), (1, -1), (-1, 1), (-1, -1)):
+                x = x0.copy()
+                x[i] += si * h[i]
+                x[j] += sj * h[j]
+                pts.append(x)
+            vals = -lp(np.array(pts))
+            if not np.all(np.isfinite(vals)):  # at a bound (K = 0): use a one-sided scale
+                H[i, j] = H[j, i] = 0.0 if i != j else 1.0 / h[i] ** 2
+                continue
+            H[i, j] = H[j, i] = (vals[0] - vals[1] - vals[2] + vals[3]) / (4 * h[i] * h[j])
+    try:
+        cov = np.linalg.inv(H)
+        np.linalg.cholesky(cov)
+        return cov
+    except np.linalg.LinAlgError:
+        return None
