@@ -14,7 +14,7 @@ than their own uncertainty (a variance from B batches is uncertain by sqrt(2/(B-
 the likelihood is defined with the quantized values. Within a bin every weight 1/(sigma_b^2 + sigma_model^2) is the
 same, so the Gram sums sum_p b_p b_p^T, sum_p b_p y_p and sum_p y_p^2 per (bin, channel) are exact. Only the entries
 with S(n) depend on n; they are tabulated with piecewise Chebyshev interpolation in log10 n (CHEB_SEGMENTS per
-decade, CHEB_NODES nodes each), accurate to ~1e-12 relative (tests/test_fitting.py checks it against the direct
+decade, CHEB_NODES nodes each), accurate to ~1e-14 relative (tests/test_fitting.py checks it against the direct
 pixel sum). A likelihood evaluation then costs O(bins), whatever the image size.
 
 Optimum (variable projection). For fixed (n, sigma_model) the linear K >= 0 solve a 3-variable non-negative least
@@ -42,15 +42,15 @@ import numpy as np
 
 from .errors import InputError, PhongvalError
 
-__all__ = ["MaterialData", "material_data", "SufficientStats", "FitConfig", "FitResult", "fit_material",
-           "profile_optimum", "N_MIN", "N_MAX", "VARIANCE_BIN", "MODELS"]
+__all__ = ["MaterialData", "material_data", "SufficientStats", "sufficient_stats", "quantize_variance", "FitConfig",
+           "FitResult", "fit_material", "profile_optimum", "N_MIN", "N_MAX", "VARIANCE_BIN", "MODELS"]
 
 N_MIN, N_MAX = 0.1, 1e6
 VARIANCE_BIN = 0.1  # width of the variance bins in natural log (10%)
 F32_FLOOR = 1e-6  # relative float32 rounding floor of the reference (as in regress)
 SIGMA_MODEL_FLOOR = 1e-2  # lower bound of sigma_model, relative to the median noise: below it sigma_model is unmeasurable
-CHEB_SEGMENTS = 2  # per decade of n
-CHEB_NODES = 24
+CHEB_SEGMENTS = 2  # per decade of n (16 nodes each: worst error 3.7e-15 against the pixel sum)
+CHEB_NODES = 16
 TERMS = ("A", "D", "S")
 MODELS = ("D", "A+D", "D+S", "A+D+S")
 PARAM_NAMES = {"A": "k_a", "D": "k_d", "S": "k_s"}
@@ -190,15 +190,48 @@ def _bin_sums(idx: np.ndarray, nb_: int, vals: np.ndarray) -> np.ndarray:
     return out
 
 
+@nb.njit(cache=True, parallel=True)
+def _node_sums(ns, spix, logc, w, npix, idx, A, D, y, vals):
+    """For every n in ns: S_pc(n) from the samples, then its bin sums S A, S D, S S, S y into vals (N, B, 3, 4)."""
+    for jj in nb.prange(ns.shape[0]):
+        j = np.int64(jj)
+        n = ns[j]
+        S = np.zeros((npix, 3))
+        for s in range(spix.shape[0]):
+            p = spix[s]
+            for li in range(logc.shape[1]):
+                lc = logc[s, li]
+                if lc > -np.inf:
+                    f = math.exp(n * lc)
+                    for c in range(3):
+                        S[p, c] += f * w[s, li, c]
+        for p in range(npix):
+            for c in range(3):
+                b = idx[p, c]
+                sv = S[p, c]
+                vals[j, b, c, 0] += sv * A[p, c]
+                vals[j, b, c, 1] += sv * D[p, c]
+                vals[j, b, c, 2] += sv * sv
+                vals[j, b, c, 3] += sv * y[p, c]
+
+
+def _variance_levels(var: np.ndarray) -> np.ndarray:
+    return np.floor(np.log(np.maximum(var, 1e-300)) / VARIANCE_BIN + 0.5).astype(np.int64)
+
+
+def quantize_variance(var: np.ndarray) -> np.ndarray:
+    """The variances the likelihood uses: exp of log variance rounded to the nearest multiple of VARIANCE_BIN."""
+    return np.exp(_variance_levels(var) * VARIANCE_BIN)
+
+
 def sufficient_stats(data: MaterialData) -> SufficientStats:
-    lv = np.log(np.maximum(data.var, 1e-300))
-    level = np.floor(lv / VARIANCE_BIN + 0.5).astype(np.int64)  # the quantized log variance
+    level = _variance_levels(data.var)  # the quantized log variance
     levels, idx = np.unique(level, return_inverse=True)  # only occupied bins are kept
     idx = idx.reshape(level.shape)
     nbins = len(levels)
     count = _bin_sums(idx, nbins, np.ones(data.var.shape + (1,)))[..., 0]
     var_b = np.where(count > 0, np.exp(levels * VARIANCE_BIN)[:, None], 1.0)
-    A = np.broadcast_to(data.A, data.y.shape)
+    A = np.ascontiguousarray(np.broadcast_to(data.A, data.y.shape))
     fixed = _bin_sums(idx, nbins, np.stack([A * A, A * data.D, data.D * data.D, A * data.y, data.D * data.y,
                                             data.y * data.y], -1))
     has_S = len(data.spix) > 0
@@ -207,14 +240,16 @@ def sufficient_stats(data: MaterialData) -> SufficientStats:
     width = (u_hi - u_lo) / nseg
     cheb = np.zeros((nseg, CHEB_NODES, nbins, 3, 4))
     if has_S:
+        nodes = np.concatenate([_cheb_nodes(u_lo + s * width, u_lo + (s + 1) * width, CHEB_NODES)
+                                for s in range(nseg)])
+        with np.errstate(divide="ignore"):  # log(V.R) per sample and light; -inf where V.R <= 0
+            logc = np.where(data.h < 1.0, np.log1p(-np.minimum(data.h, 1.0)), -np.inf)
+        vals = np.zeros((len(nodes), nbins, 3, 4))
+        _node_sums(10.0 ** nodes, data.spix, logc, data.w, data.n_pixels, idx, np.ascontiguousarray(A), data.D,
+                   data.y, vals)
         for s in range(nseg):
-            nodes = _cheb_nodes(u_lo + s * width, u_lo + (s + 1) * width, CHEB_NODES)
-            vals = np.empty((CHEB_NODES, nbins, 3, 4))
-            for j, u in enumerate(nodes):
-                S = data.specular(10.0 ** u)
-                vals[j] = _bin_sums(idx, nbins, np.stack([S * A, S * data.D, S * S, S * data.y], -1))
             # nodes run from the segment's top to its bottom (cos), matching _cheb_coefficients' x_k
-            cheb[s] = _cheb_coefficients(vals)
+            cheb[s] = _cheb_coefficients(vals[s * CHEB_NODES:(s + 1) * CHEB_NODES])
     return SufficientStats(var_b=var_b, count=count, fixed=fixed, cheb=cheb, u_lo=u_lo, seg_width=width,
                            has_S=has_S)
 
@@ -414,8 +449,8 @@ class FitConfig:
     walkers: int = 32
     max_steps: int = 20000
     min_steps: int = 1000
-    global_evals: int = 300
-    starts: int = 4
+    global_evals: int = 150
+    starts: int = 3
     seed: int = 0
     posterior: bool = True
 
@@ -718,7 +753,7 @@ def _sample_posterior(prob: _Problem, thetas: np.ndarray, u: float, v: float, co
     steps = 0
     converged = False
     tau = np.full(ndim, np.nan)
-    chunk = 500
+    chunk = 250
     while steps < config.max_steps:
         state = sampler.run_mcmc(state, chunk, progress=False)
         steps += chunk
@@ -756,7 +791,7 @@ def _sample_posterior(prob: _Problem, thetas: np.ndarray, u: float, v: float, co
     diagnostics = {"converged": converged, "steps": steps, "walkers": nw, "burn_in": burn,
                    "tau": {n_: float(t) for n_, t in zip(names, tau)}, "tau_max": tmax,
                    "acceptance_fraction": float(np.mean(sampler.acceptance_fraction)),
-                   "ess": ess, "rhat_max": float(rhat),
+                   "ess": ess, "rhat_max": float(rhat), "rhat_below_1.01": bool(rhat < 1.01),
                    "criterion": "chain longer than 50 autocorrelation times (emcee get_autocorr_time(tol=50))",
                    "reason": "" if converged else f"cap of {config.max_steps} steps reached before 50 tau"}
     correlations = {"names": names, "matrix": np.nan_to_num(corr).tolist(),

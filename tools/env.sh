@@ -25,7 +25,7 @@ if [[ ! -x "$venv/bin/python" || "$(cat "$venv/.phongval-stamp" 2>/dev/null)" !=
   echo "phongval setup: creating $venv" >&2
   "$py" -m venv "$venv"
   "$venv/bin/python" -m pip install -q --upgrade pip >&2
-  "$venv/bin/python" -m pip install -q -e "$root[test]" >&2
+  "$venv/bin/python" -m pip install -q -e "$root[test,bench]" >&2
   echo "$stamp" > "$venv/.phongval-stamp"
 fi
 cd "$root"

@@ -1,0 +1,206 @@
+"""Fitting: the O(1) statistics against direct pixel sums, recovery of known parameters, variable projection
+against a plain all-parameter fit, interval coverage, and fits of Mitsuba references."""
+
+import dataclasses
+import json
+import math
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from phongval import fitting as F
+from phongval.reference import Reference, ReferenceCache, render_reference
+from phongval.scene import PhongParams, load_scene
+from phongval.shading import compute_basis
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+SCENES = os.path.join(ROOT, "reference_scenes")
+STATS_TOL = 1e-9  # issue 4: the tabulated statistics equal the direct pixel sum to 1e-9 relative
+RECOVER_TOL = 1e-6  # issue 4: noiseless synthetic data recover the parameters to 1e-6 relative
+
+
+def synthetic(name, material, truth, sigma, seed=None, res=(48, 36), k=2, integrator="direct"):
+    """A Phong image of the scene with `truth` on `material` (the caster's own basis), plus Gaussian noise."""
+    scene = load_scene(os.path.join(SCENES, name), resolution=res)
+    basis = compute_basis(scene, supersample=k)
+    params = [m.phong for m in scene.materials]
+    params[scene.material_index(material)] = truth
+    img = basis.radiance(params)
+    noisy = img if seed is None else img + sigma * np.random.default_rng(seed).standard_normal(img.shape)
+    ref = Reference(mean=noisy, variance=np.full_like(img, sigma ** 2))
+    return F.material_data(scene, basis, ref, material, integrator)
+
+
+GOLD = PhongParams(k_a=[0.05, 0.04, 0.02], k_d=[0.1, 0.08, 0.03], k_s=[1.5, 1.2, 0.5], shininess=25.0)
+PLASTIC = PhongParams(k_d=[0.08, 0.11, 0.2], k_s=[0.3, 0.3, 0.3], shininess=30.0)
+
+
+def direct_neg_loglike(data, theta, n, s2):
+    """-log L summed pixel by pixel (the definition the statistics must reproduce)."""
+    S = data.specular(n)
+    model = theta[:, 0] * data.A + theta[:, 1] * data.D + theta[:, 2] * S
+    var = F.quantize_variance(data.var) + s2
+    return 0.5 * float(np.sum((data.y - model) ** 2 / var + np.log(var)))
+
+
+def test_statistics_equal_the_direct_pixel_sum():
+    data = synthetic("roughconductor_directional.xml", "gold", GOLD, 1e-3, seed=1)
+    stats = F.sufficient_stats(data)
+    prob = F._Problem(stats, ("A", "D", "S"), (1e-5, 1.0))
+    lp = F._LogPosterior(prob)
+    rng = np.random.default_rng(0)
+    for n in (0.3, 4.0, 25.0, 311.0, 7.7e3, 2e5):
+        theta = np.abs(rng.normal(0.5, 0.3, (3, 3)))
+        s2 = 10 ** rng.uniform(-8, -4)
+        x = np.concatenate([theta[:, 0], theta[:, 1], theta[:, 2], [math.log10(n), 0.5 * math.log10(s2)]])
+        tab = -lp(x[None])[0]
+        ref = direct_neg_loglike(data, theta, n, s2)
+        assert abs(tab - ref) <= STATS_TOL * abs(ref), (n, tab, ref)
+    # the profile's linear solution equals scipy's NNLS on the weighted design matrix
+    from scipy.optimize import nnls
+
+    n, s2 = 25.0, 1e-7
+    th, _, _ = prob.linear(math.log10(n), 0.5 * math.log10(s2))
+    w = 1 / np.sqrt(F.quantize_variance(data.var) + s2)
+    S = data.specular(n)
+    for c in range(3):
+        X = np.stack([np.full(data.n_pixels, data.A[c]), data.D[:, c], S[:, c]], 1) * w[:, c:c + 1]
+        ref, _ = nnls(X, data.y[:, c] * w[:, c])
+        np.testing.assert_allclose(th[c], ref, rtol=1e-8, atol=1e-12)
+
+
+def test_noiseless_data_recover_the_parameters():
+    data = synthetic("roughconductor_directional.xml", "gold", GOLD, 1e-6)
+    r = F.fit_material(data, F.FitConfig(posterior=False))
+    assert r.model == "A+D+S"
+    for key in ("k_a", "k_d", "k_s"):
+        np.testing.assert_allclose(r.optimum[key], getattr(GOLD, key), rtol=RECOVER_TOL)
+    assert r.optimum["n"] == pytest.approx(GOLD.shininess, rel=RECOVER_TOL)
+
+
+def test_variable_projection_reaches_the_plain_all_parameter_optimum():
+    import nlopt
+
+    data = synthetic("roughplastic_sphere_spot.xml", "blue_plastic", PLASTIC, 2e-3, seed=5)
+    r = F.fit_material(data, F.FitConfig(posterior=False))
+    assert r.model == "D+S"
+    # a plain nlopt fit of all 8 parameters (K_D, K_S per channel, log10 n, log10 sigma_model) on the pixel sums,
+    # started from the BSDF-derived values, with no knowledge of the structure
+    start = np.concatenate([np.full(3, 0.1), np.full(3, 0.15), [1.3], [-4.0]])
+    s_lo, s_hi = math.log10(2e-5), 0.0
+
+    def f(x, grad):
+        theta = np.zeros((3, 3))
+        theta[:, 1], theta[:, 2] = x[:3], x[3:6]
+        return direct_neg_loglike(data, theta, 10 ** x[6], 10 ** (2 * x[7]))
+
+    opt = nlopt.opt(nlopt.LN_BOBYQA, 8)
+    opt.set_lower_bounds([0] * 6 + [-1, s_lo])
+    opt.set_upper_bounds([10] * 6 + [6, s_hi])
+    opt.set_min_objective(f)
+    opt.set_ftol_rel(1e-14)
+    opt.set_maxeval(20000)
+    x = opt.optimize(start)
+    plain = opt.last_optimum_value()
+    varpro = r.chi2["neg_loglike"]
+    assert varpro <= plain + 1e-6 * abs(plain)  # never worse than the plain fit
+    np.testing.assert_allclose(r.optimum["k_d"], x[:3], rtol=1e-4)
+    np.testing.assert_allclose(r.optimum["k_s"], x[3:6], rtol=1e-4)
+    assert math.log10(r.optimum["n"]) == pytest.approx(x[6], abs=1e-4)
+
+
+def _coverage_one(seed):
+    data = synthetic("roughplastic_sphere_spot.xml", "blue_plastic", PLASTIC, 4e-3, seed=seed, res=(32, 24), k=1)
+    r = F.fit_material(data, F.FitConfig(walkers=32, min_steps=800, max_steps=800, seed=seed))
+    truth = {"k_d.g": PLASTIC.k_d[1], "k_s.g": PLASTIC.k_s[1], "log10_n": math.log10(PLASTIC.shininess)}
+    out = {}
+    for key, t in truth.items():
+        p = r.posterior[key]
+        out[key] = (p["ci68"][0] <= t <= p["ci68"][1], p["ci95"][0] <= t <= p["ci95"][1])
+    return r.model, out
+
+
+@pytest.mark.slow
+def test_posterior_intervals_cover_the_truth():
+    # 400 independent noise draws; the 68% and 95% credible intervals must cover the truth within 6 and 4
+    # percentage points of nominal (issue 4). Runs on both cores.
+    from concurrent.futures import ProcessPoolExecutor
+
+    with ProcessPoolExecutor(2) as pool:
+        results = list(pool.map(_coverage_one, range(400)))
+    assert all(model == "D+S" for model, _ in results)
+    for key in ("k_d.g", "k_s.g", "log10_n"):
+        c68 = np.mean([out[key][0] for _, out in results])
+        c95 = np.mean([out[key][1] for _, out in results])
+        assert abs(c68 - 0.68) <= 0.06, (key, c68)
+        assert abs(c95 - 0.95) <= 0.04, (key, c95)
+
+
+@pytest.fixture(scope="module")
+def cache(tmp_path_factory):
+    return ReferenceCache(str(tmp_path_factory.mktemp("refcache")))
+
+
+def test_diffuse_mitsuba_reference_gives_rho_over_pi(cache):
+    # phongval fit's default reference (256 spp, 16 batches). Mitsuba's float32 direct lighting sits 4e-5..9e-5
+    # below the closed form on this sphere (more at grazing incidence): a systematic far below 0.5%, and below
+    # 3 sigma at this noise level (sigma(K_D) ~ 1e-6)
+    scene = load_scene(os.path.join(SCENES, "diffuse_sphere_point.xml"))
+    ref = render_reference(scene, "direct", spp=256, batches=16, cache=cache)
+    data = F.material_data(scene, compute_basis(scene, supersample=4), ref, "clay", "direct")
+    r = F.fit_material(data)
+    rho = np.array(scene.materials[scene.material_index("clay")].bsdf_params["reflectance"])
+    assert r.model == "D" and "k_s, n" in r.left_out and "k_a" in r.left_out
+    for c, ch in enumerate("rgb"):
+        post = r.posterior[f"k_d.{ch}"]
+        assert abs(post["median"] / (rho[c] / math.pi) - 1) < 0.005  # within 0.5%
+        assert abs(post["median"] - rho[c] / math.pi) < 3 * post["std"] + 1e-12  # and within 3 sigma
+    assert r.diagnostics["converged"] and r.diagnostics["ess"] >= 1000
+
+
+def test_rough_conductor_exponent_follows_roughness(cache):
+    # The mirror-vector Phong exponent is roughly a quarter of the Blinn-Phong one, 2/alpha^2 - 2 (Walter 2007):
+    # n ~ (2/alpha^2 - 2)/4. The band [0.5, 2] x that relation is where the fitted n must lie (measured: 1.38 for
+    # GGX alpha 0.2 gold, 0.91 for Beckmann alpha 0.15 plastic; README).
+    scene = load_scene(os.path.join(SCENES, "roughconductor_directional.xml"))
+    ref = render_reference(scene, "direct", spp=1024, batches=16, cache=cache)
+    data = F.material_data(scene, compute_basis(scene, supersample=4), ref, "gold", "direct")
+    r = F.fit_material(data, F.FitConfig(posterior=False))
+    alpha = scene.materials[scene.material_index("gold")].bsdf_params["alpha"]
+    assert "S" in r.model
+    assert 0.5 <= r.optimum["n"] / ((2 / alpha ** 2 - 2) / 4) <= 2.0
+
+
+def test_ks_and_n_are_correlated_in_the_posterior():
+    data = synthetic("roughplastic_sphere_spot.xml", "blue_plastic", PLASTIC, 2e-3, seed=3)
+    r = F.fit_material(data)
+    names = r.correlations["names"]
+    corr = np.array(r.correlations["matrix"])
+    c = corr[names.index("k_s.g"), names.index("log10_n")]
+    assert abs(c) > 0.3, c  # the K_S-n coupling must show (and be reported)
+
+
+def test_fit_cli_writes_json_usable_as_params(tmp_path):
+    out = tmp_path / "fit.json"
+    env = {**os.environ, "PHONGVAL_CACHE": str(tmp_path / "cache")}
+    scene = os.path.join(SCENES, "roughplastic_sphere_spot.xml")
+    r = subprocess.run([sys.executable, "-m", "phongval", "fit", scene, "--resolution", "64x48", "--spp", "64",
+                        "--batches", "8", "--material", "blue_plastic", "--out", str(out)],
+                       capture_output=True, text=True, env=env)
+    assert r.returncode == 0, r.stderr
+    doc = json.loads(out.read_text())
+    m = doc["materials"]["blue_plastic"]
+    for key in ("model", "model_reason", "left_out", "models", "optimum", "posterior", "correlations", "chi2",
+                "diagnostics", "pixels", "timings"):
+        assert key in m
+    assert doc["reference"]["spp"] == 64 and "blue_plastic" in r.stdout
+    png = tmp_path / "fit.png"
+    r2 = subprocess.run([sys.executable, "-m", "phongval", "render", scene, "--params", str(out), "--resolution",
+                         "64x48", "--out", str(png)], capture_output=True, text=True)
+    assert r2.returncode == 0 and png.exists(), r2.stderr
+    bad = subprocess.run([sys.executable, "-m", "phongval", "fit", scene, "--material", "nosuch", "--out",
+                          str(tmp_path / "x.json")], capture_output=True, text=True, env=env)
+    assert bad.returncode == 2 and "nosuch" in bad.stderr and not (tmp_path / "x.json").exists()
