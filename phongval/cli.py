@@ -234,7 +234,8 @@ def _reference_for(scene, args):
 
 
 def run_fits(scene, args, ref, integrator):
-    """Fit every fittable material (or --material); returns (fits {name: FitResult}, skipped {name: reason})."""
+    """Fit every fittable material (or --material); returns (fits {name: FitResult}, skipped {name: reason}, the
+    basis)."""
     from .errors import PhongvalError
     from .fitting import FitConfig, fit_material, material_data
     from .shading import compute_basis
@@ -259,7 +260,8 @@ def run_fits(scene, args, ref, integrator):
             continue
         fits[name] = fit_material(data, config, progress=_progress(f"posterior {name}"))
         fits[name].timings["basis_s"] = t_basis
-    return fits, skipped
+        fits[name].extra["pixel_index"] = data.pixels
+    return fits, skipped, basis
 
 
 def _fmt(v, w=9):
@@ -282,6 +284,108 @@ def print_fit_table(fits: dict, skipped: dict):
         print(f"{name[:18]:18s} not fitted: {why}")
 
 
+def _fit_json(fit) -> dict:
+    d = fit.to_dict()
+    d.pop("pixel_index", None)
+    return d
+
+
+def _stage(label: str):
+    print(f"phongval: {label}", file=sys.stderr, flush=True)
+
+
+def cmd_validate(args) -> int:
+    from .analysis import material_departure, pixel_angles, split_departure
+    from .imageio import atomic_path
+    from .raycast import RayCaster
+    from .reference import check_correspondence
+    from .report import write_index, write_material_report, write_mtl
+    from .scene import PhongParams, load_scene
+
+    t_all = time.perf_counter()
+    scene = load_scene(args.scene, area_light_samples=args.area_samples, spot_falloff=args.spot_falloff,
+                       resolution=args.resolution)
+    label = os.path.splitext(os.path.basename(args.scene))[0]
+    out = args.out or os.path.join("reports", label)
+    from .imageio import check_output
+    check_output(os.path.join(out, "fit.json"))
+    timings = {}
+    t = time.perf_counter()
+    _stage(f"reference ({label})")
+    ref, integrator = _reference_for(scene, args)
+    timings["reference_s"] = time.perf_counter() - t
+    split = None
+    if args.split:
+        other = "direct" if integrator == "path" else "path"
+        import argparse as _ap
+        ns = _ap.Namespace(**{**vars(args), "integrator": other, "reference": None})
+        ref_other, _ = _reference_for(scene, ns)
+        direct_ref, path_ref = (ref, ref_other) if integrator == "direct" else (ref_other, ref)
+        timings["reference_s"] = time.perf_counter() - t
+    t = time.perf_counter()
+    _stage("correspondence check")
+    caster = RayCaster(scene)
+    corr = check_correspondence(scene, caster=caster, variant=args.variant)
+    timings["correspondence_s"] = time.perf_counter() - t
+    _stage("ray cast and fits")
+    t = time.perf_counter()
+    fits, skipped, basis = run_fits(scene, args, ref, integrator)
+    timings["raycast_and_fit_s"] = time.perf_counter() - t
+    t = time.perf_counter()
+    _stage("analysis and reports")
+    params = [m.phong for m in scene.materials]
+    for name, f in fits.items():
+        o = f.optimum
+        params[scene.material_index(name)] = PhongParams(k_e=scene.materials[scene.material_index(name)].phong.k_e,
+                                                         k_a=o["k_a"], k_d=o["k_d"], k_s=o["k_s"],
+                                                         shininess=o["n"] if o["n"] is not None else 1.0)
+    phong = basis.radiance(params)
+    angles = pixel_angles(scene, caster)
+    H, W = basis.shape
+    entries = []
+    context = {"overrides": ref.meta.get("overrides", []), "correspondence": corr.to_dict()}
+    departures = {}
+    for name, f in fits.items():
+        mask = np.zeros(H * W, bool)
+        mask[f.extra["pixel_index"]] = True
+        mask = mask.reshape(H, W)
+        dep = material_departure(scene, name, phong, ref, mask, angles)
+        departures[name] = dep
+        ctx = dict(context, timings=timings)
+        if split is None and args.split:
+            ctx["split"] = split_departure(direct_ref.mean, path_ref.mean, phong, mask)
+        page, md = write_material_report(out, label, f, dep, ref.mean, ctx)
+        o = f.optimum
+        entries.append({"scene": label, "material": name, "model": f.model, "page": os.path.basename(page),
+                        "md": os.path.basename(md), "k_d": f"{o['k_d'][1]:.4g}", "k_s": f"{o['k_s'][1]:.4g}",
+                        "n": f"{o['n']:.4g}" if o["n"] is not None else "-",
+                        "reduced_chi2": f"{f.chi2['reduced_chi2']:.4g}", "flip": f"{dep.metrics['flip']:.4g}"})
+    for name, why in skipped.items():
+        entries.append({"scene": label, "material": name, "model": f"not fitted: {why}", "k_d": "-", "k_s": "-",
+                        "n": "-", "reduced_chi2": "-", "flip": "-"})
+    write_index(out, entries)
+    write_mtl(os.path.join(out, "materials.mtl"), fits)
+    timings["analysis_and_report_s"] = time.perf_counter() - t
+    timings["total_s"] = time.perf_counter() - t_all
+    doc = {"scene": scene.path, "integrator": integrator, "supersample": args.supersample,
+           "reference": {k: v for k, v in ref.meta.items() if k != "scene"}, "correspondence": corr.to_dict(),
+           "timings": timings, "materials": {n: {**_fit_json(f), "departure": departures[n].to_dict()}
+                                             for n, f in fits.items()}, "not_fitted": skipped}
+    with atomic_path(os.path.join(out, "fit.json")) as tmp:
+        with open(tmp, "w") as fh:
+            json.dump(doc, fh, indent=1, default=float)
+    print_fit_table(fits, skipped)
+    for name, dep in departures.items():
+        m = dep.metrics
+        print(f"  {name}: RMSE {m['rmse']:.4g}, rel. MSE {m['rel_mse']:.3g}, SMAPE {m['smape']:.3g}, "
+              f"FLIP {m['flip']:.3g}, CIEDE2000 {m['ciede2000']:.3g}")
+    print(f"correspondence: {corr.mask_mismatches} mask mismatches, position {corr.max_position_error:.1e} of the "
+          f"scene size ({'pass' if corr.passed else 'FAIL'})")
+    print(f"report: {os.path.join(out, 'index.html')} (timings: " + ", ".join(f"{k} {v:.2f}"
+                                                                              for k, v in timings.items()) + ")")
+    return 0
+
+
 def cmd_fit(args) -> int:
     from .imageio import atomic_path, check_output
     from .scene import load_scene
@@ -293,10 +397,10 @@ def cmd_fit(args) -> int:
                        resolution=args.resolution)
     check_output(args.out)
     ref, integrator = _reference_for(scene, args)
-    fits, skipped = run_fits(scene, args, ref, integrator)
+    fits, skipped, _ = run_fits(scene, args, ref, integrator)
     doc = {"scene": scene.path, "integrator": integrator, "supersample": args.supersample,
            "reference": {k: v for k, v in ref.meta.items() if k != "scene"},
-           "materials": {n: f.to_dict() for n, f in fits.items()}, "not_fitted": skipped}
+           "materials": {n: _fit_json(f) for n, f in fits.items()}, "not_fitted": skipped}
     with atomic_path(args.out) as tmp:
         with open(tmp, "w") as fh:
             json.dump(doc, fh, indent=1, default=float)
@@ -340,6 +444,19 @@ def build_parser() -> argparse.ArgumentParser:
     _add_reference_options(t, spp=256, batches=16)
     _add_scene_options(t)
     t.set_defaults(func=cmd_fit)
+
+    v = sub.add_parser("validate", help="reference, correspondence, fits, departure analysis and reports")
+    v.add_argument("scene", nargs="?", default=DEFAULT_SCENE, help="Mitsuba 3 XML scene (default: the bundled one)")
+    v.add_argument("--out", default=None, metavar="DIR", help="report folder (default reports/<scene name>)")
+    v.add_argument("--split", action="store_true", help="render both integrators and split the departure")
+    v.add_argument("--material", metavar="ID")
+    v.add_argument("--walkers", type=_positive_int, default=32, metavar="W")
+    v.add_argument("--steps", type=_positive_int, default=20000, metavar="S")
+    v.add_argument("--supersample", type=_positive_int, default=4, metavar="K")
+    v.add_argument("--no-posterior", action="store_true")
+    _add_reference_options(v, spp=256, batches=16)
+    _add_scene_options(v)
+    v.set_defaults(func=cmd_validate, reference=None)
 
     g = sub.add_parser("regress", help="regression check of the ray caster (Mitsuba Z-tests and golden arrays)")
     g.add_argument("--spp", type=_positive_int, default=256, metavar="N")

@@ -737,7 +737,7 @@ def _sample_posterior(prob: _Problem, thetas: np.ndarray, u: float, v: float, co
     rng = np.random.default_rng(config.seed)
     cov = _laplace_covariance(lp, x0, prob)
     nw = max(config.walkers, 2 * ndim + 2)
-    start = rng.multivariate_normal(x0, cov * 0.25, size=nw) if cov is not None else \
+    start = rng.multivariate_normal(x0, cov, size=nw) if cov is not None else \
         x0 + 1e-4 * (np.abs(x0) + 1e-6) * rng.standard_normal((nw, ndim))
     nlin = 3 * len(prob.terms)
     start[:, :nlin] = np.abs(start[:, :nlin])  # reflect into K >= 0
@@ -770,7 +770,7 @@ def _sample_posterior(prob: _Problem, thetas: np.ndarray, u: float, v: float, co
     if progress:
         progress(config.max_steps, config.max_steps)
     tmax = float(np.nanmax(tau))
-    burn = int(min(steps // 2, math.ceil(2 * tmax))) if np.isfinite(tmax) else steps // 2
+    burn = int(min(steps // 2, max(math.ceil(2 * tmax), steps // 5))) if np.isfinite(tmax) else steps // 2
     chain = sampler.get_chain(discard=burn)  # (steps, walkers, ndim)
     flat = chain.reshape(-1, ndim)
     ess = float(flat.shape[0] / tmax) if np.isfinite(tmax) and tmax > 0 else float("nan")

@@ -112,6 +112,12 @@ def test_variable_projection_reaches_the_plain_all_parameter_optimum():
     assert math.log10(r.optimum["n"]) == pytest.approx(x[6], abs=1e-4)
 
 
+def _one_thread():
+    import numba
+
+    numba.set_num_threads(1)  # two worker processes on two cores: no oversubscription
+
+
 def _coverage_one(seed):
     data = synthetic("roughplastic_sphere_spot.xml", "blue_plastic", PLASTIC, 4e-3, seed=seed, res=(32, 24), k=1)
     r = F.fit_material(data, F.FitConfig(walkers=32, min_steps=800, max_steps=800, seed=seed))
@@ -129,12 +135,13 @@ def test_posterior_intervals_cover_the_truth():
     # percentage points of nominal (issue 4). Runs on both cores.
     from concurrent.futures import ProcessPoolExecutor
 
-    with ProcessPoolExecutor(2) as pool:
-        results = list(pool.map(_coverage_one, range(400)))
+    with ProcessPoolExecutor(2, initializer=_one_thread) as pool:
+        results = list(pool.map(_coverage_one, range(400), chunksize=10))
     assert all(model == "D+S" for model, _ in results)
     for key in ("k_d.g", "k_s.g", "log10_n"):
         c68 = np.mean([out[key][0] for _, out in results])
         c95 = np.mean([out[key][1] for _, out in results])
+        print(f"coverage {key}: 68% interval {100 * c68:.1f}%, 95% interval {100 * c95:.1f}% over 400 seeds")
         assert abs(c68 - 0.68) <= 0.06, (key, c68)
         assert abs(c95 - 0.95) <= 0.04, (key, c95)
 

@@ -1,0 +1,158 @@
+"""Where and by how much the fitted Phong model departs from the physical reference.
+
+For each material: the residual image (reference - Phong) and the residual in units of the reference's noise
+sigma, residuals binned by angle per light (theta_i between N and L, theta_o between N and V, alpha between V and R,
+theta_h between N and H, at pixel centres), the angular coverage of the data (where the parameters are constrained),
+and image metrics: RMSE, relative MSE, SMAPE, FLIP (HDR) and CIEDE2000. With both integrators rendered, the departure
+splits into reflectance-model error (direct reference vs Phong) and global-illumination error (path vs direct).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = ["image_metrics", "pixel_angles", "angle_bins", "Departure", "material_departure", "split_departure",
+           "METRICS", "ANGLE_BIN_DEG"]
+
+METRICS = ("rmse", "rel_mse", "smape", "flip", "ciede2000")
+ANGLE_BIN_DEG = 10.0
+REL_MSE_EPS = 1e-2  # relative MSE denominator floor, as a fraction of the squared reference maximum
+
+
+def image_metrics(reference: np.ndarray, test: np.ndarray, mask: np.ndarray | None = None) -> dict:
+    """RMSE, relative MSE ((t - r)^2 / (r^2 + eps)), SMAPE, mean FLIP (HDR, on the whole image, averaged over the
+    mask) and mean CIEDE2000 (both images scaled by the reference's 99th percentile, then sRGB -> XYZ -> Lab)."""
+    import colour
+    import flip_evaluator as flip
+
+    ref = np.nan_to_num(np.asarray(reference, np.float64))
+    tst = np.nan_to_num(np.asarray(test, np.float64))
+    m = np.ones(ref.shape[:2], bool) if mask is None else np.asarray(mask, bool)
+    if not m.any():
+        return {k: float("nan") for k in METRICS}
+    r, t = ref[m], tst[m]
+    d = t - r
+    top = float(np.max(np.abs(r))) or 1.0
+    out = {"rmse": float(np.sqrt(np.mean(d ** 2))),
+           "rel_mse": float(np.mean(d ** 2 / (r ** 2 + REL_MSE_EPS * top ** 2))),
+           "smape": float(np.mean(np.where(np.abs(r) + np.abs(t) > 0,
+                                           2 * np.abs(d) / np.maximum(np.abs(r) + np.abs(t), 1e-300), 0.0)))}
+    err_map, _, _ = flip.evaluate(np.maximum(ref, 0).astype(np.float32), np.maximum(tst, 0).astype(np.float32),
+                                  "HDR", applyMagma=False)
+    out["flip"] = float(np.asarray(err_map)[m].mean())
+    scale = float(np.percentile(np.abs(r), 99)) or 1.0
+    with np.errstate(all="ignore"):
+        lab_r = colour.XYZ_to_Lab(colour.sRGB_to_XYZ(np.maximum(r, 0) / scale, apply_cctf_decoding=False))
+        lab_t = colour.XYZ_to_Lab(colour.sRGB_to_XYZ(np.maximum(t, 0) / scale, apply_cctf_decoding=False))
+        out["ciede2000"] = float(np.nanmean(colour.delta_E(lab_r, lab_t, method="CIE 2000")))
+    return out
+
+
+def pixel_angles(scene, caster) -> dict:
+    """Angles in degrees at pixel centres, per light: theta_i, theta_o, alpha, theta_h (H, W, n_l); NaN where the
+    light does not contribute or nothing is hit. Also `material` (H, W)."""
+    from .shading import _light_buffers, _light_code, _light_kernel, _orient
+    from .raycast import OFFSET_RELATIVE
+
+    cam = scene.camera
+    g = caster.primary(1)
+    N, reflect, _ = _orient(scene, g)
+    V = np.ascontiguousarray(g.view)
+    p = np.ascontiguousarray(g.p)
+    nl = len(scene.lights)
+    shape = (cam.height, cam.width, nl)
+    out = {k: np.full(shape, np.nan) for k in ("theta_i", "theta_o", "alpha", "theta_h")}
+    cos_o = np.einsum("ij,ij->i", N, V)
+    buf = _light_buffers(len(g))
+    for li, light in enumerate(scene.lights):
+        _light_kernel(*_light_code(light), p, N, V, g.n_geo, reflect, caster.extent, OFFSET_RELATIVE, *buf)
+        L, _, _, ndl, h, _, _, lit = buf
+        Hv = L + V
+        Hv /= np.maximum(np.linalg.norm(Hv, axis=1, keepdims=True), 1e-300)
+        deg = lambda c: np.degrees(np.arccos(np.clip(c, -1, 1)))  # noqa: E731
+        vals = {"theta_i": deg(ndl), "theta_o": deg(cos_o), "alpha": np.degrees(2 * np.arcsin(np.sqrt(
+            np.clip(np.where(np.isfinite(h), h, 1.0) / 2, 0, 1)))), "theta_h": deg(np.einsum("ij,ij->i", N, Hv))}
+        for k, v in vals.items():
+            out[k][..., li] = np.where(lit, v, np.nan).reshape(cam.height, cam.width)
+    out["material"] = g.material.reshape(cam.height, cam.width)
+    return out
+
+
+def angle_bins(angle: np.ndarray, residual: np.ndarray, sigma: np.ndarray, reference: np.ndarray,
+               mask: np.ndarray, bin_deg: float = ANGLE_BIN_DEG) -> dict:
+    """Residuals binned by one angle (H, W) over the mask: per bin the pixel count, the mean signed residual
+    (RGB mean), the RMS of residual / sigma and the relative RMS residual."""
+    edges = np.arange(0.0, 180.0 + bin_deg, bin_deg)
+    a = angle[mask]
+    ok = np.isfinite(a)
+    a = a[ok]
+    res = residual[mask][ok].mean(axis=-1)
+    z = (residual[mask][ok] / np.maximum(sigma[mask][ok], 1e-300)).mean(axis=-1)
+    ref = reference[mask][ok].mean(axis=-1)
+    idx = np.clip(np.digitize(a, edges) - 1, 0, len(edges) - 2)
+    count = np.bincount(idx, minlength=len(edges) - 1)
+    def per_bin(v):  # noqa: E306
+        s = np.bincount(idx, weights=v, minlength=len(edges) - 1)
+        return np.where(count > 0, s / np.maximum(count, 1), np.nan)
+    rms_z = np.sqrt(per_bin(z ** 2))
+    rel = np.sqrt(per_bin(res ** 2)) / np.maximum(np.abs(per_bin(ref)), 1e-300)
+    keep = int(np.max(np.nonzero(count)[0])) + 1 if count.any() else 0
+    return {"edges_deg": edges[:keep + 1].tolist(), "count": count[:keep].tolist(),
+            "mean_residual": per_bin(res)[:keep].tolist(), "rms_sigma": rms_z[:keep].tolist(),
+            "rel_rms": rel[:keep].tolist()}
+
+
+@dataclass(frozen=True)
+class Departure:
+    """The departure of one fitted material. residual, sigma_units (H, W, 3) NaN off the material's pixels; mask
+    (H, W) the pixels used by the fit; angles {light: {angle: bins}}; coverage {angle: [min, max] degrees};
+    metrics over the material's pixels."""
+    material: str
+    phong: np.ndarray
+    residual: np.ndarray
+    sigma_units: np.ndarray
+    mask: np.ndarray
+    angles: dict
+    coverage: dict
+    metrics: dict
+
+    def to_dict(self) -> dict:
+        return {"material": self.material, "pixels": int(self.mask.sum()), "metrics": self.metrics,
+                "angle_bins": self.angles, "angular_coverage": self.coverage,
+                "residual_sigma": {"mean": float(np.nanmean(self.sigma_units)),
+                                   "rms": float(np.sqrt(np.nanmean(self.sigma_units ** 2))),
+                                   "abs_gt_3_fraction": float(np.nanmean(np.abs(self.sigma_units) > 3))}}
+
+
+def material_departure(scene, material: str, phong_image: np.ndarray, reference, mask: np.ndarray,
+                       angles: dict) -> Departure:
+    """Residuals, sigma units, angle bins and metrics of `phong_image` against `reference` on `mask`."""
+    res = np.where(mask[..., None], reference.mean - phong_image, np.nan)
+    sigma = np.sqrt(np.maximum(reference.variance, 0)) + 1e-6 * np.abs(reference.mean)
+    z = res / np.maximum(sigma, 1e-300)
+    bins = {}
+    cov = {}
+    for li, light in enumerate(scene.lights):
+        per = {}
+        for key in ("theta_i", "theta_o", "alpha", "theta_h"):
+            a = angles[key][..., li]
+            per[key] = angle_bins(a, np.nan_to_num(res), sigma, reference.mean, mask & np.isfinite(a))
+            seen = a[mask & np.isfinite(a)]
+            if seen.size:
+                lo, hi = cov.get(key, (180.0, 0.0))
+                cov[key] = (min(lo, float(seen.min())), max(hi, float(seen.max())))
+        bins[light.name] = per
+    return Departure(material=material, phong=phong_image, residual=res, sigma_units=z, mask=mask, angles=bins,
+                     coverage={k: list(v) for k, v in cov.items()},
+                     metrics=image_metrics(reference.mean, phong_image, mask))
+
+
+def split_departure(direct_reference: np.ndarray, path_reference: np.ndarray, phong: np.ndarray,
+                    mask: np.ndarray) -> dict:
+    """Reflectance-model error (direct reference vs Phong) and global-illumination error (path vs direct)."""
+    return {"reflectance_model": image_metrics(direct_reference, phong, mask),
+            "global_illumination": image_metrics(path_reference, direct_reference, mask),
+            "total": image_metrics(path_reference, phong, mask)}
