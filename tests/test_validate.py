@@ -1,0 +1,78 @@
+"""Departure analysis, reports and `phongval validate` end to end."""
+
+import json
+import math
+import os
+import re
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from phongval.analysis import angle_bins, image_metrics
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+SCENES = os.path.join(ROOT, "reference_scenes")
+
+
+def test_image_metrics_closed_forms():
+    rng = np.random.default_rng(0)
+    ref = rng.uniform(0.1, 1.0, (24, 32, 3))
+    same = image_metrics(ref, ref)
+    assert same["rmse"] == 0 and same["smape"] == 0 and same["rel_mse"] == 0
+    assert same["flip"] == pytest.approx(0, abs=1e-6) and same["ciede2000"] == pytest.approx(0, abs=1e-6)
+    # a constant offset delta: RMSE = delta exactly
+    assert image_metrics(ref, ref + 0.05)["rmse"] == pytest.approx(0.05, rel=1e-12)
+    # twice the reference: SMAPE = 2|r| / (|r| + 2|r|) = 2/3 for every pixel
+    assert image_metrics(ref, 2 * ref)["smape"] == pytest.approx(2 / 3, rel=1e-12)
+    # a mask restricts every metric to its pixels
+    mask = np.zeros(ref.shape[:2], bool)
+    mask[:12] = True
+    test = ref.copy()
+    test[12:] += 1.0
+    m = image_metrics(ref, test, mask)
+    assert m["rmse"] == 0 and m["smape"] == 0
+    assert image_metrics(ref, test)["flip"] > 0.01  # FLIP sees the change where it is
+
+
+def test_angle_bins_count_and_average():
+    angle = np.array([[5.0, 15.0, 15.0, 95.0]])
+    residual = np.array([[[1, 1, 1], [2, 2, 2], [4, 4, 4], [0, 0, 0]]], float)
+    sigma = np.ones_like(residual)
+    ref = np.ones_like(residual)
+    b = angle_bins(angle, residual, sigma, ref, np.ones((1, 4), bool), bin_deg=10)
+    assert b["count"][:2] == [1, 2] and b["count"][9] == 1
+    assert b["mean_residual"][1] == pytest.approx(3.0)  # (2 + 4) / 2
+    assert b["rms_sigma"][1] == pytest.approx(math.sqrt((4 + 16) / 2))
+
+
+def test_validate_end_to_end(tmp_path):
+    out = tmp_path / "rep"
+    env = {**os.environ, "PHONGVAL_CACHE": str(tmp_path / "cache")}
+    r = subprocess.run([sys.executable, "-m", "phongval", "validate",
+                        os.path.join(SCENES, "roughplastic_sphere_spot.xml"), "--resolution", "64x48", "--spp", "64",
+                        "--batches", "8", "--steps", "1000", "--out", str(out)], capture_output=True, text=True,
+                       env=env, timeout=600)
+    assert r.returncode == 0, r.stderr
+    assert "blue_plastic" in r.stdout and "report:" in r.stdout and "correspondence: 0 mask" in r.stdout
+    for f in ("index.html", "index.md", "fit.json", "materials.mtl", "blue_plastic.html", "blue_plastic.md",
+              "blue_plastic_files/strip.png", "blue_plastic_files/angles.png", "blue_plastic_files/corner.png"):
+        assert (out / f).is_file(), f
+    doc = json.loads((out / "fit.json").read_text())
+    mat = doc["materials"]["blue_plastic"]
+    assert set(mat["departure"]["metrics"]) == {"rmse", "rel_mse", "smape", "flip", "ciede2000"}
+    assert doc["correspondence"]["passed"] and doc["timings"]["total_s"] > 0
+    # the HTML page is self-contained: its images are data URIs, nothing is fetched
+    page = (out / "blue_plastic.html").read_text()
+    assert "data:image/png;base64," in page and not re.search(r"src=['\"](?!data:)", page)
+    # PNG figures at most 512 px wide
+    import OpenImageIO as oiio
+    for png in (out / "blue_plastic_files").iterdir():
+        assert oiio.ImageInput.open(str(png)).spec().width <= 512
+    # MTL: Kd = pi K_D (albedo convention), Ns = n
+    mtl = (out / "materials.mtl").read_text()
+    block = mtl.split("newmtl blue_plastic")[1]
+    kd = [float(v) for v in re.search(r"Kd (\S+) (\S+) (\S+)", block).groups()]
+    np.testing.assert_allclose(kd, np.pi * np.array(mat["optimum"]["k_d"]), rtol=1e-5)
+    assert float(re.search(r"Ns (\S+)", block).group(1)) == pytest.approx(mat["optimum"]["n"], rel=1e-5)
