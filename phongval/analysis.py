@@ -150,9 +150,11 @@ def material_departure(scene, material: str, phong_image: np.ndarray, reference,
                      metrics=image_metrics(reference.mean, phong_image, mask))
 
 
-def split_departure(direct_reference: np.ndarray, path_reference: np.ndarray, phong: np.ndarray,
-                    mask: np.ndarray) -> dict:
-    """Reflectance-model error (direct reference vs Phong) and global-illumination error (path vs direct)."""
-    return {"reflectance_model": image_metrics(direct_reference, phong, mask),
-            "global_illumination": image_metrics(path_reference, direct_reference, mask),
-            "total": image_metrics(path_reference, phong, mask)}
+def split_departure(direct_reference: np.ndarray, path_reference: np.ndarray, phong_direct: np.ndarray,
+                    phong_ambient: np.ndarray, mask: np.ndarray) -> dict:
+    """Split the departure: reflectance model = the direct reference against Phong's direct part (K_D and K_S
+    terms); global illumination = the indirect light (path - direct) against Phong's ambient term K_A A, the
+    seed's stand-in for it; total = the path reference against the whole Phong image."""
+    return {"reflectance_model": image_metrics(direct_reference, phong_direct, mask),
+            "global_illumination": image_metrics(path_reference - direct_reference, phong_ambient, mask),
+            "total": image_metrics(path_reference, phong_direct + phong_ambient, mask)}

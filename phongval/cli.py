@@ -4,6 +4,7 @@ exit status 2, never a traceback."""
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
 import sys
@@ -295,30 +296,51 @@ def _stage(label: str):
 
 
 def cmd_validate(args) -> int:
+    from .report import write_index
+
+    scenes = args.scene or [DEFAULT_SCENE]
+    if len(scenes) == 1:
+        validate_scene(scenes[0], args.out or os.path.join("reports", _label(scenes[0])), args)
+        return 0
+    top = args.out or "reports"
+    entries = []
+    for path in scenes:
+        label = _label(path)
+        for e in validate_scene(path, os.path.join(top, label), args):
+            entries.append({**e, "page": f"{label}/{e['page']}" if e.get("page") else None,
+                            "md": f"{label}/{e['md']}" if e.get("md") else None})
+    write_index(top, entries)
+    print(f"index of {len(scenes)} scenes: {os.path.join(top, 'index.html')}")
+    return 0
+
+
+def _label(path: str) -> str:
+    return os.path.splitext(os.path.basename(path))[0]
+
+
+def validate_scene(path: str, out: str, args) -> list[dict]:
+    """Validate one scene into folder `out`; returns the index entries of its materials."""
     from .analysis import material_departure, pixel_angles, split_departure
-    from .imageio import atomic_path
+    from .imageio import atomic_path, check_output
     from .raycast import RayCaster
     from .reference import check_correspondence
     from .report import write_index, write_material_report, write_mtl
     from .scene import PhongParams, load_scene
 
     t_all = time.perf_counter()
-    scene = load_scene(args.scene, area_light_samples=args.area_samples, spot_falloff=args.spot_falloff,
+    scene = load_scene(path, area_light_samples=args.area_samples, spot_falloff=args.spot_falloff,
                        resolution=args.resolution)
-    label = os.path.splitext(os.path.basename(args.scene))[0]
-    out = args.out or os.path.join("reports", label)
-    from .imageio import check_output
+    label = _label(path)
+    args = argparse.Namespace(**{**vars(args), "scene": path})
     check_output(os.path.join(out, "fit.json"))
     timings = {}
     t = time.perf_counter()
     _stage(f"reference ({label})")
     ref, integrator = _reference_for(scene, args)
     timings["reference_s"] = time.perf_counter() - t
-    split = None
     if args.split:
         other = "direct" if integrator == "path" else "path"
-        import argparse as _ap
-        ns = _ap.Namespace(**{**vars(args), "integrator": other, "reference": None})
+        ns = argparse.Namespace(**{**vars(args), "integrator": other, "reference": None})
         ref_other, _ = _reference_for(scene, ns)
         direct_ref, path_ref = (ref, ref_other) if integrator == "direct" else (ref_other, ref)
         timings["reference_s"] = time.perf_counter() - t
@@ -339,7 +361,10 @@ def cmd_validate(args) -> int:
         params[scene.material_index(name)] = PhongParams(k_e=scene.materials[scene.material_index(name)].phong.k_e,
                                                          k_a=o["k_a"], k_d=o["k_d"], k_s=o["k_s"],
                                                          shininess=o["n"] if o["n"] is not None else 1.0)
-    phong = basis.radiance(params)
+    kinds = {f.ambient_kind for f in fits.values()}
+    amb = np.ones(3) if kinds == {"unit"} else None
+    phong = basis.radiance(params, ambient=amb)
+    phong_direct = basis.radiance([dataclasses.replace(p, k_a=np.zeros(3)) for p in params], ambient=amb)
     angles = pixel_angles(scene, caster)
     H, W = basis.shape
     entries = []
@@ -352,8 +377,8 @@ def cmd_validate(args) -> int:
         dep = material_departure(scene, name, phong, ref, mask, angles)
         departures[name] = dep
         ctx = dict(context, timings=timings)
-        if split is None and args.split:
-            ctx["split"] = split_departure(direct_ref.mean, path_ref.mean, phong, mask)
+        if args.split:
+            ctx["split"] = split_departure(direct_ref.mean, path_ref.mean, phong_direct, phong - phong_direct, mask)
         page, md = write_material_report(out, label, f, dep, ref.mean, ctx)
         o = f.optimum
         entries.append({"scene": label, "material": name, "model": f.model, "page": os.path.basename(page),
@@ -383,7 +408,7 @@ def cmd_validate(args) -> int:
           f"scene size ({'pass' if corr.passed else 'FAIL'})")
     print(f"report: {os.path.join(out, 'index.html')} (timings: " + ", ".join(f"{k} {v:.2f}"
                                                                               for k, v in timings.items()) + ")")
-    return 0
+    return entries
 
 
 def cmd_fit(args) -> int:
@@ -446,8 +471,9 @@ def build_parser() -> argparse.ArgumentParser:
     t.set_defaults(func=cmd_fit)
 
     v = sub.add_parser("validate", help="reference, correspondence, fits, departure analysis and reports")
-    v.add_argument("scene", nargs="?", default=DEFAULT_SCENE, help="Mitsuba 3 XML scene (default: the bundled one)")
-    v.add_argument("--out", default=None, metavar="DIR", help="report folder (default reports/<scene name>)")
+    v.add_argument("scene", nargs="*", help="Mitsuba 3 XML scenes (default: the bundled default scene)")
+    v.add_argument("--out", default=None, metavar="DIR",
+                   help="report folder (default reports/<scene name>; with several scenes reports/, one folder each)")
     v.add_argument("--split", action="store_true", help="render both integrators and split the departure")
     v.add_argument("--material", metavar="ID")
     v.add_argument("--walkers", type=_positive_int, default=32, metavar="W")

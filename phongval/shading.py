@@ -541,11 +541,13 @@ class Basis:
             out[:, c] = np.bincount(pix, weights=vals[:, c], minlength=H * W)
         return (out / self.supersample ** 2).reshape(H, W, 3)
 
-    def radiance(self, params: list[PhongParams]) -> np.ndarray:
-        """Re-shade from the basis: sum over materials of K_E E + K_A I_AL A + K_D D + K_S S(n), (H, W, 3)."""
+    def radiance(self, params: list[PhongParams], ambient: np.ndarray | None = None) -> np.ndarray:
+        """Re-shade from the basis: sum over materials of K_E E + K_A I_AL A + K_D D + K_S S(n), (H, W, 3).
+        ambient overrides I_AL in the K_A term (a fit to a path reference without ambient light uses 1)."""
+        amb = self.ambient if ambient is None else np.asarray(ambient, float)
         out = self.miss[..., None] * (self.ambient / math.pi)  # misses show the constant emitter's radiance
         for m, p in enumerate(params):
-            out += (p.k_e * self.emission[m][..., None] + p.k_a * self.ambient * self.coverage[m][..., None]
+            out += (p.k_e * self.emission[m][..., None] + p.k_a * amb * self.coverage[m][..., None]
                     + p.k_d * self.diffuse[m])
             if np.any(p.k_s > 0):
                 out += p.k_s * self.specular(m, p.shininess)
