@@ -77,16 +77,20 @@ def main(argv=None) -> int:
 
     start = np.concatenate([np.full(3, 0.1), np.full(3, 0.15), [1.3], [math.log10(bounds[0] * 10)]])
 
-    def plain():
+    def bobyqa(objective):
+        """A plain LN_BOBYQA fit of all 8 parameters from `start`: (x, -log L, evaluations)."""
         counter["n"] = 0
         opt = nlopt.opt(nlopt.LN_BOBYQA, 8)
         opt.set_lower_bounds([0] * 6 + [-1, math.log10(bounds[0])])
         opt.set_upper_bounds([10] * 6 + [6, math.log10(bounds[1])])
-        opt.set_min_objective(lambda x, g: neg_loglike(x))
+        opt.set_min_objective(lambda x, g: objective(x))
         opt.set_ftol_rel(1e-12)
         opt.set_maxeval(50000)
         x = opt.optimize(start)
         return x, opt.last_optimum_value(), counter["n"]
+
+    def plain():
+        return bobyqa(neg_loglike)
 
     t_plain = median_time(plain, max(1, args.repeat // 2))
     x_plain, nll_plain, evals_plain = plain()
@@ -108,15 +112,7 @@ def main(argv=None) -> int:
         return 0.5 * float(np.sum((data.y - img) ** 2 / var + np.log(var)))
 
     def plain_render():
-        counter["n"] = 0
-        opt = nlopt.opt(nlopt.LN_BOBYQA, 8)
-        opt.set_lower_bounds([0] * 6 + [-1, math.log10(bounds[0])])
-        opt.set_upper_bounds([10] * 6 + [6, math.log10(bounds[1])])
-        opt.set_min_objective(lambda x, g: neg_loglike_render(x))
-        opt.set_ftol_rel(1e-12)
-        opt.set_maxeval(50000)
-        x = opt.optimize(start)
-        return x, opt.last_optimum_value(), counter["n"]
+        return bobyqa(neg_loglike_render)
 
     t_plain_render = median_time(plain_render, 1)
     _, nll_render, evals_render = plain_render()

@@ -744,6 +744,12 @@ def _sample_posterior(prob: _Problem, thetas: np.ndarray, u: float, v: float, co
     start[:, -1] = np.clip(start[:, -1], prob.v_lo, prob.v_hi)
     if prob.has_S:
         start[:, nlin] = np.clip(start[:, nlin], math.log10(N_MIN), math.log10(N_MAX))
+    # a dimension whose spread collapsed (a parameter pinned at a bound) gets a small spread of its own, so the
+    # walkers are linearly independent; emcee's own check compares scales across parameters and is skipped below
+    spread = start.std(axis=0)
+    tiny = spread <= 1e-9 * (np.abs(x0) + 1e-12)
+    if np.any(tiny):
+        start[:, tiny] = np.abs(x0[tiny] + 1e-6 * (np.abs(x0[tiny]) + 1e-9) * rng.standard_normal((nw, tiny.sum())))
     # differential-evolution moves (80% DE, 20% snooker): on an 8-parameter rough-plastic posterior they cut the
     # autocorrelation time from 161 to 50 steps and the run from 6.6 s to 1.9 s against emcee's default stretch move
     moves = [(emcee.moves.DEMove(), 0.8), (emcee.moves.DESnookerMove(), 0.2)]
@@ -755,7 +761,7 @@ def _sample_posterior(prob: _Problem, thetas: np.ndarray, u: float, v: float, co
     tau = np.full(ndim, np.nan)
     chunk = 250
     while steps < config.max_steps:
-        state = sampler.run_mcmc(state, chunk, progress=False)
+        state = sampler.run_mcmc(state, chunk, progress=False, skip_initial_state_check=True)
         steps += chunk
         if progress:
             progress(min(steps, config.max_steps), config.max_steps)

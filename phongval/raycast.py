@@ -3,7 +3,8 @@
 Embree works in float32; every triangle hit it reports is refined in float64 against the same triangle (plane
 distance and barycentrics), so positions agree with Mitsuba's to ~1e-7 of the scene's size. Misses are a boolean
 mask plus t = inf. Shadow-ray origins are offset along the geometric normal by an amount that scales with the
-scene (`ray_offset`), and the offset never exceeds half the distance to the light.
+scene (OFFSET_RELATIVE x max(|p|_inf, scene size), applied in shading's light kernels), and the offset never
+exceeds half the distance to the light.
 """
 
 from __future__ import annotations
@@ -16,7 +17,7 @@ import numpy as np
 
 from .scene import Camera, Scene
 
-__all__ = ["GBuffer", "RayCaster", "camera_rays", "tile_rays", "pixel_samples", "ray_offset", "OFFSET_RELATIVE"]
+__all__ = ["GBuffer", "RayCaster", "camera_rays", "tile_rays", "pixel_samples", "OFFSET_RELATIVE"]
 
 OFFSET_RELATIVE = 1e-5  # shadow-ray offset, relative to max(|p|_inf, scene extent): ~100x float32 rounding
 
@@ -127,11 +128,6 @@ def tile_rays(camera: Camera, supersample: int, rows: slice | None = None, out=N
     _camera_tile(*_camera_frame(camera), y0, camera.width, k, float(camera.crop_offset[0]),
                  float(camera.crop_offset[1]), camera.near_clip, camera.far_clip, d, tnear, tfar)
     return camera.origin[None, :].copy(), d, tnear, tfar
-
-
-def ray_offset(p: np.ndarray, extent: float) -> np.ndarray:
-    """Shadow-ray origin offset for hit points p (N, 3): OFFSET_RELATIVE * max(|p|_inf, extent)."""
-    return OFFSET_RELATIVE * np.maximum(np.abs(p).max(axis=1), extent)
 
 
 _SPHERE, _DISK, _CYLINDER = 0, 1, 2

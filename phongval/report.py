@@ -224,6 +224,10 @@ def write_material_report(folder: str, scene_label: str, fit, dep, reference_mea
         h.append(f"<h2>{html.escape(name)}</h2><table><tr>" + "".join(f"<th>{html.escape(x)}</th>" for x in header)
                  + "</tr>" + "".join("<tr>" + "".join(f"<td>{html.escape(str(x))}</td>" for x in r) + "</tr>"
                                      for r in rows) + "</table>")
+    # records how many images decoded, for a browser check (tests/test_browser.py) or a reader's devtools
+    h.append("<script>window.addEventListener('load',function(){var i=Array.prototype.slice.call(document.images);"
+             "document.body.setAttribute('data-images-loaded',i.filter(function(x){return x.complete&&"
+             "x.naturalWidth>0}).length+'/'+i.length)})</script>")
     h.append("</body></html>")
     html_path = os.path.join(folder, f"{base}.html")
     md_path = os.path.join(folder, f"{base}.md")

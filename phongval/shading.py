@@ -26,7 +26,7 @@ from ._embree import PACKET, call_packet, packet_buffers, packet_occluded, packe
 from .raycast import GBuffer, RayCaster, _camera_dir, _nearest, _normals, _quadric_t
 from .scene import DirectionalLight, PhongParams, PointLight, Scene, SpotLight
 
-__all__ = ["light_terms", "spot_falloff", "specular_power", "SampleTerms", "sample_terms", "shade_samples",
+__all__ = ["specular_power", "SampleTerms", "sample_terms", "shade_samples",
            "render", "Basis", "compute_basis", "RENDER_MODES", "DEFAULT_TILE_SAMPLES"]
 
 RENDER_MODES = ("lit", "unlit", "wireframe")
@@ -67,14 +67,6 @@ def _falloff(model, cutoff, beam, sd, cos_t, omc):
 def specular_power(h, n):
     """(V.R)^n from h = 1 - V.R (NumPy ufunc), stable for h -> 0 and n up to 1e6+; 0 where V.R <= 0."""
     return _pow1m(h, n)
-
-
-def spot_falloff(light: SpotLight, cos_theta: np.ndarray, one_minus_cos: np.ndarray) -> np.ndarray:
-    """The spot falloff of `light` at angle theta from its axis, given cos(theta) and 1 - cos(theta)."""
-    model = _FALLOFF_MITSUBA if light.falloff == "mitsuba" else _FALLOFF_SEED
-    c = np.asarray(cos_theta, np.float64).reshape(-1)
-    h = np.asarray(one_minus_cos, np.float64).reshape(-1)
-    return np.array([_falloff(model, light.cutoff, light.beam_width, light.sd, ci, hi) for ci, hi in zip(c, h)])
 
 
 def _light_code(light):
@@ -155,17 +147,6 @@ def _accumulate_light(li, ndl, I, h, lit, occ, diffuse, spec_h, spec_w):
                 diffuse[i, c] += ndl[i] * I[i, c]
                 spec_w[i, li, c] = I[i, c]
             spec_h[i, li] = h[i]
-
-
-def light_terms(light, p: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """For points p (N, 3): unit L towards the light (N, 3), distance (N,) (inf for directional), and the seed's
-    I_L (N, 3) with attenuation and spot falloff (0 where undefined, e.g. a light exactly at the point)."""
-    p = np.ascontiguousarray(p, np.float64)
-    n = len(p)
-    out = _light_buffers(n)
-    zeros = np.zeros((n, 3))
-    _light_kernel(*_light_code(light), p, zeros, zeros, zeros, np.zeros(n, np.bool_), 1.0, 0.0, *out)
-    return out[0], out[1], out[2]
 
 
 def _light_buffers(n):

@@ -20,6 +20,15 @@ if ! ls /usr/lib/x86_64-linux-gnu/libLLVM.so.19* >/dev/null 2>&1 && ! ls /usr/li
   fi
 fi
 
+# Debian's Chromium, for the headless browser check of the HTML reports (tests/test_browser.py)
+if ! command -v chromium >/dev/null 2>&1; then
+  if [[ $(id -u) -eq 0 ]] && command -v apt-get >/dev/null 2>&1; then
+    echo "phongval setup: installing chromium (browser check of the reports)" >&2
+    (apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium) >&2 \
+      || echo "phongval setup: WARNING: chromium could not be installed; the browser test will fail" >&2
+  fi
+fi
+
 stamp=$(sha256sum "$root/pyproject.toml" | cut -c1-16)
 if [[ ! -x "$venv/bin/python" || "$(cat "$venv/.phongval-stamp" 2>/dev/null)" != "$stamp" ]]; then
   echo "phongval setup: creating $venv" >&2
