@@ -411,6 +411,44 @@ def validate_scene(path: str, out: str, args) -> list[dict]:
     return entries
 
 
+def cmd_study_time(args) -> int:
+    from .imageio import atomic_path, check_output
+    from .scene import load_scene
+    from .study import plot_study, study_time
+
+    scene = load_scene(args.scene, area_light_samples=args.area_samples, spot_falloff=args.spot_falloff,
+                       resolution=args.resolution)
+    out = args.out or os.path.join("reports", _label(args.scene), "study")
+    check_output(os.path.join(out, "study.json"))
+    integrator = args.integrator or (scene.integrator if scene.integrator in ("path", "direct") else "path")
+    st = study_time(scene, integrator, converged_spp=args.converged_spp, variant=args.variant, cache=_cache(args),
+                    progress=_progress(f"study {_label(args.scene)}"))
+    with atomic_path(os.path.join(out, "study.json")) as tmp:
+        with open(tmp, "w") as fh:
+            json.dump(st, fh, indent=1, default=float)
+    plot_study(st, os.path.join(out, "study.png"))
+    lines = [f"# Error against run time: {_label(args.scene)} ({integrator})", "", "![study](study.png)", "",
+             "| Mitsuba spp | seconds | MSE |", "|---|---|---|"]
+    lines += [f"| {r['spp']} | {r['seconds']:.3f} | {r['mse']:.4g} |" for r in st["reference"]]
+    lines += ["", f"Fitted slope of log MSE against log spp: {st['reference_fit']['slope']:.3f}", "",
+              "| caster k | seconds | MSE |", "|---|---|---|"]
+    lines += [f"| {r['supersample']} | {r['seconds']:.4f} | {r['mse']:.4g} |" for r in st["caster"]]
+    c = st["crossover"]
+    lines += ["", f"Equal-error crossover: Mitsuba needs {c['spp']:.0f} spp ({c['seconds']:.3f} s) to reach the Phong "
+              f"fit's MSE {c['phong_mse']:.4g}, which the caster renders in {c['phong_seconds']:.4f} s (k = "
+              f"{c['phong_supersample']}).", "", f"Fit budget, material {st['fit_material']}:", "",
+              "| global evaluations | fit seconds | -log L gap |", "|---|---|---|"]
+    lines += [f"| {r['global_evals']} | {r['seconds']:.3f} | {r['neg_loglike_gap']:.3g} |" for r in st["optimizer"]]
+    lines += ["", "| posterior steps | seconds | ESS | 68% width |", "|---|---|---|---|"]
+    lines += [f"| {r['steps']} | {r['seconds']:.2f} | {r['ess']:.0f} | {r['ci68_width']:.4g} |" for r in st["posterior"]]
+    with atomic_path(os.path.join(out, "study.md")) as tmp:
+        with open(tmp, "w") as fh:
+            fh.write("\n".join(lines) + "\n")
+    print("\n".join(lines[4:]))
+    print(f"wrote {out}/study.json, study.png, study.md")
+    return 0
+
+
 def cmd_fit(args) -> int:
     from .imageio import atomic_path, check_output
     from .scene import load_scene
@@ -483,6 +521,14 @@ def build_parser() -> argparse.ArgumentParser:
     _add_reference_options(v, spp=256, batches=16)
     _add_scene_options(v)
     v.set_defaults(func=cmd_validate, reference=None)
+
+    st = sub.add_parser("study-time", help="error against run time: Mitsuba spp, caster k, crossover, fit budget")
+    st.add_argument("scene", nargs="?", default=DEFAULT_SCENE)
+    st.add_argument("--out", default=None, metavar="DIR", help="default reports/<scene>/study")
+    st.add_argument("--converged-spp", type=_positive_int, default=4096, metavar="N")
+    _add_reference_options(st)
+    _add_scene_options(st)
+    st.set_defaults(func=cmd_study_time)
 
     g = sub.add_parser("regress", help="regression check of the ray caster (Mitsuba Z-tests and golden arrays)")
     g.add_argument("--spp", type=_positive_int, default=256, metavar="N")

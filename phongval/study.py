@@ -1,0 +1,163 @@
+"""Error against run time: what Phong buys in time, and what it costs in accuracy, against path tracing.
+
+(a) the reference's own error against a high-spp ("converged") reference as spp grows, with its time: log-log,
+    with the fitted slope (about -1 for the MSE of unbiased Monte Carlo);
+(b) the caster at supersampling k = 1, 2, 4, 8 with the fitted Phong parameters: time and error against the
+    converged reference (the error stops falling where the model error dominates);
+(c) the equal-time crossover: the spp at which the reference's MSE drops below the fitted Phong image's, from the
+    fitted MSE ~ C / spp, and how long that render takes (time ~ t0 + t1 spp);
+(d) fit accuracy against fit time: the optimum's -log L gap for global budgets, and the posterior's 68% width of
+    log10 n for chain lengths.
+Errors are over all pixels the fitted materials cover fully, for the materials fitted.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+
+__all__ = ["study_time", "SPPS", "SUPERSAMPLES"]
+
+SPPS = (4, 8, 16, 32, 64, 128, 256)
+SUPERSAMPLES = (1, 2, 4, 8)
+
+
+def _mse(a, b, mask):
+    return float(np.mean((a[mask] - b[mask]) ** 2))
+
+
+def study_time(scene, integrator: str, converged_spp: int = 4096, spps=SPPS, supersamples=SUPERSAMPLES,
+               variant: str | None = None, cache=None, progress=None) -> dict:
+    """Run the study on a loaded scene; returns a JSON-ready dict (see the module docstring)."""
+    from .fitting import FitConfig, fit_material, material_data
+    from .raycast import RayCaster
+    from .reference import render_reference
+    from .scene import PhongParams
+    from .shading import compute_basis, render
+
+    conv = render_reference(scene, integrator, spp=converged_spp, batches=16, seed=10_000, variant=variant,
+                            cache=cache)
+    basis = compute_basis(scene, supersample=4)
+    fits, params = {}, {}
+    mask = np.zeros(basis.shape, bool)
+    for m in scene.materials:
+        if not m.fittable:
+            continue
+        try:
+            data = material_data(scene, basis, conv, m.name, integrator)
+        except Exception:  # noqa: BLE001 - a material with no usable pixels is left out of the study
+            continue
+        t0 = time.perf_counter()
+        f = fit_material(data, FitConfig(posterior=False))
+        fits[m.name] = (f, time.perf_counter() - t0, data)
+        o = f.optimum
+        params[m.name] = PhongParams(k_e=m.phong.k_e, k_a=o["k_a"], k_d=o["k_d"], k_s=o["k_s"],
+                                     shininess=o["n"] if o["n"] is not None else 1.0)
+        flat = np.zeros(basis.shape[0] * basis.shape[1], bool)
+        flat[data.pixels] = True
+        mask |= flat.reshape(basis.shape)
+    if not fits:
+        from .errors import PhongvalError
+        raise PhongvalError(f"{scene.path}: no fittable material with fully covered pixels; nothing to study")
+    unit = {f.ambient_kind for f, _, _ in fits.values()} == {"unit"}
+    # (a) the reference as spp grows (fresh renders, no cache, seeds apart from the converged one)
+    ref_rows = []
+    for i, spp in enumerate(spps):
+        t0 = time.perf_counter()
+        r = render_reference(scene, integrator, spp=spp, batches=2, seed=100 * i, variant=variant, cache=None)
+        dt = time.perf_counter() - t0
+        ref_rows.append({"spp": spp, "seconds": dt, "mse": _mse(r.mean, conv.mean, mask)})
+        if progress:
+            progress(i + 1, len(spps) + len(supersamples))
+    x = np.log([r["spp"] for r in ref_rows])
+    y = np.log([max(r["mse"], 1e-300) for r in ref_rows])
+    slope, intercept = np.polyfit(x, y, 1)
+    # MSE ~ C / spp (fit with the slope fixed at -1, the unbiased-estimator law) and time ~ t0 + t1 spp
+    C = float(np.exp(np.mean(y + x)))
+    t1, t0_ = np.polyfit([r["spp"] for r in ref_rows], [r["seconds"] for r in ref_rows], 1)
+    # (b) the caster at k = 1, 2, 4, 8 with the fitted parameters
+    caster = RayCaster(scene)
+    cas_rows = []
+    for j, k in enumerate(supersamples):
+        render(scene, "lit", params=params, supersample=k, caster=caster)  # warm
+        t0 = time.perf_counter()
+        img = render(scene, "lit", params=params, supersample=k, caster=caster)
+        dt = time.perf_counter() - t0
+        if unit:  # the fit's ambient basis is 1: K_A is an indirect radiance
+            img = img + sum(np.asarray(params[n].k_a) * basis.coverage[scene.material_index(n)][..., None]
+                            for n in params)
+        cas_rows.append({"supersample": k, "seconds": dt, "mse": _mse(img, conv.mean, mask)})
+        if progress:
+            progress(len(spps) + j + 1, len(spps) + len(supersamples))
+    best_k = min(cas_rows, key=lambda r: r["mse"])
+    phong_mse = best_k["mse"]
+    crossover_spp = C / phong_mse if phong_mse > 0 else float("inf")
+    crossover = {"phong_mse": phong_mse, "reference_mse_law": f"MSE = {C:.4g} / spp",
+                 "spp": crossover_spp, "seconds": float(t0_ + t1 * crossover_spp),
+                 "phong_seconds": best_k["seconds"], "phong_supersample": best_k["supersample"]}
+    # (d) fit accuracy against fit time, on a material whose model has the highlight (else the first)
+    with_s = [n for n, (f, _, _) in fits.items() if "S" in f.model]
+    name = with_s[0] if with_s else next(iter(fits))
+    f0, _, data = fits[name]
+    best = f0.chi2["neg_loglike"]
+    opt_rows = []
+    for evals in (10, 20, 50, 100, 150, 300):
+        t0 = time.perf_counter()
+        f = fit_material(data, FitConfig(posterior=False, global_evals=evals, starts=1))
+        opt_rows.append({"global_evals": evals, "seconds": time.perf_counter() - t0,
+                         "neg_loglike_gap": float(f.chi2["neg_loglike"] - best),
+                         "evaluations": f.timings["evaluations"]})
+    post_rows = []
+    for steps in (250, 500, 1000, 2000):
+        t0 = time.perf_counter()
+        f = fit_material(data, FitConfig(min_steps=steps, max_steps=steps))
+        p = f.posterior.get("log10_n") or f.posterior.get("k_d.g")
+        post_rows.append({"steps": steps, "seconds": time.perf_counter() - t0, "ess": f.diagnostics["ess"],
+                          "parameter": "log10_n" if "log10_n" in f.posterior else "k_d.g",
+                          "ci68_width": float(p["ci68"][1] - p["ci68"][0])})
+    return {"scene": scene.path, "integrator": integrator, "converged_spp": converged_spp,
+            "pixels": int(mask.sum()), "materials": list(fits), "reference": ref_rows,
+            "reference_fit": {"slope": float(slope), "intercept": float(intercept), "C": C,
+                              "time_per_spp_s": float(t1), "time_offset_s": float(t0_)},
+            "caster": cas_rows, "crossover": crossover, "optimizer": opt_rows, "posterior": post_rows,
+            "fit_material": name}
+
+
+def plot_study(study: dict, path: str) -> bytes:
+    """Error against time, log-log: the reference as spp grows, with its fit, and the caster at each k."""
+    from .report import _plt, _save
+
+    plt = _plt()
+    fig, axes = plt.subplots(1, 2, figsize=(10.24, 3.6))
+    ax = axes[0]
+    ref = study["reference"]
+    t = [r["seconds"] for r in ref]
+    e = [r["mse"] for r in ref]
+    ax.loglog(t, e, "o-", label=f"Mitsuba {study['integrator']} (MSE slope vs spp {study['reference_fit']['slope']:.2f})")
+    for r in ref:
+        ax.annotate(str(r["spp"]), (r["seconds"], r["mse"]), fontsize=6)
+    cas = study["caster"]
+    ax.loglog([r["seconds"] for r in cas], [r["mse"] for r in cas], "s-", label="phongval Phong fit, k = 1, 2, 4, 8")
+    c = study["crossover"]
+    if math.isfinite(c["seconds"]) and c["seconds"] > 0:
+        ax.axhline(c["phong_mse"], color="grey", ls="--", lw=0.8)
+        ax.axvline(c["seconds"], color="grey", ls=":", lw=0.8)
+    ax.set_xlabel("seconds")
+    ax.set_ylabel("MSE against the converged reference")
+    ax.legend(fontsize=7)
+    ax = axes[1]
+    opt = study["optimizer"]
+    ax.loglog([r["seconds"] for r in opt], [max(r["neg_loglike_gap"], 1e-12) for r in opt], "o-",
+              label="optimum: -log L gap")
+    ax.set_xlabel("fit seconds")
+    ax.set_ylabel("-log L above the best")
+    ax2 = ax.twinx()
+    post = study["posterior"]
+    ax2.semilogx([r["seconds"] for r in post], [r["ci68_width"] for r in post], "s-", color="C1",
+                 label=f"posterior 68% width of {post[0]['parameter']}")
+    ax2.set_ylabel("68% interval width", color="C1")
+    ax.legend(fontsize=7, loc="upper right")
+    fig.tight_layout()
+    return _save(fig, path)
