@@ -278,9 +278,12 @@ def print_fit_table(fits: dict, skipped: dict):
         n68 = post.get("n", {}).get("ci68") if post else None
         n68s = f"[{n68[0]:.4g}, {n68[1]:.4g}]" if n68 else "-"
         ess = f.diagnostics.get("ess")
+        mark = "" if f.diagnostics.get("converged", True) else "*"
         print(f"{name[:18]:18s} {f.model:7s} {_fmt(o['k_a'][1])} {_fmt(o['k_d'][1])} {_fmt(o['k_s'][1])} "
               f"{_fmt(o['n'])} {n68s:>17s} {_fmt(f.chi2['reduced_chi2'])} {_fmt(o['sigma_model'])} "
-              f"{(f'{ess:6.0f}' if ess else '     -')}")
+              f"{(f'{ess:6.0f}' if ess else '     -')}{mark}")
+    if any(not f.diagnostics.get("converged", True) for f in fits.values()):
+        print("* posterior not converged: the step cap came before 50 autocorrelation times (see the report)")
     for name, why in skipped.items():
         print(f"{name[:18]:18s} not fitted: {why}")
 
@@ -499,7 +502,8 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--reference", metavar="REF.exr", help="a reference from `phongval reference` (else rendered)")
     t.add_argument("--material", metavar="ID", help="fit only this material")
     t.add_argument("--walkers", type=_positive_int, default=32, metavar="W")
-    t.add_argument("--steps", type=_positive_int, default=20000, metavar="S", help="cap on posterior steps")
+    t.add_argument("--steps", type=_positive_int, default=5000, metavar="S",
+                   help="cap on posterior steps (default 5000); reaching it is reported as not converged")
     t.add_argument("--supersample", type=_positive_int, default=4, metavar="K",
                    help="caster samples per pixel side for the basis (default 4)")
     t.add_argument("--no-posterior", action="store_true", help="optimum and model choice only")
@@ -515,7 +519,8 @@ def build_parser() -> argparse.ArgumentParser:
     v.add_argument("--split", action="store_true", help="render both integrators and split the departure")
     v.add_argument("--material", metavar="ID")
     v.add_argument("--walkers", type=_positive_int, default=32, metavar="W")
-    v.add_argument("--steps", type=_positive_int, default=20000, metavar="S")
+    v.add_argument("--steps", type=_positive_int, default=5000, metavar="S",
+                   help="cap on posterior steps (default 5000); reaching it is reported as not converged")
     v.add_argument("--supersample", type=_positive_int, default=4, metavar="K")
     v.add_argument("--no-posterior", action="store_true")
     _add_reference_options(v, spp=256, batches=16)

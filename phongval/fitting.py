@@ -21,7 +21,7 @@ Optimum (variable projection). For fixed (n, sigma_model) the linear K >= 0 solv
 squares exactly (all active sets are enumerated), so nlopt searches only log10 n and log10 sigma_model: a global
 stage (GN_DIRECT_L, deterministic) and local polishes (LN_BOBYQA) from the best points found.
 
-Posterior (emcee, differential-evolution moves). Flat priors on K >= 0, log-uniform on n in [N_MIN, N_MAX] and on
+Posterior (emcee, differential-evolution moves). Flat priors on 0 <= K <= K_MAX, log-uniform on n in [N_MIN, N_MAX] and on
 sigma_model in [SIGMA_MODEL_FLOOR x median noise, 10 x the rms signal]; walkers start in a ball around the optimum
 shaped by the Laplace approximation; the run stops when the chain is longer than 50 autocorrelation times (emcee's
 own criterion) or at a cap, which is reported as not converged.
@@ -46,6 +46,7 @@ __all__ = ["MaterialData", "material_data", "SufficientStats", "sufficient_stats
            "FitResult", "fit_material", "profile_optimum", "N_MIN", "N_MAX", "VARIANCE_BIN", "MODELS"]
 
 N_MIN, N_MAX = 0.1, 1e6
+K_MAX = 1e6  # upper end of the flat prior on every K (far above any physical value)
 VARIANCE_BIN = 0.1  # width of the variance bins in natural log (10%)
 F32_FLOOR = 1e-6  # relative float32 rounding floor of the reference (as in regress)
 SIGMA_MODEL_FLOOR = 1e-2  # lower bound of sigma_model, relative to the median noise: below it sigma_model is unmeasurable
@@ -447,7 +448,7 @@ def _log_posterior(theta, u, s2, var_b, count, fixed, cheb, u_lo, width, has_S, 
 class FitConfig:
     """Settings of a fit. walkers/max_steps for emcee; starts = local polishes after the global stage."""
     walkers: int = 32
-    max_steps: int = 20000
+    max_steps: int = 5000
     min_steps: int = 1000
     global_evals: int = 150
     starts: int = 3
@@ -688,7 +689,8 @@ class _LogPosterior:
 
     def __call__(self, x):
         theta, u, v = self.unpack(x)
-        ok = (np.all(theta >= 0, axis=(1, 2)) & (v >= self.prob.v_lo) & (v <= self.prob.v_hi)
+        ok = (np.all(theta >= 0, axis=(1, 2)) & np.all(theta <= K_MAX, axis=(1, 2)) & (v >= self.prob.v_lo)
+              & (v <= self.prob.v_hi)
               & (u >= self.u_lo) & (u <= self.u_hi))
         out = np.full(len(theta), -np.inf)
         if not ok.any():
@@ -737,8 +739,15 @@ def _sample_posterior(prob: _Problem, thetas: np.ndarray, u: float, v: float, co
     rng = np.random.default_rng(config.seed)
     cov = _laplace_covariance(lp, x0, prob)
     nw = max(config.walkers, 2 * ndim + 2)
-    start = rng.multivariate_normal(x0, cov, size=nw) if cov is not None else \
-        x0 + 1e-4 * (np.abs(x0) + 1e-6) * rng.standard_normal((nw, ndim))
+    # the Laplace ball, unless some direction is nearly flat (a huge variance): then a diagonal ball with each
+    # spread capped at half the parameter's size, so no walker starts far out where proposals could overflow
+    cap = 0.5 * (np.abs(x0) + 1e-6)
+    sd = np.sqrt(np.diag(cov)) if cov is not None else np.full(ndim, np.inf)
+    if cov is not None and np.all(np.isfinite(sd)) and np.all(sd <= cap):
+        start = rng.multivariate_normal(x0, cov, size=nw)
+    else:
+        sd = np.where(np.isfinite(sd), np.minimum(sd, cap), 1e-3 * cap)
+        start = x0 + sd * rng.standard_normal((nw, ndim))
     nlin = 3 * len(prob.terms)
     start[:, :nlin] = np.abs(start[:, :nlin])  # reflect into K >= 0
     start[:, -1] = np.clip(start[:, -1], prob.v_lo, prob.v_hi)
