@@ -278,12 +278,14 @@ def print_fit_table(fits: dict, skipped: dict):
         n68 = post.get("n", {}).get("ci68") if post else None
         n68s = f"[{n68[0]:.4g}, {n68[1]:.4g}]" if n68 else "-"
         ess = f.diagnostics.get("ess")
-        mark = "" if f.diagnostics.get("converged", True) else "*"
+        mark = ("" if f.diagnostics.get("converged", True) else "*") + ("!" if f.diagnostics.get("at_bound") else "")
         print(f"{name[:18]:18s} {f.model:7s} {_fmt(o['k_a'][1])} {_fmt(o['k_d'][1])} {_fmt(o['k_s'][1])} "
               f"{_fmt(o['n'])} {n68s:>17s} {_fmt(f.chi2['reduced_chi2'])} {_fmt(o['sigma_model'])} "
               f"{(f'{ess:6.0f}' if ess else '     -')}{mark}")
     if any(not f.diagnostics.get("converged", True) for f in fits.values()):
         print("* posterior not converged: the step cap came before 50 autocorrelation times (see the report)")
+    if any(f.diagnostics.get("at_bound") for f in fits.values()):
+        print("! a parameter sits at the edge of its prior range (n in [0.1, 1e6]): a diagnosis, not a measurement")
     for name, why in skipped.items():
         print(f"{name[:18]:18s} not fitted: {why}")
 

@@ -112,7 +112,11 @@ def material_data(scene, basis, reference, material: str, integrator: str) -> Ma
     if len(flat) == 0:
         raise PhongvalError(f"material {material!r}: no pixel is fully covered by it; nothing to fit")
     y = reference.mean.reshape(-1, 3)[flat] - mat.phong.k_e * basis.emission[m].reshape(-1)[flat, None]
-    var = reference.variance.reshape(-1, 3)[flat] + (F32_FLOOR * np.abs(reference.mean.reshape(-1, 3)[flat])) ** 2
+    mean = reference.mean.reshape(-1, 3)[flat]
+    # float32 rounding of the reference, relative to each pixel and to the material's rms signal: a pixel whose
+    # batches agree exactly (a constant or black pixel) still has the noise of Mitsuba's float32 film
+    rms = float(np.sqrt(np.mean(mean ** 2))) or 1.0
+    var = reference.variance.reshape(-1, 3)[flat] + (F32_FLOOR * np.abs(mean)) ** 2 + (F32_FLOOR * rms) ** 2
     if np.any(basis.ambient > 0):
         A, kind = np.asarray(basis.ambient, float), "I_AL"
     elif integrator == "path":
@@ -639,10 +643,13 @@ def fit_material(data: MaterialData, config: FitConfig = FitConfig(), progress=N
     prob = best["problem"]
     thetas = best["thetas"]
     u, v = best["u"], best["v"]
-    # noise-only figures: chi^2 with sigma_model = 0 at the optimum's K and n
-    G0, g0, yy0, _ = gram(stats, np.array([u]), np.array([0.0]))
-    chi2_noise = float(sum(thetas[c] @ G0[0, c] @ thetas[c] - 2 * thetas[c] @ g0[0, c] + yy0[0, c]
-                           for c in range(3)))
+    # the reported chi-square figures are summed over the pixels once, from the residuals (the O(1) quadratic form
+    # loses digits to cancellation when the weights are huge; it is exact enough for the search, not for a report)
+    S = data.specular(10.0 ** u) if "S" in best["terms"] else np.zeros_like(data.y)
+    resid = data.y - thetas[:, 0] * data.A - thetas[:, 1] * data.D - thetas[:, 2] * S
+    varq = quantize_variance(data.var)
+    chi2_noise = float(np.sum(resid ** 2 / varq))
+    best["chi2"] = float(np.sum(resid ** 2 / (varq + 10.0 ** (2 * v))))
     N = 3 * data.n_pixels
     dof = max(N - best["k"], 1)
     optimum = {PARAM_NAMES[t]: thetas[:, TERMS.index(t)].tolist() for t in TERMS}
@@ -654,11 +661,20 @@ def fit_material(data: MaterialData, config: FitConfig = FitConfig(), progress=N
     chi2 = {"chi2": best["chi2"], "dof": dof, "reduced_chi2": best["chi2"] / dof,
             "chi2_noise_only": chi2_noise, "reduced_chi2_noise_only": chi2_noise / dof,
             "aic": best["aic"], "bic": best["bic"], "neg_loglike": best["neg_loglike"]}
+    at_bound = []
+    if "S" in best["terms"] and min(abs(u - math.log10(N_MIN)), abs(u - math.log10(N_MAX))) < 1e-3:
+        at_bound.append("n")
+    if abs(v - prob.v_hi) < 1e-3:
+        at_bound.append("sigma_model")
     posterior, correlations, diagnostics = {}, {}, {"posterior": "not run"}
     t2 = time.perf_counter()
     if config.posterior:
         posterior, correlations, diagnostics = _sample_posterior(prob, thetas, u, v, config, progress)
     t_post = time.perf_counter() - t2
+    diagnostics["at_bound"] = at_bound
+    if at_bound:
+        diagnostics["at_bound_reason"] = (f"{', '.join(at_bound)} at the edge of its prior range: the data push it "
+                                          f"there, so its value and interval are not a measurement")
     return FitResult(
         material=data.material, model=choice, reason=reason, left_out=left_out,
         models={m: {k: models[m][k] for k in ("k", "bic", "aic", "neg_loglike", "chi2", "evals")} for m in models},
