@@ -323,8 +323,51 @@ def _label(path: str) -> str:
     return os.path.splitext(os.path.basename(path))[0]
 
 
+_RUN_SETTINGS = ("integrator", "spp", "batches", "seed", "max_depth", "variant", "resolution", "area_samples",
+                 "spot_falloff", "supersample", "walkers", "steps", "material", "no_posterior", "split")
+
+
+def _run_key(path: str, args) -> str:
+    """What a validate run's outputs depend on: the bytes of the scene and of every file it references, every
+    setting, and phongval's own source."""
+    import glob
+    import hashlib
+
+    from .scene import _referenced_files, file_digest
+
+    if not os.path.isfile(path):
+        from .errors import SceneError
+        raise SceneError(f"{path}: scene file not found")
+    h = hashlib.sha256(file_digest(_referenced_files(path)).encode())
+    h.update(json.dumps({k: getattr(args, k, None) for k in _RUN_SETTINGS}, sort_keys=True, default=str).encode())
+    h.update(file_digest(sorted(glob.glob(os.path.join(os.path.dirname(os.path.abspath(__file__)), "*.py")))).encode())
+    return h.hexdigest()[:32]
+
+
+def _up_to_date(out: str, key: str):
+    """The stored fit.json of `out` when its run key matches and every report file it lists exists."""
+    try:
+        with open(os.path.join(out, "fit.json")) as fh:
+            doc = json.load(fh)
+    except (OSError, ValueError):
+        return None
+    if doc.get("run_key") != key:
+        return None
+    if not all(os.path.isfile(os.path.join(out, f)) for f in doc.get("files", [])):
+        return None
+    return doc
+
+
 def validate_scene(path: str, out: str, args) -> list[dict]:
-    """Validate one scene into folder `out`; returns the index entries of its materials."""
+    """Validate one scene into folder `out`; returns the index entries of its materials. When `out` already holds
+    the results of the same inputs (run key) and --force is not given, they are reused as they are."""
+    key = _run_key(path, args)
+    done = None if getattr(args, "force", False) else _up_to_date(out, key)
+    if done is not None:
+        print(done.get("summary", ""), end="")
+        print(f"up to date: {out} holds the results of these inputs (scene files, settings, phongval's source "
+              f"unchanged); --force redoes the work")
+        return done.get("index_entries", [])
     from .analysis import material_departure, pixel_angles, split_departure
     from .imageio import atomic_path, check_output
     from .raycast import RayCaster
@@ -397,22 +440,31 @@ def validate_scene(path: str, out: str, args) -> list[dict]:
     write_mtl(os.path.join(out, "materials.mtl"), fits)
     timings["analysis_and_report_s"] = time.perf_counter() - t
     timings["total_s"] = time.perf_counter() - t_all
-    doc = {"scene": scene.path, "integrator": integrator, "supersample": args.supersample,
+    import contextlib
+    import io
+
+    buf = io.StringIO()
+    with contextlib.redirect_stdout(buf):
+        print_fit_table(fits, skipped)
+        for name, dep in departures.items():
+            m = dep.metrics
+            print(f"  {name}: RMSE {m['rmse']:.4g}, rel. MSE {m['rel_mse']:.3g}, SMAPE {m['smape']:.3g}, "
+                  f"FLIP {m['flip']:.3g}, CIEDE2000 {m['ciede2000']:.3g}")
+        print(f"correspondence: {corr.mask_mismatches} mask mismatches, position {corr.max_position_error:.1e} of "
+              f"the scene size ({'pass' if corr.passed else 'FAIL'})")
+        print(f"report: {os.path.join(out, 'index.html')} (timings: "
+              + ", ".join(f"{k} {v:.2f}" for k, v in timings.items()) + ")")
+    files = sorted(os.path.relpath(os.path.join(d, f), out) for d, _, fs in os.walk(out) for f in fs
+                   if f != "fit.json" and not f.startswith(".phongval-"))
+    doc = {"scene": scene.path, "run_key": key, "integrator": integrator, "supersample": args.supersample,
            "reference": {k: v for k, v in ref.meta.items() if k != "scene"}, "correspondence": corr.to_dict(),
            "timings": timings, "materials": {n: {**_fit_json(f), "departure": departures[n].to_dict()}
-                                             for n, f in fits.items()}, "not_fitted": skipped}
+                                             for n, f in fits.items()}, "not_fitted": skipped,
+           "summary": buf.getvalue(), "index_entries": entries, "files": files}
     with atomic_path(os.path.join(out, "fit.json")) as tmp:
         with open(tmp, "w") as fh:
             json.dump(doc, fh, indent=1, default=float)
-    print_fit_table(fits, skipped)
-    for name, dep in departures.items():
-        m = dep.metrics
-        print(f"  {name}: RMSE {m['rmse']:.4g}, rel. MSE {m['rel_mse']:.3g}, SMAPE {m['smape']:.3g}, "
-              f"FLIP {m['flip']:.3g}, CIEDE2000 {m['ciede2000']:.3g}")
-    print(f"correspondence: {corr.mask_mismatches} mask mismatches, position {corr.max_position_error:.1e} of the "
-          f"scene size ({'pass' if corr.passed else 'FAIL'})")
-    print(f"report: {os.path.join(out, 'index.html')} (timings: " + ", ".join(f"{k} {v:.2f}"
-                                                                              for k, v in timings.items()) + ")")
+    print(buf.getvalue(), end="")
     return entries
 
 
@@ -525,6 +577,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="cap on posterior steps (default 5000); reaching it is reported as not converged")
     v.add_argument("--supersample", type=_positive_int, default=4, metavar="K")
     v.add_argument("--no-posterior", action="store_true")
+    v.add_argument("--force", action="store_true",
+                   help="redo the work even when the report folder holds the results of the same inputs")
     _add_reference_options(v, spp=256, batches=16)
     _add_scene_options(v)
     v.set_defaults(func=cmd_validate, reference=None)

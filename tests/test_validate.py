@@ -76,3 +76,31 @@ def test_validate_end_to_end(tmp_path):
     kd = [float(v) for v in re.search(r"Kd (\S+) (\S+) (\S+)", block).groups()]
     np.testing.assert_allclose(kd, np.pi * np.array(mat["optimum"]["k_d"]), rtol=1e-5)
     assert float(re.search(r"Ns (\S+)", block).group(1)) == pytest.approx(mat["optimum"]["n"], rel=1e-5)
+
+
+def test_validate_reuses_results_of_unchanged_inputs(tmp_path):
+    import shutil
+
+    scene = tmp_path / "s.xml"
+    shutil.copy(os.path.join(SCENES, "diffuse_spot.xml"), scene)
+    out = tmp_path / "rep"
+    env = {**os.environ, "PHONGVAL_CACHE": str(tmp_path / "cache")}
+    base = [sys.executable, "-m", "phongval", "validate", str(scene), "--resolution", "40x30", "--spp", "16",
+            "--batches", "4", "--steps", "500", "--out", str(out)]
+
+    def run(*extra):
+        r = subprocess.run(base + list(extra), capture_output=True, text=True, env=env, timeout=600)
+        assert r.returncode == 0, r.stderr
+        return r.stdout
+
+    first = run()
+    stamp = (out / "fit.json").stat().st_mtime_ns
+    again = run()
+    assert "up to date" in again and (out / "fit.json").stat().st_mtime_ns == stamp
+    assert first.splitlines()[0] == again.splitlines()[0]  # the same table is printed
+    assert "up to date" not in run("--force")  # --force redoes the work
+    assert "up to date" not in run("--spp", "32")  # a changed setting
+    scene.write_text(scene.read_text().replace('value="0.2, 0.6, 0.4"', 'value="0.2, 0.6, 0.5"'))
+    assert "up to date" not in run("--spp", "32")  # a changed scene file
+    (out / "clay.html").unlink()
+    assert "up to date" not in run("--spp", "32")  # a missing report file
