@@ -77,21 +77,28 @@ class MaterialData:
     def n_pixels(self) -> int:
         return len(self.pixels)
 
+    @property
+    def log_cos(self) -> np.ndarray:
+        """log(V.R) per specular sample and light, (S, n_l); -inf where V.R <= 0."""
+        with np.errstate(divide="ignore"):
+            return np.where(self.h < 1.0, np.log1p(-np.minimum(self.h, 1.0)), -np.inf)
+
     def specular(self, n: float) -> np.ndarray:
         """S_pc(n) = mean over the pixel's samples of sum_l (V.R_l)^n I_l v_l, shape (P, 3)."""
         out = np.zeros((self.n_pixels, 3))
-        _accumulate_specular(self.spix, self.h, self.w, float(n), out)
+        _accumulate_specular(self.spix, self.log_cos, self.w, float(n), out)
         return out
 
 
 @nb.njit(cache=True)
-def _accumulate_specular(spix, h, w, n, out):
+def _accumulate_specular(spix, logc, w, n, out):
+    """out[p] += sum over p's samples and lights of exp(n log(V.R)) I v (the only evaluation of S(n))."""
     for s in range(spix.shape[0]):
         p = spix[s]
-        for li in range(h.shape[1]):
-            hh = h[s, li]
-            if hh < 1.0:
-                f = math.exp(n * math.log1p(-hh))
+        for li in range(logc.shape[1]):
+            lc = logc[s, li]
+            if lc > -np.inf:
+                f = math.exp(n * lc)
                 for c in range(3):
                     out[p, c] += f * w[s, li, c]
 
@@ -149,23 +156,13 @@ def _cheb_coefficients(values: np.ndarray) -> np.ndarray:
     return c
 
 
-def _cheb_eval(coeffs: np.ndarray, x: np.ndarray) -> np.ndarray:
-    """Clenshaw: coeffs (q, ...) at x in [-1, 1] (shape (W,)) -> (W, ...)."""
-    b1 = np.zeros((len(x),) + coeffs.shape[1:])
-    b2 = np.zeros_like(b1)
-    xx = x.reshape((-1,) + (1,) * (coeffs.ndim - 1))
-    for j in range(coeffs.shape[0] - 1, 0, -1):
-        b1, b2 = 2 * xx * b1 - b2 + coeffs[j], b1
-    return xx * b1 - b2 + coeffs[0]
-
-
 @dataclass(frozen=True)
 class SufficientStats:
     """Per (variance bin, channel) sums that make a likelihood evaluation O(bins).
 
     var_b (B, 3): the quantized variance of bin b in channel c (1 where empty); count (B, 3); fixed (B, 3, 6):
-    sums of A^2, A D, D^2, A y, D y, y^2; the n-dependent sums of S A, S D, S S, S y are interpolated by
-    `spec(u)` with u = log10 n."""
+    sums of A^2, A D, D^2, A y, D y, y^2; cheb: Chebyshev coefficients in u = log10 n of the n-dependent sums
+    S A, S D, S S, S y, evaluated by _spec_at."""
     var_b: np.ndarray
     count: np.ndarray
     fixed: np.ndarray
@@ -173,17 +170,6 @@ class SufficientStats:
     u_lo: float
     seg_width: float
     has_S: bool
-
-    def spec(self, u: np.ndarray) -> np.ndarray:
-        """(W, B, 3, 4): sums of S A, S D, S S, S y at u = log10 n (W values)."""
-        u = np.clip(np.atleast_1d(np.asarray(u, float)), self.u_lo, self.u_lo + self.seg_width * len(self.cheb))
-        seg = np.clip(((u - self.u_lo) / self.seg_width).astype(int), 0, len(self.cheb) - 1)
-        x = 2 * (u - (self.u_lo + seg * self.seg_width)) / self.seg_width - 1
-        out = np.empty((len(u),) + self.cheb.shape[2:])
-        for s in np.unique(seg):
-            i = seg == s
-            out[i] = _cheb_eval(self.cheb[s], x[i])
-        return out
 
 
 def _bin_sums(idx: np.ndarray, nb_: int, vals: np.ndarray) -> np.ndarray:
@@ -200,16 +186,8 @@ def _node_sums(ns, spix, logc, w, npix, idx, A, D, y, vals):
     """For every n in ns: S_pc(n) from the samples, then its bin sums S A, S D, S S, S y into vals (N, B, 3, 4)."""
     for jj in nb.prange(ns.shape[0]):
         j = np.int64(jj)
-        n = ns[j]
         S = np.zeros((npix, 3))
-        for s in range(spix.shape[0]):
-            p = spix[s]
-            for li in range(logc.shape[1]):
-                lc = logc[s, li]
-                if lc > -np.inf:
-                    f = math.exp(n * lc)
-                    for c in range(3):
-                        S[p, c] += f * w[s, li, c]
+        _accumulate_specular(spix, logc, w, ns[j], S)
         for p in range(npix):
             for c in range(3):
                 b = idx[p, c]
@@ -247,41 +225,14 @@ def sufficient_stats(data: MaterialData) -> SufficientStats:
     if has_S:
         nodes = np.concatenate([_cheb_nodes(u_lo + s * width, u_lo + (s + 1) * width, CHEB_NODES)
                                 for s in range(nseg)])
-        with np.errstate(divide="ignore"):  # log(V.R) per sample and light; -inf where V.R <= 0
-            logc = np.where(data.h < 1.0, np.log1p(-np.minimum(data.h, 1.0)), -np.inf)
         vals = np.zeros((len(nodes), nbins, 3, 4))
-        _node_sums(10.0 ** nodes, data.spix, logc, data.w, data.n_pixels, idx, np.ascontiguousarray(A), data.D,
+        _node_sums(10.0 ** nodes, data.spix, data.log_cos, data.w, data.n_pixels, idx, np.ascontiguousarray(A), data.D,
                    data.y, vals)
         for s in range(nseg):
             # nodes run from the segment's top to its bottom (cos), matching _cheb_coefficients' x_k
             cheb[s] = _cheb_coefficients(vals[s * CHEB_NODES:(s + 1) * CHEB_NODES])
     return SufficientStats(var_b=var_b, count=count, fixed=fixed, cheb=cheb, u_lo=u_lo, seg_width=width,
                            has_S=has_S)
-
-
-def gram(stats: SufficientStats, u: np.ndarray, s2: np.ndarray):
-    """Weighted Gram matrices G (W, 3, 3, 3) [walker, channel, term, term], vectors g (W, 3, 3), yy (W, 3) and
-    the log-determinant term sum_p log(sigma_p^2 + s^2) (W, 3), for W pairs (u = log10 n, s2 = sigma_model^2)."""
-    w = 1.0 / (stats.var_b[None] + np.asarray(s2, float)[:, None, None])  # (W, B, 3)
-    w = np.where(stats.count[None] > 0, w, 0.0)
-    f = np.einsum("wbc,bck->wck", w, stats.fixed)
-    Wn = len(w)
-    G = np.zeros((Wn, 3, 3, 3))
-    g = np.zeros((Wn, 3, 3))
-    G[:, :, 0, 0] = f[..., 0]
-    G[:, :, 0, 1] = G[:, :, 1, 0] = f[..., 1]
-    G[:, :, 1, 1] = f[..., 2]
-    g[:, :, 0] = f[..., 3]
-    g[:, :, 1] = f[..., 4]
-    yy = f[..., 5]
-    if stats.has_S:
-        sp = np.einsum("wbc,wbck->wck", w, stats.spec(u))
-        G[:, :, 2, 0] = G[:, :, 0, 2] = sp[..., 0]
-        G[:, :, 2, 1] = G[:, :, 1, 2] = sp[..., 1]
-        G[:, :, 2, 2] = sp[..., 2]
-        g[:, :, 2] = sp[..., 3]
-    logdet = np.einsum("bc,wbc->wc", stats.count, np.log(stats.var_b[None] + np.asarray(s2, float)[:, None, None]))
-    return G, g, yy, logdet
 
 
 @nb.njit(cache=True)
@@ -579,8 +530,14 @@ def _profile_flatness(problem: _Problem, v: float) -> float:
 def _column_strength(stats: SufficientStats, term: int, s2: float) -> float:
     """max over n of sqrt(sum_p w_p b_p^2) for basis column `term`: the change in chi^2^(1/2) per unit K."""
     us = np.linspace(math.log10(N_MIN), math.log10(N_MAX), 29) if term == 2 else np.array([0.0])
-    G, _, _, _ = gram(stats, us, np.full(len(us), s2))
-    return float(np.sqrt(np.max(G[:, :, term, term])))
+    spec = np.empty((stats.var_b.shape[0], 3, 4))
+    G, g, yy = np.empty((3, 3, 3)), np.empty((3, 3)), np.empty(3)
+    best = 0.0
+    for u in us:
+        _assemble(float(u), s2, stats.var_b, stats.count, stats.fixed, stats.cheb, stats.u_lo, stats.seg_width,
+                  stats.has_S, spec, G, g, yy)
+        best = max(best, float(np.max(G[:, term, term])))
+    return math.sqrt(best)
 
 
 def fit_material(data: MaterialData, config: FitConfig = FitConfig(), progress=None) -> FitResult:
