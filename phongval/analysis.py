@@ -51,14 +51,15 @@ def image_metrics(reference: np.ndarray, test: np.ndarray, mask: np.ndarray | No
     return out
 
 
-def pixel_angles(scene, caster) -> dict:
+def pixel_angles(scene, caster, gbuffer=None) -> dict:
     """Angles in degrees at pixel centres, per light: theta_i, theta_o, alpha, theta_h (H, W, n_l); NaN where the
-    light does not contribute or nothing is hit. Also `material` (H, W)."""
+    light does not contribute or nothing is hit. Also `material` (H, W). gbuffer: the pixel-centre G-buffer, cast
+    when not given."""
     from .shading import _light_buffers, _light_code, _light_kernel, _orient
     from .raycast import OFFSET_RELATIVE
 
     cam = scene.camera
-    g = caster.primary(1)
+    g = gbuffer if gbuffer is not None else caster.primary(1)
     N, reflect, _ = _orient(scene, g)
     V = np.ascontiguousarray(g.view)
     p = np.ascontiguousarray(g.p)

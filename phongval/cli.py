@@ -395,7 +395,8 @@ def validate_scene(path: str, out: str, args) -> list[dict]:
     t = time.perf_counter()
     _stage("correspondence check")
     caster = RayCaster(scene)
-    corr = check_correspondence(scene, caster=caster, variant=args.variant)
+    centres = caster.primary(1)  # the pixel-centre G-buffer, shared by the correspondence check and the angles
+    corr = check_correspondence(scene, caster=caster, variant=args.variant, gbuffer=centres)
     timings["correspondence_s"] = time.perf_counter() - t
     _stage("ray cast and fits")
     t = time.perf_counter()
@@ -413,7 +414,7 @@ def validate_scene(path: str, out: str, args) -> list[dict]:
     amb = np.ones(3) if kinds == {"unit"} else None
     phong = basis.radiance(params, ambient=amb)
     phong_direct = basis.radiance([dataclasses.replace(p, k_a=np.zeros(3)) for p in params], ambient=amb)
-    angles = pixel_angles(scene, caster)
+    angles = pixel_angles(scene, caster, gbuffer=centres)
     H, W = basis.shape
     entries = []
     context = {"overrides": ref.meta.get("overrides", []), "correspondence": corr.to_dict()}

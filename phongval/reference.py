@@ -340,15 +340,15 @@ class Correspondence:
         return {**dataclasses.asdict(self), "passed": self.passed}
 
 
-def check_correspondence(scene: Scene, caster=None, variant: str | None = None, aov: dict | None = None
-                         ) -> Correspondence:
-    """Compare Mitsuba's AOVs with the caster's G-buffer at pixel centres."""
+def check_correspondence(scene: Scene, caster=None, variant: str | None = None, aov: dict | None = None,
+                         gbuffer=None) -> Correspondence:
+    """Compare Mitsuba's AOVs with the caster's G-buffer at pixel centres (`gbuffer`, cast when not given)."""
     from .raycast import RayCaster
 
     caster = caster or RayCaster(scene)
     aov = aov or render_aov(scene, variant)
     cam = scene.camera
-    g = caster.primary(1)
+    g = gbuffer if gbuffer is not None else caster.primary(1)
     shapes = np.array([m.index for m in scene.meshes] + [q.index for q in scene.quadrics] + [-1])
     ours = shapes[g.shape].reshape(cam.height, cam.width)
     theirs = aov["shape"]
