@@ -183,30 +183,9 @@ def _fill_ray(rb, rbi, j, o, d, i, tnear, tfar):
 
 
 @nb.njit(parallel=True, nogil=True, cache=True)
-def _trace_first(fn, scene, args, o, d, tnear, tfar, prim, chunks):
-    n = d.shape[0]
-    per = (n + chunks - 1) // chunks
-    for c in nb.prange(chunks):
-        rb, valid = packet_buffers()
-        rbi = rb.view(np.uint32)
-        a = c * per
-        b = min(n, a + per)
-        for s in range(a, b, PACKET):
-            m = min(PACKET, b - s)
-            for j in range(PACKET):
-                if j < m:
-                    i = s + j
-                    _fill_ray(rb, rbi, j, o, d, i, tnear[i], tfar[i])
-                    valid[j] = -1
-                else:
-                    valid[j] = 0
-            call_packet(fn, valid.ctypes.data, scene, rb.ctypes.data, args)
-            for j in range(m):
-                prim[s + j] = packet_prim(rbi, j)
-
-
-@nb.njit(parallel=True, nogil=True, cache=True)
-def _trace_occluded(fn, scene, args, o, d, tmax, mask, occ, chunks):
+def _trace(fn, occluded, scene, args, o, d, tnear, tfar, mask, result, chunks):
+    """Trace the rays where `mask` holds in 16-ray packets with the Embree function at `fn`: result[i] = the primID
+    hit or -1 (rtcIntersect16), or 1 / 0 for blocked / free (rtcOccluded16). Other entries are left as they are."""
     n = d.shape[0]
     per = (n + chunks - 1) // chunks
     for c in nb.prange(chunks):
@@ -218,37 +197,38 @@ def _trace_occluded(fn, scene, args, o, d, tmax, mask, occ, chunks):
             m = min(PACKET, b - s)
             active = 0
             for j in range(PACKET):
+                valid[j] = 0
                 if j < m and mask[s + j]:
-                    i = s + j
-                    _fill_ray(rb, rbi, j, o, d, i, 0.0, tmax[i])
+                    _fill_ray(rb, rbi, j, o, d, s + j, tnear[s + j], tfar[s + j])
                     valid[j] = -1
                     active += 1
-                else:
-                    valid[j] = 0
             if active == 0:
                 continue
             call_packet(fn, valid.ctypes.data, scene, rb.ctypes.data, args)
             for j in range(m):
                 if valid[j] != 0:
-                    occ[s + j] = packet_occluded(rb, j)
+                    if occluded:
+                        result[s + j] = 1 if packet_occluded(rb, j) else 0
+                    else:
+                        result[s + j] = packet_prim(rbi, j)
 
 
 def trace_first(tris: EmbreeTriangles, o: np.ndarray, d: np.ndarray, tnear: np.ndarray,
-                tfar: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+                tfar: np.ndarray) -> np.ndarray:
     """Nearest triangle (primID, -1 if none) for rays o (N,3) or (1,3), d (N,3) float64, in [tnear, tfar]."""
-    prim = np.empty(len(d), np.int64) if out is None else out[:len(d)]
+    prim = np.full(len(d), -1, np.int64)
     if len(d):
-        _trace_first(INTERSECT16, tris.handle, tris.args, o, d, tnear, tfar, prim, _chunks(len(d)))
+        _trace(INTERSECT16, False, tris.handle, tris.args, o, d, tnear, tfar, np.ones(len(d), np.bool_), prim,
+               _chunks(len(d)))
     return prim
 
 
 def trace_occluded(tris: EmbreeTriangles, o: np.ndarray, d: np.ndarray, tmax: np.ndarray,
-                   mask: np.ndarray | None = None, out: np.ndarray | None = None) -> np.ndarray:
+                   mask: np.ndarray | None = None) -> np.ndarray:
     """True where a ray o (N,3), d (N,3) float64 meets a triangle in [0, tmax]; rays where `mask` is False are
     not traced (and reported unoccluded)."""
-    occ = np.zeros(len(d), np.bool_) if out is None else out[:len(d)]
-    occ[:] = False
+    blocked = np.zeros(len(d), np.int64)
     if len(d):
         m = np.ones(len(d), np.bool_) if mask is None else np.ascontiguousarray(mask, dtype=np.bool_)
-        _trace_occluded(OCCLUDED16, tris.handle, tris.args, o, d, tmax, m, occ, _chunks(len(d)))
-    return occ
+        _trace(OCCLUDED16, True, tris.handle, tris.args, o, d, np.zeros(len(d)), tmax, m, blocked, _chunks(len(d)))
+    return blocked > 0

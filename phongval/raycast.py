@@ -115,16 +115,12 @@ def camera_rays(camera: Camera, fx: np.ndarray, fy: np.ndarray) -> tuple[np.ndar
     return np.broadcast_to(camera.origin, d.shape), d, tnear, tfar
 
 
-def tile_rays(camera: Camera, supersample: int, rows: slice | None = None, out=None):
-    """Camera rays of the k x k samples of whole pixel rows, in pixel_samples order: (o (1, 3), d, tnear, tfar).
-    out: optional (d, tnear, tfar) arrays of at least that many rows to fill (avoids fresh allocations)."""
+def tile_rays(camera: Camera, supersample: int, rows: slice | None = None):
+    """Camera rays of the k x k samples of whole pixel rows, in pixel_samples order: (o (1, 3), d, tnear, tfar)."""
     k = int(supersample)
     y0, y1 = _row_range(camera, rows)
     n = (y1 - y0) * camera.width * k * k
-    if out is None:
-        d, tnear, tfar = np.empty((n, 3)), np.empty(n), np.empty(n)
-    else:
-        d, tnear, tfar = out[0][:n], out[1][:n], out[2][:n]
+    d, tnear, tfar = np.empty((n, 3)), np.empty(n), np.empty(n)
     _camera_tile(*_camera_frame(camera), y0, camera.width, k, float(camera.crop_offset[0]),
                  float(camera.crop_offset[1]), camera.near_clip, camera.far_clip, d, tnear, tfar)
     return camera.origin[None, :].copy(), d, tnear, tfar
@@ -430,12 +426,12 @@ class RayCaster:
         self._q_flip = np.array([q.flip_normals for q in qs], np.bool_)
         self._q_scale = np.array([np.linalg.norm(q.to_world[:3, :3], axis=0).mean() for q in qs], np.float64)
 
-    def _triangles(self, o, d, tnear, tfar, out=None) -> np.ndarray:
+    def _triangles(self, o, d, tnear, tfar) -> np.ndarray:
         from ._embree import trace_first
 
         if self._embree is None:
             return np.full(len(d), -1, np.int64)
-        prim = trace_first(self._embree, o, d, tnear, tfar, out)
+        prim = trace_first(self._embree, o, d, tnear, tfar)
         hit = prim >= 0
         prim[hit] = self._embree_rows[prim[hit]]
         return prim
@@ -466,8 +462,8 @@ class RayCaster:
         return GBuffer(pixel=np.arange(n) if pixel is None else pixel, hit=np.isfinite(t), t=t, p=p, n_geo=n_geo,
                        n_sh=n_sh, view=-d, shape=shape, material=material, prim=prim_out, bary=bary, edge=edge)
 
-    def occluded(self, o: np.ndarray, d: np.ndarray, tmax: np.ndarray, mask: np.ndarray | None = None,
-                 out: np.ndarray | None = None) -> np.ndarray:
+    def occluded(self, o: np.ndarray, d: np.ndarray, tmax: np.ndarray, mask: np.ndarray | None = None
+                 ) -> np.ndarray:
         """True where a ray from o (N,3) along unit d (N,3) meets any surface in (0, tmax); rays where `mask` is
         False are not traced (reported unoccluded)."""
         from ._embree import trace_occluded
@@ -476,7 +472,7 @@ class RayCaster:
         o = _origins(o)
         tmax = np.ascontiguousarray(np.broadcast_to(tmax, (len(d),)), dtype=np.float64)
         if self._embree is not None:
-            occ = trace_occluded(self._embree, o, d, tmax, mask, out)
+            occ = trace_occluded(self._embree, o, d, tmax, mask)
         else:
             occ = np.zeros(len(d), np.bool_)
         if len(self._q_kind):
