@@ -49,7 +49,7 @@ def split(doc: dict) -> dict:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--scene", default=os.path.join(ROOT, "reference_scenes", "diffuse_sphere_point.xml"))
+    ap.add_argument("--scene", default=os.path.join(ROOT, "reference_scenes", "plastic_and_clay_room.xml"))
     args = ap.parse_args(argv)
     tmp = tempfile.mkdtemp(prefix="phongval-bench-validate-")
     cache = os.path.join(tmp, "cache")
@@ -63,7 +63,8 @@ def main(argv=None) -> int:
     for k in s1:
         print(f"{k:24s} {s1[k]:12.2f} {s3[k]:13.2f}")
     print(f"{'process wall time':24s} {wall1:12.2f} {wall3:13.2f}")
-    render = doc1["reference"].get("render_seconds", s1["reference"])
+    # Mitsuba's rendering: the reference's mi.render calls and the correspondence check's AOV pass
+    render = doc1["reference"].get("render_seconds", s1["reference"]) + doc1["correspondence"].get("render_seconds", 0)
     share = (wall1 - render) / wall1
     print(f"the same validate again (up to date): {wall2:.2f} s")
     print(f"phongval's share of the first run (all but Mitsuba's {render:.2f} s of rendering): {100 * share:.0f}% "

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["image_metrics", "pixel_angles", "angle_bins", "Departure", "material_departure", "split_departure",
+__all__ = ["image_metrics", "flip_map", "pixel_angles", "angle_bins", "Departure", "material_departure", "split_departure",
            "METRICS", "ANGLE_BIN_DEG"]
 
 METRICS = ("rmse", "rel_mse", "smape", "flip", "ciede2000")
@@ -22,11 +22,22 @@ ANGLE_BIN_DEG = 10.0
 REL_MSE_EPS = 1e-2  # relative MSE denominator floor, as a fraction of the squared reference maximum
 
 
-def image_metrics(reference: np.ndarray, test: np.ndarray, mask: np.ndarray | None = None) -> dict:
-    """RMSE, relative MSE ((t - r)^2 / (r^2 + eps)), SMAPE, mean FLIP (HDR, on the whole image, averaged over the
-    mask) and mean CIEDE2000 (both images scaled by the reference's 99th percentile, then sRGB -> XYZ -> Lab)."""
-    import colour
+def flip_map(reference: np.ndarray, test: np.ndarray) -> np.ndarray:
+    """The per-pixel HDR-FLIP error (H, W) of test against reference, both clamped at 0 (flip-evaluator)."""
     import flip_evaluator as flip
+
+    ref = np.maximum(np.nan_to_num(np.asarray(reference, np.float64)), 0).astype(np.float32)
+    tst = np.maximum(np.nan_to_num(np.asarray(test, np.float64)), 0).astype(np.float32)
+    err, _, _ = flip.evaluate(ref, tst, "HDR", applyMagma=False)
+    return np.asarray(err)
+
+
+def image_metrics(reference: np.ndarray, test: np.ndarray, mask: np.ndarray | None = None,
+                  flip_error: np.ndarray | None = None) -> dict:
+    """RMSE, relative MSE ((t - r)^2 / (r^2 + eps)), SMAPE, mean FLIP (HDR, on the whole image, averaged over the
+    mask) and mean CIEDE2000 (both images scaled by the reference's 99th percentile, then sRGB -> XYZ -> Lab).
+    flip_error: flip_map(reference, test) when the caller already has it (one map serves every material's mask)."""
+    import colour
 
     ref = np.nan_to_num(np.asarray(reference, np.float64))
     tst = np.nan_to_num(np.asarray(test, np.float64))
@@ -40,8 +51,7 @@ def image_metrics(reference: np.ndarray, test: np.ndarray, mask: np.ndarray | No
            "rel_mse": float(np.mean(d ** 2 / (r ** 2 + REL_MSE_EPS * top ** 2))),
            "smape": float(np.mean(np.where(np.abs(r) + np.abs(t) > 0,
                                            2 * np.abs(d) / np.maximum(np.abs(r) + np.abs(t), 1e-300), 0.0)))}
-    err_map, _, _ = flip.evaluate(np.maximum(ref, 0).astype(np.float32), np.maximum(tst, 0).astype(np.float32),
-                                  "HDR", applyMagma=False)
+    err_map = flip_map(ref, tst) if flip_error is None else flip_error
     out["flip"] = float(np.asarray(err_map)[m].mean())
     scale = float(np.percentile(np.abs(r), 99)) or 1.0
     with np.errstate(all="ignore"):
@@ -129,8 +139,9 @@ class Departure:
 
 
 def material_departure(scene, material: str, phong_image: np.ndarray, reference, mask: np.ndarray,
-                       angles: dict) -> Departure:
-    """Residuals, sigma units, angle bins and metrics of `phong_image` against `reference` on `mask`."""
+                       angles: dict, flip_error: np.ndarray | None = None) -> Departure:
+    """Residuals, sigma units, angle bins and metrics of `phong_image` against `reference` on `mask` (flip_error:
+    see image_metrics)."""
     res = np.where(mask[..., None], reference.mean - phong_image, np.nan)
     sigma = np.sqrt(np.maximum(reference.variance, 0)) + 1e-6 * np.abs(reference.mean)
     z = res / np.maximum(sigma, 1e-300)
@@ -148,7 +159,7 @@ def material_departure(scene, material: str, phong_image: np.ndarray, reference,
         bins[light.name] = per
     return Departure(material=material, phong=phong_image, residual=res, sigma_units=z, mask=mask, angles=bins,
                      coverage={k: list(v) for k, v in cov.items()},
-                     metrics=image_metrics(reference.mean, phong_image, mask))
+                     metrics=image_metrics(reference.mean, phong_image, mask, flip_error))
 
 
 def split_departure(direct_reference: np.ndarray, path_reference: np.ndarray, phong_direct: np.ndarray,

@@ -16,7 +16,7 @@ import numpy as np
 __all__ = ["main", "load_params"]
 
 DEFAULT_SCENE = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "reference_scenes",
-                             "diffuse_sphere_point.xml")
+                             "plastic_and_clay_room.xml")
 
 
 def _progress(label: str):
@@ -137,10 +137,16 @@ def _cache(args):
     return None if args.no_cache else ReferenceCache(args.cache_dir)
 
 
-def _add_reference_options(p: argparse.ArgumentParser, spp: int = 64, batches: int = 8):
+def _add_reference_options(p: argparse.ArgumentParser, spp: int = 64, batches: int = 8, scene_spp: bool = False):
     p.add_argument("--integrator", choices=("path", "direct"), default=None,
                    help="Mitsuba integrator (default: the scene's own when it is path or direct, else path)")
-    p.add_argument("--spp", type=_positive_int, default=spp, metavar="N", help=f"samples per pixel (default {spp})")
+    if scene_spp:
+        p.add_argument("--spp", type=_positive_int, default=None, metavar="N",
+                       help=f"samples per pixel (default: the scene's own sample_count, at least {spp})")
+        p.set_defaults(min_spp=spp)
+    else:
+        p.add_argument("--spp", type=_positive_int, default=spp, metavar="N",
+                       help=f"samples per pixel (default {spp})")
     p.add_argument("--batches", type=_positive_int, default=batches, metavar="B",
                    help=f"independent batches for the noise estimate (default {batches})")
     p.add_argument("--seed", type=int, default=0)
@@ -227,7 +233,8 @@ def _reference_for(scene, args):
         integrator = ref.meta.get("integrator") or args.integrator or "path"
         return ref, integrator
     integrator = args.integrator or (scene.integrator if scene.integrator in ("path", "direct") else "path")
-    ref = render_reference(scene, integrator, spp=args.spp, batches=args.batches, seed=args.seed,
+    spp = args.spp if args.spp is not None else max(scene.sample_count, getattr(args, "min_spp", 1))
+    ref = render_reference(scene, integrator, spp=spp, batches=args.batches, seed=args.seed,
                            max_depth=args.max_depth, variant=args.variant, cache=_cache(args),
                            progress=_progress(f"reference {os.path.basename(args.scene)}"))
     ref.check_finite(f"reference of {args.scene}")
@@ -368,7 +375,7 @@ def validate_scene(path: str, out: str, args) -> list[dict]:
         print(f"up to date: {out} holds the results of these inputs (scene files, settings, phongval's source "
               f"unchanged); --force redoes the work")
         return done.get("index_entries", [])
-    from .analysis import material_departure, pixel_angles, split_departure
+    from .analysis import flip_map, material_departure, pixel_angles, split_departure
     from .imageio import atomic_path, check_output
     from .raycast import RayCaster
     from .reference import check_correspondence
@@ -419,11 +426,12 @@ def validate_scene(path: str, out: str, args) -> list[dict]:
     entries = []
     context = {"overrides": ref.meta.get("overrides", []), "correspondence": corr.to_dict()}
     departures = {}
+    flip_error = flip_map(ref.mean, phong) if fits else None  # one FLIP map; each material averages its pixels
     for name, f in fits.items():
         mask = np.zeros(H * W, bool)
         mask[f.extra["pixel_index"]] = True
         mask = mask.reshape(H, W)
-        dep = material_departure(scene, name, phong, ref, mask, angles)
+        dep = material_departure(scene, name, phong, ref, mask, angles, flip_error)
         departures[name] = dep
         ctx = dict(context, timings=timings)
         if args.split:
@@ -580,7 +588,7 @@ def build_parser() -> argparse.ArgumentParser:
     v.add_argument("--no-posterior", action="store_true")
     v.add_argument("--force", action="store_true",
                    help="redo the work even when the report folder holds the results of the same inputs")
-    _add_reference_options(v, spp=256, batches=16)
+    _add_reference_options(v, spp=256, batches=16, scene_spp=True)
     _add_scene_options(v)
     v.set_defaults(func=cmd_validate, reference=None)
 

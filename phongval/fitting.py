@@ -162,7 +162,8 @@ class SufficientStats:
 
     var_b (B, 3): the quantized variance of bin b in channel c (1 where empty); count (B, 3); fixed (B, 3, 6):
     sums of A^2, A D, D^2, A y, D y, y^2; cheb: Chebyshev coefficients in u = log10 n of the n-dependent sums
-    S A, S D, S S, S y, evaluated by _spec_at."""
+    S A, S D, S S, S y, evaluated by _spec_at. The likelihood loops over the occupied (bin, channel) entries only,
+    in channel-major order: e_chan, e_bin, e_var, e_count, e_fixed (E, 6)."""
     var_b: np.ndarray
     count: np.ndarray
     fixed: np.ndarray
@@ -170,6 +171,14 @@ class SufficientStats:
     u_lo: float
     seg_width: float
     has_S: bool
+    e_chan: np.ndarray = None
+    e_bin: np.ndarray = None
+    e_var: np.ndarray = None
+    e_count: np.ndarray = None
+    e_fixed: np.ndarray = None
+
+    def entries(self) -> tuple:
+        return self.e_chan, self.e_bin, self.e_var, self.e_count, self.e_fixed
 
 
 def _bin_sums(idx: np.ndarray, nb_: int, vals: np.ndarray) -> np.ndarray:
@@ -231,8 +240,11 @@ def sufficient_stats(data: MaterialData) -> SufficientStats:
         for s in range(nseg):
             # nodes run from the segment's top to its bottom (cos), matching _cheb_coefficients' x_k
             cheb[s] = _cheb_coefficients(vals[s * CHEB_NODES:(s + 1) * CHEB_NODES])
+    chan, b = np.nonzero(count.T > 0)  # channel-major, bins ascending
     return SufficientStats(var_b=var_b, count=count, fixed=fixed, cheb=cheb, u_lo=u_lo, seg_width=width,
-                           has_S=has_S)
+                           has_S=has_S, e_chan=chan.astype(np.int64), e_bin=b.astype(np.int64),
+                           e_var=np.ascontiguousarray(var_b[b, chan]), e_count=np.ascontiguousarray(count[b, chan]),
+                           e_fixed=np.ascontiguousarray(fixed[b, chan]))
 
 
 @nb.njit(cache=True)
@@ -259,35 +271,37 @@ def _spec_at(cheb, u, u_lo, width, out):
 
 
 @nb.njit(cache=True)
-def _assemble(u, s2, var_b, count, fixed, cheb, u_lo, width, has_S, spec, G, g, yy):
-    """Weighted Gram G (3, 3, 3) [channel, term, term], g (3, 3), yy (3,); returns sum_p log(var_p + s2)."""
+def _assemble(u, s2, e_chan, e_bin, e_var, e_count, e_fixed, cheb, u_lo, width, has_S, spec, G, g, yy):
+    """Weighted Gram G (3, 3, 3) [channel, term, term], g (3, 3), yy (3,) over the occupied (bin, channel) entries;
+    returns sum_p log(var_p + s2)."""
     if has_S:
         _spec_at(cheb, u, u_lo, width, spec)
-    logdet = 0.0
     for c in range(3):
         for i in range(3):
             g[c, i] = 0.0
             for j in range(3):
                 G[c, i, j] = 0.0
         yy[c] = 0.0
-        for b in range(var_b.shape[0]):
-            n_ = count[b, c]
-            if n_ <= 0:
-                continue
-            w = 1.0 / (var_b[b, c] + s2)
-            logdet += n_ * math.log(var_b[b, c] + s2)
-            f = fixed[b, c]
-            G[c, 0, 0] += w * f[0]
-            G[c, 0, 1] += w * f[1]
-            G[c, 1, 1] += w * f[2]
-            g[c, 0] += w * f[3]
-            g[c, 1] += w * f[4]
-            yy[c] += w * f[5]
-            if has_S:
-                G[c, 0, 2] += w * spec[b, c, 0]
-                G[c, 1, 2] += w * spec[b, c, 1]
-                G[c, 2, 2] += w * spec[b, c, 2]
-                g[c, 2] += w * spec[b, c, 3]
+    logdet = 0.0
+    for e in range(e_var.shape[0]):
+        c = e_chan[e]
+        vv = e_var[e] + s2
+        w = 1.0 / vv
+        logdet += e_count[e] * math.log(vv)
+        f = e_fixed[e]
+        G[c, 0, 0] += w * f[0]
+        G[c, 0, 1] += w * f[1]
+        G[c, 1, 1] += w * f[2]
+        g[c, 0] += w * f[3]
+        g[c, 1] += w * f[4]
+        yy[c] += w * f[5]
+        if has_S:
+            b = e_bin[e]
+            G[c, 0, 2] += w * spec[b, c, 0]
+            G[c, 1, 2] += w * spec[b, c, 1]
+            G[c, 2, 2] += w * spec[b, c, 2]
+            g[c, 2] += w * spec[b, c, 3]
+    for c in range(3):
         G[c, 1, 0] = G[c, 0, 1]
         G[c, 2, 0] = G[c, 0, 2]
         G[c, 2, 1] = G[c, 1, 2]
@@ -364,38 +378,54 @@ def _nnls3(G, g, free_mask, best):
 
 
 @nb.njit(cache=True)
-def _profile(u, s2, var_b, count, fixed, cheb, u_lo, width, has_S, free_mask, thetas):
+def _profile(u, s2, e_chan, e_bin, e_var, e_count, e_fixed, cheb, u_lo, width, has_S, free_mask, thetas):
     """(chi^2, sum log var) at (u, s2) with the linear parameters solved exactly (written to thetas (3, 3))."""
-    spec = np.empty((var_b.shape[0], 3, 4))
+    spec = np.empty((cheb.shape[2], 3, 4))
     G = np.empty((3, 3, 3))
     g = np.empty((3, 3))
     yy = np.empty(3)
-    logdet = _assemble(u, s2, var_b, count, fixed, cheb, u_lo, width, has_S, spec, G, g, yy)
+    logdet = _assemble(u, s2, e_chan, e_bin, e_var, e_count, e_fixed, cheb, u_lo, width, has_S, spec, G, g, yy)
     chi2 = 0.0
     for c in range(3):
         chi2 += yy[c] + _nnls3(G[c], g[c], free_mask, thetas[c])
     return chi2, logdet
 
 
-@nb.njit(cache=True, parallel=True)
-def _log_posterior(theta, u, s2, var_b, count, fixed, cheb, u_lo, width, has_S, out):
-    """-(chi^2 + sum log var)/2 for W walkers: theta (W, 3, 3), u (W,), s2 (W,)."""
-    for ww in nb.prange(theta.shape[0]):
-        wk = np.int64(ww)
-        spec = np.empty((var_b.shape[0], 3, 4))
-        G = np.empty((3, 3, 3))
-        g = np.empty((3, 3))
-        yy = np.empty(3)
-        logdet = _assemble(u[wk], s2[wk], var_b, count, fixed, cheb, u_lo, width, has_S, spec, G, g, yy)
+@nb.njit(cache=True)
+def _log_posterior(x, cols, lo, hi, has_u, e_chan, e_bin, e_var, e_count, e_fixed, cheb, u_lo, width, has_S, out):
+    """-(chi^2 + sum log var)/2 for each walker row of x = (K per free term and channel..., [log10 n], log10 sigma):
+    cols[j] is the term of x[:, 3j:3j+3]; -inf outside the box lo <= x <= hi (the flat priors). One serial loop:
+    for the 16-32 walkers of a half-ensemble a parallel region costs more than it saves."""
+    nd = x.shape[1]
+    spec = np.empty((cheb.shape[2], 3, 4))
+    G = np.empty((3, 3, 3))
+    g = np.empty((3, 3))
+    yy = np.empty(3)
+    theta = np.zeros((3, 3))
+    nt = cols.shape[0]
+    for w in range(x.shape[0]):
+        inside = True
+        for i in range(nd):
+            if not (x[w, i] >= lo[i] and x[w, i] <= hi[i]):
+                inside = False
+        if not inside:
+            out[w] = -np.inf
+            continue
+        for j in range(nt):
+            for c in range(3):
+                theta[c, cols[j]] = x[w, 3 * j + c]
+        u = x[w, 3 * nt] if has_u else 0.0
+        s2 = 10.0 ** (2.0 * x[w, nd - 1])
+        logdet = _assemble(u, s2, e_chan, e_bin, e_var, e_count, e_fixed, cheb, u_lo, width, has_S, spec, G, g, yy)
         chi2 = 0.0
         for c in range(3):
             chi2 += yy[c]
             for i in range(3):
-                ti = theta[wk, c, i]
+                ti = theta[c, i]
                 chi2 -= 2.0 * ti * g[c, i]
-                for j in range(3):
-                    chi2 += ti * G[c, i, j] * theta[wk, c, j]
-        out[wk] = -0.5 * (chi2 + logdet)
+                for k in range(3):
+                    chi2 += ti * G[c, i, k] * theta[c, k]
+        out[w] = -0.5 * (chi2 + logdet)
 
 
 # ------------------------------------------------------------------------------------------------- fit
@@ -453,8 +483,8 @@ class _Problem:
     def linear(self, u: float, v: float):
         st = self.stats
         thetas = np.zeros((3, 3))
-        chi2, logdet = _profile(float(u), 10.0 ** (2 * v), st.var_b, st.count, st.fixed, st.cheb, st.u_lo,
-                                st.seg_width, self.has_S and st.has_S, self.free_mask, thetas)
+        chi2, logdet = _profile(float(u), 10.0 ** (2 * v), *st.entries(), st.cheb, st.u_lo, st.seg_width,
+                                self.has_S and st.has_S, self.free_mask, thetas)
         return thetas, max(float(chi2), 0.0), float(logdet)
 
     def neg_loglike(self, u: float, v: float) -> float:
@@ -534,8 +564,8 @@ def _column_strength(stats: SufficientStats, term: int, s2: float) -> float:
     G, g, yy = np.empty((3, 3, 3)), np.empty((3, 3)), np.empty(3)
     best = 0.0
     for u in us:
-        _assemble(float(u), s2, stats.var_b, stats.count, stats.fixed, stats.cheb, stats.u_lo, stats.seg_width,
-                  stats.has_S, spec, G, g, yy)
+        _assemble(float(u), s2, *stats.entries(), stats.cheb, stats.u_lo, stats.seg_width, stats.has_S, spec, G, g,
+                  yy)
         best = max(best, float(np.max(G[:, term, term])))
     return math.sqrt(best)
 
@@ -643,36 +673,24 @@ def fit_material(data: MaterialData, config: FitConfig = FitConfig(), progress=N
 
 # ------------------------------------------------------------------------------------------- posterior
 class _LogPosterior:
-    """Vectorised log posterior over walkers: x = (K per free term and channel..., [u], v)."""
+    """Vectorised log posterior over walkers: x = (K per free term and channel..., [u], v). The flat priors are the
+    box 0 <= K <= K_MAX, N_MIN <= n <= N_MAX (log-uniform), v_lo <= v <= v_hi."""
 
     def __init__(self, prob: _Problem):
         self.prob = prob
         self.nlin = 3 * len(prob.terms)
         self.u_lo, self.u_hi = math.log10(N_MIN), math.log10(N_MAX)
-
-    def unpack(self, x):
-        x = np.atleast_2d(x)
-        W = len(x)
-        theta = np.zeros((W, 3, 3))
-        for j, t in enumerate(self.prob.free):
-            theta[:, :, t] = x[:, 3 * j:3 * j + 3]
-        u = x[:, self.nlin] if self.prob.has_S else np.zeros(W)
-        v = x[:, -1]
-        return theta, u, v
+        self.cols = np.array(prob.free, np.int64)
+        lo = [0.0] * self.nlin + ([self.u_lo] if prob.has_S else []) + [prob.v_lo]
+        hi = [K_MAX] * self.nlin + ([self.u_hi] if prob.has_S else []) + [prob.v_hi]
+        self.lo, self.hi = np.array(lo), np.array(hi)
 
     def __call__(self, x):
-        theta, u, v = self.unpack(x)
-        ok = (np.all(theta >= 0, axis=(1, 2)) & np.all(theta <= K_MAX, axis=(1, 2)) & (v >= self.prob.v_lo)
-              & (v <= self.prob.v_hi)
-              & (u >= self.u_lo) & (u <= self.u_hi))
-        out = np.full(len(theta), -np.inf)
-        if not ok.any():
-            return out
+        x = np.ascontiguousarray(np.atleast_2d(x), dtype=np.float64)
         st = self.prob.stats
-        res = np.empty(int(ok.sum()))
-        _log_posterior(np.ascontiguousarray(theta[ok]), np.ascontiguousarray(u[ok]), 10.0 ** (2 * v[ok]), st.var_b,
-                       st.count, st.fixed, st.cheb, st.u_lo, st.seg_width, self.prob.has_S and st.has_S, res)
-        out[ok] = res
+        out = np.empty(len(x))
+        _log_posterior(x, self.cols, self.lo, self.hi, self.prob.has_S, *st.entries(), st.cheb, st.u_lo,
+                       st.seg_width, self.prob.has_S and st.has_S, out)
         return np.where(np.isfinite(out), out, -np.inf)
 
 
@@ -732,9 +750,10 @@ def _sample_posterior(prob: _Problem, thetas: np.ndarray, u: float, v: float, co
     tiny = spread <= 1e-9 * (np.abs(x0) + 1e-12)
     if np.any(tiny):
         start[:, tiny] = np.abs(x0[tiny] + 1e-6 * (np.abs(x0[tiny]) + 1e-9) * rng.standard_normal((nw, tiny.sum())))
-    # differential-evolution moves (80% DE, 20% snooker): on an 8-parameter rough-plastic posterior they cut the
-    # autocorrelation time from 161 to 50 steps and the run from 6.6 s to 1.9 s against emcee's default stretch move
-    moves = [(emcee.moves.DEMove(), 0.8), (emcee.moves.DESnookerMove(), 0.2)]
+    # differential-evolution moves: on an 8-parameter rough-plastic posterior they cut the autocorrelation time from
+    # 161 to 50 steps against emcee's default stretch move; the snooker variant (tried at 20%) gave the same tau
+    # (within seed scatter, on 3 materials x 2 seeds) at a third more time per step, so DE alone is used
+    moves = [(emcee.moves.DEMove(), 1.0)]
     sampler = emcee.EnsembleSampler(nw, ndim, lp, vectorize=True, moves=moves)
     sampler.random_state = np.random.RandomState(config.seed).get_state()  # emcee's own generator, seeded
     state = start

@@ -301,7 +301,9 @@ def render_aov(scene: Scene, variant: str | None = None) -> dict:
     ms = _load_mitsuba_scene(mi, scene)
     sensor = mi.load_dict(_sensor_dict(mi, scene, {"type": "stratified", "sample_count": 1, "jitter": False}))
     aov = mi.load_dict({"type": "aov", "aovs": "pp:position,nn:sh_normal,si:shape_index"})
+    t0 = time.perf_counter()
     mi.render(ms, sensor=sensor, integrator=aov, spp=1)
+    seconds = time.perf_counter() - t0
     parts = dict(sensor.film().bitmap().split())
     value = np.rint(np.array(parts["si"], dtype=np.float64)).astype(np.int64)
     value = value.reshape(scene.camera.height, scene.camera.width)
@@ -317,7 +319,7 @@ def render_aov(scene: Scene, variant: str | None = None) -> dict:
             ids[int(dr.reinterpret_array(mi.UInt32, mi.ShapePtr(shape))[0])] = pos
     lut = np.vectorize(lambda v: ids.get(int(v), -1), otypes=[np.int64])
     return {"position": np.array(parts["pp"], dtype=np.float64), "normal": np.array(parts["nn"], dtype=np.float64),
-            "shape": lut(value)}
+            "shape": lut(value), "render_seconds": seconds}
 
 
 @dataclass(frozen=True)
@@ -330,6 +332,7 @@ class Correspondence:
     max_position_error: float  # relative to the scene's extent
     max_normal_error: float  # 1 - |n_caster . n_mitsuba|, worst pixel
     position_tolerance: float = 1e-5
+    render_seconds: float = 0.0  # Mitsuba's time in mi.render for the AOV pass
 
     @property
     def passed(self) -> bool:
@@ -364,4 +367,4 @@ def check_correspondence(scene: Scene, caster=None, variant: str | None = None, 
     n_err = float(np.max(1 - np.abs(np.einsum("ij,ij->i", n[both], nrm)))) if both.any() else 0.0
     return Correspondence(pixels=int(ours.size), hit_pixels=int(both.sum()), mask_mismatches=int((hit_o != hit_t).sum()),
                           shape_mismatches=int((both & (ours != theirs)).sum()), max_position_error=pos_err,
-                          max_normal_error=max(n_err, 0.0))
+                          max_normal_error=max(n_err, 0.0), render_seconds=float(aov.get("render_seconds", 0.0)))

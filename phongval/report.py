@@ -72,11 +72,14 @@ def figure_strip(ref_mean, phong, dep, path: str) -> bytes:
             ax.imshow(np.clip(img, 0, 1))
         ax.set_title(title, fontsize=9)
         ax.axis("off")
-    fig.tight_layout()
+    # fixed margins: tight_layout would draw the figure once more to measure it (a third of the report's time)
+    fig.subplots_adjust(left=0.01, right=0.97, bottom=0.02, top=0.88, wspace=0.12)
     return _save(fig, path)
 
 
 def figure_angles(dep, path: str) -> bytes:
+    from matplotlib.ticker import NullLocator
+
     plt = _plt()
     keys = [("theta_i", "theta_i (N, L)"), ("theta_o", "theta_o (N, V)"), ("alpha", "alpha (V, R)"),
             ("theta_h", "theta_h (N, H)")]
@@ -92,10 +95,11 @@ def figure_angles(dep, path: str) -> bytes:
         ax.axhline(1.0, color="grey", lw=0.8, ls="--")
         ax.set_xlabel(f"{label}, degrees", fontsize=8)
         ax.set_yscale("log")
+        ax.yaxis.set_minor_locator(NullLocator())  # log-axis minor ticks cost more than the plot itself
         ax.tick_params(labelsize=7)
     axes[0].set_ylabel("RMS residual / sigma", fontsize=8)
     axes[0].legend(fontsize=6)
-    fig.tight_layout()
+    fig.subplots_adjust(left=0.07, right=0.99, bottom=0.18, top=0.96, wspace=0.08)
     return _save(fig, path)
 
 
@@ -108,22 +112,26 @@ def figure_corner(fit, path: str) -> bytes | None:
     idx = [names.index(n) for n in want]
     plt = _plt()
     k = len(idx)
-    fig, axes = plt.subplots(k, k, figsize=(5.12, 5.12), squeeze=False)
+    fig = plt.figure(figsize=(5.12, 5.12))
+    from matplotlib.ticker import MaxNLocator, NullLocator
+
+    # the lower triangle only; tick labels on the outer row and column, three ticks each, none inside: axes and
+    # ticks are where matplotlib spends its time
     for i in range(k):
-        for j in range(k):
-            ax = axes[i, j]
-            ax.tick_params(labelsize=5)
-            if j > i:
-                ax.axis("off")
-            elif i == j:
+        for j in range(i + 1):
+            ax = fig.add_subplot(k, k, i * k + j + 1)
+            if i == j:
                 ax.hist(samples[:, idx[i]], bins=30, color="#4477aa")
             else:
                 ax.plot(samples[:, idx[j]], samples[:, idx[i]], ",", color="#4477aa", alpha=0.4)
+            ax.xaxis.set_major_locator(MaxNLocator(3) if i == k - 1 else NullLocator())
+            ax.yaxis.set_major_locator(MaxNLocator(3) if j == 0 and i > 0 else NullLocator())
+            ax.tick_params(labelsize=5)
             if i == k - 1:
                 ax.set_xlabel(want[j], fontsize=6)
             if j == 0 and i > 0:
                 ax.set_ylabel(want[i], fontsize=6)
-    fig.tight_layout()
+    fig.subplots_adjust(left=0.12, right=0.98, bottom=0.1, top=0.98, wspace=0.08, hspace=0.08)
     return _save(fig, path)
 
 

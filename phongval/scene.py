@@ -246,6 +246,7 @@ class Scene:
     integrator_params: dict = field(default_factory=dict)
     source_files: tuple[str, ...] = ()
     warnings: tuple[str, ...] = ()
+    sample_count: int = 0  # the scene's own samples per pixel (its sensor's sampler)
 
     def material_index(self, name: str) -> int:
         for i, m in enumerate(self.materials):
@@ -681,4 +682,5 @@ def load_scene(path: str, area_light_samples: int = DEFAULT_AREA_LIGHT_SAMPLES, 
         warnings.warn(f"{path}: {n}", RuntimeWarning, stacklevel=2)
     return Scene(camera=cam, lights=tuple(lights), meshes=tuple(meshes), quadrics=tuple(quadrics),
                  materials=tuple(materials), ambient=ambient, path=os.path.abspath(path), integrator=integ_name,
-                 integrator_params=integ_params, source_files=_referenced_files(path), warnings=tuple(notes))
+                 integrator_params=integ_params, source_files=_referenced_files(path), warnings=tuple(notes),
+                 sample_count=int(sensor.sampler().sample_count()))
