@@ -95,7 +95,7 @@ def pixel_angles(scene, caster, gbuffer=None) -> dict:
 def angle_bins(angle: np.ndarray, residual: np.ndarray, sigma: np.ndarray, reference: np.ndarray,
                mask: np.ndarray, bin_deg: float = ANGLE_BIN_DEG) -> dict:
     """Residuals binned by one angle (H, W) over the mask: per bin the pixel count, the mean signed residual
-    (RGB mean), the RMS of residual / sigma and the relative RMS residual."""
+    (RGB mean), the RMS of residual / sigma and the relative RMS residual; None for an empty bin."""
     edges = np.arange(0.0, 180.0 + bin_deg, bin_deg)
     a = angle[mask]
     ok = np.isfinite(a)
@@ -111,9 +111,10 @@ def angle_bins(angle: np.ndarray, residual: np.ndarray, sigma: np.ndarray, refer
     rms_z = np.sqrt(per_bin(z ** 2))
     rel = np.sqrt(per_bin(res ** 2)) / np.maximum(np.abs(per_bin(ref)), 1e-300)
     keep = int(np.max(np.nonzero(count)[0])) + 1 if count.any() else 0
+    def listed(v):  # empty bins are None (null in fit.json), never NaN
+        return [float(x) if np.isfinite(x) else None for x in v[:keep]]
     return {"edges_deg": edges[:keep + 1].tolist(), "count": count[:keep].tolist(),
-            "mean_residual": per_bin(res)[:keep].tolist(), "rms_sigma": rms_z[:keep].tolist(),
-            "rel_rms": rel[:keep].tolist()}
+            "mean_residual": listed(per_bin(res)), "rms_sigma": listed(rms_z), "rel_rms": listed(rel)}
 
 
 @dataclass(frozen=True)
@@ -143,7 +144,10 @@ def material_departure(scene, material: str, phong_image: np.ndarray, reference,
     """Residuals, sigma units, angle bins and metrics of `phong_image` against `reference` on `mask` (flip_error:
     see image_metrics)."""
     res = np.where(mask[..., None], reference.mean - phong_image, np.nan)
-    sigma = np.sqrt(np.maximum(reference.variance, 0)) + 1e-6 * np.abs(reference.mean)
+    # the fit's noise model: the reference's sigma with the float32 floor, relative to the pixel and to the
+    # material's rms signal (a black material has sigma 1e-6 of nothing: the absolute floor keeps z finite)
+    rms = float(np.sqrt(np.mean(reference.mean[mask] ** 2))) if mask.any() else 0.0
+    sigma = np.sqrt(np.maximum(reference.variance, 0) + (1e-6 * reference.mean) ** 2 + (1e-6 * rms) ** 2 + 1e-300)
     z = res / np.maximum(sigma, 1e-300)
     bins = {}
     cov = {}

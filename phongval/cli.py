@@ -95,6 +95,17 @@ def _positive_int(text: str) -> int:
     return v
 
 
+def _supersample(text: str):
+    """--supersample: a positive k (k x k stratified samples per pixel) or `auto` (adaptive, to the reference
+    noise)."""
+    if text == "auto":
+        return "auto"
+    try:
+        return _positive_int(text)
+    except argparse.ArgumentTypeError:
+        raise argparse.ArgumentTypeError(f"expected a positive integer or 'auto', got {text!r}") from None
+
+
 def _add_scene_options(p: argparse.ArgumentParser):
     p.add_argument("--resolution", type=_resolution, metavar="WxH", help="override the film size")
     p.add_argument("--area-samples", type=_positive_int, default=16, metavar="N",
@@ -241,7 +252,7 @@ def _reference_for(scene, args):
     return ref, integrator
 
 
-def run_fits(scene, args, ref, integrator):
+def run_fits(scene, args, ref, integrator, exclude=None):
     """Fit every fittable material (or --material); returns (fits {name: FitResult}, skipped {name: reason}, the
     basis)."""
     from .errors import PhongvalError
@@ -252,7 +263,16 @@ def run_fits(scene, args, ref, integrator):
     if args.material:
         scene.material_index(args.material)  # a clear error for an unknown name
     t0 = time.perf_counter()
-    basis = compute_basis(scene, supersample=args.supersample)
+    adaptive = None
+    if args.supersample == "auto":
+        from .adaptive import adaptive_basis
+        from .fitting import F32_FLOOR
+
+        # refine to the noise the fit sees: the reference's sigma with material_data's float32 floor
+        sigma = np.sqrt(np.maximum(ref.variance, 0)) + F32_FLOOR * np.abs(ref.mean)
+        basis, adaptive = adaptive_basis(scene, sigma, max_supersample=args.max_supersample)
+    else:
+        basis = compute_basis(scene, supersample=args.supersample)
     t_basis = time.perf_counter() - t0
     config = FitConfig(walkers=args.walkers, max_steps=args.steps, seed=args.seed, posterior=not args.no_posterior)
     fits, skipped = {}, {}
@@ -262,12 +282,14 @@ def run_fits(scene, args, ref, integrator):
             skipped[name] = mat.reason
             continue
         try:
-            data = material_data(scene, basis, ref, name, integrator)
+            data = material_data(scene, basis, ref, name, integrator, exclude=exclude)
         except PhongvalError as exc:
             skipped[name] = str(exc)
             continue
         fits[name] = fit_material(data, config, progress=_progress(f"posterior {name}"))
         fits[name].timings["basis_s"] = t_basis
+        if adaptive is not None:
+            fits[name].extra["adaptive_supersampling"] = adaptive.to_dict()
         fits[name].extra["pixel_index"] = data.pixels
     return fits, skipped, basis
 
@@ -285,7 +307,8 @@ def print_fit_table(fits: dict, skipped: dict):
         n68 = post.get("n", {}).get("ci68") if post else None
         n68s = f"[{n68[0]:.4g}, {n68[1]:.4g}]" if n68 else "-"
         ess = f.diagnostics.get("ess")
-        mark = ("" if f.diagnostics.get("converged", True) else "*") + ("!" if f.diagnostics.get("at_bound") else "")
+        mark = (("" if f.diagnostics.get("converged", True) else "*") + ("!" if f.diagnostics.get("at_bound") else "")
+                + ("?" if f.diagnostics.get("not_identifiable") else ""))
         print(f"{name[:18]:18s} {f.model:7s} {_fmt(o['k_a'][1])} {_fmt(o['k_d'][1])} {_fmt(o['k_s'][1])} "
               f"{_fmt(o['n'])} {n68s:>17s} {_fmt(f.chi2['reduced_chi2'])} {_fmt(o['sigma_model'])} "
               f"{(f'{ess:6.0f}' if ess else '     -')}{mark}")
@@ -293,6 +316,9 @@ def print_fit_table(fits: dict, skipped: dict):
         print("* posterior not converged: the step cap came before 50 autocorrelation times (see the report)")
     if any(f.diagnostics.get("at_bound") for f in fits.values()):
         print("! a parameter sits at the edge of its prior range (n in [0.1, 1e6]): a diagnosis, not a measurement")
+    for name, f in fits.items():
+        if f.diagnostics.get("not_identifiable"):
+            print(f"? {name}: {f.diagnostics['not_identifiable']}")
     for name, why in skipped.items():
         print(f"{name[:18]:18s} not fitted: {why}")
 
@@ -331,7 +357,7 @@ def _label(path: str) -> str:
 
 
 _RUN_SETTINGS = ("integrator", "spp", "batches", "seed", "max_depth", "variant", "resolution", "area_samples",
-                 "spot_falloff", "supersample", "walkers", "steps", "material", "no_posterior", "split")
+                 "spot_falloff", "supersample", "max_supersample", "walkers", "steps", "material", "no_posterior", "split")
 
 
 def _run_key(path: str, args) -> str:
@@ -407,7 +433,7 @@ def validate_scene(path: str, out: str, args) -> list[dict]:
     timings["correspondence_s"] = time.perf_counter() - t
     _stage("ray cast and fits")
     t = time.perf_counter()
-    fits, skipped, basis = run_fits(scene, args, ref, integrator)
+    fits, skipped, basis = run_fits(scene, args, ref, integrator, exclude=corr.mismatch)
     timings["raycast_and_fit_s"] = time.perf_counter() - t
     t = time.perf_counter()
     _stage("analysis and reports")
@@ -459,8 +485,10 @@ def validate_scene(path: str, out: str, args) -> list[dict]:
             m = dep.metrics
             print(f"  {name}: RMSE {m['rmse']:.4g}, rel. MSE {m['rel_mse']:.3g}, SMAPE {m['smape']:.3g}, "
                   f"FLIP {m['flip']:.3g}, CIEDE2000 {m['ciede2000']:.3g}")
+        mm = int(corr.mismatch.sum()) if corr.mismatch is not None else 0
         print(f"correspondence: {corr.mask_mismatches} mask mismatches, position {corr.max_position_error:.1e} of "
-              f"the scene size ({'pass' if corr.passed else 'FAIL'})")
+              f"the scene size, normals {corr.max_normal_error:.1e} ({'pass' if corr.passed else 'FAIL'}"
+              + (f": {mm} pixels disagree and are left out of the fit)" if mm else ")"))
         print(f"report: {os.path.join(out, 'index.html')} (timings: "
               + ", ".join(f"{k} {v:.2f}" for k, v in timings.items()) + ")")
     files = sorted(os.path.relpath(os.path.join(d, f), out) for d, _, fs in os.walk(out) for f in fs
@@ -567,8 +595,10 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--walkers", type=_positive_int, default=32, metavar="W")
     t.add_argument("--steps", type=_positive_int, default=5000, metavar="S",
                    help="cap on posterior steps (default 5000); reaching it is reported as not converged")
-    t.add_argument("--supersample", type=_positive_int, default=4, metavar="K",
-                   help="caster samples per pixel side for the basis (default 4)")
+    t.add_argument("--supersample", type=_supersample, default=4, metavar="K|auto",
+                   help="caster samples per pixel side for the basis (default 4), or auto (see validate)")
+    t.add_argument("--max-supersample", type=int, choices=(3, 9, 27, 81), default=27, metavar="K",
+                   help="cap of --supersample auto (default 27)")
     t.add_argument("--no-posterior", action="store_true", help="optimum and model choice only")
     t.add_argument("--out", required=True, metavar="fit.json")
     _add_reference_options(t, spp=256, batches=16)
@@ -584,7 +614,12 @@ def build_parser() -> argparse.ArgumentParser:
     v.add_argument("--walkers", type=_positive_int, default=32, metavar="W")
     v.add_argument("--steps", type=_positive_int, default=5000, metavar="S",
                    help="cap on posterior steps (default 5000); reaching it is reported as not converged")
-    v.add_argument("--supersample", type=_positive_int, default=4, metavar="K")
+    v.add_argument("--supersample", type=_supersample, default=4, metavar="K|auto",
+                   help="k x k samples per pixel for the Phong basis (default 4), or auto: one sample where the "
+                        "integrand is smooth, refined (3x3, 9x9, ...) until the estimated aliasing error is below "
+                        "the reference's sigma")
+    v.add_argument("--max-supersample", type=int, choices=(3, 9, 27, 81), default=27, metavar="K",
+                   help="cap of --supersample auto (default 27)")
     v.add_argument("--no-posterior", action="store_true")
     v.add_argument("--force", action="store_true",
                    help="redo the work even when the report folder holds the results of the same inputs")

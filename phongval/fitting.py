@@ -61,7 +61,7 @@ PARAM_NAMES = {"A": "k_a", "D": "k_d", "S": "k_s"}
 @dataclass(frozen=True)
 class MaterialData:
     """The fit's data for one material. y, var (P, 3); A (3,) ambient basis per channel; D (P, 3); the specular
-    samples: spix (S,) index into the P pixels, h (S, n_l) = 1 - V.R, w (S, n_l, 3) = I_L v / k^2."""
+    samples: spix (S,) index into the P pixels, h (S, n_l) = 1 - V.R, w (S, n_l, 3) = I_L v / (samples of the pixel)."""
     material: str
     pixels: np.ndarray
     y: np.ndarray
@@ -72,6 +72,8 @@ class MaterialData:
     h: np.ndarray
     w: np.ndarray
     ambient_kind: str  # "I_AL", "unit" or "none"
+    n_bsdf: float | None = None  # the shininess its BSDF converts to (the lobe the reference holds), if glossy
+    samples: np.ndarray | None = None  # (P,) camera samples per pixel
 
     @property
     def n_pixels(self) -> int:
@@ -103,8 +105,10 @@ def _accumulate_specular(spix, logc, w, n, out):
                     out[p, c] += f * w[s, li, c]
 
 
-def material_data(scene, basis, reference, material: str, integrator: str) -> MaterialData:
-    """Collect the pixels fully covered by `material`, its basis and the reference there."""
+def material_data(scene, basis, reference, material: str, integrator: str, exclude: np.ndarray | None = None
+                  ) -> MaterialData:
+    """Collect the pixels fully covered by `material`, its basis and the reference there; `exclude` (H, W) bool
+    marks pixels to leave out (where Mitsuba and the caster disagree)."""
     m = scene.material_index(material)
     mat = scene.materials[m]
     if not mat.fittable:
@@ -115,7 +119,14 @@ def material_data(scene, basis, reference, material: str, integrator: str) -> Ma
                          f"{W}x{H}; expected the same size")
     reference.check_finite("reference")
     sel = basis.pure[m] & (basis.coverage[m] >= 1.0 - 1e-12)
+    left_out = 0
+    if exclude is not None:
+        left_out = int((sel & np.asarray(exclude, bool)).sum())
+        sel = sel & ~np.asarray(exclude, bool)
     flat = np.nonzero(sel.reshape(-1))[0]
+    if len(flat) == 0 and left_out:
+        raise PhongvalError(f"material {material!r}: all {left_out} of its pixels are left out, because Mitsuba and "
+                            f"the caster disagree there (see the correspondence check); nothing to fit")
     if len(flat) == 0:
         raise PhongvalError(f"material {material!r}: no pixel is fully covered by it; nothing to fit")
     y = reference.mean.reshape(-1, 3)[flat] - mat.phong.k_e * basis.emission[m].reshape(-1)[flat, None]
@@ -135,9 +146,13 @@ def material_data(scene, basis, reference, material: str, integrator: str) -> Ma
     lut = np.full(H * W, -1, np.int64)
     lut[flat] = np.arange(len(flat))
     keep = lut[pix] >= 0
-    return MaterialData(material=material, pixels=flat, y=y, var=var, A=A, D=D, spix=lut[pix][keep],
+    glossy = np.any(np.asarray(mat.phong.k_s) > 0) and mat.phong.shininess > 1
+    nsamp = (basis.samples.reshape(-1)[flat] if basis.samples is not None
+             else np.full(len(flat), float(basis.supersample ** 2)))
+    return MaterialData(n_bsdf=float(mat.phong.shininess) if glossy else None, samples=nsamp,
+                        material=material, pixels=flat, y=y, var=var, A=A, D=D, spix=lut[pix][keep],
                         h=np.ascontiguousarray(h[keep]),
-                        w=np.ascontiguousarray(w[keep] / basis.supersample ** 2), ambient_kind=kind)
+                        w=np.ascontiguousarray(w[keep]), ambient_kind=kind)
 
 
 # ---------------------------------------------------------------------------------------- statistics
@@ -659,6 +674,9 @@ def fit_material(data: MaterialData, config: FitConfig = FitConfig(), progress=N
         posterior, correlations, diagnostics = _sample_posterior(prob, thetas, u, v, config, progress)
     t_post = time.perf_counter() - t2
     diagnostics["at_bound"] = at_bound
+    unresolved = unresolved_lobe(data)
+    if unresolved:
+        diagnostics["not_identifiable"] = unresolved
     if at_bound:
         diagnostics["at_bound_reason"] = (f"{', '.join(at_bound)} at the edge of its prior range: the data push it "
                                           f"there, so its value and interval are not a measurement")
@@ -669,6 +687,42 @@ def fit_material(data: MaterialData, config: FitConfig = FitConfig(), progress=N
         n_pixels=data.n_pixels, ambient_kind=data.ambient_kind,
         timings={"statistics_s": t_stats, "optimum_s": t_opt, "posterior_s": t_post,
                  "evaluations": sum(models[m]["evals"] for m in models)})
+
+
+def unresolved_lobe(data: MaterialData) -> str:
+    """'' when the caster's samples resolve the highlight the material's BSDF implies, else why not.
+
+    Within a pixel, h = 1 - V.R ranges over [h_lo, h_hi] across its samples; with s samples a stratum spans about
+    (h_hi - h_lo) / sqrt(s), and (V.R)^n = exp(-n h) changes by a factor exp(n dh) across it. Where the lobe of the
+    BSDF's n (n_bsdf) is present (h_lo < 1 / n) and that factor exceeds e, the samples alias the highlight: the
+    fitted K_S and n then describe the sampling, not the material."""
+    n = data.n_bsdf
+    if n is None or len(data.spix) == 0:
+        return ""
+    h = np.where(np.isfinite(data.h), data.h, np.nan)
+    worst = 0.0
+    for li in range(h.shape[1]):
+        col = h[:, li]
+        ok = np.isfinite(col)
+        if not ok.any():
+            continue
+        pix, v = data.spix[ok], col[ok]
+        lo = np.full(data.n_pixels, np.inf)
+        hi = np.full(data.n_pixels, -np.inf)
+        np.minimum.at(lo, pix, v)
+        np.maximum.at(hi, pix, v)
+        seen = np.isfinite(lo)
+        dh = np.where(seen, (hi - lo) / np.sqrt(data.samples), 0.0)
+        # the lobe may lie in the pixel if h dips below 1/n there: the samples' lowest h less one stratum's spread
+        lit = seen & (lo - dh < 1.0 / n)
+        if lit.any():
+            worst = max(worst, float(np.max(n * dh[lit])))
+    if worst <= 1.0:
+        return ""
+    k = float(np.sqrt(np.median(data.samples)))
+    return (f"the highlight of this material's BSDF (n ~ {n:.3g}) is narrower than the caster's samples "
+            f"(n dh = {worst:.3g} per stratum at ~{k:.0f}x{k:.0f} samples per pixel, must be <= 1): K_S and n are not "
+            f"identifiable at this sampling; use --supersample auto or a larger k")
 
 
 # ------------------------------------------------------------------------------------------- posterior
@@ -776,7 +830,11 @@ def _sample_posterior(prob: _Problem, thetas: np.ndarray, u: float, v: float, co
             tau = sampler.get_autocorr_time(tol=0)
     if progress:
         progress(config.max_steps, config.max_steps)
-    tmax = float(np.nanmax(tau))
+    if not np.any(np.isfinite(tau)):  # the cap came before min_steps: estimate tau anyway (reported as such)
+        tau = sampler.get_autocorr_time(tol=0)
+    # a parameter the walkers do not move (pinned at a bound) has no autocorrelation time (0/0): None in fit.json
+    tau = np.where(np.isfinite(tau), tau, np.nan)
+    tmax = float(np.nanmax(tau)) if np.any(np.isfinite(tau)) else float("nan")
     burn = int(min(steps // 2, max(math.ceil(2 * tmax), steps // 5))) if np.isfinite(tmax) else steps // 2
     chain = sampler.get_chain(discard=burn)  # (steps, walkers, ndim)
     flat = chain.reshape(-1, ndim)
@@ -796,9 +854,10 @@ def _sample_posterior(prob: _Problem, thetas: np.ndarray, u: float, v: float, co
                          "ci95": [10 ** p["ci95"][0], 10 ** p["ci95"][1]]}
     corr = np.corrcoef(samples.T) if ndim > 1 else np.ones((1, 1))
     diagnostics = {"converged": converged, "steps": steps, "walkers": nw, "burn_in": burn,
-                   "tau": {n_: float(t) for n_, t in zip(names, tau)}, "tau_max": tmax,
+                   "tau": {n_: (float(t) if np.isfinite(t) else None) for n_, t in zip(names, tau)},
+                   "tau_max": tmax if math.isfinite(tmax) else None,
                    "acceptance_fraction": float(np.mean(sampler.acceptance_fraction)),
-                   "ess": ess, "rhat_max": float(rhat), "rhat_below_1.01": bool(rhat < 1.01),
+                   "ess": ess if math.isfinite(ess) else None, "rhat_max": float(rhat) if math.isfinite(rhat) else None, "rhat_below_1.01": bool(rhat < 1.01),
                    "criterion": "chain longer than 50 autocorrelation times (emcee get_autocorr_time(tol=50))",
                    "reason": "" if converged else f"cap of {config.max_steps} steps reached before 50 tau"}
     correlations = {"names": names, "matrix": np.nan_to_num(corr).tolist(),

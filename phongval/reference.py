@@ -333,6 +333,7 @@ class Correspondence:
     max_normal_error: float  # 1 - |n_caster . n_mitsuba|, worst pixel
     position_tolerance: float = 1e-5
     render_seconds: float = 0.0  # Mitsuba's time in mi.render for the AOV pass
+    mismatch: np.ndarray | None = field(default=None, repr=False, compare=False)  # (H, W) pixels that disagree
 
     @property
     def passed(self) -> bool:
@@ -340,7 +341,9 @@ class Correspondence:
                 and self.max_position_error <= self.position_tolerance and self.max_normal_error <= 1e-5)
 
     def to_dict(self) -> dict:
-        return {**dataclasses.asdict(self), "passed": self.passed}
+        d = {f.name: getattr(self, f.name) for f in dataclasses.fields(self) if f.name != "mismatch"}
+        d["mismatched_pixels"] = int(self.mismatch.sum()) if self.mismatch is not None else 0
+        return {**d, "passed": self.passed}
 
 
 def check_correspondence(scene: Scene, caster=None, variant: str | None = None, aov: dict | None = None,
@@ -364,7 +367,16 @@ def check_correspondence(scene: Scene, caster=None, variant: str | None = None, 
         else 0.0
     nrm = aov["normal"][both]
     nrm = nrm / np.maximum(np.linalg.norm(nrm, axis=-1, keepdims=True), 1e-300)
-    n_err = float(np.max(1 - np.abs(np.einsum("ij,ij->i", n[both], nrm)))) if both.any() else 0.0
+    per_n = 1 - np.abs(np.einsum("ij,ij->i", n[both], nrm))
+    per_n = np.where(np.isfinite(per_n), per_n, 1.0)  # a NaN or zero normal from Mitsuba counts as a full miss
+    n_err = float(np.max(per_n)) if both.any() else 0.0
+    per_p = np.linalg.norm(p[both] - aov["position"][both], axis=-1) / scene.extent
+    # pixels where the two renderers disagree (mask, shape, position or normal): the fit leaves them out
+    mismatch = hit_o != hit_t
+    bad = (ours[both] != theirs[both]) | ~(per_p <= 1e-5) | (per_n > 1e-5)
+    mm = np.zeros(int(both.sum()), bool) | bad
+    mismatch[both] = mm
     return Correspondence(pixels=int(ours.size), hit_pixels=int(both.sum()), mask_mismatches=int((hit_o != hit_t).sum()),
                           shape_mismatches=int((both & (ours != theirs)).sum()), max_position_error=pos_err,
-                          max_normal_error=max(n_err, 0.0), render_seconds=float(aov.get("render_seconds", 0.0)))
+                          max_normal_error=max(n_err, 0.0), render_seconds=float(aov.get("render_seconds", 0.0)),
+                          mismatch=mismatch)

@@ -91,7 +91,7 @@ def figure_angles(dep, path: str) -> bytes:
                 continue
             e = np.array(b["edges_deg"])
             mid = 0.5 * (e[:-1] + e[1:])
-            ax.plot(mid, b["rms_sigma"], marker="o", ms=3, label=light[:14])
+            ax.plot(mid, np.array(b["rms_sigma"], dtype=float), marker="o", ms=3, label=light[:14])
         ax.axhline(1.0, color="grey", lw=0.8, ls="--")
         ax.set_xlabel(f"{label}, degrees", fontsize=8)
         ax.set_yscale("log")
@@ -188,7 +188,7 @@ def _sections(fit, dep, context) -> list[tuple[str, list[str], list[list[str]]]]
          [[m, str(v["k"]), f"{v['bic']:.6g}", f"{v['aic']:.6g}", f"{v['chi2']:.6g}"] for m, v in fit.models.items()]),
         ("Chain diagnostics", ["quantity", "value"],
          [[k, f"{v:.4g}" if isinstance(v, float) else str(v)] for k, v in d.items() if k != "tau"]
-         + [[f"tau {k}", f"{v:.3g}"] for k, v in (d.get("tau") or {}).items()]),
+         + [[f"tau {k}", f"{v:.3g}" if v is not None else "-"] for k, v in (d.get("tau") or {}).items()]),
         ("Metrics (material pixels)", ["metric", "value"], [[k, f"{v:.5g}"] for k, v in dep.metrics.items()]),
         ("Angular coverage (degrees)", ["angle", "min", "max"],
          [[k, f"{v[0]:.1f}", f"{v[1]:.1f}"] for k, v in dep.coverage.items()]),

@@ -632,6 +632,17 @@ def load_scene(path: str, area_light_samples: int = DEFAULT_AREA_LIGHT_SAMPLES, 
             N = None
             if shape.has_vertex_normals():
                 N = np.array(shape.vertex_normals_buffer(), dtype=np.float64).reshape(-1, 3)
+                bad = ~(np.all(np.isfinite(N), axis=1) & (np.linalg.norm(np.nan_to_num(N), axis=1) > 1e-12))
+                if bad.any():
+                    used = np.isin(F, np.nonzero(bad)[0]).any(axis=1)
+                    notes.append(f"mesh {sname!r}: {int(bad.sum())} of {len(N)} vertex normals are NaN or zero-length "
+                                 f"({int(used.sum())} of {len(F)} triangles use them); Mitsuba renders those triangles "
+                                 f"black (its film drops NaN samples), phongval shades them with the face normal, and "
+                                 f"validate leaves their pixels out of the fit (correspondence mismatches)")
+            area2 = np.linalg.norm(np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]]), axis=1)
+            if np.any(area2 <= 0):
+                notes.append(f"mesh {sname!r}: {int((area2 <= 0).sum())} zero-area triangles; neither renderer can "
+                             f"hit them, so they are ignored")
             meshes.append(TriangleMesh(name=sname, vertices=V, faces=F, normals=N, material=mid, index=si))
             geo = (V, F)
         else:

@@ -511,7 +511,8 @@ class Basis:
     pure: np.ndarray
     ambient: np.ndarray
     miss: np.ndarray  # (H, W) fraction of the pixel's samples that hit nothing (they show the background)
-    _spec: tuple  # per material: (pixel (S,), h (S, n_l), w (S, n_l, 3)) of its reflecting samples
+    _spec: tuple  # per material: (pixel (S,), h (S, n_l), w (S, n_l, 3) / samples of the pixel) of its reflecting samples
+    samples: np.ndarray | None = None  # (H, W) camera samples per pixel (k^2, or per pixel when adaptive)
 
     def specular(self, m: int, shininess: float) -> np.ndarray:
         pix, h, w = self._spec[m]
@@ -520,7 +521,7 @@ class Basis:
         out = np.zeros((H * W, 3))
         for c in range(3):
             out[:, c] = np.bincount(pix, weights=vals[:, c], minlength=H * W)
-        return (out / self.supersample ** 2).reshape(H, W, 3)
+        return out.reshape(H, W, 3)
 
     def radiance(self, params: list[PhongParams], ambient: np.ndarray | None = None) -> np.ndarray:
         """Re-shade from the basis: sum over materials of K_E E + K_A I_AL A + K_D D + K_S S(n), (H, W, 3).
@@ -535,44 +536,65 @@ class Basis:
         return out
 
 
-def compute_basis(scene: Scene, supersample: int = 1, shadows: bool = True, caster: RayCaster | None = None,
-                  tile_samples: int = DEFAULT_TILE_SAMPLES) -> Basis:
-    """The per-pixel, per-material Phong basis of the whole image (tiled like `render`)."""
-    caster = caster or RayCaster(scene)
-    cam = scene.camera
-    H, W, M = cam.height, cam.width, len(scene.materials)
-    npx = H * W
-    k2 = supersample ** 2
-    cov = np.zeros((M, npx))
-    emi = np.zeros((M, npx))
-    cnt = np.zeros((M, npx))
-    dif = np.zeros((M, npx, 3))
-    miss = np.zeros(npx)
-    spec = [[] for _ in range(M)]
-    for rows in _tiles(scene, supersample, tile_samples):
-        g = caster.primary(supersample, rows)
-        t = sample_terms(caster, g, shadows)
-        miss += np.bincount(g.pixel, weights=(~g.hit).astype(float), minlength=npx)
-        for m in range(M):
+class BasisAccumulator:
+    """Sums camera samples into a Basis; every sample carries the weight 1 / (samples of its pixel), so pixels may
+    have different sample counts (adaptive supersampling)."""
+
+    def __init__(self, scene: Scene):
+        cam = scene.camera
+        self.scene = scene
+        self.H, self.W, self.M = cam.height, cam.width, len(scene.materials)
+        npx = self.H * self.W
+        self.npx = npx
+        self.cov = np.zeros((self.M, npx))
+        self.emi = np.zeros((self.M, npx))
+        self.cnt = np.zeros((self.M, npx))
+        self.dif = np.zeros((self.M, npx, 3))
+        self.miss = np.zeros(npx)
+        self.total = np.zeros(npx)
+        self.spec = [[] for _ in range(self.M)]
+
+    def add(self, g: GBuffer, t: SampleTerms, weight: np.ndarray) -> None:
+        npx = self.npx
+        self.total += np.bincount(g.pixel, minlength=npx)
+        self.miss += np.bincount(g.pixel, weights=(~g.hit) * weight, minlength=npx)
+        for m in range(self.M):
             on = t.material == m
             if not on.any():
                 continue
             pix = t.pixel[on]
-            cnt[m] += np.bincount(pix, minlength=npx)
-            cov[m] += np.bincount(pix, weights=t.reflect[on].astype(float), minlength=npx)
-            emi[m] += np.bincount(pix, weights=t.emit[on].astype(float), minlength=npx)
+            wt = weight[on]
+            self.cnt[m] += np.bincount(pix, minlength=npx)
+            self.cov[m] += np.bincount(pix, weights=t.reflect[on] * wt, minlength=npx)
+            self.emi[m] += np.bincount(pix, weights=t.emit[on] * wt, minlength=npx)
             for c in range(3):
-                dif[m, :, c] += np.bincount(pix, weights=t.diffuse[on, c], minlength=npx)
+                self.dif[m, :, c] += np.bincount(pix, weights=t.diffuse[on, c] * wt, minlength=npx)
             r = on & t.reflect
-            spec[m].append((t.pixel[r], t.spec_h[r], t.spec_w[r]))
-    nl = len(scene.lights)
-    packed = []
-    for m in range(M):
-        if spec[m]:
-            packed.append(tuple(np.concatenate([s[i] for s in spec[m]]) for i in range(3)))
-        else:
-            packed.append((np.zeros(0, np.int64), np.zeros((0, nl)), np.zeros((0, nl, 3))))
-    return Basis(shape=(H, W), supersample=supersample, coverage=(cov / k2).reshape(M, H, W),
-                 emission=(emi / k2).reshape(M, H, W), diffuse=(dif / k2).reshape(M, H, W, 3),
-                 pure=(cnt == k2).reshape(M, H, W), ambient=scene.ambient, miss=(miss / k2).reshape(H, W),
-                 _spec=tuple(packed))
+            self.spec[m].append((t.pixel[r], t.spec_h[r], t.spec_w[r] * weight[r][:, None, None]))
+
+    def basis(self, supersample: int) -> Basis:
+        H, W, M = self.H, self.W, self.M
+        nl = len(self.scene.lights)
+        packed = []
+        for m in range(M):
+            if self.spec[m]:
+                packed.append(tuple(np.concatenate([s[i] for s in self.spec[m]]) for i in range(3)))
+            else:
+                packed.append((np.zeros(0, np.int64), np.zeros((0, nl)), np.zeros((0, nl, 3))))
+        return Basis(shape=(H, W), supersample=supersample, coverage=self.cov.reshape(M, H, W),
+                     emission=self.emi.reshape(M, H, W), diffuse=self.dif.reshape(M, H, W, 3),
+                     pure=(self.cnt == self.total[None, :]).reshape(M, H, W), ambient=self.scene.ambient,
+                     miss=self.miss.reshape(H, W), _spec=tuple(packed), samples=self.total.reshape(H, W))
+
+
+def compute_basis(scene: Scene, supersample: int = 1, shadows: bool = True, caster: RayCaster | None = None,
+                  tile_samples: int = DEFAULT_TILE_SAMPLES) -> Basis:
+    """The per-pixel, per-material Phong basis of the whole image (tiled like `render`)."""
+    caster = caster or RayCaster(scene)
+    acc = BasisAccumulator(scene)
+    w = 1.0 / supersample ** 2
+    for rows in _tiles(scene, supersample, tile_samples):
+        g = caster.primary(supersample, rows)
+        t = sample_terms(caster, g, shadows)
+        acc.add(g, t, np.full(len(g), w))
+    return acc.basis(supersample)

@@ -1,0 +1,216 @@
+"""Adaptive supersampling of the Phong basis: refine only the pixels whose integrand varies inside the pixel.
+
+Every pixel starts with one sample at its centre. A pixel is refined when one of three tests says the centre is not
+its box average to within `tolerance` x the reference's sigma there:
+
+- discontinuity: a neighbour's centre (8-neighbourhood) sees another shape, or another set of lights (a shadow or
+  terminator edge, a silhouette, a material boundary);
+- curvature: for a smooth integrand the box average is L + (L_xx + L_yy) / 24 in pixel units, so the centre is
+  off by |discrete Laplacian| / 24;
+- a lobe narrower than the pixel: with h = 1 - V.R at the centre and its gradient from the neighbours, the lowest h
+  inside the pixel is h_min ~ h - (|h_x| + |h_y|) / 2; the highlight it could hold, K_S I (1 - h_min)^n, minus the
+  centre's value is the error a sub-pixel highlight missed by the centre would leave.
+
+A refined pixel takes k x k stratified samples, k = 3, 9, 27, ... (levels nest: each level's strata hold the centres
+of the previous level's). It stops when |mean_k - mean_(k/3)| <= tolerance x sigma and, where the lobe test fired,
+when k is large enough that the lobe varies at most e-fold within a stratum (n (|h_x| + |h_y|) / k <= 1), or at
+`max_supersample`. The result is an ordinary Basis whose pixels have different sample counts.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .raycast import RayCaster, camera_rays
+from .scene import PhongParams, Scene
+from .shading import Basis, BasisAccumulator, DEFAULT_TILE_SAMPLES, sample_terms, shade_samples
+
+__all__ = ["AdaptiveStats", "adaptive_basis", "LEVELS"]
+
+LEVELS = (1, 3, 9, 27, 81)
+SAFETY = 0.5
+
+
+@dataclass(frozen=True)
+class AdaptiveStats:
+    """What the refinement did: pixels per final level, camera and shadow rays cast, pixels left unresolved at
+    the cap (their estimated error still above tolerance x sigma)."""
+    pixels_per_level: dict
+    camera_rays: int
+    shadow_rays: int
+    unresolved: int
+    flagged: dict
+
+    def to_dict(self) -> dict:
+        return {"pixels_per_level": {str(k): v for k, v in self.pixels_per_level.items()},
+                "camera_rays": self.camera_rays, "shadow_rays": self.shadow_rays, "unresolved": self.unresolved,
+                "flagged": self.flagged}
+
+
+def _film_samples(camera, pixels: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """k x k stratum centres of each pixel in `pixels` (flat indices): (pixel, film x, film y), k^2 per pixel."""
+    a = (np.arange(k) + 0.5) / k
+    ox, oy = np.meshgrid(a, a)  # row-major strata: y outer, x inner
+    px = (pixels % camera.width).astype(np.float64)
+    py = (pixels // camera.width).astype(np.float64)
+    fx = (px[:, None] + ox.reshape(1, -1) + camera.crop_offset[0]).reshape(-1)
+    fy = (py[:, None] + oy.reshape(1, -1) + camera.crop_offset[1]).reshape(-1)
+    return np.repeat(pixels, k * k), fx, fy
+
+
+def _shadow_rays(t) -> int:
+    """Shadow rays traced for these samples: one per light that faces the point (an upper bound when shadows are
+    off)."""
+    return int(np.isfinite(t.spec_h).sum())
+
+
+def _cast(caster: RayCaster, pixels: np.ndarray, k: int, shadows: bool):
+    fpix, fx, fy = _film_samples(caster.scene.camera, pixels, k)
+    o, d, tn, tf = camera_rays(caster.scene.camera, fx, fy)
+    g = caster.intersect(o, d, tn, tf, pixel=fpix)
+    t = sample_terms(caster, g, shadows)
+    return g, t
+
+
+def _neighbours(a: np.ndarray):
+    """The 8 neighbours of every pixel of a (H, W, ...) array, edges replicated."""
+    pad = [(1, 1), (1, 1)] + [(0, 0)] * (a.ndim - 2)
+    p = np.pad(a, pad, mode="edge")
+    H, W = a.shape[:2]
+    return [p[1 + dy:1 + dy + H, 1 + dx:1 + dx + W] for dy in (-1, 0, 1) for dx in (-1, 0, 1) if dy or dx]
+
+
+def adaptive_basis(scene: Scene, sigma: np.ndarray, params: list[PhongParams] | None = None, tolerance: float = 1.0,
+                   max_supersample: int = 27, shadows: bool = True, caster: RayCaster | None = None,
+                   tile_samples: int = DEFAULT_TILE_SAMPLES) -> tuple[Basis, AdaptiveStats]:
+    """The Phong basis with per-pixel sample counts: refine until the estimated aliasing error of the Phong image
+    (with `params`, default the materials' own) is below tolerance x sigma (H, W) or (H, W, 3) at each pixel."""
+    caster = caster or RayCaster(scene)
+    cam = scene.camera
+    H, W = cam.height, cam.width
+    npx = H * W
+    levels = [k for k in LEVELS if k <= max_supersample]
+    if levels[-1] != max_supersample and max_supersample > 1:
+        raise ValueError(f"max_supersample must be one of {LEVELS}, got {max_supersample}")
+    sig = np.asarray(sigma, np.float64)
+    if sig.ndim == 2:
+        sig = np.repeat(sig[..., None], 3, axis=-1)
+    # SAFETY: the error estimates below are estimates; refining at half the tolerance keeps the realised error
+    # under it (measured in benchmarks/bench_adaptive.py)
+    sig = np.maximum(np.nan_to_num(sig, nan=0.0), 1e-300).reshape(npx, 3) * tolerance * SAFETY
+    pmap = {m.name: (params[i] if params is not None else m.phong) for i, m in enumerate(scene.materials)}
+    plist = [pmap[m.name] for m in scene.materials] + [PhongParams()]
+
+    # level 1: the pixel centres
+    allpix = np.arange(npx)
+    g1, t1 = _cast(caster, allpix, 1, shadows)
+    rays_cam, rays_sh = npx, _shadow_rays(t1)
+    L1 = shade_samples(scene, t1, pmap)  # (npx, 3)
+    img = L1.reshape(H, W, 3)
+    nl = len(scene.lights)
+    shape_id = np.where(g1.hit, g1.shape, -1).reshape(H, W)
+    lit = np.isfinite(t1.spec_h).reshape(H, W, nl)  # which lights reach the centre (shadow, terminator)
+    disc = np.zeros((H, W), bool)
+    for nb_ in _neighbours(shape_id):
+        disc |= nb_ != shape_id
+    for nb_ in _neighbours(lit):
+        disc |= np.any(nb_ != lit, axis=-1)
+    # the contrast across each flagged edge: an edge between this centre and a neighbour's that the samples have
+    # not seen lies within half a stratum of the pixel's border, an error of at most contrast / (2k) at level k
+    contrast = np.zeros((H, W, 3))
+    for nb_s, nb_l, nb_v in zip(_neighbours(shape_id), _neighbours(lit), _neighbours(img)):
+        differs = (nb_s != shape_id) | np.any(nb_l != lit, axis=-1)
+        contrast = np.maximum(contrast, np.where(differs[..., None], np.abs(nb_v - img), 0.0))
+    contrast = contrast.reshape(npx, 3)
+    lap = sum(_neighbours(img)[i] for i in (1, 3, 4, 6)) - 4 * img  # 4-neighbour discrete Laplacian
+    curv = np.any(np.abs(lap).reshape(npx, 3) / 24.0 > sig, axis=1)
+    # a lobe narrower than the pixel: h gradient from the 4-neighbours (same state only; others are flagged above)
+    need_k = np.ones(npx)
+    lobe = np.zeros(npx, bool)
+    if nl:
+        mat = np.where(g1.hit, g1.material, -1)
+        n_of = np.array([p.shininess for p in plist])[mat]  # (npx,)
+        ks = np.stack([p.k_s for p in plist])[mat]  # (npx, 3)
+        h = np.where(np.isfinite(t1.spec_h), t1.spec_h, np.nan).reshape(H, W, nl)
+        nbs = _neighbours(h)
+        hx = 0.5 * (nbs[4] - nbs[3])
+        hy = 0.5 * (nbs[6] - nbs[1])
+        spread = np.nan_to_num(0.5 * (np.abs(hx) + np.abs(hy)), nan=0.0).reshape(npx, nl)
+        hc = np.nan_to_num(h.reshape(npx, nl), nan=np.inf)
+        hmin = np.maximum(hc - spread, 0.0)
+        with np.errstate(invalid="ignore", over="ignore", divide="ignore"):
+            from .shading import specular_power
+
+            gain = specular_power(hmin, n_of[:, None]) - specular_power(hc, n_of[:, None])  # (npx, nl)
+            miss_err = np.einsum("pl,plc->pc", np.nan_to_num(gain), t1.spec_w) * ks
+        lobe = np.any(miss_err > sig, axis=1)
+        need_k = np.where(lobe, np.max(np.where(np.isfinite(hc), 2 * spread * n_of[:, None], 0.0), axis=1), 0.0)
+    flagged = disc.reshape(-1) | curv | lobe
+    flags = {"discontinuity": int(disc.sum()), "curvature": int(curv.sum()), "lobe": int(lobe.sum()),
+             "any": int(flagged.sum())}
+
+    acc = BasisAccumulator(scene)
+    final_level = np.ones(npx, np.int64)
+    keep1 = ~flagged if len(levels) > 1 else np.ones(npx, bool)
+    sel = keep1[g1.pixel]
+    _add_subset(acc, g1, t1, sel, 1.0)
+    prev_mean = L1
+    active = np.nonzero(~keep1)[0]
+    unresolved = 0
+    for li, k in enumerate(levels[1:], start=1):
+        if len(active) == 0:
+            break
+        last = li == len(levels) - 1
+        per = max(1, tile_samples // (k * k * max(1, nl)))
+        done_mask = np.zeros(len(active), bool)
+        means = np.zeros((len(active), 3))
+        edge_err = np.zeros((len(active), 3))
+        chunks = []
+        for s0 in range(0, len(active), per):
+            pix = active[s0:s0 + per]
+            g, t = _cast(caster, pix, k, shadows)
+            rays_cam += len(g)
+            rays_sh += _shadow_rays(t)
+            L = shade_samples(scene, t, pmap).reshape(len(pix), k * k, 3)
+            means[s0:s0 + len(pix)] = L.mean(axis=1)
+            # a pixel whose samples see different shapes or lights holds an edge: k x k strata place it to within
+            # one stratum row, an error up to (its contrast) / k
+            sid = np.where(g.hit, g.shape, -1).reshape(len(pix), k * k)
+            lt = np.isfinite(t.spec_h).reshape(len(pix), k * k, nl)
+            mixed = np.any(sid != sid[:, :1], axis=1) | np.any(lt != lt[:, :1], axis=(1, 2))
+            edge_err[s0:s0 + len(pix)] = np.where(mixed[:, None], (L.max(axis=1) - L.min(axis=1)) / k, 0.0)
+            chunks.append((s0, pix, g, t))
+        err = np.maximum(np.maximum(np.abs(means - prev_mean[active]), edge_err), contrast[active] / (2 * k))
+        ok = np.all(err <= sig[active], axis=1) & (need_k[active] <= k)
+        done_mask = ok | last
+        if last:
+            unresolved = int((~ok).sum())
+        for s0, pix, g, t in chunks:
+            d = done_mask[s0:s0 + len(pix)]
+            if d.any():
+                take = np.repeat(d, k * k)
+                _add_subset(acc, g, t, take, 1.0 / (k * k))
+        final_level[active[done_mask]] = k
+        pm = prev_mean.copy()
+        pm[active] = means
+        prev_mean = pm
+        active = active[~done_mask]
+    basis = acc.basis(0)
+    per_level = {k: int((final_level == k).sum()) for k in levels}
+    return basis, AdaptiveStats(pixels_per_level=per_level, camera_rays=int(rays_cam), shadow_rays=int(rays_sh),
+                                unresolved=unresolved, flagged=flags)
+
+
+def _add_subset(acc: BasisAccumulator, g, t, sel: np.ndarray, weight: float) -> None:
+    if not sel.any():
+        return
+    from dataclasses import replace
+
+    gs = replace(g, **{f: getattr(g, f)[sel] for f in ("pixel", "hit", "t", "p", "n_geo", "n_sh", "view", "shape",
+                                                        "material", "prim", "bary", "edge")})
+    ts = replace(t, **{f: getattr(t, f)[sel] for f in ("pixel", "material", "hit", "reflect", "emit", "diffuse",
+                                                        "spec_h", "spec_w")})
+    acc.add(gs, ts, np.full(int(sel.sum()), weight))

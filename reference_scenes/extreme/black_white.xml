@@ -1,0 +1,43 @@
+<?xml version="1.0" encoding="utf-8"?>
+<!-- Stiff case: a black (rho = 0) and a white (rho = 1) diffuse sphere. -->
+<scene version="3.0.0">
+    <integrator type="direct"/>
+    <sensor type="perspective">
+        <float name="fov" value="50"/>
+        <float name="near_clip" value="0.01"/>
+        <float name="far_clip" value="10000.0"/>
+        <transform name="to_world">
+            <lookat origin="0, 2.5, 6" target="0, 0.8, 0" up="0, 1, 0"/>
+        </transform>
+        <sampler type="independent"><integer name="sample_count" value="64"/></sampler>
+        <film type="hdrfilm">
+            <integer name="width" value="64"/><integer name="height" value="48"/>
+            <rfilter type="box"/>
+        </film>
+    </sensor>
+    <bsdf type="diffuse" id="ground"><rgb name="reflectance" value="0.5, 0.5, 0.5"/></bsdf>
+    <shape type="rectangle" id="plane">
+        <transform name="to_world">
+            <rotate x="1" angle="-90"/>
+            <scale value="6"/>
+            <translate y="0.0"/>
+        </transform>
+        <ref id="ground"/>
+    </shape>
+    <bsdf type="diffuse" id="black"><rgb name="reflectance" value="0.0, 0.0, 0.0"/></bsdf>
+    <bsdf type="diffuse" id="white"><rgb name="reflectance" value="1.0, 1.0, 1.0"/></bsdf>
+    <shape type="sphere" id="black_ball">
+        <point name="center" value="-1.1, 1, 0"/>
+        <float name="radius" value="1"/>
+        <ref id="black"/>
+    </shape>
+    <shape type="sphere" id="white_ball">
+        <point name="center" value="1.1, 1, 0"/>
+        <float name="radius" value="1"/>
+        <ref id="white"/>
+    </shape>
+    <emitter type="point" id="lamp">
+        <point name="position" value="0, 5, 3"/>
+        <rgb name="intensity" value="40, 40, 40"/>
+    </emitter>
+</scene>
