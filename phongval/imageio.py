@@ -9,9 +9,9 @@ import tempfile
 
 import numpy as np
 
-from .errors import InputError
+from .errors import InputError, OutputError
 
-__all__ = ["write_image", "read_exr", "srgb_encode", "atomic_path", "check_output"]
+__all__ = ["write_image", "read_exr", "srgb_encode", "atomic_path", "check_output", "deferred_interrupt"]
 
 
 def srgb_encode(linear: np.ndarray) -> np.ndarray:
@@ -21,18 +21,53 @@ def srgb_encode(linear: np.ndarray) -> np.ndarray:
 
 
 def check_output(path: str) -> None:
-    """Fail early, before any long work, when `path` cannot be written: create its folder, test writing there."""
-    with atomic_path(path):
-        pass
-    os.unlink(path)
+    """Fail early, before any long work, when `path` cannot be written: create its folder and test writing a
+    temporary file there. An existing file at `path` is left as it is (a failed or interrupted run keeps it)."""
+    probe = atomic_path(path)
+    probe.__enter__()
+    probe.__exit__(RuntimeError, None, None)  # discard the temporary file, publish nothing
+
+
+class deferred_interrupt:
+    """Hold SIGINT back while a few file-system calls that must not be split run (creating a temporary file and
+    remembering its name; renaming it into place); the interrupt is raised when the block ends. Only in the main
+    thread, where Python delivers signals; elsewhere a no-op."""
+
+    def __enter__(self):
+        import signal
+        import threading
+
+        self.pending = False
+        self.old = None
+        if threading.current_thread() is threading.main_thread():
+            def hold(signum, frame):
+                self.pending = True
+
+            try:
+                self.old = signal.signal(signal.SIGINT, hold)
+            except (ValueError, TypeError):  # no signal support here
+                self.old = None
+        return self
+
+    def __exit__(self, exc_type, exc, tb):
+        import signal
+
+        if self.old is not None:
+            signal.signal(signal.SIGINT, self.old)
+        if self.pending and exc_type is None:
+            raise KeyboardInterrupt
+        return False
 
 
 class atomic_path:
-    """Context manager giving a temporary path beside `path`; on success it is renamed to `path`."""
+    """Context manager giving a temporary path beside `path`; on success it is renamed to `path`. On any failure
+    the temporary file is removed, and an OSError (a full disk, a folder that cannot be written) becomes one
+    OutputError naming `path`."""
 
     def __init__(self, path: str, suffix: str = ""):
         self.path = path
         self.suffix = suffix or os.path.splitext(path)[1]
+        self.tmp = None
 
     def __enter__(self) -> str:
         folder = os.path.dirname(os.path.abspath(self.path))
@@ -43,18 +78,28 @@ class atomic_path:
                 raise InputError(f"{self.path}: cannot create output folder {folder} ({exc.strerror})") from None
         if not os.access(folder, os.W_OK):
             raise InputError(f"{self.path}: output folder {folder} is not writable")
-        try:
-            fd, self.tmp = tempfile.mkstemp(prefix=".phongval-", suffix=self.suffix, dir=folder)
-        except OSError as exc:
-            raise InputError(f"{self.path}: cannot write in {folder} ({exc.strerror})") from None
-        os.close(fd)
+        with deferred_interrupt():
+            try:
+                fd, self.tmp = tempfile.mkstemp(prefix=".phongval-", suffix=self.suffix, dir=folder)
+            except OSError as exc:
+                raise InputError(f"{self.path}: cannot write in {folder} ({exc.strerror})") from None
+            os.close(fd)
         return self.tmp
 
     def __exit__(self, exc_type, exc, tb):
-        if exc_type is None:
-            os.replace(self.tmp, self.path)
-        elif os.path.exists(self.tmp):
-            os.unlink(self.tmp)
+        with deferred_interrupt():
+            if exc_type is None:
+                try:
+                    os.replace(self.tmp, self.path)
+                    return False
+                except OSError as err:
+                    exc_type, exc = type(err), err
+            try:
+                os.unlink(self.tmp)
+            except FileNotFoundError:
+                pass
+        if isinstance(exc, OSError):
+            raise OutputError.from_os(self.path, exc) from None
         return False
 
 
