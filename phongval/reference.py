@@ -28,7 +28,8 @@ from .errors import InputError, PhongvalError
 from .scene import Scene, file_digest
 
 __all__ = ["Reference", "ReferenceCache", "render_reference", "render_aov", "Correspondence", "check_correspondence",
-           "INTEGRATORS", "default_cache_dir", "load_reference", "save_reference", "REFERENCE_FORMAT"]
+           "INTEGRATORS", "default_cache_dir", "load_reference", "save_reference", "REFERENCE_FORMAT",
+           "batch_key"]
 
 INTEGRATORS = ("path", "direct")
 REFERENCE_FORMAT = 1  # bump when the stored layout or the rendering recipe changes
@@ -166,6 +167,11 @@ def request_key(request: dict) -> str:
     return hashlib.sha256(json.dumps(request, sort_keys=True).encode()).hexdigest()[:32]
 
 
+def batch_key(key: str, batch: int) -> str:
+    """The cache key of batch `batch` (0-based) of the reference whose request has key `key`."""
+    return request_key({"reference": key, "batch": int(batch)})
+
+
 def render_reference(scene: Scene, integrator: str = "direct", spp: int = 64, batches: int = 8, seed: int = 0,
                      max_depth: int | None = None, variant: str | None = None, cache: "ReferenceCache | None" = None,
                      progress=None) -> Reference:
@@ -202,9 +208,21 @@ def render_reference(scene: Scene, integrator: str = "direct", spp: int = 64, ba
     t0 = time.perf_counter()
     total = None
     sq = None
+    # Each finished batch is cached on its own (atomically, keyed by the request and the batch index), so an
+    # interrupted render resumes from the batches it had finished. Mitsuba's float32 image is stored exactly, so a
+    # resumed reference equals an uninterrupted one bit for bit. The batches are dropped once combined.
+    batch_keys = [batch_key(key, b) for b in range(batches)]
+    cached = 0
     for b in range(batches):
-        img = np.array(mi.render(ms, sensor=sensor, integrator=integ, spp=per_batch, seed=seed + b),
-                       dtype=np.float64)[..., :3]
+        img = cache.get_batch(batch_keys[b]) if cache is not None else None
+        if img is None:
+            img = np.array(mi.render(ms, sensor=sensor, integrator=integ, spp=per_batch, seed=seed + b),
+                           dtype=np.float64)[..., :3]
+            if cache is not None:
+                cache.put_batch(batch_keys[b], img, {"key": batch_keys[b], "reference": key, "batch": b,
+                                                     "seed": seed + b, "spp": per_batch})
+        else:
+            cached += 1
         total = img if total is None else total + img
         sq = img * img if sq is None else sq + img * img
         if progress:
@@ -214,10 +232,11 @@ def render_reference(scene: Scene, integrator: str = "direct", spp: int = 64, ba
     # unbiased sample variance of the batch means, divided by B: the variance of the overall mean
     var = np.maximum(sq - batches * mean * mean, 0.0) / (batches - 1) / batches
     meta = {**request, "key": key, "render_seconds": elapsed, "overrides": overrides,
-            "spp_per_batch": per_batch, "scene": scene.path}
+            "spp_per_batch": per_batch, "batches_cached": cached, "scene": scene.path}
     ref = Reference(mean=mean, variance=var, meta=meta)
     if cache is not None:
         cache.put(key, ref)
+        cache.drop_batches(batch_keys)
     return ref
 
 
@@ -256,10 +275,53 @@ def load_reference(path: str, expect_shape: tuple[int, int] | None = None) -> Re
 
 class ReferenceCache:
     """Content-addressed references in `root/references/<key>.exr`. A truncated or corrupt entry is detected on
-    read (unreadable, wrong channels, or a key that does not match its name), removed and rendered again."""
+    read (unreadable, wrong channels, or a key that does not match its name), removed and rendered again.
+    While a reference renders, each finished batch is kept in `root/batches/<batch key>.exr` (R, G, B), so an
+    interrupted render resumes; they are removed once the reference is stored."""
 
     def __init__(self, root: str | None = None):
         self.root = os.path.join(root or default_cache_dir(), "references")
+        self.batch_root = os.path.join(root or default_cache_dir(), "batches")
+
+    def batch_path(self, key: str) -> str:
+        return os.path.join(self.batch_root, f"{key}.exr")
+
+    def get_batch(self, key: str) -> np.ndarray | None:
+        """A cached batch image (H, W, 3) float64, or None; a corrupt entry is removed (and rendered again)."""
+        from .imageio import read_exr
+
+        p = self.batch_path(key)
+        if not os.path.isfile(p):
+            return None
+        try:
+            data, channels, attrs = read_exr(p)
+            if channels[:3] != ["R", "G", "B"] or json.loads(attrs.get("phongval:meta", "{}")).get("key") != key:
+                raise InputError(f"{p}: not the batch it is named after")
+            return data[..., :3].astype(np.float64)
+        except (PhongvalError, OSError, ValueError):
+            import warnings
+
+            warnings.warn(f"cache entry {p} is corrupt; rendering that batch again", RuntimeWarning, stacklevel=2)
+            try:
+                os.unlink(p)
+            except OSError:
+                pass
+            return None
+
+    def put_batch(self, key: str, image: np.ndarray, meta: dict) -> str:
+        from .imageio import write_image
+
+        os.makedirs(self.batch_root, exist_ok=True)
+        p = self.batch_path(key)
+        write_image(p, image, channels=["R", "G", "B"], metadata={"phongval:meta": json.dumps(meta, sort_keys=True)})
+        return p
+
+    def drop_batches(self, keys) -> None:
+        for k in keys:
+            try:
+                os.unlink(self.batch_path(k))
+            except FileNotFoundError:
+                pass
 
     def path(self, key: str) -> str:
         return os.path.join(self.root, f"{key}.exr")
