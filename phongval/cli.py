@@ -44,6 +44,10 @@ def _progress(label: str):
     return cb
 
 
+_FIT_JSON_MARKS = ("reference", "integrator", "supersample", "not_fitted")  # top-level keys only a fit.json has
+_FIT_OPTIMUM_KEYS = ("k_a", "k_d", "k_s", "n")  # what every fit.json optimum holds (n is null when left out)
+
+
 def load_params(path: str, scene) -> dict:
     """Phong parameters from JSON: {"materials": {NAME: {k_e, k_a, k_d, k_s, n}}} (or the inner mapping alone).
     Values missing for a material keep its BSDF-derived starting values; unknown material names are an error."""
@@ -63,16 +67,36 @@ def load_params(path: str, scene) -> dict:
     if not isinstance(mats, dict):
         raise InputError(f"{path}: 'materials' must be an object mapping material names to parameters")
     names = {m.name: m for m in scene.materials}
+    # a fit.json (written by `phongval fit` or `validate`) is recognised by its top-level keys; each of its
+    # materials must then hold an optimum with every fitted key, or the file is not what it claims to be
+    is_fit = mats is not data and any(k in data for k in _FIT_JSON_MARKS)
     out = {}
     for name, vals in mats.items():
         if name not in names:
             raise InputError(f"{path}: material {name!r} is not in the scene (it has {', '.join(names)})")
         if not isinstance(vals, dict):
             raise InputError(f"{path}: materials.{name} must be an object of k_e, k_a, k_d, k_s, n")
-        if isinstance(vals.get("optimum"), dict):  # a fit.json: take each material's optimum
-            vals = {k: v for k, v in vals["optimum"].items() if k in ("k_a", "k_d", "k_s", "n") and v is not None}
+        if is_fit or "optimum" in vals:  # a fit.json: take each material's optimum
+            opt = vals.get("optimum")
+            if not isinstance(opt, dict):
+                raise InputError(f"{path}: materials.{name}: missing key 'optimum'; expected a fit.json written by "
+                                 f"phongval fit (or a parameter file of k_e, k_a, k_d, k_s, n)")
+            lacking = [k for k in _FIT_OPTIMUM_KEYS if k not in opt]
+            if lacking:
+                raise InputError(f"{path}: materials.{name}.optimum: missing key {lacking[0]!r}; expected "
+                                 f"{', '.join(_FIT_OPTIMUM_KEYS)}")
+            vals = {k: v for k, v in opt.items() if k in _FIT_OPTIMUM_KEYS and v is not None}
         out[name] = PhongParams.from_dict(vals, where=f"{path}: materials.{name}", base=names[name].phong)
     return out
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with its errors as phongval's one line (argparse prints the usage and the error on two or more)."""
+
+    def error(self, message):
+        from .errors import InputError
+
+        raise InputError(f"{message} (see {self.prog} --help)")
 
 
 def _resolution(text: str):
@@ -166,6 +190,7 @@ def cmd_reference(args) -> int:
     ref = render_reference(scene, integrator, spp=args.spp, batches=args.batches, seed=args.seed,
                            max_depth=args.max_depth, variant=args.variant, cache=_cache(args),
                            progress=_progress(f"reference {os.path.basename(args.scene)}"))
+    _report_resumed(ref)
     save_reference(args.out, ref)
     m = ref.meta
     how = "cache hit" if m.get("cache") == "hit" else f"rendered in {m['render_seconds']:.2f} s"
@@ -230,8 +255,17 @@ def _reference_for(scene, args):
     ref = render_reference(scene, integrator, spp=args.spp, batches=args.batches, seed=args.seed,
                            max_depth=args.max_depth, variant=args.variant, cache=_cache(args),
                            progress=_progress(f"reference {os.path.basename(args.scene)}"))
+    _report_resumed(ref)
     ref.check_finite(f"reference of {args.scene}")
     return ref, integrator
+
+
+def _report_resumed(ref) -> None:
+    """One stderr line when a render resumed from batches an interrupted run had cached."""
+    n = ref.meta.get("batches_cached", 0) if ref.meta.get("cache") != "hit" else 0
+    if n:
+        print(f"phongval: reference: resumed, {n} of {ref.meta['batches']} batches taken from the cache",
+              file=sys.stderr, flush=True)
 
 
 def run_fits(scene, args, ref, integrator):
@@ -351,11 +385,67 @@ def _up_to_date(out: str, key: str):
             doc = json.load(fh)
     except (OSError, ValueError):
         return None
-    if doc.get("run_key") != key:
+    if not isinstance(doc, dict) or doc.get("run_key") != key:
         return None
-    if not all(os.path.isfile(os.path.join(out, f)) for f in doc.get("files", [])):
+    # a fit.json lacking any key the reuse needs (or listing no files) is not trusted: the work is redone
+    files = doc.get("files")
+    if (not isinstance(files, list) or not files or not all(isinstance(f, str) for f in files)
+            or not isinstance(doc.get("summary"), str) or not isinstance(doc.get("index_entries"), list)
+            or not isinstance(doc.get("materials"), dict)):
+        return None
+    if not all(os.path.isfile(os.path.join(out, f)) for f in files):
         return None
     return doc
+
+
+class _staged:
+    """A staging folder `out/.phongval-stage-*` for a report; removed on exit, whatever happened. An OutputError
+    raised while writing into it names the file's place in `out`, where it would have been published."""
+
+    def __init__(self, out: str):
+        self.out = out
+
+    def __enter__(self) -> str:
+        import tempfile
+
+        from .errors import OutputError
+
+        try:
+            self.stage = tempfile.mkdtemp(prefix=".phongval-stage-", dir=self.out)
+        except OSError as exc:
+            raise OutputError.from_os(self.out, exc) from None
+        return self.stage
+
+    def __exit__(self, exc_type, exc, tb):
+        import shutil
+
+        from .errors import OutputError
+
+        shutil.rmtree(self.stage, ignore_errors=True)
+        if isinstance(exc, OutputError) and exc.path.startswith(self.stage):
+            raise OutputError(os.path.join(self.out, os.path.relpath(exc.path, self.stage)), exc.reason) from None
+        if isinstance(exc, OSError):
+            raise OutputError.from_os(os.path.join(self.out, os.path.relpath(exc.filename, self.stage))
+                                      if isinstance(exc.filename, str) and exc.filename.startswith(self.stage)
+                                      else self.out, exc) from None
+        return False
+
+
+def _publish(stage: str, out: str) -> None:
+    """Move every file of `stage` to the same place in `out` (renames within one file system), fit.json last: a
+    folder whose fit.json names these files holds all of them. SIGINT waits until the moves are done."""
+    from .imageio import deferred_interrupt
+
+    with deferred_interrupt():
+        moves = []
+        for d, _, fs in os.walk(stage):
+            for f in fs:
+                src = os.path.join(d, f)
+                moves.append((os.path.relpath(src, stage) == "fit.json", src,
+                              os.path.join(out, os.path.relpath(src, stage))))
+        for _, src, dst in sorted(moves):
+            os.makedirs(os.path.dirname(dst), exist_ok=True)
+            os.replace(src, dst)
 
 
 def validate_scene(path: str, out: str, args) -> list[dict]:
@@ -364,10 +454,10 @@ def validate_scene(path: str, out: str, args) -> list[dict]:
     key = _run_key(path, args)
     done = None if getattr(args, "force", False) else _up_to_date(out, key)
     if done is not None:
-        print(done.get("summary", ""), end="")
+        print(done["summary"], end="")
         print(f"up to date: {out} holds the results of these inputs (scene files, settings, phongval's source "
               f"unchanged); --force redoes the work")
-        return done.get("index_entries", [])
+        return done["index_entries"]
     from .analysis import material_departure, pixel_angles, split_departure
     from .imageio import atomic_path, check_output
     from .raycast import RayCaster
@@ -404,67 +494,71 @@ def validate_scene(path: str, out: str, args) -> list[dict]:
     timings["raycast_and_fit_s"] = time.perf_counter() - t
     t = time.perf_counter()
     _stage("analysis and reports")
-    params = [m.phong for m in scene.materials]
-    for name, f in fits.items():
-        o = f.optimum
-        params[scene.material_index(name)] = PhongParams(k_e=scene.materials[scene.material_index(name)].phong.k_e,
-                                                         k_a=o["k_a"], k_d=o["k_d"], k_s=o["k_s"],
-                                                         shininess=o["n"] if o["n"] is not None else 1.0)
-    kinds = {f.ambient_kind for f in fits.values()}
-    amb = np.ones(3) if kinds == {"unit"} else None
-    phong = basis.radiance(params, ambient=amb)
-    phong_direct = basis.radiance([dataclasses.replace(p, k_a=np.zeros(3)) for p in params], ambient=amb)
-    angles = pixel_angles(scene, caster, gbuffer=centres)
-    H, W = basis.shape
-    entries = []
-    context = {"overrides": ref.meta.get("overrides", []), "correspondence": corr.to_dict()}
-    departures = {}
-    for name, f in fits.items():
-        mask = np.zeros(H * W, bool)
-        mask[f.extra["pixel_index"]] = True
-        mask = mask.reshape(H, W)
-        dep = material_departure(scene, name, phong, ref, mask, angles)
-        departures[name] = dep
-        ctx = dict(context, timings=timings)
-        if args.split:
-            ctx["split"] = split_departure(direct_ref.mean, path_ref.mean, phong_direct, phong - phong_direct, mask)
-        page, md = write_material_report(out, label, f, dep, ref.mean, ctx)
-        o = f.optimum
-        entries.append({"scene": label, "material": name, "model": f.model, "page": os.path.basename(page),
-                        "md": os.path.basename(md), "k_d": f"{o['k_d'][1]:.4g}", "k_s": f"{o['k_s'][1]:.4g}",
-                        "n": f"{o['n']:.4g}" if o["n"] is not None else "-",
-                        "reduced_chi2": f"{f.chi2['reduced_chi2']:.4g}", "flip": f"{dep.metrics['flip']:.4g}"})
-    for name, why in skipped.items():
-        entries.append({"scene": label, "material": name, "model": f"not fitted: {why}", "k_d": "-", "k_s": "-",
-                        "n": "-", "reduced_chi2": "-", "flip": "-"})
-    write_index(out, entries)
-    write_mtl(os.path.join(out, "materials.mtl"), fits)
-    timings["analysis_and_report_s"] = time.perf_counter() - t
-    timings["total_s"] = time.perf_counter() - t_all
-    import contextlib
-    import io
+    # every report file is written into a staging folder inside `out` and published only when all of them are
+    # complete (fit.json last), so a failure or an interrupt leaves `out` as it was: no half-written report
+    with _staged(out) as stage:
+        params = [m.phong for m in scene.materials]
+        for name, f in fits.items():
+            o = f.optimum
+            params[scene.material_index(name)] = PhongParams(k_e=scene.materials[scene.material_index(name)].phong.k_e,
+                                                             k_a=o["k_a"], k_d=o["k_d"], k_s=o["k_s"],
+                                                             shininess=o["n"] if o["n"] is not None else 1.0)
+        kinds = {f.ambient_kind for f in fits.values()}
+        amb = np.ones(3) if kinds == {"unit"} else None
+        phong = basis.radiance(params, ambient=amb)
+        phong_direct = basis.radiance([dataclasses.replace(p, k_a=np.zeros(3)) for p in params], ambient=amb)
+        angles = pixel_angles(scene, caster, gbuffer=centres)
+        H, W = basis.shape
+        entries = []
+        context = {"overrides": ref.meta.get("overrides", []), "correspondence": corr.to_dict()}
+        departures = {}
+        for name, f in fits.items():
+            mask = np.zeros(H * W, bool)
+            mask[f.extra["pixel_index"]] = True
+            mask = mask.reshape(H, W)
+            dep = material_departure(scene, name, phong, ref, mask, angles)
+            departures[name] = dep
+            ctx = dict(context, timings=timings)
+            if args.split:
+                ctx["split"] = split_departure(direct_ref.mean, path_ref.mean, phong_direct, phong - phong_direct, mask)
+            page, md = write_material_report(stage, label, f, dep, ref.mean, ctx)
+            o = f.optimum
+            entries.append({"scene": label, "material": name, "model": f.model, "page": os.path.basename(page),
+                            "md": os.path.basename(md), "k_d": f"{o['k_d'][1]:.4g}", "k_s": f"{o['k_s'][1]:.4g}",
+                            "n": f"{o['n']:.4g}" if o["n"] is not None else "-",
+                            "reduced_chi2": f"{f.chi2['reduced_chi2']:.4g}", "flip": f"{dep.metrics['flip']:.4g}"})
+        for name, why in skipped.items():
+            entries.append({"scene": label, "material": name, "model": f"not fitted: {why}", "k_d": "-", "k_s": "-",
+                            "n": "-", "reduced_chi2": "-", "flip": "-"})
+        write_index(stage, entries)
+        write_mtl(os.path.join(stage, "materials.mtl"), fits)
+        timings["analysis_and_report_s"] = time.perf_counter() - t
+        timings["total_s"] = time.perf_counter() - t_all
+        import contextlib
+        import io
 
-    buf = io.StringIO()
-    with contextlib.redirect_stdout(buf):
-        print_fit_table(fits, skipped)
-        for name, dep in departures.items():
-            m = dep.metrics
-            print(f"  {name}: RMSE {m['rmse']:.4g}, rel. MSE {m['rel_mse']:.3g}, SMAPE {m['smape']:.3g}, "
-                  f"FLIP {m['flip']:.3g}, CIEDE2000 {m['ciede2000']:.3g}")
-        print(f"correspondence: {corr.mask_mismatches} mask mismatches, position {corr.max_position_error:.1e} of "
-              f"the scene size ({'pass' if corr.passed else 'FAIL'})")
-        print(f"report: {os.path.join(out, 'index.html')} (timings: "
-              + ", ".join(f"{k} {v:.2f}" for k, v in timings.items()) + ")")
-    files = sorted(os.path.relpath(os.path.join(d, f), out) for d, _, fs in os.walk(out) for f in fs
-                   if f != "fit.json" and not f.startswith(".phongval-"))
-    doc = {"scene": scene.path, "run_key": key, "integrator": integrator, "supersample": args.supersample,
-           "reference": {k: v for k, v in ref.meta.items() if k != "scene"}, "correspondence": corr.to_dict(),
-           "timings": timings, "materials": {n: {**_fit_json(f), "departure": departures[n].to_dict()}
-                                             for n, f in fits.items()}, "not_fitted": skipped,
-           "summary": buf.getvalue(), "index_entries": entries, "files": files}
-    with atomic_path(os.path.join(out, "fit.json")) as tmp:
-        with open(tmp, "w") as fh:
-            json.dump(doc, fh, indent=1, default=float)
+        buf = io.StringIO()
+        with contextlib.redirect_stdout(buf):
+            print_fit_table(fits, skipped)
+            for name, dep in departures.items():
+                m = dep.metrics
+                print(f"  {name}: RMSE {m['rmse']:.4g}, rel. MSE {m['rel_mse']:.3g}, SMAPE {m['smape']:.3g}, "
+                      f"FLIP {m['flip']:.3g}, CIEDE2000 {m['ciede2000']:.3g}")
+            print(f"correspondence: {corr.mask_mismatches} mask mismatches, position {corr.max_position_error:.1e} of "
+                  f"the scene size ({'pass' if corr.passed else 'FAIL'})")
+            print(f"report: {os.path.join(out, 'index.html')} (timings: "
+                  + ", ".join(f"{k} {v:.2f}" for k, v in timings.items()) + ")")
+        files = sorted(os.path.relpath(os.path.join(d, f), stage) for d, _, fs in os.walk(stage) for f in fs
+                       if f != "fit.json" and not f.startswith(".phongval-"))
+        doc = {"scene": scene.path, "run_key": key, "integrator": integrator, "supersample": args.supersample,
+               "reference": {k: v for k, v in ref.meta.items() if k != "scene"}, "correspondence": corr.to_dict(),
+               "timings": timings, "materials": {n: {**_fit_json(f), "departure": departures[n].to_dict()}
+                                                 for n, f in fits.items()}, "not_fitted": skipped,
+               "summary": buf.getvalue(), "index_entries": entries, "files": files}
+        with atomic_path(os.path.join(stage, "fit.json")) as tmp:
+            with open(tmp, "w") as fh:
+                json.dump(doc, fh, indent=1, default=float)
+        _publish(stage, out)
     print(buf.getvalue(), end="")
     return entries
 
@@ -531,7 +625,7 @@ def cmd_fit(args) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="phongval", description="How far is Phong from physically based light "
+    ap = _Parser(prog="phongval", description="How far is Phong from physically based light "
                                  "transport? Mitsuba 3 references against the seed's Phong model.")
     sub = ap.add_subparsers(dest="command", required=True)
     r = sub.add_parser("render", help="render a scene with phongval's Phong ray caster")
@@ -609,16 +703,22 @@ def main(argv: list[str] | None = None) -> int:
     from .errors import PhongvalError
 
     ap = build_parser()
-    args = ap.parse_args(argv)
     warnings.simplefilter("default")
     warnings.formatwarning = lambda msg, cat, *a, **k: f"phongval: warning: {msg}\n"
     try:
+        args = ap.parse_args(argv)
         return args.func(args)
     except PhongvalError as exc:
         print(f"phongval: error: {exc}", file=sys.stderr)
         return 2
+    except OSError as exc:  # a file-system failure outside phongval's own checks: still one line, no traceback
+        where = exc.filename or "phongval"
+        text = exc.strerror or str(exc)
+        print(f"phongval: error: {where}: {text[:1].lower() + text[1:]}", file=sys.stderr)
+        return 2
     except KeyboardInterrupt:
-        print("phongval: interrupted; nothing was written", file=sys.stderr)
+        print("phongval: interrupted; no output was written (finished reference batches stay cached, so the next "
+              "run resumes)", file=sys.stderr)
         return 130
 
 
