@@ -527,6 +527,31 @@ def _referenced_files(xml_path: str) -> tuple[str, ...]:
     return tuple(files)
 
 
+_POSITIVE = {"film": ("width", "height", "crop_width", "crop_height"), "sampler": ("sample_count",)}
+
+
+def _check_sizes(path: str) -> None:
+    """Film sizes and sample counts must be positive. Mitsuba accepts 0 and then fails on something else (a width
+    of 0 is reported as a field of view out of range), so they are checked here first, naming the field."""
+    import xml.etree.ElementTree as ET
+
+    try:
+        root = ET.parse(path).getroot()
+    except ET.ParseError:
+        return  # Mitsuba reports the syntax error, with its line and column
+    for tag, names in _POSITIVE.items():
+        for el in root.iter(tag):
+            for child in el.findall("integer"):
+                name, value = child.get("name"), child.get("value", "")
+                try:
+                    v = int(value)
+                except ValueError:
+                    continue  # a $parameter, or something Mitsuba will report
+                if name in names and v < 1:
+                    raise SceneError(f"{path}: {tag} {el.get('type', '')} {name} is {v}; expected a positive "
+                                     f"integer")
+
+
 def file_digest(paths) -> str:
     """SHA-256 over the bytes of the given files (in order)."""
     h = hashlib.sha256()
@@ -552,6 +577,7 @@ def load_scene(path: str, area_light_samples: int = DEFAULT_AREA_LIGHT_SAMPLES, 
         raise InputError(f"area light samples: expected >= 1, got {area_light_samples}")
     if spot_falloff not in SPOT_FALLOFFS:
         raise InputError(f"spot falloff: expected one of {', '.join(SPOT_FALLOFFS)}, got {spot_falloff!r}")
+    _check_sizes(path)
     mi = mitsuba("scalar_rgb")
     try:
         ms = mi.load_file(path, optimize=False)
