@@ -75,7 +75,9 @@ class atomic_path:
             try:
                 os.makedirs(folder, exist_ok=True)
             except OSError as exc:
-                raise InputError(f"{self.path}: cannot create output folder {folder} ({exc.strerror})") from None
+                why = "a file is in the way" if isinstance(exc, (FileExistsError, NotADirectoryError)) else \
+                    exc.strerror
+                raise InputError(f"{self.path}: cannot create output folder {folder} ({why})") from None
         if not os.access(folder, os.W_OK):
             raise InputError(f"{self.path}: output folder {folder} is not writable")
         with deferred_interrupt():

@@ -231,7 +231,7 @@ def test_unwritable_output_folder(tmp_path, env):
                    "is not writable")
     (tmp_path / "file").write_text("a file, not a folder")
     check_case(tmp_path, env, ["render", SCENE, *SMALL, "--out", "file/o.png"], "file/o.png: cannot create output "
-               "folder")
+               "folder", "(a file is in the way)")
     check_case(tmp_path, env, ["fit", SCENE, *SMALL, "--out", "file/fit.json"], "file/fit.json: cannot create")
 
 
