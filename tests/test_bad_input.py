@@ -395,3 +395,13 @@ def test_corrupt_batch_entry_is_rendered_again(tmp_path):
     assert again.meta["batches_cached"] == 0
     np.testing.assert_array_equal(again.mean, whole.mean)
     assert os.listdir(cache.batch_root) == [] and again.meta["key"] == key
+
+
+def test_any_os_error_is_one_line(monkeypatch, capsys):
+    # a file-system failure phongval did not foresee still ends as one line naming the file, exit 2
+    def unreadable(args):
+        raise PermissionError(errno.EACCES, os.strerror(errno.EACCES), "meshes/ball.ply")
+
+    monkeypatch.setattr(cli, "cmd_render", unreadable)
+    assert cli.main(["render", SCENE, "--out", "o.png"]) == 2
+    assert capsys.readouterr().err == "phongval: error: meshes/ball.ply: permission denied\n"
