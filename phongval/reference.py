@@ -195,6 +195,7 @@ def render_reference(scene: Scene, integrator: str = "direct", spp: int = 64, ba
     if cache is not None:
         hit = cache.get(key)
         if hit is not None:
+            cache.drop_batches(batch_key(key, b) for b in range(batches))  # left by a run stopped after the put
             return hit
     mi = mitsuba(variant)
     ms = _load_mitsuba_scene(mi, scene)

@@ -395,6 +395,10 @@ def test_corrupt_batch_entry_is_rendered_again(tmp_path):
     assert again.meta["batches_cached"] == 0
     np.testing.assert_array_equal(again.mean, whole.mean)
     assert os.listdir(cache.batch_root) == [] and again.meta["key"] == key
+    # a batch left behind by a run stopped between storing the reference and dropping its batches goes on a hit
+    cache.put_batch(batch_key(key, 0), np.zeros((12, 16, 3)), {"key": batch_key(key, 0)})
+    assert render_reference(scene, "direct", spp=8, batches=4, cache=cache).meta["cache"] == "hit"
+    assert os.listdir(cache.batch_root) == []
 
 
 def test_any_os_error_is_one_line(monkeypatch, capsys):
