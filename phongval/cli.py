@@ -530,6 +530,16 @@ def cmd_fit(args) -> int:
     return 0
 
 
+def cmd_batch(args) -> int:
+    from .batch import run_batch
+
+    res = run_batch(args.manifest, out=args.out, store=args.store, scheduler=args.scheduler, workers=args.workers,
+                    serial=args.serial, force=args.force)
+    print(res["summary"])
+    print(f"index: {res['index']}\ntable: {res['csv']}, {res['parquet']}")
+    return 0 if res["stats"]["failed"] == 0 else 1
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="phongval", description="How far is Phong from physically based light "
                                  "transport? Mitsuba 3 references against the seed's Phong model.")
@@ -602,6 +612,21 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--no-cache", action="store_true")
     g.add_argument("--update-golden", action="store_true", help="rewrite the golden arrays from the current caster")
     g.set_defaults(func=cmd_regress)
+
+    b = sub.add_parser("batch", help="validate many (scene, variant, integrator, spp) jobs of a manifest, on Dask")
+    b.add_argument("manifest", metavar="MANIFEST.toml", help="scenes, sweeps and settings (see README)")
+    b.add_argument("--out", default=None, metavar="DIR", help="batch folder (default reports/batch/<manifest name>)")
+    b.add_argument("--store", default=None, metavar="DIR",
+                   help="reference store shared by the workers (default $PHONGVAL_CACHE or ~/.cache/phongval); "
+                        "a shared filesystem path on a real cluster")
+    where = b.add_mutually_exclusive_group()
+    where.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                       help="run on an existing Dask cluster (e.g. tcp://host:8786)")
+    where.add_argument("--workers", type=_positive_int, default=2, metavar="N",
+                       help="worker processes of the embedded LocalCluster (default 2)")
+    where.add_argument("--serial", action="store_true", help="run the same tasks in this process, one by one")
+    b.add_argument("--force", action="store_true", help="redo every job, even those done by an earlier run")
+    b.set_defaults(func=cmd_batch)
     return ap
 
 
