@@ -681,7 +681,7 @@ def run_batch(manifest_path: str, out: str | None = None, store: str | None = No
         else:
             stats["mode"] = "client"
         try:
-            _say(f"Dask: {stats['mode']}, {len(client.scheduler_info()['workers'])} workers")
+            _say(f"Dask: {stats['mode']}; {len(client.scheduler_info()['workers'])} workers connected")
             results.update(_run_dask(client, manifest, todo, refs, out, store, variant, force, report, ref_records))
         finally:
             if own is not None:
@@ -713,6 +713,11 @@ def file_bytes_digest(path: str) -> str:
     from .scene import _referenced_files, file_digest
 
     return file_digest(_referenced_files(path)) if os.path.isfile(path) else path
+
+
+def worker_status(dask_worker) -> tuple[int, list[str]]:
+    """(pid, keys of the tasks executing now) of a worker: for `client.run(worker_status)`."""
+    return os.getpid(), sorted(str(ts.key) for ts in dask_worker.state.executing)
 
 
 def _run_dask(client, manifest, todo, refs, out, store, variant, force, report, ref_records) -> dict:
