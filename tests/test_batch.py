@@ -237,3 +237,25 @@ def test_cluster_survives_a_killed_worker_and_matches_serial(tmp_path):
     for p in refs:
         assert load_reference(str(tmp_path / "store-cluster" / "references" / p)).meta["key"] == p[:-4]
     assert all(math.isfinite(float(r["n"])) for r in a if r["material"] == "plastic")
+
+
+@pytest.mark.slow
+def test_scheduler_address_runs_on_an_existing_cluster_and_records_failures(tmp_path, capsys):
+    from distributed import LocalCluster
+
+    broken = tmp_path / "broken.xml"
+    broken.write_text("<scene version='3.0.0'><shape type='ply'><string name='filename' value='gone.ply'/></shape>"
+                      "</scene>")
+    m = _manifest(tmp_path, SMALL + _plastic_sweep([0.2]) + f'[[scene]]\npath = "{broken}"\n')
+    out = tmp_path / "out"
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
+        code = main(["batch", m, "--scheduler", cluster.scheduler_address, "--out", str(out), "--store",
+                     str(tmp_path / "store")])
+        # the cluster is someone else's: the batch leaves it running
+        assert cluster.scheduler_info["workers"] and len(cluster.workers) == 2
+    assert code == 1
+    assert f"Dask: scheduler {cluster.scheduler_address}" in capsys.readouterr().err
+    rows = batch.read_results_csv(str(out / "results.csv"))
+    assert [(r["material"], r["status"]) for r in rows] == [("floor_white", "ok"), ("plastic", "ok"), ("", "error")]
+    assert "gone.ply" in rows[2]["error"] and "gone.ply" in (out / "index.md").read_text()
+    assert json.loads((out / "jobs" / "broken__path_16spp" / "result.json").read_text())["status"] == "error"
