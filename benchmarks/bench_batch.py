@@ -11,8 +11,7 @@ with S the summed task time, C the longest reference + fit chain, and O the meas
 cluster start, imports, scheduling: the cluster run's wall time minus max(S / W, C) at its own W). It assumes one core
 per worker and a store whose I/O is not the bottleneck.
 
-    PYTHONPATH=. .venv/bin/python benchmarks/bench_batch.py [--manifest reference_scenes/batch_example.toml]
-        [--workers 2]
+    bash tools/env.sh python benchmarks/bench_batch.py [--manifest reference_scenes/batch_example.toml] [--workers 2]
 """
 
 from __future__ import annotations

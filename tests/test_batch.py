@@ -100,7 +100,7 @@ def test_manifest_expands_sweeps_and_writes_variants(tmp_path):
     body = (f'[defaults]\nspp = [16, 64]\n[[scene]]\npath = "{SCENES}/plastic_ggx_a0.15.xml"\n'
             'integrators = ["direct", "path"]\n[[scene.sweep]]\nbsdf = "plastic"\nparam = "alpha"\n'
             'logspace = [0.01, 1.0, 3]\n[[scene.sweep]]\nbsdf = "plastic"\nparam = "distribution"\n'
-            'values = ["ggx", "beckmann"]\n'
+            'values = ["ggx", "beckmann"]\n[[scene.sweep]]\nbsdf = "plastic"\nparam = "int_ior"\nvalues = [1.3]\n'
             f'[[scene]]\npath = "{SCENES}/diffuse_sphere_point.xml"\nspp = 8\n')
     m = batch.load_manifest(_manifest(tmp_path, body), str(tmp_path / "work"))
     # 3 alphas x 2 distributions x 2 integrators x 2 spp, then the diffuse scene once (its own integrator: path)
@@ -114,10 +114,13 @@ def test_manifest_expands_sweeps_and_writes_variants(tmp_path):
     batch.write_variants(m)
     from phongval.scene import load_scene
 
-    job = next(j for j in m.jobs if dict(j.params) == {"plastic.alpha": 0.1, "plastic.distribution": "beckmann"})
+    job = next(j for j in m.jobs if dict(j.params) == {"plastic.alpha": 0.1, "plastic.distribution": "beckmann",
+                                                  "plastic.int_ior": 1.3})
     mat = next(x for x in load_scene(job.scene).materials if x.name == "plastic")
     assert mat.bsdf_params["alpha"] == pytest.approx(0.1, rel=1e-7)  # float32 in Mitsuba
     assert mat.bsdf_params["distribution"] == "beckmann"
+    # int_ior, absent from the XML (left at its default), is added: eta = int_ior / ext_ior (air, 1.000277)
+    assert mat.bsdf_params["eta"] == pytest.approx(1.3 / 1.000277, rel=1e-6)
 
 
 # ---------------------------------------------------------------------------------------- serial runs
