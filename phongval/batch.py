@@ -327,8 +327,8 @@ def load_manifest(path: str, work: str) -> Manifest:
                 for spp in spps:
                     slug = "".join(c if c.isalnum() or c in "._=-" else "_" for c in f"{vslug}__{integ}_{spp}spp")
                     if slug in slugs:
-                        _fail(m, f"{where}", f"jobs that differ from those of the scenes before it (job {slug} is "
-                              f"listed twice)", None)
+                        _fail(m, f"{where}", f"jobs of their own, but job {slug} comes twice (the same scene "
+                              f"listed twice, or two scenes with the same file name)", None)
                     slugs.add(slug)
                     jobs.append(Job(index=len(jobs), slug=slug, source=src, scene=scene_path, params=params,
                                     integrator=integ, spp=int(spp), settings=settings))
@@ -625,7 +625,10 @@ def run_batch(manifest_path: str, out: str | None = None, store: str | None = No
     out = os.path.abspath(out)
     store = os.path.abspath(store or default_cache_dir())
     manifest = load_manifest(manifest_path, out)  # every check before anything is written
-    variant = choose_variant(manifest.variant)
+    try:
+        variant = choose_variant(manifest.variant)
+    except InputError as exc:
+        raise InputError(f"{manifest_path}: variant: {str(exc).split(': ', 1)[-1]}") from None
     check_output(os.path.join(out, "results.csv"))
     check_output(os.path.join(store, "references", "probe"))
     write_variants(manifest)

@@ -75,6 +75,8 @@ BAD = [
     (_plastic_sweep([0.1]) + "step = 2\n", "scene[0].sweep[0].step", "one of bsdf"),
     ("[[scene]]\npath = 'x.xml'\nspp = [4, 4]\n", "scene[0].spp", "list of them"),
     ("[[scene]\n", "", "not valid TOML"),
+    (_plastic_sweep([0.1]) * 2, "scene[1]", "comes twice"),
+    ("variant = 'nosuch_rgb'\n" + _plastic_sweep([0.1]), "variant", "not a Mitsuba variant"),
 ]
 
 
