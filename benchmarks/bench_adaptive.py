@@ -3,7 +3,7 @@
 For each scene, the Phong image (the materials' own parameters) is computed with uniform k x k supersampling
 (k = 1, 3, 9, 27) and adaptively (`phongval.adaptive`, tolerance 1, cap 27), and compared with the uniform k = 81
 image (6561 samples per pixel: the converged integral). The error of each pixel is in units of the Mitsuba
-reference's sigma at that pixel (a 256-spp direct reference in 16 batches, with the fit's float32 floor). Printed per
+reference's sigma at that pixel (a 256-spp direct reference in 16 batches, with the fit's float32 floors). Printed per
 method: camera rays, shadow rays, wall time (median of --repeat), the largest error / sigma, its 99.9th percentile,
 and the fraction of pixels above 1 sigma. "Equal error": the cheapest uniform k whose fraction above 1 sigma and
 largest error are both no worse than the adaptive run's; the rays saved are that k's rays over the adaptive rays.
@@ -46,7 +46,8 @@ def main(argv=None) -> int:
         caster = RayCaster(scene)
         params = [m.phong for m in scene.materials]
         ref = render_reference(scene, "direct", spp=256, batches=16)
-        sigma = np.sqrt(np.maximum(ref.variance, 0)) + F32_FLOOR * np.abs(ref.mean)
+        rms = float(np.sqrt(np.mean(ref.mean ** 2)))  # the fit's float32 floor: relative and absolute
+        sigma = np.sqrt(np.maximum(ref.variance, 0) + (F32_FLOOR * ref.mean) ** 2 + (F32_FLOOR * rms) ** 2)
         sig = np.maximum(sigma.max(axis=-1), 1e-300)
         truth = compute_basis(scene, 81, caster=caster).radiance(params)
 

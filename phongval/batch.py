@@ -553,7 +553,7 @@ def _g(v, fmt=".4g") -> str:
 
 
 def write_batch_index(out: str, manifest: Manifest, rows: list[dict], summary: str) -> tuple[str, str]:
-    from .imageio import atomic_path
+    from .imageio import write_text
 
     head = ["job", "variant", "integrator", "spp", "material", "status", "model", "K_D (g)", "K_S (g)", "n [68%]",
             "red. chi2", "RMSE", "FLIP"]
@@ -590,9 +590,7 @@ def write_batch_index(out: str, manifest: Manifest, rows: list[dict], summary: s
     h.append("</table></body></html>")
     paths = (os.path.join(out, "index.html"), os.path.join(out, "index.md"))
     for p, text in zip(paths, ("\n".join(h), "\n".join(md) + "\n")):
-        with atomic_path(p) as tmp:
-            with open(tmp, "w") as fh:
-                fh.write(text)
+        write_text(p, text)
     return paths
 
 

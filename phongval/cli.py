@@ -303,7 +303,8 @@ def run_fits(scene, args, ref, integrator, exclude=None):
         from .fitting import F32_FLOOR
 
         # refine to the noise the fit sees: the reference's sigma with material_data's float32 floor
-        sigma = np.sqrt(np.maximum(ref.variance, 0)) + F32_FLOOR * np.abs(ref.mean)
+        rms = float(np.sqrt(np.mean(ref.mean ** 2))) or 1.0
+        sigma = np.sqrt(np.maximum(ref.variance, 0) + (F32_FLOOR * ref.mean) ** 2 + (F32_FLOOR * rms) ** 2)
         basis, adaptive = adaptive_basis(scene, sigma, max_supersample=args.max_supersample)
     else:
         basis = compute_basis(scene, supersample=args.supersample)

@@ -158,3 +158,10 @@ def read_exr(path: str) -> tuple[np.ndarray, list[str], dict[str, str]]:
         return np.asarray(data).reshape(spec.height, spec.width, spec.nchannels), list(spec.channelnames), meta
     finally:
         inp.close()
+
+
+def write_text(path: str, text: str) -> None:
+    """Write a text file atomically (a reader sees the old file or the whole new one)."""
+    with atomic_path(path) as tmp:
+        with open(tmp, "w") as fh:
+            fh.write(text)

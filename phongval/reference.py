@@ -274,6 +274,18 @@ def load_reference(path: str, expect_shape: tuple[int, int] | None = None) -> Re
     return Reference(mean=data[..., :3], variance=data[..., 3:], meta=meta)
 
 
+def _discard(path: str, then: str) -> None:
+    """Warn that a cache entry is corrupt, remove it, and return None (a miss)."""
+    import warnings
+
+    warnings.warn(f"cache entry {path} is corrupt; {then}", RuntimeWarning, stacklevel=3)
+    try:
+        os.unlink(path)
+    except OSError:
+        pass
+    return None
+
+
 class ReferenceCache:
     """Content-addressed references in `root/references/<key>.exr`. A truncated or corrupt entry is detected on
     read (unreadable, wrong channels, or a key that does not match its name), removed and rendered again.
@@ -300,14 +312,7 @@ class ReferenceCache:
                 raise InputError(f"{p}: not the batch it is named after")
             return data[..., :3].astype(np.float64)
         except (PhongvalError, OSError, ValueError):
-            import warnings
-
-            warnings.warn(f"cache entry {p} is corrupt; rendering that batch again", RuntimeWarning, stacklevel=2)
-            try:
-                os.unlink(p)
-            except OSError:
-                pass
-            return None
+            return _discard(p, "rendering that batch again")
 
     def put_batch(self, key: str, image: np.ndarray, meta: dict) -> str:
         from .imageio import write_image
@@ -337,14 +342,7 @@ class ReferenceCache:
                 raise InputError(f"{p}: key mismatch")
             return dataclasses.replace(ref, meta={**ref.meta, "cache": "hit", "cache_path": p})
         except (PhongvalError, OSError, ValueError):
-            import warnings
-
-            warnings.warn(f"cache entry {p} is corrupt; rendering it again", RuntimeWarning, stacklevel=2)
-            try:
-                os.unlink(p)
-            except OSError:
-                pass
-            return None
+            return _discard(p, "rendering it again")
 
     def put(self, key: str, ref: Reference) -> str:
         os.makedirs(self.root, exist_ok=True)

@@ -259,7 +259,7 @@ def write_material_report(folder: str, scene_label: str, fit, dep, reference_mea
 def write_index(folder: str, entries: list[dict]) -> tuple[str, str]:
     """index.html and index.md linking every material report: entries have scene, material, model, page (html),
     md, and the headline figures."""
-    from .imageio import atomic_path
+    from .imageio import write_text
 
     cols = ["scene", "material", "model", "K_D (g)", "K_S (g)", "n", "red. chi2", "FLIP"]
 
@@ -285,9 +285,7 @@ def write_index(folder: str, entries: list[dict]) -> tuple[str, str]:
         m.append("| " + " | ".join(str(c) for c in cells) + " |")
     paths = (os.path.join(folder, "index.html"), os.path.join(folder, "index.md"))
     for p, text in zip(paths, ("\n".join(h), "\n".join(m) + "\n")):
-        with atomic_path(p) as tmp:
-            with open(tmp, "w") as f:
-                f.write(text)
+        write_text(p, text)
     return paths
 
 

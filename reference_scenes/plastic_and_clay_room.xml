@@ -1,6 +1,6 @@
 <?xml version="1.0" encoding="utf-8"?>
 <!-- The default scene (`phongval validate` with no scene): a rough plastic sphere and a clay sphere in a closed
-     diffuse room under a point light, path traced with interreflection, at a measurement-grade 1024 spp.
+     diffuse room under a point light, path traced with interreflection, at a measurement-grade 2048 spp.
      It shows the three departures in one image: the clay's direct light is Phong-exact, the room's interreflection
      is what ambient must stand for, and the plastic's GGX lobe is what (V.R)^n must stand for. -->
 <scene version="3.0.0">
@@ -13,7 +13,7 @@
             <lookat origin="0, 2, 2.9" target="0, 0.9, 0" up="0, 1, 0"/>
         </transform>
         <sampler type="independent">
-            <integer name="sample_count" value="1024"/>
+            <integer name="sample_count" value="2048"/>
         </sampler>
         <film type="hdrfilm">
             <integer name="width" value="320"/>
