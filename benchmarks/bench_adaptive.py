@@ -35,7 +35,7 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     w, h = (int(v) for v in args.resolution.split("x"))
     from phongval.adaptive import adaptive_basis
-    from phongval.fitting import F32_FLOOR
+    from phongval.fitting import noise_variance
     from phongval.raycast import RayCaster
     from phongval.reference import render_reference
     from phongval.scene import load_scene
@@ -46,8 +46,7 @@ def main(argv=None) -> int:
         caster = RayCaster(scene)
         params = [m.phong for m in scene.materials]
         ref = render_reference(scene, "direct", spp=256, batches=16)
-        rms = float(np.sqrt(np.mean(ref.mean ** 2)))  # the fit's float32 floor: relative and absolute
-        sigma = np.sqrt(np.maximum(ref.variance, 0) + (F32_FLOOR * ref.mean) ** 2 + (F32_FLOOR * rms) ** 2)
+        sigma = np.sqrt(noise_variance(ref.mean, ref.variance))  # the fit's noise model
         sig = np.maximum(sigma.max(axis=-1), 1e-300)
         truth = compute_basis(scene, 81, caster=caster).radiance(params)
 

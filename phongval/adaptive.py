@@ -11,22 +11,21 @@ its box average to within `tolerance` x the reference's sigma there:
   inside the pixel is h_min ~ h - (|h_x| + |h_y|) / 2; the highlight it could hold, K_S I (1 - h_min)^n, minus the
   centre's value is the error a sub-pixel highlight missed by the centre would leave.
 
-A refined pixel takes k x k stratified samples, k = 3, 9, 27, ... (levels nest: each level's strata hold the centres
-of the previous level's). It stops when |mean_k - mean_(k/3)| <= tolerance x sigma and, where the lobe test fired,
+A refined pixel takes k x k stratified samples, k = 3, 9, 27, ... (the levels' strata nest, but each level casts all
+of its k^2 samples: reusing the previous level's would save 1/9 of the rays). It stops when |mean_k - mean_(k/3)| <= tolerance x sigma and, where the lobe test fired,
 when k is large enough that the lobe varies at most e-fold within a stratum (n (|h_x| + |h_y|) / k <= 1), or at
 `max_supersample`. The result is an ordinary Basis whose pixels have different sample counts.
 """
 
 from __future__ import annotations
 
-import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
-from .raycast import RayCaster, camera_rays
+from .raycast import RayCaster, camera_rays, pixel_samples_of
 from .scene import PhongParams, Scene
-from .shading import Basis, BasisAccumulator, DEFAULT_TILE_SAMPLES, sample_terms, shade_samples
+from .shading import Basis, BasisAccumulator, DEFAULT_TILE_SAMPLES, sample_terms, shade_samples, specular_power
 
 __all__ = ["AdaptiveStats", "adaptive_basis", "LEVELS"]
 
@@ -50,17 +49,6 @@ class AdaptiveStats:
                 "flagged": self.flagged}
 
 
-def _film_samples(camera, pixels: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """k x k stratum centres of each pixel in `pixels` (flat indices): (pixel, film x, film y), k^2 per pixel."""
-    a = (np.arange(k) + 0.5) / k
-    ox, oy = np.meshgrid(a, a)  # row-major strata: y outer, x inner
-    px = (pixels % camera.width).astype(np.float64)
-    py = (pixels // camera.width).astype(np.float64)
-    fx = (px[:, None] + ox.reshape(1, -1) + camera.crop_offset[0]).reshape(-1)
-    fy = (py[:, None] + oy.reshape(1, -1) + camera.crop_offset[1]).reshape(-1)
-    return np.repeat(pixels, k * k), fx, fy
-
-
 def _shadow_rays(t) -> int:
     """Shadow rays traced for these samples: one per light that faces the point (an upper bound when shadows are
     off)."""
@@ -68,11 +56,11 @@ def _shadow_rays(t) -> int:
 
 
 def _cast(caster: RayCaster, pixels: np.ndarray, k: int, shadows: bool):
-    fpix, fx, fy = _film_samples(caster.scene.camera, pixels, k)
+    """The k x k samples of `pixels`: their G-buffer and Phong terms."""
+    fpix, fx, fy = pixel_samples_of(caster.scene.camera, pixels, k)
     o, d, tn, tf = camera_rays(caster.scene.camera, fx, fy)
     g = caster.intersect(o, d, tn, tf, pixel=fpix)
-    t = sample_terms(caster, g, shadows)
-    return g, t
+    return g, sample_terms(caster, g, shadows)
 
 
 def _neighbours(a: np.ndarray):
@@ -111,29 +99,27 @@ def adaptive_basis(scene: Scene, sigma: np.ndarray, params: list[PhongParams] | 
     L1 = shade_samples(scene, t1, pmap)  # (npx, 3)
     img = L1.reshape(H, W, 3)
     nl = len(scene.lights)
-    shape_id = np.where(g1.hit, g1.shape, -1).reshape(H, W)
+    shape_id = g1.shape.reshape(H, W)  # -1 where nothing is hit
     lit = np.isfinite(t1.spec_h).reshape(H, W, nl)  # which lights reach the centre (shadow, terminator)
+    # discontinuity: a neighbour sees another shape or other lights. The contrast across each such edge bounds the
+    # error an edge the samples have not seen leaves: it lies within half a stratum of the pixel's border, an error
+    # of at most contrast / (2k) at level k
     disc = np.zeros((H, W), bool)
-    for nb_ in _neighbours(shape_id):
-        disc |= nb_ != shape_id
-    for nb_ in _neighbours(lit):
-        disc |= np.any(nb_ != lit, axis=-1)
-    # the contrast across each flagged edge: an edge between this centre and a neighbour's that the samples have
-    # not seen lies within half a stratum of the pixel's border, an error of at most contrast / (2k) at level k
     contrast = np.zeros((H, W, 3))
-    for nb_s, nb_l, nb_v in zip(_neighbours(shape_id), _neighbours(lit), _neighbours(img)):
+    img_nb = _neighbours(img)
+    for nb_s, nb_l, nb_v in zip(_neighbours(shape_id), _neighbours(lit), img_nb):
         differs = (nb_s != shape_id) | np.any(nb_l != lit, axis=-1)
+        disc |= differs
         contrast = np.maximum(contrast, np.where(differs[..., None], np.abs(nb_v - img), 0.0))
     contrast = contrast.reshape(npx, 3)
-    lap = sum(_neighbours(img)[i] for i in (1, 3, 4, 6)) - 4 * img  # 4-neighbour discrete Laplacian
+    lap = sum(img_nb[i] for i in (1, 3, 4, 6)) - 4 * img  # 4-neighbour discrete Laplacian
     curv = np.any(np.abs(lap).reshape(npx, 3) / 24.0 > sig, axis=1)
     # a lobe narrower than the pixel: h gradient from the 4-neighbours (same state only; others are flagged above)
-    need_k = np.ones(npx)
+    need_k = np.zeros(npx)
     lobe = np.zeros(npx, bool)
     if nl:
-        mat = np.where(g1.hit, g1.material, -1)
-        n_of = np.array([p.shininess for p in plist])[mat]  # (npx,)
-        ks = np.stack([p.k_s for p in plist])[mat]  # (npx, 3)
+        n_of = np.array([p.shininess for p in plist])[g1.material]  # (npx,); material -1 (a miss) is plist[-1]
+        ks = np.stack([p.k_s for p in plist])[g1.material]  # (npx, 3)
         h = np.where(np.isfinite(t1.spec_h), t1.spec_h, np.nan).reshape(H, W, nl)
         nbs = _neighbours(h)
         hx = 0.5 * (nbs[4] - nbs[3])
@@ -142,8 +128,6 @@ def adaptive_basis(scene: Scene, sigma: np.ndarray, params: list[PhongParams] | 
         hc = np.nan_to_num(h.reshape(npx, nl), nan=np.inf)
         hmin = np.maximum(hc - spread, 0.0)
         with np.errstate(invalid="ignore", over="ignore", divide="ignore"):
-            from .shading import specular_power
-
             gain = specular_power(hmin, n_of[:, None]) - specular_power(hc, n_of[:, None])  # (npx, nl)
             miss_err = np.einsum("pl,plc->pc", np.nan_to_num(gain), t1.spec_w) * ks
         lobe = np.any(miss_err > sig, axis=1)
@@ -155,9 +139,8 @@ def adaptive_basis(scene: Scene, sigma: np.ndarray, params: list[PhongParams] | 
     acc = BasisAccumulator(scene)
     final_level = np.ones(npx, np.int64)
     keep1 = ~flagged if len(levels) > 1 else np.ones(npx, bool)
-    sel = keep1[g1.pixel]
-    _add_subset(acc, g1, t1, sel, 1.0)
-    prev_mean = L1
+    _add_subset(acc, t1, keep1[t1.pixel], 1.0)
+    prev_mean = L1.copy()  # each pixel's mean at its latest level
     active = np.nonzero(~keep1)[0]
     unresolved = 0
     for li, k in enumerate(levels[1:], start=1):
@@ -165,7 +148,6 @@ def adaptive_basis(scene: Scene, sigma: np.ndarray, params: list[PhongParams] | 
             break
         last = li == len(levels) - 1
         per = max(1, tile_samples // (k * k * max(1, nl)))
-        done_mask = np.zeros(len(active), bool)
         means = np.zeros((len(active), 3))
         edge_err = np.zeros((len(active), 3))
         chunks = []
@@ -178,39 +160,30 @@ def adaptive_basis(scene: Scene, sigma: np.ndarray, params: list[PhongParams] | 
             means[s0:s0 + len(pix)] = L.mean(axis=1)
             # a pixel whose samples see different shapes or lights holds an edge: k x k strata place it to within
             # one stratum row, an error up to (its contrast) / k
-            sid = np.where(g.hit, g.shape, -1).reshape(len(pix), k * k)
+            sid = g.shape.reshape(len(pix), k * k)
             lt = np.isfinite(t.spec_h).reshape(len(pix), k * k, nl)
             mixed = np.any(sid != sid[:, :1], axis=1) | np.any(lt != lt[:, :1], axis=(1, 2))
             edge_err[s0:s0 + len(pix)] = np.where(mixed[:, None], (L.max(axis=1) - L.min(axis=1)) / k, 0.0)
-            chunks.append((s0, pix, g, t))
+            chunks.append((s0, pix, t))
         err = np.maximum(np.maximum(np.abs(means - prev_mean[active]), edge_err), contrast[active] / (2 * k))
         ok = np.all(err <= sig[active], axis=1) & (need_k[active] <= k)
         done_mask = ok | last
         if last:
             unresolved = int((~ok).sum())
-        for s0, pix, g, t in chunks:
-            d = done_mask[s0:s0 + len(pix)]
-            if d.any():
-                take = np.repeat(d, k * k)
-                _add_subset(acc, g, t, take, 1.0 / (k * k))
+        for s0, pix, t in chunks:
+            _add_subset(acc, t, np.repeat(done_mask[s0:s0 + len(pix)], k * k), 1.0 / (k * k))
         final_level[active[done_mask]] = k
-        pm = prev_mean.copy()
-        pm[active] = means
-        prev_mean = pm
+        prev_mean[active] = means
         active = active[~done_mask]
-    basis = acc.basis(0)
+    basis = acc.basis()
     per_level = {k: int((final_level == k).sum()) for k in levels}
     return basis, AdaptiveStats(pixels_per_level=per_level, camera_rays=int(rays_cam), shadow_rays=int(rays_sh),
                                 unresolved=unresolved, flagged=flags)
 
 
-def _add_subset(acc: BasisAccumulator, g, t, sel: np.ndarray, weight: float) -> None:
-    if not sel.any():
-        return
-    from dataclasses import replace
-
-    gs = replace(g, **{f: getattr(g, f)[sel] for f in ("pixel", "hit", "t", "p", "n_geo", "n_sh", "view", "shape",
-                                                        "material", "prim", "bary", "edge")})
-    ts = replace(t, **{f: getattr(t, f)[sel] for f in ("pixel", "material", "hit", "reflect", "emit", "diffuse",
-                                                        "spec_h", "spec_w")})
-    acc.add(gs, ts, np.full(int(sel.sum()), weight))
+def _add_subset(acc: BasisAccumulator, t, sel: np.ndarray, weight: float) -> None:
+    """Add the samples `sel` of terms t, each with weight 1 / (samples of its pixel)."""
+    if sel.any():
+        acc.add(replace(t, **{f: getattr(t, f)[sel] for f in ("pixel", "material", "hit", "reflect", "emit",
+                                                               "diffuse", "spec_h", "spec_w")}),
+                np.full(int(sel.sum()), weight))

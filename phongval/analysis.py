@@ -144,10 +144,11 @@ def material_departure(scene, material: str, phong_image: np.ndarray, reference,
     """Residuals, sigma units, angle bins and metrics of `phong_image` against `reference` on `mask` (flip_error:
     see image_metrics)."""
     res = np.where(mask[..., None], reference.mean - phong_image, np.nan)
-    # the fit's noise model: the reference's sigma with the float32 floor, relative to the pixel and to the
-    # material's rms signal (a black material has sigma 1e-6 of nothing: the absolute floor keeps z finite)
-    rms = float(np.sqrt(np.mean(reference.mean[mask] ** 2))) if mask.any() else 0.0
-    sigma = np.sqrt(np.maximum(reference.variance, 0) + (1e-6 * reference.mean) ** 2 + (1e-6 * rms) ** 2 + 1e-300)
+    from .fitting import noise_variance
+
+    # the fit's noise model (float32 floors relative to each pixel and to the material's rms signal)
+    sigma = np.zeros_like(reference.mean)
+    sigma[mask] = np.sqrt(noise_variance(reference.mean[mask], reference.variance[mask]))
     z = res / np.maximum(sigma, 1e-300)
     bins = {}
     cov = {}

@@ -39,11 +39,11 @@ import uuid
 import xml.etree.ElementTree as ET
 
 from .errors import InputError
+from .reference import INTEGRATORS, default_integrator
 
 __all__ = ["Job", "load_manifest", "run_batch", "reference_task", "fit_task", "COLUMNS", "TIMING_COLUMNS",
            "read_results_csv"]
 
-INTEGRATORS = ("path", "direct")
 # settings a manifest may give in [defaults] and override per [[scene]]: name -> (type check, what is expected)
 _SETTINGS = {
     "integrators": "a list of \"path\" and/or \"direct\"",
@@ -215,8 +215,7 @@ def _scene_integrator(path: str) -> str:
     except (ET.ParseError, OSError):
         return "path"
     el = root.find("integrator")
-    t = el.get("type") if el is not None else None
-    return t if t in INTEGRATORS else "path"
+    return default_integrator(el.get("type") if el is not None else None)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -413,13 +412,13 @@ def fit_task(job: Job, ref: dict, out: str, store: str, variant: str | None, for
         args.force = force
         with _captured() as buf:
             try:
-                result["key"] = cli._run_key(job.scene, args)
                 cli.validate_scene(job.scene, folder, args)
                 with open(os.path.join(folder, "fit.json")) as fh:
                     doc = json.load(fh)
-                result.update(status="ok", error=None, fit=_summary(doc))
+                # the run key validate computed and stored: the job key a rerun compares
+                result.update(status="ok", error=None, key=doc["run_key"], fit=_summary(doc))
             except Exception as exc:  # noqa: BLE001 - a failing job is recorded, never fatal to the batch
-                result.update(status="error", error=_one_line(exc))
+                result.update(status="error", error=_one_line(exc), key=None)
         log += buf.getvalue()
     result["seconds"] = time.perf_counter() - t0
     result["log"] = log

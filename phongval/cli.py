@@ -13,6 +13,8 @@ import warnings
 
 import numpy as np
 
+from .reference import INTEGRATORS, default_integrator
+
 __all__ = ["main", "load_params"]
 
 DEFAULT_SCENE = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "reference_scenes",
@@ -173,7 +175,7 @@ def _cache(args):
 
 
 def _add_reference_options(p: argparse.ArgumentParser, spp: int = 64, batches: int = 8, scene_spp: bool = False):
-    p.add_argument("--integrator", choices=("path", "direct"), default=None,
+    p.add_argument("--integrator", choices=INTEGRATORS, default=None,
                    help="Mitsuba integrator (default: the scene's own when it is path or direct, else path)")
     if scene_spp:
         p.add_argument("--spp", type=_positive_int, default=None, metavar="N",
@@ -202,7 +204,7 @@ def cmd_reference(args) -> int:
         raise InputError(f"--out {args.out}: expected a file ending in .exr (mean and variance channels)")
     scene = load_scene(args.scene, area_light_samples=args.area_samples, spot_falloff=args.spot_falloff,
                        resolution=args.resolution)
-    integrator = args.integrator or (scene.integrator if scene.integrator in ("path", "direct") else "path")
+    integrator = args.integrator or default_integrator(scene.integrator)
     check_output(args.out)
     ref = render_reference(scene, integrator, spp=args.spp, batches=args.batches, seed=args.seed,
                            max_depth=args.max_depth, variant=args.variant, cache=_cache(args),
@@ -268,7 +270,7 @@ def _reference_for(scene, args):
         ref.check_finite(args.reference)
         integrator = ref.meta.get("integrator") or args.integrator or "path"
         return ref, integrator
-    integrator = args.integrator or (scene.integrator if scene.integrator in ("path", "direct") else "path")
+    integrator = args.integrator or default_integrator(scene.integrator)
     spp = args.spp if args.spp is not None else max(scene.sample_count, getattr(args, "min_spp", 1))
     ref = render_reference(scene, integrator, spp=spp, batches=args.batches, seed=args.seed,
                            max_depth=args.max_depth, variant=args.variant, cache=_cache(args),
@@ -300,11 +302,9 @@ def run_fits(scene, args, ref, integrator, exclude=None):
     adaptive = None
     if args.supersample == "auto":
         from .adaptive import adaptive_basis
-        from .fitting import F32_FLOOR
+        from .fitting import noise_variance
 
-        # refine to the noise the fit sees: the reference's sigma with material_data's float32 floor
-        rms = float(np.sqrt(np.mean(ref.mean ** 2))) or 1.0
-        sigma = np.sqrt(np.maximum(ref.variance, 0) + (F32_FLOOR * ref.mean) ** 2 + (F32_FLOOR * rms) ** 2)
+        sigma = np.sqrt(noise_variance(ref.mean, ref.variance))  # refine to the noise the fit sees
         basis, adaptive = adaptive_basis(scene, sigma, max_supersample=args.max_supersample)
     else:
         basis = compute_basis(scene, supersample=args.supersample)
@@ -579,7 +579,7 @@ def validate_scene(path: str, out: str, args) -> list[dict]:
                 m = dep.metrics
                 print(f"  {name}: RMSE {m['rmse']:.4g}, rel. MSE {m['rel_mse']:.3g}, SMAPE {m['smape']:.3g}, "
                       f"FLIP {m['flip']:.3g}, CIEDE2000 {m['ciede2000']:.3g}")
-            mm = int(corr.mismatch.sum()) if corr.mismatch is not None else 0
+            mm = corr.mismatched_pixels
             print(f"correspondence: {corr.mask_mismatches} mask mismatches, position {corr.max_position_error:.1e} "
                   f"of the scene size, normals {corr.max_normal_error:.1e} ({'pass' if corr.passed else 'FAIL'}"
                   + (f": {mm} pixels disagree and are left out of the fit)" if mm else ")"))
@@ -609,7 +609,7 @@ def cmd_study_time(args) -> int:
                        resolution=args.resolution)
     out = args.out or os.path.join("reports", _label(args.scene), "study")
     check_output(os.path.join(out, "study.json"))
-    integrator = args.integrator or (scene.integrator if scene.integrator in ("path", "direct") else "path")
+    integrator = args.integrator or default_integrator(scene.integrator)
     st = study_time(scene, integrator, converged_spp=args.converged_spp, variant=args.variant, cache=_cache(args),
                     progress=_progress(f"study {_label(args.scene)}"))
     with atomic_path(os.path.join(out, "study.json")) as tmp:

@@ -36,11 +36,13 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import numba as nb
 import numpy as np
 
 from .errors import InputError, PhongvalError
+from .regress import F32_FLOOR  # the relative float32 rounding floor of Mitsuba's film, one value for both
 
 __all__ = ["MaterialData", "material_data", "SufficientStats", "sufficient_stats", "quantize_variance", "FitConfig",
            "FitResult", "fit_material", "profile_optimum", "N_MIN", "N_MAX", "VARIANCE_BIN", "MODELS"]
@@ -48,7 +50,6 @@ __all__ = ["MaterialData", "material_data", "SufficientStats", "sufficient_stats
 N_MIN, N_MAX = 0.1, 1e6
 K_MAX = 1e6  # upper end of the flat prior on every K (far above any physical value)
 VARIANCE_BIN = 0.1  # width of the variance bins in natural log (10%)
-F32_FLOOR = 1e-6  # relative float32 rounding floor of the reference (as in regress)
 SIGMA_MODEL_FLOOR = 1e-2  # lower bound of sigma_model, relative to the median noise: below it sigma_model is unmeasurable
 CHEB_SEGMENTS = 2  # per decade of n (16 nodes each: worst error 3.7e-15 against the pixel sum)
 CHEB_NODES = 16
@@ -105,6 +106,14 @@ def _accumulate_specular(spix, logc, w, n, out):
                     out[p, c] += f * w[s, li, c]
 
 
+def noise_variance(mean: np.ndarray, variance: np.ndarray) -> np.ndarray:
+    """The variance the fit assumes for reference pixels `mean` with measured `variance` (same shapes): the
+    measurement plus float32 rounding, relative to each pixel and to the pixels' rms signal. A pixel whose batches
+    agree exactly (a constant or black pixel) still has the noise of Mitsuba's float32 film."""
+    rms = float(np.sqrt(np.mean(mean ** 2))) if mean.size else 0.0
+    return np.maximum(variance, 0) + (F32_FLOOR * mean) ** 2 + (F32_FLOOR * (rms or 1.0)) ** 2
+
+
 def material_data(scene, basis, reference, material: str, integrator: str, exclude: np.ndarray | None = None
                   ) -> MaterialData:
     """Collect the pixels fully covered by `material`, its basis and the reference there; `exclude` (H, W) bool
@@ -131,10 +140,7 @@ def material_data(scene, basis, reference, material: str, integrator: str, exclu
         raise PhongvalError(f"material {material!r}: no pixel is fully covered by it; nothing to fit")
     y = reference.mean.reshape(-1, 3)[flat] - mat.phong.k_e * basis.emission[m].reshape(-1)[flat, None]
     mean = reference.mean.reshape(-1, 3)[flat]
-    # float32 rounding of the reference, relative to each pixel and to the material's rms signal: a pixel whose
-    # batches agree exactly (a constant or black pixel) still has the noise of Mitsuba's float32 film
-    rms = float(np.sqrt(np.mean(mean ** 2))) or 1.0
-    var = reference.variance.reshape(-1, 3)[flat] + (F32_FLOOR * np.abs(mean)) ** 2 + (F32_FLOOR * rms) ** 2
+    var = noise_variance(mean, reference.variance.reshape(-1, 3)[flat])
     if np.any(basis.ambient > 0):
         A, kind = np.asarray(basis.ambient, float), "I_AL"
     elif integrator == "path":
@@ -147,8 +153,7 @@ def material_data(scene, basis, reference, material: str, integrator: str, exclu
     lut[flat] = np.arange(len(flat))
     keep = lut[pix] >= 0
     glossy = np.any(np.asarray(mat.phong.k_s) > 0) and mat.phong.shininess > 1
-    nsamp = (basis.samples.reshape(-1)[flat] if basis.samples is not None
-             else np.full(len(flat), float(basis.supersample ** 2)))
+    nsamp = basis.samples.reshape(-1)[flat]
     return MaterialData(n_bsdf=float(mat.phong.shininess) if glossy else None, samples=nsamp,
                         material=material, pixels=flat, y=y, var=var, A=A, D=D, spix=lut[pix][keep],
                         h=np.ascontiguousarray(h[keep]),
@@ -186,14 +191,16 @@ class SufficientStats:
     u_lo: float
     seg_width: float
     has_S: bool
-    e_chan: np.ndarray = None
-    e_bin: np.ndarray = None
-    e_var: np.ndarray = None
-    e_count: np.ndarray = None
-    e_fixed: np.ndarray = None
+
+    @cached_property
+    def _entries(self) -> tuple:
+        chan, b = np.nonzero(self.count.T > 0)  # channel-major, bins ascending
+        return (chan.astype(np.int64), b.astype(np.int64), np.ascontiguousarray(self.var_b[b, chan]),
+                np.ascontiguousarray(self.count[b, chan]), np.ascontiguousarray(self.fixed[b, chan]))
 
     def entries(self) -> tuple:
-        return self.e_chan, self.e_bin, self.e_var, self.e_count, self.e_fixed
+        """(e_chan, e_bin, e_var, e_count, e_fixed) of the occupied (bin, channel) entries."""
+        return self._entries
 
 
 def _bin_sums(idx: np.ndarray, nb_: int, vals: np.ndarray) -> np.ndarray:
@@ -255,11 +262,8 @@ def sufficient_stats(data: MaterialData) -> SufficientStats:
         for s in range(nseg):
             # nodes run from the segment's top to its bottom (cos), matching _cheb_coefficients' x_k
             cheb[s] = _cheb_coefficients(vals[s * CHEB_NODES:(s + 1) * CHEB_NODES])
-    chan, b = np.nonzero(count.T > 0)  # channel-major, bins ascending
     return SufficientStats(var_b=var_b, count=count, fixed=fixed, cheb=cheb, u_lo=u_lo, seg_width=width,
-                           has_S=has_S, e_chan=chan.astype(np.int64), e_bin=b.astype(np.int64),
-                           e_var=np.ascontiguousarray(var_b[b, chan]), e_count=np.ascontiguousarray(count[b, chan]),
-                           e_fixed=np.ascontiguousarray(fixed[b, chan]))
+                           has_S=has_S)
 
 
 @nb.njit(cache=True)
@@ -454,6 +458,7 @@ class FitConfig:
     starts: int = 3
     seed: int = 0
     posterior: bool = True
+    moves: str = "de"  # emcee moves: "de" (differential evolution) or "de+snooker" (80/20; benchmarks/bench_moves.py)
 
 
 @dataclass(frozen=True)
@@ -699,10 +704,9 @@ def unresolved_lobe(data: MaterialData) -> str:
     n = data.n_bsdf
     if n is None or len(data.spix) == 0:
         return ""
-    h = np.where(np.isfinite(data.h), data.h, np.nan)
     worst = 0.0
-    for li in range(h.shape[1]):
-        col = h[:, li]
+    for li in range(data.h.shape[1]):
+        col = data.h[:, li]  # inf where the light does not contribute
         ok = np.isfinite(col)
         if not ok.any():
             continue
@@ -770,6 +774,11 @@ def _split_rhat(chains: np.ndarray) -> float:
     return max(rhat(split), rhat(np.abs(split - med)))
 
 
+def _finite(x) -> float | None:
+    """x as a float, None when it is NaN or infinite (fit.json holds no NaN)."""
+    return float(x) if np.isfinite(x) else None
+
+
 def _sample_posterior(prob: _Problem, thetas: np.ndarray, u: float, v: float, config: FitConfig, progress):
     import emcee
 
@@ -805,9 +814,10 @@ def _sample_posterior(prob: _Problem, thetas: np.ndarray, u: float, v: float, co
     if np.any(tiny):
         start[:, tiny] = np.abs(x0[tiny] + 1e-6 * (np.abs(x0[tiny]) + 1e-9) * rng.standard_normal((nw, tiny.sum())))
     # differential-evolution moves: on an 8-parameter rough-plastic posterior they cut the autocorrelation time from
-    # 161 to 50 steps against emcee's default stretch move; the snooker variant (tried at 20%) gave the same tau
-    # (within seed scatter, on 3 materials x 2 seeds) at a third more time per step, so DE alone is used
-    moves = [(emcee.moves.DEMove(), 1.0)]
+    # 161 to 50 steps against emcee's default stretch move; adding the snooker variant at 20% gave no smaller tau
+    # and 1.27x the median time on 3 materials x 2 seeds (benchmarks/bench_moves.py), so DE alone is the default
+    moves = {"de": [(emcee.moves.DEMove(), 1.0)],
+             "de+snooker": [(emcee.moves.DEMove(), 0.8), (emcee.moves.DESnookerMove(), 0.2)]}[config.moves]
     sampler = emcee.EnsembleSampler(nw, ndim, lp, vectorize=True, moves=moves)
     sampler.random_state = np.random.RandomState(config.seed).get_state()  # emcee's own generator, seeded
     state = start
@@ -833,8 +843,7 @@ def _sample_posterior(prob: _Problem, thetas: np.ndarray, u: float, v: float, co
     if not np.any(np.isfinite(tau)):  # the cap came before min_steps: estimate tau anyway (reported as such)
         tau = sampler.get_autocorr_time(tol=0)
     # a parameter the walkers do not move (pinned at a bound) has no autocorrelation time (0/0): None in fit.json
-    tau = np.where(np.isfinite(tau), tau, np.nan)
-    tmax = float(np.nanmax(tau)) if np.any(np.isfinite(tau)) else float("nan")
+    tmax = float(np.max(tau[np.isfinite(tau)])) if np.any(np.isfinite(tau)) else float("nan")
     burn = int(min(steps // 2, max(math.ceil(2 * tmax), steps // 5))) if np.isfinite(tmax) else steps // 2
     chain = sampler.get_chain(discard=burn)  # (steps, walkers, ndim)
     flat = chain.reshape(-1, ndim)
@@ -854,10 +863,9 @@ def _sample_posterior(prob: _Problem, thetas: np.ndarray, u: float, v: float, co
                          "ci95": [10 ** p["ci95"][0], 10 ** p["ci95"][1]]}
     corr = np.corrcoef(samples.T) if ndim > 1 else np.ones((1, 1))
     diagnostics = {"converged": converged, "steps": steps, "walkers": nw, "burn_in": burn,
-                   "tau": {n_: (float(t) if np.isfinite(t) else None) for n_, t in zip(names, tau)},
-                   "tau_max": tmax if math.isfinite(tmax) else None,
+                   "tau": {n_: _finite(t) for n_, t in zip(names, tau)}, "tau_max": _finite(tmax),
                    "acceptance_fraction": float(np.mean(sampler.acceptance_fraction)),
-                   "ess": ess if math.isfinite(ess) else None, "rhat_max": float(rhat) if math.isfinite(rhat) else None, "rhat_below_1.01": bool(rhat < 1.01),
+                   "ess": _finite(ess), "rhat_max": _finite(rhat), "rhat_below_1.01": bool(rhat < 1.01),
                    "criterion": "chain longer than 50 autocorrelation times (emcee get_autocorr_time(tol=50))",
                    "reason": "" if converged else f"cap of {config.max_steps} steps reached before 50 tau"}
     correlations = {"names": names, "matrix": np.nan_to_num(corr).tolist(),

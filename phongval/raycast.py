@@ -94,6 +94,29 @@ def pixel_samples(camera: Camera, supersample: int, rows: slice | None = None) -
     return pix, fx, fy
 
 
+@nb.njit(parallel=True, cache=True)
+def _pixel_list_samples(pixels, width, k, offx, offy, pix, fx, fy):
+    k2 = k * k
+    for ii in nb.prange(pix.shape[0]):
+        i = np.int64(ii)
+        p = pixels[i // k2]
+        py = p // width
+        # the sample (i mod k^2) of pixel p, as a one-pixel tile starting at p's row
+        pix[i], fx[i], fy[i] = _sample_position((p - py * width) * k2 + i % k2, py, width, k, offx, offy)
+
+
+def pixel_samples_of(camera: Camera, pixels: np.ndarray, supersample: int) -> tuple[np.ndarray, np.ndarray,
+                                                                                   np.ndarray]:
+    """pixel_samples for the listed pixels (flat indices) only: the same k x k strata, k*k per pixel in order."""
+    k = int(supersample)
+    pixels = np.ascontiguousarray(pixels, dtype=np.int64)
+    n = len(pixels) * k * k
+    pix, fx, fy = np.empty(n, np.int64), np.empty(n), np.empty(n)
+    _pixel_list_samples(pixels, camera.width, k, float(camera.crop_offset[0]), float(camera.crop_offset[1]), pix, fx,
+                        fy)
+    return pix, fx, fy
+
+
 def _camera_frame(camera: Camera):
     tx = math.tan(math.radians(camera.x_fov) / 2)
     ty = tx * camera.full_height / camera.full_width

@@ -28,12 +28,17 @@ from .errors import InputError, PhongvalError
 from .scene import Scene, file_digest
 
 __all__ = ["Reference", "ReferenceCache", "render_reference", "render_aov", "Correspondence", "check_correspondence",
-           "INTEGRATORS", "default_cache_dir", "load_reference", "save_reference", "REFERENCE_FORMAT",
+           "INTEGRATORS", "default_integrator", "default_cache_dir", "load_reference", "save_reference", "REFERENCE_FORMAT",
            "batch_key"]
 
 INTEGRATORS = ("path", "direct")
 REFERENCE_FORMAT = 1  # bump when the stored layout or the rendering recipe changes
 DEFAULT_MAX_DEPTH = 8
+
+
+def default_integrator(scene_integrator: str | None) -> str:
+    """The integrator a reference uses unless told: the scene's own when it is path or direct, else path."""
+    return scene_integrator if scene_integrator in INTEGRATORS else "path"
 
 
 def default_cache_dir() -> str:
@@ -383,6 +388,10 @@ def render_aov(scene: Scene, variant: str | None = None) -> dict:
             "shape": lut(value), "render_seconds": seconds}
 
 
+POSITION_TOLERANCE = 1e-5  # hit positions, relative to the scene's extent
+NORMAL_TOLERANCE = 1e-5  # 1 - |n_caster . n_mitsuba|
+
+
 @dataclass(frozen=True)
 class Correspondence:
     """How exactly the ray caster's G-buffer at pixel centres matches Mitsuba's AOVs."""
@@ -392,19 +401,22 @@ class Correspondence:
     shape_mismatches: int
     max_position_error: float  # relative to the scene's extent
     max_normal_error: float  # 1 - |n_caster . n_mitsuba|, worst pixel
-    position_tolerance: float = 1e-5
+    position_tolerance: float = POSITION_TOLERANCE
     render_seconds: float = 0.0  # Mitsuba's time in mi.render for the AOV pass
     mismatch: np.ndarray | None = field(default=None, repr=False, compare=False)  # (H, W) pixels that disagree
 
     @property
     def passed(self) -> bool:
         return (self.mask_mismatches == 0 and self.shape_mismatches == 0
-                and self.max_position_error <= self.position_tolerance and self.max_normal_error <= 1e-5)
+                and self.max_position_error <= self.position_tolerance and self.max_normal_error <= NORMAL_TOLERANCE)
+
+    @property
+    def mismatched_pixels(self) -> int:
+        return int(self.mismatch.sum()) if self.mismatch is not None else 0
 
     def to_dict(self) -> dict:
         d = {f.name: getattr(self, f.name) for f in dataclasses.fields(self) if f.name != "mismatch"}
-        d["mismatched_pixels"] = int(self.mismatch.sum()) if self.mismatch is not None else 0
-        return {**d, "passed": self.passed}
+        return {**d, "mismatched_pixels": self.mismatched_pixels, "passed": self.passed}
 
 
 def check_correspondence(scene: Scene, caster=None, variant: str | None = None, aov: dict | None = None,
@@ -424,19 +436,16 @@ def check_correspondence(scene: Scene, caster=None, variant: str | None = None, 
     both = hit_o & hit_t
     p = g.p.reshape(cam.height, cam.width, 3)
     n = g.n_sh.reshape(cam.height, cam.width, 3)
-    pos_err = float(np.max(np.linalg.norm(p[both] - aov["position"][both], axis=-1))) / scene.extent if both.any() \
-        else 0.0
+    per_p = np.linalg.norm(p[both] - aov["position"][both], axis=-1) / scene.extent
     nrm = aov["normal"][both]
     nrm = nrm / np.maximum(np.linalg.norm(nrm, axis=-1, keepdims=True), 1e-300)
     per_n = 1 - np.abs(np.einsum("ij,ij->i", n[both], nrm))
     per_n = np.where(np.isfinite(per_n), per_n, 1.0)  # a NaN or zero normal from Mitsuba counts as a full miss
+    pos_err = float(np.max(per_p)) if both.any() else 0.0
     n_err = float(np.max(per_n)) if both.any() else 0.0
-    per_p = np.linalg.norm(p[both] - aov["position"][both], axis=-1) / scene.extent
     # pixels where the two renderers disagree (mask, shape, position or normal): the fit leaves them out
     mismatch = hit_o != hit_t
-    bad = (ours[both] != theirs[both]) | ~(per_p <= 1e-5) | (per_n > 1e-5)
-    mm = np.zeros(int(both.sum()), bool) | bad
-    mismatch[both] = mm
+    mismatch[both] = (ours[both] != theirs[both]) | ~(per_p <= POSITION_TOLERANCE) | (per_n > NORMAL_TOLERANCE)
     return Correspondence(pixels=int(ours.size), hit_pixels=int(both.sum()), mask_mismatches=int((hit_o != hit_t).sum()),
                           shape_mismatches=int((both & (ours != theirs)).sum()), max_position_error=pos_err,
                           max_normal_error=max(n_err, 0.0), render_seconds=float(aov.get("render_seconds", 0.0)),

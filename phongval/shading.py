@@ -504,7 +504,6 @@ class Basis:
     pixel is on m (no silhouette or material boundary inside the pixel); miss (H, W): the fraction of samples that
     hit nothing and show the background radiance I_AL / pi."""
     shape: tuple[int, int]
-    supersample: int
     coverage: np.ndarray
     emission: np.ndarray
     diffuse: np.ndarray
@@ -512,7 +511,7 @@ class Basis:
     ambient: np.ndarray
     miss: np.ndarray  # (H, W) fraction of the pixel's samples that hit nothing (they show the background)
     _spec: tuple  # per material: (pixel (S,), h (S, n_l), w (S, n_l, 3) / samples of the pixel) of its reflecting samples
-    samples: np.ndarray | None = None  # (H, W) camera samples per pixel (k^2, or per pixel when adaptive)
+    samples: np.ndarray  # (H, W) camera samples per pixel (k^2, or per pixel when adaptive)
 
     def specular(self, m: int, shininess: float) -> np.ndarray:
         pix, h, w = self._spec[m]
@@ -554,10 +553,10 @@ class BasisAccumulator:
         self.total = np.zeros(npx)
         self.spec = [[] for _ in range(self.M)]
 
-    def add(self, g: GBuffer, t: SampleTerms, weight: np.ndarray) -> None:
+    def add(self, t: SampleTerms, weight: np.ndarray) -> None:
         npx = self.npx
-        self.total += np.bincount(g.pixel, minlength=npx)
-        self.miss += np.bincount(g.pixel, weights=(~g.hit) * weight, minlength=npx)
+        self.total += np.bincount(t.pixel, minlength=npx)
+        self.miss += np.bincount(t.pixel, weights=(~t.hit) * weight, minlength=npx)
         for m in range(self.M):
             on = t.material == m
             if not on.any():
@@ -572,7 +571,7 @@ class BasisAccumulator:
             r = on & t.reflect
             self.spec[m].append((t.pixel[r], t.spec_h[r], t.spec_w[r] * weight[r][:, None, None]))
 
-    def basis(self, supersample: int) -> Basis:
+    def basis(self) -> Basis:
         H, W, M = self.H, self.W, self.M
         nl = len(self.scene.lights)
         packed = []
@@ -581,7 +580,7 @@ class BasisAccumulator:
                 packed.append(tuple(np.concatenate([s[i] for s in self.spec[m]]) for i in range(3)))
             else:
                 packed.append((np.zeros(0, np.int64), np.zeros((0, nl)), np.zeros((0, nl, 3))))
-        return Basis(shape=(H, W), supersample=supersample, coverage=self.cov.reshape(M, H, W),
+        return Basis(shape=(H, W), coverage=self.cov.reshape(M, H, W),
                      emission=self.emi.reshape(M, H, W), diffuse=self.dif.reshape(M, H, W, 3),
                      pure=(self.cnt == self.total[None, :]).reshape(M, H, W), ambient=self.scene.ambient,
                      miss=self.miss.reshape(H, W), _spec=tuple(packed), samples=self.total.reshape(H, W))
@@ -596,5 +595,5 @@ def compute_basis(scene: Scene, supersample: int = 1, shadows: bool = True, cast
     for rows in _tiles(scene, supersample, tile_samples):
         g = caster.primary(supersample, rows)
         t = sample_terms(caster, g, shadows)
-        acc.add(g, t, np.full(len(g), w))
-    return acc.basis(supersample)
+        acc.add(t, np.full(len(g), w))
+    return acc.basis()
