@@ -133,10 +133,16 @@ def main(argv=None) -> int:
     t_lmfit = median_time(lambda: lmfit.minimize(resid, params, method="least_squares"), max(1, args.repeat // 2))
     res_lm = lmfit.minimize(resid, params, method="least_squares")
 
-    # posterior
+    # posterior, and one call of its log density for a half-ensemble (16 walkers of the D+S model) at the optimum
     rp = F.fit_material(data, F.FitConfig())
     t_post = rp.timings["posterior_s"]
     d = rp.diagnostics
+    lp = F._LogPosterior(F._Problem(stats, ("D", "S"), bounds))
+    o = rp.optimum
+    x0 = np.concatenate([o["k_d"], o["k_s"], [np.log10(o["n"] or 1.0), np.log10(o["sigma_model"])]])
+    walkers = x0 * (1 + 1e-3 * np.random.default_rng(0).standard_normal((16, len(x0))))
+    assert np.all(np.isfinite(lp(walkers))), "the timed walkers must lie inside the prior box"
+    t_lp = median_time(lambda: lp(walkers), max(20, args.repeat))
 
     print(f"{'what':58s} {'s':>9s} {'evals':>7s} {'(i-a)/x':>8s} {'(i-b)/x':>8s}")
     rows = [("phongval sufficient statistics (once per material)", t_stats, None),
@@ -151,7 +157,7 @@ def main(argv=None) -> int:
           f"plain {10 ** x_plain[6]:.5f}, lmfit {10 ** res_lm.params['log10_n'].value:.5f}")
     print(f"posterior: {d['steps']} steps x {d['walkers']} walkers, tau_max {d['tau_max']:.1f}, ESS {d['ess']:.0f}, "
           f"R-hat {d['rhat_max']:.3f}, acceptance {d['acceptance_fraction']:.2f}, {t_post:.2f} s "
-          f"({d['ess'] / t_post:.0f} effective samples/s)")
+          f"({d['ess'] / t_post:.0f} effective samples/s); log density of 16 walkers: {1e6 * t_lp:.0f} us per call")
     # which global stage: each algorithm gets the same 300-evaluation budget on the profile (log10 n, log10 sigma),
     # then one LN_BOBYQA polish from its best point; reported: evaluations and the gap to the best -log L found
     print("global stage on the profile likelihood (300 evaluations, then one LN_BOBYQA polish):")
