@@ -13,6 +13,7 @@ import warnings
 
 import numpy as np
 
+from .envmap import DEFAULT_ENV_LIGHTS
 from .reference import INTEGRATORS, default_integrator
 
 __all__ = ["main", "load_params"]
@@ -138,6 +139,8 @@ def _add_scene_options(p: argparse.ArgumentParser):
                    help="point-light patches per area emitter (default 16)")
     p.add_argument("--spot-falloff", choices=("mitsuba", "seed"), default="mitsuba",
                    help="spot falloff model: Mitsuba's linear ramp (exact) or the seed's (D.L)^sd (default mitsuba)")
+    p.add_argument("--env-lights", type=_positive_int, default=DEFAULT_ENV_LIGHTS, metavar="N",
+                   help=f"directional lights standing for an envmap emitter (median cut; default {DEFAULT_ENV_LIGHTS})")
 
 
 def cmd_render(args) -> int:
@@ -153,7 +156,7 @@ def cmd_render(args) -> int:
         from .errors import InputError
         raise InputError(f"--out {args.out}: is a folder; expected an image file name")
     scene = load_scene(args.scene, area_light_samples=args.area_samples, spot_falloff=args.spot_falloff,
-                       resolution=args.resolution)
+                       resolution=args.resolution, env_lights=args.env_lights)
     params = load_params(args.params, scene) if args.params else None
     check_output(args.out)  # before the long work; creates a missing output folder
     t0 = time.perf_counter()
@@ -203,7 +206,7 @@ def cmd_reference(args) -> int:
         from .errors import InputError
         raise InputError(f"--out {args.out}: expected a file ending in .exr (mean and variance channels)")
     scene = load_scene(args.scene, area_light_samples=args.area_samples, spot_falloff=args.spot_falloff,
-                       resolution=args.resolution)
+                       resolution=args.resolution, env_lights=args.env_lights)
     integrator = args.integrator or default_integrator(scene.integrator)
     check_output(args.out)
     ref = render_reference(scene, integrator, spp=args.spp, batches=args.batches, seed=args.seed,
@@ -392,7 +395,7 @@ def _label(path: str) -> str:
 
 
 _RUN_SETTINGS = ("integrator", "spp", "batches", "seed", "max_depth", "variant", "resolution", "area_samples",
-                 "spot_falloff", "supersample", "max_supersample", "walkers", "steps", "material", "no_posterior", "split")
+                 "env_lights", "spot_falloff", "supersample", "max_supersample", "walkers", "steps", "material", "no_posterior", "split")
 
 
 def _run_key(path: str, args) -> str:
@@ -501,7 +504,7 @@ def validate_scene(path: str, out: str, args) -> list[dict]:
 
     t_all = time.perf_counter()
     scene = load_scene(path, area_light_samples=args.area_samples, spot_falloff=args.spot_falloff,
-                       resolution=args.resolution)
+                       resolution=args.resolution, env_lights=getattr(args, "env_lights", DEFAULT_ENV_LIGHTS))
     label = _label(path)
     args = argparse.Namespace(**{**vars(args), "scene": path})
     check_output(os.path.join(out, "fit.json"))
@@ -606,7 +609,7 @@ def cmd_study_time(args) -> int:
     from .study import plot_study, study_time
 
     scene = load_scene(args.scene, area_light_samples=args.area_samples, spot_falloff=args.spot_falloff,
-                       resolution=args.resolution)
+                       resolution=args.resolution, env_lights=args.env_lights)
     out = args.out or os.path.join("reports", _label(args.scene), "study")
     check_output(os.path.join(out, "study.json"))
     integrator = args.integrator or default_integrator(scene.integrator)
@@ -646,7 +649,7 @@ def cmd_fit(args) -> int:
         from .errors import InputError
         raise InputError(f"--out {args.out}: expected a file ending in .json")
     scene = load_scene(args.scene, area_light_samples=args.area_samples, spot_falloff=args.spot_falloff,
-                       resolution=args.resolution)
+                       resolution=args.resolution, env_lights=args.env_lights)
     check_output(args.out)
     ref, integrator = _reference_for(scene, args)
     fits, skipped, _ = run_fits(scene, args, ref, integrator)

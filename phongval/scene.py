@@ -9,6 +9,8 @@ Units (the correspondence the fits rely on):
 - directional: I_L = Mitsuba's irradiance (W/m^2), L = -direction;
 - constant emitter of radiance L: the ambient I_AL = pi L, the irradiance an unoccluded surface receives, so a
   diffuse surface has K_A = rho/pi as well (exact only where nothing occludes the sky);
+- envmap emitter: N shadowed directional lights, one per median-cut region of the map (phongval.envmap), and the
+  map itself on Scene.environment for camera rays that miss;
 - area emitter of radiance L_e on a surface of area A: the surface gets I_E = L_e (seen from its front) and lights
   the scene as N patches, each the seed's spot light with sd = 1, a 90 degree cutoff and I_0 = L_e A / N.
 """
@@ -24,6 +26,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .envmap import DEFAULT_ENV_LIGHTS, EnvironmentMap, median_cut, read_envmap
 from .errors import InputError, SceneError
 
 __all__ = [
@@ -247,6 +250,7 @@ class Scene:
     source_files: tuple[str, ...] = ()
     warnings: tuple[str, ...] = ()
     sample_count: int = 0  # the scene's own samples per pixel (its sensor's sampler)
+    environment: EnvironmentMap | None = None  # an envmap emitter: what rays that miss see (phongval.envmap)
 
     def material_index(self, name: str) -> int:
         for i, m in enumerate(self.materials):
@@ -565,11 +569,12 @@ def file_digest(paths) -> str:
 
 
 def load_scene(path: str, area_light_samples: int = DEFAULT_AREA_LIGHT_SAMPLES, spot_falloff: str = "mitsuba",
-               resolution: tuple[int, int] | None = None) -> Scene:
+               resolution: tuple[int, int] | None = None, env_lights: int = DEFAULT_ENV_LIGHTS) -> Scene:
     """Load a Mitsuba 3 XML scene into phongval's scene model.
 
     area_light_samples : patches per area emitter; spot_falloff : falloff model for Mitsuba spot lights
-    ("mitsuba" reproduces Mitsuba exactly, "seed" uses (D.L)^sd); resolution : (width, height) override."""
+    ("mitsuba" reproduces Mitsuba exactly, "seed" uses (D.L)^sd); resolution : (width, height) override;
+    env_lights : directional lights standing for an envmap emitter (median cut, phongval.envmap)."""
     from ._mitsuba import clean_mitsuba_message, mitsuba
 
     if not os.path.isfile(path):
@@ -687,6 +692,7 @@ def load_scene(path: str, area_light_samples: int = DEFAULT_AREA_LIGHT_SAMPLES, 
 
     # emitters that are not surfaces
     ambient = _vec(0.0)
+    environment = None
     for ei, em in enumerate(ms.emitters()):
         cls = em.class_name()
         name = em.id() or f"emitter{ei}"
@@ -708,11 +714,16 @@ def load_scene(path: str, area_light_samples: int = DEFAULT_AREA_LIGHT_SAMPLES, 
             tw = _matrix(p["to_world"])
             d = tw[:3, 2] / np.linalg.norm(tw[:3, 2])
             lights.append(DirectionalLight(name=name, direction=_vec(d), irradiance=_rgb(p, "irradiance", 1.0)))
+        elif cls == "EnvironmentMapEmitter":
+            environment = read_envmap(p, name, path)
+            quad = median_cut(environment, env_lights)
+            lights.extend(DirectionalLight(name=f"{name}#env{k}", direction=_vec(-quad.directions[k]),
+                                           irradiance=_vec(quad.irradiance[k])) for k in range(len(quad.directions)))
         elif cls == "ConstantBackgroundEmitter":
             ambient = _vec(ambient + math.pi * _rgb(p, "radiance", 1.0))
         else:
             raise SceneError(f"{path}: emitter {name!r} of type {cls} not supported; expected point, spot, "
-                             f"directional, constant or area")
+                             f"directional, constant, envmap or area")
     if not meshes and not quadrics:
         notes.append("scene has no shapes")
     for n in notes:
@@ -720,4 +731,4 @@ def load_scene(path: str, area_light_samples: int = DEFAULT_AREA_LIGHT_SAMPLES, 
     return Scene(camera=cam, lights=tuple(lights), meshes=tuple(meshes), quadrics=tuple(quadrics),
                  materials=tuple(materials), ambient=ambient, path=os.path.abspath(path), integrator=integ_name,
                  integrator_params=integ_params, source_files=_referenced_files(path), warnings=tuple(notes),
-                 sample_count=int(sensor.sampler().sample_count()))
+                 sample_count=int(sensor.sampler().sample_count()), environment=environment)

@@ -22,6 +22,7 @@ from dataclasses import dataclass
 import numba as nb
 import numpy as np
 
+from .envmap import env_lookup, miss_radiance
 from ._embree import PACKET, call_packet, packet_buffers, packet_occluded, packet_prim, set_ray
 from .raycast import GBuffer, RayCaster, _camera_dir, _nearest, _normals, _quadric_t
 from .scene import DirectionalLight, PhongParams, PointLight, Scene, SpotLight
@@ -160,7 +161,9 @@ class SampleTerms:
 
     reflect (N,) bool: the material reflects towards the camera here; emit (N,) bool: the front of a surface;
     diffuse (N, 3) = sum_i (N.L_i) I_i v_i; spec_h (N, n_l) = 1 - V.R_i (inf where light i does not contribute);
-    spec_w (N, n_l, 3) = I_i v_i where light i contributes (N.L_i > 0), else 0."""
+    spec_w (N, n_l, 3) = I_i v_i where light i contributes (N.L_i > 0), else 0; background (N, 3) the radiance a
+    sample that hits nothing shows (the constant emitter's and the environment map's, envmap.miss_radiance), 0 on
+    hits (None: the constant emitter's alone)."""
     pixel: np.ndarray
     material: np.ndarray
     hit: np.ndarray
@@ -169,6 +172,7 @@ class SampleTerms:
     diffuse: np.ndarray
     spec_h: np.ndarray
     spec_w: np.ndarray
+    background: np.ndarray | None = None
 
     def specular(self, shininess: np.ndarray | float) -> np.ndarray:
         """sum_i (V.R_i)^n I_i v_i, shape (N, 3); shininess scalar or per sample (N,)."""
@@ -210,8 +214,9 @@ def sample_terms(caster: RayCaster, g: GBuffer, shadows: bool = True) -> SampleT
         L, dist, I, ndl, h, origin, tmax, lit = buf
         occ = caster.occluded(origin, L, tmax, mask=lit) if shadows else np.zeros(n, np.bool_)
         _accumulate_light(li, ndl, I, h, lit, occ, diffuse, spec_h, spec_w)
+    background = np.where(g.hit[:, None], 0.0, miss_radiance(scene.ambient, scene.environment, -g.view))
     return SampleTerms(pixel=g.pixel, material=g.material, hit=g.hit, reflect=reflect, emit=emit, diffuse=diffuse,
-                       spec_h=spec_h, spec_w=spec_w)
+                       spec_h=spec_h, spec_w=spec_w, background=background)
 
 
 @nb.njit(parallel=True, cache=True)
@@ -221,7 +226,7 @@ def _shade_kernel(material, hit, reflect, emit, diffuse, spec_h, spec_w, k_e, k_
         i = np.int64(ii)
         if not hit[i]:
             for c in range(3):
-                out[i, c] = background[c]
+                out[i, c] = background[i, c]
             continue
         m = material[i]
         n = k_n[m]
@@ -249,12 +254,13 @@ def _param_table(scene: Scene, params: dict[str, PhongParams] | None):
 
 
 def shade_samples(scene: Scene, terms: SampleTerms, params: dict[str, PhongParams] | None = None) -> np.ndarray:
-    """The seed's radiance at each sample, shape (N, 3); misses show the constant emitter's radiance."""
+    """The seed's radiance at each sample, shape (N, 3); misses show terms.background."""
     k = _param_table(scene, params)
     out = np.empty((len(terms.material), 3))
+    bg = terms.background if terms.background is not None else np.tile(np.asarray(scene.ambient, float) / math.pi,
+                                                                        (len(out), 1))
     _shade_kernel(terms.material, terms.hit, terms.reflect, terms.emit, terms.diffuse, terms.spec_h, terms.spec_w,
-                  k["k_e"], k["k_a"], k["k_d"], k["k_s"], k["n"], np.asarray(scene.ambient, float),
-                  np.asarray(scene.ambient, float) / math.pi, out)
+                  k["k_e"], k["k_a"], k["k_d"], k["k_s"], k["n"], np.asarray(scene.ambient, float), bg, out)
     return out
 
 
@@ -270,7 +276,7 @@ def _pack_lights(lights):
 @nb.njit(parallel=True, cache=True)
 def _lit_rows(fn_isect, fn_occl, tris, args, has_tris, R, tx, ty, full_w, full_h, origin, near, far, y0, y1, width, k,
               offx, offy, embree_rows, v0, e1, e2, ng, F, VN, has_vn, tri_mat, q_kind, q_from, q_mat, q_flip,
-              twosided, k_e, k_a, k_d, k_s, k_n, ambient, background, l_kind, l_pos, l_dir, l_int, l_att, l_cut,
+              twosided, k_e, k_a, k_d, k_s, k_n, ambient, background, env_data, env_inv, l_kind, l_pos, l_dir, l_int, l_att, l_cut,
               l_beam, l_model, l_sd, extent, offset_rel, shadows, nthreads, out):
     """The lit image of pixel rows y0..y1, fused: each thread takes whole pixels and, 16 camera samples at a time,
     traces a primary packet, refines the hits in float64, shades them, traces one shadow packet per light, and
@@ -354,6 +360,11 @@ def _lit_rows(fn_isect, fn_occl, tris, args, has_tris, R, tx, ty, full_w, full_h
                     if best == np.inf:
                         for ch in range(3):
                             acc[j, ch] = background[ch]
+                        if env_data.shape[0] > 0:  # an environment map (phongval.envmap): Mitsuba's lookup
+                            er, eg, eb = env_lookup(env_data, env_inv, dx, dy, dz)
+                            acc[j, 0] += er
+                            acc[j, 1] += eg
+                            acc[j, 2] += eb
                         continue
                     px, py, pz = ox + best * dx, oy + best * dy, oz + best * dz
                     gx, gy, gz, nx, ny, nz, _, _ = _normals(tri, qhit, px, py, pz, v0, e1, e2, ng, F, VN, has_vn,
@@ -436,7 +447,7 @@ def _render_lit_rows(caster: RayCaster, k: dict, supersample: int, rows: slice, 
               rows.stop, cam.width, supersample, float(cam.crop_offset[0]), float(cam.crop_offset[1]),
               c._embree_rows, c._v0, c._e1, c._e2, c._ng, c._F, c._VN, c._has_vn, c._tri_mat, c._q_kind, c._q_from,
               c._q_mat, c._q_flip, k["twosided"], k["k_e"], k["k_a"], k["k_d"], k["k_s"], k["n"], k["ambient"],
-              k["background"], *k["lights"], c.extent, OFFSET_RELATIVE, shadows,
+              k["background"], k["env_data"], k["env_inv"], *k["lights"], c.extent, OFFSET_RELATIVE, shadows,
               nb.get_num_threads(), out)
 
 
@@ -472,6 +483,9 @@ def render(scene: Scene, mode: str = "lit", params: dict[str, PhongParams] | Non
         k["twosided"] = np.array([m.twosided for m in scene.materials] + [False])
         k["ambient"] = np.asarray(scene.ambient, float)
         k["background"] = k["ambient"] / math.pi
+        env = scene.environment
+        k["env_data"] = env.scaled if env is not None else np.zeros((0, 1, 3))
+        k["env_inv"] = env.from_world if env is not None else np.eye(3)
     # the fused lit path needs no per-tile memory: its bands only pace the progress reports
     band = max(tile_samples, 1 << 18) if mode == "lit" else tile_samples
     for rows in _tiles(scene, supersample, band):
@@ -502,7 +516,8 @@ class Basis:
     m's front; diffuse (M, H, W, 3): mean of sum_i (N.L_i) I_i v_i over the pixel's samples (0 off m);
     specular(m, n) -> (H, W, 3) the same mean of sum_i (V.R_i)^n I_i v_i; pure (M, H, W) bool: every sample of the
     pixel is on m (no silhouette or material boundary inside the pixel); miss (H, W): the fraction of samples that
-    hit nothing and show the background radiance I_AL / pi."""
+    hit nothing; background (H, W, 3): the mean over the pixel's samples of what its misses show (the constant
+    emitter's I_AL / pi and the environment map along each ray; None: miss x I_AL / pi)."""
     shape: tuple[int, int]
     coverage: np.ndarray
     emission: np.ndarray
@@ -512,6 +527,7 @@ class Basis:
     miss: np.ndarray  # (H, W) fraction of the pixel's samples that hit nothing (they show the background)
     _spec: tuple  # per material: (pixel (S,), h (S, n_l), w (S, n_l, 3) / samples of the pixel) of its reflecting samples
     samples: np.ndarray  # (H, W) camera samples per pixel (k^2, or per pixel when adaptive)
+    background: np.ndarray | None = None  # (H, W, 3) what the misses show, averaged over the pixel's samples
 
     def specular(self, m: int, shininess: float) -> np.ndarray:
         pix, h, w = self._spec[m]
@@ -526,7 +542,8 @@ class Basis:
         """Re-shade from the basis: sum over materials of K_E E + K_A I_AL A + K_D D + K_S S(n), (H, W, 3).
         ambient overrides I_AL in the K_A term (a fit to a path reference without ambient light uses 1)."""
         amb = self.ambient if ambient is None else np.asarray(ambient, float)
-        out = self.miss[..., None] * (self.ambient / math.pi)  # misses show the constant emitter's radiance
+        out = (self.background.copy() if self.background is not None  # what the misses show
+               else self.miss[..., None] * (self.ambient / math.pi))
         for m, p in enumerate(params):
             out += (p.k_e * self.emission[m][..., None] + p.k_a * amb * self.coverage[m][..., None]
                     + p.k_d * self.diffuse[m])
@@ -550,6 +567,7 @@ class BasisAccumulator:
         self.cnt = np.zeros((self.M, npx))
         self.dif = np.zeros((self.M, npx, 3))
         self.miss = np.zeros(npx)
+        self.bg = np.zeros((npx, 3))
         self.total = np.zeros(npx)
         self.spec = [[] for _ in range(self.M)]
 
@@ -557,6 +575,9 @@ class BasisAccumulator:
         npx = self.npx
         self.total += np.bincount(t.pixel, minlength=npx)
         self.miss += np.bincount(t.pixel, weights=(~t.hit) * weight, minlength=npx)
+        bg = t.background if t.background is not None else np.where(t.hit[:, None], 0.0, self.scene.ambient / math.pi)
+        for c in range(3):
+            self.bg[:, c] += np.bincount(t.pixel, weights=bg[:, c] * weight, minlength=npx)
         for m in range(self.M):
             on = t.material == m
             if not on.any():
@@ -583,7 +604,8 @@ class BasisAccumulator:
         return Basis(shape=(H, W), coverage=self.cov.reshape(M, H, W),
                      emission=self.emi.reshape(M, H, W), diffuse=self.dif.reshape(M, H, W, 3),
                      pure=(self.cnt == self.total[None, :]).reshape(M, H, W), ambient=self.scene.ambient,
-                     miss=self.miss.reshape(H, W), _spec=tuple(packed), samples=self.total.reshape(H, W))
+                     miss=self.miss.reshape(H, W), _spec=tuple(packed), samples=self.total.reshape(H, W),
+                     background=self.bg.reshape(H, W, 3))
 
 
 def compute_basis(scene: Scene, supersample: int = 1, shadows: bool = True, caster: RayCaster | None = None,

@@ -1,0 +1,490 @@
+"""Environment emitters (Mitsuba's `envmap`): the map as Mitsuba holds it, its lookup for rays that miss, a
+deterministic quadrature of N directional lights for the seed's sum over lights, and the measured lighting error.
+
+Mitsuba 3.9.1's envmap (src/emitters/envmap.cpp, checked against `emitter.eval` to float32 rounding in
+tests/test_envmap.py) keeps the lat-long RGB bitmap in `mi.traverse(emitter)['data']`, shape (H, W + 2, 3): the W
+real columns are stored at 1..W and columns 0 and W + 1 are a periodic halo. A world direction d is taken to the
+map's frame by the inverse of `to_world`, v = to_world^-1 d, and
+
+    u = atan2(v_x, -v_z) / (2 pi)  (wrapped into [0, 1)),   t = acos(v_y) / pi  (clipped to [0, 1]),
+
+so row 0 is the +Y pole and the direction of (u, t) is (sin phi sin theta, cos theta, -cos phi sin theta) with
+phi = 2 pi u, theta = pi t. The radiance is `scale` times the bilinear interpolation of the texels at
+x = u W - 1/2 (texel-centred, periodic in phi) and y = t (H - 1) (the first and last rows lie on the poles).
+
+So the map Mitsuba renders with is a continuous function, bilinear on (H - 1) x W cells whose corners are texel
+centres. Its integrals over a cell are taken in closed form (the solid angle weight is sin theta dtheta dphi), which
+makes the quadrature's total power equal to the map's integral to float64 rounding.
+
+Quadrature: median cut (Debevec 2005) over those cells, with the luminance of each cell's power as the energy: the
+region holding the most energy is split along its longer angular side (the phi side measured at its widest
+latitude) at the cell boundary nearest half its energy, until there are N regions. Each region becomes one
+directional light in the direction of its radiance-weighted centroid, normalize(int L_lum w dw). Two weightings of
+its irradiance (QUADRATURE_WEIGHTINGS):
+- ``power``: int L dw over the region (Debevec's; the lights' total equals the map's integral exactly);
+- ``moment``: d . int L w dw per channel, the projection of the region's first moment: the irradiance of a diffuse
+  surface that sees the whole region above its horizon is then exact, where ``power`` overestimates it by the
+  factor int L dw / |int L w dw| (1 + about (angular size)^2 / 24).
+benchmarks/bench_envmap.py measures both against Mitsuba; the default is the better one there.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import heapq
+import math
+import os
+import tempfile
+import xml.etree.ElementTree as ET
+from dataclasses import dataclass
+
+import numba as nb
+import numpy as np
+
+from .errors import InputError, SceneError
+
+__all__ = [
+    "EnvironmentMap", "EnvQuadrature", "LightingError", "read_envmap", "median_cut", "cell_power", "env_lookup",
+    "miss_radiance", "white_lambertian_xml", "white_scene", "compare_lighting", "lighting_error", "QUADRATURE_WEIGHTINGS", "DEFAULT_ENV_LIGHTS",
+    "DEFAULT_WEIGHTING", "LUMINANCE",
+]
+
+DEFAULT_ENV_LIGHTS = 64  # the knee of the measured error-against-N curve (benchmarks/bench_envmap.py, README)
+QUADRATURE_WEIGHTINGS = ("moment", "power")
+DEFAULT_WEIGHTING = "moment"
+LUMINANCE = np.array([0.212671, 0.715160, 0.072169])  # Mitsuba's luminance() of linear sRGB
+_ROTATION_TOLERANCE = 1e-5  # to_world is float32 in Mitsuba: an orthonormal 3x3 to ~1e-7
+_GAUSS_NODES = 8  # Gauss-Legendre nodes per cell side for the first moments: error ~ (cell angle)^16
+
+
+# -------------------------------------------------------------------------------------------------- the map
+@dataclass(frozen=True)
+class EnvironmentMap:
+    """An `envmap` emitter as Mitsuba evaluates it.
+
+    data : ndarray, shape (H, W, 3), float64: the lat-long texels (linear RGB) without Mitsuba's halo columns,
+    before `scale`; row 0 is the +Y pole of the map's frame. scale : Mitsuba's `scale`. to_world : ndarray,
+    shape (4, 4), float64 (a rotation, checked when read)."""
+    name: str
+    data: np.ndarray
+    scale: float
+    to_world: np.ndarray
+
+    @property
+    def from_world(self) -> np.ndarray:
+        """(3, 3) float64: world directions to the map's frame (Mitsuba applies to_world's inverse)."""
+        return np.ascontiguousarray(np.linalg.inv(self.to_world)[:3, :3])
+
+    @property
+    def scaled(self) -> np.ndarray:
+        """(H, W, 3) float64 C-contiguous: scale x data, what the lookup kernels read."""
+        return np.ascontiguousarray(self.data * self.scale)
+
+    def radiance(self, directions: np.ndarray) -> np.ndarray:
+        """Mitsuba's `eval` for rays travelling along `directions` (N, 3) float64 (world, unit): (N, 3) float64."""
+        d = np.ascontiguousarray(np.asarray(directions, np.float64).reshape(-1, 3))
+        out = np.empty((len(d), 3))
+        _lookup_many(self.scaled, self.from_world, d, out)
+        return out
+
+
+@nb.njit(cache=True, inline="always")
+def env_lookup(data, inv, dx, dy, dz):
+    """Radiance (r, g, b) seen along the world direction (dx, dy, dz): data (H, W, 3) scaled texels, inv (3, 3)
+    world -> map. Mitsuba's lat-long mapping and bilinear filter (see the module docstring)."""
+    vx = inv[0, 0] * dx + inv[0, 1] * dy + inv[0, 2] * dz
+    vy = inv[1, 0] * dx + inv[1, 1] * dy + inv[1, 2] * dz
+    vz = inv[2, 0] * dx + inv[2, 1] * dy + inv[2, 2] * dz
+    H = data.shape[0]
+    W = data.shape[1]
+    u = math.atan2(vx, -vz) * (0.5 / math.pi)
+    u -= math.floor(u)
+    t = math.acos(min(max(vy, -1.0), 1.0)) / math.pi
+    x = u * W - 0.5
+    y = min(max(t, 0.0), 1.0) * (H - 1)
+    xf = math.floor(x)
+    yf = math.floor(y)
+    fx = x - xf
+    fy = y - yf
+    x0 = np.int64(xf) % W
+    x1 = (x0 + 1) % W
+    y0 = min(np.int64(yf), H - 1)
+    y1 = min(y0 + 1, H - 1)
+    w00 = (1.0 - fx) * (1.0 - fy)
+    w10 = fx * (1.0 - fy)
+    w01 = (1.0 - fx) * fy
+    w11 = fx * fy
+    r = w00 * data[y0, x0, 0] + w10 * data[y0, x1, 0] + w01 * data[y1, x0, 0] + w11 * data[y1, x1, 0]
+    g = w00 * data[y0, x0, 1] + w10 * data[y0, x1, 1] + w01 * data[y1, x0, 1] + w11 * data[y1, x1, 1]
+    b = w00 * data[y0, x0, 2] + w10 * data[y0, x1, 2] + w01 * data[y1, x0, 2] + w11 * data[y1, x1, 2]
+    return r, g, b
+
+
+@nb.njit(parallel=True, cache=True)
+def _lookup_many(data, inv, d, out):
+    for ii in nb.prange(d.shape[0]):
+        i = np.int64(ii)
+        out[i, 0], out[i, 1], out[i, 2] = env_lookup(data, inv, d[i, 0], d[i, 1], d[i, 2])
+
+
+def miss_radiance(ambient: np.ndarray, environment: "EnvironmentMap | None", directions: np.ndarray) -> np.ndarray:
+    """The radiance a camera ray that hits nothing shows, (N, 3) float64, for rays along `directions` (N, 3):
+    the constant emitter's L = I_AL / pi plus the environment map's value (as Mitsuba's direct and path
+    integrators add `scene.environment().eval`)."""
+    d = np.asarray(directions, np.float64).reshape(-1, 3)
+    out = np.empty((len(d), 3))
+    out[:] = np.asarray(ambient, np.float64) / math.pi
+    if environment is not None and len(d):
+        out += environment.radiance(d)
+    return out
+
+
+def read_envmap(params, name: str, where: str) -> EnvironmentMap:
+    """The EnvironmentMap of a Mitsuba envmap emitter from its `mi.traverse` parameters (an rgb variant).
+    where : the scene file, for error messages."""
+    data = np.array(params["data"], dtype=np.float64)
+    if data.ndim != 3 or data.shape[2] != 3 or data.shape[1] < 3 or data.shape[0] < 2:
+        raise SceneError(f"{where}: emitter {name!r} (envmap): data has shape {data.shape}; expected (H >= 2, "
+                         f"W + 2, 3) RGB texels")
+    t = params["to_world"]
+    to_world = np.array(t.matrix if hasattr(t, "matrix") else t, dtype=np.float64).reshape(4, 4)
+    rot = to_world[:3, :3]
+    if np.abs(rot.T @ rot - np.eye(3)).max() > _ROTATION_TOLERANCE:
+        raise SceneError(f"{where}: emitter {name!r} (envmap): to_world has a scale or shear; expected a rotation")
+    scale = float(params["scale"])
+    if not math.isfinite(scale) or scale < 0 or not np.all(np.isfinite(data)) or np.any(data < 0):
+        raise SceneError(f"{where}: emitter {name!r} (envmap): expected finite non-negative texels and scale")
+    data = np.ascontiguousarray(data[:, 1:-1])  # drop the periodic halo (columns 0 and W + 1)
+    data.setflags(write=False)
+    to_world.setflags(write=False)
+    return EnvironmentMap(name=name, data=data, scale=scale, to_world=to_world)
+
+
+# ---------------------------------------------------------------------------------------------- cell integrals
+def _cell_geometry(H: int, W: int):
+    """Cell edges: theta0 (H-1,), dtheta, phi0 (W,), dphi. Cell (j, i) spans rows j..j+1 and texel centres
+    i..i+1 (mod W), i.e. phi in [2 pi (i + 1/2) / W, 2 pi (i + 3/2) / W]."""
+    dth = math.pi / (H - 1)
+    dph = 2 * math.pi / W
+    return np.arange(H - 1) * dth, dth, (np.arange(W) + 0.5) * dph, dph
+
+
+def _theta_weights(H: int) -> tuple[np.ndarray, np.ndarray]:
+    """int_0^1 w_b(t) sin(theta0 + dtheta t) dtheta dt for w_0 = 1 - t, w_1 = t, in closed form: (2, H-1)."""
+    th0, dth, _, _ = _cell_geometry(H, 2)
+    th1 = th0 + dth
+    i0 = np.cos(th0) - np.cos(th1)                     # int sin
+    i1 = -np.cos(th1) + (np.sin(th1) - np.sin(th0)) / dth  # int t sin
+    return i0 - i1, i1
+
+
+def _corners(L: np.ndarray):
+    """The four corner texels of every cell, each (H-1, W, ...): L00 = (j, i), L10 = (j, i+1), L01 = (j+1, i),
+    L11 = (j+1, i+1), columns periodic."""
+    nxt = np.roll(L, -1, axis=1)
+    return L[:-1], nxt[:-1], L[1:], nxt[1:]
+
+
+def cell_power(env: EnvironmentMap) -> np.ndarray:
+    """int L dw over every cell, shape (H-1, W, 3) float64, in closed form (bilinear L times sin theta)."""
+    H, W, _ = env.data.shape
+    _, _, _, dph = _cell_geometry(H, W)
+    t0, t1 = _theta_weights(H)
+    L00, L10, L01, L11 = _corners(env.data)
+    # int over phi of (1 - s) and s is dphi / 2 each
+    return env.scale * 0.5 * dph * ((L00 + L10) * t0[:, None, None] + (L01 + L11) * t1[:, None, None])
+
+
+def _moment_tables(H: int, W: int):
+    """1-D Gauss-Legendre integrals of the linear weights against the direction's factors:
+    phi: (sin, cos, 1) x (w_0, w_1) per column, each (2, W); theta: (sin^2, sin cos) x (w_0, w_1), each (2, H-1)."""
+    x, wq = np.polynomial.legendre.leggauss(_GAUSS_NODES)
+    s = 0.5 * (x + 1)
+    wq = 0.5 * wq
+    th0, dth, ph0, dph = _cell_geometry(H, W)
+    th = th0[:, None] + dth * s[None, :]
+    ph = ph0[:, None] + dph * s[None, :]
+    lin = np.stack([1 - s, s])  # (2, nodes)
+    f = lambda vals, d: np.einsum("an,kn,n->ak", lin, vals, wq) * d  # noqa: E731
+    return (f(np.sin(ph), dph), f(np.cos(ph), dph), f(np.ones_like(ph), dph),
+            f(np.sin(th) ** 2, dth), f(np.sin(th) * np.cos(th), dth))
+
+
+def _region_moment(L: np.ndarray, tables, region) -> np.ndarray:
+    """int L_c w dw over the cells rows r0..r1, cols c0..c1 (map frame): (3 channels, 3 components)."""
+    r0, r1, c0, c1 = region
+    S, C, U, T2, TC = tables
+    corners = _corners(L)
+    out = np.zeros((3, 3))
+    for (a, b), Lab in zip(((0, 0), (1, 0), (0, 1), (1, 1)), corners):
+        blk = Lab[r0:r1, c0:c1]
+        out[:, 0] += np.einsum("jic,i,j->c", blk, S[a, c0:c1], T2[b, r0:r1])
+        out[:, 1] += np.einsum("jic,i,j->c", blk, U[a, c0:c1], TC[b, r0:r1])
+        out[:, 2] -= np.einsum("jic,i,j->c", blk, C[a, c0:c1], T2[b, r0:r1])
+    return out
+
+
+# ------------------------------------------------------------------------------------------------ median cut
+@dataclass(frozen=True)
+class EnvQuadrature:
+    """N directional lights standing for an environment map.
+
+    directions : (N, 3) float64 world unit vectors towards each light (L; a DirectionalLight's `direction` is -L);
+    irradiance : (N, 3) float64 (W/m^2 at normal incidence); power : (N, 3) float64 int L dw of each region;
+    solid_angle : (N,) float64; regions : (N, 4) int64 cell ranges (row0, row1, col0, col1), half-open;
+    weighting : one of QUADRATURE_WEIGHTINGS."""
+    directions: np.ndarray
+    irradiance: np.ndarray
+    power: np.ndarray
+    solid_angle: np.ndarray
+    regions: np.ndarray
+    weighting: str
+
+
+def _split(energy_sat: np.ndarray, sin_max_row: np.ndarray, region, dth: float, dph: float):
+    """Split a region at the cell boundary nearest half its energy, along its longer angular side.
+    Returns the two regions, or None for a single cell."""
+    r0, r1, c0, c1 = region
+    rows, cols = r1 - r0, c1 - c0
+    if rows * cols <= 1:
+        return None
+    width = cols * dph * float(sin_max_row[r0:r1].max())
+    height = rows * dth
+    S = energy_sat
+    if (width >= height and cols > 1) or rows == 1:
+        cum = (S[r1, c0 + 1:c1 + 1] - S[r0, c0 + 1:c1 + 1]) - (S[r1, c0] - S[r0, c0])  # energy of cols c0..c
+        k = int(np.argmin(np.abs(cum[:-1] - 0.5 * cum[-1]))) + 1 if cum[-1] > 0 else cols // 2
+        return (r0, r1, c0, c0 + k), (r0, r1, c0 + k, c1)
+    cum = (S[r0 + 1:r1 + 1, c1] - S[r0 + 1:r1 + 1, c0]) - (S[r0, c1] - S[r0, c0])
+    k = int(np.argmin(np.abs(cum[:-1] - 0.5 * cum[-1]))) + 1 if cum[-1] > 0 else rows // 2
+    return (r0, r0 + k, c0, c1), (r0 + k, r1, c0, c1)
+
+
+def median_cut(env: EnvironmentMap, n: int, weighting: str = DEFAULT_WEIGHTING) -> EnvQuadrature:
+    """A deterministic quadrature of `n` directional lights for `env` (see the module docstring)."""
+    if weighting not in QUADRATURE_WEIGHTINGS:
+        raise InputError(f"environment weighting: expected one of {', '.join(QUADRATURE_WEIGHTINGS)}, "
+                         f"got {weighting!r}")
+    H, W, _ = env.data.shape
+    cells = (H - 1) * W
+    if not isinstance(n, (int, np.integer)) or n < 1 or n > cells:
+        raise InputError(f"--env-lights: expected an integer from 1 to {cells} (the cells of the {W}x{H} map "
+                         f"{env.name!r}), got {n!r}")
+    _, dth, _, dph = _cell_geometry(H, W)
+    power = cell_power(env)
+    energy = power @ LUMINANCE
+    sat = np.zeros((H, W + 1))
+    sat[1:, 1:] = np.cumsum(np.cumsum(energy, axis=0), axis=1)
+    edges = np.arange(H) * dth
+    sin_max_row = np.maximum(np.sin(edges[:-1]), np.sin(edges[1:]))
+    sin_max_row = np.where((edges[:-1] <= math.pi / 2) & (edges[1:] >= math.pi / 2), 1.0, sin_max_row)
+
+    def region_energy(r):
+        r0, r1, c0, c1 = r
+        return float(sat[r1, c1] - sat[r0, c1] - sat[r1, c0] + sat[r0, c0])
+
+    # max-heap on (energy, cells); the counter keeps the order deterministic on ties
+    heap = [(-region_energy((0, H - 1, 0, W)), -cells, 0, (0, H - 1, 0, W))]
+    final: list = []
+    counter = 1
+    while heap and len(heap) + len(final) < n:
+        _, _, _, reg = heapq.heappop(heap)
+        parts = _split(sat, sin_max_row, reg, dth, dph)
+        if parts is None:
+            final.append(reg)
+            continue
+        for p in parts:
+            heapq.heappush(heap, (-region_energy(p), -(p[1] - p[0]) * (p[3] - p[2]), counter, p))
+            counter += 1
+    regions = sorted(final + [h[3] for h in heap])
+
+    tables = _moment_tables(H, W)
+    rot = env.to_world[:3, :3]
+    th0, _, ph0, _ = _cell_geometry(H, W)
+    dirs = np.empty((len(regions), 3))
+    irr = np.empty((len(regions), 3))
+    pw = np.empty((len(regions), 3))
+    omega = np.empty(len(regions))
+    for k, (r0, r1, c0, c1) in enumerate(regions):
+        pw[k] = power[r0:r1, c0:c1].sum(axis=(0, 1))
+        m = env.scale * _region_moment(env.data, tables, (r0, r1, c0, c1))  # (channel, xyz), map frame
+        omega[k] = (c1 - c0) * dph * (math.cos(th0[r0]) - math.cos(th0[r0] + (r1 - r0) * dth))
+        lum = LUMINANCE @ m
+        norm = float(np.linalg.norm(lum))
+        if norm > 0:
+            d = lum / norm
+        else:  # a black region (or a closed one whose moment vanishes): its geometric centre
+            th = th0[r0] + 0.5 * (r1 - r0) * dth
+            ph = ph0[c0] + 0.5 * (c1 - c0) * dph
+            d = np.array([math.sin(ph) * math.sin(th), math.cos(th), -math.cos(ph) * math.sin(th)])
+        irr[k] = pw[k] if weighting == "power" else np.maximum(m @ d, 0.0)
+        w = rot @ d
+        dirs[k] = w / np.linalg.norm(w)
+    for a in (dirs, irr, pw, omega):
+        a.setflags(write=False)
+    return EnvQuadrature(directions=dirs, irradiance=irr, power=pw, solid_angle=omega,
+                         regions=np.array(regions, np.int64).reshape(-1, 4), weighting=weighting)
+
+
+# ------------------------------------------------------------------------------------------- lighting error
+_WHITE = "1, 1, 1"
+_MAX_INCLUDE_DEPTH = 16
+
+
+def _white_bsdf(el: ET.Element, twosided: bool) -> None:
+    """Turn element `el` into a white Lambertian BSDF in place (its id kept), two-sided if it was."""
+    keep = {k: v for k, v in el.attrib.items() if k in ("id", "name")}
+    el.clear()
+    el.attrib.update(keep)
+    if twosided:
+        el.set("type", "twosided")
+        inner = ET.SubElement(el, "bsdf", {"type": "diffuse"})
+    else:
+        el.set("type", "diffuse")
+        inner = el
+    ET.SubElement(inner, "rgb", {"name": "reflectance", "value": _WHITE})
+
+
+def _inline_includes(root: ET.Element, folder: str, paths: list[str], depth: int = 0) -> None:
+    """Replace every <include filename=.../> by the children of the included scene (recursively), collecting
+    the folders relative names must be resolved in."""
+    if depth > _MAX_INCLUDE_DEPTH:
+        raise SceneError(f"{folder}: <include> nested more than {_MAX_INCLUDE_DEPTH} deep")
+    for parent in list(root.iter()):
+        for i, child in enumerate(list(parent)):
+            if child.tag != "include":
+                continue
+            name = child.get("filename", "")
+            cands = [os.path.join(folder, name)] + [os.path.join(p, name) for p in paths]
+            found = next((c for c in cands if os.path.isfile(c)), None)
+            if found is None:
+                raise SceneError(f"{folder}: included file {name!r} not found")
+            sub = ET.parse(found).getroot()
+            sub_folder = os.path.dirname(os.path.abspath(found))
+            if sub_folder not in paths:
+                paths.append(sub_folder)
+            _inline_includes(sub, sub_folder, paths, depth + 1)
+            idx = list(parent).index(child)
+            parent.remove(child)
+            for k, node in enumerate(list(sub)):
+                parent.insert(idx + k, node)
+
+
+def white_lambertian_xml(path: str) -> str:
+    """The scene file `path` with every BSDF replaced by a white Lambertian (reflectance 1; `twosided` kept
+    two-sided), as XML text that loads from any folder: includes are inlined, and the scene's own folder, its
+    <path> folders and those of included files are given as absolute <path> entries first. Shapes without a BSDF
+    (Mitsuba's default diffuse 0.5) get a white one too. Emitters, sensor, integrator and geometry are kept."""
+    folder = os.path.dirname(os.path.abspath(path))
+    try:
+        root = ET.parse(path).getroot()
+    except ET.ParseError as exc:
+        raise SceneError(f"{path}: {exc}") from None
+    paths: list[str] = [folder]
+    for el in list(root):
+        if el.tag == "path" and el.get("value"):
+            p = os.path.normpath(os.path.join(folder, el.get("value")))
+            paths.append(p)
+            root.remove(el)
+    _inline_includes(root, folder, paths)
+    parent = {c: p for p in root.iter() for c in p}
+    bsdf_ids = set()
+    for el in list(root.iter("bsdf")):
+        top = parent.get(el) is root or parent.get(el).tag == "shape"
+        if not top:
+            continue
+        if el.get("id"):
+            bsdf_ids.add(el.get("id"))
+        _white_bsdf(el, el.get("type") == "twosided")
+    for shape in root.iter("shape"):
+        if shape.get("type") in ("shapegroup", "instance"):
+            continue
+        has = any(c.tag == "bsdf" or (c.tag == "ref" and c.get("id") in bsdf_ids) for c in shape)
+        if not has:
+            _white_bsdf(ET.SubElement(shape, "bsdf"), False)
+    for k, p in enumerate(dict.fromkeys(paths)):
+        root.insert(k, ET.Element("path", {"value": p}))
+    return ET.tostring(root, encoding="unicode")
+
+
+@dataclass(frozen=True)
+class LightingError:
+    """The caster's lighting against Mitsuba's, both on white Lambertian surfaces (K_D = 1/pi).
+
+    caster, reference : (H, W, 3) float64 radiance; sigma : (H, W, 3) float64 the reference's standard error;
+    mask : (H, W) bool the compared pixels (every sample on one reflecting, non-emitting surface, finite
+    reference); relative : (H, W, 3) float64 (caster - reference) / reference where the reference exceeds 1e-3 of
+    its mean over the mask, else 0.
+    rms : sqrt(sum (caster - reference)^2 / sum reference^2) over the mask and channels; noise : the same ratio
+    expected from the reference's noise alone, sqrt(sum sigma^2 / sum reference^2); excess : sqrt(max(rms^2 -
+    noise^2, 0)), the lighting error with the noise removed; bias : sum (caster - reference) / sum reference."""
+    caster: np.ndarray
+    reference: np.ndarray
+    sigma: np.ndarray
+    mask: np.ndarray
+    relative: np.ndarray
+    rms: float
+    noise: float
+    excess: float
+    bias: float
+    pixels: int
+    spp: int
+
+    def to_dict(self) -> dict:
+        return {"rms": self.rms, "noise": self.noise, "excess": self.excess, "bias": self.bias,
+                "pixels": self.pixels, "spp": self.spp}
+
+
+def white_scene(scene, folder: str):
+    """A copy of `scene` (phongval.scene.Scene) whose file is the white-Lambertian XML written into `folder`:
+    what phongval.reference renders for the lighting error."""
+    text = white_lambertian_xml(scene.path)
+    stem = os.path.splitext(os.path.basename(scene.path))[0]
+    out = os.path.join(folder, f"{stem}__white_lambertian.xml")
+    with open(out, "w") as f:
+        f.write(text)
+    return dataclasses.replace(scene, path=out, source_files=(out,) + tuple(scene.source_files[1:]))
+
+
+def compare_lighting(scene, basis, reference) -> LightingError:
+    """LightingError of a Basis of `scene` against a Mitsuba reference of its white-Lambertian version."""
+    H, W = basis.shape
+    caster = np.zeros((H, W, 3))
+    amb = np.asarray(scene.ambient, np.float64)
+    for m in range(len(scene.materials)):
+        caster += basis.diffuse[m] / math.pi + basis.coverage[m][..., None] * amb / math.pi  # K_A = K_D = 1/pi
+    emissive = np.array([np.any(mat.phong.k_e > 0) for mat in scene.materials], bool)
+    full = (basis.pure & (basis.coverage >= 1.0 - 1e-12) & ~emissive[:, None, None]).any(axis=0)
+    ref = np.asarray(reference.mean, np.float64)
+    var = np.asarray(reference.variance, np.float64)
+    mask = full & ~reference.nonfinite
+    r, c, v = ref[mask], caster[mask], var[mask]
+    signal = float(np.sum(r * r))
+    if not mask.any() or signal <= 0:
+        raise InputError(f"{scene.path}: lighting error: no pixel is lit and fully covered by one reflecting "
+                         f"surface; nothing to compare")
+    rms = math.sqrt(float(np.sum((c - r) ** 2)) / signal)
+    noise = math.sqrt(float(np.sum(v)) / signal)
+    floor = 1e-3 * float(np.mean(r))
+    rel = np.where(mask[..., None] & (ref > floor), (caster - ref) / np.where(ref > floor, ref, 1.0), 0.0)
+    return LightingError(caster=caster, reference=ref, sigma=np.sqrt(var), mask=mask, relative=rel, rms=rms,
+                         noise=noise, excess=math.sqrt(max(rms * rms - noise * noise, 0.0)),
+                         bias=float(np.sum(c - r) / np.sum(r)), pixels=int(mask.sum()),
+                         spp=int(reference.meta.get("spp", 0)))
+
+
+def lighting_error(scene, supersample: int = 4, spp: int = 256, batches: int = 8, seed: int = 0,
+                   variant: str | None = None, cache=None, caster=None) -> LightingError:
+    """Measure the caster's lighting quadrature on `scene` (phongval.scene.Scene): Mitsuba's direct lighting
+    (phongval's deterministic `direct` integrator, one render of `spp` samples in `batches`) of the scene with
+    every BSDF a white Lambertian, against the caster's diffuse basis with K_D = 1/pi (and K_A = 1/pi for a
+    constant emitter) on the same pixels (k x k supersampled). cache : a phongval.reference.ReferenceCache."""
+    # reference and shading import phongval.scene, which imports this module: imported here to avoid a cycle
+    from .reference import render_reference
+    from .shading import compute_basis
+
+    with tempfile.TemporaryDirectory(prefix="phongval-white-") as tmp:
+        ref = render_reference(white_scene(scene, tmp), "direct", spp=spp, batches=batches, seed=seed,
+                               variant=variant, cache=cache)
+    basis = compute_basis(scene, supersample=supersample, caster=caster)
+    return compare_lighting(scene, basis, ref)
