@@ -45,7 +45,7 @@ from .errors import InputError, SceneError
 
 __all__ = [
     "EnvironmentMap", "EnvQuadrature", "LightingError", "read_envmap", "median_cut", "cell_power", "env_lookup",
-    "miss_radiance", "white_lambertian_xml", "white_scene", "compare_lighting", "lighting_error", "QUADRATURE_WEIGHTINGS", "DEFAULT_ENV_LIGHTS",
+    "miss_radiance", "white_lambertian_xml", "white_scene", "white_params", "compare_lighting", "lighting_error", "QUADRATURE_WEIGHTINGS", "DEFAULT_ENV_LIGHTS",
     "DEFAULT_WEIGHTING", "LUMINANCE",
 ]
 
@@ -446,17 +446,15 @@ def white_scene(scene, folder: str):
     return dataclasses.replace(scene, path=out, source_files=(out,) + tuple(scene.source_files[1:]))
 
 
-def compare_lighting(scene, basis, reference) -> LightingError:
-    """LightingError of a Basis of `scene` against a Mitsuba reference of its white-Lambertian version."""
-    H, W = basis.shape
-    caster = np.zeros((H, W, 3))
-    amb = np.asarray(scene.ambient, np.float64)
-    for m in range(len(scene.materials)):
-        caster += basis.diffuse[m] / math.pi + basis.coverage[m][..., None] * amb / math.pi  # K_A = K_D = 1/pi
+def compare_lighting(scene, caster_image: np.ndarray, coverage, reference) -> LightingError:
+    """LightingError of the caster's white-Lambertian image of `scene` against a Mitsuba reference of its
+    white-Lambertian version. caster_image : (H, W, 3) float64; coverage : a phongval.shading.Basis of the scene
+    (its coverage and purity say which pixels are compared; its lights do not matter)."""
     emissive = np.array([np.any(mat.phong.k_e > 0) for mat in scene.materials], bool)
-    full = (basis.pure & (basis.coverage >= 1.0 - 1e-12) & ~emissive[:, None, None]).any(axis=0)
+    full = (coverage.pure & (coverage.coverage >= 1.0 - 1e-12) & ~emissive[:, None, None]).any(axis=0)
     ref = np.asarray(reference.mean, np.float64)
     var = np.asarray(reference.variance, np.float64)
+    caster = np.asarray(caster_image, np.float64)
     mask = full & ~reference.nonfinite
     r, c, v = ref[mask], caster[mask], var[mask]
     signal = float(np.sum(r * r))
@@ -473,18 +471,30 @@ def compare_lighting(scene, basis, reference) -> LightingError:
                          spp=int(reference.meta.get("spp", 0)))
 
 
+def white_params(scene) -> dict:
+    """Phong parameters of a white Lambertian for every material: K_D = K_A = 1/pi, nothing else."""
+    from .scene import PhongParams  # phongval.scene imports this module
+
+    return {m.name: PhongParams(k_a=1 / math.pi, k_d=1 / math.pi) for m in scene.materials}
+
+
 def lighting_error(scene, supersample: int = 4, spp: int = 256, batches: int = 8, seed: int = 0,
                    variant: str | None = None, cache=None, caster=None) -> LightingError:
-    """Measure the caster's lighting quadrature on `scene` (phongval.scene.Scene): Mitsuba's direct lighting
-    (phongval's deterministic `direct` integrator, one render of `spp` samples in `batches`) of the scene with
-    every BSDF a white Lambertian, against the caster's diffuse basis with K_D = 1/pi (and K_A = 1/pi for a
-    constant emitter) on the same pixels (k x k supersampled). cache : a phongval.reference.ReferenceCache."""
+    """Measure the caster's lighting on `scene` (phongval.scene.Scene): Mitsuba's direct lighting (phongval's
+    deterministic `direct` integrator, one render of `spp` samples in `batches`) of the scene with every BSDF a
+    white Lambertian, against the caster's diffuse basis with K_D = 1/pi (and K_A = 1/pi for a constant emitter:
+    sum_i (N.L_i) I_i v_i / pi + I_AL / pi) on the same pixels, k x k supersampled. The caster's image comes from
+    the fused lit kernel (memory independent of the number of lights); which pixels are compared from a basis of
+    the scene without lights. cache : a phongval.reference.ReferenceCache; caster : a RayCaster of `scene`."""
     # reference and shading import phongval.scene, which imports this module: imported here to avoid a cycle
+    from .raycast import RayCaster
     from .reference import render_reference
-    from .shading import compute_basis
+    from .shading import compute_basis, render
 
     with tempfile.TemporaryDirectory(prefix="phongval-white-") as tmp:
         ref = render_reference(white_scene(scene, tmp), "direct", spp=spp, batches=batches, seed=seed,
                                variant=variant, cache=cache)
-    basis = compute_basis(scene, supersample=supersample, caster=caster)
-    return compare_lighting(scene, basis, ref)
+    image = render(scene, params=white_params(scene), supersample=supersample, caster=caster)
+    dark = dataclasses.replace(scene, lights=())
+    coverage = compute_basis(dark, supersample=supersample, caster=RayCaster(dark))
+    return compare_lighting(scene, image, coverage, ref)

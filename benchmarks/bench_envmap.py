@@ -1,0 +1,237 @@
+"""Environment emitters: the lighting error of the median-cut quadrature against N, and the cost per direction.
+
+(a) Lighting error against N: a diffuse sphere on a diffuse plane under a generated sky (a sun 2.5 degrees in
+    radius, 30 degrees above the horizon, carrying most of the power, over a sky gradient and a dim ground), at
+    160x120. One Mitsuba render of the scene with every BSDF a white Lambertian (phongval's deterministic `direct`
+    integrator, 4096 spp in 16 batches) against the caster's diffuse basis (K_D = 1/pi, k = 4) with N = 4 .. 1024
+    lights, both weightings (envmap.QUADRATURE_WEIGHTINGS). Prints the RMS relative error, the part of it the
+    reference's noise explains, the excess (noise removed), the bias, and the caster's time for
+    that image (the fused lit kernel, k = 4).
+(b) Issue 13 benchmark 6a: the 1024x1024 lit frame of benchmarks/bench_raycast.py's scene (a 20,480-triangle
+    sphere on a plane), shadows on, lit by N = 16, 64 and 256 environment directions, against the same frame under
+    its single point light, in the same run. The cost of one light is the frame's time minus that of the same
+    frame with no light (primary rays, shading and the misses' lookups alone): per direction (T_N - T_0,env) / N
+    against T_point - T_0. Target: at most 1.2x.
+
+    PYTHONPATH=. .venv/bin/python benchmarks/bench_envmap.py [--repeat 5] [--size 1024] [--spp 4096]
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import math
+import os
+import sys
+import tempfile
+import time
+
+import numpy as np
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+sys.path.insert(0, os.path.dirname(HERE))
+
+from benchmarks.scenes import sphere_on_plane  # noqa: E402
+
+__all__ = ["map_directions", "sky_map", "write_map", "env_scene_xml", "SUN_ELEVATION_DEG", "SUN_RADIUS_DEG"]
+
+SUN_ELEVATION_DEG = 30.0
+SUN_AZIMUTH_DEG = 40.0
+SUN_RADIUS_DEG = 2.5
+CURVE_N = (4, 8, 16, 32, 64, 128, 256, 512, 1024)
+FRAME_N = (16, 64, 256)
+
+
+def map_directions(width: int, height: int) -> np.ndarray:
+    """(H, W, 3) float64: the direction of each texel in the map's frame, Mitsuba's convention (row j at theta =
+    pi j / (H - 1), column i at phi = 2 pi (i + 1/2) / W; (sin phi sin theta, cos theta, -cos phi sin theta))."""
+    th = (np.pi * np.arange(height) / (height - 1))[:, None]
+    ph = (2 * np.pi * (np.arange(width) + 0.5) / width)[None, :]
+    return np.stack(np.broadcast_arrays(np.sin(ph) * np.sin(th), np.cos(th) + 0 * ph, -np.cos(ph) * np.sin(th)), -1)
+
+
+def sky_map(width: int = 256, height: int = 129, sun: bool = True, sun_radius_deg: float = SUN_RADIUS_DEG,
+            sun_radiance: float = 2000.0) -> np.ndarray:
+    """A real-looking HDR sky, (H, W, 3) float32 linear RGB: a blue gradient brighter towards the horizon above,
+    a dim brown ground below, and a sun disc (smooth edge) of radiance `sun_radiance` x (1, 0.93, 0.8)."""
+    d = map_directions(width, height)
+    up = d[..., 1]
+    sky = np.array([0.30, 0.50, 1.00])[None, None, :] * (0.35 + 0.65 * (1 - np.clip(up, 0, 1)) ** 2)[..., None]
+    ground = np.array([0.12, 0.10, 0.08])[None, None, :] * np.ones_like(up)[..., None]
+    img = np.where((up >= 0)[..., None], sky, ground)
+    if sun:
+        el, az = math.radians(SUN_ELEVATION_DEG), math.radians(SUN_AZIMUTH_DEG)
+        s = np.array([math.cos(el) * math.sin(az), math.sin(el), -math.cos(el) * math.cos(az)])
+        ang = np.arccos(np.clip(d @ s, -1, 1))
+        edge = np.clip((math.radians(sun_radius_deg) - ang) / math.radians(0.5 * sun_radius_deg) + 0.5, 0, 1)
+        img = img + sun_radiance * np.array([1.0, 0.93, 0.8])[None, None, :] * edge[..., None]
+    return img.astype(np.float32)
+
+
+def write_map(path: str, img: np.ndarray) -> str:
+    from phongval.imageio import write_image
+
+    write_image(path, np.asarray(img, np.float32))
+    return path
+
+
+def env_scene_xml(folder: str, map_file: str, *, shapes: str = "sphere_plane", width: int = 160, height: int = 120,
+                  rotate_y: float = 0.0, scale: float = 1.0, rho_sphere=(0.7, 0.5, 0.3), rho_floor=(0.5, 0.5, 0.5),
+                  emitter: str | None = None, origin=(0, 2.2, 5.5), target=(0, 0.7, 0), up=(0, 1, 0),
+                  fov: float = 45.0, name: str = "env_scene.xml") -> str:
+    """A Mitsuba scene lit by the envmap `map_file` (or by the `emitter` XML given instead): shapes
+    "sphere_plane" (a unit sphere at y = 1 on an 8 x 8 floor at y = 0), "plane" (the floor alone) or "none".
+    Returns the XML path."""
+    rs = ", ".join(str(v) for v in rho_sphere)
+    rf = ", ".join(str(v) for v in rho_floor)
+    geo = {
+        "none": "",
+        "plane": f"""<shape type="rectangle" id="floor"><transform name="to_world"><rotate x="1" angle="-90"/>
+      <scale value="4"/></transform><bsdf type="diffuse" id="floor_clay"><rgb name="reflectance" value="{rf}"/>
+      </bsdf></shape>""",
+    }
+    geo["sphere_plane"] = f"""<shape type="sphere" id="ball"><point name="center" value="0, 1, 0"/>
+      <float name="radius" value="1"/><bsdf type="diffuse" id="clay"><rgb name="reflectance" value="{rs}"/></bsdf>
+    </shape>
+    {geo["plane"]}"""
+    em = emitter or f"""<emitter type="envmap" id="sky"><string name="filename" value="{map_file}"/>
+      <float name="scale" value="{scale}"/><transform name="to_world"><rotate y="1" angle="{rotate_y}"/></transform>
+    </emitter>"""
+    o = ", ".join(str(v) for v in origin)
+    t = ", ".join(str(v) for v in target)
+    u = ", ".join(str(v) for v in up)
+    xml = f"""<scene version="3.0.0">
+  <integrator type="direct"/>
+  <sensor type="perspective"><float name="fov" value="{fov}"/>
+    <transform name="to_world"><lookat origin="{o}" target="{t}" up="{u}"/></transform>
+    <sampler type="independent"><integer name="sample_count" value="64"/></sampler>
+    <film type="hdrfilm"><integer name="width" value="{width}"/><integer name="height" value="{height}"/>
+      <rfilter type="box"/></film>
+  </sensor>
+  {geo[shapes]}
+  {em}
+</scene>"""
+    path = os.path.join(folder, name)
+    with open(path, "w") as f:
+        f.write(xml)
+    return path
+
+
+def _times(fn, repeat: int) -> np.ndarray:
+    fn()  # warm-up: JIT, caches
+    out = []
+    for _ in range(repeat):
+        t = time.perf_counter()
+        fn()
+        out.append(time.perf_counter() - t)
+    return np.array(out)
+
+
+def _fmt(ts: np.ndarray, unit: float = 1e3) -> str:
+    return f"{np.median(ts) * unit:8.1f} [{ts.min() * unit:.1f}-{ts.max() * unit:.1f}]"
+
+
+def curve(folder: str, spp: int, repeat: int) -> None:
+    from phongval.envmap import QUADRATURE_WEIGHTINGS, lighting_error, white_params
+    from phongval.raycast import RayCaster
+    from phongval.reference import ReferenceCache
+    from phongval.scene import load_scene
+    from phongval.shading import render
+
+    xml = env_scene_xml(folder, write_map(os.path.join(folder, "sky.exr"), sky_map()))
+    cache = ReferenceCache(os.path.join(folder, "cache"))
+    print(f"(a) lighting error against N: {os.path.basename(xml)} 160x120, sky 256x129 (sun {SUN_RADIUS_DEG} deg, "
+          f"{SUN_ELEVATION_DEG} deg up); white-Lambertian Mitsuba direct reference {spp} spp in 16 batches; "
+          f"caster k = 4")
+    t0 = time.perf_counter()
+    lighting_error(load_scene(xml, env_lights=4), supersample=4, spp=spp, batches=16, cache=cache)
+    print(f"reference rendered in {time.perf_counter() - t0:.1f} s (reused below from the cache)")
+    print(f"{'weighting':>9} {'N':>5} {'rms':>8} {'noise':>8} {'excess':>8} {'bias':>8}   caster ms, median [range]")
+    for weighting in QUADRATURE_WEIGHTINGS:
+        for n in CURVE_N:
+            scene = load_scene(xml, env_lights=n)
+            if weighting != scene_weighting():
+                scene = _reweighted(scene, xml, n, weighting)
+            caster = RayCaster(scene)
+            err = lighting_error(scene, supersample=4, spp=spp, batches=16, cache=cache, caster=caster)
+            white = white_params(scene)
+            ts = _times(lambda: render(scene, params=white, supersample=4, caster=caster), repeat)
+            print(f"{weighting:>9} {n:5d} {err.rms:8.4f} {err.noise:8.4f} {err.excess:8.4f} {err.bias:+8.4f}   "
+                  f"{_fmt(ts)}")
+
+
+def scene_weighting() -> str:
+    from phongval.envmap import DEFAULT_WEIGHTING
+
+    return DEFAULT_WEIGHTING
+
+
+def _reweighted(scene, xml: str, n: int, weighting: str):
+    """The scene with its environment lights rebuilt with another weighting (load_scene uses the default)."""
+    from phongval.envmap import median_cut
+    from phongval.scene import DirectionalLight
+
+    env = scene.environment
+    quad = median_cut(env, n, weighting)
+    others = tuple(lt for lt in scene.lights if not lt.name.startswith(f"{env.name}#env"))
+    lights = tuple(DirectionalLight(name=f"{env.name}#env{k}", direction=-quad.directions[k],
+                                    irradiance=quad.irradiance[k]) for k in range(n))
+    return dataclasses.replace(scene, lights=others + lights)
+
+
+def frame(folder: str, size: int, repeat: int) -> None:
+    from phongval.raycast import RayCaster
+    from phongval.scene import load_scene
+    from phongval.shading import render
+
+    xml = sphere_on_plane(os.path.join(folder, "frame"), size=size)
+    with open(xml) as f:
+        text = f.read()
+    start = text.index('<emitter type="point"')
+    stop = text.index("</emitter>", start) + len("</emitter>")
+    write_map(os.path.join(folder, "frame", "sky.exr"), sky_map())
+    env_xml = os.path.join(folder, "frame", "sphere_on_plane_env.xml")
+    with open(env_xml, "w") as f:
+        f.write(text[:start] + '<emitter type="envmap" id="sky"><string name="filename" value="sky.exr"/></emitter>'
+                + text[stop:])
+    point = load_scene(xml)
+    dark = dataclasses.replace(point, lights=())
+    caster = RayCaster(point)
+    print(f"\n(b) benchmark 6a: {size}x{size} lit frame, 20,480-triangle sphere on a plane, shadows on, k = 1; "
+          f"medians of {repeat} after a warm-up [range], ms")
+    t_point = _times(lambda: render(point, caster=caster), repeat)
+    t_dark = _times(lambda: render(dark, caster=caster), repeat)
+    one = np.median(t_point) - np.median(t_dark)
+    print(f"point light frame {_fmt(t_point)};  no light {_fmt(t_dark)};  single-light pass {one * 1e3:.1f} ms")
+    env_dark = None
+    for n in FRAME_N:
+        env = load_scene(env_xml, env_lights=n)
+        if env_dark is None:
+            env_dark = dataclasses.replace(env, lights=())
+            t_env_dark = _times(lambda: render(env_dark, caster=caster), repeat)
+            print(f"envmap, no light (misses looked up) {_fmt(t_env_dark)}")
+        t_env = _times(lambda: render(env, caster=caster), repeat)
+        per = (np.median(t_env) - np.median(t_env_dark)) / n
+        lo = (t_env.min() - t_env_dark.max()) / n
+        hi = (t_env.max() - t_env_dark.min()) / n
+        print(f"N = {n:4d}: frame {_fmt(t_env)};  per direction {per * 1e3:.2f} ms [{lo * 1e3:.2f}-{hi * 1e3:.2f}]"
+              f";  / single-light pass {per / one:.2f}")
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--repeat", type=int, default=5)
+    ap.add_argument("--size", type=int, default=1024)
+    ap.add_argument("--spp", type=int, default=4096)
+    ap.add_argument("--only", choices=("curve", "frame"), default=None)
+    args = ap.parse_args(argv)
+    with tempfile.TemporaryDirectory(prefix="bench-envmap-") as tmp:
+        if args.only in (None, "curve"):
+            curve(tmp, args.spp, args.repeat)
+        if args.only in (None, "frame"):
+            frame(tmp, args.size, args.repeat)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
