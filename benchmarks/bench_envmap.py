@@ -11,7 +11,8 @@
     sphere on a plane), shadows on, lit by N = 16, 64 and 256 environment directions, against the same frame under
     its single point light, in the same run. The cost of one light is the frame's time minus that of the same
     frame with no light (primary rays, shading and the misses' lookups alone): per direction (T_N - T_0,env) / N
-    against T_point - T_0. Target: at most 1.2x.
+    against T_point - T_0, both from the same round of timings; and against (T_16 points - T_0) / 16, the same
+    point light 16 times over, whose difference is less noisy. Target: at most 1.2x.
 
     PYTHONPATH=. .venv/bin/python benchmarks/bench_envmap.py [--repeat 5] [--size 1024] [--spp 4096]
 """
@@ -195,27 +196,41 @@ def frame(folder: str, size: int, repeat: int) -> None:
         f.write(text[:start] + '<emitter type="envmap" id="sky"><string name="filename" value="sky.exr"/></emitter>'
                 + text[stop:])
     point = load_scene(xml)
-    dark = dataclasses.replace(point, lights=())
     caster = RayCaster(point)
-    print(f"\n(b) benchmark 6a: {size}x{size} lit frame, 20,480-triangle sphere on a plane, shadows on, k = 1; "
-          f"medians of {repeat} after a warm-up [range], ms")
-    t_point = _times(lambda: render(point, caster=caster), repeat)
-    t_dark = _times(lambda: render(dark, caster=caster), repeat)
-    one = np.median(t_point) - np.median(t_dark)
-    print(f"point light frame {_fmt(t_point)};  no light {_fmt(t_dark)};  single-light pass {one * 1e3:.1f} ms")
-    env_dark = None
+    scenes = {"point light": point, "point light x16": dataclasses.replace(point, lights=point.lights * 16),
+              "no light": dataclasses.replace(point, lights=())}
     for n in FRAME_N:
-        env = load_scene(env_xml, env_lights=n)
-        if env_dark is None:
-            env_dark = dataclasses.replace(env, lights=())
-            t_env_dark = _times(lambda: render(env_dark, caster=caster), repeat)
-            print(f"envmap, no light (misses looked up) {_fmt(t_env_dark)}")
-        t_env = _times(lambda: render(env, caster=caster), repeat)
-        per = (np.median(t_env) - np.median(t_env_dark)) / n
-        lo = (t_env.min() - t_env_dark.max()) / n
-        hi = (t_env.max() - t_env_dark.min()) / n
-        print(f"N = {n:4d}: frame {_fmt(t_env)};  per direction {per * 1e3:.2f} ms [{lo * 1e3:.2f}-{hi * 1e3:.2f}]"
-              f";  / single-light pass {per / one:.2f}")
+        scenes[f"N = {n}"] = load_scene(env_xml, env_lights=n)
+    scenes["envmap, no light"] = dataclasses.replace(scenes[f"N = {FRAME_N[0]}"], lights=())
+    print(f"\n(b) benchmark 6a: {size}x{size} lit frame, 20,480-triangle sphere on a plane, shadows on, k = 1; "
+          f"{repeat} rounds after a warm-up, each round timing every frame in turn (the machine is shared: the "
+          f"rounds see the same load); ms, median [range]")
+    for s in scenes.values():
+        render(s, caster=caster)  # warm-up
+    times = {k: [] for k in scenes}
+    for _ in range(repeat):
+        for k, s in scenes.items():
+            t = time.perf_counter()
+            render(s, caster=caster)
+            times[k].append(time.perf_counter() - t)
+    t = {k: np.array(v) for k, v in times.items()}
+    # per round: the single-light pass and each per-direction cost, so a round's load cancels in the ratio
+    one = t["point light"] - t["no light"]
+    one16 = (t["point light x16"] - t["no light"]) / 16  # the same pass 16 times: less noise in the difference
+    for k in ("point light", "point light x16", "no light", "envmap, no light"):
+        print(f"{k:>17}: frame {_fmt(t[k])}")
+    print(f"single-light pass: point light - no light {_fmt(one)};  (x16 - no light) / 16 {_fmt(one16)}")
+    for n in FRAME_N:
+        per = (t[f"N = {n}"] - t["envmap, no light"]) / n
+        r1, r16 = per / one, per / one16
+        print(f"{'N = ' + str(n):>17}: frame {_fmt(t[f'N = {n}'])};  per direction {_fmt(per)};  "
+              f"/ single-light pass {np.median(r1):.2f} [{r1.min():.2f}-{r1.max():.2f}], "
+              f"/ x16 pass {np.median(r16):.2f} [{r16.min():.2f}-{r16.max():.2f}]")
+    # the fastest of each frame is the one least disturbed by the other users of the machine
+    fast = (t["point light x16"].min() - t["no light"].min()) / 16
+    print(f"fastest frames: per point light {fast * 1e3:.1f} ms (x16), per direction " + ", ".join(
+        f"N = {n}: {(t[f'N = {n}'].min() - t['envmap, no light'].min()) / n * 1e3:.1f} ms "
+        f"({(t[f'N = {n}'].min() - t['envmap, no light'].min()) / n / fast:.2f}x)" for n in FRAME_N))
 
 
 def main(argv=None) -> int:

@@ -25,7 +25,10 @@ its irradiance (QUADRATURE_WEIGHTINGS):
 - ``moment``: d . int L w dw per channel, the projection of the region's first moment: the irradiance of a diffuse
   surface that sees the whole region above its horizon is then exact, where ``power`` overestimates it by the
   factor int L dw / |int L w dw| (1 + about (angular size)^2 / 24).
-benchmarks/bench_envmap.py measures both against Mitsuba; the default is the better one there.
+benchmarks/bench_envmap.py measures both against Mitsuba on a sun-and-sky map: at N >= 64 they agree within the
+reference's noise (lighting error 0.9% at N = 64, 0.5% at 128), ``moment`` is far better at N <= 8 and ``power``
+at N = 16 to 32. ``moment`` is the default because it is exact where the analytic cases say it must be
+(tests/test_envmap.py), and N = 64 (DEFAULT_ENV_LIGHTS) is the knee of that curve.
 """
 
 from __future__ import annotations
@@ -49,7 +52,7 @@ __all__ = [
     "DEFAULT_WEIGHTING", "LUMINANCE",
 ]
 
-DEFAULT_ENV_LIGHTS = 64  # the knee of the measured error-against-N curve (benchmarks/bench_envmap.py, README)
+DEFAULT_ENV_LIGHTS = 64  # the knee of the measured error-against-N curve (benchmarks/bench_envmap.py (a))
 QUADRATURE_WEIGHTINGS = ("moment", "power")
 DEFAULT_WEIGHTING = "moment"
 LUMINANCE = np.array([0.212671, 0.715160, 0.072169])  # Mitsuba's luminance() of linear sRGB

@@ -28,8 +28,9 @@ GEOMETRY_RTOL = 1e-6
 # sum (a - b)^2 / sum (var_a + var_b) for two estimates that differ by noise alone: 1 +- sqrt(2 / values) plus the
 # spread of the batch variances (7 degrees of freedom); 0.8 .. 1.25 is more than 5 sigma for ~2000 values
 NOISE_RATIO = (0.8, 1.25)
-# the lighting error of the default N = 64 on the benchmark's sky, measured by benchmarks/bench_envmap.py (a):
-# excess 0.0197 at 160x120 (README); 1.5x allows for the smaller image and the noisier reference here
+# the lighting error (noise removed) of the default N = 64 on the benchmark's sky: 0.0095 at 160x120, k = 4
+# (benchmarks/bench_envmap.py (a), 4096 spp); 0.0188 at this test's 48x36, k = 2, where shadow-edge pixels weigh
+# more (measured once, 512 spp). The bound is 1.6x the latter; N = 16 gives 0.088 here, N = 4 0.137.
 LIGHTING_ERROR_BOUND = 0.03
 
 
@@ -145,19 +146,23 @@ def test_constant_map_lights_a_plane_like_the_closed_form(folder, n):
 
 
 def test_bright_patch_lights_like_its_directional_light(folder):
-    # a black 32x17 map with a 2x2-texel bright patch 50 degrees from the pole: over a plane facing the pole the
-    # caster must give rho / pi n . int L w dw (the patch lies wholly above the horizon), computed here by
-    # integrating Mitsuba's own eval on Gauss-Legendre nodes; and at N = 1 the whole picture, shadow included,
-    # is the one directional light of that irradiance and direction
+    # a black 32x17 map with a 2x2-texel bright patch 50 degrees from the pole, turned 35 degrees about the pole:
+    # over a plane facing the pole the caster must give rho / pi n . int L w dw (the patch lies wholly above the
+    # horizon), computed here by integrating Mitsuba's own eval on Gauss-Legendre nodes mapped to the world by
+    # Mitsuba's to_world; and at N = 1 the whole picture, shadow included, is the one directional light of that
+    # irradiance and direction
     H, W = 17, 32
     img = np.zeros((H, W, 3), np.float32)
     img[4:6, 10:12] = (1000.0, 800.0, 600.0)
     path = write_map(os.path.join(folder, "patch.exr"), img)
-    em = f"""<emitter type="envmap" id="env"><string name="filename" value="patch.exr"/></emitter>"""
+    em = """<emitter type="envmap" id="env"><string name="filename" value="patch.exr"/>
+      <transform name="to_world"><rotate y="1" angle="35"/></transform></emitter>"""
     xml = env_scene_xml(folder, path, shapes="plane", emitter=em, name="patch_plane.xml", width=24, height=16,
                         origin=(0, 3, 0), target=(0, 0, 0), up=(0, 0, -1), fov=60)
     th, ph, w = _cell_nodes(H, W, 8)
-    dirs = _dirs(th, ph)
+    mi, env = _mitsuba_env(xml)
+    to_world = np.array(mi.traverse(env)["to_world"].matrix, np.float64).reshape(4, 4)[:3, :3]
+    dirs = _dirs(th, ph) @ to_world.T
     vals = _mitsuba_eval(xml, dirs)
     moment = np.einsum("n,nc,nk->ck", w, vals, dirs)  # int L_c w dw
     rho = 0.5
