@@ -10,7 +10,7 @@ import xml.etree.ElementTree as ET
 import numpy as np
 import pytest
 
-from benchmarks.bench_envmap import env_scene_xml, sky_map, write_map
+from benchmarks.bench_envmap import env_scene_xml, map_directions, sky_map, write_map
 from phongval.envmap import (DEFAULT_ENV_LIGHTS, EnvironmentMap, cell_power, lighting_error, median_cut,
                              white_lambertian_xml)
 from phongval.errors import InputError, SceneError
@@ -113,9 +113,10 @@ def test_lookup_is_mitsubas_eval(folder):
 
 
 def test_miss_rays_match_a_mitsuba_render(folder):
-    # an empty scene under a smooth sky: every camera ray misses; the caster (k = 8 strata) against Mitsuba's
-    # render (64 spp, pixel jitter is its only noise) differ by noise alone
-    path = write_map(os.path.join(folder, "sky_nosun.exr"), sky_map(64, 33, sun=False))
+    # an empty scene under a smooth sky, brighter towards +x so that azimuth matters: every camera ray misses; the
+    # caster (k = 8 strata) against Mitsuba's render (64 spp, pixel jitter is its only noise) differ by noise alone
+    sky = sky_map(64, 33, sun=False) * (1 + 0.5 * map_directions(64, 33)[..., :1])
+    path = write_map(os.path.join(folder, "sky_nosun.exr"), sky)
     xml = env_scene_xml(folder, path, shapes="none", width=32, height=24, rotate_y=25, name="empty.xml",
                         origin=(0, 1, 0), target=(1, 1.4, -1))
     with pytest.warns(RuntimeWarning, match="no shapes"):
