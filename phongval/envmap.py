@@ -48,8 +48,8 @@ from .errors import InputError, SceneError
 
 __all__ = [
     "EnvironmentMap", "EnvQuadrature", "LightingError", "read_envmap", "median_cut", "cell_power", "env_lookup",
-    "miss_radiance", "white_lambertian_xml", "white_scene", "white_params", "compare_lighting", "lighting_error", "QUADRATURE_WEIGHTINGS", "DEFAULT_ENV_LIGHTS",
-    "DEFAULT_WEIGHTING", "LUMINANCE",
+    "miss_radiance", "white_lambertian_xml", "white_scene", "white_params", "compare_lighting", "lighting_error",
+    "QUADRATURE_WEIGHTINGS", "DEFAULT_ENV_LIGHTS", "DEFAULT_WEIGHTING", "LUMINANCE",
 ]
 
 DEFAULT_ENV_LIGHTS = 64  # the knee of the measured error-against-N curve (benchmarks/bench_envmap.py (a))

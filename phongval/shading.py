@@ -276,8 +276,8 @@ def _pack_lights(lights):
 @nb.njit(parallel=True, cache=True)
 def _lit_rows(fn_isect, fn_occl, tris, args, has_tris, R, tx, ty, full_w, full_h, origin, near, far, y0, y1, width, k,
               offx, offy, embree_rows, v0, e1, e2, ng, F, VN, has_vn, tri_mat, q_kind, q_from, q_mat, q_flip,
-              twosided, k_e, k_a, k_d, k_s, k_n, ambient, background, env_data, env_inv, l_kind, l_pos, l_dir, l_int, l_att, l_cut,
-              l_beam, l_model, l_sd, extent, offset_rel, shadows, nthreads, out):
+              twosided, k_e, k_a, k_d, k_s, k_n, ambient, background, env_data, env_inv, l_kind, l_pos, l_dir, l_int,
+              l_att, l_cut, l_beam, l_model, l_sd, extent, offset_rel, shadows, nthreads, out):
     """The lit image of pixel rows y0..y1, fused: each thread takes whole pixels and, 16 camera samples at a time,
     traces a primary packet, refines the hits in float64, shades them, traces one shadow packet per light, and
     writes the mean of each pixel's k*k samples into `out` (row-major pixels of the band)."""

@@ -100,8 +100,9 @@ def test_lookup_is_mitsubas_eval(folder):
     # a random 12x7 map under a rotation and a scale: phongval's lookup against Mitsuba's emitter.eval
     path, _ = _write_random_map(folder, "random.exr", 7, 12)
     em = """<emitter type="envmap" id="env"><string name="filename" value="random.exr"/>
-      <float name="scale" value="2.5"/><transform name="to_world"><rotate x="0.2672612419124244" y="0.5345224838248488" z="0.8017837257372732" angle="40"/></transform>
-    </emitter>"""
+      <float name="scale" value="2.5"/><transform name="to_world">
+      <rotate x="0.2672612419124244" y="0.5345224838248488" z="0.8017837257372732" angle="40"/></transform>
+    </emitter>"""  # Mitsuba's rotate does not normalise its axis: a unit axis keeps to_world a rotation
     xml = env_scene_xml(folder, path, shapes="none", emitter=em, name="lookup.xml")
     with pytest.warns(RuntimeWarning, match="no shapes"):
         scene = load_scene(xml)
