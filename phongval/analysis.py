@@ -9,10 +9,12 @@ splits into reflectance-model error (direct reference vs Phong) and global-illum
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
+
+from .noise import noise_variance
+from .shading import light_geometry, orient
 
 __all__ = ["image_metrics", "flip_map", "pixel_angles", "angle_bins", "Departure", "material_departure", "split_departure",
            "METRICS", "ANGLE_BIN_DEG"]
@@ -65,22 +67,16 @@ def pixel_angles(scene, caster, gbuffer=None) -> dict:
     """Angles in degrees at pixel centres, per light: theta_i, theta_o, alpha, theta_h (H, W, n_l); NaN where the
     light does not contribute or nothing is hit. Also `material` (H, W). gbuffer: the pixel-centre G-buffer, cast
     when not given."""
-    from .shading import _light_buffers, _light_code, _light_kernel, _orient
-    from .raycast import OFFSET_RELATIVE
-
     cam = scene.camera
     g = gbuffer if gbuffer is not None else caster.primary(1)
-    N, reflect, _ = _orient(scene, g)
-    V = np.ascontiguousarray(g.view)
-    p = np.ascontiguousarray(g.p)
+    N, reflect, _ = orient(scene, g)
+    V = g.view
     nl = len(scene.lights)
     shape = (cam.height, cam.width, nl)
     out = {k: np.full(shape, np.nan) for k in ("theta_i", "theta_o", "alpha", "theta_h")}
     cos_o = np.einsum("ij,ij->i", N, V)
-    buf = _light_buffers(len(g))
-    for li, light in enumerate(scene.lights):
-        _light_kernel(*_light_code(light), p, N, V, g.n_geo, reflect, caster.extent, OFFSET_RELATIVE, *buf)
-        L, _, _, ndl, h, _, _, lit = buf
+    for li, ls in enumerate(light_geometry(caster, g, N, reflect)):
+        L, ndl, h, lit = ls.L, ls.ndl, ls.h, ls.lit
         Hv = L + V
         Hv /= np.maximum(np.linalg.norm(Hv, axis=1, keepdims=True), 1e-300)
         deg = lambda c: np.degrees(np.arccos(np.clip(c, -1, 1)))  # noqa: E731
@@ -144,7 +140,6 @@ def material_departure(scene, material: str, phong_image: np.ndarray, reference,
     """Residuals, sigma units, angle bins and metrics of `phong_image` against `reference` on `mask` (flip_error:
     see image_metrics)."""
     res = np.where(mask[..., None], reference.mean - phong_image, np.nan)
-    from .fitting import noise_variance
 
     # the fit's noise model (float32 floors relative to each pixel and to the material's rms signal)
     sigma = np.zeros_like(reference.mean)

@@ -42,7 +42,7 @@ import numba as nb
 import numpy as np
 
 from .errors import InputError, PhongvalError
-from .regress import F32_FLOOR  # the relative float32 rounding floor of Mitsuba's film, one value for both
+from .noise import noise_variance
 
 __all__ = ["MaterialData", "material_data", "SufficientStats", "sufficient_stats", "quantize_variance", "FitConfig",
            "FitResult", "fit_material", "profile_optimum", "N_MIN", "N_MAX", "VARIANCE_BIN", "MODELS"]
@@ -106,14 +106,6 @@ def _accumulate_specular(spix, logc, w, n, out):
                     out[p, c] += f * w[s, li, c]
 
 
-def noise_variance(mean: np.ndarray, variance: np.ndarray) -> np.ndarray:
-    """The variance the fit assumes for reference pixels `mean` with measured `variance` (same shapes): the
-    measurement plus float32 rounding, relative to each pixel and to the pixels' rms signal. A pixel whose batches
-    agree exactly (a constant or black pixel) still has the noise of Mitsuba's float32 film."""
-    rms = float(np.sqrt(np.mean(mean ** 2))) if mean.size else 0.0
-    return np.maximum(variance, 0) + (F32_FLOOR * mean) ** 2 + (F32_FLOOR * (rms or 1.0)) ** 2
-
-
 def material_data(scene, basis, reference, material: str, integrator: str, exclude: np.ndarray | None = None
                   ) -> MaterialData:
     """Collect the pixels fully covered by `material`, its basis and the reference there; `exclude` (H, W) bool
@@ -148,7 +140,7 @@ def material_data(scene, basis, reference, material: str, integrator: str, exclu
     else:
         A, kind = np.zeros(3), "none"
     D = basis.diffuse[m].reshape(-1, 3)[flat]
-    pix, h, w = basis._spec[m]
+    pix, h, w = basis.specular_samples[m]
     lut = np.full(H * W, -1, np.int64)
     lut[flat] = np.arange(len(flat))
     keep = lut[pix] >= 0

@@ -21,6 +21,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from .errors import InputError
+from .imageio import write_image
+from .noise import F32_FLOOR
+from .reference import render_reference
+from .scene import load_scene
+from .shading import render
 
 __all__ = ["ZTest", "z_test", "regress_scene", "golden_check", "write_golden", "PHONG_EXACT_SCENES",
            "GOLDEN_SCENES", "PASS_FRACTION", "GOLDEN_RTOL"]
@@ -37,7 +42,6 @@ GOLDEN_SUPERSAMPLE = 2
 PASS_FRACTION = 0.995
 ALPHA = 0.01
 ABS_TOL = 1e-6
-F32_FLOOR = 1e-6  # relative rounding of Mitsuba's float32 film accumulation: a floor under the measured noise
 GOLDEN_RTOL = 1e-9  # float64 reassociation only; anything larger is a change in the caster
 
 
@@ -80,9 +84,6 @@ def z_test(mean: np.ndarray, variance: np.ndarray, image: np.ndarray, batches: i
 def regress_scene(path: str, spp: int = 256, batches: int = 16, supersample: int = 8, variant: str | None = None,
                   cache=None, out_dir: str | None = None) -> tuple[ZTest, dict]:
     """Check the caster against a Mitsuba `direct` reference on one Phong-exact scene."""
-    from .reference import render_reference
-    from .scene import load_scene
-    from .shading import render
 
     scene = load_scene(path)
     ref = render_reference(scene, "direct", spp=spp, batches=batches, variant=variant, cache=cache)
@@ -92,7 +93,6 @@ def regress_scene(path: str, spp: int = 256, batches: int = 16, supersample: int
     info = {"scene": path, "pass_fraction": zt.pass_fraction, "threshold": zt.threshold, "dof": zt.dof,
             "max_abs_t": float(np.abs(zt.t).max()), "variant": ref.meta.get("variant"), "ok": zt.ok}
     if not zt.ok and out_dir:
-        from .imageio import write_image
 
         base = os.path.join(out_dir, os.path.splitext(os.path.basename(path))[0])
         write_image(base + "_reference.exr", ref.mean)
@@ -103,8 +103,6 @@ def regress_scene(path: str, spp: int = 256, batches: int = 16, supersample: int
 
 
 def _golden_render(name: str) -> dict[str, np.ndarray]:
-    from .scene import load_scene
-    from .shading import render
 
     scene = load_scene(os.path.join(SCENES_DIR, name), resolution=GOLDEN_SIZE, area_light_samples=4)
     return {mode: render(scene, mode, supersample=GOLDEN_SUPERSAMPLE) for mode in ("lit", "unlit", "wireframe")}
