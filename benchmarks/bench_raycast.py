@@ -73,20 +73,17 @@ def main(argv=None) -> int:
     frame = median_time(lambda: render(scene, "lit", supersample=1, shadows=True, caster=caster), args.repeat)
 
     o, d, tn, tf = tile_rays(cam, 1, rows)
-    primary = median_time(lambda: caster._triangles(o, d, tn, tf), args.repeat)
-    prim = caster._triangles(o, d, tn, tf)
+    primary = median_time(lambda: caster.nearest_triangles(o, d, tn, tf), args.repeat)
+    prim = caster.nearest_triangles(o, d, tn, tf)
     hit_fraction = float(np.mean(prim >= 0))
 
     # the frame's shadow rays, as the lit path builds them
     g = caster.primary(1, rows)
     import phongval.shading as sh
-    from phongval.raycast import OFFSET_RELATIVE
 
-    N, reflect, _ = sh._orient(scene, g)
-    buf = sh._light_buffers(len(g))
-    sh._light_kernel(*sh._light_code(scene.lights[0]), np.ascontiguousarray(g.p), N, np.ascontiguousarray(g.view),
-                     g.n_geo, reflect, caster.extent, OFFSET_RELATIVE, *buf)
-    L, _, _, _, _, origin, tmax, lit = buf
+    N, reflect, _ = sh.orient(scene, g)
+    first = next(sh.light_geometry(caster, g, N, reflect))
+    L, origin, tmax, lit = first.L, first.origin, first.tmax, first.lit
     n_shadow = int(lit.sum())
     shadow = median_time(lambda: caster.occluded(origin, L, tmax, mask=lit), args.repeat)
 

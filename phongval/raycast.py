@@ -15,9 +15,11 @@ from dataclasses import dataclass
 import numba as nb
 import numpy as np
 
+from ._embree import EmbreeTriangles, trace_first, trace_occluded
 from .scene import Camera, Scene
 
-__all__ = ["GBuffer", "RayCaster", "camera_rays", "tile_rays", "pixel_samples", "OFFSET_RELATIVE"]
+__all__ = ["GBuffer", "RayCaster", "CasterArrays", "camera_rays", "tile_rays", "pixel_samples", "pixel_samples_of",
+           "camera_frame", "camera_dir", "nearest_hit", "hit_normals", "quadric_t", "OFFSET_RELATIVE"]
 
 OFFSET_RELATIVE = 1e-5  # shadow-ray offset, relative to max(|p|_inf, scene extent): ~100x float32 rounding
 
@@ -44,7 +46,7 @@ def _pixel_samples(y0, width, k, offx, offy, pix, fx, fy):
 
 
 @nb.njit(cache=True, inline="always")
-def _camera_dir(R, tx, ty, full_w, full_h, fx, fy):
+def camera_dir(R, tx, ty, full_w, full_h, fx, fy):
     """Mitsuba's perspective ray direction through film position (fx, fy) and |local direction| (1 / cos)."""
     lx = (1.0 - 2.0 * fx / full_w) * tx
     ly = (1.0 - 2.0 * fy / full_h) * ty
@@ -58,7 +60,7 @@ def _camera_dir(R, tx, ty, full_w, full_h, fx, fy):
 def _camera_dirs(R, tx, ty, full_w, full_h, fx, fy, near, far, d, tnear, tfar):
     for ii in nb.prange(fx.shape[0]):
         i = np.int64(ii)
-        d[i, 0], d[i, 1], d[i, 2], norm = _camera_dir(R, tx, ty, full_w, full_h, fx[i], fy[i])
+        d[i, 0], d[i, 1], d[i, 2], norm = camera_dir(R, tx, ty, full_w, full_h, fx[i], fy[i])
         tnear[i] = near * norm
         tfar[i] = far * norm
 
@@ -68,7 +70,7 @@ def _camera_tile(R, tx, ty, full_w, full_h, y0, width, k, offx, offy, near, far,
     for ii in nb.prange(d.shape[0]):
         i = np.int64(ii)
         _, fx, fy = _sample_position(i, y0, width, k, offx, offy)
-        d[i, 0], d[i, 1], d[i, 2], norm = _camera_dir(R, tx, ty, full_w, full_h, fx, fy)
+        d[i, 0], d[i, 1], d[i, 2], norm = camera_dir(R, tx, ty, full_w, full_h, fx, fy)
         tnear[i] = near * norm
         tfar[i] = far * norm
 
@@ -117,7 +119,7 @@ def pixel_samples_of(camera: Camera, pixels: np.ndarray, supersample: int) -> tu
     return pix, fx, fy
 
 
-def _camera_frame(camera: Camera):
+def camera_frame(camera: Camera):
     tx = math.tan(math.radians(camera.x_fov) / 2)
     ty = tx * camera.full_height / camera.full_width
     return (np.ascontiguousarray(camera.to_world[:3, :3]), tx, ty, float(camera.full_width),
@@ -133,7 +135,7 @@ def camera_rays(camera: Camera, fx: np.ndarray, fy: np.ndarray) -> tuple[np.ndar
     and tfar (N,) from the near and far clip planes (Mitsuba starts rays on the near plane: t = near_clip / cos)."""
     n = len(fx)
     d, tnear, tfar = np.empty((n, 3)), np.empty(n), np.empty(n)
-    _camera_dirs(*_camera_frame(camera), np.asarray(fx, np.float64), np.asarray(fy, np.float64),
+    _camera_dirs(*camera_frame(camera), np.asarray(fx, np.float64), np.asarray(fy, np.float64),
                  camera.near_clip, camera.far_clip, d, tnear, tfar)
     return np.broadcast_to(camera.origin, d.shape), d, tnear, tfar
 
@@ -144,7 +146,7 @@ def tile_rays(camera: Camera, supersample: int, rows: slice | None = None):
     y0, y1 = _row_range(camera, rows)
     n = (y1 - y0) * camera.width * k * k
     d, tnear, tfar = np.empty((n, 3)), np.empty(n), np.empty(n)
-    _camera_tile(*_camera_frame(camera), y0, camera.width, k, float(camera.crop_offset[0]),
+    _camera_tile(*camera_frame(camera), y0, camera.width, k, float(camera.crop_offset[0]),
                  float(camera.crop_offset[1]), camera.near_clip, camera.far_clip, d, tnear, tfar)
     return camera.origin[None, :].copy(), d, tnear, tfar
 
@@ -154,7 +156,7 @@ _KIND_CODE = {"sphere": _SPHERE, "disk": _DISK, "cylinder": _CYLINDER}
 
 
 @nb.njit(cache=True, inline="always")
-def _quadric_t(kind, A, ox, oy, oz, dx, dy, dz, tmin, tmax):
+def quadric_t(kind, A, ox, oy, oz, dx, dy, dz, tmin, tmax):
     """Nearest t in (tmin, tmax) where the ray meets the unit quadric of `kind` in the frame A (3, 4) = from_world."""
     olx = A[0, 0] * ox + A[0, 1] * oy + A[0, 2] * oz + A[0, 3]
     oly = A[1, 0] * ox + A[1, 1] * oy + A[1, 2] * oz + A[1, 3]
@@ -206,7 +208,7 @@ def _quadric_t(kind, A, ox, oy, oz, dx, dy, dz, tmin, tmax):
 
 
 @nb.njit(cache=True, inline="always")
-def _nearest(ox, oy, oz, dx, dy, dz, tnear, tfar, tri, v0, ng, q_kind, q_from):
+def nearest_hit(ox, oy, oz, dx, dy, dz, tnear, tfar, tri, v0, ng, q_kind, q_from):
     """Refine Embree's triangle hit in float64 and test the analytic shapes: (t, triangle or -1, quadric or -1)."""
     best = np.inf
     if tri >= 0:
@@ -218,7 +220,7 @@ def _nearest(ox, oy, oz, dx, dy, dz, tnear, tfar, tri, v0, ng, q_kind, q_from):
             tri = -1
     qhit = -1
     for qi in range(q_kind.shape[0]):
-        tq = _quadric_t(q_kind[qi], q_from[qi], ox, oy, oz, dx, dy, dz, tnear, min(best, tfar))
+        tq = quadric_t(q_kind[qi], q_from[qi], ox, oy, oz, dx, dy, dz, tnear, min(best, tfar))
         if tq < best:
             best = tq
             qhit = qi
@@ -244,7 +246,7 @@ def _barycentrics(tri, px, py, pz, v0, e1, e2):
 
 
 @nb.njit(cache=True, inline="always")
-def _normals(tri, qhit, px, py, pz, v0, e1, e2, ng, F, VN, has_vn, q_kind, q_from, q_flip):
+def hit_normals(tri, qhit, px, py, pz, v0, e1, e2, ng, F, VN, has_vn, q_kind, q_from, q_flip):
     """Geometric and shading normals at a hit (float64), and the barycentrics (b1, b2) when computed."""
     b1 = b2 = 0.0
     if qhit < 0:
@@ -294,7 +296,7 @@ def _surface(o, d, tnear, tfar, prim, v0, e1, e2, ng, area2, F, VN, has_vn, tri_
         oi = i * ostep
         ox, oy, oz = o[oi, 0], o[oi, 1], o[oi, 2]
         dx, dy, dz = d[i, 0], d[i, 1], d[i, 2]
-        best, tri, qhit = _nearest(ox, oy, oz, dx, dy, dz, tnear[i], tfar[i], prim[i], v0, ng, q_kind, q_from)
+        best, tri, qhit = nearest_hit(ox, oy, oz, dx, dy, dz, tnear[i], tfar[i], prim[i], v0, ng, q_kind, q_from)
         t[i] = best
         shape[i] = -1
         material[i] = -1
@@ -310,7 +312,7 @@ def _surface(o, d, tnear, tfar, prim, v0, e1, e2, ng, area2, F, VN, has_vn, tri_
             continue
         px, py, pz = ox + best * dx, oy + best * dy, oz + best * dz
         p[i, 0], p[i, 1], p[i, 2] = px, py, pz
-        (n_geo[i, 0], n_geo[i, 1], n_geo[i, 2], n_sh[i, 0], n_sh[i, 1], n_sh[i, 2], b1, b2) = _normals(
+        (n_geo[i, 0], n_geo[i, 1], n_geo[i, 2], n_sh[i, 0], n_sh[i, 1], n_sh[i, 2], b1, b2) = hit_normals(
             tri, qhit, px, py, pz, v0, e1, e2, ng, F, VN, has_vn, q_kind, q_from, q_flip)
         if qhit < 0:
             material[i] = tri_mat[tri]
@@ -354,7 +356,7 @@ def _quadrics_occluded(o, d, tmax, q_kind, q_from, occ):
             continue
         oi = i * ostep
         for qi in range(q_kind.shape[0]):
-            if _quadric_t(q_kind[qi], q_from[qi], o[oi, 0], o[oi, 1], o[oi, 2], d[i, 0], d[i, 1], d[i, 2], 0.0,
+            if quadric_t(q_kind[qi], q_from[qi], o[oi, 0], o[oi, 1], o[oi, 2], d[i, 0], d[i, 1], d[i, 2], 0.0,
                           tmax[i]) < np.inf:
                 occ[i] = True
                 break
@@ -394,13 +396,41 @@ def _origins(o: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(o, dtype=np.float64)
 
 
+@dataclass(frozen=True)
+class CasterArrays:
+    """A caster's geometry as the numba kernels take it (shading's fused lit kernel traces with these).
+
+    Triangles, T of them (zero-area ones included, never hit): v0, e1, e2 : (T, 3) float64, the first vertex and
+    the two edges; ng : (T, 3) unit face normals (0 for zero area); area2 : (T,) twice the area; F : (T, 3) int64
+    vertex indices into VN : (V, 3) vertex normals (NaN where a mesh has none); has_vn : (T,) bool, all three
+    vertex normals usable; tri_mat, tri_shape, tri_local : (T,) int64 material, mesh index and index within the
+    mesh; embree_rows : (E,) int64, the triangle of each primitive Embree holds. Quadrics, Q of them: q_kind :
+    (Q,) int64 shape code; q_from : (Q, 3, 4) world-to-object; q_mat : (Q,) int64; q_flip : (Q,) bool, flipped
+    normals; q_scale : (Q,) float64 mean axis scale."""
+    v0: np.ndarray
+    e1: np.ndarray
+    e2: np.ndarray
+    ng: np.ndarray
+    area2: np.ndarray
+    F: np.ndarray
+    VN: np.ndarray
+    has_vn: np.ndarray
+    tri_mat: np.ndarray
+    tri_shape: np.ndarray
+    tri_local: np.ndarray
+    embree_rows: np.ndarray
+    q_kind: np.ndarray
+    q_from: np.ndarray
+    q_mat: np.ndarray
+    q_flip: np.ndarray
+    q_scale: np.ndarray
+
+
 class RayCaster:
     """Intersection against a Scene: one Embree BVH over all meshes (float32, refined in float64) plus the
     analytic shapes. Built once; queries are thread-safe."""
 
     def __init__(self, scene: Scene):
-        from ._embree import EmbreeTriangles
-
         self.scene = scene
         self.extent = scene.extent
         self.n_meshes = len(scene.meshes)
@@ -449,9 +479,25 @@ class RayCaster:
         self._q_flip = np.array([q.flip_normals for q in qs], np.bool_)
         self._q_scale = np.array([np.linalg.norm(q.to_world[:3, :3], axis=0).mean() for q in qs], np.float64)
 
-    def _triangles(self, o, d, tnear, tfar) -> np.ndarray:
-        from ._embree import trace_first
+    @property
+    def arrays(self) -> CasterArrays:
+        """The geometry arrays the numba kernels take (views of the caster's own, not copies)."""
+        return CasterArrays(v0=self._v0, e1=self._e1, e2=self._e2, ng=self._ng, area2=self._area2, F=self._F,
+                            VN=self._VN, has_vn=self._has_vn, tri_mat=self._tri_mat, tri_shape=self._tri_shape,
+                            tri_local=self._tri_local, embree_rows=self._embree_rows, q_kind=self._q_kind,
+                            q_from=self._q_from, q_mat=self._q_mat, q_flip=self._q_flip, q_scale=self._q_scale)
 
+    @property
+    def embree(self):
+        """The Embree scene of the triangles (phongval._embree.EmbreeTriangles), None when there are none."""
+        return self._embree
+
+    def nearest_triangles(self, o, d, tnear, tfar) -> np.ndarray:
+        """The nearest triangle hit by each ray (its row in `arrays`), -1 for a miss: Embree alone, no refinement
+        and no quadrics (the primary-ray cost the benchmarks measure)."""
+        return self._triangles(o, d, tnear, tfar)
+
+    def _triangles(self, o, d, tnear, tfar) -> np.ndarray:
         if self._embree is None:
             return np.full(len(d), -1, np.int64)
         prim = trace_first(self._embree, o, d, tnear, tfar)
@@ -489,8 +535,6 @@ class RayCaster:
                  ) -> np.ndarray:
         """True where a ray from o (N,3) along unit d (N,3) meets any surface in (0, tmax); rays where `mask` is
         False are not traced (reported unoccluded)."""
-        from ._embree import trace_occluded
-
         d = np.ascontiguousarray(d, dtype=np.float64)
         o = _origins(o)
         tmax = np.ascontiguousarray(np.broadcast_to(tmax, (len(d),)), dtype=np.float64)

@@ -16,12 +16,15 @@ import os
 
 import numpy as np
 
-__all__ = ["write_material_report", "write_index", "write_mtl", "MAX_FIGURE_WIDTH"]
+from .imageio import atomic_path, srgb_encode, write_text
+
+__all__ = ["write_material_report", "write_index", "write_mtl", "pyplot", "save_figure", "MAX_FIGURE_WIDTH"]
 
 MAX_FIGURE_WIDTH = 512  # pixels
 
 
-def _plt():
+def pyplot():
+    """matplotlib.pyplot on the Agg backend (imported on first use: matplotlib takes ~0.5 s to import)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -31,21 +34,17 @@ def _plt():
 
 
 def _tonemap(img: np.ndarray, scale: float) -> np.ndarray:
-    from .imageio import srgb_encode
-
     return srgb_encode(np.nan_to_num(img) / scale)
 
 
-def _save(fig, path: str) -> bytes:
+def save_figure(fig, path: str) -> bytes:
     """Save a figure as PNG no wider than MAX_FIGURE_WIDTH; returns the bytes."""
     w_in = fig.get_size_inches()[0]
     dpi = min(100, MAX_FIGURE_WIDTH / w_in)
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=dpi)
-    _plt().close(fig)
+    pyplot().close(fig)
     data = buf.getvalue()
-    from .imageio import atomic_path
-
     with atomic_path(path) as tmp:
         with open(tmp, "wb") as f:
             f.write(data)
@@ -53,7 +52,7 @@ def _save(fig, path: str) -> bytes:
 
 
 def figure_strip(ref_mean, phong, dep, path: str) -> bytes:
-    plt = _plt()
+    plt = pyplot()
     scale = float(np.percentile(ref_mean[dep.mask], 99.5)) if dep.mask.any() else 1.0
     scale = scale or 1.0
     fig, axes = plt.subplots(1, 4, figsize=(10.24, 2.6))
@@ -74,13 +73,13 @@ def figure_strip(ref_mean, phong, dep, path: str) -> bytes:
         ax.axis("off")
     # fixed margins: tight_layout would draw the figure once more to measure it (a third of the report's time)
     fig.subplots_adjust(left=0.01, right=0.97, bottom=0.02, top=0.88, wspace=0.12)
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def figure_angles(dep, path: str) -> bytes:
     from matplotlib.ticker import NullLocator
 
-    plt = _plt()
+    plt = pyplot()
     keys = [("theta_i", "theta_i (N, L)"), ("theta_o", "theta_o (N, V)"), ("alpha", "alpha (V, R)"),
             ("theta_h", "theta_h (N, H)")]
     fig, axes = plt.subplots(1, 4, figsize=(10.24, 2.8), sharey=True)
@@ -100,7 +99,7 @@ def figure_angles(dep, path: str) -> bytes:
     axes[0].set_ylabel("RMS residual / sigma", fontsize=8)
     axes[0].legend(fontsize=6)
     fig.subplots_adjust(left=0.07, right=0.99, bottom=0.18, top=0.96, wspace=0.08)
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def figure_corner(fit, path: str) -> bytes | None:
@@ -110,7 +109,7 @@ def figure_corner(fit, path: str) -> bytes | None:
         return None
     want = [n for n in ("k_a.g", "k_d.g", "k_s.g", "log10_n", "log10_sigma_model") if n in names]
     idx = [names.index(n) for n in want]
-    plt = _plt()
+    plt = pyplot()
     k = len(idx)
     fig = plt.figure(figsize=(5.12, 5.12))
     from matplotlib.ticker import MaxNLocator, NullLocator
@@ -132,7 +131,7 @@ def figure_corner(fit, path: str) -> bytes | None:
             if j == 0 and i > 0:
                 ax.set_ylabel(want[i], fontsize=6)
     fig.subplots_adjust(left=0.12, right=0.98, bottom=0.1, top=0.98, wspace=0.08, hspace=0.08)
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def _param_rows(fit) -> list[tuple[str, str, str, str, str]]:
@@ -239,8 +238,6 @@ def write_material_report(folder: str, scene_label: str, fit, dep, reference_mea
     h.append("</body></html>")
     html_path = os.path.join(folder, f"{base}.html")
     md_path = os.path.join(folder, f"{base}.md")
-    from .imageio import atomic_path
-
     with atomic_path(html_path) as tmp:
         with open(tmp, "w") as f:
             f.write("\n".join(h))
@@ -259,8 +256,6 @@ def write_material_report(folder: str, scene_label: str, fit, dep, reference_mea
 def write_index(folder: str, entries: list[dict]) -> tuple[str, str]:
     """index.html and index.md linking every material report: entries have scene, material, model, page (html),
     md, and the headline figures."""
-    from .imageio import write_text
-
     cols = ["scene", "material", "model", "K_D (g)", "K_S (g)", "n", "red. chi2", "FLIP"]
 
     def row(e):
@@ -291,8 +286,6 @@ def write_index(folder: str, entries: list[dict]) -> tuple[str, str]:
 
 def write_mtl(path: str, fits: dict) -> str:
     """The fitted materials as Wavefront MTL (Ka, Kd, Ks = pi x phongval's K; Ns = n; see the module docstring)."""
-    from .imageio import atomic_path
-
     lines = ["# phongval fit: Kd = pi K_D (albedo), Ka = pi K_A, Ks = pi K_S, Ns = n", ""]
     for name, fit in fits.items():
         o = fit.optimum

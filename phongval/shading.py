@@ -18,15 +18,19 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numba as nb
 import numpy as np
 
-from ._embree import PACKET, call_packet, packet_buffers, packet_occluded, packet_prim, set_ray
-from .raycast import GBuffer, RayCaster, _camera_dir, _nearest, _normals, _quadric_t
-from .scene import DirectionalLight, PhongParams, PointLight, Scene, SpotLight
+from ._embree import (INTERSECT16, OCCLUDED16, PACKET, call_packet, packet_buffers, packet_occluded, packet_prim,
+                      set_ray)
+from .errors import InputError
+from .raycast import (OFFSET_RELATIVE, GBuffer, RayCaster, camera_dir, camera_frame, hit_normals, nearest_hit,
+                      quadric_t)
+from .scene import DirectionalLight, PhongParams, Scene, SpotLight
 
-__all__ = ["specular_power", "SampleTerms", "sample_terms", "shade_samples",
+__all__ = ["specular_power", "SampleTerms", "sample_terms", "shade_samples", "orient", "light_geometry", "LightSample",
            "render", "Basis", "compute_basis", "RENDER_MODES", "DEFAULT_TILE_SAMPLES"]
 
 RENDER_MODES = ("lit", "unlit", "wireframe")
@@ -179,8 +183,9 @@ class SampleTerms:
         return np.einsum("nl,nlc->nc", pw, self.spec_w)
 
 
-def _orient(scene: Scene, g: GBuffer):
-    """Shading normal N (flipped towards the viewer for two-sided materials), reflect and emit masks."""
+def orient(scene: Scene, g: GBuffer):
+    """(N, reflect, emit) at the samples of g: the shading normal N (N, 3), flipped towards the viewer for
+    two-sided materials; reflect (N,) bool, the material reflects towards the camera; emit (N,) bool, the front."""
     twosided = np.array([m.twosided for m in scene.materials] + [False])
     cos_v = np.einsum("ij,ij->i", g.n_sh, g.view)
     ts = twosided[g.material] & g.hit
@@ -191,13 +196,37 @@ def _orient(scene: Scene, g: GBuffer):
     return N, reflect, emit
 
 
+class LightSample(NamedTuple):
+    """One light at the samples of a G-buffer, without shadows (see `light_geometry`). L (N, 3) unit direction to
+    the light; dist (N,) distance to it (inf for directional); I (N, 3) the irradiance it brings along L (the seed's
+    I_i with falloff and attenuation); ndl (N,) N.L; h (N,) 1 - V.R; origin (N, 3), tmax (N,) its shadow ray;
+    lit (N,) bool where it contributes."""
+    L: np.ndarray
+    dist: np.ndarray
+    I: np.ndarray
+    ndl: np.ndarray
+    h: np.ndarray
+    origin: np.ndarray
+    tmax: np.ndarray
+    lit: np.ndarray
+
+
+def light_geometry(caster: RayCaster, g: GBuffer, N: np.ndarray, reflect: np.ndarray):
+    """For each light of the scene in turn, a LightSample at the samples of g. N and reflect come from `orient`.
+    The arrays are reused: each light's overwrite the previous one's."""
+    p = np.ascontiguousarray(g.p)
+    V = np.ascontiguousarray(g.view)
+    buf = _light_buffers(len(g))
+    for light in caster.scene.lights:
+        _light_kernel(*_light_code(light), p, N, V, g.n_geo, reflect, caster.extent, OFFSET_RELATIVE, *buf)
+        yield LightSample(*buf)
+
+
 def sample_terms(caster: RayCaster, g: GBuffer, shadows: bool = True) -> SampleTerms:
     """The per-light Phong basis at each sample of G-buffer g (shadow rays cast to every light)."""
-    from .raycast import OFFSET_RELATIVE
-
     scene = caster.scene
     n = len(g)
-    N, reflect, emit = _orient(scene, g)
+    N, reflect, emit = orient(scene, g)
     nl = len(scene.lights)
     diffuse = np.zeros((n, 3))
     spec_h = np.full((n, nl), np.inf)
@@ -336,7 +365,7 @@ def _lit_rows(fn_isect, fn_occl, tris, args, has_tris, R, tx, ty, full_w, full_h
                                 if col == width:
                                     col = 0
                                     row += 1
-                        D[j, 0], D[j, 1], D[j, 2], norm = _camera_dir(R, tx, ty, full_w, full_h, fx, fy)
+                        D[j, 0], D[j, 1], D[j, 2], norm = camera_dir(R, tx, ty, full_w, full_h, fx, fy)
                         TN[j] = near * norm
                         TF[j] = far * norm
                         if has_tris:
@@ -349,14 +378,14 @@ def _lit_rows(fn_isect, fn_occl, tris, args, has_tris, R, tx, ty, full_w, full_h
                     if tri >= 0:
                         tri = embree_rows[tri]
                     dx, dy, dz = D[j, 0], D[j, 1], D[j, 2]
-                    best, tri, qhit = _nearest(ox, oy, oz, dx, dy, dz, TN[j], TF[j], tri, v0, ng, q_kind, q_from)
+                    best, tri, qhit = nearest_hit(ox, oy, oz, dx, dy, dz, TN[j], TF[j], tri, v0, ng, q_kind, q_from)
                     live[j] = False
                     if best == np.inf:
                         for ch in range(3):
                             acc[j, ch] = background[ch]
                         continue
                     px, py, pz = ox + best * dx, oy + best * dy, oz + best * dz
-                    gx, gy, gz, nx, ny, nz, _, _ = _normals(tri, qhit, px, py, pz, v0, e1, e2, ng, F, VN, has_vn,
+                    gx, gy, gz, nx, ny, nz, _, _ = hit_normals(tri, qhit, px, py, pz, v0, e1, e2, ng, F, VN, has_vn,
                                                             q_kind, q_from, q_flip)
                     mm = tri_mat[tri] if qhit < 0 else q_mat[qhit]
                     cos_v = -(nx * dx + ny * dy + nz * dz)
@@ -412,7 +441,7 @@ def _lit_rows(fn_isect, fn_occl, tris, args, has_tris, R, tx, ty, full_w, full_h
                         blocked = has_tris and packet_occluded(sb, j)
                         qi = 0
                         while not blocked and qi < q_kind.shape[0]:
-                            blocked = _quadric_t(q_kind[qi], q_from[qi], SO[j, 0], SO[j, 1], SO[j, 2], SD[j, 0],
+                            blocked = quadric_t(q_kind[qi], q_from[qi], SO[j, 0], SO[j, 1], SO[j, 2], SD[j, 0],
                                                  SD[j, 1], SD[j, 2], 0.0, ST[j]) < np.inf
                             qi += 1
                         if not blocked:
@@ -424,19 +453,16 @@ def _lit_rows(fn_isect, fn_occl, tris, args, has_tris, R, tx, ty, full_w, full_h
 
 
 def _render_lit_rows(caster: RayCaster, k: dict, supersample: int, rows: slice, shadows: bool, out: np.ndarray):
-    from ._embree import INTERSECT16, OCCLUDED16
-    from .raycast import OFFSET_RELATIVE, _camera_frame
-
     cam = caster.scene.camera
-    c = caster
-    tris = c._embree
-    R, tx, ty, fw, fh = _camera_frame(cam)
+    a = caster.arrays
+    tris = caster.embree
+    R, tx, ty, fw, fh = camera_frame(cam)
     _lit_rows(INTERSECT16, OCCLUDED16, tris.handle if tris else 0, tris.args if tris else 0, tris is not None,
               R, tx, ty, fw, fh, np.asarray(cam.origin, np.float64), cam.near_clip, cam.far_clip, rows.start,
               rows.stop, cam.width, supersample, float(cam.crop_offset[0]), float(cam.crop_offset[1]),
-              c._embree_rows, c._v0, c._e1, c._e2, c._ng, c._F, c._VN, c._has_vn, c._tri_mat, c._q_kind, c._q_from,
-              c._q_mat, c._q_flip, k["twosided"], k["k_e"], k["k_a"], k["k_d"], k["k_s"], k["n"], k["ambient"],
-              k["background"], *k["lights"], c.extent, OFFSET_RELATIVE, shadows,
+              a.embree_rows, a.v0, a.e1, a.e2, a.ng, a.F, a.VN, a.has_vn, a.tri_mat, a.q_kind, a.q_from,
+              a.q_mat, a.q_flip, k["twosided"], k["k_e"], k["k_a"], k["k_d"], k["k_s"], k["n"], k["ambient"],
+              k["background"], *k["lights"], caster.extent, OFFSET_RELATIVE, shadows,
               nb.get_num_threads(), out)
 
 
@@ -456,7 +482,6 @@ def render(scene: Scene, mode: str = "lit", params: dict[str, PhongParams] | Non
     """Render the scene with the ray caster: (H, W, 3) float64 linear radiance, each pixel the mean of its
     k x k stratified samples (the box integral Mitsuba's box filter gives). progress(done_rows, rows) is called per
     tile."""
-    from .errors import InputError
 
     if mode not in RENDER_MODES:
         raise InputError(f"--mode: expected one of {', '.join(RENDER_MODES)}, got {mode!r}")
@@ -510,11 +535,11 @@ class Basis:
     pure: np.ndarray
     ambient: np.ndarray
     miss: np.ndarray  # (H, W) fraction of the pixel's samples that hit nothing (they show the background)
-    _spec: tuple  # per material: (pixel (S,), h (S, n_l), w (S, n_l, 3) / samples of the pixel) of its reflecting samples
+    specular_samples: tuple  # per material: (pixel (S,), h (S, n_l), w (S, n_l, 3) / samples of the pixel) of its reflecting samples
     samples: np.ndarray  # (H, W) camera samples per pixel (k^2, or per pixel when adaptive)
 
     def specular(self, m: int, shininess: float) -> np.ndarray:
-        pix, h, w = self._spec[m]
+        pix, h, w = self.specular_samples[m]
         H, W = self.shape
         vals = np.einsum("sl,slc->sc", specular_power(h, shininess), w)
         out = np.zeros((H * W, 3))
@@ -583,7 +608,7 @@ class BasisAccumulator:
         return Basis(shape=(H, W), coverage=self.cov.reshape(M, H, W),
                      emission=self.emi.reshape(M, H, W), diffuse=self.dif.reshape(M, H, W, 3),
                      pure=(self.cnt == self.total[None, :]).reshape(M, H, W), ambient=self.scene.ambient,
-                     miss=self.miss.reshape(H, W), _spec=tuple(packed), samples=self.total.reshape(H, W))
+                     miss=self.miss.reshape(H, W), specular_samples=tuple(packed), samples=self.total.reshape(H, W))
 
 
 def compute_basis(scene: Scene, supersample: int = 1, shadows: bool = True, caster: RayCaster | None = None,
