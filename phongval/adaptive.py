@@ -71,14 +71,71 @@ def _neighbours(a: np.ndarray):
     return [p[1 + dy:1 + dy + H, 1 + dx:1 + dx + W] for dy in (-1, 0, 1) for dx in (-1, 0, 1) if dy or dx]
 
 
+def _discontinuities(img: np.ndarray, shape_id: np.ndarray, lit: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(disc (H, W) bool, contrast (H, W, 3)): pixels whose neighbour sees another shape or other lights, and the
+    largest contrast across such an edge. That contrast bounds the error an edge the samples have not seen leaves:
+    it lies within half a stratum of the pixel's border, an error of at most contrast / (2k) at level k."""
+    disc = np.zeros(shape_id.shape, bool)
+    contrast = np.zeros(img.shape)
+    for nb_s, nb_l, nb_v in zip(_neighbours(shape_id), _neighbours(lit), _neighbours(img)):
+        differs = (nb_s != shape_id) | np.any(nb_l != lit, axis=-1)
+        disc |= differs
+        contrast = np.maximum(contrast, np.where(differs[..., None], np.abs(nb_v - img), 0.0))
+    return disc, contrast
+
+
+def _sub_pixel_lobes(g1, t1, plist: list[PhongParams], sig: np.ndarray, H: int, W: int
+                     ) -> tuple[np.ndarray, np.ndarray]:
+    """(lobe (P,) bool, need_k (P,)): pixels whose highlight is narrower than the pixel, from the h gradient to the
+    4-neighbours (same state only; the others are flagged as discontinuities), and the k such a lobe needs."""
+    nl = t1.spec_h.shape[1]
+    n_of = np.array([p.shininess for p in plist])[g1.material]  # (npx,); material -1 (a miss) is plist[-1]
+    ks = np.stack([p.k_s for p in plist])[g1.material]  # (npx, 3)
+    h = np.where(np.isfinite(t1.spec_h), t1.spec_h, np.nan).reshape(H, W, nl)
+    nbs = _neighbours(h)
+    hx = 0.5 * (nbs[4] - nbs[3])
+    hy = 0.5 * (nbs[6] - nbs[1])
+    spread = np.nan_to_num(0.5 * (np.abs(hx) + np.abs(hy)), nan=0.0).reshape(H * W, nl)
+    hc = np.nan_to_num(h.reshape(H * W, nl), nan=np.inf)
+    hmin = np.maximum(hc - spread, 0.0)
+    with np.errstate(invalid="ignore", over="ignore", divide="ignore"):
+        gain = specular_power(hmin, n_of[:, None]) - specular_power(hc, n_of[:, None])  # (npx, nl)
+        miss_err = np.einsum("pl,plc->pc", np.nan_to_num(gain), t1.spec_w) * ks
+    lobe = np.any(miss_err > sig, axis=1)
+    need_k = np.where(lobe, np.max(np.where(np.isfinite(hc), 2 * spread * n_of[:, None], 0.0), axis=1), 0.0)
+    return lobe, need_k
+
+
+def _level(caster: RayCaster, scene: Scene, pmap: dict, active: np.ndarray, k: int, shadows: bool, per: int):
+    """Cast the k x k strata of the `active` pixels in chunks of `per`: (means (A, 3), edge_err (A, 3), chunks,
+    camera rays, shadow rays). A pixel whose samples see different shapes or lights holds an edge: k x k strata
+    place it to within one stratum row, an error up to (its contrast) / k."""
+    nl = len(scene.lights)
+    means = np.zeros((len(active), 3))
+    edge_err = np.zeros((len(active), 3))
+    chunks, rays_cam, rays_sh = [], 0, 0
+    for s0 in range(0, len(active), per):
+        pix = active[s0:s0 + per]
+        g, t = _cast(caster, pix, k, shadows)
+        rays_cam += len(g)
+        rays_sh += _shadow_rays(t)
+        L = shade_samples(scene, t, pmap).reshape(len(pix), k * k, 3)
+        means[s0:s0 + len(pix)] = L.mean(axis=1)
+        sid = g.shape.reshape(len(pix), k * k)
+        lt = np.isfinite(t.spec_h).reshape(len(pix), k * k, nl)
+        mixed = np.any(sid != sid[:, :1], axis=1) | np.any(lt != lt[:, :1], axis=(1, 2))
+        edge_err[s0:s0 + len(pix)] = np.where(mixed[:, None], (L.max(axis=1) - L.min(axis=1)) / k, 0.0)
+        chunks.append((s0, pix, t))
+    return means, edge_err, chunks, rays_cam, rays_sh
+
+
 def adaptive_basis(scene: Scene, sigma: np.ndarray, params: list[PhongParams] | None = None, tolerance: float = 1.0,
                    max_supersample: int = 27, shadows: bool = True, caster: RayCaster | None = None,
                    tile_samples: int = DEFAULT_TILE_SAMPLES) -> tuple[Basis, AdaptiveStats]:
     """The Phong basis with per-pixel sample counts: refine until the estimated aliasing error of the Phong image
     (with `params`, default the materials' own) is below tolerance x sigma (H, W) or (H, W, 3) at each pixel."""
     caster = caster or RayCaster(scene)
-    cam = scene.camera
-    H, W = cam.height, cam.width
+    H, W = scene.camera.height, scene.camera.width
     npx = H * W
     levels = [k for k in LEVELS if k <= max_supersample]
     if levels[-1] != max_supersample and max_supersample > 1:
@@ -92,46 +149,17 @@ def adaptive_basis(scene: Scene, sigma: np.ndarray, params: list[PhongParams] | 
     pmap = {m.name: (params[i] if params is not None else m.phong) for i, m in enumerate(scene.materials)}
     plist = [pmap[m.name] for m in scene.materials] + [PhongParams()]
 
-    # level 1: the pixel centres
-    allpix = np.arange(npx)
-    g1, t1 = _cast(caster, allpix, 1, shadows)
+    # level 1: the pixel centres, and the tests that flag a pixel for refinement
+    g1, t1 = _cast(caster, np.arange(npx), 1, shadows)
     rays_cam, rays_sh = npx, _shadow_rays(t1)
     L1 = shade_samples(scene, t1, pmap)  # (npx, 3)
     img = L1.reshape(H, W, 3)
     nl = len(scene.lights)
-    shape_id = g1.shape.reshape(H, W)  # -1 where nothing is hit
-    lit = np.isfinite(t1.spec_h).reshape(H, W, nl)  # which lights reach the centre (shadow, terminator)
-    # discontinuity: a neighbour sees another shape or other lights. The contrast across each such edge bounds the
-    # error an edge the samples have not seen leaves: it lies within half a stratum of the pixel's border, an error
-    # of at most contrast / (2k) at level k
-    disc = np.zeros((H, W), bool)
-    contrast = np.zeros((H, W, 3))
-    img_nb = _neighbours(img)
-    for nb_s, nb_l, nb_v in zip(_neighbours(shape_id), _neighbours(lit), img_nb):
-        differs = (nb_s != shape_id) | np.any(nb_l != lit, axis=-1)
-        disc |= differs
-        contrast = np.maximum(contrast, np.where(differs[..., None], np.abs(nb_v - img), 0.0))
+    disc, contrast = _discontinuities(img, g1.shape.reshape(H, W), np.isfinite(t1.spec_h).reshape(H, W, nl))
     contrast = contrast.reshape(npx, 3)
-    lap = sum(img_nb[i] for i in (1, 3, 4, 6)) - 4 * img  # 4-neighbour discrete Laplacian
+    lap = sum(_neighbours(img)[i] for i in (1, 3, 4, 6)) - 4 * img  # 4-neighbour discrete Laplacian
     curv = np.any(np.abs(lap).reshape(npx, 3) / 24.0 > sig, axis=1)
-    # a lobe narrower than the pixel: h gradient from the 4-neighbours (same state only; others are flagged above)
-    need_k = np.zeros(npx)
-    lobe = np.zeros(npx, bool)
-    if nl:
-        n_of = np.array([p.shininess for p in plist])[g1.material]  # (npx,); material -1 (a miss) is plist[-1]
-        ks = np.stack([p.k_s for p in plist])[g1.material]  # (npx, 3)
-        h = np.where(np.isfinite(t1.spec_h), t1.spec_h, np.nan).reshape(H, W, nl)
-        nbs = _neighbours(h)
-        hx = 0.5 * (nbs[4] - nbs[3])
-        hy = 0.5 * (nbs[6] - nbs[1])
-        spread = np.nan_to_num(0.5 * (np.abs(hx) + np.abs(hy)), nan=0.0).reshape(npx, nl)
-        hc = np.nan_to_num(h.reshape(npx, nl), nan=np.inf)
-        hmin = np.maximum(hc - spread, 0.0)
-        with np.errstate(invalid="ignore", over="ignore", divide="ignore"):
-            gain = specular_power(hmin, n_of[:, None]) - specular_power(hc, n_of[:, None])  # (npx, nl)
-            miss_err = np.einsum("pl,plc->pc", np.nan_to_num(gain), t1.spec_w) * ks
-        lobe = np.any(miss_err > sig, axis=1)
-        need_k = np.where(lobe, np.max(np.where(np.isfinite(hc), 2 * spread * n_of[:, None], 0.0), axis=1), 0.0)
+    lobe, need_k = _sub_pixel_lobes(g1, t1, plist, sig, H, W) if nl else (np.zeros(npx, bool), np.zeros(npx))
     flagged = disc.reshape(-1) | curv | lobe
     flags = {"discontinuity": int(disc.sum()), "curvature": int(curv.sum()), "lobe": int(lobe.sum()),
              "any": int(flagged.sum())}
@@ -148,23 +176,8 @@ def adaptive_basis(scene: Scene, sigma: np.ndarray, params: list[PhongParams] | 
             break
         last = li == len(levels) - 1
         per = max(1, tile_samples // (k * k * max(1, nl)))
-        means = np.zeros((len(active), 3))
-        edge_err = np.zeros((len(active), 3))
-        chunks = []
-        for s0 in range(0, len(active), per):
-            pix = active[s0:s0 + per]
-            g, t = _cast(caster, pix, k, shadows)
-            rays_cam += len(g)
-            rays_sh += _shadow_rays(t)
-            L = shade_samples(scene, t, pmap).reshape(len(pix), k * k, 3)
-            means[s0:s0 + len(pix)] = L.mean(axis=1)
-            # a pixel whose samples see different shapes or lights holds an edge: k x k strata place it to within
-            # one stratum row, an error up to (its contrast) / k
-            sid = g.shape.reshape(len(pix), k * k)
-            lt = np.isfinite(t.spec_h).reshape(len(pix), k * k, nl)
-            mixed = np.any(sid != sid[:, :1], axis=1) | np.any(lt != lt[:, :1], axis=(1, 2))
-            edge_err[s0:s0 + len(pix)] = np.where(mixed[:, None], (L.max(axis=1) - L.min(axis=1)) / k, 0.0)
-            chunks.append((s0, pix, t))
+        means, edge_err, chunks, rc, rs = _level(caster, scene, pmap, active, k, shadows, per)
+        rays_cam, rays_sh = rays_cam + rc, rays_sh + rs
         err = np.maximum(np.maximum(np.abs(means - prev_mean[active]), edge_err), contrast[active] / (2 * k))
         ok = np.all(err <= sig[active], axis=1) & (need_k[active] <= k)
         done_mask = ok | last
@@ -175,10 +188,9 @@ def adaptive_basis(scene: Scene, sigma: np.ndarray, params: list[PhongParams] | 
         final_level[active[done_mask]] = k
         prev_mean[active] = means
         active = active[~done_mask]
-    basis = acc.basis()
     per_level = {k: int((final_level == k).sum()) for k in levels}
-    return basis, AdaptiveStats(pixels_per_level=per_level, camera_rays=int(rays_cam), shadow_rays=int(rays_sh),
-                                unresolved=unresolved, flagged=flags)
+    return acc.basis(), AdaptiveStats(pixels_per_level=per_level, camera_rays=int(rays_cam),
+                                      shadow_rays=int(rays_sh), unresolved=unresolved, flagged=flags)
 
 
 def _add_subset(acc: BasisAccumulator, t, sel: np.ndarray, weight: float) -> None:

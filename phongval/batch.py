@@ -21,25 +21,31 @@ material), sorted by job (manifest order) and material, so its content does not 
 
 from __future__ import annotations
 
-import argparse
 import contextlib
 import csv
 import dataclasses
-import hashlib
 import html
-import io
 import itertools
 import json
+import logging
 import math
 import os
-import sys
 import time
 import tomllib
+import traceback
 import uuid
+import warnings
 import xml.etree.ElementTree as ET
 
-from .errors import InputError
-from .reference import INTEGRATORS, default_integrator
+from . import pipeline
+from ._mitsuba import choose_variant
+from .errors import InputError, PhongvalError
+from .imageio import atomic_path, check_output, write_text
+from .pipeline import CasterOptions, FitOptions, ReferenceOptions, ReportOptions, SceneOptions, ValidateConfig
+from .reference import INTEGRATORS, default_cache_dir, default_integrator
+from .scene import file_digest, referenced_files
+
+log = logging.getLogger("phongval")
 
 __all__ = ["Job", "load_manifest", "run_batch", "reference_task", "fit_task", "COLUMNS", "TIMING_COLUMNS",
            "read_results_csv"]
@@ -84,15 +90,17 @@ class Job:
     def options(self) -> dict:
         return dict(self.settings)
 
-    def args(self, store: str, variant: str | None) -> argparse.Namespace:
-        """The validate arguments of this job."""
+    def config(self, store: str, variant: str | None, force: bool = False) -> ValidateConfig:
+        """The pipeline options of this job: the manifest's settings, validate's defaults for everything else."""
         o = self.options
-        return argparse.Namespace(
-            scene=self.scene, integrator=self.integrator, spp=self.spp, batches=o["batches"], seed=o["seed"],
-            max_depth=o["max_depth"], variant=variant, resolution=tuple(o["resolution"]) if o["resolution"] else None,
-            area_samples=o["area_samples"], spot_falloff=o["spot_falloff"], supersample=o["supersample"],
-            walkers=o["walkers"], steps=o["steps"], material=None, no_posterior=not o["posterior"], split=False,
-            force=False, reference=None, cache_dir=store, no_cache=False)
+        return ValidateConfig(
+            scene=SceneOptions(resolution=tuple(o["resolution"]) if o["resolution"] else None,
+                               area_samples=o["area_samples"], spot_falloff=o["spot_falloff"]),
+            reference=ReferenceOptions(integrator=self.integrator, spp=self.spp, batches=o["batches"],
+                                       seed=o["seed"], max_depth=o["max_depth"], variant=variant, cache_dir=store),
+            caster=CasterOptions(supersample=o["supersample"]),
+            fit=FitOptions(walkers=o["walkers"], steps=o["steps"], posterior=o["posterior"]),
+            report=ReportOptions(force=force))
 
     def reference_id(self) -> str:
         """What the job's reference depends on, beyond the scene variant's bytes (dedup key of reference tasks)."""
@@ -180,8 +188,6 @@ def _fmt_value(v) -> str:
 def _write_variant(source: str, root_text: bytes, params: tuple, path: str) -> None:
     """The scene `source` with each swept parameter set, written atomically to `path`. Relative file names
     (meshes, textures) are made absolute so the variant loads from the batch folder."""
-    from .imageio import atomic_path
-
     root = ET.fromstring(root_text)
     base = os.path.dirname(os.path.abspath(source))
     for el in root.iter():
@@ -227,19 +233,20 @@ class Manifest:
     param_columns: tuple  # every swept "bsdf.param", in manifest order
 
 
-def load_manifest(path: str, work: str) -> Manifest:
-    """Parse and check `path`; every error is one line naming the manifest, the field and what was expected.
-    Variant scenes are planned under `work`/scenes (written later, by write_variants)."""
+def _read_toml(path: str) -> dict:
     if not os.path.isfile(path):
         raise InputError(f"{path}: manifest file not found")
     try:
         with open(path, "rb") as fh:
-            doc = tomllib.load(fh)
+            return tomllib.load(fh)
     except tomllib.TOMLDecodeError as exc:
         raise InputError(f"{path}: not valid TOML ({exc})") from None
     except UnicodeDecodeError:
         raise InputError(f"{path}: not valid TOML (not UTF-8 text)") from None
-    m = path
+
+
+def _top_level(m: str, doc: dict) -> tuple[str | None, dict, list]:
+    """(variant, default settings, [[scene]] tables) of a manifest, checked."""
     for k in doc:
         if k not in _TOP_KEYS:
             _fail(m, k, f"only the tables/keys {', '.join(sorted(_TOP_KEYS))}", None)
@@ -258,79 +265,103 @@ def load_manifest(path: str, work: str) -> Manifest:
     scenes = doc.get("scene")
     if not isinstance(scenes, list) or not scenes or not all(isinstance(s, dict) for s in scenes):
         _fail(m, "scene", "at least one [[scene]] table", None)
+    return variant, defaults, scenes
+
+
+def _scene_table(m: str, where: str, s: dict, defaults: dict, base: str) -> tuple[str, dict]:
+    """(the scene file, its settings) of one [[scene]] table, checked."""
+    for k in s:
+        if k not in _SCENE_KEYS:
+            _fail(m, f"{where}.{k}", f"one of {', '.join(sorted(_SCENE_KEYS))}", None)
+    if not isinstance(s.get("path"), str) or not s["path"]:
+        _fail(m, f"{where}.path", "the path of a Mitsuba XML scene (relative to the manifest)", s.get("path"))
+    src = os.path.normpath(os.path.join(base, s["path"]))
+    if not os.path.isfile(src):
+        _fail(m, f"{where}.path", "an existing scene file", s["path"])
+    opts = dict(defaults)
+    for k in _SETTINGS:
+        if k in s:
+            _check_setting(m, where, k, s[k])
+            opts[k] = s[k]
+    return src, opts
+
+
+def _sweep_axes(m: str, where: str, s: dict, src: str) -> tuple[list, bytes | None]:
+    """([(bsdf.param, values), ...], the scene's bytes when swept) of one [[scene]] table's sweeps, checked."""
+    sweeps = s.get("sweep", [])
+    if isinstance(sweeps, dict):
+        sweeps = [sweeps]
+    if not isinstance(sweeps, list) or not all(isinstance(x, dict) for x in sweeps):
+        _fail(m, f"{where}.sweep", "[[scene.sweep]] tables", None)
+    if not sweeps:
+        return [], None
+    with open(src, "rb") as fh:
+        src_bytes = fh.read()
+    try:
+        root = ET.fromstring(src_bytes)
+    except ET.ParseError as exc:
+        _fail(m, f"{where}.path", f"a scene that parses as XML for its sweeps ({s['path']}: {exc})", None)
+    axes = []
+    for j, sw in enumerate(sweeps):
+        sw_where = f"{where}.sweep[{j}]"
+        for k in sw:
+            if k not in _SWEEP_KEYS:
+                _fail(m, f"{sw_where}.{k}", f"one of {', '.join(sorted(_SWEEP_KEYS))}", None)
+        for k in ("bsdf", "param"):
+            if not isinstance(sw.get(k), str) or not sw[k]:
+                _fail(m, f"{sw_where}.{k}", "a name (string)" + (": the id of a BSDF in the scene" if k == "bsdf"
+                                                                   else ": a parameter of that BSDF"), sw.get(k))
+        el, _ = _bsdf_param(root, sw["bsdf"], sw["param"])
+        if el is None:
+            ids = [b.get("id") for b in root.iter("bsdf") if b.get("id")]
+            _fail(m, f"{sw_where}.bsdf", f"the id of a BSDF in {s['path']} ({', '.join(ids) or 'it has none'})",
+                  sw["bsdf"])
+        name = f"{sw['bsdf']}.{sw['param']}"
+        if any(a[0] == name for a in axes):
+            _fail(m, f"{sw_where}.param", f"each parameter swept once per scene ({name} is repeated)", None)
+        axes.append((name, _sweep_values(m, sw_where, sw)))
+    return axes, src_bytes
+
+
+def _scene_jobs(m: str, where: str, src: str, opts: dict, axes: list, src_bytes: bytes | None, work: str,
+                jobs: list, variants: dict, slugs: set) -> None:
+    """Append the jobs of one scene (every sweep combination x integrator x spp) and its variant scenes."""
+    label = os.path.splitext(os.path.basename(src))[0]
+    integrators = opts["integrators"] or [_scene_integrator(src)]
+    spps = opts["spp"] if isinstance(opts["spp"], list) else [opts["spp"]]
+    settings = tuple(sorted((k, tuple(int(x) for x in v.lower().split("x")) if k == "resolution" and v else v)
+                            for k, v in opts.items() if k not in ("integrators", "spp")))
+    for combo in itertools.product(*[[(name, v) for v in vals] for name, vals in axes]):
+        params = tuple(combo)
+        if params:
+            vslug = label + "".join(f"__{k}={_fmt_value(v)}" for k, v in params)
+            scene_path = os.path.join(work, "scenes", f"{vslug}.xml")
+            variants[scene_path] = (src, src_bytes, params)
+        else:
+            vslug, scene_path = label, src
+        for integ in integrators:
+            for spp in spps:
+                slug = "".join(c if c.isalnum() or c in "._=-" else "_" for c in f"{vslug}__{integ}_{spp}spp")
+                if slug in slugs:
+                    _fail(m, f"{where}", f"jobs of their own, but job {slug} comes twice (the same scene "
+                          f"listed twice, or two scenes with the same file name)", None)
+                slugs.add(slug)
+                jobs.append(Job(index=len(jobs), slug=slug, source=src, scene=scene_path, params=params,
+                                integrator=integ, spp=int(spp), settings=settings))
+
+
+def load_manifest(path: str, work: str) -> Manifest:
+    """Parse and check `path`; every error is one line naming the manifest, the field and what was expected.
+    Variant scenes are planned under `work`/scenes (written later, by write_variants)."""
+    variant, defaults, scenes = _top_level(path, _read_toml(path))
     base = os.path.dirname(os.path.abspath(path))
     jobs, variants, slugs, param_columns = [], {}, set(), []
     for i, s in enumerate(scenes):
         where = f"scene[{i}]"
-        for k in s:
-            if k not in _SCENE_KEYS:
-                _fail(m, f"{where}.{k}", f"one of {', '.join(sorted(_SCENE_KEYS))}", None)
-        if not isinstance(s.get("path"), str) or not s["path"]:
-            _fail(m, f"{where}.path", "the path of a Mitsuba XML scene (relative to the manifest)", s.get("path"))
-        src = os.path.normpath(os.path.join(base, s["path"]))
-        if not os.path.isfile(src):
-            _fail(m, f"{where}.path", "an existing scene file", s["path"])
-        opts = dict(defaults)
-        for k in _SETTINGS:
-            if k in s:
-                _check_setting(m, where, k, s[k])
-                opts[k] = s[k]
-        sweeps = s.get("sweep", [])
-        if isinstance(sweeps, dict):
-            sweeps = [sweeps]
-        if not isinstance(sweeps, list) or not all(isinstance(x, dict) for x in sweeps):
-            _fail(m, f"{where}.sweep", "[[scene.sweep]] tables", None)
-        axes = []
-        src_bytes = None
-        if sweeps:
-            with open(src, "rb") as fh:
-                src_bytes = fh.read()
-            try:
-                root = ET.fromstring(src_bytes)
-            except ET.ParseError as exc:
-                _fail(m, f"{where}.path", f"a scene that parses as XML for its sweeps ({s['path']}: {exc})", None)
-        for j, sw in enumerate(sweeps):
-            sw_where = f"{where}.sweep[{j}]"
-            for k in sw:
-                if k not in _SWEEP_KEYS:
-                    _fail(m, f"{sw_where}.{k}", f"one of {', '.join(sorted(_SWEEP_KEYS))}", None)
-            for k in ("bsdf", "param"):
-                if not isinstance(sw.get(k), str) or not sw[k]:
-                    _fail(m, f"{sw_where}.{k}", "a name (string)" + (": the id of a BSDF in the scene" if k == "bsdf"
-                                                                       else ": a parameter of that BSDF"), sw.get(k))
-            el, _ = _bsdf_param(root, sw["bsdf"], sw["param"])
-            if el is None:
-                ids = [b.get("id") for b in root.iter("bsdf") if b.get("id")]
-                _fail(m, f"{sw_where}.bsdf", f"the id of a BSDF in {s['path']} ({', '.join(ids) or 'it has none'})",
-                      sw["bsdf"])
-            name = f"{sw['bsdf']}.{sw['param']}"
-            if any(a[0] == name for a in axes):
-                _fail(m, f"{sw_where}.param", f"each parameter swept once per scene ({name} is repeated)", None)
-            axes.append((name, _sweep_values(m, sw_where, sw)))
-            if name not in param_columns:
-                param_columns.append(name)
-        label = os.path.splitext(os.path.basename(src))[0]
-        integrators = opts["integrators"] or [_scene_integrator(src)]
-        spps = opts["spp"] if isinstance(opts["spp"], list) else [opts["spp"]]
-        settings = tuple(sorted((k, tuple(int(x) for x in v.lower().split("x")) if k == "resolution" and v else v)
-                                for k, v in opts.items() if k not in ("integrators", "spp")))
-        for combo in itertools.product(*[[(name, v) for v in vals] for name, vals in axes]):
-            params = tuple(combo)
-            if params:
-                vslug = label + "".join(f"__{k}={_fmt_value(v)}" for k, v in params)
-                scene_path = os.path.join(work, "scenes", f"{vslug}.xml")
-                variants[scene_path] = (src, src_bytes, params)
-            else:
-                vslug, scene_path = label, src
-            for integ in integrators:
-                for spp in spps:
-                    slug = "".join(c if c.isalnum() or c in "._=-" else "_" for c in f"{vslug}__{integ}_{spp}spp")
-                    if slug in slugs:
-                        _fail(m, f"{where}", f"jobs of their own, but job {slug} comes twice (the same scene "
-                              f"listed twice, or two scenes with the same file name)", None)
-                    slugs.add(slug)
-                    jobs.append(Job(index=len(jobs), slug=slug, source=src, scene=scene_path, params=params,
-                                    integrator=integ, spp=int(spp), settings=settings))
+        src, opts = _scene_table(path, where, s, defaults, base)
+        axes, src_bytes = _sweep_axes(path, where, s, src)
+        param_columns += [name for name, _ in axes if name not in param_columns]
+        _scene_jobs(path, where, src, opts, axes, src_bytes, work, jobs, variants, slugs)
     return Manifest(path=path, jobs=tuple(jobs), variants=variants, variant=variant,
                     param_columns=tuple(param_columns))
 
@@ -341,47 +372,64 @@ def write_variants(manifest: Manifest) -> None:
 
 
 # --------------------------------------------------------------------------------------------------- tasks
-def _one_line(exc: BaseException) -> str:
-    from .errors import PhongvalError
+def _log_failure(log: "_JobLog", exc: BaseException) -> None:
+    """A phongval error is the user's to fix and its one line says it all; anything else is a bug in phongval
+    (or a library), so the job's log keeps its traceback."""
+    if not isinstance(exc, PhongvalError):
+        log.lines.append("".join(traceback.format_exception(exc)).rstrip("\n"))
 
+
+def _one_line(exc: BaseException) -> str:
     text = " ".join(str(exc).split())
     return text if isinstance(exc, PhongvalError) else f"{type(exc).__name__}: {text}"
 
 
-@contextlib.contextmanager
-def _captured():
-    """Collect what validate prints (its table, stage and progress lines, warnings) instead of showing it."""
-    import warnings
+class _JobLog(logging.Handler):
+    """Collects, for the length of one task, the `phongval` logger's records and Python's warnings as the lines the
+    command line would print, so that a job's log travels with its result instead of interleaving on stderr."""
 
-    buf = io.StringIO()
-    with contextlib.redirect_stdout(buf), contextlib.redirect_stderr(buf), warnings.catch_warnings():
-        warnings.simplefilter("default")
-        old = warnings.showwarning
-        warnings.showwarning = lambda msg, cat, *a, **k: buf.write(f"phongval: warning: {msg}\n")
-        try:
-            yield buf
-        finally:
-            warnings.showwarning = old
+    def __init__(self):
+        super().__init__(logging.INFO)
+        self.lines: list[str] = []
+
+    def emit(self, record: logging.LogRecord) -> None:
+        level = "" if record.levelno < logging.WARNING else f"{record.levelname.lower()}: "
+        self.lines.append(f"phongval: {level}{record.getMessage()}")
+
+    def text(self) -> str:
+        return "".join(line + "\n" for line in self.lines)
+
+
+@contextlib.contextmanager
+def _job_log():
+    handler = _JobLog()
+    logger = logging.getLogger("phongval")
+    logger.addHandler(handler)
+    try:
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("default")
+            yield handler
+            for w in caught:
+                handler.lines.append(f"phongval: warning: {w.message}")
+    finally:
+        logger.removeHandler(handler)
 
 
 def reference_task(job: Job, store: str, variant: str | None) -> dict:
     """Render job's reference into the store (or find it there). Returns a small record, never the image."""
-    from . import cli
-    from .scene import load_scene
-
     t0 = time.perf_counter()
-    args = job.args(store, variant)
-    with _captured() as log:
+    config = job.config(store, variant)
+    with _job_log() as log:
         try:
-            scene = load_scene(job.scene, area_light_samples=args.area_samples, spot_falloff=args.spot_falloff,
-                               resolution=args.resolution)
-            ref, integrator = cli._reference_for(scene, args)
+            scene = pipeline.load(job.scene, config.scene)
+            ref, _ = pipeline.reference_for(scene, config.reference)
         except Exception as exc:  # noqa: BLE001 - a failing job is recorded, never fatal to the batch
-            return {"error": _one_line(exc), "seconds": time.perf_counter() - t0, "log": log.getvalue(),
+            _log_failure(log, exc)
+            return {"error": _one_line(exc), "seconds": time.perf_counter() - t0, "log": log.text(),
                     "pid": os.getpid()}
     m = ref.meta
     return {"key": m["key"], "rendered": m.get("cache") != "hit", "render_seconds": m.get("render_seconds"),
-            "seconds": time.perf_counter() - t0, "log": log.getvalue(), "pid": os.getpid()}
+            "seconds": time.perf_counter() - t0, "log": log.text(), "pid": os.getpid()}
 
 
 def _job_dir(out: str, job: Job) -> str:
@@ -389,16 +437,11 @@ def _job_dir(out: str, job: Job) -> str:
 
 
 def job_key(job: Job, store: str, variant: str | None) -> str:
-    from . import cli
-
-    return cli._run_key(job.scene, job.args(store, variant))
+    return pipeline.run_key(job.scene, job.config(store, variant))
 
 
 def fit_task(job: Job, ref: dict, out: str, store: str, variant: str | None, force: bool = False) -> dict:
     """Validate one job into out/jobs/<slug>/ (reference from the store) and publish its result.json."""
-    from . import cli
-    from .imageio import atomic_path
-
     t0 = time.perf_counter()
     folder = _job_dir(out, job)
     result = {"job": job.slug, "index": job.index, "reference": {k: ref.get(k) for k in ("key", "rendered",
@@ -408,18 +451,15 @@ def fit_task(job: Job, ref: dict, out: str, store: str, variant: str | None, for
     if ref.get("error"):
         result.update(status="error", error=ref["error"], key=None)
     else:
-        args = job.args(store, variant)
-        args.force = force
-        with _captured() as buf:
+        with _job_log() as buf:
             try:
-                cli.validate_scene(job.scene, folder, args)
-                with open(os.path.join(folder, "fit.json")) as fh:
-                    doc = json.load(fh)
+                doc = pipeline.validate(job.scene, folder, job.config(store, variant, force)).document
                 # the run key validate computed and stored: the job key a rerun compares
                 result.update(status="ok", error=None, key=doc["run_key"], fit=_summary(doc))
             except Exception as exc:  # noqa: BLE001 - a failing job is recorded, never fatal to the batch
+                _log_failure(buf, exc)
                 result.update(status="error", error=_one_line(exc), key=None)
-        log += buf.getvalue()
+        log += buf.text()
     result["seconds"] = time.perf_counter() - t0
     result["log"] = log
     result["pid"] = os.getpid()
@@ -521,8 +561,6 @@ def write_tables(out: str, manifest: Manifest, rows: list[dict]) -> tuple[str, s
     import pyarrow as pa
     import pyarrow.parquet as pq
 
-    from .imageio import atomic_path
-
     cols = _columns(manifest, rows)
     names = [c for c, _ in cols]
     csv_path = os.path.join(out, "results.csv")
@@ -552,8 +590,6 @@ def _g(v, fmt=".4g") -> str:
 
 
 def write_batch_index(out: str, manifest: Manifest, rows: list[dict], summary: str) -> tuple[str, str]:
-    from .imageio import write_text
-
     head = ["job", "variant", "integrator", "spp", "material", "status", "model", "K_D (g)", "K_S (g)", "n [68%]",
             "red. chi2", "RMSE", "FLIP"]
 
@@ -595,7 +631,7 @@ def write_batch_index(out: str, manifest: Manifest, rows: list[dict], summary: s
 
 # --------------------------------------------------------------------------------------------------- driver
 def _say(text: str) -> None:
-    print(f"phongval batch: {text}", file=sys.stderr, flush=True)
+    log.info("batch: %s", text)
 
 
 def _load_done(out: str, job: Job, key: str) -> dict | None:
@@ -607,88 +643,79 @@ def _load_done(out: str, job: Job, key: str) -> dict | None:
     return r if r.get("status") == "ok" and r.get("key") == key else None
 
 
-def run_batch(manifest_path: str, out: str | None = None, store: str | None = None, scheduler: str | None = None,
-              workers: int = 2, serial: bool = False, force: bool = False, client=None) -> dict:
-    """Run every job of the manifest; returns {"rows", "results", "csv", "parquet", "index", "stats"}.
-
-    serial: run the tasks in this process, in order; client: an existing distributed.Client; scheduler: the
-    address of a running Dask scheduler; else a LocalCluster of `workers` single-threaded worker processes."""
-    from ._mitsuba import choose_variant
-    from .imageio import check_output
-    from .reference import default_cache_dir
-
-    t_start = time.perf_counter()
-    out = out or os.path.join("reports", "batch", os.path.splitext(os.path.basename(manifest_path))[0])
-    out = os.path.abspath(out)
-    store = os.path.abspath(store or default_cache_dir())
-    manifest = load_manifest(manifest_path, out)  # every check before anything is written
-    try:
-        variant = choose_variant(manifest.variant)
-    except InputError as exc:
-        raise InputError(f"{manifest_path}: variant: {str(exc).split(': ', 1)[-1]}") from None
-    check_output(os.path.join(out, "results.csv"))
-    check_output(os.path.join(store, "references", "probe"))
-    write_variants(manifest)
-    keys = {job.slug: job_key(job, store, variant) for job in manifest.jobs}
+def _resumable(manifest: Manifest, out: str, keys: dict, force: bool) -> dict:
+    """{slug: result} of the jobs an earlier run finished with the same job key (none with force)."""
     results = {}
     if not force:
         for job in manifest.jobs:
             done = _load_done(out, job, keys[job.slug])
             if done is not None:
                 results[job.slug] = done
-    todo = [j for j in manifest.jobs if j.slug not in results]
-    refs = {}  # reference id -> the first job needing it
-    for job in todo:
-        refs.setdefault((file_bytes_digest(job.scene), job.reference_id()), job)
-    _say(f"{len(manifest.jobs)} jobs ({len(results)} done earlier), {len(todo)} to run with {len(refs)} reference "
-         f"tasks; store {store}; out {out}")
-    stats = {"jobs": len(manifest.jobs), "resumed": len(results), "reference_tasks": len(refs), "fit_tasks": len(todo)}
-    total = len(refs) + len(todo)
-    state = {"done": 0}
+    return results
 
-    def report(kind, job, rec, err=None):
-        state["done"] += 1
+
+def _reference_id(job: Job) -> tuple[str, str]:
+    return file_bytes_digest(job.scene), job.reference_id()
+
+
+class _Reporter:
+    """One stderr line per finished task: `[done/total] kind job: what (seconds)`."""
+
+    def __init__(self, total: int):
+        self.total, self.done = total, 0
+
+    def __call__(self, kind: str, job: Job, rec: dict) -> None:
+        self.done += 1
         if kind == "reference":
             what = ("failed: " + rec["error"]) if rec.get("error") else (
                 f"rendered in {rec['render_seconds']:.2f} s" if rec["rendered"] else "found in the store")
         else:
             what = "ok" if rec.get("status") == "ok" else f"failed: {rec.get('error')}"
-        _say(f"[{state['done']}/{total}] {kind} {job.slug}: {what} ({rec.get('seconds') or 0:.1f} s)")
+        _say(f"[{self.done}/{self.total}] {kind} {job.slug}: {what} ({rec.get('seconds') or 0:.1f} s)")
 
-    ref_records = {}
-    if todo and serial:
-        stats["mode"] = "serial"
-        for rid, job in refs.items():
-            ref_records[rid] = reference_task(job, store, variant)
-            report("reference", job, ref_records[rid])
-        for job in todo:
-            rid = (file_bytes_digest(job.scene), job.reference_id())
-            results[job.slug] = fit_task(job, ref_records[rid], out, store, variant, force)
-            report("fit", job, results[job.slug])
-    elif todo:
-        own = None
-        if client is None:
-            from distributed import Client, LocalCluster
 
-            if scheduler:
-                client = own = Client(scheduler)
-                stats["mode"] = f"scheduler {scheduler}"
-            else:
-                cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                                       dashboard_address=None)
-                client = own = Client(cluster)
-                stats["mode"] = f"LocalCluster, {workers} workers"
+def _run_serial(todo, refs, out, store, variant, force, report, ref_records) -> dict:
+    for rid, job in refs.items():
+        ref_records[rid] = reference_task(job, store, variant)
+        report("reference", job, ref_records[rid])
+    results = {}
+    for job in todo:
+        results[job.slug] = fit_task(job, ref_records[_reference_id(job)], out, store, variant, force)
+        report("fit", job, results[job.slug])
+    return results
+
+
+def _run_cluster(manifest, todo, refs, out, store, variant, force, report, ref_records, stats, client, scheduler,
+                 workers) -> dict:
+    """The tasks on `client`, else on the Dask scheduler at `scheduler`, else on a LocalCluster of `workers`
+    single-threaded processes; a cluster this function started is closed again, one it was given is left running."""
+    from distributed import Client, LocalCluster  # Dask's distributed takes ~1 s to import: only for cluster runs
+
+    own = None
+    if client is None:
+        if scheduler:
+            client = own = Client(scheduler)
+            stats["mode"] = f"scheduler {scheduler}"
         else:
-            stats["mode"] = "client"
-        try:
-            _say(f"Dask: {stats['mode']}; {len(client.scheduler_info()['workers'])} workers connected")
-            results.update(_run_dask(client, manifest, todo, refs, out, store, variant, force, report, ref_records))
-        finally:
-            if own is not None:
-                cluster = getattr(own, "cluster", None)
-                own.close()
-                if cluster is not None and not scheduler:
-                    cluster.close()
+            cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None)
+            client = own = Client(cluster)
+            stats["mode"] = f"LocalCluster, {workers} workers"
+    else:
+        stats["mode"] = "client"
+    try:
+        _say(f"Dask: {stats['mode']}; {len(client.scheduler_info()['workers'])} workers connected")
+        return _run_dask(client, manifest, todo, refs, out, store, variant, force, report, ref_records)
+    finally:
+        if own is not None:
+            cluster = getattr(own, "cluster", None)
+            own.close()
+            if cluster is not None and not scheduler:
+                cluster.close()
+
+
+def _finish(manifest: Manifest, out: str, results: dict, ref_records: dict, todo: list, stats: dict,
+            t_start: float) -> dict:
+    """The table (CSV and Parquet), the batch index and the returned record."""
     rows = _rows(manifest, results)
     for r in rows:
         if r["status"] == "ok":
@@ -709,10 +736,46 @@ def run_batch(manifest_path: str, out: str | None = None, store: str | None = No
             "index": index[0], "stats": stats, "summary": summary}
 
 
-def file_bytes_digest(path: str) -> str:
-    from .scene import _referenced_files, file_digest
+def run_batch(manifest_path: str, out: str | None = None, store: str | None = None, scheduler: str | None = None,
+              workers: int = 2, serial: bool = False, force: bool = False, client=None) -> dict:
+    """Run every job of the manifest; returns {"rows", "results", "csv", "parquet", "index", "stats"}.
 
-    return file_digest(_referenced_files(path)) if os.path.isfile(path) else path
+    serial: run the tasks in this process, in order; client: an existing distributed.Client; scheduler: the
+    address of a running Dask scheduler; else a LocalCluster of `workers` single-threaded worker processes."""
+    t_start = time.perf_counter()
+    out = out or os.path.join("reports", "batch", os.path.splitext(os.path.basename(manifest_path))[0])
+    out = os.path.abspath(out)
+    store = os.path.abspath(store or default_cache_dir())
+    manifest = load_manifest(manifest_path, out)  # every check before anything is written
+    try:
+        variant = choose_variant(manifest.variant)
+    except InputError as exc:
+        raise InputError(f"{manifest_path}: variant: {str(exc).split(': ', 1)[-1]}") from None
+    check_output(os.path.join(out, "results.csv"))
+    check_output(os.path.join(store, "references", "probe"))
+    write_variants(manifest)
+    keys = {job.slug: job_key(job, store, variant) for job in manifest.jobs}
+    results = _resumable(manifest, out, keys, force)
+    todo = [j for j in manifest.jobs if j.slug not in results]
+    refs = {}  # reference id -> the first job needing it
+    for job in todo:
+        refs.setdefault(_reference_id(job), job)
+    _say(f"{len(manifest.jobs)} jobs ({len(results)} done earlier), {len(todo)} to run with {len(refs)} reference "
+         f"tasks; store {store}; out {out}")
+    stats = {"jobs": len(manifest.jobs), "resumed": len(results), "reference_tasks": len(refs), "fit_tasks": len(todo)}
+    report = _Reporter(len(refs) + len(todo))
+    ref_records = {}
+    if todo and serial:
+        stats["mode"] = "serial"
+        results.update(_run_serial(todo, refs, out, store, variant, force, report, ref_records))
+    elif todo:
+        results.update(_run_cluster(manifest, todo, refs, out, store, variant, force, report, ref_records, stats,
+                                    client, scheduler, workers))
+    return _finish(manifest, out, results, ref_records, todo, stats, t_start)
+
+
+def file_bytes_digest(path: str) -> str:
+    return file_digest(referenced_files(path)) if os.path.isfile(path) else path
 
 
 def worker_status(dask_worker) -> tuple[int, list[str]]:
@@ -721,7 +784,7 @@ def worker_status(dask_worker) -> tuple[int, list[str]]:
 
 
 def _run_dask(client, manifest, todo, refs, out, store, variant, force, report, ref_records) -> dict:
-    from distributed import as_completed
+    from distributed import as_completed  # see _run_cluster
 
     token = uuid.uuid4().hex[:8]
     ref_futs, owner = {}, {}
@@ -732,7 +795,7 @@ def _run_dask(client, manifest, todo, refs, out, store, variant, force, report, 
         owner[f.key] = ("reference", job, rid)
     fit_futs = {}
     for job in todo:
-        rid = (file_bytes_digest(job.scene), job.reference_id())
+        rid = _reference_id(job)
         f = client.submit(fit_task, job, ref_futs[rid], out, store, variant, force,
                           key=f"phongval-fit-{job.slug}-{token}", pure=False, retries=1)
         fit_futs[job.slug] = f

@@ -1,49 +1,58 @@
-"""The phongval command line. It parses arguments and calls the library; bad input becomes one line on stderr and
-exit status 2, never a traceback."""
+"""The phongval command line. It parses arguments, calls the library (phongval.pipeline for validate and fit) and
+prints what it returns; bad input becomes one line on stderr and exit status 2, never a traceback."""
 
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
+import logging
 import os
 import sys
 import time
 import warnings
 
 import numpy as np
+from tqdm import tqdm
 
-from .reference import INTEGRATORS, default_integrator
+from . import pipeline, regress
+from .errors import InputError, PhongvalError
+from .imageio import atomic_path, check_output, write_image
+from .pipeline import (CasterOptions, FitOptions, ReferenceOptions, ReportOptions, SceneOptions, ValidateConfig,
+                       ValidationResult)
+from .batch import run_batch
+from .reference import INTEGRATORS, check_correspondence, default_integrator, save_reference
+from .scene import SPOT_FALLOFFS, PhongParams, load_scene
+from .shading import RENDER_MODES, render
+from .study import plot_study, study_markdown, study_time
 
-__all__ = ["main", "load_params"]
+__all__ = ["main", "build_parser", "load_params", "validate_config", "fit_table", "validation_summary"]
+
+log = logging.getLogger("phongval")
 
 DEFAULT_SCENE = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "reference_scenes",
                              "plastic_and_clay_room.xml")
 
 
-def _progress(label: str):
-    """A progress callback printing `label: NN%` on stderr, only once the work has taken over 0.5 s."""
-    start = time.perf_counter()
-    state = {"shown": False}
+class _Progress:
+    """A tqdm bar on stderr for one long piece of work, shown once it has taken 0.5 s and only at a terminal (a
+    log file gets the stage lines, not a stream of carriage returns). Called as callback(done, total)."""
 
-    tty = sys.stderr.isatty()
-    state["quarter"] = -1
+    def __init__(self, label: str):
+        self.label = label
+        self.bar = None
 
-    def cb(done, total):
-        if time.perf_counter() - start < 0.5 and not state["shown"]:
-            return
-        frac = done / max(total, 1)
-        if not tty:  # a log file: one line per quarter, not a stream of carriage returns
-            q = int(frac * 4)
-            if q == state["quarter"]:
-                return
-            state["quarter"] = q
-        state["shown"] = True
-        end = "\n" if (done >= total or not tty) else "\r"
-        print(f"{label}: {100 * frac:5.1f}%  ({time.perf_counter() - start:.1f} s)", end=end, file=sys.stderr,
-              flush=True)
+    def __call__(self, done: int, total: int) -> None:
+        if self.bar is None:
+            self.bar = tqdm(total=max(total, 1), desc=self.label, delay=0.5, disable=None, file=sys.stderr,
+                            leave=False, dynamic_ncols=True)
+        self.bar.n = done
+        self.bar.refresh()
+        if done >= total:
+            self.bar.close()
 
-    return cb
+
+def _progress(label: str) -> _Progress:
+    return _Progress(label)
 
 
 _FIT_JSON_MARKS = ("reference", "integrator", "supersample", "not_fitted")  # top-level keys only a fit.json has
@@ -53,9 +62,6 @@ _FIT_OPTIMUM_KEYS = ("k_a", "k_d", "k_s", "n")  # what every fit.json optimum ho
 def load_params(path: str, scene) -> dict:
     """Phong parameters from JSON: {"materials": {NAME: {k_e, k_a, k_d, k_s, n}}} (or the inner mapping alone).
     Values missing for a material keep its BSDF-derived starting values; unknown material names are an error."""
-    from .errors import InputError
-    from .scene import PhongParams
-
     if not os.path.isfile(path):
         raise InputError(f"{path}: parameter file not found")
     try:
@@ -96,8 +102,6 @@ class _Parser(argparse.ArgumentParser):
     """argparse with its errors as phongval's one line (argparse prints the usage and the error on two or more)."""
 
     def error(self, message):
-        from .errors import InputError
-
         raise InputError(f"{message} (see {self.prog} --help)")
 
 
@@ -121,6 +125,13 @@ def _positive_int(text: str) -> int:
     return v
 
 
+def _batches(text: str) -> int:
+    v = _positive_int(text)
+    if v < 2:
+        raise argparse.ArgumentTypeError(f"expected at least 2 batches (the noise estimate needs them), got {v}")
+    return v
+
+
 def _supersample(text: str):
     """--supersample: a positive k (k x k stratified samples per pixel) or `auto` (adaptive, to the reference
     noise)."""
@@ -134,26 +145,20 @@ def _supersample(text: str):
 
 def _add_scene_options(p: argparse.ArgumentParser):
     p.add_argument("--resolution", type=_resolution, metavar="WxH", help="override the film size")
-    p.add_argument("--area-samples", type=_positive_int, default=16, metavar="N",
-                   help="point-light patches per area emitter (default 16)")
-    p.add_argument("--spot-falloff", choices=("mitsuba", "seed"), default="mitsuba",
-                   help="spot falloff model: Mitsuba's linear ramp (exact) or the seed's (D.L)^sd (default mitsuba)")
+    p.add_argument("--area-samples", type=_positive_int, default=SceneOptions.area_samples, metavar="N",
+                   help=f"point-light patches per area emitter (default {SceneOptions.area_samples})")
+    p.add_argument("--spot-falloff", choices=SPOT_FALLOFFS, default=SceneOptions.spot_falloff,
+                   help="spot falloff model: Mitsuba's linear ramp (exact) or the seed's (D.L)^sd (default "
+                        f"{SceneOptions.spot_falloff})")
 
 
 def cmd_render(args) -> int:
-    from .imageio import check_output, write_image
-    from .scene import load_scene
-    from .shading import render
-
     ext = os.path.splitext(args.out)[1].lower()
     if ext not in (".exr", ".png"):
-        from .errors import InputError
         raise InputError(f"--out {args.out}: expected a file ending in .exr (linear) or .png (sRGB)")
     if os.path.isdir(args.out):
-        from .errors import InputError
         raise InputError(f"--out {args.out}: is a folder; expected an image file name")
-    scene = load_scene(args.scene, area_light_samples=args.area_samples, spot_falloff=args.spot_falloff,
-                       resolution=args.resolution)
+    scene = pipeline.load(args.scene, scene_options(args))
     params = load_params(args.params, scene) if args.params else None
     check_output(args.out)  # before the long work; creates a missing output folder
     t0 = time.perf_counter()
@@ -168,13 +173,12 @@ def cmd_render(args) -> int:
     return 0
 
 
-def _cache(args):
-    from .reference import ReferenceCache
-
-    return None if args.no_cache else ReferenceCache(args.cache_dir)
+# `phongval reference` and `study-time` default to a quick reference; fit and validate to ReferenceOptions'
+QUICK_SPP, QUICK_BATCHES = 64, 8
 
 
-def _add_reference_options(p: argparse.ArgumentParser, spp: int = 64, batches: int = 8, scene_spp: bool = False):
+def _add_reference_options(p: argparse.ArgumentParser, spp: int = QUICK_SPP, batches: int = QUICK_BATCHES,
+                           scene_spp: bool = False):
     p.add_argument("--integrator", choices=INTEGRATORS, default=None,
                    help="Mitsuba integrator (default: the scene's own when it is path or direct, else path)")
     if scene_spp:
@@ -184,9 +188,9 @@ def _add_reference_options(p: argparse.ArgumentParser, spp: int = 64, batches: i
     else:
         p.add_argument("--spp", type=_positive_int, default=spp, metavar="N",
                        help=f"samples per pixel (default {spp})")
-    p.add_argument("--batches", type=_positive_int, default=batches, metavar="B",
+    p.add_argument("--batches", type=_batches, default=batches, metavar="B",
                    help=f"independent batches for the noise estimate (default {batches})")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=int, default=ReferenceOptions.seed, help="seed of the reference and the posterior")
     p.add_argument("--max-depth", type=int, default=None, metavar="D", help="path tracer depth (default: the scene's)")
     p.add_argument("--variant", default=None, help="Mitsuba variant (default llvm_ad_rgb, else scalar_rgb)")
     p.add_argument("--cache-dir", default=None, metavar="DIR",
@@ -195,21 +199,12 @@ def _add_reference_options(p: argparse.ArgumentParser, spp: int = 64, batches: i
 
 
 def cmd_reference(args) -> int:
-    from .imageio import check_output
-    from .reference import render_reference, save_reference
-    from .scene import load_scene
-
     if not args.out.lower().endswith(".exr"):
-        from .errors import InputError
         raise InputError(f"--out {args.out}: expected a file ending in .exr (mean and variance channels)")
-    scene = load_scene(args.scene, area_light_samples=args.area_samples, spot_falloff=args.spot_falloff,
-                       resolution=args.resolution)
-    integrator = args.integrator or default_integrator(scene.integrator)
+    scene = pipeline.load(args.scene, scene_options(args))
+    opts = reference_options(args)
     check_output(args.out)
-    ref = render_reference(scene, integrator, spp=args.spp, batches=args.batches, seed=args.seed,
-                           max_depth=args.max_depth, variant=args.variant, cache=_cache(args),
-                           progress=_progress(f"reference {os.path.basename(args.scene)}"))
-    _report_resumed(ref)
+    ref, integrator = pipeline.reference_for(scene, opts, progress=_progress, check_finite=False)
     save_reference(args.out, ref)
     m = ref.meta
     how = "cache hit" if m.get("cache") == "hit" else f"rendered in {m['render_seconds']:.2f} s"
@@ -220,28 +215,23 @@ def cmd_reference(args) -> int:
     bad = ref.nonfinite
     if bad.any():
         ys, xs = np.nonzero(bad)
-        print(f"phongval: warning: {args.out}: {int(bad.sum())} pixels are NaN or Inf (first at x={xs[0]}, "
-              f"y={ys[0]}); this reference will not be used for fitting", file=sys.stderr)
+        log.warning("%s: %d pixels are NaN or Inf (first at x=%d, y=%d); this reference will not be used for "
+                    "fitting", args.out, int(bad.sum()), xs[0], ys[0])
     return 0
 
 
 def cmd_regress(args) -> int:
-    from . import regress
-
     if args.update_golden:
         for p in regress.write_golden():
             print(f"wrote {p}")
         return 0
     failures = 0
-    cache = _cache(args)
+    cache = ReferenceOptions(cache_dir=args.cache_dir, use_cache=not args.no_cache).cache()
     print(f"(a) caster against Mitsuba direct references ({args.spp} spp, {args.batches} batches, k={args.supersample}):")
     for name in regress.PHONG_EXACT_SCENES:
         path = os.path.join(regress.SCENES_DIR, name)
         zt, info = regress.regress_scene(path, spp=args.spp, batches=args.batches, supersample=args.supersample,
                                          variant=args.variant, cache=cache, out_dir=args.out)
-        from .reference import check_correspondence
-        from .scene import load_scene
-
         corr = check_correspondence(load_scene(path), variant=args.variant)
         ok = info["ok"] and corr.passed
         failures += not ok
@@ -261,375 +251,113 @@ def cmd_regress(args) -> int:
     return 1 if failures else 0
 
 
-def _reference_for(scene, args):
-    """The reference a fit uses: --reference, else rendered (or taken from the cache)."""
-    from .reference import load_reference, render_reference
-
-    if getattr(args, "reference", None):
-        ref = load_reference(args.reference, expect_shape=(scene.camera.height, scene.camera.width))
-        ref.check_finite(args.reference)
-        integrator = ref.meta.get("integrator") or args.integrator or "path"
-        return ref, integrator
-    integrator = args.integrator or default_integrator(scene.integrator)
-    spp = args.spp if args.spp is not None else max(scene.sample_count, getattr(args, "min_spp", 1))
-    ref = render_reference(scene, integrator, spp=spp, batches=args.batches, seed=args.seed,
-                           max_depth=args.max_depth, variant=args.variant, cache=_cache(args),
-                           progress=_progress(f"reference {os.path.basename(args.scene)}"))
-    _report_resumed(ref)
-    ref.check_finite(f"reference of {args.scene}")
-    return ref, integrator
+def scene_options(args) -> SceneOptions:
+    return SceneOptions(resolution=args.resolution, area_samples=args.area_samples, spot_falloff=args.spot_falloff)
 
 
-def _report_resumed(ref) -> None:
-    """One stderr line when a render resumed from batches an interrupted run had cached."""
-    n = ref.meta.get("batches_cached", 0) if ref.meta.get("cache") != "hit" else 0
-    if n:
-        print(f"phongval: reference: resumed, {n} of {ref.meta['batches']} batches taken from the cache",
-              file=sys.stderr, flush=True)
+def reference_options(args) -> ReferenceOptions:
+    return ReferenceOptions(integrator=args.integrator, spp=args.spp, min_spp=getattr(args, "min_spp", 1),
+                            batches=args.batches, seed=args.seed, max_depth=args.max_depth, variant=args.variant,
+                            cache_dir=args.cache_dir, use_cache=not args.no_cache,
+                            path=getattr(args, "reference", None))
 
 
-def run_fits(scene, args, ref, integrator, exclude=None):
-    """Fit every fittable material (or --material); returns (fits {name: FitResult}, skipped {name: reason}, the
-    basis)."""
-    from .errors import PhongvalError
-    from .fitting import FitConfig, fit_material, material_data
-    from .shading import compute_basis
-
-    names = [args.material] if args.material else [m.name for m in scene.materials]
-    if args.material:
-        scene.material_index(args.material)  # a clear error for an unknown name
-    t0 = time.perf_counter()
-    adaptive = None
-    if args.supersample == "auto":
-        from .adaptive import adaptive_basis
-        from .fitting import noise_variance
-
-        sigma = np.sqrt(noise_variance(ref.mean, ref.variance))  # refine to the noise the fit sees
-        basis, adaptive = adaptive_basis(scene, sigma, max_supersample=args.max_supersample)
-    else:
-        basis = compute_basis(scene, supersample=args.supersample)
-    t_basis = time.perf_counter() - t0
-    config = FitConfig(walkers=args.walkers, max_steps=args.steps, seed=args.seed, posterior=not args.no_posterior)
-    fits, skipped = {}, {}
-    for name in names:
-        mat = scene.materials[scene.material_index(name)]
-        if not mat.fittable:
-            skipped[name] = mat.reason
-            continue
-        try:
-            data = material_data(scene, basis, ref, name, integrator, exclude=exclude)
-        except PhongvalError as exc:
-            skipped[name] = str(exc)
-            continue
-        fits[name] = fit_material(data, config, progress=_progress(f"posterior {name}"))
-        fits[name].timings["basis_s"] = t_basis
-        if adaptive is not None:
-            fits[name].extra["adaptive_supersampling"] = adaptive.to_dict()
-        fits[name].extra["pixel_index"] = data.pixels
-    return fits, skipped, basis
+def validate_config(args) -> ValidateConfig:
+    """The pipeline's options from `fit` or `validate` arguments."""
+    return ValidateConfig(
+        scene=scene_options(args), reference=reference_options(args),
+        caster=CasterOptions(supersample=args.supersample, max_supersample=args.max_supersample),
+        fit=FitOptions(walkers=args.walkers, steps=args.steps, posterior=not args.no_posterior,
+                       material=args.material),
+        report=ReportOptions(split=getattr(args, "split", False), force=getattr(args, "force", False)))
 
 
 def _fmt(v, w=9):
     return "-".rjust(w) if v is None else f"{v:{w}.4g}"
 
 
-def print_fit_table(fits: dict, skipped: dict):
-    print(f"{'material':18s} {'model':7s} {'K_A (g)':>9s} {'K_D (g)':>9s} {'K_S (g)':>9s} {'n':>9s} "
-          f"{'+-n 68%':>17s} {'red.chi2':>9s} {'sig_model':>9s} {'ESS':>6s}")
-    for name, f in fits.items():
-        o = f.optimum
-        post = f.posterior
+def fit_table(materials: dict, not_fitted: dict) -> list[str]:
+    """The fit table's lines, from fit.json's `materials` (name -> entry) and `not_fitted` (name -> reason)."""
+    lines = [f"{'material':18s} {'model':7s} {'K_A (g)':>9s} {'K_D (g)':>9s} {'K_S (g)':>9s} {'n':>9s} "
+             f"{'+-n 68%':>17s} {'red.chi2':>9s} {'sig_model':>9s} {'ESS':>6s}"]
+    for name, f in materials.items():
+        o, post, diag = f["optimum"], f["posterior"], f["diagnostics"]
         n68 = post.get("n", {}).get("ci68") if post else None
         n68s = f"[{n68[0]:.4g}, {n68[1]:.4g}]" if n68 else "-"
-        ess = f.diagnostics.get("ess")
-        mark = (("" if f.diagnostics.get("converged", True) else "*") + ("!" if f.diagnostics.get("at_bound") else "")
-                + ("?" if f.diagnostics.get("not_identifiable") else ""))
-        print(f"{name[:18]:18s} {f.model:7s} {_fmt(o['k_a'][1])} {_fmt(o['k_d'][1])} {_fmt(o['k_s'][1])} "
-              f"{_fmt(o['n'])} {n68s:>17s} {_fmt(f.chi2['reduced_chi2'])} {_fmt(o['sigma_model'])} "
-              f"{(f'{ess:6.0f}' if ess else '     -')}{mark}")
-    if any(not f.diagnostics.get("converged", True) for f in fits.values()):
-        print("* posterior not converged: the step cap came before 50 autocorrelation times (see the report)")
-    if any(f.diagnostics.get("at_bound") for f in fits.values()):
-        print("! a parameter sits at the edge of its prior range (n in [0.1, 1e6]): a diagnosis, not a measurement")
-    for name, f in fits.items():
-        if f.diagnostics.get("not_identifiable"):
-            print(f"? {name}: {f.diagnostics['not_identifiable']}")
-    for name, why in skipped.items():
-        print(f"{name[:18]:18s} not fitted: {why}")
+        ess = diag.get("ess")
+        mark = (("" if diag.get("converged", True) else "*") + ("!" if diag.get("at_bound") else "")
+                + ("?" if diag.get("not_identifiable") else ""))
+        lines.append(f"{name[:18]:18s} {f['model']:7s} {_fmt(o['k_a'][1])} {_fmt(o['k_d'][1])} {_fmt(o['k_s'][1])} "
+                     f"{_fmt(o['n'])} {n68s:>17s} {_fmt(f['chi2']['reduced_chi2'])} {_fmt(o['sigma_model'])} "
+                     f"{(f'{ess:6.0f}' if ess else '     -')}{mark}")
+    diags = [f["diagnostics"] for f in materials.values()]
+    if any(not d.get("converged", True) for d in diags):
+        lines.append("* posterior not converged: the step cap came before 50 autocorrelation times (see the report)")
+    if any(d.get("at_bound") for d in diags):
+        lines.append("! a parameter sits at the edge of its prior range (n in [0.1, 1e6]): a diagnosis, not a "
+                     "measurement")
+    for name, f in materials.items():
+        if f["diagnostics"].get("not_identifiable"):
+            lines.append(f"? {name}: {f['diagnostics']['not_identifiable']}")
+    for name, why in not_fitted.items():
+        lines.append(f"{name[:18]:18s} not fitted: {why}")
+    return lines
 
 
-def _fit_json(fit) -> dict:
-    d = fit.to_dict()
-    d.pop("pixel_index", None)
-    return d
-
-
-def _stage(label: str):
-    print(f"phongval: {label}", file=sys.stderr, flush=True)
+def validation_summary(result: ValidationResult) -> list[str]:
+    """What validate prints for one scene, formatted from its fit.json."""
+    doc = result.document
+    lines = fit_table(doc["materials"], doc["not_fitted"])
+    for name, f in doc["materials"].items():
+        m = f["departure"]["metrics"]
+        lines.append(f"  {name}: RMSE {m['rmse']:.4g}, rel. MSE {m['rel_mse']:.3g}, SMAPE {m['smape']:.3g}, "
+                     f"FLIP {m['flip']:.3g}, CIEDE2000 {m['ciede2000']:.3g}")
+    c = doc["correspondence"]
+    mm = c.get("mismatched_pixels", 0)
+    lines.append(f"correspondence: {c['mask_mismatches']} mask mismatches, position {c['max_position_error']:.1e} "
+                 f"of the scene size, normals {c['max_normal_error']:.1e} ({'pass' if c['passed'] else 'FAIL'}"
+                 + (f": {mm} pixels disagree and are left out of the fit)" if mm else ")"))
+    lines.append(f"report: {os.path.join(result.out, 'index.html')} (timings: "
+                 + ", ".join(f"{k} {v:.2f}" for k, v in doc["timings"].items()) + ")")
+    if result.reused:
+        lines.append(f"up to date: {result.out} holds the results of these inputs (scene files, settings, "
+                     f"phongval's source unchanged); --force redoes the work")
+    return lines
 
 
 def cmd_validate(args) -> int:
-    from .report import write_index
-
+    config = validate_config(args)
     scenes = args.scene or [DEFAULT_SCENE]
     if len(scenes) == 1:
-        validate_scene(scenes[0], args.out or os.path.join("reports", _label(scenes[0])), args)
-        return 0
-    top = args.out or "reports"
-    entries = []
-    for path in scenes:
-        label = _label(path)
-        for e in validate_scene(path, os.path.join(top, label), args):
-            entries.append({**e, "page": f"{label}/{e['page']}" if e.get("page") else None,
-                            "md": f"{label}/{e['md']}" if e.get("md") else None})
-    write_index(top, entries)
-    print(f"index of {len(scenes)} scenes: {os.path.join(top, 'index.html')}")
+        results = [pipeline.validate(scenes[0], args.out, config, progress=_progress)]
+        index = None
+    else:
+        results, index = pipeline.validate_many(scenes, args.out or "reports", config, progress=_progress)
+    for r in results:
+        print("\n".join(validation_summary(r)))
+    if index:
+        print(f"index of {len(scenes)} scenes: {index}")
+    failed = [r.label for r in results if not r.correspondence_passed]
+    if failed:
+        log.error("correspondence check failed for %s: Mitsuba and the caster disagree on the scene (see the "
+                  "report's correspondence section)", ", ".join(failed))
+        return 1
     return 0
 
 
-def _label(path: str) -> str:
-    return os.path.splitext(os.path.basename(path))[0]
-
-
-_RUN_SETTINGS = ("integrator", "spp", "batches", "seed", "max_depth", "variant", "resolution", "area_samples",
-                 "spot_falloff", "supersample", "max_supersample", "walkers", "steps", "material", "no_posterior", "split")
-
-
-def _run_key(path: str, args) -> str:
-    """What a validate run's outputs depend on: the bytes of the scene and of every file it references, every
-    setting, and phongval's own source."""
-    import glob
-    import hashlib
-
-    from .scene import _referenced_files, file_digest
-
-    if not os.path.isfile(path):
-        from .errors import SceneError
-        raise SceneError(f"{path}: scene file not found")
-    h = hashlib.sha256(file_digest(_referenced_files(path)).encode())
-    h.update(json.dumps({k: getattr(args, k, None) for k in _RUN_SETTINGS}, sort_keys=True, default=str).encode())
-    h.update(file_digest(sorted(glob.glob(os.path.join(os.path.dirname(os.path.abspath(__file__)), "*.py")))).encode())
-    return h.hexdigest()[:32]
-
-
-def _up_to_date(out: str, key: str):
-    """The stored fit.json of `out` when its run key matches and every report file it lists exists."""
-    try:
-        with open(os.path.join(out, "fit.json")) as fh:
-            doc = json.load(fh)
-    except (OSError, ValueError):
-        return None
-    if not isinstance(doc, dict) or doc.get("run_key") != key:
-        return None
-    # a fit.json lacking any key the reuse needs (or listing no files) is not trusted: the work is redone
-    files = doc.get("files")
-    if (not isinstance(files, list) or not files or not all(isinstance(f, str) for f in files)
-            or not isinstance(doc.get("summary"), str) or not isinstance(doc.get("index_entries"), list)
-            or not isinstance(doc.get("materials"), dict)):
-        return None
-    if not all(os.path.isfile(os.path.join(out, f)) for f in files):
-        return None
-    return doc
-
-
-class _staged:
-    """A staging folder `out/.phongval-stage-*` for a report; removed on exit, whatever happened. An OutputError
-    raised while writing into it names the file's place in `out`, where it would have been published."""
-
-    def __init__(self, out: str):
-        self.out = out
-
-    def __enter__(self) -> str:
-        import tempfile
-
-        from .errors import OutputError
-
-        try:
-            self.stage = tempfile.mkdtemp(prefix=".phongval-stage-", dir=self.out)
-        except OSError as exc:
-            raise OutputError.from_os(self.out, exc) from None
-        return self.stage
-
-    def __exit__(self, exc_type, exc, tb):
-        import shutil
-
-        from .errors import OutputError
-
-        shutil.rmtree(self.stage, ignore_errors=True)
-        if isinstance(exc, OutputError) and exc.path.startswith(self.stage):
-            raise OutputError(os.path.join(self.out, os.path.relpath(exc.path, self.stage)), exc.reason) from None
-        if isinstance(exc, OSError):
-            raise OutputError.from_os(os.path.join(self.out, os.path.relpath(exc.filename, self.stage))
-                                      if isinstance(exc.filename, str) and exc.filename.startswith(self.stage)
-                                      else self.out, exc) from None
-        return False
-
-
-def _publish(stage: str, out: str) -> None:
-    """Move every file of `stage` to the same place in `out` (renames within one file system), fit.json last: a
-    folder whose fit.json names these files holds all of them. SIGINT waits until the moves are done."""
-    from .imageio import deferred_interrupt
-
-    with deferred_interrupt():
-        moves = []
-        for d, _, fs in os.walk(stage):
-            for f in fs:
-                src = os.path.join(d, f)
-                moves.append((os.path.relpath(src, stage) == "fit.json", src,
-                              os.path.join(out, os.path.relpath(src, stage))))
-        for _, src, dst in sorted(moves):
-            os.makedirs(os.path.dirname(dst), exist_ok=True)
-            os.replace(src, dst)
-
-
-def validate_scene(path: str, out: str, args) -> list[dict]:
-    """Validate one scene into folder `out`; returns the index entries of its materials. When `out` already holds
-    the results of the same inputs (run key) and --force is not given, they are reused as they are."""
-    key = _run_key(path, args)
-    done = None if getattr(args, "force", False) else _up_to_date(out, key)
-    if done is not None:
-        print(done["summary"], end="")
-        print(f"up to date: {out} holds the results of these inputs (scene files, settings, phongval's source "
-              f"unchanged); --force redoes the work")
-        return done["index_entries"]
-    from .analysis import flip_map, material_departure, pixel_angles, split_departure
-    from .imageio import atomic_path, check_output
-    from .raycast import RayCaster
-    from .reference import check_correspondence
-    from .report import write_index, write_material_report, write_mtl
-    from .scene import PhongParams, load_scene
-
-    t_all = time.perf_counter()
-    scene = load_scene(path, area_light_samples=args.area_samples, spot_falloff=args.spot_falloff,
-                       resolution=args.resolution)
-    label = _label(path)
-    args = argparse.Namespace(**{**vars(args), "scene": path})
-    check_output(os.path.join(out, "fit.json"))
-    timings = {}
-    t = time.perf_counter()
-    _stage(f"reference ({label})")
-    ref, integrator = _reference_for(scene, args)
-    timings["reference_s"] = time.perf_counter() - t
-    if args.split:
-        other = "direct" if integrator == "path" else "path"
-        ns = argparse.Namespace(**{**vars(args), "integrator": other, "reference": None})
-        ref_other, _ = _reference_for(scene, ns)
-        direct_ref, path_ref = (ref, ref_other) if integrator == "direct" else (ref_other, ref)
-        timings["reference_s"] = time.perf_counter() - t
-    t = time.perf_counter()
-    _stage("correspondence check")
-    caster = RayCaster(scene)
-    centres = caster.primary(1)  # the pixel-centre G-buffer, shared by the correspondence check and the angles
-    corr = check_correspondence(scene, caster=caster, variant=args.variant, gbuffer=centres)
-    timings["correspondence_s"] = time.perf_counter() - t
-    _stage("ray cast and fits")
-    t = time.perf_counter()
-    fits, skipped, basis = run_fits(scene, args, ref, integrator, exclude=corr.mismatch)
-    timings["raycast_and_fit_s"] = time.perf_counter() - t
-    t = time.perf_counter()
-    _stage("analysis and reports")
-    # every report file is written into a staging folder inside `out` and published only when all of them are
-    # complete (fit.json last), so a failure or an interrupt leaves `out` as it was: no half-written report
-    with _staged(out) as stage:
-        params = [m.phong for m in scene.materials]
-        for name, f in fits.items():
-            o = f.optimum
-            params[scene.material_index(name)] = PhongParams(k_e=scene.materials[scene.material_index(name)].phong.k_e,
-                                                             k_a=o["k_a"], k_d=o["k_d"], k_s=o["k_s"],
-                                                             shininess=o["n"] if o["n"] is not None else 1.0)
-        kinds = {f.ambient_kind for f in fits.values()}
-        amb = np.ones(3) if kinds == {"unit"} else None
-        phong = basis.radiance(params, ambient=amb)
-        phong_direct = basis.radiance([dataclasses.replace(p, k_a=np.zeros(3)) for p in params], ambient=amb)
-        angles = pixel_angles(scene, caster, gbuffer=centres)
-        H, W = basis.shape
-        entries = []
-        context = {"overrides": ref.meta.get("overrides", []), "correspondence": corr.to_dict()}
-        departures = {}
-        flip_error = flip_map(ref.mean, phong) if fits else None  # one FLIP map; each material averages its pixels
-        for name, f in fits.items():
-            mask = np.zeros(H * W, bool)
-            mask[f.extra["pixel_index"]] = True
-            mask = mask.reshape(H, W)
-            dep = material_departure(scene, name, phong, ref, mask, angles, flip_error)
-            departures[name] = dep
-            ctx = dict(context, timings=timings)
-            if args.split:
-                ctx["split"] = split_departure(direct_ref.mean, path_ref.mean, phong_direct, phong - phong_direct, mask)
-            page, md = write_material_report(stage, label, f, dep, ref.mean, ctx)
-            o = f.optimum
-            entries.append({"scene": label, "material": name, "model": f.model, "page": os.path.basename(page),
-                            "md": os.path.basename(md), "k_d": f"{o['k_d'][1]:.4g}", "k_s": f"{o['k_s'][1]:.4g}",
-                            "n": f"{o['n']:.4g}" if o["n"] is not None else "-",
-                            "reduced_chi2": f"{f.chi2['reduced_chi2']:.4g}", "flip": f"{dep.metrics['flip']:.4g}"})
-        for name, why in skipped.items():
-            entries.append({"scene": label, "material": name, "model": f"not fitted: {why}", "k_d": "-", "k_s": "-",
-                            "n": "-", "reduced_chi2": "-", "flip": "-"})
-        write_index(stage, entries)
-        write_mtl(os.path.join(stage, "materials.mtl"), fits)
-        timings["analysis_and_report_s"] = time.perf_counter() - t
-        timings["total_s"] = time.perf_counter() - t_all
-        import contextlib
-        import io
-
-        buf = io.StringIO()
-        with contextlib.redirect_stdout(buf):
-            print_fit_table(fits, skipped)
-            for name, dep in departures.items():
-                m = dep.metrics
-                print(f"  {name}: RMSE {m['rmse']:.4g}, rel. MSE {m['rel_mse']:.3g}, SMAPE {m['smape']:.3g}, "
-                      f"FLIP {m['flip']:.3g}, CIEDE2000 {m['ciede2000']:.3g}")
-            mm = corr.mismatched_pixels
-            print(f"correspondence: {corr.mask_mismatches} mask mismatches, position {corr.max_position_error:.1e} "
-                  f"of the scene size, normals {corr.max_normal_error:.1e} ({'pass' if corr.passed else 'FAIL'}"
-                  + (f": {mm} pixels disagree and are left out of the fit)" if mm else ")"))
-            print(f"report: {os.path.join(out, 'index.html')} (timings: "
-                  + ", ".join(f"{k} {v:.2f}" for k, v in timings.items()) + ")")
-        files = sorted(os.path.relpath(os.path.join(d, f), stage) for d, _, fs in os.walk(stage) for f in fs
-                       if f != "fit.json" and not f.startswith(".phongval-"))
-        doc = {"scene": scene.path, "run_key": key, "integrator": integrator, "supersample": args.supersample,
-               "reference": {k: v for k, v in ref.meta.items() if k != "scene"}, "correspondence": corr.to_dict(),
-               "timings": timings, "materials": {n: {**_fit_json(f), "departure": departures[n].to_dict()}
-                                                 for n, f in fits.items()}, "not_fitted": skipped,
-               "summary": buf.getvalue(), "index_entries": entries, "files": files}
-        with atomic_path(os.path.join(stage, "fit.json")) as tmp:
-            with open(tmp, "w") as fh:
-                json.dump(doc, fh, indent=1, default=float)
-        _publish(stage, out)
-    print(buf.getvalue(), end="")
-    return entries
-
-
 def cmd_study_time(args) -> int:
-    from .imageio import atomic_path, check_output
-    from .scene import load_scene
-    from .study import plot_study, study_time
-
-    scene = load_scene(args.scene, area_light_samples=args.area_samples, spot_falloff=args.spot_falloff,
-                       resolution=args.resolution)
-    out = args.out or os.path.join("reports", _label(args.scene), "study")
+    scene = pipeline.load(args.scene, scene_options(args))
+    out = args.out or os.path.join("reports", pipeline.scene_label(args.scene), "study")
     check_output(os.path.join(out, "study.json"))
-    integrator = args.integrator or default_integrator(scene.integrator)
-    st = study_time(scene, integrator, converged_spp=args.converged_spp, variant=args.variant, cache=_cache(args),
-                    progress=_progress(f"study {_label(args.scene)}"))
+    opts = reference_options(args)
+    integrator = opts.integrator or default_integrator(scene.integrator)
+    st = study_time(scene, integrator, converged_spp=args.converged_spp, variant=opts.variant, cache=opts.cache(),
+                    progress=_progress(f"study {pipeline.scene_label(args.scene)}"))
     with atomic_path(os.path.join(out, "study.json")) as tmp:
         with open(tmp, "w") as fh:
             json.dump(st, fh, indent=1, default=float)
     plot_study(st, os.path.join(out, "study.png"))
-    lines = [f"# Error against run time: {_label(args.scene)} ({integrator})", "", "![study](study.png)", "",
-             "| Mitsuba spp | seconds | MSE |", "|---|---|---|"]
-    lines += [f"| {r['spp']} | {r['seconds']:.3f} | {r['mse']:.4g} |" for r in st["reference"]]
-    lines += ["", f"Fitted slope of log MSE against log spp: {st['reference_fit']['slope']:.3f}", "",
-              "| caster k | seconds | MSE |", "|---|---|---|"]
-    lines += [f"| {r['supersample']} | {r['seconds']:.4f} | {r['mse']:.4g} |" for r in st["caster"]]
-    c = st["crossover"]
-    lines += ["", f"Equal-error crossover: Mitsuba needs {c['spp']:.0f} spp ({c['seconds']:.3f} s) to reach the Phong "
-              f"fit's MSE {c['phong_mse']:.4g}, which the caster renders in {c['phong_seconds']:.4f} s (k = "
-              f"{c['phong_supersample']}).", "", f"Fit budget, material {st['fit_material']}:", "",
-              "| global evaluations | fit seconds | -log L gap |", "|---|---|---|"]
-    lines += [f"| {r['global_evals']} | {r['seconds']:.3f} | {r['neg_loglike_gap']:.3g} |" for r in st["optimizer"]]
-    lines += ["", "| posterior steps | seconds | ESS | 68% width |", "|---|---|---|---|"]
-    lines += [f"| {r['steps']} | {r['seconds']:.2f} | {r['ess']:.0f} | {r['ci68_width']:.4g} |" for r in st["posterior"]]
+    lines = study_markdown(st, pipeline.scene_label(args.scene))
     with atomic_path(os.path.join(out, "study.md")) as tmp:
         with open(tmp, "w") as fh:
             fh.write("\n".join(lines) + "\n")
@@ -639,31 +367,21 @@ def cmd_study_time(args) -> int:
 
 
 def cmd_fit(args) -> int:
-    from .imageio import atomic_path, check_output
-    from .scene import load_scene
-
     if not args.out.lower().endswith(".json"):
-        from .errors import InputError
         raise InputError(f"--out {args.out}: expected a file ending in .json")
-    scene = load_scene(args.scene, area_light_samples=args.area_samples, spot_falloff=args.spot_falloff,
-                       resolution=args.resolution)
+    config = validate_config(args)
     check_output(args.out)
-    ref, integrator = _reference_for(scene, args)
-    fits, skipped, _ = run_fits(scene, args, ref, integrator)
-    doc = {"scene": scene.path, "integrator": integrator, "supersample": args.supersample,
-           "reference": {k: v for k, v in ref.meta.items() if k != "scene"},
-           "materials": {n: _fit_json(f) for n, f in fits.items()}, "not_fitted": skipped}
+    run = pipeline.fit(args.scene, config, progress=_progress)
+    doc = pipeline.fit_document(run, config)
     with atomic_path(args.out) as tmp:
         with open(tmp, "w") as fh:
             json.dump(doc, fh, indent=1, default=float)
-    print_fit_table(fits, skipped)
+    print("\n".join(fit_table(doc["materials"], doc["not_fitted"])))
     print(f"wrote {args.out}")
     return 0
 
 
 def cmd_batch(args) -> int:
-    from .batch import run_batch
-
     res = run_batch(args.manifest, out=args.out, store=args.store, scheduler=args.scheduler, workers=args.workers,
                     serial=args.serial, force=args.force)
     print(res["summary"])
@@ -671,13 +389,25 @@ def cmd_batch(args) -> int:
     return 0 if res["stats"]["failed"] == 0 else 1
 
 
-def build_parser() -> argparse.ArgumentParser:
-    ap = _Parser(prog="phongval", description="How far is Phong from physically based light "
-                                 "transport? Mitsuba 3 references against the seed's Phong model.")
-    sub = ap.add_subparsers(dest="command", required=True)
+def _add_fit_options(p: argparse.ArgumentParser) -> None:
+    """Options of the fits and of the basis they use (fit and validate)."""
+    p.add_argument("--material", metavar="ID", help="fit only this material")
+    p.add_argument("--walkers", type=_positive_int, default=FitOptions.walkers, metavar="W")
+    p.add_argument("--steps", type=_positive_int, default=FitOptions.steps, metavar="S",
+                   help=f"cap on posterior steps (default {FitOptions.steps}); reaching it is reported as not converged")
+    p.add_argument("--supersample", type=_supersample, default=CasterOptions.supersample, metavar="K|auto",
+                   help=f"k x k samples per pixel for the Phong basis (default {CasterOptions.supersample}), or "
+                        "auto: one sample where the integrand is smooth, refined (3x3, 9x9, ...) until the estimated "
+                        "aliasing error is below the reference's sigma")
+    p.add_argument("--max-supersample", type=int, choices=(3, 9, 27, 81), default=CasterOptions.max_supersample,
+                   metavar="K", help=f"cap of --supersample auto (default {CasterOptions.max_supersample})")
+    p.add_argument("--no-posterior", action="store_true", help="optimum and model choice only")
+
+
+def _add_render(sub) -> None:
     r = sub.add_parser("render", help="render a scene with phongval's Phong ray caster")
     r.add_argument("scene", nargs="?", default=DEFAULT_SCENE, help="Mitsuba 3 XML scene")
-    r.add_argument("--mode", choices=("lit", "unlit", "wireframe"), default="lit")
+    r.add_argument("--mode", choices=RENDER_MODES, default="lit")
     r.add_argument("--params", metavar="PARAMS.json", help="Phong parameters per material (see README)")
     r.add_argument("--supersample", type=_positive_int, default=1, metavar="K",
                    help="stratified K x K samples per pixel (default 1: the pixel centre)")
@@ -686,6 +416,8 @@ def build_parser() -> argparse.ArgumentParser:
     _add_scene_options(r)
     r.set_defaults(func=cmd_render)
 
+
+def _add_reference(sub) -> None:
     f = sub.add_parser("reference", help="render a Mitsuba reference (mean and noise), cached")
     f.add_argument("scene", nargs="?", default=DEFAULT_SCENE, help="Mitsuba 3 XML scene")
     f.add_argument("--out", required=True, metavar="REF.exr")
@@ -693,45 +425,33 @@ def build_parser() -> argparse.ArgumentParser:
     _add_scene_options(f)
     f.set_defaults(func=cmd_reference)
 
+
+def _add_fit(sub) -> None:
     t = sub.add_parser("fit", help="fit Phong parameters per material to a Mitsuba reference, with uncertainty")
     t.add_argument("scene", nargs="?", default=DEFAULT_SCENE, help="Mitsuba 3 XML scene")
     t.add_argument("--reference", metavar="REF.exr", help="a reference from `phongval reference` (else rendered)")
-    t.add_argument("--material", metavar="ID", help="fit only this material")
-    t.add_argument("--walkers", type=_positive_int, default=32, metavar="W")
-    t.add_argument("--steps", type=_positive_int, default=5000, metavar="S",
-                   help="cap on posterior steps (default 5000); reaching it is reported as not converged")
-    t.add_argument("--supersample", type=_supersample, default=4, metavar="K|auto",
-                   help="caster samples per pixel side for the basis (default 4), or auto (see validate)")
-    t.add_argument("--max-supersample", type=int, choices=(3, 9, 27, 81), default=27, metavar="K",
-                   help="cap of --supersample auto (default 27)")
-    t.add_argument("--no-posterior", action="store_true", help="optimum and model choice only")
     t.add_argument("--out", required=True, metavar="fit.json")
-    _add_reference_options(t, spp=256, batches=16)
+    _add_fit_options(t)
+    _add_reference_options(t, spp=ReferenceOptions.min_spp, batches=ReferenceOptions.batches)
     _add_scene_options(t)
     t.set_defaults(func=cmd_fit)
 
+
+def _add_validate(sub) -> None:
     v = sub.add_parser("validate", help="reference, correspondence, fits, departure analysis and reports")
     v.add_argument("scene", nargs="*", help="Mitsuba 3 XML scenes (default: the bundled default scene)")
     v.add_argument("--out", default=None, metavar="DIR",
                    help="report folder (default reports/<scene name>; with several scenes reports/, one folder each)")
     v.add_argument("--split", action="store_true", help="render both integrators and split the departure")
-    v.add_argument("--material", metavar="ID")
-    v.add_argument("--walkers", type=_positive_int, default=32, metavar="W")
-    v.add_argument("--steps", type=_positive_int, default=5000, metavar="S",
-                   help="cap on posterior steps (default 5000); reaching it is reported as not converged")
-    v.add_argument("--supersample", type=_supersample, default=4, metavar="K|auto",
-                   help="k x k samples per pixel for the Phong basis (default 4), or auto: one sample where the "
-                        "integrand is smooth, refined (3x3, 9x9, ...) until the estimated aliasing error is below "
-                        "the reference's sigma")
-    v.add_argument("--max-supersample", type=int, choices=(3, 9, 27, 81), default=27, metavar="K",
-                   help="cap of --supersample auto (default 27)")
-    v.add_argument("--no-posterior", action="store_true")
     v.add_argument("--force", action="store_true",
                    help="redo the work even when the report folder holds the results of the same inputs")
-    _add_reference_options(v, spp=256, batches=16, scene_spp=True)
+    _add_fit_options(v)
+    _add_reference_options(v, spp=ReferenceOptions.min_spp, batches=ReferenceOptions.batches, scene_spp=True)
     _add_scene_options(v)
     v.set_defaults(func=cmd_validate, reference=None)
 
+
+def _add_study(sub) -> None:
     st = sub.add_parser("study-time", help="error against run time: Mitsuba spp, caster k, crossover, fit budget")
     st.add_argument("scene", nargs="?", default=DEFAULT_SCENE)
     st.add_argument("--out", default=None, metavar="DIR", help="default reports/<scene>/study")
@@ -740,9 +460,11 @@ def build_parser() -> argparse.ArgumentParser:
     _add_scene_options(st)
     st.set_defaults(func=cmd_study_time)
 
+
+def _add_regress(sub) -> None:
     g = sub.add_parser("regress", help="regression check of the ray caster (Mitsuba Z-tests and golden arrays)")
     g.add_argument("--spp", type=_positive_int, default=256, metavar="N")
-    g.add_argument("--batches", type=_positive_int, default=16, metavar="B")
+    g.add_argument("--batches", type=_batches, default=16, metavar="B")
     g.add_argument("--supersample", type=_positive_int, default=8, metavar="K")
     g.add_argument("--variant", default=None)
     g.add_argument("--out", default="regress-failures", metavar="DIR", help="where difference images go on failure")
@@ -751,6 +473,8 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--update-golden", action="store_true", help="rewrite the golden arrays from the current caster")
     g.set_defaults(func=cmd_regress)
 
+
+def _add_batch(sub) -> None:
     b = sub.add_parser("batch", help="validate many (scene, variant, integrator, spp) jobs of a manifest, on Dask")
     b.add_argument("manifest", metavar="MANIFEST.toml", help="scenes, sweeps and settings (see README)")
     b.add_argument("--out", default=None, metavar="DIR", help="batch folder (default reports/batch/<manifest name>)")
@@ -765,30 +489,70 @@ def build_parser() -> argparse.ArgumentParser:
     where.add_argument("--serial", action="store_true", help="run the same tasks in this process, one by one")
     b.add_argument("--force", action="store_true", help="redo every job, even those done by an earlier run")
     b.set_defaults(func=cmd_batch)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = _Parser(prog="phongval", description="How far is Phong from physically based light "
+                                 "transport? Mitsuba 3 references against the seed's Phong model.")
+    sub = ap.add_subparsers(dest="command", required=True)
+    for add in (_add_render, _add_reference, _add_fit, _add_validate, _add_study, _add_regress, _add_batch):
+        add(sub)
     return ap
 
 
-def main(argv: list[str] | None = None) -> int:
-    from .errors import PhongvalError
+class _LogFormat(logging.Formatter):
+    """phongval's stderr lines: `phongval: text` for stages, `phongval: warning: text` and `phongval: error: text`."""
 
+    def format(self, record: logging.LogRecord) -> str:
+        level = "" if record.levelno < logging.WARNING else f"{record.levelname.lower()}: "
+        msg = record.getMessage()
+        if record.name == "py.warnings":  # a warnings.warn routed here by logging.captureWarnings
+            msg = msg.split(": ", 1)[-1].split("\n", 1)[0]
+        return f"phongval: {level}{msg}"
+
+
+def _configure_logging() -> logging.Handler:
+    """One stderr handler for the `phongval` logger and for Python warnings, for the length of one main()."""
+    handler = logging.StreamHandler(sys.stderr)
+    handler.setFormatter(_LogFormat())
+    for name in ("phongval", "py.warnings"):
+        lg = logging.getLogger(name)
+        lg.addHandler(handler)
+        lg.setLevel(logging.INFO)
+        lg.propagate = False
+    logging.captureWarnings(True)
+    return handler
+
+
+def _restore_logging(handler: logging.Handler) -> None:
+    logging.captureWarnings(False)
+    for name in ("phongval", "py.warnings"):
+        logging.getLogger(name).removeHandler(handler)
+
+
+def main(argv: list[str] | None = None) -> int:
     ap = build_parser()
-    warnings.simplefilter("default")
-    warnings.formatwarning = lambda msg, cat, *a, **k: f"phongval: warning: {msg}\n"
+    handler = _configure_logging()
     try:
-        args = ap.parse_args(argv)
-        return args.func(args)
+        with warnings.catch_warnings():
+            warnings.simplefilter("default")  # each distinct warning once per place, as Python shows them
+            args = ap.parse_args(argv)
+            return args.func(args)
     except PhongvalError as exc:
-        print(f"phongval: error: {exc}", file=sys.stderr)
+        log.error("%s", exc)
         return 2
     except OSError as exc:  # a file-system failure outside phongval's own checks: still one line, no traceback
         where = exc.filename or "phongval"
         text = exc.strerror or str(exc)
-        print(f"phongval: error: {where}: {text[:1].lower() + text[1:]}", file=sys.stderr)
+        log.error("%s: %s", where, text[:1].lower() + text[1:])
         return 2
     except KeyboardInterrupt:
-        print("phongval: interrupted; no output was written (finished reference batches stay cached, so the next "
-              "run resumes)", file=sys.stderr)
+        print("phongval: interrupted; no output was written (finished reference batches stay cached, so the next run "
+              "resumes)", file=sys.stderr)
         return 130
+    finally:
+        handler.flush()
+        _restore_logging(handler)
 
 
 if __name__ == "__main__":

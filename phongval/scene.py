@@ -28,7 +28,8 @@ from .errors import InputError, SceneError
 
 __all__ = [
     "Camera", "PointLight", "SpotLight", "DirectionalLight", "TriangleMesh", "Quadric", "PhongParams", "Material",
-    "Scene", "load_scene", "x_fov_from", "SPOT_FALLOFFS", "DEFAULT_AREA_LIGHT_SAMPLES",
+    "Scene", "load_scene", "x_fov_from", "SPOT_FALLOFFS", "DEFAULT_AREA_LIGHT_SAMPLES", "referenced_files",
+    "file_digest",
 ]
 
 DEFAULT_AREA_LIGHT_SAMPLES = 16
@@ -510,7 +511,7 @@ def _seed_sd_for(cutoff: float, beam_width: float) -> float:
     return math.log(0.5) / math.log(c) if 0 < c < 1 else 1.0
 
 
-def _referenced_files(xml_path: str) -> tuple[str, ...]:
+def referenced_files(xml_path: str) -> tuple[str, ...]:
     """The XML file and every existing file named by a `filename` string in it (meshes, textures, includes)."""
     import xml.etree.ElementTree as ET
 
@@ -719,5 +720,5 @@ def load_scene(path: str, area_light_samples: int = DEFAULT_AREA_LIGHT_SAMPLES, 
         warnings.warn(f"{path}: {n}", RuntimeWarning, stacklevel=2)
     return Scene(camera=cam, lights=tuple(lights), meshes=tuple(meshes), quadrics=tuple(quadrics),
                  materials=tuple(materials), ambient=ambient, path=os.path.abspath(path), integrator=integ_name,
-                 integrator_params=integ_params, source_files=_referenced_files(path), warnings=tuple(notes),
+                 integrator_params=integ_params, source_files=referenced_files(path), warnings=tuple(notes),
                  sample_count=int(sensor.sampler().sample_count()))

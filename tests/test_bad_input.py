@@ -13,7 +13,7 @@ import time
 import numpy as np
 import pytest
 
-from phongval import cli
+from phongval import cli, pipeline
 from phongval.reference import Reference, ReferenceCache, load_reference, render_reference, save_reference
 from phongval.scene import load_scene
 
@@ -205,17 +205,18 @@ def test_params_from_a_complete_fit_json(tmp_path):
     assert p["clay"].shininess == base.shininess  # n null (left out by the fit): the starting value stays
 
 
-@pytest.mark.parametrize("drop", ["files", "summary", "index_entries", "materials", "run_key"])
+@pytest.mark.parametrize("drop", ["files", "index_entries", "materials", "correspondence", "not_fitted", "run_key"])
 def test_up_to_date_needs_every_key(tmp_path, drop):
     (tmp_path / "index.html").write_text("x")
-    doc = {"run_key": "k", "files": ["index.html"], "summary": "s\n", "index_entries": [], "materials": {}}
+    doc = {"run_key": "k", "files": ["index.html"], "index_entries": [], "materials": {}, "correspondence": {},
+           "not_fitted": {}}
     (tmp_path / "fit.json").write_text(json.dumps(doc))
-    assert cli._up_to_date(str(tmp_path), "k") == doc
+    assert pipeline.up_to_date(str(tmp_path), "k") == doc
     del doc[drop]
     (tmp_path / "fit.json").write_text(json.dumps(doc))
-    assert cli._up_to_date(str(tmp_path), "k") is None  # not trusted: validate redoes the work
+    assert pipeline.up_to_date(str(tmp_path), "k") is None  # not trusted: validate redoes the work
     (tmp_path / "fit.json").write_text('{"run_key": "k", "files": [')  # truncated
-    assert cli._up_to_date(str(tmp_path), "k") is None
+    assert pipeline.up_to_date(str(tmp_path), "k") is None
 
 
 # ----------------------------------------------------------------------------------------- unwritable outputs

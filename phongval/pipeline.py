@@ -1,0 +1,512 @@
+"""The validation pipeline: one place where the stages are composed.
+
+    Scene --reference--> Reference --correspondence--> Correspondence
+    Scene --caster/shading--> Basis --fitting--> FitResult --analysis--> Departure --report--> files, fit.json
+
+`validate(scene_path, out, config)` runs every stage for one scene and publishes its report folder whole;
+`fit(scene_path, config)` stops after the fits. Both take a frozen `ValidateConfig` (scene, reference, caster,
+fit and report options, each with its defaults defined once here) and return data: nothing here prints. The
+command line (cli.py), the batch runner (batch.py) and the time study (study.py) build a config and call these.
+Stage notices go to the `phongval` logger; long work reports through an optional `progress(label)` factory that
+returns a `(done, total)` callback.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import glob
+import hashlib
+import json
+import logging
+import os
+import shutil
+import tempfile
+import time
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+
+from .adaptive import LEVELS as AUTO_LEVELS
+from .adaptive import adaptive_basis
+from .analysis import flip_map, material_departure, pixel_angles, split_departure
+from .errors import InputError, OutputError, PhongvalError, SceneError
+from .fitting import FitConfig, FitResult, fit_material, material_data
+from .imageio import atomic_path, check_output, deferred_interrupt
+from .noise import noise_variance
+from .raycast import RayCaster
+from .reference import (INTEGRATORS, Correspondence, Reference, ReferenceCache, check_correspondence,
+                        default_integrator, load_reference, render_reference)
+from .report import write_index, write_material_report, write_mtl
+from .scene import SPOT_FALLOFFS, PhongParams, Scene, file_digest, load_scene, referenced_files
+from .shading import Basis, compute_basis
+
+__all__ = ["SceneOptions", "ReferenceOptions", "CasterOptions", "FitOptions", "ReportOptions", "ValidateConfig",
+           "FitRun", "ValidationResult", "Progress", "load", "reference_for", "fit", "fit_document", "validate",
+           "run_key", "up_to_date", "scene_label", "validate_many", "fit_scene", "fit_json"]
+
+log = logging.getLogger("phongval")
+
+Progress = Callable[[str], Callable[[int, int], None] | None]
+"""A factory of progress callbacks: progress(label) -> callback(done, total), or None for no progress."""
+
+
+# ------------------------------------------------------------------------------------------------------ options
+def _bad(options, name: str, expected: str, got) -> None:
+    raise InputError(f"{type(options).__name__}.{name}: expected {expected}, got {got!r}")
+
+
+def _positive(options, name: str, expected: str = "a positive integer") -> None:
+    v = getattr(options, name)
+    if not isinstance(v, int) or isinstance(v, bool) or v < 1:
+        _bad(options, name, expected, v)
+
+
+@dataclass(frozen=True)
+class SceneOptions:
+    """How a scene is read. resolution : (width, height) overriding the film, or None; area_samples : point-light
+    patches per area emitter; spot_falloff : 'mitsuba' (its linear ramp, exact) or 'seed' ((D.L)^sd)."""
+    resolution: tuple[int, int] | None = None
+    area_samples: int = 16
+    spot_falloff: str = "mitsuba"
+
+    def __post_init__(self):
+        if self.resolution is not None and (len(self.resolution) != 2 or min(self.resolution) < 1):
+            _bad(self, "resolution", "(width, height), both >= 1", self.resolution)
+        _positive(self, "area_samples")
+        if self.spot_falloff not in SPOT_FALLOFFS:
+            _bad(self, "spot_falloff", f"one of {', '.join(SPOT_FALLOFFS)}", self.spot_falloff)
+
+
+@dataclass(frozen=True)
+class ReferenceOptions:
+    """The Mitsuba reference. integrator None: the scene's own when it is path or direct, else path. spp None: the
+    scene's own sample_count, at least min_spp. path: an existing reference EXR to use instead of rendering.
+    cache_dir None: $PHONGVAL_CACHE or ~/.cache/phongval; use_cache False: neither read nor write it."""
+    integrator: str | None = None
+    spp: int | None = None
+    min_spp: int = 256
+    batches: int = 16
+    seed: int = 0
+    max_depth: int | None = None
+    variant: str | None = None
+    cache_dir: str | None = None
+    use_cache: bool = True
+    path: str | None = None
+
+    def __post_init__(self):
+        if self.integrator is not None and self.integrator not in INTEGRATORS:
+            _bad(self, "integrator", f"one of {', '.join(INTEGRATORS)} or None", self.integrator)
+        for name in ("spp", "max_depth"):
+            if getattr(self, name) is not None:
+                _positive(self, name)
+        _positive(self, "min_spp")
+        if not isinstance(self.batches, int) or self.batches < 2:
+            _bad(self, "batches", "an integer >= 2 (the noise estimate needs two batches)", self.batches)
+
+    def spp_for(self, scene: Scene) -> int:
+        return self.spp if self.spp is not None else max(scene.sample_count, self.min_spp)
+
+    def cache(self) -> ReferenceCache | None:
+        return ReferenceCache(self.cache_dir) if self.use_cache else None
+
+
+@dataclass(frozen=True)
+class CasterOptions:
+    """The Phong basis. supersample : k (k x k stratified samples per pixel) or 'auto' (adaptive, refined to the
+    reference's noise, at most max_supersample per side)."""
+    supersample: int | str = 4
+    max_supersample: int = 27
+
+    def __post_init__(self):
+        if self.supersample != "auto":
+            _positive(self, "supersample", "a positive integer or 'auto'")
+        if self.max_supersample not in AUTO_LEVELS:
+            _bad(self, "max_supersample", f"one of {', '.join(map(str, AUTO_LEVELS))}", self.max_supersample)
+
+
+@dataclass(frozen=True)
+class FitOptions:
+    """The fits. material None: every fittable material; posterior False: optimum and model choice only. The
+    posterior's seed is the reference's (ReferenceOptions.seed), so one --seed fixes the whole run."""
+    walkers: int = 32
+    steps: int = 5000
+    posterior: bool = True
+    material: str | None = None
+
+    def __post_init__(self):
+        _positive(self, "walkers")
+        _positive(self, "steps")
+
+    def config(self, seed: int) -> FitConfig:
+        return FitConfig(walkers=self.walkers, max_steps=self.steps, seed=seed, posterior=self.posterior)
+
+
+@dataclass(frozen=True)
+class ReportOptions:
+    """split : also render the other integrator and split the departure; force : redo a folder that holds the
+    results of the same inputs."""
+    split: bool = False
+    force: bool = False
+
+
+@dataclass(frozen=True)
+class ValidateConfig:
+    scene: SceneOptions = field(default_factory=SceneOptions)
+    reference: ReferenceOptions = field(default_factory=ReferenceOptions)
+    caster: CasterOptions = field(default_factory=CasterOptions)
+    fit: FitOptions = field(default_factory=FitOptions)
+    report: ReportOptions = field(default_factory=ReportOptions)
+
+    def settings(self) -> dict:
+        """Every setting the results depend on (not where the cache lives, nor --force)."""
+        d = dataclasses.asdict(self)
+        for k in ("cache_dir", "use_cache"):
+            d["reference"].pop(k)
+        d["report"].pop("force")
+        return d
+
+
+# ------------------------------------------------------------------------------------------------------ results
+@dataclass(frozen=True)
+class FitRun:
+    """The fits of one scene. fits : {material: FitResult}; skipped : {material: why it was not fitted}."""
+    scene: Scene
+    reference: Reference
+    integrator: str
+    fits: dict[str, FitResult]
+    skipped: dict[str, str]
+    basis: Basis
+    basis_seconds: float
+    adaptive: dict | None = None
+
+
+@dataclass(frozen=True)
+class ValidationResult:
+    """A validated scene: `document` is its fit.json (the data every summary is formatted from); `reused` when the
+    folder already held the results of the same inputs and nothing was redone. fits, departures and
+    correspondence are the live objects of a fresh run (empty or None when reused)."""
+    scene_path: str
+    label: str
+    out: str
+    document: dict
+    reused: bool
+    fits: dict = field(default_factory=dict)
+    departures: dict = field(default_factory=dict)
+    correspondence: Correspondence | None = None
+
+    @property
+    def index_entries(self) -> list[dict]:
+        return self.document["index_entries"]
+
+    @property
+    def correspondence_passed(self) -> bool:
+        return bool(self.document["correspondence"].get("passed", True))
+
+
+def scene_label(path: str) -> str:
+    return os.path.splitext(os.path.basename(path))[0]
+
+
+# ------------------------------------------------------------------------------------------------------ stages
+def load(scene_path: str, options: SceneOptions = SceneOptions()) -> Scene:
+    return load_scene(scene_path, area_light_samples=options.area_samples, spot_falloff=options.spot_falloff,
+                      resolution=options.resolution)
+
+
+def _notify(progress: Progress | None, label: str):
+    return progress(label) if progress is not None else None
+
+
+def reference_for(scene: Scene, options: ReferenceOptions, progress: Progress | None = None,
+                  check_finite: bool = True) -> tuple[Reference, str]:
+    """The reference a fit uses and its integrator: options.path when given, else rendered (or taken from the
+    cache). With check_finite, a non-finite reference is an error naming where it came from."""
+    if options.path:
+        ref = load_reference(options.path, expect_shape=(scene.camera.height, scene.camera.width))
+        ref.check_finite(options.path)
+        return ref, ref.meta.get("integrator") or options.integrator or "path"
+    integrator = options.integrator or default_integrator(scene.integrator)
+    ref = render_reference(scene, integrator, spp=options.spp_for(scene), batches=options.batches,
+                           seed=options.seed, max_depth=options.max_depth, variant=options.variant,
+                           cache=options.cache(), progress=_notify(progress, f"reference {scene_label(scene.path)}"))
+    resumed = ref.meta.get("batches_cached", 0) if ref.meta.get("cache") != "hit" else 0
+    if resumed:
+        log.info("reference: resumed, %d of %d batches taken from the cache", resumed, ref.meta["batches"])
+    if check_finite:
+        ref.check_finite(f"reference of {scene.path}")
+    return ref, integrator
+
+
+def _basis(scene: Scene, ref: Reference, options: CasterOptions) -> tuple[Basis, dict | None]:
+    if options.supersample == "auto":
+        sigma = np.sqrt(noise_variance(ref.mean, ref.variance))  # refine to the noise the fit sees
+        basis, adaptive = adaptive_basis(scene, sigma, max_supersample=options.max_supersample)
+        return basis, adaptive.to_dict()
+    return compute_basis(scene, supersample=options.supersample), None
+
+
+def fit_scene(scene: Scene, ref: Reference, integrator: str, config: ValidateConfig,
+              exclude: np.ndarray | None = None, progress: Progress | None = None) -> FitRun:
+    """Fit every fittable material (or config.fit.material). A material that cannot be fitted (not fittable, no
+    usable pixels, no light) is recorded in `skipped` with its reason; the others are still fitted."""
+    names = [config.fit.material] if config.fit.material else [m.name for m in scene.materials]
+    if config.fit.material:
+        scene.material_index(config.fit.material)  # a clear error for an unknown name
+    t0 = time.perf_counter()
+    basis, adaptive = _basis(scene, ref, config.caster)
+    t_basis = time.perf_counter() - t0
+    fit_config = config.fit.config(config.reference.seed)
+    fits, skipped = {}, {}
+    for name in names:
+        mat = scene.materials[scene.material_index(name)]
+        if not mat.fittable:
+            skipped[name] = mat.reason
+            continue
+        try:
+            data = material_data(scene, basis, ref, name, integrator, exclude=exclude)
+            result = fit_material(data, fit_config, progress=_notify(progress, f"posterior {name}"))
+        except PhongvalError as exc:
+            skipped[name] = str(exc)
+            continue
+        result.timings["basis_s"] = t_basis
+        if adaptive is not None:
+            result.extra["adaptive_supersampling"] = adaptive
+        result.extra["pixel_index"] = data.pixels
+        fits[name] = result
+    return FitRun(scene=scene, reference=ref, integrator=integrator, fits=fits, skipped=skipped, basis=basis,
+                  basis_seconds=t_basis, adaptive=adaptive)
+
+
+def fit(scene_path: str, config: ValidateConfig = ValidateConfig(), progress: Progress | None = None) -> FitRun:
+    """Load the scene, get its reference and fit its materials (no correspondence check, no report)."""
+    scene = load(scene_path, config.scene)
+    ref, integrator = reference_for(scene, config.reference, progress)
+    return fit_scene(scene, ref, integrator, config, progress=progress)
+
+
+def fit_json(result: FitResult) -> dict:
+    """One material's entry of fit.json (the pixel index stays in memory)."""
+    d = result.to_dict()
+    d.pop("pixel_index", None)
+    return d
+
+
+def fit_document(run: FitRun, config: ValidateConfig) -> dict:
+    """The fit.json of `phongval fit`."""
+    return {"scene": run.scene.path, "integrator": run.integrator, "supersample": config.caster.supersample,
+            "reference": {k: v for k, v in run.reference.meta.items() if k != "scene"},
+            "materials": {n: fit_json(f) for n, f in run.fits.items()}, "not_fitted": run.skipped}
+
+
+# ------------------------------------------------------------------------------------------------ reuse and keys
+def run_key(path: str, config: ValidateConfig) -> str:
+    """What a validate run's outputs depend on: the bytes of the scene and of every file it references, every
+    setting, and phongval's own source."""
+    if not os.path.isfile(path):
+        raise SceneError(f"{path}: scene file not found")
+    h = hashlib.sha256(file_digest(referenced_files(path)).encode())
+    h.update(json.dumps(config.settings(), sort_keys=True, default=str).encode())
+    h.update(file_digest(sorted(glob.glob(os.path.join(os.path.dirname(os.path.abspath(__file__)), "*.py")))).encode())
+    return h.hexdigest()[:32]
+
+
+_REUSE_KEYS = {"files": list, "index_entries": list, "materials": dict, "correspondence": dict, "not_fitted": dict}
+
+
+def up_to_date(out: str, key: str) -> dict | None:
+    """The stored fit.json of `out` when its run key matches and every report file it lists exists."""
+    try:
+        with open(os.path.join(out, "fit.json")) as fh:
+            doc = json.load(fh)
+    except (OSError, ValueError):
+        return None
+    if not isinstance(doc, dict) or doc.get("run_key") != key:
+        return None
+    # a fit.json lacking any key the reuse needs (or listing no files) is not trusted: the work is redone
+    if not all(isinstance(doc.get(k), t) for k, t in _REUSE_KEYS.items()):
+        return None
+    files = doc["files"]
+    if not files or not all(isinstance(f, str) for f in files):
+        return None
+    if not all(os.path.isfile(os.path.join(out, f)) for f in files):
+        return None
+    return doc
+
+
+# ------------------------------------------------------------------------------------------ staging and publishing
+class _Staged:
+    """A staging folder `out/.phongval-stage-*` for a report; removed on exit, whatever happened. An OutputError
+    raised while writing into it names the file's place in `out`, where it would have been published."""
+
+    def __init__(self, out: str):
+        self.out = out
+
+    def __enter__(self) -> str:
+        try:
+            self.stage = tempfile.mkdtemp(prefix=".phongval-stage-", dir=self.out)
+        except OSError as exc:
+            raise OutputError.from_os(self.out, exc) from None
+        return self.stage
+
+    def __exit__(self, exc_type, exc, tb):
+        shutil.rmtree(self.stage, ignore_errors=True)
+        if isinstance(exc, OutputError) and exc.path.startswith(self.stage):
+            raise OutputError(os.path.join(self.out, os.path.relpath(exc.path, self.stage)), exc.reason) from None
+        if isinstance(exc, OSError):
+            raise OutputError.from_os(os.path.join(self.out, os.path.relpath(exc.filename, self.stage))
+                                      if isinstance(exc.filename, str) and exc.filename.startswith(self.stage)
+                                      else self.out, exc) from None
+        return False
+
+
+def _publish(stage: str, out: str) -> None:
+    """Move every file of `stage` to the same place in `out` (renames within one file system), fit.json last: a
+    folder whose fit.json names these files holds all of them. SIGINT waits until the moves are done."""
+    with deferred_interrupt():
+        moves = []
+        for d, _, fs in os.walk(stage):
+            for f in fs:
+                src = os.path.join(d, f)
+                moves.append((os.path.relpath(src, stage) == "fit.json", src,
+                              os.path.join(out, os.path.relpath(src, stage))))
+        for _, src, dst in sorted(moves):
+            os.makedirs(os.path.dirname(dst), exist_ok=True)
+            os.replace(src, dst)
+
+
+# ------------------------------------------------------------------------------------------------------ validate
+def _fitted_params(scene: Scene, fits: dict[str, FitResult]) -> list[PhongParams]:
+    """Every material's Phong parameters: the fitted optimum where there is one, else the BSDF-derived start."""
+    params = [m.phong for m in scene.materials]
+    for name, f in fits.items():
+        i = scene.material_index(name)
+        o = f.optimum
+        params[i] = PhongParams(k_e=scene.materials[i].phong.k_e, k_a=o["k_a"], k_d=o["k_d"], k_s=o["k_s"],
+                                shininess=o["n"] if o["n"] is not None else 1.0)
+    return params
+
+
+def _split_references(scene: Scene, ref: Reference, integrator: str, options: ReferenceOptions,
+                      progress: Progress | None) -> tuple[Reference, Reference]:
+    """(direct, path) references for --split: the one given plus the other integrator's."""
+    other = "direct" if integrator == "path" else "path"
+    ref_other, _ = reference_for(scene, dataclasses.replace(options, integrator=other, path=None), progress)
+    return (ref, ref_other) if integrator == "direct" else (ref_other, ref)
+
+
+def _index_entry(label: str, f: FitResult, dep, page: str, md: str) -> dict:
+    o = f.optimum
+    return {"scene": label, "material": f.material, "model": f.model, "page": os.path.basename(page),
+            "md": os.path.basename(md), "k_d": f"{o['k_d'][1]:.4g}", "k_s": f"{o['k_s'][1]:.4g}",
+            "n": f"{o['n']:.4g}" if o["n"] is not None else "-", "reduced_chi2": f"{f.chi2['reduced_chi2']:.4g}",
+            "flip": f"{dep.metrics['flip']:.4g}"}
+
+
+def _write_reports(stage: str, label: str, run: FitRun, caster: RayCaster, centres, corr: Correspondence,
+                   timings: dict, split_refs) -> tuple[dict, list[dict]]:
+    """Departures and report pages of every fitted material, the scene's index and MTL, into `stage`."""
+    scene, ref, fits, basis = run.scene, run.reference, run.fits, run.basis
+    params = _fitted_params(scene, fits)
+    amb = np.ones(3) if {f.ambient_kind for f in fits.values()} == {"unit"} else None
+    phong = basis.radiance(params, ambient=amb)
+    phong_direct = basis.radiance([dataclasses.replace(p, k_a=np.zeros(3)) for p in params], ambient=amb)
+    angles = pixel_angles(scene, caster, gbuffer=centres)
+    H, W = basis.shape
+    context = {"overrides": ref.meta.get("overrides", []), "correspondence": corr.to_dict(), "timings": timings}
+    flip_error = flip_map(ref.mean, phong) if fits else None  # one FLIP map; each material averages its pixels
+    departures, entries = {}, []
+    for name, f in fits.items():
+        mask = np.zeros(H * W, bool)
+        mask[f.extra["pixel_index"]] = True
+        mask = mask.reshape(H, W)
+        dep = material_departure(scene, name, phong, ref, mask, angles, flip_error)
+        departures[name] = dep
+        ctx = dict(context)
+        if split_refs is not None:
+            ctx["split"] = split_departure(split_refs[0].mean, split_refs[1].mean, phong_direct, phong - phong_direct,
+                                           mask)
+        page, md = write_material_report(stage, label, f, dep, ref.mean, ctx)
+        entries.append(_index_entry(label, f, dep, page, md))
+    for name, why in run.skipped.items():
+        entries.append({"scene": label, "material": name, "model": f"not fitted: {why}", "k_d": "-", "k_s": "-",
+                        "n": "-", "reduced_chi2": "-", "flip": "-"})
+    write_index(stage, entries)
+    write_mtl(os.path.join(stage, "materials.mtl"), fits)
+    return departures, entries
+
+
+def _validation_document(run: FitRun, key: str, config: ValidateConfig, corr: Correspondence, timings: dict,
+                         departures: dict, entries: list[dict], files: list[str]) -> dict:
+    return {"scene": run.scene.path, "run_key": key, "integrator": run.integrator,
+            "supersample": config.caster.supersample,
+            "reference": {k: v for k, v in run.reference.meta.items() if k != "scene"},
+            "correspondence": corr.to_dict(), "timings": timings,
+            "materials": {n: {**fit_json(f), "departure": departures[n].to_dict()} for n, f in run.fits.items()},
+            "not_fitted": run.skipped, "index_entries": entries, "files": files}
+
+
+def validate(scene_path: str, out: str | None = None, config: ValidateConfig = ValidateConfig(),
+             progress: Progress | None = None) -> ValidationResult:
+    """Validate one scene into folder `out` (default reports/<scene name>): reference, correspondence check, fits,
+    departure analysis, reports and fit.json. When `out` already holds the results of the same inputs (run key)
+    and config.report.force is False, they are reused as they are. The folder is published whole or not at all."""
+    label = scene_label(scene_path)
+    out = out or os.path.join("reports", label)
+    key = run_key(scene_path, config)
+    done = None if config.report.force else up_to_date(out, key)
+    if done is not None:
+        return ValidationResult(scene_path=scene_path, label=label, out=out, document=done, reused=True)
+    t_all = time.perf_counter()
+    scene = load(scene_path, config.scene)
+    check_output(os.path.join(out, "fit.json"))
+    timings = {}
+    t = time.perf_counter()
+    log.info("reference (%s)", label)
+    ref, integrator = reference_for(scene, config.reference, progress)
+    split_refs = (_split_references(scene, ref, integrator, config.reference, progress) if config.report.split
+                  else None)
+    timings["reference_s"] = time.perf_counter() - t
+    t = time.perf_counter()
+    log.info("correspondence check")
+    caster = RayCaster(scene)
+    centres = caster.primary(1)  # the pixel-centre G-buffer, shared by the correspondence check and the angles
+    corr = check_correspondence(scene, caster=caster, variant=config.reference.variant, gbuffer=centres)
+    timings["correspondence_s"] = time.perf_counter() - t
+    log.info("ray cast and fits")
+    t = time.perf_counter()
+    run = fit_scene(scene, ref, integrator, config, exclude=corr.mismatch, progress=progress)
+    timings["raycast_and_fit_s"] = time.perf_counter() - t
+    t = time.perf_counter()
+    log.info("analysis and reports")
+    # every report file is written into a staging folder inside `out` and published only when all of them are
+    # complete (fit.json last), so a failure or an interrupt leaves `out` as it was: no half-written report
+    with _Staged(out) as stage:
+        departures, entries = _write_reports(stage, label, run, caster, centres, corr, timings, split_refs)
+        timings["analysis_and_report_s"] = time.perf_counter() - t
+        timings["total_s"] = time.perf_counter() - t_all
+        files = sorted(os.path.relpath(os.path.join(d, f), stage) for d, _, fs in os.walk(stage) for f in fs
+                       if f != "fit.json" and not f.startswith(".phongval-"))
+        doc = _validation_document(run, key, config, corr, timings, departures, entries, files)
+        with atomic_path(os.path.join(stage, "fit.json")) as tmp:
+            with open(tmp, "w") as fh:
+                json.dump(doc, fh, indent=1, default=float)
+        _publish(stage, out)
+    return ValidationResult(scene_path=scene_path, label=label, out=out, document=doc, reused=False,
+                            fits=run.fits, departures=departures, correspondence=corr)
+
+
+def validate_many(scene_paths: list[str], out: str = "reports", config: ValidateConfig = ValidateConfig(),
+                  progress: Progress | None = None) -> tuple[list[ValidationResult], str]:
+    """Validate several scenes into out/<scene name>/ each, with a top-level index of every material; returns the
+    results and the index's path."""
+    results, entries = [], []
+    for path in scene_paths:
+        label = scene_label(path)
+        r = validate(path, os.path.join(out, label), config, progress)
+        results.append(r)
+        for e in r.index_entries:
+            entries.append({**e, "page": f"{label}/{e['page']}" if e.get("page") else None,
+                            "md": f"{label}/{e['md']}" if e.get("md") else None})
+    write_index(out, entries)
+    return results, os.path.join(out, "index.html")
