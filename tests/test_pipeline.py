@@ -1,0 +1,95 @@
+"""The pipeline's Python API: typed options in, data out, nothing printed; and validate's exit status."""
+
+import dataclasses
+import json
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from phongval import pipeline
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+SCENES = os.path.join(ROOT, "reference_scenes")
+# diffuse_sphere_point.xml: diffuse floor rho 0.5 and clay sphere rho (0.7, 0.5, 0.3) under one point light, path
+# tracer with max_depth 2 (direct light only): Phong is exact there with K_D = rho / pi (mitsuba-facts.md, BSDFs)
+RHO = {"floor_white": np.array([0.5, 0.5, 0.5]), "clay": np.array([0.7, 0.5, 0.3])}
+KD_RTOL = 0.01  # 48x36 at 64 spp: the K_D error is a few 1e-3 (3 sigma of the posterior), well inside 1%
+
+SMALL = pipeline.ValidateConfig(scene=pipeline.SceneOptions(resolution=(48, 36)),
+                                reference=pipeline.ReferenceOptions(spp=64, batches=8),
+                                fit=pipeline.FitOptions(walkers=16, steps=1000))
+
+
+def test_defaults_are_the_command_lines():
+    """The CLI takes its defaults from the option dataclasses, so a user of either gets the same run."""
+    from phongval.cli import build_parser, validate_config
+
+    args = build_parser().parse_args(["validate", "x.xml"])
+    assert validate_config(args) == pipeline.ValidateConfig(
+        reference=pipeline.ReferenceOptions(min_spp=pipeline.ReferenceOptions.min_spp))
+
+
+def test_validate_returns_data_and_prints_nothing(tmp_path, capsys):
+    cfg = dataclasses.replace(SMALL, reference=dataclasses.replace(SMALL.reference, cache_dir=str(tmp_path / "c")))
+    scene = os.path.join(SCENES, "diffuse_sphere_point.xml")
+    r = pipeline.validate(scene, str(tmp_path / "rep"), cfg)
+    printed = capsys.readouterr()
+    assert printed.out == "" and printed.err == ""  # the library returns; only cli.py prints
+    assert not r.reused and r.correspondence_passed and set(r.fits) == set(RHO)
+    for name, rho in RHO.items():
+        k_d = np.array(r.document["materials"][name]["optimum"]["k_d"])
+        np.testing.assert_allclose(k_d, rho / np.pi, rtol=KD_RTOL, err_msg=name)
+        assert r.document["materials"][name]["model"] == "D"
+    # the document is what fit.json holds
+    on_disk = json.loads((tmp_path / "rep" / "fit.json").read_text())
+    assert on_disk["run_key"] == r.document["run_key"] and set(on_disk["materials"]) == set(RHO)
+    # the same inputs again: reused, nothing recomputed, the same document
+    again = pipeline.validate(scene, str(tmp_path / "rep"), cfg)
+    assert again.reused and again.fits == {} and again.document == on_disk
+    # a changed setting is another run key
+    other = dataclasses.replace(cfg, fit=dataclasses.replace(cfg.fit, steps=900))
+    assert pipeline.run_key(scene, other) != r.document["run_key"]
+    # ... but where the cache lives is not
+    moved = dataclasses.replace(cfg, reference=dataclasses.replace(cfg.reference, cache_dir="/elsewhere"))
+    assert pipeline.run_key(scene, moved) == r.document["run_key"]
+
+
+def test_failed_correspondence_writes_the_report_and_exits_1(tmp_path):
+    """degenerate_mesh.xml has NaN-normal triangles that Mitsuba renders black and the caster shades: the check
+    fails, the report says so, and validate exits 1 (not 0 as if all were well)."""
+    out = tmp_path / "rep"
+    env = {**os.environ, "PHONGVAL_CACHE": str(tmp_path / "cache")}
+    r = subprocess.run([sys.executable, "-m", "phongval", "validate",
+                        os.path.join(SCENES, "extreme", "degenerate_mesh.xml"), "--resolution", "48x36", "--spp",
+                        "16", "--batches", "4", "--steps", "300", "--out", str(out)],
+                       capture_output=True, text=True, env=env, timeout=600)
+    assert r.returncode == 1, r.stderr
+    assert "phongval: error: correspondence check failed for degenerate_mesh" in r.stderr
+    doc = json.loads((out / "fit.json").read_text())
+    assert doc["correspondence"]["passed"] is False and doc["correspondence"]["mismatched_pixels"] > 0
+    assert "FAIL" in r.stdout and (out / "index.html").is_file()
+
+
+@pytest.mark.parametrize("make, field", [
+    (lambda: pipeline.ReferenceOptions(spp=0), "ReferenceOptions.spp"),
+    (lambda: pipeline.ReferenceOptions(batches=1), "ReferenceOptions.batches"),
+    (lambda: pipeline.ReferenceOptions(integrator="bdpt"), "ReferenceOptions.integrator"),
+    (lambda: pipeline.FitOptions(walkers=0), "FitOptions.walkers"),
+    (lambda: pipeline.CasterOptions(supersample="many"), "CasterOptions.supersample"),
+    (lambda: pipeline.SceneOptions(spot_falloff="cosine"), "SceneOptions.spot_falloff"),
+    (lambda: pipeline.SceneOptions(resolution=(0, 10)), "SceneOptions.resolution"),
+])
+def test_bad_options_are_one_line_errors(make, field):
+    """A Python user gets the command line's kind of error: one line naming the field and what was expected."""
+    from phongval.errors import InputError
+
+    with pytest.raises(InputError, match=f"^{field}: expected "):
+        make()
+
+
+def test_options_are_frozen():
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        pipeline.FitOptions().walkers = 1
