@@ -37,7 +37,7 @@ from .noise import noise_variance
 from .raycast import RayCaster
 from .reference import (INTEGRATORS, Correspondence, Reference, ReferenceCache, check_correspondence,
                         default_integrator, load_reference, render_reference)
-from .report import write_index, write_material_report, write_mtl
+from .report import anomalies, write_index, write_material_report, write_mtl
 from .scene import SPOT_FALLOFFS, PhongParams, Scene, file_digest, load_scene, referenced_files
 from .shading import Basis, compute_basis
 
@@ -395,12 +395,15 @@ def _split_references(scene: Scene, ref: Reference, integrator: str, options: Re
     return (ref, ref_other) if integrator == "direct" else (ref_other, ref)
 
 
-def _index_entry(label: str, f: FitResult, dep, page: str, md: str) -> dict:
+def _index_entry(label: str, f: FitResult, dep, page: str, md: str, context: dict) -> dict:
     o = f.optimum
+    base = os.path.splitext(os.path.basename(page))[0]
     return {"scene": label, "material": f.material, "model": f.model, "page": os.path.basename(page),
-            "md": os.path.basename(md), "k_d": f"{o['k_d'][1]:.4g}", "k_s": f"{o['k_s'][1]:.4g}",
-            "n": f"{o['n']:.4g}" if o["n"] is not None else "-", "reduced_chi2": f"{f.chi2['reduced_chi2']:.4g}",
-            "flip": f"{dep.metrics['flip']:.4g}"}
+            "md": os.path.basename(md), "thumb": f"{base}_files/thumb.png", "k_d": f"{o['k_d'][1]:.4g}",
+            "k_s": f"{o['k_s'][1]:.4g}", "n": f"{o['n']:.4g}" if o["n"] is not None else "-",
+            "reduced_chi2": f"{f.chi2['reduced_chi2']:.4g}",
+            "chi2_noise": f"{f.chi2['reduced_chi2_noise_only']:.4g}", "flip": f"{dep.metrics['flip']:.4g}",
+            "anomalies": "; ".join(anomalies(f, context)) or "-"}
 
 
 def _write_reports(stage: str, label: str, run: FitRun, caster: RayCaster, centres, corr: Correspondence,
@@ -427,10 +430,10 @@ def _write_reports(stage: str, label: str, run: FitRun, caster: RayCaster, centr
             ctx["split"] = split_departure(split_refs[0].mean, split_refs[1].mean, phong_direct, phong - phong_direct,
                                            mask)
         page, md = write_material_report(stage, label, f, dep, ref.mean, ctx)
-        entries.append(_index_entry(label, f, dep, page, md))
+        entries.append(_index_entry(label, f, dep, page, md, ctx))
     for name, why in run.skipped.items():
         entries.append({"scene": label, "material": name, "model": f"not fitted: {why}", "k_d": "-", "k_s": "-",
-                        "n": "-", "reduced_chi2": "-", "flip": "-"})
+                        "n": "-", "reduced_chi2": "-", "chi2_noise": "-", "flip": "-", "anomalies": "-"})
     write_index(stage, entries)
     write_mtl(os.path.join(stage, "materials.mtl"), fits)
     return departures, entries
@@ -506,7 +509,6 @@ def validate_many(scene_paths: list[str], out: str = "reports", config: Validate
         r = validate(path, os.path.join(out, label), config, progress)
         results.append(r)
         for e in r.index_entries:
-            entries.append({**e, "page": f"{label}/{e['page']}" if e.get("page") else None,
-                            "md": f"{label}/{e['md']}" if e.get("md") else None})
+            entries.append({**e, **{k: f"{label}/{e[k]}" if e.get(k) else None for k in ("page", "md", "thumb")}})
     write_index(out, entries)
     return results, os.path.join(out, "index.html")

@@ -17,10 +17,15 @@ import os
 import numpy as np
 
 from .imageio import atomic_path, srgb_encode, write_text
+from .viewer import VIEWER_SCRIPT, VIEWER_STYLE, comparison_html, png_bytes
 
-__all__ = ["write_material_report", "write_index", "write_mtl", "pyplot", "save_figure", "MAX_FIGURE_WIDTH"]
+__all__ = ["write_material_report", "write_index", "write_mtl", "pyplot", "save_figure", "verdict", "anomalies",
+           "thumbnail_png", "MAX_FIGURE_WIDTH", "NOISE_VERDICT"]
 
 MAX_FIGURE_WIDTH = 512  # pixels
+NOISE_VERDICT = 2.0  # noise-only reduced chi-square up to which Phong "reproduces the material within the noise"
+MIN_BIN_FRACTION = 0.02  # an angle bin speaks for the verdict when it holds at least this share of the pixels
+THUMB_WIDTH = 160  # pixels, reference | Phong side by side
 
 
 def pyplot():
@@ -204,6 +209,83 @@ def _sections(fit, dep, context) -> list[tuple[str, list[str], list[list[str]]]]
     return out
 
 
+def anomalies(fit, context: dict | None = None) -> list[str]:
+    """What in a fit a reader should check before trusting its numbers, in words (empty when nothing)."""
+    d, o = fit.diagnostics, fit.optimum
+    out = []
+    if d.get("at_bound"):
+        out.append("a parameter at the edge of its prior range")
+    if d.get("converged") is False:
+        out.append("posterior not converged")
+    if d.get("not_identifiable"):
+        out.append("not identifiable: " + str(d["not_identifiable"]))
+    k_d = max(o["k_d"])
+    if k_d > 1.02 / math.pi:  # a diffuse albedo pi K_D above 1 (2% for noise): more light out than in
+        out.append(f"K_D = {k_d:.4g} above 1/pi: a diffuse albedo above 1")
+    if o.get("n") is not None and max(o["k_s"]) > 0:
+        # the lobe's albedo at normal incidence, K_S int (V.R)^n / cos(theta_i) cos(theta_o) dw ~ K_S 2 pi / (n + 1)
+        spec = max(o["k_s"]) * 2 * math.pi / (o["n"] + 1)
+        if spec > 1.02:
+            out.append(f"specular lobe albedo K_S 2pi/(n+1) = {spec:.3g} above 1: K_S is not a reflectance here")
+    left = (context or {}).get("correspondence", {}).get("mismatched_pixels", 0)
+    if left:
+        out.append(f"{left} pixels left out where Mitsuba and the caster disagree")
+    return out
+
+
+def _worst_bin(dep, n_pixels: int):
+    """(relative RMS, angle, lo, hi, light) of the theta_o or theta_i bin (the view and incidence angles a reader
+    thinks in) with the largest relative RMS residual among bins holding at least MIN_BIN_FRACTION of the pixels;
+    None when no bin qualifies."""
+    best = None
+    for light, per in dep.angles.items():
+        for key in ("theta_o", "theta_i"):
+            b = per[key]
+            for j, (count, rel) in enumerate(zip(b["count"], b["rel_rms"])):
+                if rel is None or count < max(1, MIN_BIN_FRACTION * n_pixels):
+                    continue
+                if best is None or rel > best[0]:
+                    best = (rel, key, b["edges_deg"][j], b["edges_deg"][j + 1], light)
+    return best
+
+
+def verdict(fit, dep, context: dict | None = None) -> list[str]:
+    """The page's opening sentences: does Phong reproduce the material within the noise, and if not, where does it
+    depart most and by how much; then anything that needs checking."""
+    chi = fit.chi2["reduced_chi2_noise_only"]
+    out = []
+    if chi <= NOISE_VERDICT:
+        out.append(f"Phong ({fit.model}) reproduces this material within the reference noise: the noise-only reduced "
+                   f"chi-square is {chi:.3g} (1 is noise alone).")
+    else:
+        worst = _worst_bin(dep, fit.n_pixels)
+        text = (f"Phong ({fit.model}) departs from this material beyond the reference noise: the noise-only reduced "
+                f"chi-square is {chi:.4g}, and the residual is {100 * dep.metrics['smape'] / 2:.2g}% of the signal "
+                f"(SMAPE / 2) over its {fit.n_pixels} pixels.")
+        if worst is not None:
+            rel, key, lo, hi, light = worst
+            text += (f" It departs most at {key} {lo:.0f}-{hi:.0f} degrees (light {light}): {100 * rel:.3g}% RMS of "
+                     f"the signal there.")
+        out.append(text)
+    found = anomalies(fit, context)
+    if found:
+        out.append("Check before trusting the numbers: " + "; ".join(found) + ".")
+    return out
+
+
+def thumbnail_png(reference: np.ndarray, phong: np.ndarray, mask: np.ndarray, width: int = THUMB_WIDTH) -> bytes:
+    """A small sRGB PNG: the reference and the Phong fit side by side, cropped to the material's bounding box."""
+    ys, xs = np.nonzero(mask)
+    if len(ys):
+        sl = (slice(ys.min(), ys.max() + 1), slice(xs.min(), xs.max() + 1))
+        reference, phong, mask = reference[sl], phong[sl], mask[sl]
+    scale = float(np.percentile(reference[mask], 99.5)) if mask.any() else 1.0
+    pair = np.concatenate([reference, phong], axis=1)
+    step = max(1, int(np.ceil(pair.shape[1] / width)))
+    small = pair[::step, ::step]
+    return png_bytes((np.clip(_tonemap(small, scale or 1.0), 0, 1) * 255).astype(np.uint8))
+
+
 def write_material_report(folder: str, scene_label: str, fit, dep, reference_mean: np.ndarray, context: dict
                           ) -> tuple[str, str]:
     """Write <material>.html (self-contained) and <material>.md with PNGs in <material>_files/."""
@@ -219,11 +301,18 @@ def write_material_report(folder: str, scene_label: str, fit, dep, reference_mea
         figs.append(("Posterior (corner plot)", "corner.png", corner))
     sections = _sections(fit, dep, context)
     title = f"{scene_label}: {fit.material}"
-    # HTML
+    words = verdict(fit, dep, context)
+    scale = float(np.percentile(reference_mean[dep.mask], 99.5)) if dep.mask.any() else 1.0
+    ev = -math.log2(scale) if scale > 0 and math.isfinite(scale) else 0.0
+    # HTML: the verdict, the large interactive comparison, the figures, then the numbers
     h = [f"<!doctype html><html><head><meta charset='utf-8'><title>{html.escape(title)}</title>",
          "<style>body{font-family:sans-serif;max-width:1100px;margin:1em auto}table{border-collapse:collapse;"
-         "margin:.5em 0}td,th{border:1px solid #ccc;padding:2px 6px;font-size:13px}img{max-width:100%}</style>",
+         "margin:.5em 0}td,th{border:1px solid #ccc;padding:2px 6px;font-size:13px}img{max-width:100%}"
+         ".verdict{font-size:17px;line-height:1.4}" + VIEWER_STYLE + "</style>",
          f"</head><body><h1>{html.escape(title)}</h1><p><a href='index.html'>index</a></p>"]
+    h += [f"<p class='verdict'>{html.escape(w)}</p>" for w in words]
+    h.append("<h2>Reference, Phong and residual</h2>")
+    h.append(comparison_html(f"viewer-{base}", reference_mean, dep.phong, dep.mask, exposure=ev))
     for cap, _, data in figs:
         h.append(f"<h2>{html.escape(cap)}</h2><img alt='{html.escape(cap)}' "
                  f"src='data:image/png;base64,{base64.b64encode(data).decode()}'>")
@@ -235,13 +324,14 @@ def write_material_report(folder: str, scene_label: str, fit, dep, reference_mea
     h.append("<script>window.addEventListener('load',function(){var i=Array.prototype.slice.call(document.images);"
              "document.body.setAttribute('data-images-loaded',i.filter(function(x){return x.complete&&"
              "x.naturalWidth>0}).length+'/'+i.length)})</script>")
+    h.append(VIEWER_SCRIPT)
     h.append("</body></html>")
     html_path = os.path.join(folder, f"{base}.html")
     md_path = os.path.join(folder, f"{base}.md")
     with atomic_path(html_path) as tmp:
         with open(tmp, "w") as f:
             f.write("\n".join(h))
-    m = [f"# {title}", "", "[index](index.md)", ""]
+    m = [f"# {title}", "", "[index](index.md)", ""] + [w + "\n" for w in words]
     for cap, fname, _ in figs:
         m += [f"## {cap}", "", f"![{cap}]({base}_files/{fname})", ""]
     for name, header, rows in sections:
@@ -250,34 +340,72 @@ def write_material_report(folder: str, scene_label: str, fit, dep, reference_mea
     with atomic_path(md_path) as tmp:
         with open(tmp, "w") as f:
             f.write("\n".join(m))
+    with atomic_path(os.path.join(files, "thumb.png")) as tmp:
+        with open(tmp, "wb") as f:
+            f.write(thumbnail_png(reference_mean, dep.phong, dep.mask))
     return html_path, md_path
 
 
+INDEX_COLUMNS = [("scene", "scene"), ("material", "material"), ("model", "model"),
+                 ("chi2_noise", "noise-only red. chi2"), ("reduced_chi2", "red. chi2"), ("k_d", "K_D (g)"),
+                 ("k_s", "K_S (g)"), ("n", "n"), ("flip", "FLIP"), ("anomalies", "check")]
+
+_SORT_SCRIPT = """<script>
+document.querySelectorAll('table.pv-index th').forEach(function(th,col){th.style.cursor='pointer';
+ th.addEventListener('click',function(){var t=th.closest('table'),rows=Array.prototype.slice.call(t.rows,1);
+  var dir=th.getAttribute('data-dir')==='asc'?-1:1;t.querySelectorAll('th').forEach(function(x){
+   x.removeAttribute('data-dir');});th.setAttribute('data-dir',dir===1?'asc':'desc');
+  rows.sort(function(a,b){var x=a.cells[col].getAttribute('data-v'),y=b.cells[col].getAttribute('data-v');
+   var fx=parseFloat(x),fy=parseFloat(y);if(!isNaN(fx)&&!isNaN(fy))return dir*(fx-fy);
+   return dir*String(x).localeCompare(String(y));});rows.forEach(function(r){t.tBodies[0].appendChild(r);});
+  t.setAttribute('data-sorted',th.textContent+' '+th.getAttribute('data-dir'));});});
+</script>"""
+
+
+def _rank_value(e: dict) -> float:
+    try:
+        return float(e.get("chi2_noise", "nan"))
+    except ValueError:
+        return float("nan")
+
+
 def write_index(folder: str, entries: list[dict]) -> tuple[str, str]:
-    """index.html and index.md linking every material report: entries have scene, material, model, page (html),
-    md, and the headline figures."""
-    cols = ["scene", "material", "model", "K_D (g)", "K_S (g)", "n", "red. chi2", "FLIP"]
-
-    def row(e):
-        return [e["scene"], e["material"], e["model"], e["k_d"], e["k_s"], e["n"], e["reduced_chi2"], e["flip"]]
-
+    """index.html and index.md linking every material report, ranked by the noise-only reduced chi-square (how
+    far beyond the noise Phong is), worst first, with anomalies marked; materials not fitted come last. The HTML
+    table sorts by any column (click its header) and shows a thumbnail (reference | Phong) per material. Entries
+    have scene, material, model, page, md, thumb (paths relative to folder) and the headline figures."""
+    ranked = sorted(entries, key=lambda e: (not np.isfinite(_rank_value(e)), -np.nan_to_num(_rank_value(e))))
     h = ["<!doctype html><html><head><meta charset='utf-8'><title>phongval reports</title><style>body{font-family:"
-         "sans-serif;max-width:1100px;margin:1em auto}td,th{border:1px solid #ccc;padding:2px 6px}table{border-"
-         "collapse:collapse}</style></head><body><h1>phongval reports</h1><table><tr>"
-         + "".join(f"<th>{c}</th>" for c in cols) + "</tr>"]
-    for e in entries:
-        cells = row(e)
-        cells[1] = f"<a href='{html.escape(e['page'])}'>{html.escape(e['material'])}</a>" if e.get("page") else \
-            html.escape(e["material"])
-        h.append("<tr>" + "".join(f"<td>{c if i == 1 else html.escape(str(c))}</td>" for i, c in enumerate(cells))
-                 + "</tr>")
-    h.append("</table></body></html>")
-    m = ["# phongval reports", "", "| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
-    for e in entries:
-        cells = row(e)
+         "sans-serif;max-width:1200px;margin:1em auto}td,th{border:1px solid #ccc;padding:2px 6px;font-size:13px}"
+         "table{border-collapse:collapse}td.pv-bad{color:#a00}th[data-dir=asc]:after{content:' \\25B2'}"
+         "th[data-dir=desc]:after{content:' \\25BC'}</style></head><body><h1>phongval reports</h1>"
+         "<p>Ranked by the noise-only reduced chi-square (1 is the reference noise alone; larger is further beyond "
+         "it), worst first. Click a column header to sort by it. The thumbnail shows the reference and the Phong fit "
+         "side by side.</p><table class='pv-index'><thead><tr><th>thumbnail</th>"
+         + "".join(f"<th>{html.escape(label)}</th>" for _, label in INDEX_COLUMNS) + "</tr></thead><tbody>"]
+    for e in ranked:
+        thumb = ""
+        if e.get("thumb") and os.path.isfile(os.path.join(folder, e["thumb"])):
+            with open(os.path.join(folder, e["thumb"]), "rb") as fh:
+                thumb = (f"<img alt='{html.escape(e['material'])}' src='data:image/png;base64,"
+                         f"{base64.b64encode(fh.read()).decode()}'>")
+        cells = [f"<td data-v=''>{thumb}</td>"]
+        for key, _ in INDEX_COLUMNS:
+            v = str(e.get(key, "-"))
+            shown = html.escape(v)
+            if key == "material" and e.get("page"):
+                shown = f"<a href='{html.escape(e['page'])}'>{html.escape(e['material'])}</a>"
+            bad = " class='pv-bad'" if key == "anomalies" and v not in ("", "-") else ""
+            cells.append(f"<td data-v='{html.escape(v)}'{bad}>{shown}</td>")
+        h.append("<tr>" + "".join(cells) + "</tr>")
+    h.append("</tbody></table>" + _SORT_SCRIPT + "</body></html>")
+    m = ["# phongval reports", "", "Ranked by the noise-only reduced chi-square, worst first.", "",
+         "| " + " | ".join(label for _, label in INDEX_COLUMNS) + " |", "|" + "---|" * len(INDEX_COLUMNS)]
+    for e in ranked:
+        cells = [str(e.get(key, "-")).replace("|", "\\|") for key, _ in INDEX_COLUMNS]
         if e.get("md"):
             cells[1] = f"[{e['material']}]({e['md']})"
-        m.append("| " + " | ".join(str(c) for c in cells) + " |")
+        m.append("| " + " | ".join(cells) + " |")
     paths = (os.path.join(folder, "index.html"), os.path.join(folder, "index.md"))
     for p, text in zip(paths, ("\n".join(h), "\n".join(m) + "\n")):
         write_text(p, text)

@@ -21,6 +21,7 @@ PACKAGE = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__)
 # Lower layers first. A module may import modules of strictly lower layers only.
 LAYERS = [
     {"errors", "noise", "_embree"},
+    {"viewer"},
     {"imageio", "_mitsuba"},
     {"scene"},
     {"raycast"},

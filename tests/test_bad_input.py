@@ -239,15 +239,13 @@ def test_unwritable_output_folder(tmp_path, env):
 def test_interrupted_render_keeps_the_existing_output(tmp_path, monkeypatch, capsys):
     # the caster render is interrupted: exit 130, one line, and the previous image is still there, unchanged (the
     # early writability check used to rename its probe onto the output and delete it)
-    import phongval.shading
-
     out = tmp_path / "o.png"
     out.write_bytes(b"the previous image")
 
     def interrupted(*a, **k):
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(phongval.shading, "render", interrupted)
+    monkeypatch.setattr(cli, "render", interrupted)  # the caster's render, as the command line calls it
     before = listing(tmp_path)
     assert cli.main(["render", SCENE, *SMALL, "--out", str(out)]) == 130
     err = capsys.readouterr().err

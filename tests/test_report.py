@@ -1,0 +1,87 @@
+"""Report pieces with closed-form expectations: the RGBE encoding of the interactive viewer, the verdict's words,
+the anomaly marks and the index's ranking."""
+
+import math
+import types
+
+import numpy as np
+import pytest
+
+from phongval.report import NOISE_VERDICT, anomalies, verdict, write_index
+from phongval.viewer import comparison_html, rgbe_decode, rgbe_encode
+
+# Ward's RGBE keeps 8 mantissa bits of the largest channel, which lies in [128, 256) x 2^(e-136): the decoded value
+# (m + 0.5) 2^(e-136) is within half a step, i.e. within 2^-8 of the largest channel (Graphics Gems II, "Real
+# pixels")
+RGBE_REL = 2.0 ** -8
+
+
+def test_rgbe_round_trip_within_the_format_precision():
+    rng = np.random.default_rng(3)
+    img = rng.lognormal(0, 4, (37, 53, 3))  # 1e-7 .. 1e7: sixteen decades
+    img[0, 0] = 0.0
+    back = rgbe_decode(rgbe_encode(img))
+    top = img.max(axis=-1, keepdims=True)
+    err = np.abs(back - img) / np.where(top > 0, top, 1)
+    assert err.max() <= RGBE_REL
+    assert np.all(back[0, 0] == 0)
+    # negative and non-finite radiance is shown as black, never as garbage
+    bad = np.array([[[-1.0, np.nan, np.inf]]])
+    assert np.all(rgbe_decode(rgbe_encode(bad)) == 0)
+
+
+def test_comparison_html_is_self_contained():
+    ref = np.full((6, 8, 3), 0.5)
+    page = comparison_html("v", ref, ref * 0.9)
+    assert page.count("src='data:image/png;base64,") == 3 and "http" not in page
+    for mode in ("reference", "phong", "residual", "wipe"):
+        assert f"data-mode='{mode}'" in page
+
+
+def _fit(chi_noise=1.1, model="D", k_d=0.15, k_s=0.0, n=None, **diag):
+    return types.SimpleNamespace(
+        chi2={"reduced_chi2_noise_only": chi_noise}, model=model, n_pixels=1000,
+        optimum={"k_d": [k_d] * 3, "k_s": [k_s] * 3, "n": n}, diagnostics={"converged": True, **diag})
+
+
+def _dep(rel_by_theta_o):
+    count = [400, 400, 200]
+    bins = {"edges_deg": [0, 10, 20, 30], "count": count, "rel_rms": rel_by_theta_o}
+    empty = {"edges_deg": [0, 10], "count": [0], "rel_rms": [None]}
+    return types.SimpleNamespace(angles={"lamp": {"theta_o": bins, "theta_i": empty, "theta_h": empty,
+                                                  "alpha": empty}}, metrics={"smape": 0.1})
+
+
+def test_verdict_within_the_noise():
+    words = verdict(_fit(chi_noise=NOISE_VERDICT * 0.9), _dep([0.01, 0.01, 0.01]))
+    assert len(words) == 1 and words[0].startswith("Phong (D) reproduces this material within the reference noise")
+
+
+def test_verdict_names_where_it_departs_most():
+    words = verdict(_fit(chi_noise=50.0, model="D+S", k_s=0.1, n=20.0), _dep([0.02, 0.30, 0.05]))
+    assert "departs" in words[0] and "theta_o 10-20 degrees (light lamp): 30% RMS" in words[0]
+    assert len(words) == 1  # nothing to check
+
+
+def test_anomalies():
+    assert anomalies(_fit()) == []
+    assert anomalies(_fit(k_d=0.5))[0].startswith("K_D = 0.5 above 1/pi")  # 0.5 pi = 1.57 > 1
+    # K_S 2 pi / (n + 1): 1e16 at n = 36 is a lobe albedo of 1.7e15, not a reflectance
+    found = anomalies(_fit(k_s=1e16, n=36.15))
+    assert len(found) == 1 and f"{1e16 * 2 * math.pi / 37.15:.3g}" in found[0]
+    assert anomalies(_fit(k_s=0.05, n=40.0)) == []  # 0.05 2pi/41 = 0.0077
+    assert anomalies(_fit(converged=False, at_bound=True)) == ["a parameter at the edge of its prior range",
+                                                               "posterior not converged"]
+    ctx = {"correspondence": {"mismatched_pixels": 12}}
+    assert anomalies(_fit(), ctx) == ["12 pixels left out where Mitsuba and the caster disagree"]
+
+
+def test_index_ranks_by_noise_only_chi2_worst_first(tmp_path):
+    rows = [{"scene": "s", "material": m, "model": "D", "chi2_noise": c, "reduced_chi2": "1", "k_d": "0",
+             "k_s": "0", "n": "-", "flip": "0", "anomalies": "-"} for m, c in
+            (("ok", "1.02"), ("bad", "3400"), ("skipped", "-"), ("mid", "7.5"))]
+    html_path, md_path = write_index(str(tmp_path), rows)
+    md = open(md_path).read()
+    order = [line.split("|")[2].strip() for line in md.splitlines() if line.startswith("| s |")]
+    assert order == ["bad", "mid", "ok", "skipped"]
+    assert "data-v='3400'" in open(html_path).read()
