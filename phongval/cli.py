@@ -7,6 +7,7 @@ import argparse
 import json
 import logging
 import os
+import shlex
 import sys
 import time
 import warnings
@@ -329,10 +330,11 @@ def cmd_validate(args) -> int:
     config = validate_config(args)
     scenes = args.scene or [DEFAULT_SCENE]
     if len(scenes) == 1:
-        results = [pipeline.validate(scenes[0], args.out, config, progress=_progress)]
+        results = [pipeline.validate(scenes[0], args.out, config, progress=_progress, command=args.command_line)]
         index = None
     else:
-        results, index = pipeline.validate_many(scenes, args.out or "reports", config, progress=_progress)
+        results, index = pipeline.validate_many(scenes, args.out or "reports", config, progress=_progress,
+                                                command=args.command_line)
     for r in results:
         print("\n".join(validation_summary(r)))
     if index:
@@ -531,12 +533,14 @@ def _restore_logging(handler: logging.Handler) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
     ap = build_parser()
     handler = _configure_logging()
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("default")  # each distinct warning once per place, as Python shows them
             args = ap.parse_args(argv)
+            args.command_line = "phongval " + shlex.join(argv)  # recorded in reports as what made them
             return args.func(args)
     except PhongvalError as exc:
         log.error("%s", exc)

@@ -20,6 +20,7 @@ import json
 import logging
 import os
 import shutil
+import subprocess
 import tempfile
 import time
 from dataclasses import dataclass, field
@@ -43,7 +44,7 @@ from .shading import Basis, compute_basis
 
 __all__ = ["SceneOptions", "ReferenceOptions", "CasterOptions", "FitOptions", "ReportOptions", "ValidateConfig",
            "FitRun", "ValidationResult", "Progress", "load", "reference_for", "fit", "fit_document", "validate",
-           "run_key", "up_to_date", "scene_label", "validate_many", "fit_scene", "fit_json"]
+           "run_key", "up_to_date", "scene_label", "provenance", "validate_many", "fit_scene", "fit_json"]
 
 log = logging.getLogger("phongval")
 
@@ -202,6 +203,24 @@ class ValidationResult:
     @property
     def correspondence_passed(self) -> bool:
         return bool(self.document["correspondence"].get("passed", True))
+
+
+def provenance(command: str | None = None) -> dict:
+    """What made a report: phongval's version, the git commit of its source (with "-dirty" when the checkout has
+    uncommitted changes; None outside a git checkout) and the command (the CLI's argv, or the caller's words)."""
+    from . import __version__
+
+    here = os.path.dirname(os.path.abspath(__file__))
+    commit = None
+    try:
+        head = subprocess.run(["git", "-C", here, "rev-parse", "HEAD"], capture_output=True, text=True, timeout=10)
+        if head.returncode == 0:
+            dirty = subprocess.run(["git", "-C", here, "status", "--porcelain", "--", "."], capture_output=True,
+                                   text=True, timeout=10)
+            commit = head.stdout.strip() + ("-dirty" if dirty.stdout.strip() else "")
+    except (OSError, subprocess.TimeoutExpired):  # no git here: the version alone identifies the code
+        commit = None
+    return {"phongval": __version__, "commit": commit, "command": command}
 
 
 def scene_label(path: str) -> str:
@@ -407,7 +426,7 @@ def _index_entry(label: str, f: FitResult, dep, page: str, md: str, context: dic
 
 
 def _write_reports(stage: str, label: str, run: FitRun, caster: RayCaster, centres, corr: Correspondence,
-                   timings: dict, split_refs) -> tuple[dict, list[dict]]:
+                   timings: dict, split_refs, made_by: dict) -> tuple[dict, list[dict]]:
     """Departures and report pages of every fitted material, the scene's index and MTL, into `stage`."""
     scene, ref, fits, basis = run.scene, run.reference, run.fits, run.basis
     params = _fitted_params(scene, fits)
@@ -416,7 +435,8 @@ def _write_reports(stage: str, label: str, run: FitRun, caster: RayCaster, centr
     phong_direct = basis.radiance([dataclasses.replace(p, k_a=np.zeros(3)) for p in params], ambient=amb)
     angles = pixel_angles(scene, caster, gbuffer=centres)
     H, W = basis.shape
-    context = {"overrides": ref.meta.get("overrides", []), "correspondence": corr.to_dict(), "timings": timings}
+    context = {"overrides": ref.meta.get("overrides", []), "correspondence": corr.to_dict(), "timings": timings,
+               "provenance": made_by}
     flip_error = flip_map(ref.mean, phong) if fits else None  # one FLIP map; each material averages its pixels
     departures, entries = {}, []
     for name, f in fits.items():
@@ -440,8 +460,8 @@ def _write_reports(stage: str, label: str, run: FitRun, caster: RayCaster, centr
 
 
 def _validation_document(run: FitRun, key: str, config: ValidateConfig, corr: Correspondence, timings: dict,
-                         departures: dict, entries: list[dict], files: list[str]) -> dict:
-    return {"scene": run.scene.path, "run_key": key, "integrator": run.integrator,
+                         departures: dict, entries: list[dict], files: list[str], made_by: dict) -> dict:
+    return {"scene": run.scene.path, "run_key": key, "provenance": made_by, "integrator": run.integrator,
             "supersample": config.caster.supersample,
             "reference": {k: v for k, v in run.reference.meta.items() if k != "scene"},
             "correspondence": corr.to_dict(), "timings": timings,
@@ -450,10 +470,11 @@ def _validation_document(run: FitRun, key: str, config: ValidateConfig, corr: Co
 
 
 def validate(scene_path: str, out: str | None = None, config: ValidateConfig = ValidateConfig(),
-             progress: Progress | None = None) -> ValidationResult:
+             progress: Progress | None = None, command: str | None = None) -> ValidationResult:
     """Validate one scene into folder `out` (default reports/<scene name>): reference, correspondence check, fits,
     departure analysis, reports and fit.json. When `out` already holds the results of the same inputs (run key)
-    and config.report.force is False, they are reused as they are. The folder is published whole or not at all."""
+    and config.report.force is False, they are reused as they are. The folder is published whole or not at all.
+    command: what to record as the command that made the report (the CLI passes its argv)."""
     label = scene_label(scene_path)
     out = out or os.path.join("reports", label)
     key = run_key(scene_path, config)
@@ -484,13 +505,14 @@ def validate(scene_path: str, out: str | None = None, config: ValidateConfig = V
     log.info("analysis and reports")
     # every report file is written into a staging folder inside `out` and published only when all of them are
     # complete (fit.json last), so a failure or an interrupt leaves `out` as it was: no half-written report
+    made_by = provenance(command or f"phongval.pipeline.validate({scene_path!r}, {out!r}, {config!r})")
     with _Staged(out) as stage:
-        departures, entries = _write_reports(stage, label, run, caster, centres, corr, timings, split_refs)
+        departures, entries = _write_reports(stage, label, run, caster, centres, corr, timings, split_refs, made_by)
         timings["analysis_and_report_s"] = time.perf_counter() - t
         timings["total_s"] = time.perf_counter() - t_all
         files = sorted(os.path.relpath(os.path.join(d, f), stage) for d, _, fs in os.walk(stage) for f in fs
                        if f != "fit.json" and not f.startswith(".phongval-"))
-        doc = _validation_document(run, key, config, corr, timings, departures, entries, files)
+        doc = _validation_document(run, key, config, corr, timings, departures, entries, files, made_by)
         with atomic_path(os.path.join(stage, "fit.json")) as tmp:
             with open(tmp, "w") as fh:
                 json.dump(doc, fh, indent=1, default=float)
@@ -500,13 +522,14 @@ def validate(scene_path: str, out: str | None = None, config: ValidateConfig = V
 
 
 def validate_many(scene_paths: list[str], out: str = "reports", config: ValidateConfig = ValidateConfig(),
-                  progress: Progress | None = None) -> tuple[list[ValidationResult], str]:
+                  progress: Progress | None = None, command: str | None = None
+                  ) -> tuple[list[ValidationResult], str]:
     """Validate several scenes into out/<scene name>/ each, with a top-level index of every material; returns the
     results and the index's path."""
     results, entries = [], []
     for path in scene_paths:
         label = scene_label(path)
-        r = validate(path, os.path.join(out, label), config, progress)
+        r = validate(path, os.path.join(out, label), config, progress, command)
         results.append(r)
         for e in r.index_entries:
             entries.append({**e, **{k: f"{label}/{e[k]}" if e.get(k) else None for k in ("page", "md", "thumb")}})

@@ -201,7 +201,8 @@ def _sections(fit, dep, context) -> list[tuple[str, list[str], list[list[str]]]]
                                                                           **context.get("timings", {})}.items()]),
         ("Overrides made to the scene", ["override"], [[o] for o in context.get("overrides", [])] or [["none"]]),
         ("Correspondence with Mitsuba", ["quantity", "value"],
-         [[k, str(v)] for k, v in (context.get("correspondence") or {}).items()])]
+         [[k, str(v)] for k, v in (context.get("correspondence") or {}).items()]),
+        ("Made by", ["quantity", "value"], [[k, str(v)] for k, v in (context.get("provenance") or {}).items()])]
     if context.get("split"):
         out.append(("Departure split (path vs direct)", ["part", "RMSE", "rel. MSE", "FLIP"],
                     [[k, f"{v['rmse']:.4g}", f"{v['rel_mse']:.4g}", f"{v['flip']:.4g}"]

@@ -43,6 +43,13 @@ def test_validate_returns_data_and_prints_nothing(tmp_path, capsys):
         k_d = np.array(r.document["materials"][name]["optimum"]["k_d"])
         np.testing.assert_allclose(k_d, rho / np.pi, rtol=KD_RTOL, err_msg=name)
         assert r.document["materials"][name]["model"] == "D"
+    # what made it: phongval's version and the commit of its source, against git's own answer
+    import phongval
+
+    head = subprocess.run(["git", "-C", ROOT, "rev-parse", "HEAD"], capture_output=True, text=True).stdout.strip()
+    made = r.document["provenance"]
+    assert made["phongval"] == phongval.__version__ and made["commit"].split("-")[0] == head
+    assert made["command"].startswith("phongval.pipeline.validate(")
     # the document is what fit.json holds
     on_disk = json.loads((tmp_path / "rep" / "fit.json").read_text())
     assert on_disk["run_key"] == r.document["run_key"] and set(on_disk["materials"]) == set(RHO)
@@ -71,6 +78,7 @@ def test_failed_correspondence_writes_the_report_and_exits_1(tmp_path):
     doc = json.loads((out / "fit.json").read_text())
     assert doc["correspondence"]["passed"] is False and doc["correspondence"]["mismatched_pixels"] > 0
     assert "FAIL" in r.stdout and (out / "index.html").is_file()
+    assert doc["provenance"]["command"].startswith("phongval validate ") and "--spp 16" in doc["provenance"]["command"]
 
 
 @pytest.mark.parametrize("make, field", [
