@@ -3,7 +3,9 @@
 # then runs the given command inside it:   bash tools/env.sh COMMAND [ARGS...]
 # - Debian's libllvm19 is installed when running as root with apt-get available: drjit's fast llvm variants need it
 #   (with the system's LLVM 14/15 drjit aborts the process). Elsewhere phongval falls back to scalar_rgb with a warning.
-# - The venv is rebuilt only when pyproject.toml changes (its hash is stored in .venv/.phongval-stamp).
+# - Packages come from pyproject.toml (ranges) constrained by constraints.txt (every package pinned exactly); the
+#   venv is re-created from scratch when either file changes (their hash is stored in .venv/.phongval-stamp), and
+#   the set-up fails if the installed set differs from constraints.txt (a dependency left unpinned, say).
 set -euo pipefail
 root=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
 venv="$root/.venv"
@@ -29,12 +31,26 @@ if ! command -v chromium >/dev/null 2>&1; then
   fi
 fi
 
-stamp=$(sha256sum "$root/pyproject.toml" | cut -c1-16)
+stamp=$(cat "$root/pyproject.toml" "$root/constraints.txt" | sha256sum | cut -c1-16)
 if [[ ! -x "$venv/bin/python" || "$(cat "$venv/.phongval-stamp" 2>/dev/null)" != "$stamp" ]]; then
   echo "phongval setup: creating $venv" >&2
-  "$py" -m venv "$venv"
-  "$venv/bin/python" -m pip install -q --upgrade pip >&2
-  "$venv/bin/python" -m pip install -q -e "$root[test,bench]" >&2
+  "$py" -m venv --clear "$venv"
+  pins=("-c" "$root/constraints.txt")
+  "$venv/bin/python" -m pip install -q "${pins[@]}" --upgrade pip setuptools wheel >&2
+  # --build-constraint pins the isolated build of phongval itself (setuptools, wheel) as well
+  "$venv/bin/python" -m pip install -q "${pins[@]}" --build-constraint "$root/constraints.txt" -e "$root[test,bench]" >&2
+  # the installed set must be exactly the pinned one: anything missing from constraints.txt was resolved freely
+  "$venv/bin/python" - "$root/constraints.txt" >&2 <<'PY'
+import subprocess, sys
+def norm(lines):
+    return {ln.strip().lower().replace("_", "-") for ln in lines if ln.strip() and not ln.lstrip().startswith("#")}
+want = norm(open(sys.argv[1]).read().splitlines())
+have = norm(subprocess.run([sys.executable, "-m", "pip", "freeze", "--all", "--exclude-editable"], check=True,
+                           capture_output=True, text=True).stdout.splitlines())
+if want != have:
+    sys.exit("phongval setup: .venv differs from constraints.txt; installed but not pinned: "
+             f"{sorted(have - want) or 'none'}; pinned but not installed: {sorted(want - have) or 'none'}")
+PY
   echo "$stamp" > "$venv/.phongval-stamp"
 fi
 cd "$root"
