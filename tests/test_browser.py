@@ -1,44 +1,169 @@
-"""The HTML report in a real browser: Debian's headless Chromium loads it without errors, every image decodes,
-and a screenshot is saved (tests/artifacts/report_screenshot.png)."""
+"""The HTML report in a real browser: Playwright (sync API) drives Debian's headless Chromium, /usr/bin/chromium,
+never a browser of its own. The material page loads with no console or script errors and no request leaving the
+machine, every image decodes, the corner plot marks the fitted optimum, the index links the material page, and a
+copy of the page with a broken image and a failing script is caught. Screenshots are kept as test artifacts, in
+$PHONGVAL_TEST_ARTIFACTS when it names a folder, else in the test's tmp_path."""
 
+import base64
 import os
 import re
-import shutil
 import subprocess
 import sys
+from dataclasses import dataclass
+from pathlib import Path
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-ARTIFACTS = os.path.join(ROOT, "tests", "artifacts")
+import numpy as np
+import pytest
+from PIL import Image
+from playwright.sync_api import sync_playwright
+
+from phongval.report import MAX_FIGURE_WIDTH
+
+ROOT = Path(__file__).resolve().parent.parent
+CHROMIUM = "/usr/bin/chromium"  # Debian's package (tools/env.sh installs it); Playwright downloads nothing
+# Headless flags for a machine with no network but the package registries: no sandbox (root in a container), no GPU,
+# and none of Chromium's own background traffic (component updates, safe browsing, metrics, sync, crash upload)
+CHROMIUM_ARGS = ["--no-sandbox", "--disable-gpu", "--disable-dev-shm-usage", "--disable-background-networking",
+                 "--disable-component-update", "--disable-default-apps", "--disable-extensions", "--disable-sync",
+                 "--disable-breakpad", "--disable-domain-reliability", "--disable-client-side-phishing-detection",
+                 "--metrics-recording-only", "--no-first-run", "--no-default-browser-check", "--no-pings"]
+ARTIFACTS_ENV = "PHONGVAL_TEST_ARTIFACTS"
+VIEWPORT = {"width": 1100, "height": 1600}
+MIN_SCREENSHOT_BYTES = 20000  # a rendered page of figures and tables; a blank 1100 px PNG is a few kB
+MIN_IMAGES = 3  # the material page's figures: strip, angles, corner (report.write_material_report)
+CORNER_ALT = "Posterior (corner plot)"  # the corner figure's caption in report.write_material_report
+TRUTH_RGB = (0xCC, 0x33, 0x11)  # the optimum's line colour in report.figure_corner
+TRUTH_RGB_TOL = 10  # per channel, out of 255: antialiasing leaves the line's core at the exact colour
+# the optimum's two lines in each of the corner plot's panels are about 1.5 px wide over a ~90 px panel: well over a
+# thousand pixels in all; a plot without them has none of this colour (its palette is blue and grey)
+MIN_TRUTH_PIXELS = 500
+# the corner plot is square (report.figure_corner draws 5.12 x 5.12 inches at MAX_FIGURE_WIDTH / 5.12 dpi)
+CORNER_ASPECT_TOL = 0.02
 
 
-def chromium(*args, timeout=120):
-    exe = shutil.which("chromium")
-    assert exe, "chromium is not installed (tools/env.sh installs Debian's chromium when run as root)"
-    return subprocess.run([exe, "--headless", "--no-sandbox", "--disable-gpu", "--enable-logging=stderr", "--v=0",
-                           "--virtual-time-budget=10000", *args], capture_output=True, text=True, timeout=timeout)
+@dataclass(frozen=True)
+class PageCheck:
+    """What a page did in the browser.
+
+    console_errors : console messages of type "error"; script_errors : uncaught exceptions;
+    outside_requests : requests to anything but file: and data: URLs (a report is self-contained);
+    images : per <img>, (alt, decoded, natural width, natural height), from HTMLImageElement.decode();
+    loaded_attr : the page's own data-images-loaded counter ("ok/total"), or None."""
+    console_errors: tuple[str, ...]
+    script_errors: tuple[str, ...]
+    outside_requests: tuple[str, ...]
+    images: tuple[tuple[str, bool, int, int], ...]
+    loaded_attr: str | None
 
 
-def test_report_renders_in_chromium(tmp_path):
-    out = tmp_path / "rep"
-    env = {**os.environ, "PHONGVAL_CACHE": str(tmp_path / "cache")}
+# decodes every image itself, rather than trusting the page's own counter
+DECODE_ALL = """async () => Promise.all(Array.from(document.images, async (img) => {
+  try { await img.decode(); } catch (e) { return [img.alt, false, 0, 0]; }
+  return [img.alt, img.naturalWidth > 0, img.naturalWidth, img.naturalHeight];
+}))"""
+
+
+def artifacts_dir(tmp_path: Path) -> Path:
+    folder = Path(os.environ.get(ARTIFACTS_ENV) or tmp_path)
+    folder.mkdir(parents=True, exist_ok=True)
+    return folder
+
+
+def inspect_page(browser, url: str, screenshot: Path | None = None) -> PageCheck:
+    context = browser.new_context(viewport=VIEWPORT)
+    outside, console, script = [], [], []
+
+    def route(r):  # nothing may leave the machine: record and refuse
+        outside.append(r.request.url)
+        r.abort()
+
+    context.route(re.compile(r"^(?!file:|data:)"), route)
+    page = context.new_page()
+    page.on("console", lambda m: console.append(m.text) if m.type == "error" else None)
+    page.on("pageerror", lambda e: script.append(str(e)))
+    page.goto(url, wait_until="load")
+    images = tuple(tuple(x) for x in page.evaluate(DECODE_ALL))
+    loaded = page.get_attribute("body", "data-images-loaded")
+    if screenshot is not None:
+        page.screenshot(path=str(screenshot), full_page=True)
+    context.close()
+    return PageCheck(tuple(console), tuple(script), tuple(outside), images, loaded)
+
+
+@pytest.fixture(scope="module")
+def report_dir(tmp_path_factory) -> Path:
+    """A small validate run of the bundled rough-plastic sphere, blue_plastic only."""
+    tmp = tmp_path_factory.mktemp("browser")
+    out = tmp / "rep"
+    env = {**os.environ, "PHONGVAL_CACHE": str(tmp / "cache")}
     r = subprocess.run([sys.executable, "-m", "phongval", "validate",
-                        os.path.join(ROOT, "reference_scenes", "roughplastic_sphere_spot.xml"), "--resolution",
+                        str(ROOT / "reference_scenes" / "roughplastic_sphere_spot.xml"), "--resolution",
                         "64x48", "--spp", "32", "--batches", "4", "--steps", "500", "--material", "blue_plastic",
                         "--out", str(out)], capture_output=True, text=True, env=env, timeout=600)
     assert r.returncode == 0, r.stderr
-    page = out / "blue_plastic.html"
-    dom = chromium("--dump-dom", page.as_uri())
-    assert dom.returncode == 0, dom.stderr[-2000:]
-    loaded = re.search(r'data-images-loaded="(\d+)/(\d+)"', dom.stdout)
-    assert loaded, dom.stdout[-500:]
-    ok, total = int(loaded.group(1)), int(loaded.group(2))
-    assert total >= 3 and ok == total  # strip, angles, corner: all decoded
-    errors = [ln for ln in dom.stderr.splitlines() if re.search(r"Uncaught|ERR_FILE|Failed to load", ln)]
-    assert not errors, errors
-    os.makedirs(ARTIFACTS, exist_ok=True)
-    shot = os.path.join(ARTIFACTS, "report_screenshot.png")
-    s = chromium(f"--screenshot={shot}", "--window-size=1100,1600", page.as_uri())
-    assert s.returncode == 0 and os.path.getsize(shot) > 20000, s.stderr[-1000:]
-    # the index page loads too and links the material page
-    idx = chromium("--dump-dom", (out / "index.html").as_uri())
-    assert "blue_plastic.html" in idx.stdout
+    return out
+
+
+@pytest.fixture(scope="module")
+def browser():
+    with sync_playwright() as p:
+        b = p.chromium.launch(executable_path=CHROMIUM, headless=True, args=CHROMIUM_ARGS)
+        yield b
+        b.close()
+
+
+def test_report_renders_in_chromium(report_dir, browser, tmp_path):
+    shot = artifacts_dir(tmp_path) / "report_screenshot.png"
+    check = inspect_page(browser, (report_dir / "blue_plastic.html").as_uri(), shot)
+    assert not check.console_errors and not check.script_errors, (check.console_errors, check.script_errors)
+    assert not check.outside_requests, check.outside_requests
+    assert len(check.images) >= MIN_IMAGES, check.images
+    assert all(ok for _, ok, _, _ in check.images), check.images
+    assert all(0 < w <= MAX_FIGURE_WIDTH for _, _, w, _ in check.images), check.images
+    n = len(check.images)
+    assert check.loaded_attr == f"{n}/{n}"  # the page's own counter agrees
+    corner = [img for img in check.images if img[0] == CORNER_ALT]
+    assert len(corner) == 1, check.images
+    _, _, w, h = corner[0]
+    assert abs(w / h - 1.0) <= CORNER_ASPECT_TOL, (w, h)
+    assert os.path.getsize(shot) > MIN_SCREENSHOT_BYTES
+    assert Image.open(shot).size[0] == VIEWPORT["width"]
+
+
+def test_corner_plot_marks_the_optimum(report_dir):
+    # the Markdown page's corner.png is the same figure the HTML page embeds
+    png = np.asarray(Image.open(report_dir / "blue_plastic_files" / "corner.png").convert("RGB")).astype(int)
+    truth = (np.abs(png - np.array(TRUTH_RGB)).max(axis=-1) <= TRUTH_RGB_TOL).sum()
+    assert truth >= MIN_TRUTH_PIXELS, truth
+
+
+def test_index_links_the_material_page(report_dir, browser, tmp_path):
+    context = browser.new_context(viewport=VIEWPORT)
+    page = context.new_page()
+    page.goto((report_dir / "index.html").as_uri())
+    link = page.locator("a[href='blue_plastic.html']").first
+    link.click()
+    page.wait_for_load_state("load")
+    assert page.url.endswith("/blue_plastic.html")
+    assert "blue_plastic" in page.title()
+    page.screenshot(path=str(artifacts_dir(tmp_path) / "index_to_material.png"))
+    context.close()
+
+
+def test_broken_page_is_caught(report_dir, browser, tmp_path):
+    """A copy of the page whose first image is not a PNG any more and with a script that throws: the check must
+    report exactly that image and the exception."""
+    html = (report_dir / "blue_plastic.html").read_text()
+    first = re.search(r"data:image/png;base64,([A-Za-z0-9+/=]+)", html)
+    assert first
+    broken = base64.b64encode(b"\x89PNG\r\n\x1a\n" + b"not a png" * 64).decode()  # PNG signature, garbage after it
+    html = html[:first.start(1)] + broken + html[first.end(1):]
+    html = html.replace("</body>", "<script>phongval_no_such_function()</script></body>")
+    page = tmp_path / "broken.html"
+    page.write_text(html)
+    check = inspect_page(browser, page.as_uri(), artifacts_dir(tmp_path) / "broken_screenshot.png")
+    failed = [alt for alt, ok, _, _ in check.images if not ok]
+    assert failed == [check.images[0][0]], check.images
+    n = len(check.images)
+    assert check.loaded_attr == f"{n - 1}/{n}"
+    assert any("phongval_no_such_function" in e for e in check.script_errors), check.script_errors
