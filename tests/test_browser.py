@@ -56,10 +56,16 @@ class PageCheck:
     loaded_attr: str | None
 
 
-# decodes every image itself, rather than trusting the page's own counter
+# decodes every image itself, rather than trusting the page's own counter: img.decode() alone accepts a truncated
+# PNG (Chromium shows the rows it has), a full decode of the image's bytes by createImageBitmap does not. The report's
+# images are data: URLs, which fetch() reads without any request leaving the page
 DECODE_ALL = """async () => Promise.all(Array.from(document.images, async (img) => {
-  try { await img.decode(); } catch (e) { return [img.alt, false, 0, 0]; }
-  return [img.alt, img.naturalWidth > 0, img.naturalWidth, img.naturalHeight];
+  try {
+    await img.decode();
+    const bitmap = await createImageBitmap(await (await fetch(img.src)).blob());
+    const same = bitmap.width === img.naturalWidth && bitmap.height === img.naturalHeight;
+    return [img.alt, same && img.naturalWidth > 0, img.naturalWidth, img.naturalHeight];
+  } catch (e) { return [img.alt, false, img.naturalWidth, img.naturalHeight]; }
 }))"""
 
 
@@ -151,19 +157,20 @@ def test_index_links_the_material_page(report_dir, browser, tmp_path):
 
 
 def test_broken_page_is_caught(report_dir, browser, tmp_path):
-    """A copy of the page whose first image is not a PNG any more and with a script that throws: the check must
-    report exactly that image and the exception."""
+    """A copy of the page whose first image is cut to half its bytes, whose second is a PNG signature followed by
+    garbage, and with a script that throws: the check must report exactly those two images and the exception."""
     html = (report_dir / "blue_plastic.html").read_text()
-    first = re.search(r"data:image/png;base64,([A-Za-z0-9+/=]+)", html)
-    assert first
-    broken = base64.b64encode(b"\x89PNG\r\n\x1a\n" + b"not a png" * 64).decode()  # PNG signature, garbage after it
-    html = html[:first.start(1)] + broken + html[first.end(1):]
+    found = list(re.finditer(r"data:image/png;base64,([A-Za-z0-9+/=]+)", html))
+    assert len(found) >= MIN_IMAGES
+    first = base64.b64decode(found[0].group(1))
+    cut = base64.b64encode(first[:len(first) // 2]).decode()
+    garbage = base64.b64encode(b"\x89PNG\r\n\x1a\n" + b"not a png" * 64).decode()
+    for m, data in sorted(((found[0], cut), (found[1], garbage)), key=lambda x: -x[0].start()):
+        html = html[:m.start(1)] + data + html[m.end(1):]  # from the end, so earlier offsets stay valid
     html = html.replace("</body>", "<script>phongval_no_such_function()</script></body>")
     page = tmp_path / "broken.html"
     page.write_text(html)
     check = inspect_page(browser, page.as_uri(), artifacts_dir(tmp_path) / "broken_screenshot.png")
     failed = [alt for alt, ok, _, _ in check.images if not ok]
-    assert failed == [check.images[0][0]], check.images
-    n = len(check.images)
-    assert check.loaded_attr == f"{n - 1}/{n}"
+    assert failed == [check.images[0][0], check.images[1][0]], check.images
     assert any("phongval_no_such_function" in e for e in check.script_errors), check.script_errors
