@@ -1,9 +1,11 @@
 """An interactive, self-contained image comparison for report pages: reference, Phong and residual, a wipe slider
 between reference and Phong, and an exposure control, on the images' linear radiance.
 
-The linear images travel as RGBE PNGs (Ward's shared-exponent encoding, as in Radiance .hdr files: 8-bit
-mantissas and one 8-bit exponent per pixel, relative error below 2^-8), so exposure changes are exact in the
-browser and a 320x240 image costs tens of kilobytes, not the megabyte of a float32 array. The page decodes them
+The linear images travel as RGBE (Ward's shared-exponent encoding, as in Radiance .hdr files: 8-bit mantissas
+and one 8-bit exponent per pixel, relative error below 2^-8), so exposure changes are exact in the browser and a
+320x240 image costs tens of kilobytes, not the megabyte of a float32 array. Each is an opaque RGB PNG twice the
+image's height: the mantissas on top, the exponent (in all three channels) below. Not RGBA: a canvas stores
+premultiplied alpha, which would round the mantissas of every pixel whose exponent byte is below 255. The page decodes them
 into float arrays once and redraws a canvas on every control change; nothing is fetched.
 """
 
@@ -16,7 +18,8 @@ import json
 
 import numpy as np
 
-__all__ = ["rgbe_encode", "rgbe_decode", "png_bytes", "comparison_html", "VIEWER_SCRIPT"]
+__all__ = ["rgbe_encode", "rgbe_decode", "rgbe_stack", "rgbe_unstack", "png_bytes", "comparison_html",
+           "VIEWER_SCRIPT"]
 
 
 def rgbe_encode(img: np.ndarray) -> np.ndarray:
@@ -41,6 +44,17 @@ def rgbe_decode(rgbe: np.ndarray) -> np.ndarray:
     return (rgbe[..., :3].astype(np.float64) + 0.5) * f[..., None]
 
 
+def rgbe_stack(rgbe: np.ndarray) -> np.ndarray:
+    """RGBE (H, W, 4) -> the opaque (2H, W, 3) layout the page reads: mantissas above, exponents below."""
+    return np.concatenate([rgbe[..., :3], np.repeat(rgbe[..., 3:], 3, axis=-1)], axis=0)
+
+
+def rgbe_unstack(stacked: np.ndarray) -> np.ndarray:
+    """The inverse of rgbe_stack: (2H, W, 3) -> RGBE (H, W, 4)."""
+    h = stacked.shape[0] // 2
+    return np.concatenate([stacked[:h], stacked[h:, :, :1]], axis=-1)
+
+
 def png_bytes(pixels: np.ndarray) -> bytes:
     """PNG of an (H, W, 3 or 4) uint8 array (Pillow, which matplotlib brings)."""
     from PIL import Image  # Pillow: imported with the first report, as matplotlib is
@@ -61,8 +75,8 @@ def comparison_html(viewer_id: str, reference: np.ndarray, phong: np.ndarray, ma
     material's 99.5th percentile maps to white when the caller chooses it; width_px : the display width."""
     H, W = reference.shape[:2]
     m = np.ones((H, W), bool) if mask is None else np.asarray(mask, bool)
-    ref_uri = _data_uri(png_bytes(rgbe_encode(reference)))
-    ph_uri = _data_uri(png_bytes(rgbe_encode(phong)))
+    ref_uri = _data_uri(png_bytes(rgbe_stack(rgbe_encode(reference))))
+    ph_uri = _data_uri(png_bytes(rgbe_stack(rgbe_encode(phong))))
     mask_uri = _data_uri(png_bytes(np.repeat((m * 255).astype(np.uint8)[..., None], 3, axis=-1)))
     res = (reference - phong).mean(axis=-1)
     lim = float(np.percentile(np.abs(res[m]), 99)) if m.any() and np.isfinite(res[m]).all() else 1.0
@@ -94,12 +108,12 @@ VIEWER_SCRIPT = """<script>
 function srgb(v){v=v<=0?0:(v>=1?1:v);return 255*(v<=0.0031308?12.92*v:1.055*Math.pow(v,1/2.4)-0.055);}
 function pixels(img,w,h){var c=document.createElement('canvas');c.width=w;c.height=h;var x=c.getContext('2d');
  x.drawImage(img,0,0);return x.getImageData(0,0,w,h).data;}
-function rgbe(d,n){var f=new Float32Array(3*n);for(var i=0;i<n;i++){var e=d[4*i+3];if(e>0){
+function rgbe(d,n){var f=new Float32Array(3*n);for(var i=0;i<n;i++){var e=d[4*(i+n)];if(e>0){
  var s=Math.pow(2,e-136);f[3*i]=(d[4*i]+0.5)*s;f[3*i+1]=(d[4*i+1]+0.5)*s;f[3*i+2]=(d[4*i+2]+0.5)*s;}}return f;}
 function setup(v){
  var cfg=JSON.parse(v.getAttribute('data-config')),w=cfg.w,h=cfg.h,n=w*h;
  var src={};v.querySelectorAll('img.pv-src').forEach(function(i){src[i.getAttribute('data-role')]=i;});
- var ref=rgbe(pixels(src.reference,w,h),n),ph=rgbe(pixels(src.phong,w,h),n),mk=pixels(src.mask,w,h);
+ var ref=rgbe(pixels(src.reference,w,2*h),n),ph=rgbe(pixels(src.phong,w,2*h),n),mk=pixels(src.mask,w,h);
  var cv=v.querySelector('canvas'),ctx=cv.getContext('2d'),out=ctx.createImageData(w,h),o=out.data;
  var ev=v.querySelector('.pv-ev'),evo=v.querySelector('.pv-ev-out'),wipe=v.querySelector('.pv-wipe');
  var mode='reference';

@@ -32,6 +32,9 @@ VIEWPORT = {"width": 1100, "height": 1600}
 MIN_SCREENSHOT_BYTES = 20000  # a rendered page of figures and tables; a blank 1100 px PNG is a few kB
 MIN_IMAGES = 3  # the material page's figures: strip, angles, corner (report.write_material_report)
 CORNER_ALT = "Posterior (corner plot)"  # the corner figure's caption in report.write_material_report
+# the interactive viewer's source images (viewer.comparison_html): full-resolution data, not figures
+VIEWER_ALTS = ("reference (RGBE)", "Phong (RGBE)", "material mask")
+SRGB_TOL = 1  # out of 255: the page's and NumPy's sRGB transfer round differently by at most one step
 TRUTH_RGB = (0xCC, 0x33, 0x11)  # the optimum's line colour in report.figure_corner
 TRUTH_RGB_TOL = 10  # per channel, out of 255: antialiasing leaves the line's core at the exact colour
 # the optimum's two lines in each of the corner plot's panels are about 1.5 px wide over a ~90 px panel: well over a
@@ -125,7 +128,8 @@ def test_report_renders_in_chromium(report_dir, browser, tmp_path):
     assert not check.outside_requests, check.outside_requests
     assert len(check.images) >= MIN_IMAGES, check.images
     assert all(ok for _, ok, _, _ in check.images), check.images
-    assert all(0 < w <= MAX_FIGURE_WIDTH for _, _, w, _ in check.images), check.images
+    figures = [img for img in check.images if img[0] not in VIEWER_ALTS]
+    assert len(figures) >= MIN_IMAGES and all(0 < w <= MAX_FIGURE_WIDTH for _, _, w, _ in figures), check.images
     n = len(check.images)
     assert check.loaded_attr == f"{n}/{n}"  # the page's own counter agrees
     corner = [img for img in check.images if img[0] == CORNER_ALT]
@@ -174,3 +178,88 @@ def test_broken_page_is_caught(report_dir, browser, tmp_path):
     failed = [alt for alt, ok, _, _ in check.images if not ok]
     assert failed == [check.images[0][0], check.images[1][0]], check.images
     assert any("phongval_no_such_function" in e for e in check.script_errors), check.script_errors
+
+
+CANVAS_PIXELS = """(sel) => { const c = document.querySelector(sel); const x = c.getContext('2d');
+  return Array.from(x.getImageData(0, 0, c.width, c.height).data); }"""
+
+
+def _viewer_page(browser, report_dir):
+    context = browser.new_context(viewport=VIEWPORT)
+    page = context.new_page()
+    errors = []
+    page.on("pageerror", lambda e: errors.append(str(e)))
+    page.goto((report_dir / "blue_plastic.html").as_uri(), wait_until="load")
+    page.wait_for_selector(".pv-viewer[data-ready='1']", timeout=10000)
+    return context, page, errors
+
+
+def _embedded_linear(page, alt: str) -> np.ndarray:
+    """The viewer's source image, decoded in NumPy from the page's own data URI (an independent decoder)."""
+    import io
+
+    from phongval.viewer import rgbe_decode, rgbe_unstack
+
+    src = page.get_attribute(f"img[alt='{alt}']", "src")
+    stacked = np.asarray(Image.open(io.BytesIO(base64.b64decode(src.split(",", 1)[1]))).convert("RGB"))
+    return rgbe_decode(rgbe_unstack(stacked))
+
+
+def test_viewer_controls_change_the_displayed_image(report_dir, browser, tmp_path):
+    """A scripted click or input changes what the canvas shows, and what it shows is the right image: the reference
+    or the Phong fit at the chosen exposure, as NumPy's sRGB transfer of the embedded linear radiance gives it."""
+    from phongval.imageio import srgb_encode
+
+    context, page, errors = _viewer_page(browser, report_dir)
+    sel = ".pv-viewer canvas"
+    h, w = int(page.get_attribute(sel, "height")), int(page.get_attribute(sel, "width"))
+
+    def shown():
+        return np.array(page.evaluate(CANVAS_PIXELS, sel), dtype=int).reshape(h, w, 4)[..., :3]
+
+    def expected(alt, ev):
+        return np.round(255 * np.clip(srgb_encode(2.0 ** ev * _embedded_linear(page, alt)), 0, 1)).astype(int)
+
+    ev0 = float(page.input_value(".pv-ev"))
+    first = shown()
+    assert page.get_attribute(sel, "data-mode") == "reference"
+    assert np.abs(first - expected("reference (RGBE)", ev0)).max() <= SRGB_TOL
+    page.click("button[data-mode='phong']")
+    assert page.get_attribute(sel, "data-mode") == "phong"
+    phong = shown()
+    assert np.abs(phong - expected("Phong (RGBE)", ev0)).max() <= SRGB_TOL and not np.array_equal(phong, first)
+    # two stops brighter: the same image at EV + 2
+    page.eval_on_selector(".pv-ev", "(e, v) => { e.value = v; e.dispatchEvent(new Event('input')); }", str(ev0 + 2))
+    assert np.abs(shown() - expected("Phong (RGBE)", ev0 + 2)).max() <= SRGB_TOL
+    assert page.text_content(".pv-ev-out") == f"{ev0 + 2:+.2f} EV"
+    page.click("button[data-mode='residual']")
+    residual = shown()
+    assert page.get_attribute(sel, "data-mode") == "residual" and not np.array_equal(residual, phong)
+    page.click("button[data-mode='wipe']")
+    page.eval_on_selector(".pv-wipe", "(e) => { e.value = 0.25; e.dispatchEvent(new Event('input')); }")
+    wiped = shown()
+    cut = round(0.25 * w)
+    left, right = expected("reference (RGBE)", ev0 + 2), expected("Phong (RGBE)", ev0 + 2)
+    assert np.abs(wiped[:, :cut] - left[:, :cut]).max() <= SRGB_TOL
+    assert np.abs(wiped[:, cut + 1:] - right[:, cut + 1:]).max() <= SRGB_TOL
+    page.screenshot(path=str(artifacts_dir(tmp_path) / "viewer_wipe.png"), full_page=False)
+    assert errors == []
+    context.close()
+
+
+def test_index_sorts_by_a_clicked_column(report_dir, browser, tmp_path):
+    context = browser.new_context(viewport=VIEWPORT)
+    page = context.new_page()
+    page.goto((report_dir / "index.html").as_uri(), wait_until="load")
+    headers = page.locator("table.pv-index th")
+    labels = [headers.nth(i).text_content() for i in range(headers.count())]
+    col = labels.index("material")
+    page.click("table.pv-index th >> text=material")
+    assert page.get_attribute("table.pv-index", "data-sorted") == "material asc"
+    values = page.eval_on_selector_all("table.pv-index tbody tr",
+                                       f"rows => rows.map(r => r.cells[{col}].getAttribute('data-v'))")
+    assert values == sorted(values)
+    page.click("table.pv-index th >> text=material")
+    assert page.get_attribute("table.pv-index", "data-sorted") == "material desc"
+    page.screenshot(path=str(artifacts_dir(tmp_path) / "index_sorted.png"))
+    context.close()

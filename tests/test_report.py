@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from phongval.report import NOISE_VERDICT, anomalies, verdict, write_index
-from phongval.viewer import comparison_html, rgbe_decode, rgbe_encode
+from phongval.viewer import comparison_html, rgbe_decode, rgbe_encode, rgbe_stack, rgbe_unstack
 
 # Ward's RGBE keeps 8 mantissa bits of the largest channel, which lies in [128, 256) x 2^(e-136): the decoded value
 # (m + 0.5) 2^(e-136) is within half a step, i.e. within 2^-8 of the largest channel (Graphics Gems II, "Real
@@ -20,7 +20,7 @@ def test_rgbe_round_trip_within_the_format_precision():
     rng = np.random.default_rng(3)
     img = rng.lognormal(0, 4, (37, 53, 3))  # 1e-7 .. 1e7: sixteen decades
     img[0, 0] = 0.0
-    back = rgbe_decode(rgbe_encode(img))
+    back = rgbe_decode(rgbe_unstack(rgbe_stack(rgbe_encode(img))))
     top = img.max(axis=-1, keepdims=True)
     err = np.abs(back - img) / np.where(top > 0, top, 1)
     assert err.max() <= RGBE_REL
