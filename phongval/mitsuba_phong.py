@@ -88,17 +88,22 @@ def _plugin_class(m):
 
     def log1p(x):
         # log(1 + x) without cancellation near x = 0 (Goldberg's correction); drjit has no log1p
+        # (both sides of a select are evaluated, in scalar variants with Python floats: no division by 0)
         u = 1.0 + x
-        return dr.select(u == 1.0, x, dr.log(u) * (x / (u - 1.0)))
+        exact = u == 1.0
+        return dr.select(exact, x, dr.log(dr.select(exact, 2.0, u)) * (x / dr.select(exact, 1.0, u - 1.0)))
 
     def expm1(x):
         # exp(x) - 1 without cancellation near x = 0 (Kahan's correction); drjit has no expm1
         u = dr.exp(x)
-        return dr.select(u == 1.0, x, dr.select(u - 1.0 == -1.0, -1.0, (u - 1.0) * (x / dr.log(u))))
+        plain = (u == 1.0) | (u == 0.0)
+        safe = dr.select(plain, 2.0, u)
+        return dr.select(u == 1.0, x, dr.select(u == 0.0, -1.0, (safe - 1.0) * (x / dr.log(safe))))
 
     def pow1m(h, n):
         # (1 - h)^n as exp(n log1p(-h)), 0 where h >= 1: the caster's _pow1m
-        return dr.select(h < 1.0, dr.exp(n * log1p(-dr.minimum(h, 1.0))), 0.0)
+        inside = h < 1.0
+        return dr.select(inside, dr.exp(n * log1p(-dr.select(inside, h, 0.0))), 0.0)
 
     def h_mirror(wi, wo):
         # 1 - V.R with R the mirror of wo (= 1 - wo.(mirror of wi)): |V - R|^2 / 2 from the vectors
