@@ -33,6 +33,7 @@ ALBEDO_Z = 4.0  # standard errors allowed between Mitsuba's sampled albedo and t
 ALBEDO_F32 = 2e-5  # float32 accumulation of a million sample weights in Mitsuba (relative)
 QUAD_TOL = 5e-5  # brute-force midpoint quadrature of the albedo on a 600 x 1200 grid against the closed form
 F32 = np.float32
+F32_REL = 1e-6  # a parameter stored by Mitsuba as float32, read back
 
 
 # ------------------------------------------------------------------------------------------------ registration
@@ -250,6 +251,72 @@ def test_classic_albedo_is_flagged_above_one():
     assert not dim.exceeds_one and np.all(dim.albedo < 1)
 
 
+FURNACE_BATCHES, FURNACE_SPP = 32, 64
+GLOBAL_Z = 4.0  # |sum of residuals| / sqrt(sum of variances) over the pixels: a standard normal when unbiased
+
+
+def test_path_traced_white_furnace_matches_the_closed_form():
+    # a sphere with the normalised plugin (k_d + k_s = 1) inside a constant environment of radiance 1, path traced
+    # by Mitsuba (BSDF sampling and environment sampling, combined by MIS): each pixel shows the directional albedo
+    # at its viewing angle. Expected value: the box average over the pixel (8 x 8 rays intersected with the unit
+    # sphere in NumPy) of normalized_albedo(theta_v); pixels the silhouette crosses are left out
+    mi.set_variant("llvm_ad_rgb")
+    W = H = 48
+    dist, fov, k_d, k_s, n = 4.0, 32.0, 0.4, 0.6, 10.0
+    scene = mi.load_dict({
+        "type": "scene", "integrator": {"type": "path", "max_depth": 3},
+        "sensor": {"type": "perspective", "fov": fov, "fov_axis": "x",
+                   "to_world": mi.ScalarTransform4f().look_at(origin=[0, 0, dist], target=[0, 0, 0], up=[0, 1, 0]),
+                   "film": {"type": "hdrfilm", "width": W, "height": H, "rfilter": {"type": "box"},
+                            "pixel_format": "rgb"},
+                   "sampler": {"type": "independent", "sample_count": FURNACE_SPP}},
+        "ball": {"type": "sphere", "bsdf": {"type": mp.PLUGIN_NAME, "k_d": k_d, "k_s": k_s, "n": n,
+                                            "variant": "normalized"}},
+        "sky": {"type": "constant", "radiance": {"type": "rgb", "value": [1.0, 1.0, 1.0]}}})
+    imgs = np.stack([np.array(mi.render(scene, spp=FURNACE_SPP, seed=b), dtype=np.float64)[..., :3]
+                     for b in range(FURNACE_BATCHES)])
+    mean, var = imgs.mean(0), imgs.var(0, ddof=1) / FURNACE_BATCHES
+    k = 8
+    tx = math.tan(math.radians(fov) / 2)
+    sub = (np.arange(k) + 0.5) / k
+    U, V = np.meshgrid(((np.arange(W)[:, None] + sub) / W).ravel(), ((np.arange(H)[:, None] + sub) / H).ravel())
+    d = np.stack([(1 - 2 * U) * tx, (1 - 2 * V) * tx * H / W, -np.ones_like(U)])  # Mitsuba's camera rays
+    d /= np.linalg.norm(d, axis=0)
+    b = dist * d[2]
+    disc = b * b - (dist * dist - 1)
+    t = -b - np.sqrt(np.maximum(disc, 0))
+    p = np.array([0.0, 0.0, dist])[:, None, None] + t * d
+    theta = np.degrees(np.arccos(np.clip(np.einsum("ijk,ijk->jk", p, -d), -1, 1)))
+    grid = np.linspace(0, 89.95, 1800)
+    albedo = np.interp(theta, grid, [mp.normalized_albedo(k_d, k_s, n, g)[0] for g in grid])
+    inside = (disc > 0).reshape(H, k, W, k).all(axis=(1, 3))
+    want = albedo.reshape(H, k, W, k).mean(axis=(1, 3))[inside]
+    got, v = mean[inside], var[inside]
+    assert np.all(want <= 1 + 1e-12) and inside.sum() > 1000
+    zt = z_test(got[None], v[None], np.repeat(want[None, :, None], 3, axis=-1), FURNACE_BATCHES)
+    assert zt.pass_fraction == 1.0, (float(np.abs(zt.t).max()), zt.threshold)
+    global_z = float(np.sum(got - want[:, None]) / np.sqrt(np.sum(v)))
+    assert abs(global_z) < GLOBAL_Z, global_z
+
+
+def test_parameters_update_through_traverse():
+    # mi.traverse exposes k_d, k_s and n, and an update re-derives the sampling weights: eval at normal incidence
+    # and wo = wi is K_D + K_S (V.R = 1)
+    mi.set_variant("llvm_ad_rgb")
+    bsdf = mi.load_dict({"type": mp.PLUGIN_NAME, "k_d": 0.2, "k_s": 0.5, "n": 10.0})
+    params = mi.traverse(bsdf)
+    params["n"] = 30.0
+    params["k_s.value"] = 1.0
+    params.update()
+    assert bsdf.n_value == 30.0
+    w_d, w_s = mp.lobe_weights(0.2, 1.0, 30.0, "classic")
+    assert bsdf.spec_weight == pytest.approx(w_s / (w_d + w_s), rel=F32_REL)  # k_d is stored as float32
+    si = dr.zeros(mi.SurfaceInteraction3f)
+    si.wi = mi.Vector3f(0, 0, 1)
+    got = np.array(bsdf.eval(mi.BSDFContext(), si, mi.Vector3f(0, 0, 1)), dtype=np.float64).ravel()
+    np.testing.assert_allclose(got, 1.2, rtol=EVAL_RTOL)
+
+
 # ---------------------------------------------------------------------------------------------------- export
 def test_export_swaps_only_the_listed_materials_and_reads_back_exactly(tmp_path):
     params = PhongParams(k_a=0.3, k_d=[0.15, 0.1, 0.05], k_s=[0.4, 0.3, 0.2], shininess=20.0)
@@ -327,6 +394,7 @@ def plugin_scene(tmp_path_factory):
     return scene, ref
 
 
+@pytest.mark.slow  # the caster's numba kernels compile on a cold cache (about 20 s)
 def test_plugin_in_mitsuba_equals_the_caster_at_every_pixel(plugin_scene):
     # the caster shades with the materials as loaded (the plugin's values read back): every pixel within the
     # two-sided Bonferroni threshold of Student's t with B - 1 degrees of freedom (phongval.regress.z_test)
@@ -338,6 +406,7 @@ def test_plugin_in_mitsuba_equals_the_caster_at_every_pixel(plugin_scene):
     assert scene.materials[clay].phong.k_s[0] > 0 and float(ref.mean.max()) > 0
 
 
+@pytest.mark.slow  # as above
 def test_caster_comparison_sees_a_wrong_lobe(plugin_scene):
     # the same comparison with the caster's K_S 5% too large: the highlight pixels must fail it
     scene, ref = plugin_scene
