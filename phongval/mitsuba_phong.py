@@ -119,6 +119,8 @@ def _plugin_class(m):
     class PhongvalPhong(m.BSDF):
         """The seed's Phong as a Mitsuba BSDF (see phongval.mitsuba_phong)."""
 
+        plugin_name = PLUGIN_NAME
+
         def __init__(self, props):
             m.BSDF.__init__(self, props)
             variant = str(props.get("variant", "classic"))
@@ -144,6 +146,12 @@ def _plugin_class(m):
             self.n_value = float(np.array(self.n, dtype=np.float64).reshape(-1)[0])
             w_d, w_s = lobe_weights(kd, ks, self.n_value, self.phong_variant)
             self.spec_weight = 0.5 if w_d + w_s <= 0 else w_s / (w_d + w_s)
+
+        def phong_params(self):
+            """(variant, k_d (3,), k_s (3,), n): the parameters as Mitsuba stores them, float64 (a textured k_d
+            gives its mean texel). Read in the variant the object was made in."""
+            return (self.phong_variant, _texture_rgb(mitsuba.traverse, self.k_d),
+                    _texture_rgb(mitsuba.traverse, self.k_s), self.n_value)
 
         def traverse(self, cb):
             cb.put("k_d", self.k_d, mitsuba.ParamFlags.Differentiable)
@@ -277,25 +285,24 @@ def registered_variants() -> tuple[str, ...]:
     return tuple(_REGISTERED)
 
 
-def phong_params_of(mi, bsdf) -> tuple[str, np.ndarray, np.ndarray, float] | None:
-    """(variant, k_d (3,), k_s (3,), n) of a ``phongval_phong`` BSDF object read back through mi.traverse (k_d and
-    k_s as the mean of a texture), or None when `bsdf` is not the plugin. float64 arrays."""
-    variant = getattr(bsdf, "phong_variant", None)
-    if variant not in PHONG_VARIANTS:
-        return None
-    p = mi.traverse(bsdf)
+def phong_params_of(bsdf) -> tuple[str, np.ndarray, np.ndarray, float] | None:
+    """(variant, k_d (3,), k_s (3,), n) of a ``phongval_phong`` BSDF object (its `phong_params()`), or None when
+    `bsdf` is not the plugin. k_d and k_s float64; a texture gives its mean texel."""
+    read = getattr(bsdf, "phong_params", None)
+    return read() if callable(read) and getattr(bsdf, "plugin_name", None) == PLUGIN_NAME else None
 
-    def rgb(key):
-        if f"{key}.value" in p.keys():
-            v = np.array(p[f"{key}.value"], dtype=np.float64).reshape(-1)
-        elif f"{key}.data" in p.keys():
-            d = np.array(p[f"{key}.data"], dtype=np.float64)
-            v = d.reshape(-1, d.shape[-1]).mean(axis=0)[:3]
-        else:
-            v = np.array(bsdf.k_d.mean() if key == "k_d" else bsdf.k_s.mean(), dtype=np.float64).reshape(-1)
-        return np.repeat(v, 3) if v.size == 1 else v
 
-    return variant, rgb("k_d"), rgb("k_s"), float(np.array(p["n"], dtype=np.float64).reshape(-1)[0])
+def _texture_rgb(traverse, texture) -> np.ndarray:
+    """The RGB value of a texture, (3,) float64: a constant's value, a bitmap's mean texel (read with traverse)."""
+    p = traverse(texture)
+    if "value" in p.keys():
+        v = np.array(p["value"], dtype=np.float64).reshape(-1)
+    elif "data" in p.keys():
+        d = np.array(p["data"], dtype=np.float64)
+        v = d.reshape(-1, d.shape[-1]).mean(axis=0)[:3]
+    else:
+        v = np.array(texture.mean(), dtype=np.float64).reshape(-1)
+    return np.repeat(v, 3) if v.size == 1 else v
 
 
 # ------------------------------------------------------------------------------------------ directional albedo

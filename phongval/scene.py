@@ -25,7 +25,6 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .errors import InputError, SceneError
-from .mitsuba_phong import PLUGIN_NAME, phong_params_of
 
 __all__ = [
     "Camera", "PointLight", "SpotLight", "DirectionalLight", "TriangleMesh", "Quadric", "PhongParams", "Material",
@@ -343,15 +342,15 @@ def phong_from_bsdf(mi, bsdf) -> tuple[str, dict, PhongParams, np.ndarray, bool,
     The starting values are a documented heuristic, not a fit: diffuse rho -> K_D = K_A = rho/pi; rough BSDFs ->
     K_S and n from the microfacet peak (`_phong_lobe`); smooth plastic's delta lobe is invisible under delta lights
     (K_S = 0)."""
-    plug = phong_params_of(mi, bsdf)
-    if plug is not None:  # phongval's own plugin: classic is the caster's Phong, read back exactly
-        variant, k_d, k_s, n = plug
+    read = getattr(bsdf, "phong_params", None)  # phongval's own plugin (phongval.mitsuba_phong)
+    if callable(read):  # its classic variant is the caster's Phong: K_D, K_S and n read back exactly
+        variant, k_d, k_s, n = read()
         info = {"variant": variant, "k_d": k_d.tolist(), "k_s": k_s.tolist(), "n": n}
         if variant == "normalized":  # f = k_d/pi + k_s (n+2)/(2 pi) cos^n: the lobe's peak at cos(theta_o) = 1
             k_d, k_s = k_d / math.pi, k_s * (n + 2) / (2 * math.pi)
         elif variant == "blinn":  # the mirror-vector exponent is about a quarter of the half-vector one
             n = n / 4
-        return PLUGIN_NAME, info, PhongParams(k_d=k_d, k_s=k_s, shininess=n), math.pi * k_d, True, ""
+        return bsdf.plugin_name, info, PhongParams(k_d=k_d, k_s=k_s, shininess=n), math.pi * k_d, True, ""
     cls = bsdf.class_name()
     plugin = _PLUGINS.get(cls, cls)
     p = mi.traverse(bsdf)

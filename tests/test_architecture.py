@@ -22,7 +22,7 @@ PACKAGE = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__)
 LAYERS = [
     {"errors", "noise", "_embree"},
     {"imageio", "_mitsuba"},
-    {"scene"},
+    {"scene", "mitsuba_phong"},
     {"raycast"},
     {"shading", "reference"},
     {"adaptive", "fitting"},

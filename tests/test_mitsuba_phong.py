@@ -135,6 +135,11 @@ def test_textured_k_d_is_evaluated_at_the_hit():
         si.uv = mi.Point2f(u, 0.5)
         got = np.array(bsdf.eval(mi.BSDFContext(), si, mi.Vector3f(0, 0, 1)), dtype=np.float64)
         np.testing.assert_allclose(got, want, rtol=EVAL_RTOL)
+    # read back (as phongval.scene does) as the mean texel: ((0.1 + 0.4) / 2, (0.2 + 0.5) / 2, (0.3 + 0.6) / 2)
+    variant, k_d, k_s, n = mp.phong_params_of(bsdf)
+    np.testing.assert_allclose(k_d, [0.25, 0.35, 0.45], rtol=F32_REL)
+    assert variant == "classic" and np.all(k_s == 0) and n == 1.0
+    assert mp.phong_params_of(mi.load_dict({"type": "diffuse"})) is None
 
 
 # ----------------------------------------------------------------------------------------------- chi-square
