@@ -16,7 +16,7 @@ from mitsuba.chi2 import BSDFAdapter, ChiSquareTest
 from phongval import mitsuba_phong as mp
 from phongval.errors import InputError
 from phongval.reference import ReferenceCache, render_reference
-from phongval.regress import z_test
+from phongval.regress import PHONG_EXACT_SCENES, z_test
 from phongval.scene import PhongParams, load_scene
 from phongval.shading import render
 
@@ -385,30 +385,34 @@ CASTER_SUPERSAMPLE = 8  # the regress check's k: the quadrature of the pixel box
 REF_SPP, REF_BATCHES = 256, 16
 
 
-@pytest.fixture(scope="module")
-def plugin_scene(tmp_path_factory):
-    """diffuse_mesh_two_lights.xml (a smooth-shaded icosphere under a point and a directional light) with the clay
-    swapped for the classic plugin with a visible highlight, at 64x48, and its direct reference."""
-    d = tmp_path_factory.mktemp("plugin")
-    params = PhongParams(k_d=[0.15, 0.1, 0.05], k_s=[0.5, 0.4, 0.3], shininess=25.0)
-    out = mp.export_fitted_xml(os.path.join(SCENES, "diffuse_mesh_two_lights.xml"), {"clay": params},
-                               str(d / "fitted.xml"))
+def _plugin_scene(d, name):
+    """Bundled Phong-exact scene `name` with both its materials swapped for the classic plugin with visible
+    highlights (the clay sphere and the floor), at 64x48, and its direct reference."""
+    params = {"clay": PhongParams(k_d=[0.15, 0.1, 0.05], k_s=[0.5, 0.4, 0.3], shininess=25.0),
+              "floor_white": PhongParams(k_d=0.12, k_s=0.2, shininess=4.0)}
+    out = mp.export_fitted_xml(os.path.join(SCENES, name), params, str(d / "fitted.xml"))
     scene = load_scene(out, resolution=(64, 48))
     ref = render_reference(scene, integrator="direct", spp=REF_SPP, batches=REF_BATCHES, seed=3,
                            cache=ReferenceCache(str(d / "cache")))
     return scene, ref
 
 
+@pytest.fixture(scope="module")
+def plugin_scene(tmp_path_factory):
+    return _plugin_scene(tmp_path_factory.mktemp("plugin"), "diffuse_mesh_two_lights.xml")
+
+
 @pytest.mark.slow  # the caster's numba kernels compile on a cold cache (about 20 s)
-def test_plugin_in_mitsuba_equals_the_caster_at_every_pixel(plugin_scene):
-    # the caster shades with the materials as loaded (the plugin's values read back): every pixel within the
-    # two-sided Bonferroni threshold of Student's t with B - 1 degrees of freedom (phongval.regress.z_test)
-    scene, ref = plugin_scene
+@pytest.mark.parametrize("name", PHONG_EXACT_SCENES)
+def test_plugin_in_mitsuba_equals_the_caster_at_every_pixel(tmp_path, name):
+    # point, spot (Mitsuba's falloff), directional and two lights at once, on a sphere and a smooth-shaded mesh:
+    # the caster shades with the materials as loaded (the plugin's values read back), and every pixel stays within
+    # the two-sided Bonferroni threshold of Student's t with B - 1 degrees of freedom (phongval.regress.z_test)
+    scene, ref = _plugin_scene(tmp_path, name)
     img = render(scene, supersample=CASTER_SUPERSAMPLE)
     zt = z_test(ref.mean, ref.variance, img, REF_BATCHES)
     assert zt.pass_fraction == 1.0, (float(np.abs(zt.t).max()), zt.threshold)
-    clay = scene.material_index("clay")
-    assert scene.materials[clay].phong.k_s[0] > 0 and float(ref.mean.max()) > 0
+    assert all(m.bsdf == mp.PLUGIN_NAME and m.phong.k_s[0] > 0 for m in scene.materials)
 
 
 @pytest.mark.slow  # as above
