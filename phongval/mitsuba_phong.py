@@ -497,6 +497,7 @@ def export_fitted_xml(scene_xml_path: str, params_by_material: dict, out_path: s
             if value and not os.path.isabs(value) and "$" not in value:
                 new = os.path.relpath(os.path.join(src_dir, value), out_dir)
                 el.set("value" if el.tag == "string" else "filename", new)
+    ET.indent(root, space="    ")  # the replaced elements come in unindented; the bundled scenes use 4 spaces
     text = ET.tostring(root, encoding="unicode")
     write_text(out_path, '<?xml version="1.0" encoding="utf-8"?>\n'
                f"<!-- {os.path.basename(scene_xml_path)} with fitted materials replaced by {PLUGIN_NAME} "
