@@ -32,6 +32,11 @@ cos(alpha) = u^(1/(n+1)), pdf (n+1)/(2 pi) cos^n(alpha): alpha is measured from 
 lobe is chosen with probability w_s / (w_d + w_s), from cheap albedo estimates that depend only on the parameters
 (`lobe_weights`). ``pdf`` returns the same mixture density that ``sample`` draws from.
 
+Reciprocity: classic and blinn are the seed's formulas, f = K_D + K_S lobe / cos(theta_o), which are not reciprocal
+(swapping wi and wo changes the 1 / cos); Mitsuba's path tracer evaluates them in radiance mode, as the caster does,
+so the renders agree, but an adjoint (light-tracing) integrator would see the transposed BSDF. normalized is
+reciprocal.
+
 Registration: `register(variant)` registers the plugin with Mitsuba for a variant (idempotent). ``import phongval``
 registers it for the variants phongval renders with (scalar_rgb and llvm_ad_rgb), so a scene containing
 ``<bsdf type="phongval_phong">`` loads through phongval and from Python after ``import phongval``. Registering a
