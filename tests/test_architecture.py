@@ -23,7 +23,7 @@ LAYERS = [
     {"errors", "noise", "_embree"},
     {"viewer"},
     {"imageio", "_mitsuba"},
-    {"scene"},
+    {"scene", "mitsuba_phong"},
     {"raycast"},
     {"shading", "reference"},
     {"adaptive", "fitting"},
