@@ -3,8 +3,8 @@
 For each material: the residual image (reference - Phong) and the residual in units of the reference's noise
 sigma, residuals binned by angle per light (theta_i between N and L, theta_o between N and V, alpha between V and R,
 theta_h between N and H, at pixel centres), the angular coverage of the data (where the parameters are constrained),
-and image metrics: RMSE, relative MSE, SMAPE, FLIP (HDR) and CIEDE2000. With both integrators rendered, the departure
-splits into reflectance-model error (direct reference vs Phong) and global-illumination error (path vs direct).
+and image metrics: RMSE, relative MSE, SMAPE, FLIP (HDR) and CIEDE2000. With the fitted Phong also rendered by Mitsuba
+(the phongval_phong plugin), the departure splits exactly into the Phong lobe's error and the caster's transport error.
 """
 
 from __future__ import annotations
@@ -16,7 +16,7 @@ import numpy as np
 from .noise import noise_variance
 from .shading import light_geometry, orient
 
-__all__ = ["image_metrics", "flip_map", "pixel_angles", "angle_bins", "Departure", "material_departure", "split_departure",
+__all__ = ["image_metrics", "flip_map", "pixel_angles", "angle_bins", "Departure", "material_departure", "exact_split",
            "METRICS", "ANGLE_BIN_DEG"]
 
 METRICS = ("rmse", "rel_mse", "smape", "flip", "ciede2000")
@@ -162,11 +162,40 @@ def material_departure(scene, material: str, phong_image: np.ndarray, reference,
                      metrics=image_metrics(reference.mean, phong_image, mask, flip_error))
 
 
-def split_departure(direct_reference: np.ndarray, path_reference: np.ndarray, phong_direct: np.ndarray,
-                    phong_ambient: np.ndarray, mask: np.ndarray) -> dict:
-    """Split the departure: reflectance model = the direct reference against Phong's direct part (K_D and K_S
-    terms); global illumination = the indirect light (path - direct) against Phong's ambient term K_A A, the
-    seed's stand-in for it; total = the path reference against the whole Phong image."""
-    return {"reflectance_model": image_metrics(direct_reference, phong_direct, mask),
-            "global_illumination": image_metrics(path_reference - direct_reference, phong_ambient, mask),
-            "total": image_metrics(path_reference, phong_direct + phong_ambient, mask)}
+def exact_split(reference, phong_mitsuba, caster_image: np.ndarray, mask: np.ndarray, angles: dict,
+                light_names: list[str]) -> dict:
+    """The exact split of a material's departure, with the fitted Phong rendered by Mitsuba itself (the
+    phongval_phong plugin, same integrator, spp and seeds as the reference):
+
+        material  = reference - Mitsuba(Phong)    the Phong lobe's error under identical light transport
+        transport = Mitsuba(Phong) - caster       the caster's transport error (one bounce, K_A, light patches)
+        total     = reference - caster            = material + transport, pixel for pixel
+
+    Over the material's pixels: RMS of each, the cross term 2 mean(material . transport) (so that
+    mean(total^2) = mean(material^2) + mean(transport^2) + cross), and the shares mean(part . total) / mean(total^2),
+    which add up to 1 exactly. The material error's noise: the RMS of the two renders' combined sigma (their seeds
+    are shared, so this is an upper bound). Angle bins of each part against theta_o and theta_i per light."""
+    ref, mit = reference.mean, phong_mitsuba.mean
+    m = np.asarray(mask, bool)
+    parts = {"material": ref - mit, "transport": mit - caster_image, "total": ref - caster_image}
+    flat = {k: v[m] for k, v in parts.items()}
+    tot2 = float(np.mean(flat["total"] ** 2)) if m.any() else float("nan")
+    out = {k: {"rms": float(np.sqrt(np.mean(v ** 2))) if m.any() else float("nan")} for k, v in flat.items()}
+    out["cross_term"] = float(2 * np.mean(flat["material"] * flat["transport"])) if m.any() else float("nan")
+    for k in ("material", "transport"):
+        out[k]["share"] = float(np.mean(flat[k] * flat["total"]) / tot2) if tot2 > 0 else float("nan")
+    sig = np.sqrt(noise_variance(ref[m], reference.variance[m]) + noise_variance(mit[m], phong_mitsuba.variance[m]))
+    out["material"]["noise_rms"] = float(np.sqrt(np.mean(sig ** 2))) if m.any() else float("nan")
+    sigma = np.zeros_like(ref)
+    sigma[m] = sig
+    bins = {}
+    for li, name in enumerate(light_names):
+        per = {}
+        for key in ("theta_o", "theta_i"):
+            a = angles[key][..., li]
+            sel = m & np.isfinite(a)
+            per[key] = {k: angle_bins(a, np.nan_to_num(v), sigma, ref, sel) for k, v in parts.items()}
+        bins[name] = per
+    out["angle_bins"] = bins
+    out["maps"] = {k: np.where(m[..., None], v, np.nan) for k, v in parts.items()}  # not for JSON: the report's
+    return out

@@ -444,7 +444,9 @@ def _add_validate(sub) -> None:
     v.add_argument("scene", nargs="*", help="Mitsuba 3 XML scenes (default: the bundled default scene)")
     v.add_argument("--out", default=None, metavar="DIR",
                    help="report folder (default reports/<scene name>; with several scenes reports/, one folder each)")
-    v.add_argument("--split", action="store_true", help="render both integrators and split the departure")
+    v.add_argument("--split", action="store_true",
+                   help="also render the fitted Phong in Mitsuba (same integrator, spp and seeds) and split each "
+                        "material's departure exactly: the Phong lobe's error and the caster's transport error")
     v.add_argument("--force", action="store_true",
                    help="redo the work even when the report folder holds the results of the same inputs")
     _add_fit_options(v)

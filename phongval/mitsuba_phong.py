@@ -434,13 +434,15 @@ def _replace_bsdf(old: ET.Element, name: str | None, params, variant: str) -> ET
     return new
 
 
-def export_fitted_xml(scene_xml_path: str, params_by_material: dict, out_path: str, variant: str = "classic") -> str:
+def export_fitted_xml(scene_xml_path: str, params_by_material: dict, out_path: str, variant: str = "classic",
+                      relative_to: str | None = None) -> str:
     """Write `scene_xml_path` to `out_path` with every material in `params_by_material` ({material name:
     PhongParams}) replaced by ``phongval_phong`` with its K_D, K_S and n (K_A and K_E are left out: the path tracer
     does the interreflection, and emission stays with the scene's emitters). Material names are phongval's
     (phongval.scene): a BSDF's id, "<shape id>.bsdf" for an unnamed BSDF inside a shape, or the shape id of an
     emitting shape. Materials not listed keep their BSDFs. Relative file names (meshes, textures, includes) are
-    rewritten relative to out_path's folder, so they resolve from there. Written atomically. Returns out_path."""
+    rewritten relative to out_path's folder, so they resolve from there (or relative to `relative_to`, for a file
+    written into a staging folder and moved to that folder later). Written atomically. Returns out_path."""
     from .imageio import write_text
 
     if variant not in PHONG_VARIANTS:
@@ -495,7 +497,7 @@ def export_fitted_xml(scene_xml_path: str, params_by_material: dict, out_path: s
         raise InputError(f"{scene_xml_path}: material {missing[0]!r}: no such BSDF id, unnamed shape BSDF "
                          f"('<shape id>.bsdf') or emitting shape in the file; expected one of the scene's materials")
     src_dir = os.path.dirname(os.path.abspath(scene_xml_path))
-    out_dir = os.path.dirname(os.path.abspath(out_path))
+    out_dir = os.path.abspath(relative_to) if relative_to else os.path.dirname(os.path.abspath(out_path))
     for el in root.iter():
         if el.tag == "string" and el.get("name") == "filename" or el.tag == "include":
             value = el.get("value") if el.tag == "string" else el.get("filename")

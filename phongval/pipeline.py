@@ -30,10 +30,11 @@ import numpy as np
 
 from .adaptive import LEVELS as AUTO_LEVELS
 from .adaptive import adaptive_basis
-from .analysis import flip_map, material_departure, pixel_angles, split_departure
+from .analysis import exact_split, flip_map, material_departure, pixel_angles
 from .errors import InputError, OutputError, PhongvalError, SceneError
 from .fitting import FitConfig, FitResult, fit_material, material_data
 from .imageio import atomic_path, check_output, deferred_interrupt
+from .mitsuba_phong import export_fitted_xml
 from .noise import noise_variance
 from .raycast import RayCaster
 from .reference import (INTEGRATORS, Correspondence, Reference, ReferenceCache, check_correspondence,
@@ -145,8 +146,9 @@ class FitOptions:
 
 @dataclass(frozen=True)
 class ReportOptions:
-    """split : also render the other integrator and split the departure; force : redo a folder that holds the
-    results of the same inputs."""
+    """split : also render the fitted Phong in Mitsuba (the phongval_phong plugin) and split each material's
+    departure exactly into the Phong lobe's error and the caster's transport error; force : redo a folder that
+    holds the results of the same inputs."""
     split: bool = False
     force: bool = False
 
@@ -406,12 +408,47 @@ def _fitted_params(scene: Scene, fits: dict[str, FitResult]) -> list[PhongParams
     return params
 
 
-def _split_references(scene: Scene, ref: Reference, integrator: str, options: ReferenceOptions,
-                      progress: Progress | None) -> tuple[Reference, Reference]:
-    """(direct, path) references for --split: the one given plus the other integrator's."""
-    other = "direct" if integrator == "path" else "path"
-    ref_other, _ = reference_for(scene, dataclasses.replace(options, integrator=other, path=None), progress)
-    return (ref, ref_other) if integrator == "direct" else (ref_other, ref)
+def _plugin_params(fits: dict[str, FitResult]) -> dict[str, PhongParams]:
+    """The fitted K_D, K_S and n of every fitted material for the phongval_phong plugin (no K_A: a path tracer does
+    the interreflection K_A stands for)."""
+    out = {}
+    for name, f in fits.items():
+        o = f.optimum
+        out[name] = PhongParams(k_d=o["k_d"], k_s=o["k_s"] if o["n"] is not None else 0.0,
+                                shininess=o["n"] if o["n"] is not None else 1.0)
+    return out
+
+
+def _export_fitted(scene_path: str, fits: dict, stage: str, out: str) -> str | None:
+    """fitted.xml in the report: the scene with every fitted material replaced by the plugin with its fitted
+    parameters (paths relative to `out`, where it is published). None, with a warning, when the scene's form does
+    not allow it (a material defined in an included file, say): the rest of the report does not depend on it."""
+    if not fits:
+        return None
+    try:
+        export_fitted_xml(scene_path, _plugin_params(fits), os.path.join(stage, "fitted.xml"), relative_to=out)
+    except PhongvalError as exc:
+        log.warning("fitted.xml not written: %s", exc)
+        return str(exc)
+    return None
+
+
+def _render_fitted(scene_path: str, run: FitRun, config: ValidateConfig, stage: str, progress: Progress | None
+                   ) -> Reference:
+    """Mitsuba's render of the scene with the fitted materials as phongval_phong: the same integrator, spp,
+    batches and seeds as the reference, so the exact split compares like with like."""
+    render_xml = os.path.join(stage, ".phongval-fitted-render.xml")  # paths relative to the stage, where it is
+    export_fitted_xml(scene_path, _plugin_params(run.fits), render_xml)
+    try:
+        fitted = load(render_xml, config.scene)
+        opts = dataclasses.replace(config.reference, integrator=run.integrator, path=None,
+                                   spp=run.reference.meta.get("spp", config.reference.spp_for(run.scene)),
+                                   batches=run.reference.meta.get("batches", config.reference.batches),
+                                   seed=run.reference.meta.get("seed", config.reference.seed))
+        ref, _ = reference_for(fitted, opts, progress)
+    finally:
+        os.remove(render_xml)
+    return ref
 
 
 def _index_entry(label: str, f: FitResult, dep, page: str, md: str, context: dict) -> dict:
@@ -426,19 +463,19 @@ def _index_entry(label: str, f: FitResult, dep, page: str, md: str, context: dic
 
 
 def _write_reports(stage: str, label: str, run: FitRun, caster: RayCaster, centres, corr: Correspondence,
-                   timings: dict, split_refs, made_by: dict) -> tuple[dict, list[dict]]:
-    """Departures and report pages of every fitted material, the scene's index and MTL, into `stage`."""
+                   timings: dict, fitted_ref: Reference | None, made_by: dict) -> tuple[dict, list[dict], dict]:
+    """Departures, exact splits (with fitted_ref, Mitsuba's render of the fitted Phong) and report pages of every
+    fitted material, the scene's index and MTL, into `stage`."""
     scene, ref, fits, basis = run.scene, run.reference, run.fits, run.basis
     params = _fitted_params(scene, fits)
     amb = np.ones(3) if {f.ambient_kind for f in fits.values()} == {"unit"} else None
     phong = basis.radiance(params, ambient=amb)
-    phong_direct = basis.radiance([dataclasses.replace(p, k_a=np.zeros(3)) for p in params], ambient=amb)
     angles = pixel_angles(scene, caster, gbuffer=centres)
     H, W = basis.shape
     context = {"overrides": ref.meta.get("overrides", []), "correspondence": corr.to_dict(), "timings": timings,
                "provenance": made_by}
     flip_error = flip_map(ref.mean, phong) if fits else None  # one FLIP map; each material averages its pixels
-    departures, entries = {}, []
+    departures, entries, splits = {}, [], {}
     for name, f in fits.items():
         mask = np.zeros(H * W, bool)
         mask[f.extra["pixel_index"]] = True
@@ -446,9 +483,9 @@ def _write_reports(stage: str, label: str, run: FitRun, caster: RayCaster, centr
         dep = material_departure(scene, name, phong, ref, mask, angles, flip_error)
         departures[name] = dep
         ctx = dict(context)
-        if split_refs is not None:
-            ctx["split"] = split_departure(split_refs[0].mean, split_refs[1].mean, phong_direct, phong - phong_direct,
-                                           mask)
+        if fitted_ref is not None:
+            ctx["split"] = exact_split(ref, fitted_ref, phong, mask, angles, [li.name for li in scene.lights])
+            splits[name] = {k: v for k, v in ctx["split"].items() if k != "maps"}
         page, md = write_material_report(stage, label, f, dep, ref.mean, ctx)
         entries.append(_index_entry(label, f, dep, page, md, ctx))
     for name, why in run.skipped.items():
@@ -456,17 +493,24 @@ def _write_reports(stage: str, label: str, run: FitRun, caster: RayCaster, centr
                         "n": "-", "reduced_chi2": "-", "chi2_noise": "-", "flip": "-", "anomalies": "-"})
     write_index(stage, entries)
     write_mtl(os.path.join(stage, "materials.mtl"), fits)
-    return departures, entries
+    return departures, entries, splits
 
 
 def _validation_document(run: FitRun, key: str, config: ValidateConfig, corr: Correspondence, timings: dict,
-                         departures: dict, entries: list[dict], files: list[str], made_by: dict) -> dict:
-    return {"scene": run.scene.path, "run_key": key, "provenance": made_by, "integrator": run.integrator,
-            "supersample": config.caster.supersample,
-            "reference": {k: v for k, v in run.reference.meta.items() if k != "scene"},
-            "correspondence": corr.to_dict(), "timings": timings,
-            "materials": {n: {**fit_json(f), "departure": departures[n].to_dict()} for n, f in run.fits.items()},
-            "not_fitted": run.skipped, "index_entries": entries, "files": files}
+                         departures: dict, splits: dict, entries: list[dict], files: list[str], made_by: dict,
+                         fitted_xml_error: str | None) -> dict:
+    doc = {"scene": run.scene.path, "run_key": key, "provenance": made_by, "integrator": run.integrator,
+           "supersample": config.caster.supersample,
+           "reference": {k: v for k, v in run.reference.meta.items() if k != "scene"},
+           "correspondence": corr.to_dict(), "timings": timings,
+           "materials": {n: {**fit_json(f), "departure": departures[n].to_dict()} for n, f in run.fits.items()},
+           "not_fitted": run.skipped, "index_entries": entries, "files": files,
+           "fitted_xml": "fitted.xml" if "fitted.xml" in files else None}
+    if fitted_xml_error:
+        doc["fitted_xml_error"] = fitted_xml_error
+    for n, sp in splits.items():
+        doc["materials"][n]["split"] = sp
+    return doc
 
 
 def validate(scene_path: str, out: str | None = None, config: ValidateConfig = ValidateConfig(),
@@ -488,8 +532,6 @@ def validate(scene_path: str, out: str | None = None, config: ValidateConfig = V
     t = time.perf_counter()
     log.info("reference (%s)", label)
     ref, integrator = reference_for(scene, config.reference, progress)
-    split_refs = (_split_references(scene, ref, integrator, config.reference, progress) if config.report.split
-                  else None)
     timings["reference_s"] = time.perf_counter() - t
     t = time.perf_counter()
     log.info("correspondence check")
@@ -507,12 +549,21 @@ def validate(scene_path: str, out: str | None = None, config: ValidateConfig = V
     # complete (fit.json last), so a failure or an interrupt leaves `out` as it was: no half-written report
     made_by = provenance(command or f"phongval.pipeline.validate({scene_path!r}, {out!r}, {config!r})")
     with _Staged(out) as stage:
-        departures, entries = _write_reports(stage, label, run, caster, centres, corr, timings, split_refs, made_by)
+        fitted_ref = None
+        if config.report.split and run.fits:
+            log.info("the fitted Phong rendered by Mitsuba (exact split)")
+            t_split = time.perf_counter()
+            fitted_ref = _render_fitted(scene_path, run, config, stage, progress)
+            timings["split_render_s"] = time.perf_counter() - t_split
+        departures, entries, splits = _write_reports(stage, label, run, caster, centres, corr, timings, fitted_ref,
+                                                     made_by)
+        fitted_xml_error = _export_fitted(scene_path, run.fits, stage, out)
         timings["analysis_and_report_s"] = time.perf_counter() - t
         timings["total_s"] = time.perf_counter() - t_all
         files = sorted(os.path.relpath(os.path.join(d, f), stage) for d, _, fs in os.walk(stage) for f in fs
                        if f != "fit.json" and not f.startswith(".phongval-"))
-        doc = _validation_document(run, key, config, corr, timings, departures, entries, files, made_by)
+        doc = _validation_document(run, key, config, corr, timings, departures, splits, entries, files, made_by,
+                                   fitted_xml_error)
         with atomic_path(os.path.join(stage, "fit.json")) as tmp:
             with open(tmp, "w") as fh:
                 json.dump(doc, fh, indent=1, default=float)

@@ -21,7 +21,7 @@ from .imageio import atomic_path, srgb_encode, write_text
 from .viewer import VIEWER_SCRIPT, VIEWER_STYLE, comparison_html, png_bytes
 
 __all__ = ["write_material_report", "write_index", "write_mtl", "pyplot", "save_figure", "verdict", "anomalies",
-           "thumbnail_png", "MAX_FIGURE_WIDTH", "NOISE_VERDICT"]
+           "thumbnail_png", "split_sentence", "MAX_FIGURE_WIDTH", "NOISE_VERDICT"]
 
 MAX_FIGURE_WIDTH = 512  # pixels
 NOISE_VERDICT = 2.0  # noise-only reduced chi-square up to which Phong "reproduces the material within the noise"
@@ -79,6 +79,23 @@ def figure_strip(ref_mean, phong, dep, path: str) -> bytes:
         ax.axis("off")
     # fixed margins: tight_layout would draw the figure once more to measure it (a third of the report's time)
     fig.subplots_adjust(left=0.01, right=0.97, bottom=0.02, top=0.88, wspace=0.12)
+    return save_figure(fig, path)
+
+
+def figure_split(split: dict, path: str) -> bytes:
+    """The exact split's three maps (RGB mean), on one symmetric colour scale: material = reference - Mitsuba(fitted
+    Phong), transport = Mitsuba(fitted Phong) - caster, total = reference - caster."""
+    plt = pyplot()
+    maps = {k: split["maps"][k].mean(axis=-1) for k in ("material", "transport", "total")}
+    finite = np.concatenate([v[np.isfinite(v)] for v in maps.values()])
+    lim = float(np.percentile(np.abs(finite), 99)) if finite.size else 1.0
+    fig, axes = plt.subplots(1, 3, figsize=(10.24, 3.0))
+    for ax, (k, v) in zip(axes, maps.items()):
+        im = ax.imshow(v, cmap="RdBu_r", vmin=-(lim or 1), vmax=lim or 1)
+        ax.set_title(f"{k} (RMS {split[k]['rms']:.3g})", fontsize=9)
+        ax.axis("off")
+    fig.colorbar(im, ax=axes, fraction=0.02, pad=0.01)
+    fig.subplots_adjust(left=0.01, right=0.92, bottom=0.02, top=0.9, wspace=0.05)
     return save_figure(fig, path)
 
 
@@ -222,10 +239,16 @@ def _sections(fit, dep, context) -> list[tuple[str, list[str], list[list[str]]]]
         ("Correspondence with Mitsuba", ["quantity", "value"],
          [[k, str(v)] for k, v in (context.get("correspondence") or {}).items()]),
         ("Made by", ["quantity", "value"], [[k, str(v)] for k, v in (context.get("provenance") or {}).items()])]
-    if context.get("split"):
-        out.append(("Departure split (path vs direct)", ["part", "RMSE", "rel. MSE", "FLIP"],
-                    [[k, f"{v['rmse']:.4g}", f"{v['rel_mse']:.4g}", f"{v['flip']:.4g}"]
-                     for k, v in context["split"].items()]))
+    sp = context.get("split")
+    if sp:
+        out.append(("Departure split: the Phong lobe against the caster's transport", ["part", "RMS", "share"],
+                    [["material: reference - Mitsuba(fitted Phong)", f"{sp['material']['rms']:.4g}",
+                      f"{100 * sp['material']['share']:.1f}%"],
+                     ["transport: Mitsuba(fitted Phong) - caster", f"{sp['transport']['rms']:.4g}",
+                      f"{100 * sp['transport']['share']:.1f}%"],
+                     ["total: reference - caster", f"{sp['total']['rms']:.4g}", "100%"],
+                     ["cross term 2 mean(material . transport)", f"{sp['cross_term']:.4g}", "-"],
+                     ["noise of the material part (RMS sigma)", f"{sp['material']['noise_rms']:.4g}", "-"]]))
     return out
 
 
@@ -269,9 +292,25 @@ def _worst_bin(dep, n_pixels: int):
     return best
 
 
+def split_sentence(split: dict) -> str:
+    """The exact split's headline: how much of the departure is the Phong lobe and how much the caster's transport."""
+    m, t, total = split["material"], split["transport"], split["total"]
+    if not (0 <= m["share"] <= 1 and 0 <= t["share"] <= 1):
+        # the parts are each larger than the whole and cancel: the fit put transport into the parameters
+        return (f"Mitsuba rendering the fitted Phong is far from the reference (RMS {m['rms']:.3g}, against the "
+                f"caster's total residual {total['rms']:.3g}): the caster's fit has absorbed light transport into "
+                f"its parameters (K_D and K_A stand in for interreflection), which Mitsuba's full transport then "
+                f"adds again. The parts ({100 * m['share']:.0f}% lobe, {100 * t['share']:.0f}% transport) cancel "
+                f"and do not apportion this departure.")
+    noise = " (the material part is within its noise)" if m["rms"] <= 1.5 * m["noise_rms"] else ""
+    return (f"Of this material's departure (RMS {total['rms']:.3g}), {100 * m['share']:.0f}% is the Phong "
+            f"lobe (Mitsuba rendering the fitted Phong against the reference, RMS {m['rms']:.3g}){noise} and "
+            f"{100 * t['share']:.0f}% is the caster's light transport (RMS {t['rms']:.3g}).")
+
+
 def verdict(fit, dep, context: dict | None = None) -> list[str]:
     """The page's opening sentences: does Phong reproduce the material within the noise, and if not, where does it
-    depart most and by how much; then anything that needs checking."""
+    depart most and by how much; the exact split when it was rendered; then anything that needs checking."""
     chi = fit.chi2["reduced_chi2_noise_only"]
     out = []
     if chi <= NOISE_VERDICT:
@@ -287,6 +326,8 @@ def verdict(fit, dep, context: dict | None = None) -> list[str]:
             text += (f" It departs most at {key} {lo:.0f}-{hi:.0f} degrees (light {light}): {100 * rel:.3g}% RMS of "
                      f"the signal there.")
         out.append(text)
+    if (context or {}).get("split"):
+        out.append(split_sentence(context["split"]))
     found = anomalies(fit, context)
     if found:
         out.append("Check before trusting the numbers: " + "; ".join(found) + ".")
@@ -316,6 +357,9 @@ def write_material_report(folder: str, scene_label: str, fit, dep, reference_mea
     figs = [("Reference, Phong fit and residuals", "strip.png",
              figure_strip(reference_mean, dep.phong, dep, os.path.join(files, "strip.png"))),
             ("Residuals by angle, per light", "angles.png", figure_angles(dep, os.path.join(files, "angles.png")))]
+    if context.get("split"):
+        figs.append(("Departure split: material, transport, total", "split.png",
+                     figure_split(context["split"], os.path.join(files, "split.png"))))
     corner = figure_corner(fit, os.path.join(files, "corner.png"))
     if corner:
         figs.append(("Posterior (corner plot)", "corner.png", corner))

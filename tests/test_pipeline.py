@@ -16,7 +16,10 @@ SCENES = os.path.join(ROOT, "reference_scenes")
 # diffuse_sphere_point.xml: diffuse floor rho 0.5 and clay sphere rho (0.7, 0.5, 0.3) under one point light, path
 # tracer with max_depth 2 (direct light only): Phong is exact there with K_D = rho / pi (mitsuba-facts.md, BSDFs)
 RHO = {"floor_white": np.array([0.5, 0.5, 0.5]), "clay": np.array([0.7, 0.5, 0.3])}
-KD_RTOL = 0.01  # 48x36 at 64 spp: the K_D error is a few 1e-3 (3 sigma of the posterior), well inside 1%
+KD_RTOL = 0.01
+# RMS of (reference - Mitsuba(fitted Phong)) against the RMS of their combined sigma: the shared seeds make the
+# difference's own noise far smaller (measured 0.11 here), and a 3% error in K_D gives 1.5
+SPLIT_NOISE_FACTOR = 0.5  # 48x36 at 64 spp: the K_D error is a few 1e-3 (3 sigma of the posterior), well inside 1%
 
 SMALL = pipeline.ValidateConfig(scene=pipeline.SceneOptions(resolution=(48, 36)),
                                 reference=pipeline.ReferenceOptions(spp=64, batches=8),
@@ -101,3 +104,30 @@ def test_bad_options_are_one_line_errors(make, field):
 def test_options_are_frozen():
     with pytest.raises(dataclasses.FrozenInstanceError):
         pipeline.FitOptions().walkers = 1
+
+
+@pytest.mark.slow
+def test_exact_split_of_a_phong_material_has_no_material_error(tmp_path):
+    """The answer is known: when the 'physical' BSDF is the seed's Phong itself (the phongval_phong plugin, direct
+    light), Mitsuba rendering the fitted Phong reproduces the reference, so the material part of the split is
+    noise alone, and the caster (Phong-exact here) leaves little for transport either."""
+    from phongval.mitsuba_phong import export_fitted_xml
+    from phongval.scene import PhongParams
+
+    scene = tmp_path / "phong_clay.xml"
+    truth = PhongParams(k_d=0.1, k_s=0.4, shininess=20.0)
+    export_fitted_xml(os.path.join(SCENES, "diffuse_sphere_point.xml"), {"clay": truth}, str(scene))
+    cfg = dataclasses.replace(SMALL, reference=dataclasses.replace(SMALL.reference, spp=256, batches=16,
+                                                                   cache_dir=str(tmp_path / "c")),
+                              report=pipeline.ReportOptions(split=True))
+    r = pipeline.validate(str(scene), str(tmp_path / "rep"), cfg)
+    sp = r.document["materials"]["clay"]["split"]
+    # the material part: the two renders' difference is their noise (shared seeds make it smaller, never larger)
+    assert sp["material"]["rms"] <= SPLIT_NOISE_FACTOR * sp["material"]["noise_rms"], sp
+    # the parts add up: total^2 = material^2 + transport^2 + cross term, and the shares sum to 1
+    tot2 = sp["material"]["rms"] ** 2 + sp["transport"]["rms"] ** 2 + sp["cross_term"]
+    assert tot2 == pytest.approx(sp["total"]["rms"] ** 2, rel=1e-9)
+    assert sp["material"]["share"] + sp["transport"]["share"] == pytest.approx(1.0, abs=1e-12)
+    o = r.document["materials"]["clay"]["optimum"]
+    assert o["k_s"][1] == pytest.approx(0.4, rel=0.05) and o["n"] == pytest.approx(20.0, rel=0.05)
+    assert (tmp_path / "rep" / "fitted.xml").is_file() and r.document["fitted_xml"] == "fitted.xml"
