@@ -464,8 +464,8 @@ class _Profile:
         self.k = 3 if model == "phong_schlick" else 2
         y, w, cl = table.values, q.w, self.geo.cos_l
         self.yy = np.einsum("n,nc,nc->c", w, y, y)
-        self.g0 = (w * cl) @ y
-        self.G00 = float((w * cl) @ cl)
+        self.g0 = np.einsum("i,ij->j", w * cl, y)
+        self.G00 = float(np.einsum("i,i->", w * cl, cl))
         # the specular pairs sorted by their base cosine, brightest first: at any n the lobe's non-negligible
         # values (above e^-700 of its peak) are a prefix, so the rest (underflow, subnormal and slow) is skipped
         m = np.nonzero(self.mask)[0]
@@ -475,6 +475,8 @@ class _Profile:
         self.ws, self.cl = w[m], cl[m]
         self.f5 = self.geo.fresnel5[m]
         self.A = np.ascontiguousarray(np.column_stack([cl[m], y[m]]))  # (M, 4): N.L, then the data's RGB
+        # einsum, not @: these products are BLAS gemv calls, and a threaded BLAS on a shared 2-core machine spends
+        # ten times the CPU (measured: 1.0 s against 0.09 s of CPU per fit)
         self.evaluations = 0
 
     def solve(self, u: float) -> tuple[float, np.ndarray]:
@@ -492,11 +494,11 @@ class _Profile:
         G[0, 0], g[0] = self.G00, self.g0
         for a, ca in enumerate(cols, start=1):
             wc = self.ws[:j] * ca
-            t = wc @ A
+            t = np.einsum("i,ij->j", wc, A)
             G[0, a] = G[a, 0] = t[0]
             g[a] = t[1:]
             for b in range(a, self.k):
-                G[a, b] = G[b, a] = wc @ cols[b - 1]
+                G[a, b] = G[b, a] = np.einsum("i,i->", wc, cols[b - 1])
         # scale the columns to unit diagonal so the active-set solves are well conditioned at any n
         s = np.sqrt(np.where(np.diag(G) > 0, np.diag(G), 1.0))
         Gs, gs = G / np.outer(s, s), g / s[:, None]
@@ -515,7 +517,7 @@ class _Profile:
     def residual(self, u: float, K: np.ndarray) -> np.ndarray:
         """(N, 3) float64 model minus data at n = 10^u with the given K's."""
         cols = _columns(self.model, 10.0 ** u, self.geo, self.mask, self.logc)
-        return cols @ K - self.table.values
+        return np.einsum("nk,kc->nc", cols, K) - self.table.values
 
 
 def _as_table(bsdf, quadrature: Quadrature | None) -> BsdfTable:
@@ -741,7 +743,7 @@ def directional_albedo(lobe, theta_deg=None, order: int = 5, finest: float = FIN
     vals = np.asarray(lobe(np.ascontiguousarray(v), l), dtype=np.float64).reshape(-1, 3)
     out, start = np.empty((len(th), 3)), 0
     for k, (_, w) in enumerate(grids):
-        out[k] = w @ vals[start:start + len(w)]
+        out[k] = np.einsum("i,ic->c", w, vals[start:start + len(w)])  # not @: a threaded BLAS gemv
         start += len(w)
     return AlbedoCurve(theta=th, albedo=out, name=name or getattr(lobe, "name", ""))
 
