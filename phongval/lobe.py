@@ -35,6 +35,7 @@ from __future__ import annotations
 
 import contextlib
 import functools
+import importlib
 import math
 import os
 from collections.abc import Callable
@@ -61,7 +62,7 @@ MODELS = ("phong", "normalized", "blinn", "phong_schlick")
 GRAZING_DEG = 70.0  # "grazing": theta_V or theta_L beyond this many degrees
 SEED_INCIDENCES_DEG = (60.0, 25.0, 0.0)  # the incidences of the seed lecture's lobe table
 LOG10_N_RANGE = (-1.0, 6.0)  # the shininess searched, as phongval's scene fits do (Ngan's fits reach 1.2e5)
-LOG10_N_SCAN_STEP = 0.1  # the coarse scan of log10 n before nlopt polishes the best point
+LOG10_N_SCAN_STEP = 0.25  # the coarse scan of log10 n before nlopt polishes the best point
 FINEST_PANEL = 1e-3  # rad: the smallest quadrature panel next to the mirror direction; resolves (V.R)^n to n ~ 1e6
 LUMINANCE = np.array([0.2126, 0.7152, 0.0722])  # Rec. 709 weights: the channel the figures plot
 
@@ -206,29 +207,32 @@ class PhysicalBsdf:
 
     def __call__(self, v: np.ndarray, l: np.ndarray) -> np.ndarray:
         import drjit as dr  # heavy; needed only to evaluate Mitsuba's BSDF
+        import mitsuba
 
+        # the variant's own module gives its types without mi.set_variant, which costs ~0.1 s each way and would
+        # change the variant under the caller's feet; BSDFContext is variant-independent
+        mv = importlib.import_module(f"mitsuba.{self.variant}")
         v = np.ascontiguousarray(v, dtype=np.float64)
         l = np.ascontiguousarray(l, dtype=np.float64)
         n = v.shape[0]
         if n == 0:
             return np.zeros((0, 3))
-        with _using_variant(self.variant) as mi:
-            if self.variant.startswith("scalar"):
-                out = np.empty((n, 3))
-                ctx = mi.BSDFContext()
-                for i in range(n):
-                    si = mi.SurfaceInteraction3f()
-                    si.wi = mi.Vector3f(*v[i])
-                    si.uv = mi.Point2f(*self.uv)
-                    si.sh_frame = mi.Frame3f(mi.Vector3f(0, 0, 1))
-                    out[i] = np.array(self.bsdf.eval(ctx, si, mi.Vector3f(*l[i])), dtype=np.float64)[:3]
-            else:
-                si = dr.zeros(mi.SurfaceInteraction3f, n)
-                si.wi = mi.Vector3f(v[:, 0], v[:, 1], v[:, 2])
-                si.uv = mi.Point2f(self.uv[0], self.uv[1])
-                si.sh_frame = mi.Frame3f(mi.Vector3f(0, 0, 1))
-                val = self.bsdf.eval(mi.BSDFContext(), si, mi.Vector3f(l[:, 0], l[:, 1], l[:, 2]))
-                out = np.array(val, dtype=np.float64).reshape(3, n).T.copy()
+        ctx = mitsuba.BSDFContext()
+        if self.variant.startswith("scalar"):
+            out = np.empty((n, 3))
+            for i in range(n):
+                si = mv.SurfaceInteraction3f()
+                si.wi = mv.Vector3f(*v[i])
+                si.uv = mv.Point2f(*self.uv)
+                si.sh_frame = mv.Frame3f(mv.Vector3f(0, 0, 1))
+                out[i] = np.array(self.bsdf.eval(ctx, si, mv.Vector3f(*l[i])), dtype=np.float64)[:3]
+        else:
+            si = dr.zeros(mv.SurfaceInteraction3f, n)
+            si.wi = mv.Vector3f(v[:, 0], v[:, 1], v[:, 2])
+            si.uv = mv.Point2f(self.uv[0], self.uv[1])
+            si.sh_frame = mv.Frame3f(mv.Vector3f(0, 0, 1))
+            val = self.bsdf.eval(ctx, si, mv.Vector3f(l[:, 0], l[:, 1], l[:, 2]))
+            out = np.array(val, dtype=np.float64).reshape(3, n).T.copy()
         if not np.all(np.isfinite(out)):
             bad = int(np.count_nonzero(~np.isfinite(out).all(axis=1)))
             raise SceneError(f"material {self.name}: Mitsuba's {self.plugin}.eval gave {bad} non-finite values; "
