@@ -121,7 +121,12 @@ def bench_conversions(tolerance: float) -> None:
                 f"{m}: alpha {h[0]:g}..{h[1]:g}" if h else f"{m}: nowhere" for m, h in r.holds.items()
                 if m in ("blinn", "phong")))
             half = [i for i, a in enumerate(r.alphas) if r.relative_rms["blinn"][i] < r.relative_rms["phong"][i]]
-            print(f"Ngan's ranking (blinn below phong in rel RMS) holds at {len(half)} of {len(r.alphas)} alphas")
+            inner = [i for i, a in enumerate(r.alphas)
+                     if r.nongrazing_relative_rms["blinn"][i] < r.nongrazing_relative_rms["phong"][i]]
+            print(f"Ngan's ranking (blinn below phong in rel RMS) holds at {len(half)} of {len(r.alphas)} alphas; "
+                  f"over the non-grazing pairs (both within 70 deg) at {len(inner)}: "
+                  + ", ".join(f"{a:g}: blinn {r.nongrazing_relative_rms['blinn'][i]:.3f} phong "
+                              f"{r.nongrazing_relative_rms['phong'][i]:.3f}" for i, a in enumerate(r.alphas)))
 
 
 def main(argv=None) -> int:

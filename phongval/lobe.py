@@ -51,7 +51,7 @@ __all__ = [
     "PhysicalBsdf", "physical_bsdf", "physical_bsdfs", "mitsuba_bsdf",
     "PhongLobe", "phong_lobe_from_params",
     "Quadrature", "fit_quadrature", "BsdfTable", "tabulate",
-    "IntrinsicFit", "intrinsic_fit", "intrinsic_fits",
+    "IntrinsicFit", "intrinsic_fit", "intrinsic_fits", "LobeResidual", "lobe_residual",
     "LobeSlices", "lobe_slices", "observed_ranges", "plot_lobe_slices",
     "AlbedoCurve", "directional_albedo", "plot_albedo",
     "HalfDiffResidual", "halfdiff_residual", "plot_halfdiff_residual", "halfdiff_angles",
@@ -433,6 +433,17 @@ class IntrinsicFit:
     def shininess(self) -> float:
         return self.lobe.shininess
 
+    def to_dict(self) -> dict:
+        """Plain values for JSON: the fitted parameters (n, RGB lists) and the residuals."""
+        lobe = self.lobe
+        out = {"model": self.model, "k_d": lobe.k_d.tolist(), "k_s": lobe.k_s.tolist(), "n": lobe.shininess,
+               "loss": self.loss, "relative_rms": self.relative_rms,
+               "grazing_relative_rms": self.grazing_relative_rms,
+               "nongrazing_relative_rms": self.nongrazing_relative_rms, "evaluations": self.evaluations}
+        if self.model == "phong_schlick":
+            out.update(k_f=lobe.k_f.tolist(), f0=lobe.f0.tolist())
+        return out
+
 
 def _nnls_small(G: np.ndarray, g: np.ndarray) -> np.ndarray:
     """argmin_{c >= 0} c'Gc - 2 c'g for a k x k Gram G (k <= 3) and g of shape (k,), by trying every active set."""
@@ -565,8 +576,24 @@ def intrinsic_fit(bsdf_eval, model: str = "phong", quadrature: Quadrature | None
     _, K = prof.solve(best_u)
     k_f = K[2] if K.shape[0] == 3 else np.zeros(3)
     lobe = PhongLobe(model=model, k_d=K[0], k_s=K[1], k_f=k_f, shininess=10.0 ** best_u)
+    r = _residual_of(prof.residual(best_u, K), table)
+    return IntrinsicFit(model=model, lobe=lobe, loss=r.loss, relative_rms=r.relative_rms,
+                        grazing_relative_rms=r.grazing_relative_rms, nongrazing_relative_rms=r.nongrazing_relative_rms,
+                        profile_log10_n=us, profile_loss=losses, evaluations=prof.evaluations)
+
+
+@dataclass(frozen=True)
+class LobeResidual:
+    """How far a lobe is from a tabulated BSDF under Ngan's metric: loss (E^2, summed over channels) and the
+    relative RMS over all pairs, the grazing ones (theta_V or theta_L > GRAZING_DEG) and the others."""
+    loss: float
+    relative_rms: float
+    grazing_relative_rms: float
+    nongrazing_relative_rms: float
+
+
+def _residual_of(resid: np.ndarray, table: BsdfTable) -> LobeResidual:
     q = table.quadrature
-    resid = prof.residual(best_u, K)
     r2 = np.einsum("n,nc,nc->n", q.w, resid, resid)  # direct sums, free of the Gram form's cancellation
     y2 = np.einsum("n,nc,nc->n", q.w, table.values, table.values)
     g = q.grazing
@@ -575,9 +602,15 @@ def intrinsic_fit(bsdf_eval, model: str = "phong", quadrature: Quadrature | None
         den = float(y2[sel].sum())
         return math.sqrt(float(r2[sel].sum()) / den) if den > 0 else 0.0
 
-    return IntrinsicFit(model=model, lobe=lobe, loss=float(r2.sum()), relative_rms=rel(slice(None)),
-                        grazing_relative_rms=rel(g), nongrazing_relative_rms=rel(~g),
-                        profile_log10_n=us, profile_loss=losses, evaluations=prof.evaluations)
+    return LobeResidual(loss=float(r2.sum()), relative_rms=rel(slice(None)), grazing_relative_rms=rel(g),
+                        nongrazing_relative_rms=rel(~g))
+
+
+def lobe_residual(lobe, table: BsdfTable) -> LobeResidual:
+    """The residual of any `LobeFunction` (a scene fit's PhongLobe, say) against a BSDF tabulated by `tabulate`,
+    with the metric `intrinsic_fit` minimises: how far the scene's fit is from the material's own best."""
+    q = table.quadrature
+    return _residual_of(np.asarray(lobe(q.v, q.l), dtype=np.float64).reshape(-1, 3) - table.values, table)
 
 
 def intrinsic_fits(bsdf_eval, models=MODELS, quadrature: Quadrature | None = None) -> dict[str, IntrinsicFit]:
@@ -910,7 +943,8 @@ def mirror_phong_exponent(alpha):
 class ConversionResult:
     """Fitted shininess against a microfacet roughness sweep, and the measured error of the Walter conversion.
 
-    alphas : (A,) float64; fitted_n, predicted_n, ratio (fitted / predicted), relative_rms : {model: (A,) float64}
+    alphas : (A,) float64; fitted_n, predicted_n, ratio (fitted / predicted), relative_rms,
+    nongrazing_relative_rms (both directions within GRAZING_DEG) : {model: (A,) float64}
     for the models "blinn" (predicted by `walter_blinn_exponent`) and "phong" (by `mirror_phong_exponent`), and any
     other fitted model (predicted NaN); holds : {model: (lo, hi) alpha range, the longest run of consecutive sweep
     points with |ratio - 1| <= tolerance, or None}; best_model : (A,) the model of least relative RMS per alpha
@@ -922,6 +956,7 @@ class ConversionResult:
     predicted_n: dict
     ratio: dict
     relative_rms: dict
+    nongrazing_relative_rms: dict
     tolerance: float
     holds: dict
     best_model: tuple
@@ -976,16 +1011,19 @@ def roughness_conversion(material: str = "roughconductor", distribution: str = "
     quad = fit_quadrature()
     fitted = {m: np.empty(len(a)) for m in models}
     rel = {m: np.empty(len(a)) for m in models}
+    inner = {m: np.empty(len(a)) for m in models}
     for i, alpha in enumerate(a):
         spec = {"type": material, "distribution": distribution, "alpha": float(alpha), **(extra or {})}
         fits = intrinsic_fits(mitsuba_bsdf(spec, variant=variant), models, quad)
         for m in models:
             fitted[m][i] = fits[m].shininess
             rel[m][i] = fits[m].relative_rms
+            inner[m][i] = fits[m].nongrazing_relative_rms
     pred = {m: (_PREDICTIONS[m](a) if m in _PREDICTIONS else np.full(len(a), np.nan)) for m in models}
     ratio = {m: fitted[m] / pred[m] for m in models}
     holds = {m: (_longest_run(a, np.abs(ratio[m] - 1) <= tolerance) if m in _PREDICTIONS else None) for m in models}
     best = tuple(min(models, key=lambda m: rel[m][i]) for i in range(len(a)))
     return ConversionResult(material=material, distribution=distribution, alphas=a, fitted_n=fitted,
-                            predicted_n=pred, ratio=ratio, relative_rms=rel, tolerance=float(tolerance),
+                            predicted_n=pred, ratio=ratio, relative_rms=rel, nongrazing_relative_rms=inner,
+                            tolerance=float(tolerance),
                             holds=holds, best_model=best)

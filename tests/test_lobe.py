@@ -146,6 +146,16 @@ def test_intrinsic_fit_keeps_k_non_negative():
         assert abs(fit.relative_rms - 1) < 1e-12
 
 
+def test_lobe_residual_of_simple_multiples(clay):
+    table = L.tabulate(clay)
+    lam = L.PhongLobe(k_d=CLAY_RHO / math.pi)
+    assert L.lobe_residual(lam, table).relative_rms < 10 * F32_REL  # the Lambertian itself
+    for scale in (0.0, 2.0):  # |s y - y| / |y| = |s - 1| = 1, in every region
+        r = L.lobe_residual(L.PhongLobe(k_d=scale * CLAY_RHO / math.pi), table)
+        for x in (r.relative_rms, r.grazing_relative_rms, r.nongrazing_relative_rms):
+            assert abs(x - 1) < 10 * F32_REL
+
+
 def test_intrinsic_fit_of_nothing_is_zero():
     fit = L.intrinsic_fit(lambda v, l: np.zeros((len(v), 3)), "blinn")
     assert np.all(fit.lobe.k_d == 0) and np.all(fit.lobe.k_s == 0) and fit.loss == 0 and fit.relative_rms == 0
