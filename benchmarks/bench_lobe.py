@@ -7,7 +7,7 @@ run on the same table: a plain all-parameter nlopt fit of the classic model (LN_
 and log10 n, started from the material's BSDF-derived Phong values), with its loss against the projected optimum.
 
     PYTHONPATH=$PWD python benchmarks/bench_lobe.py [--repeat 5]
-    PYTHONPATH=$PWD python benchmarks/bench_lobe.py --conversions   # the alpha sweeps and Ngan's ranking
+    PYTHONPATH=$PWD python benchmarks/bench_lobe.py --conversions [--max-theta 80]   # alpha sweeps, Ngan's ranking
 """
 
 from __future__ import annotations
@@ -108,12 +108,13 @@ def bench_fits(repeat: int) -> None:
         print(f"| {mat} | {tb:.2f} | {eb} | {ratio:.6f} | {tb / tp:.1f}x |")
 
 
-def bench_conversions(tolerance: float) -> None:
+def bench_conversions(tolerance: float, max_theta: float) -> None:
+    print(f"fits over both directions within {max_theta:g} degrees of the normal")
     for material in ("roughconductor", "roughplastic"):
         for dist in ("beckmann", "ggx"):
             t = time.perf_counter()
             r = L.roughness_conversion(material, dist, models=("blinn", "phong", "normalized", "phong_schlick"),
-                                       tolerance=tolerance)
+                                       tolerance=tolerance, max_theta_deg=max_theta)
             print(f"\n{material}, {dist} ({time.perf_counter() - t:.1f} s); predicted n: blinn 2/alpha^2 - 2 "
                   f"(Walter et al. 2007), phong a quarter of it (mirror-lobe form)")
             print(r.table())
@@ -134,9 +135,10 @@ def main(argv=None) -> int:
     ap.add_argument("--repeat", type=int, default=5)
     ap.add_argument("--conversions", action="store_true", help="print the alpha sweeps instead of timings")
     ap.add_argument("--tolerance", type=float, default=0.1)
+    ap.add_argument("--max-theta", type=float, default=90.0, help="conversions: fit within this angle only")
     args = ap.parse_args(argv)
     if args.conversions:
-        bench_conversions(args.tolerance)
+        bench_conversions(args.tolerance, args.max_theta)
     else:
         bench_fits(args.repeat)
     return 0

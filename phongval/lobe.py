@@ -993,12 +993,13 @@ _PREDICTIONS = {"blinn": walter_blinn_exponent, "phong": mirror_phong_exponent}
 
 def roughness_conversion(material: str = "roughconductor", distribution: str = "beckmann", alphas=None,
                          models=("blinn", "phong"), tolerance: float = 0.1, variant: str | None = None,
-                         extra: dict | None = None) -> ConversionResult:
+                         extra: dict | None = None, max_theta_deg: float = 90.0) -> ConversionResult:
     """Fit `models` to Mitsuba's `material` (roughconductor or roughplastic) with `distribution` (beckmann or
     ggx) at each alpha (default 0.02 ... 0.5) and compare the fitted n with Walter's conversion.
 
     extra : further plugin parameters (e.g. {"diffuse_reflectance": 0.5}); roughconductor defaults to Mitsuba's
-    perfect mirror material (F = 1), so the fit sees D G alone."""
+    perfect mirror material (F = 1), so the fit sees D G alone. max_theta_deg : fit over both directions within
+    this angle of the normal only (`fit_quadrature`); 90 is the whole hemisphere."""
     if material not in ("roughconductor", "roughplastic"):
         raise InputError(f"roughness conversion: material: expected roughconductor or roughplastic, got {material!r}")
     if distribution not in ("beckmann", "ggx"):
@@ -1008,7 +1009,7 @@ def roughness_conversion(material: str = "roughconductor", distribution: str = "
     a = np.asarray([0.02, 0.05, 0.1, 0.15, 0.2, 0.3, 0.4, 0.5] if alphas is None else alphas, dtype=np.float64)
     if np.any(a <= 0) or np.any(a > 1):
         raise InputError("roughness conversion: alphas: expected values in (0, 1]")
-    quad = fit_quadrature()
+    quad = fit_quadrature(max_theta_deg=float(max_theta_deg))
     fitted = {m: np.empty(len(a)) for m in models}
     rel = {m: np.empty(len(a)) for m in models}
     inner = {m: np.empty(len(a)) for m in models}
