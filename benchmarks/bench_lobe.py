@@ -8,6 +8,7 @@ and log10 n, started from the material's BSDF-derived Phong values), with its lo
 
     PYTHONPATH=$PWD python benchmarks/bench_lobe.py [--repeat 5]
     PYTHONPATH=$PWD python benchmarks/bench_lobe.py --conversions [--max-theta 80]   # alpha sweeps, Ngan's ranking
+    PYTHONPATH=$PWD python benchmarks/bench_lobe.py --figures /tmp/lobe_figures     # the PNGs of each material
 """
 
 from __future__ import annotations
@@ -130,14 +131,35 @@ def bench_conversions(tolerance: float, max_theta: float) -> None:
                               f"{r.nongrazing_relative_rms['phong'][i]:.3f}" for i, a in enumerate(r.alphas)))
 
 
+def write_figures(out: str) -> None:
+    """The seed's lobe table, the white furnace and the (theta_h, theta_d) residual of each bench material's
+    intrinsic classic Phong, as PNGs in `out`."""
+    os.makedirs(out, exist_ok=True)
+    for scene_name, mat in MATERIALS:
+        bsdf = L.physical_bsdf(os.path.join(ROOT, "reference_scenes", scene_name), mat)
+        fit = L.intrinsic_fit(bsdf, "phong")
+        sl = L.lobe_slices(bsdf, fit.lobe, ambient=0.0)
+        L.plot_lobe_slices(sl, os.path.join(out, f"{mat}_lobes.png"),
+                           title=f"{mat} ({bsdf.plugin}) and its intrinsic classic Phong")
+        L.plot_albedo([L.directional_albedo(bsdf, name=bsdf.plugin),
+                       L.directional_albedo(fit.lobe, name="intrinsic phong")],
+                      os.path.join(out, f"{mat}_albedo.png"), title=f"{mat}: white furnace")
+        L.plot_halfdiff_residual(L.halfdiff_residual(bsdf, fit.lobe), os.path.join(out, f"{mat}_halfdiff.png"),
+                                 title=f"{mat}: intrinsic phong - {bsdf.plugin}")
+        print(f"{mat}: n = {fit.shininess:.4g}, rel RMS {fit.relative_rms:.3f}; figures in {out}")
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeat", type=int, default=5)
     ap.add_argument("--conversions", action="store_true", help="print the alpha sweeps instead of timings")
     ap.add_argument("--tolerance", type=float, default=0.1)
     ap.add_argument("--max-theta", type=float, default=90.0, help="conversions: fit within this angle only")
+    ap.add_argument("--figures", metavar="DIR", help="write each material's lobe, albedo and residual PNGs to DIR")
     args = ap.parse_args(argv)
-    if args.conversions:
+    if args.figures:
+        write_figures(args.figures)
+    elif args.conversions:
         bench_conversions(args.tolerance, args.max_theta)
     else:
         bench_fits(args.repeat)

@@ -64,6 +64,7 @@ SEED_INCIDENCES_DEG = (60.0, 25.0, 0.0)  # the incidences of the seed lecture's 
 LOG10_N_RANGE = (-1.0, 6.0)  # the shininess searched, as phongval's scene fits do (Ngan's fits reach 1.2e5)
 LOG10_N_SCAN_STEP = 0.25  # the coarse scan of log10 n before nlopt polishes the best point
 FINEST_PANEL = 1e-3  # rad: the smallest quadrature panel next to the mirror direction; resolves (V.R)^n to n ~ 1e6
+SPECULAR_FLOOR = 1e-6  # a specular part below this fraction of the data is float32 rounding of Mitsuba's values
 LUMINANCE = np.array([0.2126, 0.7152, 0.0722])  # Rec. 709 weights: the channel the figures plot
 
 # A lobe: (V (N, 3), L (N, 3)) float64 unit vectors in the local frame -> (N, 3) float64 radiance per unit I_L.
@@ -75,15 +76,6 @@ def _unit_dirs(theta: np.ndarray, phi: np.ndarray) -> np.ndarray:
     """(N, 3) float64 unit vectors at polar angle theta and azimuth phi (radians)."""
     st = np.sin(theta)
     return np.stack([st * np.cos(phi), st * np.sin(phi), np.cos(theta)], axis=-1)
-
-
-def _pow1m(h: np.ndarray, n: float) -> np.ndarray:
-    """(1 - h)^n as exp(n log1p(-h)), 0 where 1 - h <= 0 (the caster's stable form, phongval/shading.py)."""
-    h = np.asarray(h, dtype=np.float64)
-    ok = h < 1.0
-    out = np.zeros_like(h)
-    out[ok] = np.exp(n * np.log1p(-h[ok]))
-    return out
 
 
 @dataclass(frozen=True)
@@ -417,6 +409,7 @@ class IntrinsicFit:
     relative_rms : sqrt(E^2 / int int |data|^2), the residual as a fraction of the material's own lobe;
     grazing_relative_rms : the same over the pairs with theta_V or theta_L > GRAZING_DEG, against the data there;
     nongrazing_relative_rms : the same over the other pairs (both directions within GRAZING_DEG of the normal);
+    specular_fraction : the fitted specular lobe's RMS over the data's (below SPECULAR_FLOOR: no lobe, n undefined);
     profile_log10_n, profile_loss : (S,) float64, the scan of the profiled loss over log10 n; evaluations : how
     many values of n were tried."""
     model: str
@@ -425,6 +418,7 @@ class IntrinsicFit:
     relative_rms: float
     grazing_relative_rms: float
     nongrazing_relative_rms: float
+    specular_fraction: float
     profile_log10_n: np.ndarray
     profile_loss: np.ndarray
     evaluations: int
@@ -433,10 +427,16 @@ class IntrinsicFit:
     def shininess(self) -> float:
         return self.lobe.shininess
 
+    @property
+    def has_specular(self) -> bool:
+        """False when the fitted specular lobe is below SPECULAR_FLOOR of the data: n is then not determined."""
+        return self.specular_fraction > SPECULAR_FLOOR
+
     def to_dict(self) -> dict:
         """Plain values for JSON: the fitted parameters (n, RGB lists) and the residuals."""
         lobe = self.lobe
-        out = {"model": self.model, "k_d": lobe.k_d.tolist(), "k_s": lobe.k_s.tolist(), "n": lobe.shininess,
+        out = {"model": self.model, "k_d": lobe.k_d.tolist(), "k_s": lobe.k_s.tolist(),
+               "n": lobe.shininess if self.has_specular else None,
                "loss": self.loss, "relative_rms": self.relative_rms,
                "grazing_relative_rms": self.grazing_relative_rms,
                "nongrazing_relative_rms": self.nongrazing_relative_rms, "evaluations": self.evaluations}
@@ -529,10 +529,14 @@ class _Profile:
         loss = float(np.sum(self.yy - 2 * np.einsum("kc,kc->c", K, g) + np.einsum("kc,kl,lc->c", K, G, K)))
         return max(loss, 0.0), K
 
-    def residual(self, u: float, K: np.ndarray) -> np.ndarray:
-        """(N, 3) float64 model minus data at n = 10^u with the given K's."""
+    def residual(self, u: float, K: np.ndarray) -> tuple[np.ndarray, float]:
+        """((N, 3) float64 model minus data, the specular part's RMS over the data's) at n = 10^u with K's."""
         cols = _columns(self.model, 10.0 ** u, self.geo, self.mask, self.logc)
-        return np.einsum("nk,kc->nc", cols, K) - self.table.values
+        spec = np.einsum("nk,kc->nc", cols[:, 1:], K[1:])
+        w = self.table.quadrature.w
+        den = float(np.sum(self.yy))
+        frac = math.sqrt(float(np.einsum("n,nc,nc->", w, spec, spec)) / den) if den > 0 else 0.0
+        return np.einsum("nk,kc->nc", cols, K) - self.table.values, frac
 
 
 def _as_table(bsdf, quadrature: Quadrature | None) -> BsdfTable:
@@ -576,8 +580,10 @@ def intrinsic_fit(bsdf_eval, model: str = "phong", quadrature: Quadrature | None
     _, K = prof.solve(best_u)
     k_f = K[2] if K.shape[0] == 3 else np.zeros(3)
     lobe = PhongLobe(model=model, k_d=K[0], k_s=K[1], k_f=k_f, shininess=10.0 ** best_u)
-    r = _residual_of(prof.residual(best_u, K), table)
+    resid, spec_fraction = prof.residual(best_u, K)
+    r = _residual_of(resid, table)
     return IntrinsicFit(model=model, lobe=lobe, loss=r.loss, relative_rms=r.relative_rms,
+                        specular_fraction=spec_fraction,
                         grazing_relative_rms=r.grazing_relative_rms, nongrazing_relative_rms=r.nongrazing_relative_rms,
                         profile_log10_n=us, profile_loss=losses, evaluations=prof.evaluations)
 

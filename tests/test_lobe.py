@@ -53,6 +53,9 @@ def test_mitsuba_diffuse_is_rho_over_pi_times_cos_light(clay):
     want = CLAY_RHO[None, :] / math.pi * l[:, 2:3]
     np.testing.assert_allclose(got, want, rtol=F32_REL)
     assert clay.plugin == "SmoothDiffuse"
+    # the scalar variant (one eval call per pair, the fallback without libLLVM) gives the same closed form
+    scalar = L.physical_bsdf(ROOM, "clay", variant="scalar_rgb")
+    np.testing.assert_allclose(scalar(v[:8], l[:8]), want[:8], rtol=F32_REL)
 
 
 def test_phong_lobe_formulas_by_hand():
@@ -122,6 +125,7 @@ def test_intrinsic_fit_of_a_lambertian(clay):
         assert np.all(np.abs(fit.lobe.k_s) <= LAMBERT_KS_ABS), (model, fit.lobe.k_s)
         assert np.all(np.abs(fit.lobe.k_f) <= LAMBERT_KS_ABS), (model, fit.lobe.k_f)
         assert fit.relative_rms < 10 * F32_REL
+        assert not fit.has_specular and fit.to_dict()["n"] is None  # no lobe: n is not determined
 
 
 @pytest.mark.parametrize("model,n", [("phong", 57.0), ("normalized", 3.5), ("blinn", 2.2e3), ("phong_schlick", 140.0)])
