@@ -647,8 +647,11 @@ def lobe_slices(physical, phong: PhongLobe, incidence_deg=SEED_INCIDENCES_DEG, a
     """The seed lecture's table filled in: Phong's ambient, diffuse, specular and total lobes and the physical
     lobe at each incidence (degrees) for `samples` view angles from -90 to 90 degrees.
 
-    physical : a `LobeFunction` (a PhysicalBsdf); phong : the fitted PhongLobe; ambient : the seed's I_AL in units
-    of the light's I_L (the ambient lobe is K_A * ambient in every direction)."""
+    physical : a `LobeFunction` (a PhysicalBsdf); phong : the fitted PhongLobe (or PhongParams, the classic model);
+    ambient : the seed's I_AL in units of the light's I_L (the ambient lobe is K_A * ambient in every direction;
+    1 draws K_A as fitted, 0 leaves the ambient out of the total)."""
+    if isinstance(phong, PhongParams):
+        phong = phong_lobe_from_params(phong)
     if samples < 3:
         raise InputError(f"lobe slices: samples: expected an integer >= 3, got {samples}")
     inc = np.radians(np.asarray(incidence_deg, dtype=np.float64).reshape(-1))

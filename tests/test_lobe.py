@@ -4,6 +4,7 @@ Beckmann / Blinn-Phong relation where it should hold. Mitsuba's BSDFs are evalua
 
 from __future__ import annotations
 
+import importlib
 import math
 import os
 
@@ -24,6 +25,7 @@ RECOVER_N_REL = 1e-5  # a closed-form lobe refitted: n (nlopt's xtol 1e-6 in log
 RECOVER_K_REL = 1e-5  # ... and its K's
 LAMBERT_KS_ABS = 1e-6  # the brief's bound on K_S for a Lambertian
 CIRCLE_ABS = 1e-6  # the fitted circle of a diffuse slice: centre and radius, in lobe units (~0.2)
+MC_SIGMAS = 5.0  # Monte Carlo agreement: within 5 standard errors (a false alarm about once in 1.7 million)
 WALTER_REL = 0.10  # Walter et al. 2007: fitted Blinn-Phong n within 10% of 2/alpha^2 - 2 (measured 1-5%)
 
 
@@ -107,6 +109,33 @@ def test_albedo_closed_forms(clay):
     # a lobe far narrower than the distance to the horizon keeps the whole 2 pi/(n+1) at 60 degrees
     a = L.directional_albedo(L.PhongLobe(k_s=1.0, shininess=1e4), theta_deg=[60.0]).albedo[0, 0]
     assert abs(a / (2 * math.pi / (1e4 + 1)) - 1) < QUAD_REL
+
+
+def _mitsuba_albedo(bsdf: L.PhysicalBsdf, theta_deg: float, count: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """(mean, standard error) of Mitsuba's own importance-sampled estimator of the albedo: E[f cos / pdf]."""
+    import drjit as dr
+    import mitsuba
+
+    mv = importlib.import_module(f"mitsuba.{bsdf.variant}")
+    rng = np.random.default_rng(seed)
+    u = rng.random((3, count))
+    si = dr.zeros(mv.SurfaceInteraction3f, count)
+    v = at(theta_deg)[0]
+    si.wi = mv.Vector3f(np.full(count, v[0]), np.zeros(count), np.full(count, v[2]))
+    si.sh_frame = mv.Frame3f(mv.Vector3f(0, 0, 1))
+    _, weight = bsdf.bsdf.sample(mitsuba.BSDFContext(), si, mv.Float(u[0]), mv.Point2f(u[1], u[2]))
+    w = np.array(weight, dtype=np.float64).reshape(3, count)
+    return w.mean(axis=1), w.std(axis=1) / math.sqrt(count)
+
+
+def test_albedo_of_a_microfacet_bsdf_matches_mitsubas_sampling():
+    # an independent estimator: Mitsuba's own sample() weights f cos / pdf average to the same integral
+    gold = L.mitsuba_bsdf({"type": "roughconductor", "material": "Au", "distribution": "ggx", "alpha": 0.2})
+    thetas = (0.0, 45.0, 80.0)
+    quad = L.directional_albedo(gold, theta_deg=thetas).albedo
+    for k, t in enumerate(thetas):
+        mean, se = _mitsuba_albedo(gold, t, 1 << 20, seed=k)
+        assert np.all(np.abs(quad[k] - mean) < MC_SIGMAS * se + F32_REL), (t, quad[k], mean, se)
 
 
 def test_fit_quadrature_integrates_the_product_of_hemispheres():
