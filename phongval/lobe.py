@@ -43,6 +43,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ._mitsuba import choose_variant, clean_mitsuba_message
 from .errors import InputError, SceneError
 from .scene import PhongParams
 
@@ -247,12 +248,6 @@ def _using_variant(variant: str):
             mi.set_variant(old)
 
 
-def _variant(variant: str | None) -> str:
-    from ._mitsuba import choose_variant
-
-    return choose_variant(variant)
-
-
 def physical_bsdfs(scene_xml_path: str, variant: str | None = None,
                    uv: tuple[float, float] = (0.5, 0.5)) -> dict[str, PhysicalBsdf]:
     """Every material of a Mitsuba scene as a `PhysicalBsdf`, keyed by phongval's material name.
@@ -261,11 +256,9 @@ def physical_bsdfs(scene_xml_path: str, variant: str | None = None,
     wrapper's own front and back all stay as Mitsuba built them, which `Material.bsdf_params` summarises only).
     Names follow `phongval.scene.load_scene`: the BSDF's id, else ``<shape id>.bsdf``; an emitting shape's material
     is named after the shape."""
-    from ._mitsuba import clean_mitsuba_message
-
     if not os.path.isfile(scene_xml_path):
         raise SceneError(f"{scene_xml_path}: scene file not found")
-    var = _variant(variant)
+    var = choose_variant(variant)
     with _using_variant(var) as mi:
         try:
             ms = mi.load_file(scene_xml_path, optimize=False)
@@ -294,9 +287,7 @@ def physical_bsdf(scene_xml_path: str, material_name: str, variant: str | None =
 
 def mitsuba_bsdf(spec: dict, name: str = "", variant: str | None = None) -> PhysicalBsdf:
     """A `PhysicalBsdf` from a Mitsuba plugin dictionary, e.g. {"type": "roughconductor", "alpha": 0.1}."""
-    from ._mitsuba import clean_mitsuba_message
-
-    var = _variant(variant)
+    var = choose_variant(variant)
     with _using_variant(var) as mi:
         try:
             obj = mi.load_dict(dict(spec))
