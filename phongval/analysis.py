@@ -17,6 +17,7 @@ from .noise import noise_variance
 from .shading import light_geometry, orient
 
 __all__ = ["image_metrics", "flip_map", "pixel_angles", "angle_bins", "Departure", "material_departure", "exact_split",
+           "local_pairs",
            "METRICS", "ANGLE_BIN_DEG"]
 
 METRICS = ("rmse", "rel_mse", "smape", "flip", "ciede2000")
@@ -64,7 +65,8 @@ def image_metrics(reference: np.ndarray, test: np.ndarray, mask: np.ndarray | No
 
 
 def pixel_angles(scene, caster, gbuffer=None) -> dict:
-    """Angles in degrees at pixel centres, per light: theta_i, theta_o, alpha, theta_h (H, W, n_l); NaN where the
+    """Angles in degrees at pixel centres, per light: theta_i, theta_o, alpha, theta_h (H, W, n_l), and v_dot_l,
+    the cosine between V and L (which places V and L in the local frame up to the azimuth); NaN where the
     light does not contribute or nothing is hit. Also `material` (H, W). gbuffer: the pixel-centre G-buffer, cast
     when not given."""
     cam = scene.camera
@@ -73,7 +75,7 @@ def pixel_angles(scene, caster, gbuffer=None) -> dict:
     V = g.view
     nl = len(scene.lights)
     shape = (cam.height, cam.width, nl)
-    out = {k: np.full(shape, np.nan) for k in ("theta_i", "theta_o", "alpha", "theta_h")}
+    out = {k: np.full(shape, np.nan) for k in ("theta_i", "theta_o", "alpha", "theta_h", "v_dot_l")}
     cos_o = np.einsum("ij,ij->i", N, V)
     for li, ls in enumerate(light_geometry(caster, g, N, reflect)):
         L, ndl, h, lit = ls.L, ls.ndl, ls.h, ls.lit
@@ -81,11 +83,30 @@ def pixel_angles(scene, caster, gbuffer=None) -> dict:
         Hv /= np.maximum(np.linalg.norm(Hv, axis=1, keepdims=True), 1e-300)
         deg = lambda c: np.degrees(np.arccos(np.clip(c, -1, 1)))  # noqa: E731
         vals = {"theta_i": deg(ndl), "theta_o": deg(cos_o), "alpha": np.degrees(2 * np.arcsin(np.sqrt(
-            np.clip(np.where(np.isfinite(h), h, 1.0) / 2, 0, 1)))), "theta_h": deg(np.einsum("ij,ij->i", N, Hv))}
+            np.clip(np.where(np.isfinite(h), h, 1.0) / 2, 0, 1)))), "theta_h": deg(np.einsum("ij,ij->i", N, Hv)),
+            "v_dot_l": np.einsum("ij,ij->i", V, L)}
         for k, v in vals.items():
             out[k][..., li] = np.where(lit, v, np.nan).reshape(cam.height, cam.width)
     out["material"] = g.material.reshape(cam.height, cam.width)
     return out
+
+
+def local_pairs(angles: dict, mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(V, L) unit directions in a local frame (N = +z, L in the x-z plane), one pair per pixel of `mask` and light
+    that reaches it, from pixel_angles: V's azimuth relative to L follows from V.L = cos(theta_i) cos(theta_o) +
+    sin(theta_i) sin(theta_o) cos(phi). Shapes (P, 3), float64; what a BSDF-space view needs to mark the angles a
+    scene observes."""
+    ti, to, vl = (np.radians(angles[k][mask]) if k != "v_dot_l" else angles[k][mask]
+                  for k in ("theta_i", "theta_o", "v_dot_l"))
+    ok = np.isfinite(ti) & np.isfinite(to) & np.isfinite(vl)
+    ti, to, vl = ti[ok], to[ok], vl[ok]
+    l = np.stack([np.sin(ti), np.zeros_like(ti), np.cos(ti)], axis=1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        cphi = (vl - np.cos(ti) * np.cos(to)) / (np.sin(ti) * np.sin(to))
+    cphi = np.clip(np.nan_to_num(cphi, nan=1.0), -1.0, 1.0)
+    sphi = np.sqrt(1.0 - cphi ** 2)
+    v = np.stack([np.sin(to) * cphi, np.sin(to) * sphi, np.cos(to)], axis=1)
+    return v, l
 
 
 def angle_bins(angle: np.ndarray, residual: np.ndarray, sigma: np.ndarray, reference: np.ndarray,

@@ -30,10 +30,12 @@ import numpy as np
 
 from .adaptive import LEVELS as AUTO_LEVELS
 from .adaptive import adaptive_basis
-from .analysis import exact_split, flip_map, material_departure, pixel_angles
+from .analysis import exact_split, flip_map, local_pairs, material_departure, pixel_angles
 from .errors import InputError, OutputError, PhongvalError, SceneError
 from .fitting import FitConfig, FitResult, fit_material, material_data
 from .imageio import atomic_path, check_output, deferred_interrupt
+from .lobe import (directional_albedo, intrinsic_fits, lobe_residual, lobe_slices, observed_ranges, phong_lobe_from_params,
+                   physical_bsdfs, plot_albedo, plot_halfdiff_residual, plot_lobe_slices, tabulate, halfdiff_residual)
 from .mitsuba_phong import export_fitted_xml
 from .noise import noise_variance
 from .raycast import RayCaster
@@ -48,6 +50,7 @@ __all__ = ["SceneOptions", "ReferenceOptions", "CasterOptions", "FitOptions", "R
            "run_key", "up_to_date", "scene_label", "provenance", "validate_many", "fit_scene", "fit_json"]
 
 log = logging.getLogger("phongval")
+LOBE_DPI = 90  # the lobe figures' resolution: the seed's table (11 in wide) is then 990 px, within MAX_FIGURE_WIDTH
 
 Progress = Callable[[str], Callable[[int, int], None] | None]
 """A factory of progress callbacks: progress(label) -> callback(done, total), or None for no progress."""
@@ -462,8 +465,79 @@ def _index_entry(label: str, f: FitResult, dep, page: str, md: str, context: dic
             "anomalies": "; ".join(anomalies(f, context)) or "-"}
 
 
+LOBE_MODEL_LABELS = {"phong": "classic Phong (the seed's)", "normalized": "normalised Phong",
+                     "blinn": "Blinn-Phong", "phong_schlick": "Phong with Schlick's Fresnel on K_S"}
+
+
+def _physical_bsdfs(scene_path: str, variant: str | None) -> dict:
+    """The scene's BSDFs as Mitsuba builds them, for the BSDF-space view; empty (with a warning) when Mitsuba cannot
+    give them, since the view is an addition to the report, not a condition of it."""
+    try:
+        return physical_bsdfs(scene_path, variant)
+    except PhongvalError as exc:
+        log.warning("BSDF-space view left out: %s", exc)
+        return {}
+
+
+def _lobe_view(physical, f: FitResult, v: np.ndarray, l: np.ndarray, files: str) -> tuple[dict, list]:
+    """The material in BSDF space: the seed's lobe table (the fitted Phong's ambient, diffuse, specular and total
+    lobes beside the physical lobe at 60, 25 and 0 degrees, the observed range marked), directional albedo of both,
+    the (theta_h, theta_d) residual where the scene has pixels, and the intrinsic best fit of each model of the
+    family over the whole hemisphere (Ngan et al. 2005's metric), with the scene fit measured the same way.
+    Returns (the JSON record, [(caption, file name, PNG bytes)])."""
+    o = f.optimum
+    scene_fit = PhongParams(k_a=o["k_a"], k_d=o["k_d"], k_s=o["k_s"] if o["n"] is not None else 0.0,
+                            shininess=o["n"] if o["n"] is not None else 1.0)
+    lobe = phong_lobe_from_params(scene_fit)
+    table = tabulate(physical)
+    fits = intrinsic_fits(table)
+    here = lobe_residual(lobe, table)
+    os.makedirs(files, exist_ok=True)
+    figs = []
+    observed = observed_ranges(v, l) if len(v) else None
+    for cap, name, draw in (
+            ("The seed's lobe table: fitted Phong (solid) and the physical BSDF (dashed)", "lobes.png",
+             lambda path: plot_lobe_slices(lobe_slices(physical, lobe, ambient=0.0), path, observed=observed,
+                                           dpi=LOBE_DPI)),
+            ("Directional albedo (white furnace)", "albedo.png",
+             lambda path: plot_albedo([directional_albedo(physical, name="physical BSDF"),
+                                       directional_albedo(lobe, name="fitted Phong (no K_A)")], path, dpi=LOBE_DPI)),
+            ("Residual over (theta_h, theta_d); hatched where the scene has no pixels", "halfdiff.png",
+             lambda path: plot_halfdiff_residual(halfdiff_residual(physical, lobe, observed=np.stack([v, l], axis=1)
+                                                                   if len(v) else None), path, dpi=LOBE_DPI))):
+        path = os.path.join(files, name)
+        draw(path)
+        with open(path, "rb") as fh:
+            figs.append((cap, name, fh.read()))
+    record = {"intrinsic": {m: fit.to_dict() for m, fit in fits.items()},
+              "scene_fit": dataclasses.asdict(here),
+              "observed_pairs": int(len(v)), "observed_theta_o": observed}
+    return record, figs
+
+
+def lobe_sentences(record: dict) -> list[str]:
+    """What the BSDF-space view says in words: how far the scene's fit is from the material's intrinsic best Phong
+    and which model of the family would fix the departure most (away from grazing, where Ngan's metric is
+    dominated by the 1/cos growth of microfacet lobes)."""
+    intr = record["intrinsic"]
+    best = intr["phong"]
+    here = record["scene_fit"]
+    out = [f"In BSDF space over the whole hemisphere (Ngan et al. 2005's metric), the material's own best classic "
+           f"Phong leaves {100 * best['relative_rms']:.0f}% RMS ({100 * best['nongrazing_relative_rms']:.0f}% "
+           f"within 70 degrees of the normal); this scene's fit leaves {100 * here['relative_rms']:.0f}% "
+           f"({100 * here['nongrazing_relative_rms']:.0f}%). The scene's fit sees only the angles its pixels cover; "
+           f"the intrinsic fit weighs the whole hemisphere, where grazing angles dominate the metric."]
+    ranked = sorted(intr.items(), key=lambda kv: kv[1]["nongrazing_relative_rms"])
+    m, fit = ranked[0]
+    if m != "phong" and fit["nongrazing_relative_rms"] < 0.9 * best["nongrazing_relative_rms"]:
+        out.append(f"{LOBE_MODEL_LABELS[m]} would cut the residual within 70 degrees of the normal from "
+                   f"{100 * best['nongrazing_relative_rms']:.0f}% to {100 * fit['nongrazing_relative_rms']:.0f}%.")
+    return out
+
+
 def _write_reports(stage: str, label: str, run: FitRun, caster: RayCaster, centres, corr: Correspondence,
-                   timings: dict, fitted_ref: Reference | None, made_by: dict) -> tuple[dict, list[dict], dict]:
+                   timings: dict, fitted_ref: Reference | None, made_by: dict, config_variant: str | None
+                   ) -> tuple[dict, list[dict], dict, dict]:
     """Departures, exact splits (with fitted_ref, Mitsuba's render of the fitted Phong) and report pages of every
     fitted material, the scene's index and MTL, into `stage`."""
     scene, ref, fits, basis = run.scene, run.reference, run.fits, run.basis
@@ -475,7 +549,8 @@ def _write_reports(stage: str, label: str, run: FitRun, caster: RayCaster, centr
     context = {"overrides": ref.meta.get("overrides", []), "correspondence": corr.to_dict(), "timings": timings,
                "provenance": made_by}
     flip_error = flip_map(ref.mean, phong) if fits else None  # one FLIP map; each material averages its pixels
-    departures, entries, splits = {}, [], {}
+    departures, entries, splits, lobes = {}, [], {}, {}
+    physical = _physical_bsdfs(scene.path, config_variant) if fits else {}
     for name, f in fits.items():
         mask = np.zeros(H * W, bool)
         mask[f.extra["pixel_index"]] = True
@@ -486,6 +561,11 @@ def _write_reports(stage: str, label: str, run: FitRun, caster: RayCaster, centr
         if fitted_ref is not None:
             ctx["split"] = exact_split(ref, fitted_ref, phong, mask, angles, [li.name for li in scene.lights])
             splits[name] = {k: v for k, v in ctx["split"].items() if k != "maps"}
+        if name in physical:
+            v, lv = local_pairs(angles, mask)
+            lobes[name], ctx["extra_figures"] = _lobe_view(physical[name], f, v, lv,
+                                                           os.path.join(stage, f"{name.replace(os.sep, '_')}_files"))
+            ctx["lobe_sentences"] = lobe_sentences(lobes[name])
         page, md = write_material_report(stage, label, f, dep, ref.mean, ctx)
         entries.append(_index_entry(label, f, dep, page, md, ctx))
     for name, why in run.skipped.items():
@@ -493,7 +573,7 @@ def _write_reports(stage: str, label: str, run: FitRun, caster: RayCaster, centr
                         "n": "-", "reduced_chi2": "-", "chi2_noise": "-", "flip": "-", "anomalies": "-"})
     write_index(stage, entries)
     write_mtl(os.path.join(stage, "materials.mtl"), fits)
-    return departures, entries, splits
+    return departures, entries, splits, lobes
 
 
 def _validation_document(run: FitRun, key: str, config: ValidateConfig, corr: Correspondence, timings: dict,
@@ -555,8 +635,8 @@ def validate(scene_path: str, out: str | None = None, config: ValidateConfig = V
             t_split = time.perf_counter()
             fitted_ref = _render_fitted(scene_path, run, config, stage, progress)
             timings["split_render_s"] = time.perf_counter() - t_split
-        departures, entries, splits = _write_reports(stage, label, run, caster, centres, corr, timings, fitted_ref,
-                                                     made_by)
+        departures, entries, splits, lobes = _write_reports(stage, label, run, caster, centres, corr, timings,
+                                                            fitted_ref, made_by, config.reference.variant)
         fitted_xml_error = _export_fitted(scene_path, run.fits, stage, out)
         timings["analysis_and_report_s"] = time.perf_counter() - t
         timings["total_s"] = time.perf_counter() - t_all
@@ -564,6 +644,8 @@ def validate(scene_path: str, out: str | None = None, config: ValidateConfig = V
                        if f != "fit.json" and not f.startswith(".phongval-"))
         doc = _validation_document(run, key, config, corr, timings, departures, splits, entries, files, made_by,
                                    fitted_xml_error)
+        for n, rec in lobes.items():
+            doc["materials"][n]["lobe"] = rec
         with atomic_path(os.path.join(stage, "fit.json")) as tmp:
             with open(tmp, "w") as fh:
                 json.dump(doc, fh, indent=1, default=float)

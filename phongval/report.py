@@ -23,7 +23,7 @@ from .viewer import VIEWER_SCRIPT, VIEWER_STYLE, comparison_html, png_bytes
 __all__ = ["write_material_report", "write_index", "write_mtl", "pyplot", "save_figure", "verdict", "anomalies",
            "thumbnail_png", "split_sentence", "MAX_FIGURE_WIDTH", "NOISE_VERDICT"]
 
-MAX_FIGURE_WIDTH = 512  # pixels
+MAX_FIGURE_WIDTH = 1024  # pixels: a figure strip of four images, each about 250 px wide
 NOISE_VERDICT = 2.0  # noise-only reduced chi-square up to which Phong "reproduces the material within the noise"
 MIN_BIN_FRACTION = 0.02  # an angle bin speaks for the verdict when it holds at least this share of the pixels
 THUMB_WIDTH = 160  # pixels, reference | Phong side by side
@@ -326,6 +326,7 @@ def verdict(fit, dep, context: dict | None = None) -> list[str]:
             text += (f" It departs most at {key} {lo:.0f}-{hi:.0f} degrees (light {light}): {100 * rel:.3g}% RMS of "
                      f"the signal there.")
         out.append(text)
+    out += list((context or {}).get("lobe_sentences", []))
     if (context or {}).get("split"):
         out.append(split_sentence(context["split"]))
     found = anomalies(fit, context)
@@ -357,6 +358,7 @@ def write_material_report(folder: str, scene_label: str, fit, dep, reference_mea
     figs = [("Reference, Phong fit and residuals", "strip.png",
              figure_strip(reference_mean, dep.phong, dep, os.path.join(files, "strip.png"))),
             ("Residuals by angle, per light", "angles.png", figure_angles(dep, os.path.join(files, "angles.png")))]
+    figs += list(context.get("extra_figures", []))  # written by the caller into <material>_files/ (BSDF space)
     if context.get("split"):
         figs.append(("Departure split: material, transport, total", "split.png",
                      figure_split(context["split"], os.path.join(files, "split.png"))))

@@ -26,7 +26,7 @@ LAYERS = [
     {"scene", "mitsuba_phong"},
     {"raycast"},
     {"shading", "reference"},
-    {"adaptive", "fitting"},
+    {"adaptive", "fitting", "lobe"},
     {"analysis", "regress"},
     {"report"},
     {"pipeline"},

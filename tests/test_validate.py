@@ -66,10 +66,12 @@ def test_validate_end_to_end(tmp_path):
     # the HTML page is self-contained: its images are data URIs, nothing is fetched
     page = (out / "blue_plastic.html").read_text()
     assert "data:image/png;base64," in page and not re.search(r"src=['\"](?!data:)", page)
-    # PNG figures at most 512 px wide
+    # PNG figures at most MAX_FIGURE_WIDTH wide
     import OpenImageIO as oiio
+
+    from phongval.report import MAX_FIGURE_WIDTH
     for png in (out / "blue_plastic_files").iterdir():
-        assert oiio.ImageInput.open(str(png)).spec().width <= 512
+        assert oiio.ImageInput.open(str(png)).spec().width <= MAX_FIGURE_WIDTH
     # MTL: Kd = pi K_D (albedo convention), Ns = n
     mtl = (out / "materials.mtl").read_text()
     block = mtl.split("newmtl blue_plastic")[1]
