@@ -26,11 +26,13 @@ REL_MSE_EPS = 1e-2  # relative MSE denominator floor, as a fraction of the squar
 
 
 def flip_map(reference: np.ndarray, test: np.ndarray) -> np.ndarray:
-    """The per-pixel HDR-FLIP error (H, W) of test against reference, both clamped at 0 (flip-evaluator)."""
-    import flip_evaluator as flip
+    """The per-pixel HDR-FLIP error (H, W) of test against reference, both clamped at 0 (flip-evaluator). FLIP needs
+    a whole image, so a non-finite pixel is evaluated as 0 here; image_metrics leaves such pixels out of every
+    average and counts them."""
+    import flip_evaluator as flip  # heavy (its CUDA/C++ extension); only the report's metrics need it
 
-    ref = np.maximum(np.nan_to_num(np.asarray(reference, np.float64)), 0).astype(np.float32)
-    tst = np.maximum(np.nan_to_num(np.asarray(test, np.float64)), 0).astype(np.float32)
+    ref = np.maximum(np.where(np.isfinite(reference), reference, 0.0), 0).astype(np.float32)
+    tst = np.maximum(np.where(np.isfinite(test), test, 0.0), 0).astype(np.float32)
     err, _, _ = flip.evaluate(ref, tst, "HDR", applyMagma=False)
     return np.asarray(err)
 
@@ -39,14 +41,19 @@ def image_metrics(reference: np.ndarray, test: np.ndarray, mask: np.ndarray | No
                   flip_error: np.ndarray | None = None) -> dict:
     """RMSE, relative MSE ((t - r)^2 / (r^2 + eps)), SMAPE, mean FLIP (HDR, on the whole image, averaged over the
     mask) and mean CIEDE2000 (both images scaled by the reference's 99th percentile, then sRGB -> XYZ -> Lab).
-    flip_error: flip_map(reference, test) when the caller already has it (one map serves every material's mask)."""
-    import colour
+    flip_error: flip_map(reference, test) when the caller already has it (one map serves every material's mask).
+    Pixels of the mask where either image is NaN or infinite are left out of every metric and counted in
+    `nonfinite_pixels`, never silently replaced."""
+    import colour  # heavy (colour-science imports scipy and its datasets); only the report's metrics need it
 
-    ref = np.nan_to_num(np.asarray(reference, np.float64))
-    tst = np.nan_to_num(np.asarray(test, np.float64))
+    ref = np.asarray(reference, np.float64)
+    tst = np.asarray(test, np.float64)
     m = np.ones(ref.shape[:2], bool) if mask is None else np.asarray(mask, bool)
+    finite = np.all(np.isfinite(ref), axis=-1) & np.all(np.isfinite(tst), axis=-1)
+    nonfinite = int(np.count_nonzero(m & ~finite))
+    m = m & finite
     if not m.any():
-        return {k: float("nan") for k in METRICS}
+        return {**{k: float("nan") for k in METRICS}, "nonfinite_pixels": nonfinite}
     r, t = ref[m], tst[m]
     d = t - r
     top = float(np.max(np.abs(r))) or 1.0
@@ -61,6 +68,7 @@ def image_metrics(reference: np.ndarray, test: np.ndarray, mask: np.ndarray | No
         lab_r = colour.XYZ_to_Lab(colour.sRGB_to_XYZ(np.maximum(r, 0) / scale, apply_cctf_decoding=False))
         lab_t = colour.XYZ_to_Lab(colour.sRGB_to_XYZ(np.maximum(t, 0) / scale, apply_cctf_decoding=False))
         out["ciede2000"] = float(np.nanmean(colour.delta_E(lab_r, lab_t, method="CIE 2000")))
+    out["nonfinite_pixels"] = nonfinite
     return out
 
 

@@ -326,6 +326,10 @@ def verdict(fit, dep, context: dict | None = None) -> list[str]:
             text += (f" It departs most at {key} {lo:.0f}-{hi:.0f} degrees (light {light}): {100 * rel:.3g}% RMS of "
                      f"the signal there.")
         out.append(text)
+    bad = dep.metrics.get("nonfinite_pixels", 0)
+    if bad:
+        out.append(f"{bad} of the material's pixels are NaN or infinite in the reference or the Phong image: they "
+                   f"are left out of every metric.")
     out += list((context or {}).get("lobe_sentences", []))
     if (context or {}).get("split"):
         out.append(split_sentence(context["split"]))

@@ -36,6 +36,25 @@ def test_image_metrics_closed_forms():
     assert image_metrics(ref, test)["flip"] > 0.01  # FLIP sees the change where it is
 
 
+def test_image_metrics_count_nonfinite_pixels_and_leave_them_out():
+    """A NaN or an infinity is neither averaged as 0 nor allowed to poison a metric: the metrics equal those of the
+    same images with those pixels masked out, and the count says how many there were."""
+    rng = np.random.default_rng(1)
+    ref = rng.uniform(0.1, 1.0, (24, 32, 3))
+    test = ref + 0.05
+    test[3, 4, 1] = np.nan
+    test[10, 20] = np.inf
+    ref[5, 6, 2] = -np.inf
+    m = image_metrics(ref, test)
+    assert m["nonfinite_pixels"] == 3
+    assert m["rmse"] == pytest.approx(0.05, rel=1e-12)  # the finite pixels' offset, exactly
+    keep = np.ones(ref.shape[:2], bool)
+    keep[3, 4] = keep[10, 20] = keep[5, 6] = False
+    fine = image_metrics(np.where(np.isfinite(ref), ref, 0), np.where(np.isfinite(test), test, 0), keep)
+    for k in ("rmse", "rel_mse", "smape", "ciede2000"):
+        assert m[k] == pytest.approx(fine[k], rel=1e-12), k
+
+
 def test_angle_bins_count_and_average():
     angle = np.array([[5.0, 15.0, 15.0, 95.0]])
     residual = np.array([[[1, 1, 1], [2, 2, 2], [4, 4, 4], [0, 0, 0]]], float)
@@ -61,7 +80,8 @@ def test_validate_end_to_end(tmp_path):
         assert (out / f).is_file(), f
     doc = json.loads((out / "fit.json").read_text())
     mat = doc["materials"]["blue_plastic"]
-    assert set(mat["departure"]["metrics"]) == {"rmse", "rel_mse", "smape", "flip", "ciede2000"}
+    assert set(mat["departure"]["metrics"]) == {"rmse", "rel_mse", "smape", "flip", "ciede2000", "nonfinite_pixels"}
+    assert mat["departure"]["metrics"]["nonfinite_pixels"] == 0
     assert doc["correspondence"]["passed"] and doc["timings"]["total_s"] > 0
     # the HTML page is self-contained: its images are data URIs, nothing is fetched
     page = (out / "blue_plastic.html").read_text()
