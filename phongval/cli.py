@@ -18,8 +18,8 @@ from tqdm import tqdm
 from . import pipeline, regress
 from .errors import InputError, PhongvalError
 from .imageio import atomic_path, check_output, write_image
-from .pipeline import (CasterOptions, FitOptions, ReferenceOptions, ReportOptions, SceneOptions, ValidateConfig,
-                       ValidationResult)
+from .pipeline import (AUTO_START_SPP, CasterOptions, FitOptions, ReferenceOptions, ReportOptions, SceneOptions,
+                       ValidateConfig, ValidationResult)
 from .batch import run_batch
 from .reference import INTEGRATORS, check_correspondence, default_integrator, save_reference
 from .scene import SPOT_FALLOFFS, PhongParams, load_scene
@@ -133,6 +133,16 @@ def _batches(text: str) -> int:
     return v
 
 
+def _spp(text: str):
+    """--spp of validate: a positive integer, or `auto`."""
+    if text == "auto":
+        return "auto"
+    try:
+        return _positive_int(text)
+    except argparse.ArgumentTypeError:
+        raise argparse.ArgumentTypeError(f"expected a positive integer or 'auto', got {text!r}") from None
+
+
 def _supersample(text: str):
     """--supersample: a positive k (k x k stratified samples per pixel) or `auto` (adaptive, to the reference
     noise)."""
@@ -183,8 +193,11 @@ def _add_reference_options(p: argparse.ArgumentParser, spp: int = QUICK_SPP, bat
     p.add_argument("--integrator", choices=INTEGRATORS, default=None,
                    help="Mitsuba integrator (default: the scene's own when it is path or direct, else path)")
     if scene_spp:
-        p.add_argument("--spp", type=_positive_int, default=None, metavar="N",
-                       help=f"samples per pixel (default: the scene's own sample_count, at least {spp})")
+        p.add_argument("--spp", type=_spp, default="auto", metavar="N|auto",
+                       help=f"samples per pixel, or auto (the default): from {AUTO_START_SPP} spp, double the "
+                            f"batches until another doubling would not change any material's fit")
+        p.add_argument("--max-spp", type=_positive_int, default=ReferenceOptions.max_spp, metavar="N",
+                       help=f"cap of --spp auto (default {ReferenceOptions.max_spp})")
         p.set_defaults(min_spp=spp)
     else:
         p.add_argument("--spp", type=_positive_int, default=spp, metavar="N",
@@ -257,7 +270,8 @@ def scene_options(args) -> SceneOptions:
 
 
 def reference_options(args) -> ReferenceOptions:
-    return ReferenceOptions(integrator=args.integrator, spp=args.spp, min_spp=getattr(args, "min_spp", 1),
+    extra = {"max_spp": args.max_spp} if getattr(args, "max_spp", None) is not None else {}
+    return ReferenceOptions(integrator=args.integrator, spp=args.spp, min_spp=getattr(args, "min_spp", 1), **extra,
                             batches=args.batches, seed=args.seed, max_depth=args.max_depth, variant=args.variant,
                             cache_dir=args.cache_dir, use_cache=not args.no_cache,
                             path=getattr(args, "reference", None))
@@ -313,6 +327,10 @@ def validation_summary(result: ValidationResult) -> list[str]:
         m = f["departure"]["metrics"]
         lines.append(f"  {name}: RMSE {m['rmse']:.4g}, rel. MSE {m['rel_mse']:.3g}, SMAPE {m['smape']:.3g}, "
                      f"FLIP {m['flip']:.3g}, CIEDE2000 {m['ciede2000']:.3g}")
+    auto = doc.get("spp_auto")
+    if auto:
+        steps = ", ".join(f"{st['spp']}" for st in auto["stages"])
+        lines.append(f"spp auto: {auto['spp']} spp ({steps}); stopped: {auto['rule']}")
     c = doc["correspondence"]
     mm = c.get("mismatched_pixels", 0)
     lines.append(f"correspondence: {c['mask_mismatches']} mask mismatches, position {c['max_position_error']:.1e} "

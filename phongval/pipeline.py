@@ -50,6 +50,11 @@ __all__ = ["SceneOptions", "ReferenceOptions", "CasterOptions", "FitOptions", "R
            "run_key", "up_to_date", "scene_label", "provenance", "validate_many", "fit_scene", "fit_json"]
 
 log = logging.getLogger("phongval")
+AUTO_START_SPP = 64  # --spp auto's first reference
+AUTO_SPP_PER_BATCH = 8  # every batch of --spp auto has as many samples: a doubling adds as many batches again
+AUTO_NOISE_SHARE = 0.10  # a material is settled when the noise explains under this share of the residual variance
+AUTO_WIDTH_CHANGE = 0.10  # ... or when its 68% widths moved by less than this fraction over the last doubling
+AUTO_WIDTH_PARAMS = ("k_d.g", "k_s.g", "n")
 LOBE_DPI = 90  # the lobe figures' resolution: the seed's table (11 in wide) is then 990 px, within MAX_FIGURE_WIDTH
 
 Progress = Callable[[str], Callable[[int, int], None] | None]
@@ -89,8 +94,9 @@ class ReferenceOptions:
     scene's own sample_count, at least min_spp. path: an existing reference EXR to use instead of rendering.
     cache_dir None: $PHONGVAL_CACHE or ~/.cache/phongval; use_cache False: neither read nor write it."""
     integrator: str | None = None
-    spp: int | None = None
+    spp: int | str | None = None
     min_spp: int = 256
+    max_spp: int = 4096
     batches: int = 16
     seed: int = 0
     max_depth: int | None = None
@@ -102,14 +108,19 @@ class ReferenceOptions:
     def __post_init__(self):
         if self.integrator is not None and self.integrator not in INTEGRATORS:
             _bad(self, "integrator", f"one of {', '.join(INTEGRATORS)} or None", self.integrator)
-        for name in ("spp", "max_depth"):
-            if getattr(self, name) is not None:
-                _positive(self, name)
+        if self.spp is not None and self.spp != "auto":
+            _positive(self, "spp", "a positive integer, 'auto' or None")
+        if self.max_depth is not None:
+            _positive(self, "max_depth")
         _positive(self, "min_spp")
+        if not isinstance(self.max_spp, int) or self.max_spp < AUTO_START_SPP:
+            _bad(self, "max_spp", f"an integer >= {AUTO_START_SPP} (where --spp auto starts)", self.max_spp)
         if not isinstance(self.batches, int) or self.batches < 2:
             _bad(self, "batches", "an integer >= 2 (the noise estimate needs two batches)", self.batches)
 
     def spp_for(self, scene: Scene) -> int:
+        if self.spp == "auto":
+            raise ValueError("spp 'auto' has no fixed value: auto_reference chooses it")
         return self.spp if self.spp is not None else max(scene.sample_count, self.min_spp)
 
     def cache(self) -> ReferenceCache | None:
@@ -243,7 +254,7 @@ def _notify(progress: Progress | None, label: str):
 
 
 def reference_for(scene: Scene, options: ReferenceOptions, progress: Progress | None = None,
-                  check_finite: bool = True) -> tuple[Reference, str]:
+                  check_finite: bool = True, keep_batches: bool = False) -> tuple[Reference, str]:
     """The reference a fit uses and its integrator: options.path when given, else rendered (or taken from the
     cache). With check_finite, a non-finite reference is an error naming where it came from."""
     if options.path:
@@ -253,7 +264,8 @@ def reference_for(scene: Scene, options: ReferenceOptions, progress: Progress | 
     integrator = options.integrator or default_integrator(scene.integrator)
     ref = render_reference(scene, integrator, spp=options.spp_for(scene), batches=options.batches,
                            seed=options.seed, max_depth=options.max_depth, variant=options.variant,
-                           cache=options.cache(), progress=_notify(progress, f"reference {scene_label(scene.path)}"))
+                           cache=options.cache(), progress=_notify(progress, f"reference {scene_label(scene.path)}"),
+                           keep_batches=keep_batches)
     resumed = ref.meta.get("batches_cached", 0) if ref.meta.get("cache") != "hit" else 0
     if resumed:
         log.info("reference: resumed, %d of %d batches taken from the cache", resumed, ref.meta["batches"])
@@ -271,14 +283,16 @@ def _basis(scene: Scene, ref: Reference, options: CasterOptions) -> tuple[Basis,
 
 
 def fit_scene(scene: Scene, ref: Reference, integrator: str, config: ValidateConfig,
-              exclude: np.ndarray | None = None, progress: Progress | None = None) -> FitRun:
+              exclude: np.ndarray | None = None, progress: Progress | None = None,
+              basis: tuple[Basis, dict | None] | None = None) -> FitRun:
     """Fit every fittable material (or config.fit.material). A material that cannot be fitted (not fittable, no
-    usable pixels, no light) is recorded in `skipped` with its reason; the others are still fitted."""
+    usable pixels, no light) is recorded in `skipped` with its reason; the others are still fitted. basis: the
+    (Basis, adaptive record) to reuse, else computed here."""
     names = [config.fit.material] if config.fit.material else [m.name for m in scene.materials]
     if config.fit.material:
         scene.material_index(config.fit.material)  # a clear error for an unknown name
     t0 = time.perf_counter()
-    basis, adaptive = _basis(scene, ref, config.caster)
+    basis, adaptive = basis if basis is not None else _basis(scene, ref, config.caster)
     t_basis = time.perf_counter() - t0
     fit_config = config.fit.config(config.reference.seed)
     fits, skipped = {}, {}
@@ -302,9 +316,69 @@ def fit_scene(scene: Scene, ref: Reference, integrator: str, config: ValidateCon
                   basis_seconds=t_basis, adaptive=adaptive)
 
 
+def _widths(f: FitResult) -> dict[str, float]:
+    """The 68% widths of the posterior's K_D, K_S (green) and n, where the fit has them."""
+    post = f.posterior or {}
+    return {k: float(post[k]["ci68"][1] - post[k]["ci68"][0]) for k in AUTO_WIDTH_PARAMS if k in post}
+
+
+def _settled(f: FitResult, before: FitResult | None) -> str | None:
+    """Why one more doubling of spp would not change this material's fit, or None when it might: the noise explains
+    under AUTO_NOISE_SHARE of the residual variance (1 / the noise-only reduced chi-square), or every 68% width
+    moved by less than AUTO_WIDTH_CHANGE since the last doubling (the widths no longer follow the noise)."""
+    chi = f.chi2["reduced_chi2_noise_only"]
+    if chi > 0 and 1.0 / chi < AUTO_NOISE_SHARE:
+        return f"noise {100 / chi:.1f}% of the residual variance"
+    if before is None:
+        return None
+    now, then = _widths(f), _widths(before)
+    if not now or set(now) != set(then):
+        return None
+    moved = max(abs(now[k] - then[k]) / then[k] if then[k] > 0 else float("inf") for k in now)
+    return f"68% widths moved {100 * moved:.1f}% over the last doubling" if moved < AUTO_WIDTH_CHANGE else None
+
+
+def auto_reference(scene: Scene, config: ValidateConfig, exclude: np.ndarray | None = None,
+                   progress: Progress | None = None) -> tuple[Reference, str, FitRun, dict]:
+    """`--spp auto`: render the reference in doublings (AUTO_START_SPP, then twice as many batches of
+    AUTO_SPP_PER_BATCH samples each time, cached batch by batch so a later run continues from them), refit after
+    each (the basis is computed once), and stop when every fitted material is settled (`_settled`) or the next
+    doubling would pass config.reference.max_spp. Returns the last reference, its integrator, its fits and the
+    record of every doubling for fit.json."""
+    opts = config.reference
+    basis = None if config.caster.supersample == "auto" else _basis(scene, None, config.caster)
+    spp, stages, before, rule = AUTO_START_SPP, [], {}, None
+    while True:
+        t0 = time.perf_counter()
+        stage_opts = dataclasses.replace(opts, spp=spp, batches=spp // AUTO_SPP_PER_BATCH)
+        ref, integrator = reference_for(scene, stage_opts, progress, keep_batches=True)
+        t_ref = time.perf_counter() - t0
+        run = fit_scene(scene, ref, integrator, config, exclude, progress, basis=basis)
+        basis = (run.basis, run.adaptive) if config.caster.supersample != "auto" else None
+        why = {n: _settled(f, before.get(n)) for n, f in run.fits.items()}
+        stages.append({"spp": spp, "render_seconds": ref.meta.get("render_seconds", 0.0) if
+                       ref.meta.get("cache") != "hit" else 0.0, "seconds": time.perf_counter() - t0,
+                       "reference_seconds": t_ref,
+                       "materials": {n: {"reduced_chi2_noise_only": f.chi2["reduced_chi2_noise_only"],
+                                         "widths_68": _widths(f), "settled": why[n]} for n, f in run.fits.items()}})
+        log.info("spp auto: %d spp, %s", spp, "; ".join(f"{n}: {w or 'not settled'}" for n, w in why.items()))
+        if all(why.values()):
+            rule = "every material settled: " + "; ".join(f"{n}: {w}" for n, w in why.items())
+            break
+        if 2 * spp > opts.max_spp:
+            rule = (f"--max-spp {opts.max_spp} reached; not settled: "
+                    + ", ".join(n for n, w in why.items() if not w))
+            break
+        before, spp = run.fits, 2 * spp
+    return ref, integrator, run, {"spp": spp, "max_spp": opts.max_spp, "rule": rule, "stages": stages,
+                                  "noise_share": AUTO_NOISE_SHARE, "width_change": AUTO_WIDTH_CHANGE}
+
+
 def fit(scene_path: str, config: ValidateConfig = ValidateConfig(), progress: Progress | None = None) -> FitRun:
     """Load the scene, get its reference and fit its materials (no correspondence check, no report)."""
     scene = load(scene_path, config.scene)
+    if config.reference.spp == "auto":
+        return auto_reference(scene, config, progress=progress)[2]
     ref, integrator = reference_for(scene, config.reference, progress)
     return fit_scene(scene, ref, integrator, config, progress=progress)
 
@@ -609,20 +683,29 @@ def validate(scene_path: str, out: str | None = None, config: ValidateConfig = V
     scene = load(scene_path, config.scene)
     check_output(os.path.join(out, "fit.json"))
     timings = {}
-    t = time.perf_counter()
-    log.info("reference (%s)", label)
-    ref, integrator = reference_for(scene, config.reference, progress)
-    timings["reference_s"] = time.perf_counter() - t
+    auto = config.reference.spp == "auto"
+    if not auto:
+        t = time.perf_counter()
+        log.info("reference (%s)", label)
+        ref, integrator = reference_for(scene, config.reference, progress)
+        timings["reference_s"] = time.perf_counter() - t
     t = time.perf_counter()
     log.info("correspondence check")
     caster = RayCaster(scene)
     centres = caster.primary(1)  # the pixel-centre G-buffer, shared by the correspondence check and the angles
     corr = check_correspondence(scene, caster=caster, variant=config.reference.variant, gbuffer=centres)
     timings["correspondence_s"] = time.perf_counter() - t
-    log.info("ray cast and fits")
     t = time.perf_counter()
-    run = fit_scene(scene, ref, integrator, config, exclude=corr.mismatch, progress=progress)
-    timings["raycast_and_fit_s"] = time.perf_counter() - t
+    spp_auto = None
+    if auto:
+        log.info("reference (%s) and fits, doubling spp until they settle", label)
+        ref, integrator, run, spp_auto = auto_reference(scene, config, corr.mismatch, progress)
+        timings["reference_s"] = sum(st["reference_seconds"] for st in spp_auto["stages"])
+        timings["raycast_and_fit_s"] = time.perf_counter() - t - timings["reference_s"]
+    else:
+        log.info("ray cast and fits")
+        run = fit_scene(scene, ref, integrator, config, exclude=corr.mismatch, progress=progress)
+        timings["raycast_and_fit_s"] = time.perf_counter() - t
     t = time.perf_counter()
     log.info("analysis and reports")
     # every report file is written into a staging folder inside `out` and published only when all of them are
@@ -646,6 +729,8 @@ def validate(scene_path: str, out: str | None = None, config: ValidateConfig = V
                                    fitted_xml_error)
         for n, rec in lobes.items():
             doc["materials"][n]["lobe"] = rec
+        if spp_auto is not None:
+            doc["spp_auto"] = spp_auto
         with atomic_path(os.path.join(stage, "fit.json")) as tmp:
             with open(tmp, "w") as fh:
                 json.dump(doc, fh, indent=1, default=float)

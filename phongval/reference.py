@@ -179,9 +179,14 @@ def batch_key(key: str, batch: int) -> str:
 
 def render_reference(scene: Scene, integrator: str = "direct", spp: int = 64, batches: int = 8, seed: int = 0,
                      max_depth: int | None = None, variant: str | None = None, cache: "ReferenceCache | None" = None,
-                     progress=None) -> Reference:
+                     progress=None, keep_batches: bool = False) -> Reference:
     """Render (or take from `cache`) the Mitsuba reference of `scene`: `batches` independent renders of
-    ceil(spp / batches) samples per pixel each, seeds seed, seed+1, ...; mean and variance of the mean."""
+    ceil(spp / batches) samples per pixel each, seeds seed, seed+1, ...; mean and variance of the mean.
+
+    Batch b of a series (the same scene, settings and samples per batch) is cached under a key of the series and b
+    alone, not of the total: a reference of more batches continues from the ones a smaller one rendered, and a
+    smaller one takes a prefix of them. keep_batches keeps them in the cache after they are combined (`--spp auto`
+    doubles the batches it needs); otherwise they are dropped once the combined reference is stored."""
     from ._mitsuba import choose_variant, mitsuba
 
     if integrator not in INTEGRATORS:
@@ -197,10 +202,13 @@ def render_reference(scene: Scene, integrator: str = "direct", spp: int = 64, ba
     per_batch = math.ceil(spp / batches)
     request = _request(scene, integrator, per_batch * batches, batches, seed, max_depth, variant)
     key = request_key(request)
+    series = request_key({**request, "spp": None, "batches": None, "spp_per_batch": per_batch})
+    batch_keys = [batch_key(series, b) for b in range(batches)]
     if cache is not None:
         hit = cache.get(key)
         if hit is not None:
-            cache.drop_batches(batch_key(key, b) for b in range(batches))  # left by a run stopped after the put
+            if not keep_batches:
+                cache.drop_batches(batch_keys)  # left by a run stopped after the put
             return hit
     mi = mitsuba(variant)
     ms = _load_mitsuba_scene(mi, scene)
@@ -217,7 +225,6 @@ def render_reference(scene: Scene, integrator: str = "direct", spp: int = 64, ba
     # Each finished batch is cached on its own (atomically, keyed by the request and the batch index), so an
     # interrupted render resumes from the batches it had finished. Mitsuba's float32 image is stored exactly, so a
     # resumed reference equals an uninterrupted one bit for bit. The batches are dropped once combined.
-    batch_keys = [batch_key(key, b) for b in range(batches)]
     cached = 0
     for b in range(batches):
         img = cache.get_batch(batch_keys[b]) if cache is not None else None
@@ -242,7 +249,8 @@ def render_reference(scene: Scene, integrator: str = "direct", spp: int = 64, ba
     ref = Reference(mean=mean, variance=var, meta=meta)
     if cache is not None:
         cache.put(key, ref)
-        cache.drop_batches(batch_keys)
+        if not keep_batches:
+            cache.drop_batches(batch_keys)
     return ref
 
 
