@@ -24,6 +24,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ._mitsuba import choose_variant, clean_mitsuba_message, isolated_file_resolver, mitsuba
 from .errors import InputError, PhongvalError
 from .scene import Scene, file_digest
 
@@ -84,16 +85,18 @@ def _register_direct(mi):
         area and environment emitters by one light sample each), plus emission seen by the camera."""
 
         def __init__(self, props=None):
-            super().__init__(props if props is not None else mi.Properties())
+            props = props if props is not None else mi.Properties()
+            super().__init__(props)
+            self.hide = bool(props.get("hide_emitters", False))  # as Mitsuba's own integrators: no visible emission
 
         def sample(self, scene, sampler, ray, medium=None, active=True):
             si = scene.ray_intersect(ray, active)
             valid = si.is_valid()
             result = mi.Spectrum(0.0)
             env = scene.environment()
-            if env is not None:
+            if env is not None and not self.hide:
                 result += dr.select(~valid, env.eval(si, ~valid), 0.0)
-            hit_emitter = si.emitter(scene, valid)
+            hit_emitter = si.emitter(scene, valid) if not self.hide else None
             if hit_emitter is not None:  # scalar variants give None where the surface emits nothing
                 result += dr.select(valid, hit_emitter.eval(si, valid), 0.0)
             if isinstance(valid, bool) and not valid:  # scalar variants: no BSDF to evaluate on a miss
@@ -125,10 +128,10 @@ def _sensor_dict(mi, scene: Scene, sampler: dict) -> dict:
 
 
 def _load_mitsuba_scene(mi, scene: Scene):
-    from ._mitsuba import clean_mitsuba_message
-
+    """The Mitsuba scene of `scene`, with the same load-time parameters, its `<path>`s kept out of the resolver."""
     try:
-        return mi.load_file(scene.path, optimize=False)
+        with isolated_file_resolver(mi):
+            return mi.load_file(scene.path, optimize=False, **dict(scene.parameters))
     except Exception as exc:  # noqa: BLE001 - Mitsuba raises RuntimeError for every load failure
         raise InputError(f"{scene.path}: {clean_mitsuba_message(exc)}") from None
 
@@ -160,10 +163,12 @@ def _versions() -> dict:
     return {"mitsuba": mitsuba.__version__, "drjit": drjit.__version__}
 
 
-def _request(scene: Scene, integrator: str, spp: int, batches: int, seed: int, max_depth: int, variant: str) -> dict:
+def _request(scene: Scene, integrator: str, spp: int, batches: int, seed: int, max_depth: int, variant: str,
+             hide_emitters: bool = False) -> dict:
     cam = scene.camera
     return {"format": REFERENCE_FORMAT, "scene_digest": file_digest(scene.source_files), "integrator": integrator,
             "max_depth": max_depth if integrator == "path" else None, "spp": spp, "batches": batches, "seed": seed,
+            "parameters": [list(kv) for kv in scene.parameters], "hide_emitters": hide_emitters,
             "resolution": [cam.width, cam.height], "film": [cam.full_width, cam.full_height],
             "crop_offset": list(cam.crop_offset), "variant": variant, **_versions()}
 
@@ -182,8 +187,6 @@ def render_reference(scene: Scene, integrator: str = "direct", spp: int = 64, ba
                      progress=None) -> Reference:
     """Render (or take from `cache`) the Mitsuba reference of `scene`: `batches` independent renders of
     ceil(spp / batches) samples per pixel each, seeds seed, seed+1, ...; mean and variance of the mean."""
-    from ._mitsuba import choose_variant, mitsuba
-
     if integrator not in INTEGRATORS:
         raise InputError(f"--integrator: expected one of {', '.join(INTEGRATORS)}, got {integrator!r}")
     if spp < 1:
@@ -191,11 +194,14 @@ def render_reference(scene: Scene, integrator: str = "direct", spp: int = 64, ba
     if batches < 2:
         raise InputError(f"--batches: expected at least 2 batches (the noise estimate needs them), got {batches}")
     if max_depth is None:
-        max_depth = int(scene.integrator_params.get("max_depth", DEFAULT_MAX_DEPTH)) if scene.integrator == "path" \
-            else DEFAULT_MAX_DEPTH
+        own_path = "path" in (scene.integrator, scene.integrator_params.get("nested"))
+        max_depth = int(scene.integrator_params.get("max_depth", DEFAULT_MAX_DEPTH)) if own_path else DEFAULT_MAX_DEPTH
+    if max_depth < -1:
+        raise InputError(f"--max-depth: expected -1 (unbounded, Mitsuba's default) or a depth >= 0, got {max_depth}")
+    hide = bool(scene.integrator_params.get("hide_emitters", False))
     variant = choose_variant(variant)
     per_batch = math.ceil(spp / batches)
-    request = _request(scene, integrator, per_batch * batches, batches, seed, max_depth, variant)
+    request = _request(scene, integrator, per_batch * batches, batches, seed, max_depth, variant, hide)
     key = request_key(request)
     if cache is not None:
         hit = cache.get(key)
@@ -207,9 +213,9 @@ def render_reference(scene: Scene, integrator: str = "direct", spp: int = 64, ba
     overrides = _overrides(ms, integrator, per_batch * batches)
     if integrator == "direct":
         _register_direct(mi)
-        integ = mi.load_dict({"type": "phongval_direct"})
+        integ = mi.load_dict({"type": "phongval_direct", "hide_emitters": hide})
     else:
-        integ = mi.load_dict({"type": "path", "max_depth": int(max_depth)})
+        integ = mi.load_dict({"type": "path", "max_depth": int(max_depth), "hide_emitters": hide})
     sensor = mi.load_dict(_sensor_dict(mi, scene, {"type": "independent", "sample_count": per_batch}))
     t0 = time.perf_counter()
     total = None
@@ -361,8 +367,6 @@ def render_aov(scene: Scene, variant: str | None = None) -> dict:
     """Mitsuba's view of the pixel centres: position (H, W, 3), shading normal (H, W, 3) and shape index (H, W)
     (position in Mitsuba's scene.shapes(), -1 where nothing is hit), from the `aov` integrator with one sample per pixel at
     the pixel centre (stratified sampler without jitter)."""
-    from ._mitsuba import choose_variant, mitsuba
-
     mi = mitsuba(choose_variant(variant))
     ms = _load_mitsuba_scene(mi, scene)
     sensor = mi.load_dict(_sensor_dict(mi, scene, {"type": "stratified", "sample_count": 1, "jitter": False}))

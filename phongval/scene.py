@@ -24,11 +24,14 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ._mitsuba import clean_mitsuba_message, isolated_file_resolver, mitsuba
 from .errors import InputError, SceneError
 
 __all__ = [
     "Camera", "PointLight", "SpotLight", "DirectionalLight", "TriangleMesh", "Quadric", "PhongParams", "Material",
-    "Scene", "load_scene", "x_fov_from", "SPOT_FALLOFFS", "DEFAULT_AREA_LIGHT_SAMPLES",
+    "Scene", "load_scene", "x_fov_from", "SPOT_FALLOFFS", "DEFAULT_AREA_LIGHT_SAMPLES", "BSDFReading",
+    "phong_from_bsdf", "read_bsdf", "referenced_files", "file_digest", "area_light_patches", "EmitterOptions",
+    "EMITTER_READERS",
 ]
 
 DEFAULT_AREA_LIGHT_SAMPLES = 16
@@ -217,8 +220,9 @@ class Material:
 
     bsdf : the Mitsuba plugin name (diffuse, roughplastic, ...); bsdf_params : its parameters as read back;
     phong : the starting Phong parameters derived from the BSDF (a starting point only, see `phong_from_bsdf`);
-    color : (3,) display colour used by the `unlit` mode; fittable False with a `reason` for BSDFs with no Phong
-    analogue; twosided : whether the back face reflects like the front.
+    color : (3,) display colour used by the `unlit` mode; fittable False with a `reason` for a material Phong cannot
+    be fitted to (a BSDF with no Phong analogue, an emitter's own shape, a see-through mask, ...); twosided : whether
+    the back face reflects like the front; texture_notes : each texture replaced by its mean, named.
     """
     name: str
     bsdf: str
@@ -228,13 +232,15 @@ class Material:
     twosided: bool = False
     fittable: bool = True
     reason: str = ""
+    texture_notes: tuple[str, ...] = ()  # one per textured value replaced by its mean (textures: not yet supported)
 
 
 # ------------------------------------------------------------------------------------------------------------ scene
 @dataclass(frozen=True)
 class Scene:
     """Everything both renderers need. ambient : (3,) the seed's I_AL. source_files : files the scene was read from
-    (the XML and every file it references), for cache keys. integrator : the scene's own integrator plugin name."""
+    (the XML, its includes and every file they reference), for cache keys. integrator : the scene's own integrator
+    plugin name; integrator_params : its parameters as Mitsuba parsed them (max_depth -1 is unbounded)."""
     camera: Camera
     lights: tuple
     meshes: tuple[TriangleMesh, ...]
@@ -247,6 +253,8 @@ class Scene:
     source_files: tuple[str, ...] = ()
     warnings: tuple[str, ...] = ()
     sample_count: int = 0  # the scene's own samples per pixel (its sensor's sampler)
+    parameters: tuple[tuple[str, str], ...] = ()  # load-time $name values, sorted (name, value) pairs
+    film_filter: str = "box"  # the scene's own reconstruction filter (both renderers use box)
 
     def material_index(self, name: str) -> int:
         for i, m in enumerate(self.materials):
@@ -284,29 +292,91 @@ class Scene:
 
 
 # ------------------------------------------------------------------------------------------------ reading Mitsuba
-def _rgb(params, key: str, default=None) -> np.ndarray | None:
-    """An RGB value from mi.traverse params: `key.value`, `key` itself, or the mean of a texture's `key.data`."""
-    for k in (f"{key}.value", key):
-        if k in params.keys():
-            v = params[k]
-            try:
-                return _vec(list(v) if hasattr(v, "__len__") else float(v))
-            except TypeError:
-                return _vec(float(v))
-    if f"{key}.data" in params.keys():
-        data = np.array(params[f"{key}.data"], dtype=np.float64)
-        return _vec(data.reshape(-1, data.shape[-1]).mean(axis=0)[:3])
-    return None if default is None else _vec(default)
-
-
-def _scalar(params, key: str, default: float) -> float:
-    v = _rgb(params, key)
-    return default if v is None else float(np.mean(v))
-
-
 def _matrix(t) -> np.ndarray:
     m = np.array(t.matrix if hasattr(t, "matrix") else t, dtype=np.float64).reshape(4, 4)
     return m
+
+
+def _children(mi, obj) -> list[tuple[str, object]]:
+    """The child objects of a Mitsuba object as (name, object), from its traverse callback. Errors propagate: a
+    traversal that fails is a bug to see, not an object without children."""
+    out: list[tuple[str, object]] = []
+
+    class _Cb(mi.TraversalCallback):
+        def put_parameter(self, name, value, flags, *rest):
+            pass
+
+        def put_value(self, name, value, flags, *rest):
+            pass
+
+        def put_object(self, name, value, flags, *rest):
+            out.append((name, value))
+
+        def put(self, name, value, flags, *rest):  # Mitsuba 3.7+: one method for values and objects
+            if hasattr(value, "class_name"):
+                out.append((name, value))
+
+    obj.traverse(_Cb())
+    return [(n, o) for n, o in out if hasattr(o, "class_name") and o.class_name() != obj.class_name()]
+
+
+def _describe_texture(mi, owner, key: str) -> str:
+    """`checkerboard texture 'planetex'`: the plugin and id of the texture bound to `key` of `owner`."""
+    for name, obj in _children(mi, owner):
+        if name == key:
+            kind = _TEXTURES.get(obj.class_name(), obj.class_name())
+            return f"{kind} texture {obj.id()!r}" if obj.id() else f"{kind} texture"
+    return "texture"
+
+
+_TEXTURES = {"BitmapTexture": "bitmap", "Checkerboard": "checkerboard", "MeshAttribute": "mesh attribute",
+             "VolumeAdapter": "volume", "SRGBReflectanceSpectrum": "srgb", "UniformSpectrum": "uniform"}
+
+
+class _Reader:
+    """Reads a BSDF's spectra and floats back from mi.traverse, recording every texture met: a textured value is
+    replaced by its mean (bitmap: mean of its texels; checkerboard: mean of its two colours, the area average over
+    whole periods), or by the default when its mean is unknown, and each replacement is noted."""
+
+    def __init__(self, mi, bsdf, where: str):
+        self.mi, self.bsdf, self.p, self.where = mi, bsdf, mi.traverse(bsdf), where
+        self.notes: list[str] = []
+
+    def rgb(self, key: str, default) -> np.ndarray:
+        p = self.p
+        for k in (f"{key}.value", key):
+            if k in p.keys():
+                v = p[k]
+                try:
+                    return _vec(list(v) if hasattr(v, "__len__") else float(v))
+                except TypeError:
+                    return _vec(float(v))
+        sub = [k for k in p.keys() if k.startswith(f"{key}.")]
+        if not sub:
+            return _vec(default)
+        what = _describe_texture(self.mi, self.bsdf, key)
+        if f"{key}.data" in p.keys():
+            data = np.array(p[f"{key}.data"], dtype=np.float64)
+            mean = _vec(data.reshape(-1, data.shape[-1]).mean(axis=0)[:3])
+        elif f"{key}.color0.value" in p.keys() and f"{key}.color1.value" in p.keys():
+            c0, c1 = (_vec(list(np.atleast_1d(np.array(p[f"{key}.color{i}.value"], dtype=np.float64))))
+                      for i in (0, 1))
+            mean = _vec(0.5 * (c0 + c1))
+        else:
+            mean = _vec(default)
+            self.notes.append(f"{self.where}.{key}: {what} whose mean phongval cannot compute; the default "
+                              f"{_fmt(mean)} is used instead (textures are not supported yet)")
+            return mean
+        self.notes.append(f"{self.where}.{key}: {what} replaced by its mean {_fmt(mean)} (textures are not "
+                          f"supported yet)")
+        return mean
+
+    def scalar(self, key: str, default: float) -> float:
+        return float(np.mean(self.rgb(key, default)))
+
+
+def _fmt(v: np.ndarray) -> str:
+    return "(" + ", ".join(f"{x:.4g}" for x in np.atleast_1d(v)) + ")"
 
 
 def _fresnel_conductor_f0(eta: np.ndarray, k: np.ndarray) -> np.ndarray:
@@ -333,103 +403,159 @@ _PLUGINS = {
     "TwoSidedBRDF": "twosided", "TwoSided": "twosided", "BlendBSDF": "blendbsdf", "MaskBSDF": "mask", "NullBSDF": "null",
     "BumpMap": "bumpmap", "NormalMap": "normalmap", "PrincipledThin": "principledthin",
 }
+# wrappers phongval does not see through, each with the reason it cannot
+_OPAQUE_WRAPPERS = {"bumpmap": "it perturbs the shading normals, which the caster does not reproduce",
+                    "normalmap": "it replaces the shading normals, which the caster does not reproduce"}
 
 
-def phong_from_bsdf(mi, bsdf) -> tuple[str, dict, PhongParams, np.ndarray, bool, str]:
-    """(plugin, params, starting PhongParams, display colour, fittable, reason) for a one-sided Mitsuba BSDF.
+@dataclass(frozen=True)
+class BSDFReading:
+    """What phongval reads from one BSDF: plugin name, parameters read back, the starting Phong parameters (a
+    documented heuristic, not a fit), a display colour (3,), whether Phong can be fitted to it (else the reason),
+    and one note per textured value replaced by its mean."""
+    plugin: str
+    params: dict
+    phong: PhongParams
+    color: np.ndarray
+    fittable: bool = True
+    reason: str = ""
+    texture_notes: tuple[str, ...] = ()
+
+
+def phong_from_bsdf(mi, bsdf, where: str = "bsdf") -> BSDFReading:
+    """Read a one-sided Mitsuba BSDF (wrappers are handled by `read_bsdf`).
 
     The starting values are a documented heuristic, not a fit: diffuse rho -> K_D = K_A = rho/pi; rough BSDFs ->
     K_S and n from the microfacet peak (`_phong_lobe`); smooth plastic's delta lobe is invisible under delta lights
     (K_S = 0)."""
     cls = bsdf.class_name()
     plugin = _PLUGINS.get(cls, cls)
-    p = mi.traverse(bsdf)
+    r = _Reader(mi, bsdf, where)
     desc = str(bsdf)
     info: dict = {}
     zero = _vec(0.0)
+
+    def done(phong, color, fittable=True, reason=""):
+        return BSDFReading(plugin, info, phong, _vec(color), fittable, reason, tuple(r.notes))
+
     if plugin == "diffuse":
-        rho = _rgb(p, "reflectance", 0.5)
+        rho = r.rgb("reflectance", 0.5)
         info["reflectance"] = rho.tolist()
-        return plugin, info, PhongParams(k_a=rho / math.pi, k_d=rho / math.pi), rho, True, ""
+        return done(PhongParams(k_a=rho / math.pi, k_d=rho / math.pi), rho)
     if plugin in ("roughplastic", "plastic"):
-        rho = _rgb(p, "diffuse_reflectance", 0.5)
-        spec = _rgb(p, "specular_reflectance", 1.0)
-        eta = _scalar(p, "eta", 1.49)
+        rho = r.rgb("diffuse_reflectance", 0.5)
+        spec = r.rgb("specular_reflectance", 1.0)
+        eta = r.scalar("eta", 1.49)
         f0 = ((eta - 1) / (eta + 1)) ** 2 * spec
         info.update(diffuse_reflectance=rho.tolist(), eta=eta)
         if plugin == "plastic":
-            return plugin, info, PhongParams(k_a=rho / math.pi, k_d=rho / math.pi), rho, True, ""
-        alpha = _scalar(p, "alpha", 0.1)
+            return done(PhongParams(k_a=rho / math.pi, k_d=rho / math.pi), rho)
+        alpha = r.scalar("alpha", 0.1)
         info.update(alpha=alpha, distribution="ggx" if "ggx" in desc else "beckmann")
         k_s, n = _phong_lobe(f0, alpha)
-        return plugin, info, PhongParams(k_a=rho / math.pi, k_d=rho / math.pi, k_s=k_s, shininess=n), rho, True, ""
+        return done(PhongParams(k_a=rho / math.pi, k_d=rho / math.pi, k_s=k_s, shininess=n), rho)
     if plugin in ("roughconductor", "conductor"):
-        eta = _rgb(p, "eta", 0.0)
-        k = _rgb(p, "k", 1.0)
-        spec = _rgb(p, "specular_reflectance", 1.0)
+        eta = r.rgb("eta", 0.0)
+        k = r.rgb("k", 1.0)
+        spec = r.rgb("specular_reflectance", 1.0)
         f0 = _fresnel_conductor_f0(eta, k) * spec
         info.update(eta=eta.tolist(), k=k.tolist())
         if plugin == "conductor":
-            return (plugin, info, PhongParams(), f0, False,
-                    "smooth conductor: a delta lobe, invisible under point, spot and directional lights")
-        au = _scalar(p, "alpha_u", _scalar(p, "alpha", 0.1))
-        av = _scalar(p, "alpha_v", au)
+            return done(PhongParams(), f0, False,
+                        "smooth conductor: a delta lobe, invisible under point, spot and directional lights")
+        au = r.scalar("alpha_u", r.scalar("alpha", 0.1))
+        av = r.scalar("alpha_v", au)
         alpha = math.sqrt(au * av)
         info.update(alpha=alpha, distribution="ggx" if "ggx" in desc else "beckmann")
         k_s, n = _phong_lobe(f0, alpha)
-        return plugin, info, PhongParams(k_s=k_s, shininess=n), f0, True, ""
+        return done(PhongParams(k_s=k_s, shininess=n), f0)
     if plugin == "principled":
-        base = _rgb(p, "base_color", 0.5)
-        rough = _scalar(p, "roughness", 0.5)
-        metallic = _scalar(p, "metallic", 0.0)
-        specular = _scalar(p, "specular", 0.5)
+        base = r.rgb("base_color", 0.5)
+        rough = r.scalar("roughness", 0.5)
+        metallic = r.scalar("metallic", 0.0)
+        specular = r.scalar("specular", 0.5)
         alpha = max(0.001, rough ** 2)
         f0 = (1 - metallic) * 0.08 * specular + metallic * base
         k_d = (1 - metallic) * base / math.pi
         k_s, n = _phong_lobe(f0, alpha)
         info.update(base_color=base.tolist(), roughness=rough, metallic=metallic, specular=specular)
-        return plugin, info, PhongParams(k_a=k_d, k_d=k_d, k_s=k_s, shininess=n), base, True, ""
+        return done(PhongParams(k_a=k_d, k_d=k_d, k_s=k_s, shininess=n), base)
     if plugin in ("dielectric", "roughdielectric", "thindielectric", "null"):
-        info["eta"] = _scalar(p, "eta", 1.5)
-        return plugin, info, PhongParams(), zero, False, f"{plugin}: transmission has no Phong analogue"
-    return plugin, info, PhongParams(), zero, False, f"{plugin}: no Phong analogue in phongval"
+        info["eta"] = r.scalar("eta", 1.5)
+        return done(PhongParams(), zero, False, f"{plugin}: transmission has no Phong analogue")
+    if plugin in _OPAQUE_WRAPPERS:
+        return done(PhongParams(), zero, False, f"{plugin}: a wrapper phongval does not see through; "
+                                                f"{_OPAQUE_WRAPPERS[plugin]}")
+    return done(PhongParams(), zero, False, f"{plugin}: no Phong analogue in phongval")
 
 
-def _material_for(mi, bsdf, name: str) -> Material:
-    twosided = False
-    inner = bsdf
-    if bsdf.class_name() in ("TwoSided", "TwoSidedBRDF"):
-        twosided = True
-        # mi.traverse names the wrapped BSDFs brdf_0 (front) and brdf_1 (back, the same object unless given)
-        children = [c for c in _children(mi, bsdf)]
-        inner = children[0] if children else bsdf
-    plugin, info, phong, color, fittable, reason = phong_from_bsdf(mi, inner)
-    if twosided and inner is bsdf:
-        fittable, reason = False, "twosided BSDF whose inner BSDF could not be read"
-    return Material(name=name, bsdf=plugin, bsdf_params=info, phong=phong, color=color, twosided=twosided,
-                    fittable=fittable, reason=reason)
+def _blend(a: BSDFReading, b: BSDFReading, w: float) -> PhongParams:
+    """The documented Phong starting value of blendbsdf (1 - w) a + w b: the K terms blend linearly (Phong is
+    linear in them, so the diffuse part is exact); a blend of two lobes is not a Phong lobe, so n is the one of the
+    child with the larger share of K_S."""
+    pa, pb = a.phong, b.phong
+    sa, sb = (1 - w) * float(np.mean(pa.k_s)), w * float(np.mean(pb.k_s))
+    return PhongParams(k_e=(1 - w) * pa.k_e + w * pb.k_e, k_a=(1 - w) * pa.k_a + w * pb.k_a,
+                       k_d=(1 - w) * pa.k_d + w * pb.k_d, k_s=(1 - w) * pa.k_s + w * pb.k_s,
+                       shininess=pa.shininess if sa >= sb else pb.shininess)
 
 
-def _children(mi, obj):
-    """The child objects of a Mitsuba object (via its traverse callback)."""
-    out = []
+def read_bsdf(mi, bsdf, where: str = "bsdf") -> tuple[BSDFReading, bool]:
+    """(reading, twosided) of a BSDF, seeing through the wrappers phongval understands:
+    - twosided: the front BSDF, used on both sides (a different back BSDF is not fittable: one Phong material
+      cannot be two);
+    - mask: opacity 1 is its nested BSDF; any other opacity is a see-through cut-out, not fittable;
+    - blendbsdf: a constant weight gives the blend of its two children (`_blend`); fittable when both are."""
+    cls = bsdf.class_name()
+    plugin = _PLUGINS.get(cls, cls)
+    kids = dict(_children(mi, bsdf))
+    if plugin == "twosided":
+        front, back = kids.get("brdf_0"), kids.get("brdf_1")
+        if front is None:
+            raise SceneError(f"{where}: twosided BSDF without a nested BSDF in Mitsuba's traversal")
+        inner, _ = read_bsdf(mi, front, f"{where}.brdf_0")
+        if back is not None and back is not front:
+            inner = dataclasses.replace(inner, fittable=False, reason=f"twosided with a different back BSDF "
+                                        f"({_PLUGINS.get(back.class_name(), back.class_name())}): one Phong "
+                                        f"material cannot be two")
+        return inner, True
+    if plugin == "mask":
+        r = _Reader(mi, bsdf, where)
+        opacity = r.rgb("opacity", 1.0)
+        inner, twosided = read_bsdf(mi, kids["nested_bsdf"], f"{where}.nested_bsdf")
+        notes = inner.texture_notes + tuple(r.notes)
+        if r.notes or np.any(opacity < 1):
+            return dataclasses.replace(inner, fittable=False, texture_notes=notes, reason=(
+                f"mask with opacity {_fmt(opacity) if not r.notes else 'from a texture'}: a see-through cut-out, "
+                f"which the caster's opaque surfaces cannot show")), twosided
+        return dataclasses.replace(inner, texture_notes=notes), twosided
+    if plugin == "blendbsdf":
+        r = _Reader(mi, bsdf, where)
+        w = r.scalar("weight", 0.5)
+        (a, ta), (b, tb) = (read_bsdf(mi, kids[k], f"{where}.{k}") for k in ("bsdf_0", "bsdf_1"))
+        notes = a.texture_notes + b.texture_notes + tuple(r.notes)
+        params = {"weight": w, "bsdf_0": {"plugin": a.plugin, **a.params}, "bsdf_1": {"plugin": b.plugin, **b.params}}
+        color = (1 - w) * a.color + w * b.color
+        bad = [f"bsdf_{i} {x.plugin} ({x.reason})" for i, x in enumerate((a, b)) if not x.fittable]
+        reason = f"blendbsdf of a child without a Phong analogue: {'; '.join(bad)}" if bad else ""
+        if ta != tb:
+            reason = reason or "blendbsdf of a one-sided and a two-sided BSDF: one Phong material cannot be both"
+        return BSDFReading("blendbsdf", params, _blend(a, b, w), _vec(color), not reason, reason, notes), ta and tb
+    return phong_from_bsdf(mi, bsdf, where), False
 
-    class _Cb(mi.TraversalCallback):
-        def put_parameter(self, name, value, flags):
-            pass
 
-        def put_object(self, name, value, flags):
-            out.append(value)
-
-        def put(self, name, value, flags):
-            if hasattr(value, "class_name"):
-                out.append(value)
-
-    try:
-        obj.traverse(_Cb())
-    except Exception:  # noqa: BLE001 - fall back to none; the caller reports it
-        return []
-    return [o for o in out if hasattr(o, "class_name") and o.class_name() != obj.class_name()]
+def _read_material(mi, bsdf, name: str, emitter=None) -> Material:
+    """The Material of one shape's BSDF named `name`. An emitting shape's material gets K_E = its radiance and is
+    not fitted: its pixels show the emitter, and no light of its own reaches its front."""
+    reading, twosided = read_bsdf(mi, bsdf, name)
+    phong, fittable, reason = reading.phong, reading.fittable, reading.reason
+    if emitter is not None:
+        le = _Reader(mi, emitter, f"{name}.emitter").rgb("radiance", 0.0)
+        phong = dataclasses.replace(phong, k_e=le)
+        fittable, reason = False, (f"the shape of an area emitter (radiance {_fmt(le)}): its pixels show the "
+                                   f"emission, not reflected light")
+    return Material(name=name, bsdf=reading.plugin, bsdf_params=reading.params, phong=phong, color=reading.color,
+                    twosided=twosided, fittable=fittable, reason=reason, texture_notes=reading.texture_notes)
 
 
 def _tessellate_quadric(kind: str, to_world: np.ndarray, segments: int = 64) -> tuple[np.ndarray, np.ndarray]:
@@ -510,22 +636,76 @@ def _seed_sd_for(cutoff: float, beam_width: float) -> float:
     return math.log(0.5) / math.log(c) if 0 < c < 1 else 1.0
 
 
-def _referenced_files(xml_path: str) -> tuple[str, ...]:
-    """The XML file and every existing file named by a `filename` string in it (meshes, textures, includes)."""
-    import xml.etree.ElementTree as ET
 
-    files = [os.path.abspath(xml_path)]
-    base = os.path.dirname(os.path.abspath(xml_path))
+
+# ------------------------------------------------------------------------------------- files Mitsuba reads
+def _parameters(parameters) -> tuple[tuple[str, str], ...]:
+    """Load-time parameters ($name values) as sorted (name, value) string pairs."""
+    if not parameters:
+        return ()
+    items = parameters.items() if isinstance(parameters, dict) else parameters
+    return tuple(sorted((str(k), str(v)) for k, v in items))
+
+
+def _parse_scene(mi, path: str, parameters: tuple[tuple[str, str], ...]):
+    """Mitsuba's own parse of the scene (includes expanded, $names substituted, defaults applied) and the search
+    paths: those the scene's `<path>` entries added to Mitsuba's file resolver, and those it held before."""
+    config = mi.parser.ParserConfig(mi.variant())
+    with isolated_file_resolver(mi):
+        before = _search_paths(mi.file_resolver())
+        state = mi.parser.parse_file(config, path, **dict(parameters))
+        added = [p for p in _search_paths(mi.file_resolver()) if p not in before]
+    return state, added, before
+
+
+def _search_paths(resolver) -> list[str]:
+    return [str(resolver[i]) for i in range(len(resolver))]
+
+
+def _resolve(name: str, dirs: list[str]) -> str | None:
+    if os.path.isabs(name):
+        return name if os.path.isfile(name) else None
+    for d in dirs:
+        f = os.path.join(d, name)
+        if os.path.isfile(f):
+            return os.path.abspath(f)
+    return None
+
+
+def referenced_files(path: str, parameters=None) -> tuple[str, ...]:
+    """Absolute paths of the XML file, every XML file it `<include>`s (recursively), and every file any of them
+    names in a `filename` property (meshes, textures, environment maps), as Mitsuba's parser resolves them: with
+    `$name` parameters substituted (`parameters`, else each `<default>`), searched in the scene's `<path>`
+    folders, then beside the XML file that names it, then beside the scene. A scene Mitsuba cannot parse gives
+    the XML file alone (loading it reports the error). Mitsuba's own resolver is restored afterwards."""
+    main = os.path.abspath(path)
+    mi = mitsuba(_variant_or_default())
     try:
-        root = ET.parse(xml_path).getroot()
-    except ET.ParseError:
-        return tuple(files)
-    for el in root.iter():
-        if el.get("name") == "filename" and el.get("value"):
-            f = os.path.join(base, el.get("value"))
-            if os.path.isfile(f):
-                files.append(os.path.abspath(f))
-    return tuple(files)
+        state, added, before = _parse_scene(mi, path, _parameters(parameters))
+    except RuntimeError:  # Mitsuba's parse error: load_scene reports it with its file, line and column
+        return (main,)
+    xmls = [os.path.abspath(str(f)) for f in state.files]
+    out = dict.fromkeys([main] + xmls)
+    string = mi.Properties.Type.String
+    for node in state.nodes:
+        props = node.props
+        if "filename" not in props.keys() or props.type("filename") != string:
+            continue
+        here = os.path.dirname(xmls[node.file_index]) if 0 <= node.file_index < len(xmls) else os.path.dirname(main)
+        found = _resolve(props["filename"], added + [here, os.path.dirname(main)] + before)
+        if found is not None:
+            out[found] = None
+    return tuple(out)
+
+
+def _variant_or_default() -> str:
+    """The Mitsuba variant already set in this process, else scalar_rgb (scene reading needs no other)."""
+    import mitsuba as mi  # heavy: imported only where a scene is read
+
+    return mi.variant() or "scalar_rgb"
+
+
+_referenced_files = referenced_files  # the name cli.py and batch.py still import; remove once they use the public one
 
 
 _POSITIVE = {"film": ("width", "height", "crop_width", "crop_height"), "sampler": ("sample_count",)}
@@ -564,30 +744,11 @@ def file_digest(paths) -> str:
     return h.hexdigest()
 
 
-def load_scene(path: str, area_light_samples: int = DEFAULT_AREA_LIGHT_SAMPLES, spot_falloff: str = "mitsuba",
-               resolution: tuple[int, int] | None = None) -> Scene:
-    """Load a Mitsuba 3 XML scene into phongval's scene model.
 
-    area_light_samples : patches per area emitter; spot_falloff : falloff model for Mitsuba spot lights
-    ("mitsuba" reproduces Mitsuba exactly, "seed" uses (D.L)^sd); resolution : (width, height) override."""
-    from ._mitsuba import clean_mitsuba_message, mitsuba
 
-    if not os.path.isfile(path):
-        raise SceneError(f"{path}: scene file not found")
-    if area_light_samples < 1:
-        raise InputError(f"area light samples: expected >= 1, got {area_light_samples}")
-    if spot_falloff not in SPOT_FALLOFFS:
-        raise InputError(f"spot falloff: expected one of {', '.join(SPOT_FALLOFFS)}, got {spot_falloff!r}")
-    _check_sizes(path)
-    mi = mitsuba("scalar_rgb")
-    try:
-        ms = mi.load_file(path, optimize=False)
-    except Exception as exc:  # Mitsuba raises RuntimeError for every load failure
-        msg = clean_mitsuba_message(exc)
-        raise SceneError(msg if path in msg else f"{path}: {msg}") from None
-    notes: list[str] = []
-
-    # camera
+# --------------------------------------------------------------------------------------------- load_scene
+def _read_camera(mi, ms, path: str, resolution, notes: list[str]) -> tuple[Camera, int, str]:
+    """(camera, the sensor's own samples per pixel, its reconstruction filter's plugin name)."""
     sensors = ms.sensors()
     if not sensors:
         raise SceneError(f"{path}: no sensor; expected one perspective sensor")
@@ -608,67 +769,132 @@ def load_scene(path: str, area_light_samples: int = DEFAULT_AREA_LIGHT_SAMPLES, 
         to_world = to_world.copy()
         to_world[:3, :3] = rot / scale
         notes.append("sensor to_world had a scale; it was removed (Mitsuba ignores it as well)")
-    cam = Camera(to_world=to_world, x_fov=float(sp["x_fov"][0] if hasattr(sp["x_fov"], "__len__") else sp["x_fov"]),
+    x_fov = sp["x_fov"]
+    cam = Camera(to_world=to_world, x_fov=float(x_fov[0] if hasattr(x_fov, "__len__") else x_fov),
                  width=crop[0], height=crop[1], full_width=full[0], full_height=full[1], crop_offset=off,
                  near_clip=float(sp["near_clip"]), far_clip=float(sp["far_clip"]))
     if resolution is not None:
         cam = cam.with_resolution(*resolution)
+    rfilter = _FILTERS.get(film.rfilter().class_name(), film.rfilter().class_name())
+    if rfilter != "box":
+        notes.append(f"film reconstruction filter {rfilter}: both renderers use box instead (pixels must be "
+                     f"independent); the reference records the override")
+    return cam, int(sensor.sampler().sample_count()), rfilter
 
-    integ = ms.integrator()
-    integ_name = integ.class_name().lower().replace("integrator", "") if integ is not None else "path"
-    integ_name = {"path": "path", "direct": "direct", "volumetricpath": "volpath"}.get(integ_name, integ_name)
-    integ_params: dict = {}
-    if integ is not None:
-        for line in str(integ).splitlines():
-            if "max_depth" in line:
-                try:
-                    integ_params["max_depth"] = int(line.split("=")[1].strip().rstrip(","))
-                except ValueError:
-                    pass
 
-    # materials and shapes
-    materials: list[Material] = []
-    mat_index: dict[str, int] = {}
-    meshes: list[TriangleMesh] = []
-    quadrics: list[Quadric] = []
-    lights: list = []
+_FILTERS = {"BoxFilter": "box", "GaussianFilter": "gaussian", "TentFilter": "tent", "LanczosSincFilter": "lanczos",
+            "MitchellNetravaliFilter": "mitchell", "CatmullRomFilter": "catmullrom"}
+_SIMPLE = (bool, int, float, str)
+_DEPTH_PLUGINS = ("path", "volpath", "volpathmis", "prb", "prb_basic", "prbvolpath", "ptracer")
+
+
+def _read_integrator(mi, state) -> tuple[str, dict]:
+    """(plugin name, parameters) of the scene's integrator, from Mitsuba's own parsed Properties. A path tracer's
+    max_depth is Mitsuba's default -1 (unbounded) unless given; hide_emitters defaults to false. A wrapping
+    integrator (aov, moment, ...) records the integrator it wraps as `nested`."""
+    nodes = [n for n in state.nodes if n.type == mi.ObjectType.Integrator]
+    if not nodes:
+        return "path", {"max_depth": -1, "hide_emitters": False}  # Mitsuba's default integrator
+
+    def simple(props) -> dict:
+        return {k: props[k] for k in props.keys() if isinstance(props[k], _SIMPLE)}
+
+    top = nodes[0]
+    name = top.props.plugin_name()
+    params = simple(top.props)
+    if len(nodes) > 1:
+        inner = nodes[1].props
+        params["nested"] = inner.plugin_name()
+        for k, v in simple(inner).items():
+            params.setdefault(k, v)
+    if name in _DEPTH_PLUGINS or params.get("nested") in _DEPTH_PLUGINS:
+        params["max_depth"] = int(params.get("max_depth", -1))
+    params["hide_emitters"] = bool(params.get("hide_emitters", False))
+    return name, params
+
+
+def _unique(name: str, used: set[str]) -> str:
+    out, k = name, 2
+    while out in used:
+        out, k = f"{name}_{k}", k + 1
+    used.add(out)
+    return out
+
+
+def _shape_name(shape, index: int, used: set[str]) -> str:
+    """A shape's id; else the stem of its mesh file (Mitsuba names a loaded mesh after its file, shown in its
+    description since it has no accessor); else its kind and position, `sphere3`."""
+    if shape.id():
+        return _unique(shape.id(), used)
+    if shape.is_mesh():
+        head = str(shape).split("\n", 2)
+        if len(head) > 1 and head[1].strip().startswith("name = \""):
+            stem = os.path.splitext(head[1].strip()[len("name = \""):].rstrip("\",").strip())[0]
+            if stem:
+                return _unique(stem, used)
+    kind = shape.class_name().lower().replace("mesh", "") or "shape"
+    return _unique(f"{kind}{index}", used)
+
+
+def _mesh_arrays(shape, name: str, notes: list[str]) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+    """World-space vertices (V, 3) float64, faces (F, 3) int64 and vertex normals (V, 3) or None."""
+    V = np.array(shape.vertex_positions_buffer(), dtype=np.float64).reshape(-1, 3)
+    F = np.array(shape.faces_buffer(), dtype=np.int64).reshape(-1, 3)
+    N = None
+    if shape.has_vertex_normals():
+        N = np.array(shape.vertex_normals_buffer(), dtype=np.float64).reshape(-1, 3)
+        bad = ~(np.all(np.isfinite(N), axis=1) & (np.linalg.norm(np.nan_to_num(N), axis=1) > 1e-12))
+        if bad.any():
+            used = np.isin(F, np.nonzero(bad)[0]).any(axis=1)
+            notes.append(f"mesh {name!r}: {int(bad.sum())} of {len(N)} vertex normals are NaN or zero-length "
+                         f"({int(used.sum())} of {len(F)} triangles use them); Mitsuba renders those triangles "
+                         f"black (its film drops NaN samples), phongval shades them with the face normal, and "
+                         f"validate leaves their pixels out of the fit (correspondence mismatches)")
+    area2 = np.linalg.norm(np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]]), axis=1)
+    if np.any(area2 <= 0):
+        notes.append(f"mesh {name!r}: {int((area2 <= 0).sum())} zero-area triangles; neither renderer can hit "
+                     f"them, so they are ignored")
+    return V, F, N
+
+
+@dataclass(frozen=True)
+class _Shapes:
+    materials: tuple[Material, ...]
+    meshes: tuple[TriangleMesh, ...]
+    quadrics: tuple[Quadric, ...]
+    area_lights: tuple[SpotLight, ...]
+
+
+def _read_shapes(mi, ms, path: str, area_light_samples: int, hide_emitters: bool, notes: list[str]) -> _Shapes:
+    """Every shape of the scene with its material. A named BSDF is one material shared by its shapes; an unnamed
+    (nested) one is named after its shape; an emitting shape has its own material (its K_E). With hide_emitters
+    the camera does not see emission, so K_E is 0 while the area light still lights the scene."""
     kinds = {int(mi.ShapeType.Sphere): "sphere", int(mi.ShapeType.Disk): "disk",
              int(mi.ShapeType.Cylinder): "cylinder"}
+    materials: list[Material] = []
+    by_key: dict[tuple, int] = {}  # ("bsdf", id) for a named BSDF, ("shape", index) for one of its own
+    meshes, quadrics, lights = [], [], []
+    shape_names: set[str] = set()
+    material_names: set[str] = set()
     for si, shape in enumerate(ms.shapes()):
-        sname = shape.id() or f"shape{si}"
-        bsdf = shape.bsdf()
-        emitter = shape.emitter()
-        bname = bsdf.id() or f"{sname}.bsdf"
-        if emitter is not None:
-            bname = f"{sname}"  # an emitting surface has its own material (its own K_E)
-        if bname not in mat_index:
-            m = _material_for(mi, bsdf, bname)
-            if m.reason and not m.fittable:
-                notes.append(f"material {bname}: not fittable ({m.reason})")
-            if emitter is not None:
-                ep = mi.traverse(emitter)
-                le = _rgb(ep, "radiance", 0.0)
-                m = dataclasses.replace(m, phong=dataclasses.replace(m.phong, k_e=le))
-            mat_index[bname] = len(materials)
+        if shape.class_name() == "Instance":
+            raise SceneError(f"{path}: shape {si} is an instance of a shapegroup; instances are not supported "
+                             f"(Mitsuba does not expose a shape group's shapes); expected plain shapes")
+        sname = _shape_name(shape, si, shape_names)
+        bsdf, emitter = shape.bsdf(), shape.emitter()
+        key = ("bsdf", bsdf.id()) if bsdf.id() and emitter is None else ("shape", si)
+        if key not in by_key:
+            m = _read_material(mi, bsdf, _unique(key[1] if key[0] == "bsdf" else sname, material_names), emitter)
+            if emitter is not None and hide_emitters:
+                m = dataclasses.replace(m, phong=dataclasses.replace(m.phong, k_e=_vec(0.0)))
+            if not m.fittable and emitter is None:
+                notes.append(f"material {m.name}: not fittable ({m.reason})")
+            notes.extend(m.texture_notes)
+            by_key[key] = len(materials)
             materials.append(m)
-        mid = mat_index[bname]
+        mid = by_key[key]
         if shape.is_mesh():
-            V = np.array(shape.vertex_positions_buffer(), dtype=np.float64).reshape(-1, 3)
-            F = np.array(shape.faces_buffer(), dtype=np.int64).reshape(-1, 3)
-            N = None
-            if shape.has_vertex_normals():
-                N = np.array(shape.vertex_normals_buffer(), dtype=np.float64).reshape(-1, 3)
-                bad = ~(np.all(np.isfinite(N), axis=1) & (np.linalg.norm(np.nan_to_num(N), axis=1) > 1e-12))
-                if bad.any():
-                    used = np.isin(F, np.nonzero(bad)[0]).any(axis=1)
-                    notes.append(f"mesh {sname!r}: {int(bad.sum())} of {len(N)} vertex normals are NaN or zero-length "
-                                 f"({int(used.sum())} of {len(F)} triangles use them); Mitsuba renders those triangles "
-                                 f"black (its film drops NaN samples), phongval shades them with the face normal, and "
-                                 f"validate leaves their pixels out of the fit (correspondence mismatches)")
-            area2 = np.linalg.norm(np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]]), axis=1)
-            if np.any(area2 <= 0):
-                notes.append(f"mesh {sname!r}: {int((area2 <= 0).sum())} zero-area triangles; neither renderer can "
-                             f"hit them, so they are ignored")
+            V, F, N = _mesh_arrays(shape, sname, notes)
             meshes.append(TriangleMesh(name=sname, vertices=V, faces=F, normals=N, material=mid, index=si))
             geo = (V, F)
         else:
@@ -677,47 +903,113 @@ def load_scene(path: str, area_light_samples: int = DEFAULT_AREA_LIGHT_SAMPLES, 
                 raise SceneError(f"{path}: shape {sname!r} of type {shape.class_name()} not supported; expected a "
                                  f"mesh, sphere, disk or cylinder")
             tw = _matrix(mi.traverse(shape)["to_world"])
-            flip = "flip_normals = 1" in str(shape) or "flip_normals = true" in str(shape).lower()
-            quadrics.append(Quadric(name=sname, kind=kind, to_world=tw, material=mid, flip_normals=flip, index=si))
+            quadrics.append(Quadric(name=sname, kind=kind, to_world=tw, material=mid,
+                                    flip_normals=bool(shape.has_flipped_normals()), index=si))
             geo = _tessellate_quadric(kind, tw)
         if emitter is not None:
-            ep = mi.traverse(emitter)
-            le = _rgb(ep, "radiance", 0.0)
+            le = _Reader(mi, emitter, f"{sname}.emitter").rgb("radiance", 0.0)
             lights.extend(area_light_patches(sname, geo[0], geo[1], le, area_light_samples))
+    return _Shapes(tuple(materials), tuple(meshes), tuple(quadrics), tuple(lights))
 
-    # emitters that are not surfaces
+
+@dataclass(frozen=True)
+class EmitterOptions:
+    """What reading an emitter may depend on: the spot falloff model and the patches per area emitter."""
+    spot_falloff: str = "mitsuba"
+    area_light_samples: int = DEFAULT_AREA_LIGHT_SAMPLES
+
+
+def _point(mi, em, p, name: str, options: EmitterOptions):
+    return (PointLight(name=name, position=_vec(list(p["position"])), intensity=_Reader(mi, em, name).rgb(
+        "intensity", 1.0)),), None
+
+
+def _spot(mi, em, p, name: str, options: EmitterOptions):
+    tw = _matrix(p["to_world"])
+    axis = tw[:3, 2] / np.linalg.norm(tw[:3, 2])
+    cutoff = math.radians(float(p["cutoff_angle"]))
+    beam = math.radians(float(p["beam_width"]))
+    return (SpotLight(name=name, position=_vec(tw[:3, 3]), direction=_vec(axis),
+                      intensity=_Reader(mi, em, name).rgb("intensity", 1.0), cutoff=cutoff, beam_width=beam,
+                      falloff=options.spot_falloff, sd=_seed_sd_for(cutoff, beam)),), None
+
+
+def _directional(mi, em, p, name: str, options: EmitterOptions):
+    tw = _matrix(p["to_world"])
+    d = tw[:3, 2] / np.linalg.norm(tw[:3, 2])
+    return (DirectionalLight(name=name, direction=_vec(d), irradiance=_Reader(mi, em, name).rgb("irradiance", 1.0)),
+            ), None
+
+
+def _constant(mi, em, p, name: str, options: EmitterOptions):
+    return (), math.pi * _Reader(mi, em, name).rgb("radiance", 1.0)  # I_AL = pi L
+
+
+# Mitsuba emitter class -> reader(mi, emitter, traversed params, name, options) -> (lights, ambient I_AL or None).
+# Area emitters are read with their shapes (`_read_shapes`).
+EMITTER_READERS = {"PointLight": _point, "SpotLight": _spot, "DirectionalEmitter": _directional,
+                   "ConstantBackgroundEmitter": _constant}
+_EMITTER_PLUGINS = {"EnvironmentMapEmitter": "envmap", "ConstantBackgroundEmitter": "constant",
+                    "DirectionalEmitter": "directional", "PointLight": "point", "SpotLight": "spot",
+                    "ProjectiveLight": "projector", "SunSkyEmitter": "sunsky", "DirectionalArea": "directionalarea"}
+
+
+def _read_emitters(mi, ms, path: str, options: EmitterOptions) -> tuple[tuple, np.ndarray]:
+    """(lights, ambient I_AL (3,)) of every emitter that is not a surface."""
+    lights: list = []
     ambient = _vec(0.0)
     for ei, em in enumerate(ms.emitters()):
         cls = em.class_name()
-        name = em.id() or f"emitter{ei}"
-        p = mi.traverse(em)
         if cls == "AreaLight":
             continue
-        if cls == "PointLight":
-            lights.append(PointLight(name=name, position=_vec(list(p["position"])),
-                                     intensity=_rgb(p, "intensity", 1.0)))
-        elif cls == "SpotLight":
-            tw = _matrix(p["to_world"])
-            axis = tw[:3, 2] / np.linalg.norm(tw[:3, 2])
-            cutoff = math.radians(float(p["cutoff_angle"]))
-            beam = math.radians(float(p["beam_width"]))
-            lights.append(SpotLight(name=name, position=_vec(tw[:3, 3]), direction=_vec(axis),
-                                    intensity=_rgb(p, "intensity", 1.0), cutoff=cutoff, beam_width=beam,
-                                    falloff=spot_falloff, sd=_seed_sd_for(cutoff, beam)))
-        elif cls == "DirectionalEmitter":
-            tw = _matrix(p["to_world"])
-            d = tw[:3, 2] / np.linalg.norm(tw[:3, 2])
-            lights.append(DirectionalLight(name=name, direction=_vec(d), irradiance=_rgb(p, "irradiance", 1.0)))
-        elif cls == "ConstantBackgroundEmitter":
-            ambient = _vec(ambient + math.pi * _rgb(p, "radiance", 1.0))
-        else:
-            raise SceneError(f"{path}: emitter {name!r} of type {cls} not supported; expected point, spot, "
-                             f"directional, constant or area")
-    if not meshes and not quadrics:
+        name = em.id() or f"emitter{ei}"
+        reader = EMITTER_READERS.get(cls)
+        if reader is None:
+            raise SceneError(f"{path}: emitter {name!r} of type {_EMITTER_PLUGINS.get(cls, cls)} ({cls}) not "
+                             f"supported; expected point, spot, directional, constant or area")
+        found, amb = reader(mi, em, mi.traverse(em), name, options)
+        lights.extend(found)
+        if amb is not None:
+            ambient = _vec(ambient + amb)
+    return tuple(lights), ambient
+
+
+def load_scene(path: str, area_light_samples: int = DEFAULT_AREA_LIGHT_SAMPLES, spot_falloff: str = "mitsuba",
+               resolution: tuple[int, int] | None = None, parameters=None) -> Scene:
+    """Load a Mitsuba 3 XML scene into phongval's scene model.
+
+    area_light_samples : patches per area emitter; spot_falloff : falloff model for Mitsuba spot lights
+    ("mitsuba" reproduces Mitsuba exactly, "seed" uses (D.L)^sd); resolution : (width, height) override;
+    parameters : {name: value} for the scene's `$name` parameters (else each `<default>`)."""
+    if not os.path.isfile(path):
+        raise SceneError(f"{path}: scene file not found")
+    if area_light_samples < 1:
+        raise InputError(f"area light samples: expected >= 1, got {area_light_samples}")
+    if spot_falloff not in SPOT_FALLOFFS:
+        raise InputError(f"spot falloff: expected one of {', '.join(SPOT_FALLOFFS)}, got {spot_falloff!r}")
+    _check_sizes(path)
+    params = _parameters(parameters)
+    mi = mitsuba("scalar_rgb")
+    try:
+        with isolated_file_resolver(mi):
+            ms = mi.load_file(path, optimize=False, **dict(params))
+        state, _, _ = _parse_scene(mi, path, params)
+    except RuntimeError as exc:  # Mitsuba raises RuntimeError for every load failure
+        msg = clean_mitsuba_message(exc)
+        raise SceneError(msg if path in msg else f"{path}: {msg}") from None
+    notes: list[str] = []
+    cam, sample_count, rfilter = _read_camera(mi, ms, path, resolution, notes)
+    integ_name, integ_params = _read_integrator(mi, state)
+    shapes = _read_shapes(mi, ms, path, area_light_samples, integ_params["hide_emitters"], notes)
+    lights, ambient = _read_emitters(mi, ms, path, EmitterOptions(spot_falloff, area_light_samples))
+    if integ_params["hide_emitters"]:
+        notes.append("integrator hide_emitters: the camera sees no emitter; emitting surfaces get K_E = 0 (the "
+                     "caster still shows a constant emitter's radiance where camera rays miss)")
+    if not shapes.meshes and not shapes.quadrics:
         notes.append("scene has no shapes")
     for n in notes:
         warnings.warn(f"{path}: {n}", RuntimeWarning, stacklevel=2)
-    return Scene(camera=cam, lights=tuple(lights), meshes=tuple(meshes), quadrics=tuple(quadrics),
-                 materials=tuple(materials), ambient=ambient, path=os.path.abspath(path), integrator=integ_name,
-                 integrator_params=integ_params, source_files=_referenced_files(path), warnings=tuple(notes),
-                 sample_count=int(sensor.sampler().sample_count()))
+    return Scene(camera=cam, lights=shapes.area_lights + lights, meshes=shapes.meshes, quadrics=shapes.quadrics,
+                 materials=shapes.materials, ambient=ambient, path=os.path.abspath(path), integrator=integ_name,
+                 integrator_params=integ_params, source_files=referenced_files(path, params), warnings=tuple(notes),
+                 sample_count=sample_count, parameters=params, film_filter=rfilter)
