@@ -31,7 +31,7 @@ __all__ = [
     "Camera", "PointLight", "SpotLight", "DirectionalLight", "TriangleMesh", "Quadric", "PhongParams", "Material",
     "Scene", "load_scene", "x_fov_from", "SPOT_FALLOFFS", "DEFAULT_AREA_LIGHT_SAMPLES", "BSDFReading",
     "phong_from_bsdf", "read_bsdf", "referenced_files", "file_digest", "area_light_patches", "EmitterOptions",
-    "EMITTER_READERS",
+    "EmitterReading", "EMITTER_READERS",
 ]
 
 DEFAULT_AREA_LIGHT_SAMPLES = 16
@@ -324,7 +324,9 @@ def _describe_texture(mi, owner, key: str) -> str:
     """`checkerboard texture 'planetex'`: the plugin and id of the texture bound to `key` of `owner`."""
     for name, obj in _children(mi, owner):
         if name == key:
-            kind = _TEXTURES.get(obj.class_name(), obj.class_name())
+            cls = obj.class_name().split("[", 1)[0]  # BitmapTextureImpl[float32] -> BitmapTexture
+            cls = cls[:-4] if cls.endswith("Impl") else cls
+            kind = _TEXTURES.get(cls, cls)
             return f"{kind} texture {obj.id()!r}" if obj.id() else f"{kind} texture"
     return "texture"
 
@@ -919,43 +921,57 @@ class EmitterOptions:
     area_light_samples: int = DEFAULT_AREA_LIGHT_SAMPLES
 
 
-def _point(mi, em, p, name: str, options: EmitterOptions):
-    return (PointLight(name=name, position=_vec(list(p["position"])), intensity=_Reader(mi, em, name).rgb(
-        "intensity", 1.0)),), None
+@dataclass(frozen=True)
+class EmitterReading:
+    """What one emitter contributes: lights, an ambient I_AL (3,) or None, and notes of what was approximated."""
+    lights: tuple = ()
+    ambient: np.ndarray | None = None
+    notes: tuple[str, ...] = ()
 
 
-def _spot(mi, em, p, name: str, options: EmitterOptions):
+def _point(mi, em, p, name: str, options: EmitterOptions) -> EmitterReading:
+    r = _Reader(mi, em, name)
+    return EmitterReading((PointLight(name=name, position=_vec(list(p["position"])),
+                                      intensity=r.rgb("intensity", 1.0)),), None, tuple(r.notes))
+
+
+def _spot(mi, em, p, name: str, options: EmitterOptions) -> EmitterReading:
+    """Mitsuba's spot; a `texture` projected through its cone is replaced by its mean (noted)."""
+    r = _Reader(mi, em, name)
     tw = _matrix(p["to_world"])
     axis = tw[:3, 2] / np.linalg.norm(tw[:3, 2])
     cutoff = math.radians(float(p["cutoff_angle"]))
     beam = math.radians(float(p["beam_width"]))
-    return (SpotLight(name=name, position=_vec(tw[:3, 3]), direction=_vec(axis),
-                      intensity=_Reader(mi, em, name).rgb("intensity", 1.0), cutoff=cutoff, beam_width=beam,
-                      falloff=options.spot_falloff, sd=_seed_sd_for(cutoff, beam)),), None
+    intensity = r.rgb("intensity", 1.0) * r.rgb("texture", 1.0)
+    return EmitterReading((SpotLight(name=name, position=_vec(tw[:3, 3]), direction=_vec(axis), intensity=intensity,
+                                     cutoff=cutoff, beam_width=beam, falloff=options.spot_falloff,
+                                     sd=_seed_sd_for(cutoff, beam)),), None, tuple(r.notes))
 
 
-def _directional(mi, em, p, name: str, options: EmitterOptions):
+def _directional(mi, em, p, name: str, options: EmitterOptions) -> EmitterReading:
+    r = _Reader(mi, em, name)
     tw = _matrix(p["to_world"])
     d = tw[:3, 2] / np.linalg.norm(tw[:3, 2])
-    return (DirectionalLight(name=name, direction=_vec(d), irradiance=_Reader(mi, em, name).rgb("irradiance", 1.0)),
-            ), None
+    return EmitterReading((DirectionalLight(name=name, direction=_vec(d), irradiance=r.rgb("irradiance", 1.0)),),
+                          None, tuple(r.notes))
 
 
-def _constant(mi, em, p, name: str, options: EmitterOptions):
-    return (), math.pi * _Reader(mi, em, name).rgb("radiance", 1.0)  # I_AL = pi L
+def _constant(mi, em, p, name: str, options: EmitterOptions) -> EmitterReading:
+    r = _Reader(mi, em, name)
+    return EmitterReading((), math.pi * r.rgb("radiance", 1.0), tuple(r.notes))  # I_AL = pi L
 
 
-# Mitsuba emitter class -> reader(mi, emitter, traversed params, name, options) -> (lights, ambient I_AL or None).
+# Mitsuba emitter class -> reader(mi, emitter, its mi.traverse params, name, options) -> EmitterReading.
 # Area emitters are read with their shapes (`_read_shapes`).
 EMITTER_READERS = {"PointLight": _point, "SpotLight": _spot, "DirectionalEmitter": _directional,
                    "ConstantBackgroundEmitter": _constant}
 _EMITTER_PLUGINS = {"EnvironmentMapEmitter": "envmap", "ConstantBackgroundEmitter": "constant",
                     "DirectionalEmitter": "directional", "PointLight": "point", "SpotLight": "spot",
-                    "ProjectiveLight": "projector", "SunSkyEmitter": "sunsky", "DirectionalArea": "directionalarea"}
+                    "Projector": "projector", "SunSkyEmitter": "sunsky", "DirectionalArea": "directionalarea"}
 
 
-def _read_emitters(mi, ms, path: str, options: EmitterOptions) -> tuple[tuple, np.ndarray]:
-    """(lights, ambient I_AL (3,)) of every emitter that is not a surface."""
+def _read_emitters(mi, ms, path: str, options: EmitterOptions, notes: list[str]) -> tuple[tuple, np.ndarray]:
+    """(lights, ambient I_AL (3,)) of every emitter that is not a surface; what was approximated goes to `notes`."""
     lights: list = []
     ambient = _vec(0.0)
     for ei, em in enumerate(ms.emitters()):
@@ -967,10 +983,11 @@ def _read_emitters(mi, ms, path: str, options: EmitterOptions) -> tuple[tuple, n
         if reader is None:
             raise SceneError(f"{path}: emitter {name!r} of type {_EMITTER_PLUGINS.get(cls, cls)} ({cls}) not "
                              f"supported; expected point, spot, directional, constant or area")
-        found, amb = reader(mi, em, mi.traverse(em), name, options)
-        lights.extend(found)
-        if amb is not None:
-            ambient = _vec(ambient + amb)
+        reading = reader(mi, em, mi.traverse(em), name, options)
+        lights.extend(reading.lights)
+        notes.extend(reading.notes)
+        if reading.ambient is not None:
+            ambient = _vec(ambient + reading.ambient)
     return tuple(lights), ambient
 
 
@@ -1001,7 +1018,7 @@ def load_scene(path: str, area_light_samples: int = DEFAULT_AREA_LIGHT_SAMPLES, 
     cam, sample_count, rfilter = _read_camera(mi, ms, path, resolution, notes)
     integ_name, integ_params = _read_integrator(mi, state)
     shapes = _read_shapes(mi, ms, path, area_light_samples, integ_params["hide_emitters"], notes)
-    lights, ambient = _read_emitters(mi, ms, path, EmitterOptions(spot_falloff, area_light_samples))
+    lights, ambient = _read_emitters(mi, ms, path, EmitterOptions(spot_falloff, area_light_samples), notes)
     if integ_params["hide_emitters"]:
         notes.append("integrator hide_emitters: the camera sees no emitter; emitting surfaces get K_E = 0 (the "
                      "caster still shows a constant emitter's radiance where camera rays miss)")

@@ -10,7 +10,7 @@ import pytest
 from benchmarks.scenes import icosphere, write_ply
 from phongval.errors import SceneError
 from phongval.raycast import camera_rays, pixel_samples
-from phongval.scene import DirectionalLight, PointLight, SpotLight, load_scene
+from phongval.scene import DirectionalLight, PointLight, SpotLight, file_digest, load_scene, referenced_files
 
 F32 = 1e-6  # Mitsuba stores scene values in float32
 
@@ -126,3 +126,210 @@ def test_crop_window_rays_are_the_full_film_rays(tmp_path):
 def test_missing_file(tmp_path):
     with pytest.raises(SceneError, match="scene file not found"):
         load_scene(os.path.join(tmp_path, "none.xml"))
+
+
+# ------------------------------------------------------------------------------- scene forms as Mitsuba reads them
+PUBLIC = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "reference_scenes", "public")
+MITSUBA_DEFAULT_DEPTH = -1  # the path tracer's documented default max_depth: unbounded
+
+
+@pytest.mark.parametrize("integrator, expected", [
+    ('<integrator type="path"/>', {"max_depth": MITSUBA_DEFAULT_DEPTH, "hide_emitters": False}),
+    ('<integrator type="path"><integer name="max_depth" value="5"/><boolean name="hide_emitters" value="true"/>'
+     '</integrator>', {"max_depth": 5, "hide_emitters": True}),
+    ('<integrator type="aov"><string name="aovs" value="dd:depth"/><integrator type="path"/></integrator>',
+     {"max_depth": MITSUBA_DEFAULT_DEPTH, "nested": "path"}),
+])
+def test_integrator_parameters_are_mitsubas_own(tmp_path, integrator, expected):
+    # the values written in the XML (or Mitsuba's documented defaults), never 4294967295 from an unsigned print
+    s, _ = load(tmp_path, integrator + '<shape type="sphere"/>')
+    for k, v in expected.items():
+        assert s.integrator_params[k] == v, (k, s.integrator_params)
+
+
+def test_referenced_files_follow_includes_paths_and_parameters(tmp_path):
+    # main.xml includes inc/geo.xml, which includes more.xml beside it; the meshes are found through <path> and
+    # named by $mesh, whose <default> a load-time parameter overrides
+    (tmp_path / "inc").mkdir()
+    (tmp_path / "assets").mkdir()
+    V, F = icosphere(1)
+    for name in ("a", "b", "c"):
+        write_ply(str(tmp_path / "assets" / f"{name}.ply"), V, F, V)
+    (tmp_path / "main.xml").write_text(
+        f'<scene version="3.0.0"><default name="mesh" value="a"/><path value="assets"/>{CAMERA.format(crop="")}'
+        '<include filename="inc/geo.xml"/></scene>')
+    (tmp_path / "inc" / "geo.xml").write_text(
+        '<scene version="3.0.0"><shape type="ply"><string name="filename" value="$mesh.ply"/></shape>'
+        '<include filename="more.xml"/></scene>')
+    (tmp_path / "inc" / "more.xml").write_text(
+        '<scene version="3.0.0"><shape type="ply" id="second"><string name="filename" value="c.ply"/>'
+        '<transform name="to_world"><translate x="3"/></transform></shape></scene>')
+    xmls = [str(tmp_path / "main.xml"), str(tmp_path / "inc" / "geo.xml"), str(tmp_path / "inc" / "more.xml")]
+    mesh = lambda n: str(tmp_path / "assets" / f"{n}.ply")  # noqa: E731
+    s = load_scene(str(tmp_path / "main.xml"))
+    assert sorted(s.source_files) == sorted(xmls + [mesh("a"), mesh("c")])
+    t = load_scene(str(tmp_path / "main.xml"), parameters={"mesh": "b"})
+    assert sorted(t.source_files) == sorted(xmls + [mesh("b"), mesh("c")]) and t.parameters == (("mesh", "b"),)
+    assert referenced_files(str(tmp_path / "main.xml"), {"mesh": "b"}) == t.source_files
+    # the bytes of a file named two includes deep are part of the digest the cache and run keys use
+    d0 = file_digest(s.source_files)
+    write_ply(mesh("c"), V * 1.001, F, V)
+    assert file_digest(referenced_files(str(tmp_path / "main.xml"))) != d0
+    # Mitsuba's global file resolver does not keep the scene's <path> afterwards
+    import mitsuba as mi
+    assert not any("assets" in str(mi.file_resolver()[i]) for i in range(len(mi.file_resolver())))
+
+
+def _world_vertices(path):
+    import mitsuba as mi
+
+    mi.set_variant("scalar_rgb")
+    return {s.id(): np.array(s.vertex_positions_buffer(), dtype=np.float64).reshape(-1, 3)
+            for s in mi.load_file(path, optimize=False).shapes()}
+
+
+def test_serialized_obj_and_ply_meshes_and_names_from_mesh_files():
+    # the forms scene stores the Cornell box's floor as serialized, the back wall and large box as OBJ and the
+    # small box as PLY; each must come back as the built-in rectangle and cube shapes of cornell_box.xml (the
+    # independent source the files were written from) to float32 rounding
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        s = load_scene(os.path.join(PUBLIC, "cornell_box_forms", "scene.xml"))
+    truth = _world_vertices(os.path.join(PUBLIC, "cornell_box.xml"))
+    meshes = {m.name: m for m in s.meshes}
+    for ours, theirs in (("floor", "floor"), ("back", "back"), ("largebox", "large-box"), ("smallbox", "small-box")):
+        tri = meshes[ours].vertices[meshes[ours].faces]
+        ref = truth[theirs]
+        # the same set of vertex positions (OBJ and PLY loaders may reorder and deduplicate)
+        dist = np.min(np.linalg.norm(tri.reshape(-1, 1, 3) - ref[None], axis=-1), axis=1)
+        assert dist.max() < F32, ours
+    names = {m.name: m for m in s.materials}
+    # unnamed shapes with nested BSDFs are named after their mesh files, not shape5.bsdf
+    assert {"smallbox", "largebox", "white", "green", "red_diffuse", "light"} == set(names)
+    assert names["largebox"].twosided and names["white"].twosided and not names["smallbox"].twosided
+    np.testing.assert_allclose(names["smallbox"].phong.k_d, np.array([0.885809, 0.698859, 0.666422]) / math.pi,
+                               rtol=F32)
+    assert s.integrator_params["max_depth"] == MITSUBA_DEFAULT_DEPTH and s.film_filter == "tent"
+    assert s.sample_count == 64  # the <default name="spp" value="64"/>
+
+
+def test_nested_bsdf_names(tmp_path):
+    V, F = icosphere(1)
+    write_ply(str(tmp_path / "pot.ply"), V, F, V)
+    s, _ = load(tmp_path, '<shape type="sphere" id="ball"><bsdf type="diffuse"/></shape>'
+                          '<shape type="sphere"><transform name="to_world"><translate x="3"/></transform>'
+                          '<bsdf type="diffuse"/></shape>'
+                          '<shape type="ply"><string name="filename" value="pot.ply"/><bsdf type="diffuse"/></shape>'
+                          '<shape type="ply"><string name="filename" value="pot.ply"/><bsdf type="diffuse"/></shape>')
+    assert [m.name for m in s.materials] == ["ball", "sphere1", "pot", "pot_2"]
+    assert len({m.name for m in s.meshes + s.quadrics}) == 4
+
+
+RHO0, RHO1, W = 0.7, 0.2, 0.25  # blend weights and reflectances of the wrapper tests
+
+
+def test_wrappers(tmp_path):
+    s, msgs = load(tmp_path, f"""
+      <shape type="sphere" id="a"><bsdf type="mask"><float name="opacity" value="1"/>
+        <bsdf type="diffuse"><rgb name="reflectance" value="{RHO0}"/></bsdf></bsdf></shape>
+      <shape type="sphere" id="b"><bsdf type="mask"><float name="opacity" value="0.5"/><bsdf type="diffuse"/></bsdf>
+        </shape>
+      <shape type="sphere" id="c"><bsdf type="blendbsdf"><float name="weight" value="{W}"/>
+        <bsdf type="diffuse"><rgb name="reflectance" value="{RHO0}"/></bsdf>
+        <bsdf type="diffuse"><rgb name="reflectance" value="{RHO1}"/></bsdf></bsdf></shape>
+      <shape type="sphere" id="d"><bsdf type="blendbsdf"><float name="weight" value="0.5"/><bsdf type="diffuse"/>
+        <bsdf type="dielectric"/></bsdf></shape>
+      <shape type="sphere" id="e"><bsdf type="twosided"><bsdf type="diffuse"/><bsdf type="roughplastic"/></bsdf>
+        </shape>
+      <shape type="sphere" id="f"><bsdf type="bumpmap"><texture type="checkerboard"/><bsdf type="diffuse"/></bsdf>
+        </shape>
+      <shape type="sphere" id="g"><bsdf type="twosided"><bsdf type="diffuse"><rgb name="reflectance"
+        value="{RHO0}"/></bsdf></bsdf></shape>""")
+    m = {x.name: x for x in s.materials}
+    # mask of opacity 1 is its nested BSDF: a Lambertian rho/pi
+    assert m["a"].fittable and m["a"].phong.k_d[0] == pytest.approx(RHO0 / math.pi, rel=F32)
+    assert not m["b"].fittable and "see-through" in m["b"].reason
+    # blendbsdf is (1 - w) f0 + w f1 and Phong is linear in K_D: exact for two diffuse children
+    assert m["c"].fittable and m["c"].phong.k_d[0] == pytest.approx(((1 - W) * RHO0 + W * RHO1) / math.pi, rel=F32)
+    assert not m["d"].fittable and "dielectric" in m["d"].reason
+    assert not m["e"].fittable and "different back BSDF" in m["e"].reason
+    assert not m["f"].fittable and "bumpmap" in m["f"].reason
+    assert m["g"].fittable and m["g"].twosided and m["g"].phong.k_d[0] == pytest.approx(RHO0 / math.pi, rel=F32)
+    for name in "bdef":
+        assert any(f"material {name}: not fittable" in msg for msg in msgs)
+
+
+def test_textured_reflectance_is_named_and_warned(tmp_path):
+    from phongval.imageio import write_image
+
+    texels = np.array([[[0.1, 0.2, 0.3], [0.3, 0.4, 0.5]], [[0.5, 0.6, 0.7], [0.7, 0.8, 0.9]]], dtype=np.float32)
+    write_image(str(tmp_path / "t.exr"), texels)
+    s, msgs = load(tmp_path, """
+      <texture type="checkerboard" id="checks"><rgb name="color0" value="0.2"/><rgb name="color1" value="0.4"/>
+      </texture>
+      <shape type="sphere" id="board"><bsdf type="diffuse"><ref name="reflectance" id="checks"/></bsdf></shape>
+      <shape type="sphere" id="photo"><bsdf type="diffuse"><texture type="bitmap" name="reflectance">
+        <string name="filename" value="t.exr"/></texture></bsdf></shape>""")
+    board, photo = s.materials
+    # a checkerboard's area mean over whole periods is (color0 + color1) / 2; a bitmap's is its texel mean
+    np.testing.assert_allclose(board.phong.k_d, 0.3 / math.pi, rtol=F32)
+    np.testing.assert_allclose(photo.phong.k_d, texels.reshape(-1, 3).mean(axis=0) / math.pi, rtol=F32)
+    assert "checkerboard texture 'checks'" in board.texture_notes[0] and "mean" in board.texture_notes[0]
+    assert "bitmap texture" in photo.texture_notes[0]
+    assert sum("replaced by its mean" in msg for msg in msgs) == 2
+    assert str(tmp_path / "t.exr") in s.source_files
+
+
+@pytest.mark.parametrize("shape, area", [
+    ('<shape type="rectangle" id="lamp"><transform name="to_world"><scale value="0.5"/></transform>', 1.0),
+    ('<shape type="ply" id="lamp"><string name="filename" value="m.ply"/>', None),
+    ('<shape type="sphere" id="lamp"><float name="radius" value="0.5"/>', math.pi),
+])
+def test_area_lights_on_rectangles_meshes_and_spheres(tmp_path, shape, area):
+    V, F = icosphere(2)
+    write_ply(str(tmp_path / "m.ply"), V, F, V)
+    if area is None:  # the mesh's own triangle area
+        area = 0.5 * np.linalg.norm(np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]]), axis=1).sum()
+    s, _ = load(tmp_path, shape + '<emitter type="area"><rgb name="radiance" value="4"/></emitter></shape>',
+                area_light_samples=16)
+    lamp = s.materials[0]
+    assert not lamp.fittable and "area emitter" in lamp.reason
+    # the patches carry L_e A in all; a sphere's patches sit on its 64-segment tessellation, whose area is
+    # below 4 pi r^2 by the chord error (< 0.5% at 64 segments)
+    total = sum(p.intensity for p in s.lights)
+    np.testing.assert_allclose(total, 4 * area, rtol=5e-3 if "sphere" in shape else F32)
+
+
+def test_hide_emitters_shows_no_emission(tmp_path):
+    s, msgs = load(tmp_path, '<integrator type="path"><boolean name="hide_emitters" value="true"/></integrator>'
+                             '<shape type="rectangle"><emitter type="area"><rgb name="radiance" value="3"/>'
+                             '</emitter></shape>')
+    assert np.all(s.materials[0].phong.k_e == 0) and len(s.lights) > 0  # not seen, still lighting the scene
+    assert any("hide_emitters" in msg for msg in msgs)
+
+
+@pytest.mark.parametrize("rfilter", ["gaussian", "tent"])
+def test_non_box_filters_are_recorded(tmp_path, rfilter):
+    s, msgs = load(tmp_path, '<shape type="sphere"/>', crop=f'<rfilter type="{rfilter}"/>')
+    assert s.film_filter == rfilter and any(f"filter {rfilter}" in msg for msg in msgs)
+
+
+def test_instances_and_unknown_emitters_are_refused_in_one_line(tmp_path):
+    with pytest.raises(SceneError, match="instance of a shapegroup; instances are not supported"):
+        load(tmp_path, '<shape type="shapegroup" id="g"><shape type="sphere"/></shape>'
+                       '<shape type="instance"><ref id="g"/></shape>')
+    with pytest.raises(SceneError, match=r"emitter 'p' of type projector .* not supported"):
+        load(tmp_path, '<shape type="sphere"/><emitter type="projector" id="p"/>')
+
+
+def test_textured_spot_light_is_named_and_its_mean_used(tmp_path):
+    from phongval.imageio import write_image
+
+    texels = np.array([[[0.5, 0.5, 0.5], [1.0, 1.0, 1.0]], [[1.0, 1.0, 1.0], [0.5, 0.5, 0.5]]], dtype=np.float32)
+    write_image(str(tmp_path / "gobo.exr"), texels)
+    s, msgs = load(tmp_path, '<shape type="sphere"/><emitter type="spot" id="gobo"><rgb name="intensity" value="8"/>'
+                             '<texture name="texture" type="bitmap"><string name="filename" value="gobo.exr"/>'
+                             '</texture></emitter>')
+    # Mitsuba multiplies the intensity by the projected texture; its texel mean here is 0.75, so I_0 = 6
+    np.testing.assert_allclose(s.lights[0].intensity, 8 * texels.reshape(-1, 3).mean(axis=0), rtol=F32)
+    assert any("gobo.texture: bitmap texture replaced by its mean" in msg for msg in msgs)
