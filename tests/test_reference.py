@@ -203,3 +203,62 @@ def test_cli_regress_passes():
     r = subprocess.run([sys.executable, "-m", "phongval", "regress", "--no-cache"], capture_output=True, text=True)
     assert r.returncode == 0, r.stdout + r.stderr
     assert r.stdout.count("PASS") == len(regress.PHONG_EXACT_SCENES) + len(regress.GOLDEN_SCENES)
+
+
+# ------------------------------------------------------------------------------- scene forms in the reference
+EMITTER_RADIANCE = 3.0  # L_e of the panel below: what a camera sees of an unhidden emitter
+SMALL = ('<scene version="3.0.0"><default name="L" value="{L}"/>{integrator}<sensor type="perspective">'
+         '<float name="fov" value="30"/><transform name="to_world"><lookat origin="0, 0, 4" target="0, 0, 0" '
+         'up="0, 1, 0"/></transform><film type="hdrfilm"><integer name="width" value="8"/>'
+         '<integer name="height" value="6"/><rfilter type="box"/></film></sensor>'
+         '<shape type="rectangle" id="panel"><emitter type="area"><rgb name="radiance" value="$L"/></emitter>'
+         '</shape></scene>')
+
+
+def _small(tmp_path, integrator="", L=EMITTER_RADIANCE):
+    p = tmp_path / "small.xml"
+    p.write_text(SMALL.format(integrator=integrator, L=L))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        return str(p)
+
+
+def test_path_tracer_at_mitsubas_default_depth(tmp_path):
+    # <integrator type="path"/> has max_depth -1 (unbounded); it used to reach Mitsuba as 4294967295 and crash
+    scene = load_scene(_small(tmp_path, '<integrator type="path"/>'))
+    ref = render_reference(scene, "path", spp=2, batches=2)
+    assert ref.meta["max_depth"] == -1
+    # the camera looks straight at the one-sided panel, which emits L_e towards it (nothing else is lit)
+    np.testing.assert_allclose(ref.mean[3, 4], EMITTER_RADIANCE, rtol=1e-6)
+
+
+@pytest.mark.parametrize("integrator", ["path", "direct"])
+def test_hide_emitters_is_honoured(tmp_path, integrator):
+    scene = load_scene(_small(tmp_path, f'<integrator type="{integrator}"><boolean name="hide_emitters" '
+                                        f'value="true"/></integrator>'))
+    ref = render_reference(scene, integrator, spp=2, batches=2)
+    # hidden: the camera sees no emission, and the panel's black default BSDF reflects nothing
+    assert ref.meta["hide_emitters"] is True and np.all(ref.mean == 0)
+
+
+def test_load_time_parameters_reach_mitsuba_and_the_key(tmp_path):
+    path = _small(tmp_path)
+    a = render_reference(load_scene(path), "direct", spp=2, batches=2)
+    b = render_reference(load_scene(path, parameters={"L": 5}), "direct", spp=2, batches=2)
+    np.testing.assert_allclose(a.mean[3, 4], EMITTER_RADIANCE, rtol=1e-6)  # the <default>
+    np.testing.assert_allclose(b.mean[3, 4], 5.0, rtol=1e-6)  # the parameter given at load time
+    assert a.meta["key"] != b.meta["key"] and b.meta["parameters"] == [["L", "5"]]
+
+
+def test_fallback_warning_shows_the_probe_stderr(monkeypatch):
+    # a probe that dies the way drjit does on an unsuitable libLLVM: its signal and stderr reach the warning
+    def fake_run(*args, **kwargs):
+        return subprocess.CompletedProcess(args, -6, stdout="", stderr="noise\nLLVM ERROR: unsupported target\n")
+
+    pm.probe_variant.cache_clear()
+    monkeypatch.setattr(pm.subprocess, "run", fake_run)
+    try:
+        with pytest.warns(RuntimeWarning, match=r"falling back .*signal 6.*LLVM ERROR: unsupported target"):
+            assert pm.choose_variant() == "scalar_rgb"
+    finally:
+        pm.probe_variant.cache_clear()  # the real probe runs again for the next test

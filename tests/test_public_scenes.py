@@ -1,0 +1,87 @@
+"""Public Mitsuba 3 scenes (reference_scenes/public/, see its README for sources, licence and changes), validated end to
+end at a small size: no traceback, every material fitted or carrying a reason, and K_D = rho/pi where Phong is exact.
+Envmap-lit scenes are refused in one line today (environment emitters are being added)."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import warnings
+
+import numpy as np
+import pytest
+
+from phongval import cli
+from phongval.errors import SceneError
+from phongval.scene import load_scene
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+PUBLIC = os.path.join(ROOT, "reference_scenes", "public")
+VALIDATED = ["cornell_box.xml", "cornell_box_point.xml", os.path.join("cornell_box_forms", "scene.xml")]
+ENVMAP_LIT = ["cornell_box_envmap.xml"]
+SMALL = ["--resolution", "48x36", "--spp", "16", "--steps", "300"]
+# mi.cornell_box()'s diffuse reflectances (src/python/python/util.py); Phong-exact under the point light of
+# cornell_box_point.xml with direct lighting: K_D = rho / pi
+RHO = {"white": (0.885809, 0.698859, 0.666422), "green": (0.105421, 0.37798, 0.076425),
+       "red": (0.570068, 0.0430135, 0.0443706)}
+# K_D tolerance: the reference's pixel jitter at 16 spp (direct lighting of delta lights is otherwise noiseless)
+# and the caster's 2 x 2 box integral; measured errors are below 1e-3 relative
+K_D_RTOL = 5e-3
+CORNELL_VERTEX_TOL = 1e-6  # float32 rounding of the transforms, XML text against Python floats
+
+
+def _load(path, **kw):
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        return load_scene(path, **kw)
+
+
+def test_cornell_box_is_mitsubas_own():
+    # the XML transcription reproduces mi.cornell_box()'s geometry and camera (the dictionary in Mitsuba's package)
+    import mitsuba as mi
+
+    mi.set_variant("scalar_rgb")
+    ours = mi.load_file(os.path.join(PUBLIC, "cornell_box.xml"), optimize=False)
+    theirs = mi.load_dict(mi.cornell_box(), optimize=False)
+    mine = {s.id(): np.array(s.vertex_positions_buffer()) for s in ours.shapes()}
+    truth = {s.id(): np.array(s.vertex_positions_buffer()) for s in theirs.shapes()}
+    assert sorted(mine) == sorted(truth)
+    for k in truth:
+        np.testing.assert_allclose(mine[k], truth[k], atol=CORNELL_VERTEX_TOL, err_msg=k)
+    np.testing.assert_allclose(np.array(ours.sensors()[0].world_transform().matrix),
+                               np.array(theirs.sensors()[0].world_transform().matrix), atol=CORNELL_VERTEX_TOL)
+
+
+@pytest.mark.parametrize("name", VALIDATED)
+def test_public_scene_validates(tmp_path, monkeypatch, capsys, name):
+    monkeypatch.setenv("PHONGVAL_CACHE", str(tmp_path / "cache"))
+    path = os.path.join(PUBLIC, name)
+    scene = _load(path)
+    out = tmp_path / "rep"
+    rc = cli.main(["validate", path, *SMALL, "--out", str(out)])
+    assert rc == 0, capsys.readouterr().err
+    doc = json.loads((out / "fit.json").read_text())
+    for m in scene.materials:  # every material is fitted, or carries the reason it is not
+        if m.fittable:
+            assert m.name in doc["materials"], m.name
+        else:
+            assert m.reason and doc["not_fitted"].get(m.name) == m.reason, m.name
+    assert set(doc["materials"]) | set(doc["not_fitted"]) == {m.name for m in scene.materials}
+    if name == "cornell_box_point.xml":
+        for mat, rho in RHO.items():
+            k_d = np.array(doc["materials"][mat]["optimum"]["k_d"])
+            np.testing.assert_allclose(k_d, np.array(rho) / math.pi, rtol=K_D_RTOL, err_msg=mat)
+
+
+@pytest.mark.parametrize("name", ENVMAP_LIT)
+def test_envmap_scene_loads_to_a_clear_refusal(tmp_path, monkeypatch, capsys, name):
+    path = os.path.join(PUBLIC, name)
+    with pytest.raises(SceneError, match=r"emitter 'sky' of type envmap .* not supported"):
+        _load(path)
+    monkeypatch.setenv("PHONGVAL_CACHE", str(tmp_path / "cache"))
+    out = tmp_path / "rep"
+    assert cli.main(["validate", path, *SMALL, "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "envmap" in err[0] and "Traceback" not in err[0]
+    assert not out.exists()
