@@ -424,71 +424,87 @@ class BSDFReading:
     texture_notes: tuple[str, ...] = ()
 
 
+def _diffuse(r: _Reader, plugin: str, info: dict, desc: str):
+    rho = r.rgb("reflectance", 0.5)
+    info["reflectance"] = rho.tolist()
+    return PhongParams(k_a=rho / math.pi, k_d=rho / math.pi), rho, True, ""
+
+
+def _plastic(r: _Reader, plugin: str, info: dict, desc: str):
+    """Smooth plastic: a Fresnel-weighted diffuse base and a delta lobe (K_S = 0); rough: a microfacet lobe."""
+    rho = r.rgb("diffuse_reflectance", 0.5)
+    spec = r.rgb("specular_reflectance", 1.0)
+    eta = r.scalar("eta", 1.49)
+    f0 = ((eta - 1) / (eta + 1)) ** 2 * spec
+    info.update(diffuse_reflectance=rho.tolist(), eta=eta)
+    if plugin == "plastic":
+        return PhongParams(k_a=rho / math.pi, k_d=rho / math.pi), rho, True, ""
+    alpha = r.scalar("alpha", 0.1)
+    info.update(alpha=alpha, distribution="ggx" if "ggx" in desc else "beckmann")
+    k_s, n = _phong_lobe(f0, alpha)
+    return PhongParams(k_a=rho / math.pi, k_d=rho / math.pi, k_s=k_s, shininess=n), rho, True, ""
+
+
+def _conductor(r: _Reader, plugin: str, info: dict, desc: str):
+    eta = r.rgb("eta", 0.0)
+    k = r.rgb("k", 1.0)
+    spec = r.rgb("specular_reflectance", 1.0)
+    f0 = _fresnel_conductor_f0(eta, k) * spec
+    info.update(eta=eta.tolist(), k=k.tolist())
+    if plugin == "conductor":
+        return (PhongParams(), f0, False,
+                "smooth conductor: a delta lobe, invisible under point, spot and directional lights")
+    au = r.scalar("alpha_u", r.scalar("alpha", 0.1))
+    av = r.scalar("alpha_v", au)
+    alpha = math.sqrt(au * av)
+    info.update(alpha=alpha, distribution="ggx" if "ggx" in desc else "beckmann")
+    k_s, n = _phong_lobe(f0, alpha)
+    return PhongParams(k_s=k_s, shininess=n), f0, True, ""
+
+
+def _principled(r: _Reader, plugin: str, info: dict, desc: str):
+    base = r.rgb("base_color", 0.5)
+    rough = r.scalar("roughness", 0.5)
+    metallic = r.scalar("metallic", 0.0)
+    specular = r.scalar("specular", 0.5)
+    alpha = max(0.001, rough ** 2)
+    f0 = (1 - metallic) * 0.08 * specular + metallic * base
+    k_d = (1 - metallic) * base / math.pi
+    k_s, n = _phong_lobe(f0, alpha)
+    info.update(base_color=base.tolist(), roughness=rough, metallic=metallic, specular=specular)
+    return PhongParams(k_a=k_d, k_d=k_d, k_s=k_s, shininess=n), base, True, ""
+
+
+def _transmissive(r: _Reader, plugin: str, info: dict, desc: str):
+    info["eta"] = r.scalar("eta", 1.5)
+    return PhongParams(), _vec(0.0), False, f"{plugin}: transmission has no Phong analogue"
+
+
+# plugin -> reader(_Reader, plugin, info to fill, Mitsuba's description) -> (phong, colour, fittable, reason)
+_BSDF_READERS = {"diffuse": _diffuse, "plastic": _plastic, "roughplastic": _plastic, "conductor": _conductor,
+                 "roughconductor": _conductor, "principled": _principled, "dielectric": _transmissive,
+                 "roughdielectric": _transmissive, "thindielectric": _transmissive, "null": _transmissive}
+
+
 def phong_from_bsdf(mi, bsdf, where: str = "bsdf") -> BSDFReading:
     """Read a one-sided Mitsuba BSDF (wrappers are handled by `read_bsdf`).
 
     The starting values are a documented heuristic, not a fit: diffuse rho -> K_D = K_A = rho/pi; rough BSDFs ->
     K_S and n from the microfacet peak (`_phong_lobe`); smooth plastic's delta lobe is invisible under delta lights
-    (K_S = 0)."""
+    (K_S = 0). A BSDF without a Phong analogue is a reading with fittable False and the reason."""
     cls = bsdf.class_name()
     plugin = _PLUGINS.get(cls, cls)
     r = _Reader(mi, bsdf, where)
-    desc = str(bsdf)
     info: dict = {}
-    zero = _vec(0.0)
-
-    def done(phong, color, fittable=True, reason=""):
-        return BSDFReading(plugin, info, phong, _vec(color), fittable, reason, tuple(r.notes))
-
-    if plugin == "diffuse":
-        rho = r.rgb("reflectance", 0.5)
-        info["reflectance"] = rho.tolist()
-        return done(PhongParams(k_a=rho / math.pi, k_d=rho / math.pi), rho)
-    if plugin in ("roughplastic", "plastic"):
-        rho = r.rgb("diffuse_reflectance", 0.5)
-        spec = r.rgb("specular_reflectance", 1.0)
-        eta = r.scalar("eta", 1.49)
-        f0 = ((eta - 1) / (eta + 1)) ** 2 * spec
-        info.update(diffuse_reflectance=rho.tolist(), eta=eta)
-        if plugin == "plastic":
-            return done(PhongParams(k_a=rho / math.pi, k_d=rho / math.pi), rho)
-        alpha = r.scalar("alpha", 0.1)
-        info.update(alpha=alpha, distribution="ggx" if "ggx" in desc else "beckmann")
-        k_s, n = _phong_lobe(f0, alpha)
-        return done(PhongParams(k_a=rho / math.pi, k_d=rho / math.pi, k_s=k_s, shininess=n), rho)
-    if plugin in ("roughconductor", "conductor"):
-        eta = r.rgb("eta", 0.0)
-        k = r.rgb("k", 1.0)
-        spec = r.rgb("specular_reflectance", 1.0)
-        f0 = _fresnel_conductor_f0(eta, k) * spec
-        info.update(eta=eta.tolist(), k=k.tolist())
-        if plugin == "conductor":
-            return done(PhongParams(), f0, False,
-                        "smooth conductor: a delta lobe, invisible under point, spot and directional lights")
-        au = r.scalar("alpha_u", r.scalar("alpha", 0.1))
-        av = r.scalar("alpha_v", au)
-        alpha = math.sqrt(au * av)
-        info.update(alpha=alpha, distribution="ggx" if "ggx" in desc else "beckmann")
-        k_s, n = _phong_lobe(f0, alpha)
-        return done(PhongParams(k_s=k_s, shininess=n), f0)
-    if plugin == "principled":
-        base = r.rgb("base_color", 0.5)
-        rough = r.scalar("roughness", 0.5)
-        metallic = r.scalar("metallic", 0.0)
-        specular = r.scalar("specular", 0.5)
-        alpha = max(0.001, rough ** 2)
-        f0 = (1 - metallic) * 0.08 * specular + metallic * base
-        k_d = (1 - metallic) * base / math.pi
-        k_s, n = _phong_lobe(f0, alpha)
-        info.update(base_color=base.tolist(), roughness=rough, metallic=metallic, specular=specular)
-        return done(PhongParams(k_a=k_d, k_d=k_d, k_s=k_s, shininess=n), base)
-    if plugin in ("dielectric", "roughdielectric", "thindielectric", "null"):
-        info["eta"] = r.scalar("eta", 1.5)
-        return done(PhongParams(), zero, False, f"{plugin}: transmission has no Phong analogue")
-    if plugin in _OPAQUE_WRAPPERS:
-        return done(PhongParams(), zero, False, f"{plugin}: a wrapper phongval does not see through; "
-                                                f"{_OPAQUE_WRAPPERS[plugin]}")
-    return done(PhongParams(), zero, False, f"{plugin}: no Phong analogue in phongval")
+    reader = _BSDF_READERS.get(plugin)
+    if reader is not None:
+        phong, color, fittable, reason = reader(r, plugin, info, str(bsdf))
+    elif plugin in _OPAQUE_WRAPPERS:
+        phong, color, fittable, reason = (PhongParams(), _vec(0.0), False, f"{plugin}: a wrapper phongval does not "
+                                          f"see through; {_OPAQUE_WRAPPERS[plugin]}")
+    else:
+        phong, color, fittable, reason = PhongParams(), _vec(0.0), False, f"{plugin}: no Phong analogue in phongval"
+    return BSDFReading(plugin, info, phong, _vec(color), fittable, reason, tuple(r.notes))
 
 
 def _blend(a: BSDFReading, b: BSDFReading, w: float) -> PhongParams:
@@ -511,10 +527,13 @@ def read_bsdf(mi, bsdf, where: str = "bsdf") -> tuple[BSDFReading, bool]:
     cls = bsdf.class_name()
     plugin = _PLUGINS.get(cls, cls)
     kids = dict(_children(mi, bsdf))
+    wanted = {"twosided": ("brdf_0",), "mask": ("nested_bsdf",), "blendbsdf": ("bsdf_0", "bsdf_1")}.get(plugin, ())
+    missing = [k for k in wanted if k not in kids]
+    if missing:
+        return BSDFReading(plugin, {}, PhongParams(), _vec(0.0), False, f"{plugin} whose nested BSDF "
+                           f"{missing[0]} Mitsuba's traversal does not show"), plugin == "twosided"
     if plugin == "twosided":
-        front, back = kids.get("brdf_0"), kids.get("brdf_1")
-        if front is None:
-            raise SceneError(f"{where}: twosided BSDF without a nested BSDF in Mitsuba's traversal")
+        front, back = kids["brdf_0"], kids.get("brdf_1")
         inner, _ = read_bsdf(mi, front, f"{where}.brdf_0")
         if back is not None and back is not front:
             inner = dataclasses.replace(inner, fittable=False, reason=f"twosided with a different back BSDF "
@@ -549,7 +568,12 @@ def read_bsdf(mi, bsdf, where: str = "bsdf") -> tuple[BSDFReading, bool]:
 def _read_material(mi, bsdf, name: str, emitter=None) -> Material:
     """The Material of one shape's BSDF named `name`. An emitting shape's material gets K_E = its radiance and is
     not fitted: its pixels show the emitter, and no light of its own reaches its front."""
-    reading, twosided = read_bsdf(mi, bsdf, name)
+    try:
+        reading, twosided = read_bsdf(mi, bsdf, name)
+    except RuntimeError as exc:  # Mitsuba could not traverse it: this material is not fitted, the scene goes on
+        reading, twosided = BSDFReading(_PLUGINS.get(bsdf.class_name(), bsdf.class_name()), {}, PhongParams(),
+                                        _vec(0.0), False, f"Mitsuba could not read its parameters back "
+                                        f"({clean_mitsuba_message(exc)})"), False
     phong, fittable, reason = reading.phong, reading.fittable, reading.reason
     if emitter is not None:
         le = _Reader(mi, emitter, f"{name}.emitter").rgb("radiance", 0.0)

@@ -333,3 +333,23 @@ def test_textured_spot_light_is_named_and_its_mean_used(tmp_path):
     # Mitsuba multiplies the intensity by the projected texture; its texel mean here is 0.75, so I_0 = 6
     np.testing.assert_allclose(s.lights[0].intensity, 8 * texels.reshape(-1, 3).mean(axis=0), rtol=F32)
     assert any("gobo.texture: bitmap texture replaced by its mean" in msg for msg in msgs)
+
+
+def test_one_material_mitsuba_cannot_read_never_stops_the_scene(tmp_path, monkeypatch):
+    import phongval.scene as scene_module
+
+    real = scene_module.read_bsdf
+
+    def failing(mi, bsdf, where="bsdf"):
+        if where == "odd":
+            raise RuntimeError("[bsdf.cpp:1] traversal failed")  # what Mitsuba raises
+        return real(mi, bsdf, where)
+
+    monkeypatch.setattr(scene_module, "read_bsdf", failing)
+    s, msgs = load(tmp_path, '<shape type="sphere" id="odd"><bsdf type="diffuse"/></shape>'
+                             '<shape type="sphere" id="fine"><transform name="to_world"><translate x="3"/>'
+                             '</transform><bsdf type="diffuse"/></shape>')
+    odd, fine = s.materials
+    assert not odd.fittable and "traversal failed" in odd.reason and "bsdf.cpp" not in odd.reason
+    assert fine.fittable
+    assert any("material odd: not fittable" in msg for msg in msgs)
