@@ -704,12 +704,18 @@ def referenced_files(path: str, parameters=None) -> tuple[str, ...]:
     `$name` parameters substituted (`parameters`, else each `<default>`), searched in the scene's `<path>`
     folders, then beside the XML file that names it, then beside the scene. A scene Mitsuba cannot parse gives
     the XML file alone (loading it reports the error). Mitsuba's own resolver is restored afterwards."""
-    main = os.path.abspath(path)
     mi = mitsuba(_variant_or_default())
     try:
-        state, added, before = _parse_scene(mi, path, _parameters(parameters))
+        parsed = _parse_scene(mi, path, _parameters(parameters))
     except RuntimeError:  # Mitsuba's parse error: load_scene reports it with its file, line and column
-        return (main,)
+        return (os.path.abspath(path),)
+    return _files_of(mi, path, parsed)
+
+
+def _files_of(mi, path: str, parsed) -> tuple[str, ...]:
+    """The files of `referenced_files` from a `_parse_scene` result (state, added search paths, earlier ones)."""
+    state, added, before = parsed
+    main = os.path.abspath(path)
     xmls = [os.path.abspath(str(f)) for f in state.files]
     out = dict.fromkeys([main] + xmls)
     string = mi.Properties.Type.String
@@ -1034,13 +1040,13 @@ def load_scene(path: str, area_light_samples: int = DEFAULT_AREA_LIGHT_SAMPLES, 
     try:
         with isolated_file_resolver(mi):
             ms = mi.load_file(path, optimize=False, **dict(params))
-        state, _, _ = _parse_scene(mi, path, params)
+        parsed = _parse_scene(mi, path, params)
     except RuntimeError as exc:  # Mitsuba raises RuntimeError for every load failure
         msg = clean_mitsuba_message(exc)
         raise SceneError(msg if path in msg else f"{path}: {msg}") from None
     notes: list[str] = []
     cam, sample_count, rfilter = _read_camera(mi, ms, path, resolution, notes)
-    integ_name, integ_params = _read_integrator(mi, state)
+    integ_name, integ_params = _read_integrator(mi, parsed[0])
     shapes = _read_shapes(mi, ms, path, area_light_samples, integ_params["hide_emitters"], notes)
     lights, ambient = _read_emitters(mi, ms, path, EmitterOptions(spot_falloff, area_light_samples), notes)
     if integ_params["hide_emitters"]:
@@ -1052,5 +1058,5 @@ def load_scene(path: str, area_light_samples: int = DEFAULT_AREA_LIGHT_SAMPLES, 
         warnings.warn(f"{path}: {n}", RuntimeWarning, stacklevel=2)
     return Scene(camera=cam, lights=shapes.area_lights + lights, meshes=shapes.meshes, quadrics=shapes.quadrics,
                  materials=shapes.materials, ambient=ambient, path=os.path.abspath(path), integrator=integ_name,
-                 integrator_params=integ_params, source_files=referenced_files(path, params), warnings=tuple(notes),
+                 integrator_params=integ_params, source_files=_files_of(mi, path, parsed), warnings=tuple(notes),
                  sample_count=sample_count, parameters=params, film_filter=rfilter)
