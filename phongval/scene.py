@@ -700,9 +700,10 @@ def _resolve(name: str, dirs: list[str]) -> str | None:
 
 def referenced_files(path: str, parameters=None) -> tuple[str, ...]:
     """Absolute paths of the XML file, every XML file it `<include>`s (recursively), and every file any of them
-    names in a `filename` property (meshes, textures, environment maps), as Mitsuba's parser resolves them: with
-    `$name` parameters substituted (`parameters`, else each `<default>`), searched in the scene's `<path>`
-    folders, then beside the XML file that names it, then beside the scene. A scene Mitsuba cannot parse gives
+    names in a `filename` property (meshes, textures, environment maps), as Mitsuba resolves them: with `$name`
+    parameters substituted (`parameters`, else each `<default>`), searched in the scene's `<path>` folders, then
+    beside the main scene file (not beside an included file), then in Mitsuba's other search paths. A scene
+    Mitsuba cannot parse gives
     the XML file alone (loading it reports the error). Mitsuba's own resolver is restored afterwards."""
     mi = mitsuba(_variant_or_default())
     try:
@@ -723,8 +724,7 @@ def _files_of(mi, path: str, parsed) -> tuple[str, ...]:
         props = node.props
         if "filename" not in props.keys() or props.type("filename") != string:
             continue
-        here = os.path.dirname(xmls[node.file_index]) if 0 <= node.file_index < len(xmls) else os.path.dirname(main)
-        found = _resolve(props["filename"], added + [here, os.path.dirname(main)] + before)
+        found = _resolve(props["filename"], added + [os.path.dirname(main)] + before)
         if found is not None:
             out[found] = None
     return tuple(out)

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from benchmarks.scenes import icosphere, write_ply
+from phongval._mitsuba import isolated_file_resolver
 from phongval.errors import SceneError
 from phongval.raycast import camera_rays, pixel_samples
 from phongval.scene import DirectionalLight, PointLight, SpotLight, file_digest, load_scene, referenced_files
@@ -353,3 +354,25 @@ def test_one_material_mitsuba_cannot_read_never_stops_the_scene(tmp_path, monkey
     assert not odd.fittable and "traversal failed" in odd.reason and "bsdf.cpp" not in odd.reason
     assert fine.fittable
     assert any("material odd: not fittable" in msg for msg in msgs)
+
+
+def test_referenced_mesh_is_the_one_mitsuba_loads(tmp_path):
+    # x.ply exists at three scales: beside the included file (Mitsuba does not look there), beside the scene and
+    # in a <path> folder (searched first); the listed file must be the one whose mesh Mitsuba actually loads
+    import mitsuba as mi
+
+    V, F = icosphere(1)
+    for folder, scale in (("inc", 1.0), ("", 2.0), ("extra", 3.0)):
+        (tmp_path / folder).mkdir(exist_ok=True)
+        write_ply(str(tmp_path / folder / "x.ply"), V * scale, F, V)
+    (tmp_path / "inc" / "geo.xml").write_text('<scene version="3.0.0"><shape type="ply"><string name="filename" '
+                                              'value="x.ply"/></shape></scene>')
+    for path_tag, scale in (("", 2.0), ('<path value="extra"/>', 3.0)):
+        main = tmp_path / "main.xml"
+        main.write_text(f'<scene version="3.0.0">{path_tag}<include filename="inc/geo.xml"/></scene>')
+        mi.set_variant("scalar_rgb")
+        with isolated_file_resolver(mi):  # Mitsuba would keep the <path> in its global resolver
+            loaded = float(mi.load_file(str(main), optimize=False).shapes()[0].bbox().max[0])
+        listed = [f for f in referenced_files(str(main)) if f.endswith(".ply")]
+        assert loaded == pytest.approx(scale, rel=F32)  # what Mitsuba read (the independent truth)
+        assert listed == [os.path.join(str(tmp_path), *(["extra"] if path_tag else []), "x.ply")]
