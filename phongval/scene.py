@@ -20,6 +20,7 @@ import hashlib
 import math
 import os
 import warnings
+import xml.etree.ElementTree as ET
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -662,8 +663,6 @@ def _seed_sd_for(cutoff: float, beam_width: float) -> float:
     return math.log(0.5) / math.log(c) if 0 < c < 1 else 1.0
 
 
-
-
 # ------------------------------------------------------------------------------------- files Mitsuba reads
 def _parameters(parameters) -> tuple[tuple[str, str], ...]:
     """Load-time parameters ($name values) as sorted (name, value) string pairs."""
@@ -703,8 +702,8 @@ def referenced_files(path: str, parameters=None) -> tuple[str, ...]:
     names in a `filename` property (meshes, textures, environment maps), as Mitsuba resolves them: with `$name`
     parameters substituted (`parameters`, else each `<default>`), searched in the scene's `<path>` folders, then
     beside the main scene file (not beside an included file), then in Mitsuba's other search paths. A scene
-    Mitsuba cannot parse gives
-    the XML file alone (loading it reports the error). Mitsuba's own resolver is restored afterwards."""
+    Mitsuba cannot parse gives the XML file alone (loading it reports the error). Mitsuba's own resolver is
+    restored afterwards."""
     mi = mitsuba(_variant_or_default())
     try:
         parsed = _parse_scene(mi, path, _parameters(parameters))
@@ -746,8 +745,6 @@ _POSITIVE = {"film": ("width", "height", "crop_width", "crop_height"), "sampler"
 def _check_sizes(path: str) -> None:
     """Film sizes and sample counts must be positive. Mitsuba accepts 0 and then fails on something else (a width
     of 0 is reported as a field of view out of range), so they are checked here first, naming the field."""
-    import xml.etree.ElementTree as ET
-
     try:
         root = ET.parse(path).getroot()
     except ET.ParseError:
