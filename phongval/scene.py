@@ -1,7 +1,14 @@
 """The scene model: camera, lights, shapes and materials, loaded from Mitsuba 3 XML through Mitsuba itself.
 
 Values are read back with ``mi.traverse`` (never parsed from the XML text), so Mitsuba and the ray caster see the
-same numbers. Everything is a frozen dataclass; arrays are float64.
+same numbers; what is not an object's parameter (the integrator's max_depth and hide_emitters, the files a scene
+reads through ``<include>``, ``<path>`` and ``$name``) comes from Mitsuba's own parser (``mi.parser``). Everything
+is a frozen dataclass; arrays are float64.
+
+Reading is split by concept: `_read_camera`, `_read_integrator`, `_read_shapes` (with `read_bsdf` for materials,
+through the twosided, mask and blendbsdf wrappers) and `_read_emitters`, whose `EMITTER_READERS` registry takes one
+function per Mitsuba emitter class. A material phongval cannot fit is a Material with fittable False and a reason,
+never an exception; textured values are replaced by their mean and named in `Material.texture_notes`.
 
 Units (the correspondence the fits rely on):
 - point and spot lights: the seed's I_0 is Mitsuba's intensity (W/sr); attenuation 1/(c_a + l_a d + q_a d^2) with
