@@ -376,3 +376,20 @@ def test_referenced_mesh_is_the_one_mitsuba_loads(tmp_path):
         listed = [f for f in referenced_files(str(main)) if f.endswith(".ply")]
         assert loaded == pytest.approx(scale, rel=F32)  # what Mitsuba read (the independent truth)
         assert listed == [os.path.join(str(tmp_path), *(["extra"] if path_tag else []), "x.ply")]
+
+
+def test_emitter_registry_takes_a_new_kind(monkeypatch):
+    # the hook environment maps drop into: one reader per Mitsuba emitter class, returning an EmitterReading
+    import phongval.scene as scene_module
+
+    def envmap(mi, em, params, name, options):
+        assert "scale" in params.keys()  # the emitter's own traversed parameters are handed over
+        sun = DirectionalLight(name=f"{name}#0", direction=np.array([0.0, -1.0, 0.0]), irradiance=np.ones(3))
+        return scene_module.EmitterReading(lights=(sun,), notes=(f"{name}: one direction",))
+
+    monkeypatch.setitem(scene_module.EMITTER_READERS, "EnvironmentMapEmitter", envmap)
+    with warnings.catch_warnings(record=True) as w:
+        warnings.simplefilter("always")
+        s = load_scene(os.path.join(PUBLIC, "cornell_box_envmap.xml"))
+    assert [light.name for light in s.lights] == ["sky#0"]
+    assert any("sky: one direction" in str(x.message) for x in w) and "sky: one direction" in s.warnings
