@@ -26,6 +26,7 @@ import dataclasses
 import hashlib
 import math
 import os
+import re
 import warnings
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass, field
@@ -716,24 +717,43 @@ def referenced_files(path: str, parameters=None) -> tuple[str, ...]:
         parsed = _parse_scene(mi, path, _parameters(parameters))
     except RuntimeError:  # Mitsuba's parse error: load_scene reports it with its file, line and column
         return (os.path.abspath(path),)
-    return _files_of(mi, path, parsed)
+    return _files_of(mi, path, parsed, _parameters(parameters))
 
 
-def _files_of(mi, path: str, parsed) -> tuple[str, ...]:
+def _files_of(mi, path: str, parsed, parameters: tuple[tuple[str, str], ...] = ()) -> tuple[str, ...]:
     """The files of `referenced_files` from a `_parse_scene` result (state, added search paths, earlier ones)."""
     state, added, before = parsed
     main = os.path.abspath(path)
     xmls = [os.path.abspath(str(f)) for f in state.files]
     out = dict.fromkeys([main] + xmls)
     string = mi.Properties.Type.String
-    for node in state.nodes:
-        props = node.props
-        if "filename" not in props.keys() or props.type("filename") != string:
-            continue
-        found = _resolve(props["filename"], added + [os.path.dirname(main)] + before)
+    names = [node.props["filename"] for node in state.nodes
+             if "filename" in node.props.keys() and node.props.type("filename") == string]
+    for name in names + _spectrum_files(xmls, parameters):
+        found = _resolve(name, added + [os.path.dirname(main)] + before)
         if found is not None:
             out[found] = None
     return tuple(out)
+
+
+def _spectrum_files(xmls: list[str], parameters: tuple[tuple[str, str], ...]) -> list[str]:
+    """`<spectrum filename="..."/>` files: Mitsuba's parser reads them into values, so its state no longer names
+    them; they are taken from the XML files, with `$name` replaced by the load-time value or the `<default>`."""
+    trees = []
+    for f in xmls:
+        try:
+            trees.append(ET.parse(f).getroot())
+        except (ET.ParseError, OSError):  # Mitsuba parsed these files; nothing is lost if ElementTree cannot
+            continue
+    values = {el.get("name"): el.get("value", "") for root in trees for el in root.iter("default")}
+    values.update(dict(parameters))
+    out = []
+    for root in trees:
+        for el in root.iter("spectrum"):
+            name = el.get("filename")
+            if name:
+                out.append(re.sub(r"\$(\w+)", lambda m: values.get(m.group(1), m.group(0)), name))
+    return out
 
 
 def _variant_or_default() -> str:
@@ -1062,5 +1082,5 @@ def load_scene(path: str, area_light_samples: int = DEFAULT_AREA_LIGHT_SAMPLES, 
         warnings.warn(f"{path}: {n}", RuntimeWarning, stacklevel=2)
     return Scene(camera=cam, lights=shapes.area_lights + lights, meshes=shapes.meshes, quadrics=shapes.quadrics,
                  materials=shapes.materials, ambient=ambient, path=os.path.abspath(path), integrator=integ_name,
-                 integrator_params=integ_params, source_files=_files_of(mi, path, parsed), warnings=tuple(notes),
+                 integrator_params=integ_params, source_files=_files_of(mi, path, parsed, params), warnings=tuple(notes),
                  sample_count=sample_count, parameters=params, film_filter=rfilter)

@@ -393,3 +393,19 @@ def test_emitter_registry_takes_a_new_kind(monkeypatch):
         s = load_scene(os.path.join(PUBLIC, "cornell_box_envmap.xml"))
     assert [light.name for light in s.lights] == ["sky#0"]
     assert any("sky: one direction" in str(x.message) for x in w) and "sky: one direction" in s.warnings
+
+
+def test_spectrum_files_are_referenced(tmp_path, monkeypatch):
+    # Mitsuba reads <spectrum filename=.../> while parsing (its state keeps only the values); the file is still
+    # part of the scene's bytes, with $name resolved from the <default> or the load-time value. (Mitsuba 3.9 looks
+    # for it in its search paths before it adds the scene's folder, so the scene is loaded from its own folder.)
+    monkeypatch.chdir(tmp_path)
+    for name, value in (("a", 0.5), ("b", 0.25)):
+        (tmp_path / f"{name}.spd").write_text("".join(f"{w} {value}\n" for w in (360, 500, 830)))
+    s, _ = load(tmp_path, '<default name="spd" value="a"/><shape type="sphere"><bsdf type="diffuse">'
+                          '<spectrum name="reflectance" filename="$spd.spd"/></bsdf></shape>')
+    assert str(tmp_path / "a.spd") in s.source_files
+    t, _ = load(tmp_path, '<default name="spd" value="a"/><shape type="sphere"><bsdf type="diffuse">'
+                          '<spectrum name="reflectance" filename="$spd.spd"/></bsdf></shape>', parameters={"spd": "b"})
+    assert str(tmp_path / "b.spd") in t.source_files and str(tmp_path / "a.spd") not in t.source_files
+    assert t.materials[0].phong.k_d[1] < s.materials[0].phong.k_d[1]  # Mitsuba read b.spd, the darker one
