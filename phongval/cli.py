@@ -335,7 +335,9 @@ def validation_summary(result: ValidationResult) -> list[str]:
     mm = c.get("mismatched_pixels", 0)
     lines.append(f"correspondence: {c['mask_mismatches']} mask mismatches, position {c['max_position_error']:.1e} "
                  f"of the scene size, normals {c['max_normal_error']:.1e} ({'pass' if c['passed'] else 'FAIL'}"
-                 + (f": {mm} pixels disagree and are left out of the fit)" if mm else ")"))
+                 + (f": {mm} pixels disagree and are left out of the fit" if mm else "")
+                 + (f", {c['edge_ties']} of them on edges two shapes share)" if c.get("edge_ties") else ")"
+                    if mm else ")"))
     lines.append(f"report: {os.path.join(result.out, 'index.html')} (timings: "
                  + ", ".join(f"{k} {v:.2f}" for k, v in doc["timings"].items()) + ")")
     if result.reused:
