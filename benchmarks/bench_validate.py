@@ -58,13 +58,17 @@ def main(argv=None) -> int:
     wall3, doc3 = run(args.scene, os.path.join(tmp, "r3"), cache)  # a new folder: only the reference cache helps
     s1, s3 = split(doc1), split(doc3)
     print(f"scene {os.path.basename(args.scene)}; reference {doc1['reference']['spp']} spp "
-          f"({doc1['reference']['integrator']}), {doc1['reference']['variant']}")
+          f"({doc1['reference']['integrator']}), {doc1['reference']['variant']}"
+          + (f"; spp auto: {doc1['spp_auto']['rule']}" if doc1.get("spp_auto") else ""))
     print(f"{'stage':24s} {'first run s':>12s} {'new folder s':>13s}")
     for k in s1:
         print(f"{k:24s} {s1[k]:12.2f} {s3[k]:13.2f}")
     print(f"{'process wall time':24s} {wall1:12.2f} {wall3:13.2f}")
     # Mitsuba's rendering: the reference's mi.render calls and the correspondence check's AOV pass
-    render = doc1["reference"].get("render_seconds", s1["reference"]) + doc1["correspondence"].get("render_seconds", 0)
+    auto = doc1.get("spp_auto")
+    ref_render = (sum(st["render_seconds"] for st in auto["stages"]) if auto
+                  else doc1["reference"].get("render_seconds", s1["reference"]))
+    render = ref_render + doc1["correspondence"].get("render_seconds", 0)
     share = (wall1 - render) / wall1
     print(f"the same validate again (up to date): {wall2:.2f} s")
     print(f"phongval's share of the first run (all but Mitsuba's {render:.2f} s of rendering): {100 * share:.0f}% "

@@ -94,7 +94,7 @@ class ReferenceOptions:
     scene's own sample_count, at least min_spp. path: an existing reference EXR to use instead of rendering.
     cache_dir None: $PHONGVAL_CACHE or ~/.cache/phongval; use_cache False: neither read nor write it."""
     integrator: str | None = None
-    spp: int | str | None = None
+    spp: int | str | None = "auto"
     min_spp: int = 256
     max_spp: int = 4096
     batches: int = 16
