@@ -62,7 +62,7 @@ def main(argv=None) -> int:
         rec = da["spp_auto"]
         print(f"{label}: --spp auto {wa:.1f} s (stopped at {rec['spp']} spp: {rec['rule']}), --spp "
               f"{args.fixed_spp} {wf:.1f} s: {wf / wa:.2f}x faster")
-        print(f"  doublings: " + ", ".join(f"{st['spp']} spp {st['seconds']:.1f} s" for st in rec["stages"]))
+        print("  doublings: " + ", ".join(f"{st['spp']} spp {st['seconds']:.1f} s" for st in rec["stages"]))
         for name, a in da["materials"].items():
             f = df["materials"].get(name)
             if f is None:
