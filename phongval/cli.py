@@ -133,19 +133,9 @@ def _batches(text: str) -> int:
     return v
 
 
-def _spp(text: str):
-    """--spp of validate: a positive integer, or `auto`."""
-    if text == "auto":
-        return "auto"
-    try:
-        return _positive_int(text)
-    except argparse.ArgumentTypeError:
-        raise argparse.ArgumentTypeError(f"expected a positive integer or 'auto', got {text!r}") from None
-
-
-def _supersample(text: str):
-    """--supersample: a positive k (k x k stratified samples per pixel) or `auto` (adaptive, to the reference
-    noise)."""
+def _int_or_auto(text: str):
+    """A positive integer or `auto`: --spp of validate (auto: doublings until the fits settle) and --supersample
+    (auto: adaptive, to the reference noise)."""
     if text == "auto":
         return "auto"
     try:
@@ -193,7 +183,7 @@ def _add_reference_options(p: argparse.ArgumentParser, spp: int = QUICK_SPP, bat
     p.add_argument("--integrator", choices=INTEGRATORS, default=None,
                    help="Mitsuba integrator (default: the scene's own when it is path or direct, else path)")
     if scene_spp:
-        p.add_argument("--spp", type=_spp, default="auto", metavar="N|auto",
+        p.add_argument("--spp", type=_int_or_auto, default="auto", metavar="N|auto",
                        help=f"samples per pixel, or auto (the default): from {AUTO_START_SPP} spp, double the "
                             f"batches until another doubling would not change any material's fit")
         p.add_argument("--max-spp", type=_positive_int, default=ReferenceOptions.max_spp, metavar="N",
@@ -417,7 +407,7 @@ def _add_fit_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--walkers", type=_positive_int, default=FitOptions.walkers, metavar="W")
     p.add_argument("--steps", type=_positive_int, default=FitOptions.steps, metavar="S",
                    help=f"cap on posterior steps (default {FitOptions.steps}); reaching it is reported as not converged")
-    p.add_argument("--supersample", type=_supersample, default=CasterOptions.supersample, metavar="K|auto",
+    p.add_argument("--supersample", type=_int_or_auto, default=CasterOptions.supersample, metavar="K|auto",
                    help=f"k x k samples per pixel for the Phong basis (default {CasterOptions.supersample}), or "
                         "auto: one sample where the integrand is smooth, refined (3x3, 9x9, ...) until the estimated "
                         "aliasing error is below the reference's sigma")

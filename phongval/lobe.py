@@ -785,6 +785,18 @@ def directional_albedo(lobe, theta_deg=None, order: int = 5, finest: float = FIN
     return AlbedoCurve(theta=th, albedo=out, name=name or getattr(lobe, "name", ""))
 
 
+def _finish(fig, ax, path: str, title: str, dpi: int) -> str:
+    """Title, layout, write the PNG, close: the end of every single-axes figure here."""
+    import matplotlib.pyplot as plt  # plotting only; the caller already chose the Agg backend
+
+    if title:
+        ax.set_title(title, fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=dpi)
+    plt.close(fig)
+    return path
+
+
 def plot_albedo(curves, path: str, title: str = "", dpi: int = 100) -> str:
     """Write albedo against theta (luminance, and the white-furnace bound 1) for a sequence of AlbedoCurves."""
     import matplotlib  # plotting only; imported where used as phongval.report does
@@ -800,12 +812,7 @@ def plot_albedo(curves, path: str, title: str = "", dpi: int = 100) -> str:
     ax.set_ylabel("directional albedo (luminance)")
     ax.set_xlim(0, 90)
     ax.legend(fontsize=7)
-    if title:
-        ax.set_title(title, fontsize=9)
-    fig.tight_layout()
-    fig.savefig(path, dpi=dpi)
-    plt.close(fig)
-    return path
+    return _finish(fig, ax, path, title, dpi)
 
 
 # ------------------------------------------------------------------------- Rusinkiewicz (theta_h, theta_d)
@@ -914,12 +921,7 @@ def plot_halfdiff_residual(res: HalfDiffResidual, path: str, title: str = "", dp
                     (res.counts == 0).astype(float), levels=[0.5, 1.5], colors="none", hatches=["///"])
     ax.set_xlabel("theta_d (deg)")
     ax.set_ylabel("theta_h (deg)")
-    if title:
-        ax.set_title(title, fontsize=9)
-    fig.tight_layout()
-    fig.savefig(path, dpi=dpi)
-    plt.close(fig)
-    return path
+    return _finish(fig, ax, path, title, dpi)
 
 
 # ----------------------------------------------------------------------------------------------- conversions
