@@ -40,7 +40,7 @@ from .mitsuba_phong import export_fitted_xml
 from .noise import noise_variance
 from .raycast import RayCaster
 from .reference import (INTEGRATORS, Correspondence, Reference, ReferenceCache, check_correspondence,
-                        default_integrator, load_reference, render_reference)
+                        combine_references, default_integrator, load_reference, render_reference)
 from .report import anomalies, write_index, write_material_report, write_mtl
 from .scene import SPOT_FALLOFFS, PhongParams, Scene, file_digest, load_scene, referenced_files
 from .shading import Basis, compute_basis
@@ -51,7 +51,7 @@ __all__ = ["SceneOptions", "ReferenceOptions", "CasterOptions", "FitOptions", "R
 
 log = logging.getLogger("phongval")
 AUTO_START_SPP = 64  # --spp auto's first reference
-AUTO_SPP_PER_BATCH = 8  # every batch of --spp auto has as many samples: a doubling adds as many batches again
+AUTO_BATCHES = 8  # batches of each doubling's new reference (its own noise estimate)
 AUTO_NOISE_SHARE = 0.10  # a material is settled when the noise explains under this share of the residual variance
 AUTO_WIDTH_CHANGE = 0.10  # ... or when its 68% widths moved by less than this fraction over the last doubling
 AUTO_WIDTH_PARAMS = ("k_d.g", "k_s.g", "n")
@@ -254,7 +254,7 @@ def _notify(progress: Progress | None, label: str):
 
 
 def reference_for(scene: Scene, options: ReferenceOptions, progress: Progress | None = None,
-                  check_finite: bool = True, keep_batches: bool = False) -> tuple[Reference, str]:
+                  check_finite: bool = True) -> tuple[Reference, str]:
     """The reference a fit uses and its integrator: options.path when given, else rendered (or taken from the
     cache). With check_finite, a non-finite reference is an error naming where it came from."""
     if options.path:
@@ -264,8 +264,7 @@ def reference_for(scene: Scene, options: ReferenceOptions, progress: Progress | 
     integrator = options.integrator or default_integrator(scene.integrator)
     ref = render_reference(scene, integrator, spp=options.spp_for(scene), batches=options.batches,
                            seed=options.seed, max_depth=options.max_depth, variant=options.variant,
-                           cache=options.cache(), progress=_notify(progress, f"reference {scene_label(scene.path)}"),
-                           keep_batches=keep_batches)
+                           cache=options.cache(), progress=_notify(progress, f"reference {scene_label(scene.path)}"))
     resumed = ref.meta.get("batches_cached", 0) if ref.meta.get("cache") != "hit" else 0
     if resumed:
         log.info("reference: resumed, %d of %d batches taken from the cache", resumed, ref.meta["batches"])
@@ -340,24 +339,33 @@ def _settled(f: FitResult, before: FitResult | None) -> str | None:
 
 def auto_reference(scene: Scene, config: ValidateConfig, exclude: np.ndarray | None = None,
                    progress: Progress | None = None) -> tuple[Reference, str, FitRun, dict]:
-    """`--spp auto`: render the reference in doublings (AUTO_START_SPP, then twice as many batches of
-    AUTO_SPP_PER_BATCH samples each time, cached batch by batch so a later run continues from them), refit after
-    each (the basis is computed once), and stop when every fitted material is settled (`_settled`) or the next
-    doubling would pass config.reference.max_spp. Returns the last reference, its integrator, its fits and the
-    record of every doubling for fit.json."""
+    """`--spp auto`: render the reference in doublings and refit after each (the basis is computed once); stop
+    when every fitted material is settled (`_settled`) or the next doubling would pass config.reference.max_spp.
+
+    The first reference has AUTO_START_SPP samples; each doubling renders a new, independent reference with as
+    many samples as all before it (AUTO_BATCHES batches, seeds after the earlier ones') and combines them
+    (`combine_references`: spp-weighted mean, the variances of the parts' means). Every part is a reference of its
+    own in the cache, so a later run continues from the parts an earlier one rendered and one that asks for fewer
+    takes a prefix of them; batches grow with the doublings, so Mitsuba's per-render cost stays small. Returns the
+    combined reference, its integrator, its fits and the record of every doubling for fit.json."""
     opts = config.reference
     basis = None if config.caster.supersample == "auto" else _basis(scene, None, config.caster)
-    spp, stages, before, rule = AUTO_START_SPP, [], {}, None
+    parts, stages, before, rule = [], [], {}, None
     while True:
         t0 = time.perf_counter()
-        stage_opts = dataclasses.replace(opts, spp=spp, batches=spp // AUTO_SPP_PER_BATCH)
-        ref, integrator = reference_for(scene, stage_opts, progress, keep_batches=True)
+        new_spp = AUTO_START_SPP if not parts else sum(int(r.meta["spp"]) for r in parts)
+        part_opts = dataclasses.replace(opts, spp=new_spp, batches=AUTO_BATCHES,
+                                        seed=opts.seed + AUTO_BATCHES * len(parts))
+        part, integrator = reference_for(scene, part_opts, progress)
+        parts.append(part)
+        ref = combine_references(parts)
         t_ref = time.perf_counter() - t0
         run = fit_scene(scene, ref, integrator, config, exclude, progress, basis=basis)
         basis = (run.basis, run.adaptive) if config.caster.supersample != "auto" else None
         why = {n: _settled(f, before.get(n)) for n, f in run.fits.items()}
-        stages.append({"spp": spp, "render_seconds": ref.meta.get("render_seconds", 0.0) if
-                       ref.meta.get("cache") != "hit" else 0.0, "seconds": time.perf_counter() - t0,
+        spp = int(ref.meta["spp"])
+        stages.append({"spp": spp, "render_seconds": part.meta.get("render_seconds", 0.0)
+                       if part.meta.get("cache") != "hit" else 0.0, "seconds": time.perf_counter() - t0,
                        "reference_seconds": t_ref,
                        "materials": {n: {"reduced_chi2_noise_only": f.chi2["reduced_chi2_noise_only"],
                                          "widths_68": _widths(f), "settled": why[n]} for n, f in run.fits.items()}})
@@ -369,7 +377,7 @@ def auto_reference(scene: Scene, config: ValidateConfig, exclude: np.ndarray | N
             rule = (f"--max-spp {opts.max_spp} reached; not settled: "
                     + ", ".join(n for n, w in why.items() if not w))
             break
-        before, spp = run.fits, 2 * spp
+        before = run.fits
     return ref, integrator, run, {"spp": spp, "max_spp": opts.max_spp, "rule": rule, "stages": stages,
                                   "noise_share": AUTO_NOISE_SHARE, "width_change": AUTO_WIDTH_CHANGE}
 
@@ -518,11 +526,13 @@ def _render_fitted(scene_path: str, run: FitRun, config: ValidateConfig, stage: 
     export_fitted_xml(scene_path, _plugin_params(run.fits), render_xml)
     try:
         fitted = load(render_xml, config.scene)
-        opts = dataclasses.replace(config.reference, integrator=run.integrator, path=None,
-                                   spp=run.reference.meta.get("spp", config.reference.spp_for(run.scene)),
-                                   batches=run.reference.meta.get("batches", config.reference.batches),
-                                   seed=run.reference.meta.get("seed", config.reference.seed))
-        ref, _ = reference_for(fitted, opts, progress)
+        base = dataclasses.replace(config.reference, integrator=run.integrator, path=None)
+        meta = run.reference.meta
+        parts = meta.get("parts") or [{"spp": meta.get("spp"), "batches": meta.get("batches"),
+                                       "seed": meta.get("seed")}]
+        refs = [reference_for(fitted, dataclasses.replace(base, spp=p["spp"], batches=p["batches"],
+                                                          seed=p["seed"]), progress)[0] for p in parts]
+        ref = refs[0] if len(refs) == 1 else combine_references(refs)
     finally:
         os.remove(render_xml)
     return ref

@@ -28,7 +28,8 @@ from ._mitsuba import choose_variant, clean_mitsuba_message, isolated_file_resol
 from .errors import InputError, PhongvalError
 from .scene import Scene, file_digest
 
-__all__ = ["Reference", "ReferenceCache", "render_reference", "render_aov", "Correspondence", "check_correspondence",
+__all__ = ["Reference", "ReferenceCache", "render_reference", "combine_references", "render_aov", "Correspondence",
+           "check_correspondence",
            "INTEGRATORS", "default_integrator", "default_cache_dir", "load_reference", "save_reference", "REFERENCE_FORMAT",
            "batch_key"]
 
@@ -68,6 +69,26 @@ class Reference:
             ys, xs = np.nonzero(bad)
             raise PhongvalError(f"{where}: {int(bad.sum())} pixels are NaN or Inf (first at x={xs[0]}, y={ys[0]}); "
                                 f"a reference with non-finite pixels is not used")
+
+
+def combine_references(parts: list[Reference]) -> Reference:
+    """Independent references of one scene (other seeds, any spp each) as one: the spp-weighted mean, and the
+    variance of that mean, sum of (spp_i / N)^2 times each part's variance of its own mean (the parts share no
+    samples). Metadata: the first part's, with the total spp and batches, a key over the parts' keys, the summed
+    render time, and `parts` listing each part's key, spp, batches and seed."""
+    if not parts:
+        raise ValueError("combine_references: no references")
+    spp = np.array([float(r.meta["spp"]) for r in parts])
+    total = float(spp.sum())
+    mean = sum((n / total) * r.mean for n, r in zip(spp, parts))
+    var = sum((n / total) ** 2 * r.variance for n, r in zip(spp, parts))
+    first = parts[0].meta
+    meta = {**first, "spp": int(total), "batches": int(sum(r.meta["batches"] for r in parts)),
+            "key": request_key({"combined": [r.meta["key"] for r in parts]}),
+            "render_seconds": float(sum(r.meta.get("render_seconds", 0.0) for r in parts
+                                        if r.meta.get("cache") != "hit")),
+            "parts": [{k: r.meta.get(k) for k in ("key", "spp", "batches", "seed", "cache")} for r in parts]}
+    return Reference(mean=mean, variance=var, meta=meta)
 
 
 # --------------------------------------------------------------------------------------------- Mitsuba side
@@ -184,14 +205,10 @@ def batch_key(key: str, batch: int) -> str:
 
 def render_reference(scene: Scene, integrator: str = "direct", spp: int = 64, batches: int = 8, seed: int = 0,
                      max_depth: int | None = None, variant: str | None = None, cache: "ReferenceCache | None" = None,
-                     progress=None, keep_batches: bool = False) -> Reference:
+                     progress=None) -> Reference:
     """Render (or take from `cache`) the Mitsuba reference of `scene`: `batches` independent renders of
     ceil(spp / batches) samples per pixel each, seeds seed, seed+1, ...; mean and variance of the mean.
-
-    Batch b of a series (the same scene, settings and samples per batch) is cached under a key of the series and b
-    alone, not of the total: a reference of more batches continues from the ones a smaller one rendered, and a
-    smaller one takes a prefix of them. keep_batches keeps them in the cache after they are combined (`--spp auto`
-    doubles the batches it needs); otherwise they are dropped once the combined reference is stored."""
+    Each finished batch is cached until the combined reference is stored, so an interrupted render resumes."""
     if integrator not in INTEGRATORS:
         raise InputError(f"--integrator: expected one of {', '.join(INTEGRATORS)}, got {integrator!r}")
     if spp < 1:
@@ -208,13 +225,11 @@ def render_reference(scene: Scene, integrator: str = "direct", spp: int = 64, ba
     per_batch = math.ceil(spp / batches)
     request = _request(scene, integrator, per_batch * batches, batches, seed, max_depth, variant, hide)
     key = request_key(request)
-    series = request_key({**request, "spp": None, "batches": None, "spp_per_batch": per_batch})
-    batch_keys = [batch_key(series, b) for b in range(batches)]
+    batch_keys = [batch_key(key, b) for b in range(batches)]
     if cache is not None:
         hit = cache.get(key)
         if hit is not None:
-            if not keep_batches:
-                cache.drop_batches(batch_keys)  # left by a run stopped after the put
+            cache.drop_batches(batch_keys)  # left by a run stopped after the put
             return hit
     mi = mitsuba(variant)
     ms = _load_mitsuba_scene(mi, scene)
@@ -255,8 +270,7 @@ def render_reference(scene: Scene, integrator: str = "direct", spp: int = 64, ba
     ref = Reference(mean=mean, variance=var, meta=meta)
     if cache is not None:
         cache.put(key, ref)
-        if not keep_batches:
-            cache.drop_batches(batch_keys)
+        cache.drop_batches(batch_keys)
     return ref
 
 

@@ -15,7 +15,7 @@ SCENES = os.path.join(ROOT, "reference_scenes")
 SMALL = pipeline.ValidateConfig(scene=pipeline.SceneOptions(resolution=(64, 48)),
                                 fit=pipeline.FitOptions(walkers=16, steps=2000))
 FIXED_SPP = 1024  # the fixed reference the auto run is compared with (issue 16 uses 2048 at full size)
-KD_RTOL = 0.005  # issue 12's K_D = rho/pi tolerance for Phong-exact materials
+KD_RTOL = 0.005  # issue 12's K_D = rho/pi tolerance for Phong-exact materials (met at 256 spp, 64x48)
 
 
 def _cfg(tmp_path, material=None, **reference):
@@ -49,14 +49,33 @@ def test_auto_reuses_cached_batches_and_phong_exact_recovers_rho_over_pi(tmp_pat
     """diffuse_sphere_point.xml (rho 0.5 floor, rho (0.7, 0.5, 0.3) clay, direct light): noise-limited, so the run
     goes to its cap; a second run with a higher cap renders only the new batches."""
     scene = os.path.join(SCENES, "diffuse_sphere_point.xml")
-    first = pipeline.validate(scene, str(tmp_path / "a"), _cfg(tmp_path, spp="auto", max_spp=256)).document
-    assert [st["spp"] for st in first["spp_auto"]["stages"]] == [64, 128, 256]
-    assert first["spp_auto"]["rule"].startswith("--max-spp 256 reached")
-    second = pipeline.validate(scene, str(tmp_path / "b"), _cfg(tmp_path, spp="auto", max_spp=512)).document
-    assert second["reference"]["spp"] == 512
-    # 256 spp = 32 batches of 8 were cached by the first run; only the 32 new ones are rendered
-    assert second["reference"]["batches_cached"] == 256 // pipeline.AUTO_SPP_PER_BATCH
+    first = pipeline.validate(scene, str(tmp_path / "a"), _cfg(tmp_path, spp="auto", max_spp=128)).document
+    assert [st["spp"] for st in first["spp_auto"]["stages"]] == [64, 128]
+    assert first["spp_auto"]["rule"].startswith("--max-spp 128 reached")
+    second = pipeline.validate(scene, str(tmp_path / "b"), _cfg(tmp_path, spp="auto", max_spp=256)).document
+    assert second["reference"]["spp"] == 256
+    # the parts 64 + 64 spp come from the cache, as the first run rendered them; only the new 128 is rendered
+    parts = second["reference"]["parts"]
+    assert [p["spp"] for p in parts] == [64, 64, 128]
+    assert [p["cache"] for p in parts] == ["hit", "hit", None]
+    assert [p["key"] for p in parts[:2]] == [p["key"] for p in first["reference"]["parts"]]
     rho = {"floor_white": np.array([0.5, 0.5, 0.5]), "clay": np.array([0.7, 0.5, 0.3])}
     for name, r in rho.items():
         np.testing.assert_allclose(second["materials"][name]["optimum"]["k_d"], r / np.pi, rtol=KD_RTOL,
                                    err_msg=name)
+
+
+def test_combined_references_are_the_pooled_estimate():
+    """Two references of 64 and 128 samples of the same pixels combine into the mean of all 192 samples, and the
+    variance of that mean is sigma^2 / 192 when each part carries its exact sigma^2 / n (independent samples)."""
+    from phongval.reference import Reference, combine_references
+
+    rng = np.random.default_rng(5)
+    sigma = rng.uniform(0.1, 2.0, (4, 5, 3))
+    samples = rng.normal(1.0, sigma, (192, 4, 5, 3))
+    a = Reference(samples[:64].mean(0), sigma ** 2 / 64, {"spp": 64, "batches": 8, "key": "a", "seed": 0})
+    b = Reference(samples[64:].mean(0), sigma ** 2 / 128, {"spp": 128, "batches": 8, "key": "b", "seed": 8})
+    c = combine_references([a, b])
+    np.testing.assert_allclose(c.mean, samples.mean(0), rtol=1e-12)
+    np.testing.assert_allclose(c.variance, sigma ** 2 / 192, rtol=1e-12)
+    assert c.meta["spp"] == 192 and c.meta["batches"] == 16 and [p["key"] for p in c.meta["parts"]] == ["a", "b"]
