@@ -96,7 +96,7 @@ class ReferenceOptions:
     integrator: str | None = None
     spp: int | str | None = "auto"
     min_spp: int = 256
-    max_spp: int = 4096
+    max_spp: int = 2048
     batches: int = 16
     seed: int = 0
     max_depth: int | None = None
