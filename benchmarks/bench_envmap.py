@@ -133,7 +133,8 @@ def _fmt(ts: np.ndarray, unit: float = 1e3) -> str:
 
 
 def curve(folder: str, spp: int, repeat: int) -> None:
-    from phongval.envmap import QUADRATURE_WEIGHTINGS, lighting_error, white_params
+    from phongval.envmap import QUADRATURE_WEIGHTINGS
+    from phongval.lighting import lighting_error, white_params
     from phongval.raycast import RayCaster
     from phongval.reference import ReferenceCache
     from phongval.scene import load_scene

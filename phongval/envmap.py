@@ -1,5 +1,6 @@
 """Environment emitters (Mitsuba's `envmap`): the map as Mitsuba holds it, its lookup for rays that miss, a
-deterministic quadrature of N directional lights for the seed's sum over lights, and the measured lighting error.
+deterministic quadrature of N directional lights for the seed's sum over lights (the measured lighting error of
+that quadrature is phongval.lighting).
 
 Mitsuba 3.9.1's envmap (src/emitters/envmap.cpp, checked against `emitter.eval` to float32 rounding in
 tests/test_envmap.py) keeps the lat-long RGB bitmap in `mi.traverse(emitter)['data']`, shape (H, W + 2, 3): the W
@@ -33,12 +34,8 @@ at N = 16 to 32. ``moment`` is the default because it is exact where the analyti
 
 from __future__ import annotations
 
-import dataclasses
 import heapq
 import math
-import os
-import tempfile
-import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 
 import numba as nb
@@ -47,9 +44,8 @@ import numpy as np
 from .errors import InputError, SceneError
 
 __all__ = [
-    "EnvironmentMap", "EnvQuadrature", "LightingError", "read_envmap", "median_cut", "cell_power", "env_lookup",
-    "miss_radiance", "white_lambertian_xml", "white_scene", "white_params", "compare_lighting", "lighting_error",
-    "QUADRATURE_WEIGHTINGS", "DEFAULT_ENV_LIGHTS", "DEFAULT_WEIGHTING", "LUMINANCE",
+    "EnvironmentMap", "EnvQuadrature", "read_envmap", "median_cut", "cell_power", "env_lookup",
+    "miss_radiance", "QUADRATURE_WEIGHTINGS", "DEFAULT_ENV_LIGHTS", "DEFAULT_WEIGHTING", "LUMINANCE",
 ]
 
 DEFAULT_ENV_LIGHTS = 64  # the knee of the measured error-against-N curve (benchmarks/bench_envmap.py (a))
@@ -330,174 +326,3 @@ def median_cut(env: EnvironmentMap, n: int, weighting: str = DEFAULT_WEIGHTING) 
 
 
 # ------------------------------------------------------------------------------------------- lighting error
-_WHITE = "1, 1, 1"
-_MAX_INCLUDE_DEPTH = 16
-
-
-def _white_bsdf(el: ET.Element, twosided: bool) -> None:
-    """Turn element `el` into a white Lambertian BSDF in place (its id kept), two-sided if it was."""
-    keep = {k: v for k, v in el.attrib.items() if k in ("id", "name")}
-    el.clear()
-    el.attrib.update(keep)
-    if twosided:
-        el.set("type", "twosided")
-        inner = ET.SubElement(el, "bsdf", {"type": "diffuse"})
-    else:
-        el.set("type", "diffuse")
-        inner = el
-    ET.SubElement(inner, "rgb", {"name": "reflectance", "value": _WHITE})
-
-
-def _inline_includes(root: ET.Element, folder: str, paths: list[str], depth: int = 0) -> None:
-    """Replace every <include filename=.../> by the children of the included scene (recursively), collecting
-    the folders relative names must be resolved in."""
-    if depth > _MAX_INCLUDE_DEPTH:
-        raise SceneError(f"{folder}: <include> nested more than {_MAX_INCLUDE_DEPTH} deep")
-    for parent in list(root.iter()):
-        for i, child in enumerate(list(parent)):
-            if child.tag != "include":
-                continue
-            name = child.get("filename", "")
-            cands = [os.path.join(folder, name)] + [os.path.join(p, name) for p in paths]
-            found = next((c for c in cands if os.path.isfile(c)), None)
-            if found is None:
-                raise SceneError(f"{folder}: included file {name!r} not found")
-            sub = ET.parse(found).getroot()
-            sub_folder = os.path.dirname(os.path.abspath(found))
-            if sub_folder not in paths:
-                paths.append(sub_folder)
-            _inline_includes(sub, sub_folder, paths, depth + 1)
-            idx = list(parent).index(child)
-            parent.remove(child)
-            for k, node in enumerate(list(sub)):
-                parent.insert(idx + k, node)
-
-
-def white_lambertian_xml(path: str) -> str:
-    """The scene file `path` with every BSDF replaced by a white Lambertian (reflectance 1; `twosided` kept
-    two-sided), as XML text that loads from any folder: includes are inlined, and the scene's own folder, its
-    <path> folders and those of included files are given as absolute <path> entries first. Shapes without a BSDF
-    (Mitsuba's default diffuse 0.5) get a white one too. Emitters, sensor, integrator and geometry are kept."""
-    folder = os.path.dirname(os.path.abspath(path))
-    try:
-        root = ET.parse(path).getroot()
-    except ET.ParseError as exc:
-        raise SceneError(f"{path}: {exc}") from None
-    paths: list[str] = [folder]
-    for el in list(root):
-        if el.tag == "path" and el.get("value"):
-            p = os.path.normpath(os.path.join(folder, el.get("value")))
-            paths.append(p)
-            root.remove(el)
-    _inline_includes(root, folder, paths)
-    parent = {c: p for p in root.iter() for c in p}
-    bsdf_ids = set()
-    for el in list(root.iter("bsdf")):
-        top = parent.get(el) is root or parent.get(el).tag == "shape"
-        if not top:
-            continue
-        if el.get("id"):
-            bsdf_ids.add(el.get("id"))
-        _white_bsdf(el, el.get("type") == "twosided")
-    for shape in root.iter("shape"):
-        if shape.get("type") in ("shapegroup", "instance"):
-            continue
-        has = any(c.tag == "bsdf" or (c.tag == "ref" and c.get("id") in bsdf_ids) for c in shape)
-        if not has:
-            _white_bsdf(ET.SubElement(shape, "bsdf"), False)
-    for k, p in enumerate(dict.fromkeys(paths)):
-        root.insert(k, ET.Element("path", {"value": p}))
-    return ET.tostring(root, encoding="unicode")
-
-
-@dataclass(frozen=True)
-class LightingError:
-    """The caster's lighting against Mitsuba's, both on white Lambertian surfaces (K_D = 1/pi).
-
-    caster, reference : (H, W, 3) float64 radiance; sigma : (H, W, 3) float64 the reference's standard error;
-    mask : (H, W) bool the compared pixels (every sample on one reflecting, non-emitting surface, finite
-    reference); relative : (H, W, 3) float64 (caster - reference) / reference where the reference exceeds 1e-3 of
-    its mean over the mask, else 0.
-    rms : sqrt(sum (caster - reference)^2 / sum reference^2) over the mask and channels; noise : the same ratio
-    expected from the reference's noise alone, sqrt(sum sigma^2 / sum reference^2); excess : sqrt(max(rms^2 -
-    noise^2, 0)), the lighting error with the noise removed; bias : sum (caster - reference) / sum reference."""
-    caster: np.ndarray
-    reference: np.ndarray
-    sigma: np.ndarray
-    mask: np.ndarray
-    relative: np.ndarray
-    rms: float
-    noise: float
-    excess: float
-    bias: float
-    pixels: int
-    spp: int
-
-    def to_dict(self) -> dict:
-        return {"rms": self.rms, "noise": self.noise, "excess": self.excess, "bias": self.bias,
-                "pixels": self.pixels, "spp": self.spp}
-
-
-def white_scene(scene, folder: str):
-    """A copy of `scene` (phongval.scene.Scene) whose file is the white-Lambertian XML written into `folder`:
-    what phongval.reference renders for the lighting error."""
-    text = white_lambertian_xml(scene.path)
-    stem = os.path.splitext(os.path.basename(scene.path))[0]
-    out = os.path.join(folder, f"{stem}__white_lambertian.xml")
-    with open(out, "w") as f:
-        f.write(text)
-    return dataclasses.replace(scene, path=out, source_files=(out,) + tuple(scene.source_files[1:]))
-
-
-def compare_lighting(scene, caster_image: np.ndarray, coverage, reference) -> LightingError:
-    """LightingError of the caster's white-Lambertian image of `scene` against a Mitsuba reference of its
-    white-Lambertian version. caster_image : (H, W, 3) float64; coverage : a phongval.shading.Basis of the scene
-    (its coverage and purity say which pixels are compared; its lights do not matter)."""
-    emissive = np.array([np.any(mat.phong.k_e > 0) for mat in scene.materials], bool)
-    full = (coverage.pure & (coverage.coverage >= 1.0 - 1e-12) & ~emissive[:, None, None]).any(axis=0)
-    ref = np.asarray(reference.mean, np.float64)
-    var = np.asarray(reference.variance, np.float64)
-    caster = np.asarray(caster_image, np.float64)
-    mask = full & ~reference.nonfinite
-    r, c, v = ref[mask], caster[mask], var[mask]
-    signal = float(np.sum(r * r))
-    if not mask.any() or signal <= 0:
-        raise InputError(f"{scene.path}: lighting error: no pixel is lit and fully covered by one reflecting "
-                         f"surface; nothing to compare")
-    rms = math.sqrt(float(np.sum((c - r) ** 2)) / signal)
-    noise = math.sqrt(float(np.sum(v)) / signal)
-    floor = 1e-3 * float(np.mean(r))
-    rel = np.where(mask[..., None] & (ref > floor), (caster - ref) / np.where(ref > floor, ref, 1.0), 0.0)
-    return LightingError(caster=caster, reference=ref, sigma=np.sqrt(var), mask=mask, relative=rel, rms=rms,
-                         noise=noise, excess=math.sqrt(max(rms * rms - noise * noise, 0.0)),
-                         bias=float(np.sum(c - r) / np.sum(r)), pixels=int(mask.sum()),
-                         spp=int(reference.meta.get("spp", 0)))
-
-
-def white_params(scene) -> dict:
-    """Phong parameters of a white Lambertian for every material: K_D = K_A = 1/pi, nothing else."""
-    from .scene import PhongParams  # phongval.scene imports this module
-
-    return {m.name: PhongParams(k_a=1 / math.pi, k_d=1 / math.pi) for m in scene.materials}
-
-
-def lighting_error(scene, supersample: int = 4, spp: int = 256, batches: int = 8, seed: int = 0,
-                   variant: str | None = None, cache=None, caster=None) -> LightingError:
-    """Measure the caster's lighting on `scene` (phongval.scene.Scene): Mitsuba's direct lighting (phongval's
-    deterministic `direct` integrator, one render of `spp` samples in `batches`) of the scene with every BSDF a
-    white Lambertian, against the caster's diffuse basis with K_D = 1/pi (and K_A = 1/pi for a constant emitter:
-    sum_i (N.L_i) I_i v_i / pi + I_AL / pi) on the same pixels, k x k supersampled. The caster's image comes from
-    the fused lit kernel (memory independent of the number of lights); which pixels are compared from a basis of
-    the scene without lights. cache : a phongval.reference.ReferenceCache; caster : a RayCaster of `scene`."""
-    # reference and shading import phongval.scene, which imports this module: imported here to avoid a cycle
-    from .raycast import RayCaster
-    from .reference import render_reference
-    from .shading import compute_basis, render
-
-    with tempfile.TemporaryDirectory(prefix="phongval-white-") as tmp:
-        ref = render_reference(white_scene(scene, tmp), "direct", spp=spp, batches=batches, seed=seed,
-                               variant=variant, cache=cache)
-    image = render(scene, params=white_params(scene), supersample=supersample, caster=caster)
-    dark = dataclasses.replace(scene, lights=())
-    coverage = compute_basis(dark, supersample=supersample, caster=RayCaster(dark))
-    return compare_lighting(scene, image, coverage, ref)

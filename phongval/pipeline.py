@@ -35,6 +35,7 @@ from .envmap import DEFAULT_ENV_LIGHTS
 from .errors import InputError, OutputError, PhongvalError, SceneError
 from .fitting import FitConfig, FitResult, fit_material, material_data
 from .imageio import atomic_path, check_output, deferred_interrupt
+from .lighting import lighting_error
 from .lobe import (directional_albedo, intrinsic_fits, lobe_residual, lobe_slices, observed_ranges, phong_lobe_from_params,
                    physical_bsdfs, plot_albedo, plot_halfdiff_residual, plot_lobe_slices, tabulate, halfdiff_residual)
 from .mitsuba_phong import export_fitted_xml
@@ -623,9 +624,30 @@ def lobe_sentences(record: dict) -> list[str]:
     return out
 
 
+LIGHTING_ERROR_SPP = 256  # the white-Lambertian direct render: cheap, and its noise is reported beside the error
+
+
+def _lighting_error(scene: Scene, config: ValidateConfig, caster: RayCaster) -> dict | None:
+    """For a scene lit by an environment map (where the caster's N directions stand in for an integral), the
+    caster's lighting against Mitsuba's on a white Lambertian copy of the scene (phongval.lighting): how much of a
+    residual is the light model rather than Phong. None for scenes of delta lights only (exact by construction)."""
+    if getattr(scene, "environment", None) is None:
+        return None
+    log.info("lighting error of %d environment directions (white Lambertian render)", len(scene.lights))
+    t = time.perf_counter()
+    k = config.caster.supersample if isinstance(config.caster.supersample, int) else 4
+    try:
+        err = lighting_error(scene, supersample=k, spp=LIGHTING_ERROR_SPP, batches=8, seed=config.reference.seed,
+                             variant=config.reference.variant, cache=config.reference.cache(), caster=caster)
+    except PhongvalError as exc:
+        log.warning("lighting error not measured: %s", exc)
+        return None
+    return {**err.to_dict(), "env_lights": config.scene.env_lights, "seconds": time.perf_counter() - t}
+
+
 def _write_reports(stage: str, label: str, run: FitRun, caster: RayCaster, centres, corr: Correspondence,
-                   timings: dict, fitted_ref: Reference | None, made_by: dict, config_variant: str | None
-                   ) -> tuple[dict, list[dict], dict, dict]:
+                   timings: dict, fitted_ref: Reference | None, made_by: dict, config_variant: str | None,
+                   light_err: dict | None = None) -> tuple[dict, list[dict], dict, dict]:
     """Departures, exact splits (with fitted_ref, Mitsuba's render of the fitted Phong) and report pages of every
     fitted material, the scene's index and MTL, into `stage`."""
     scene, ref, fits, basis = run.scene, run.reference, run.fits, run.basis
@@ -635,7 +657,7 @@ def _write_reports(stage: str, label: str, run: FitRun, caster: RayCaster, centr
     angles = pixel_angles(scene, caster, gbuffer=centres)
     H, W = basis.shape
     context = {"overrides": ref.meta.get("overrides", []), "correspondence": corr.to_dict(), "timings": timings,
-               "provenance": made_by}
+               "provenance": made_by, "lighting_error": light_err}
     flip_error = flip_map(ref.mean, phong) if fits else None  # one FLIP map; each material averages its pixels
     departures, entries, splits, lobes = {}, [], {}, {}
     physical = _physical_bsdfs(scene.path, config_variant) if fits else {}
@@ -732,8 +754,12 @@ def validate(scene_path: str, out: str | None = None, config: ValidateConfig = V
             t_split = time.perf_counter()
             fitted_ref = _render_fitted(scene_path, run, config, stage, progress)
             timings["split_render_s"] = time.perf_counter() - t_split
+        light_err = _lighting_error(scene, config, caster)
+        timings_le = light_err.pop("seconds", None) if light_err else None
+        if timings_le is not None:
+            timings["lighting_error_s"] = timings_le
         departures, entries, splits, lobes = _write_reports(stage, label, run, caster, centres, corr, timings,
-                                                            fitted_ref, made_by, config.reference.variant)
+                                                            fitted_ref, made_by, config.reference.variant, light_err)
         fitted_xml_error = _export_fitted(scene_path, run.fits, stage, out)
         timings["analysis_and_report_s"] = time.perf_counter() - t
         timings["total_s"] = time.perf_counter() - t_all
@@ -745,6 +771,8 @@ def validate(scene_path: str, out: str | None = None, config: ValidateConfig = V
             doc["materials"][n]["lobe"] = rec
         if spp_auto is not None:
             doc["spp_auto"] = spp_auto
+        if light_err:
+            doc["lighting_error"] = light_err
         with atomic_path(os.path.join(stage, "fit.json")) as tmp:
             with open(tmp, "w") as fh:
                 json.dump(doc, fh, indent=1, default=float)

@@ -416,6 +416,7 @@ def render_aov(scene: Scene, variant: str | None = None) -> dict:
 
 POSITION_TOLERANCE = 1e-5  # hit positions, relative to the scene's extent
 NORMAL_TOLERANCE = 1e-5  # 1 - |n_caster . n_mitsuba|
+EDGE_TIE = 1e-6  # a barycentric coordinate this close to 0 puts the caster's hit on a triangle's edge
 
 
 @dataclass(frozen=True)
@@ -446,6 +447,29 @@ class Correspondence:
         return {**d, "mismatched_pixels": self.mismatched_pixels, "passed": self.passed}
 
 
+def _on_triangle_edge(caster, g, idx: np.ndarray) -> np.ndarray:
+    """(len(idx),) bool: the caster's hit of G-buffer sample i lies on an edge of its triangle (a barycentric
+    coordinate within EDGE_TIE of 0). For the few pixels where only the caster hits: solved here, in float64."""
+    a = caster.arrays
+    n_meshes = len(caster.scene.meshes)
+    out = np.zeros(len(idx), bool)
+    for j, i in enumerate(idx):
+        if g.prim[i] < 0 or g.shape[i] < 0 or g.shape[i] >= n_meshes:
+            continue  # analytic shapes have no edges
+        rows = np.nonzero((a.tri_shape == g.shape[i]) & (a.tri_local == g.prim[i]))[0]
+        if not len(rows):
+            continue
+        t = rows[0]
+        d, e1, e2 = g.p[i] - a.v0[t], a.e1[t], a.e2[t]
+        d00, d01, d11, d20, d21 = e1 @ e1, e1 @ e2, e2 @ e2, d @ e1, d @ e2
+        den = d00 * d11 - d01 * d01
+        if den <= 0:
+            continue
+        b1, b2 = (d11 * d20 - d01 * d21) / den, (d00 * d21 - d01 * d20) / den
+        out[j] = min(b1, b2, 1.0 - b1 - b2) <= EDGE_TIE
+    return out
+
+
 def check_correspondence(scene: Scene, caster=None, variant: str | None = None, aov: dict | None = None,
                          gbuffer=None) -> Correspondence:
     """Compare Mitsuba's AOVs with the caster's G-buffer at pixel centres (`gbuffer`, cast when not given)."""
@@ -473,13 +497,18 @@ def check_correspondence(scene: Scene, caster=None, variant: str | None = None, 
     # it is left out of the fit and counted, and the normals there are not compared
     ties = np.zeros_like(both)
     ties[both] = (ours[both] != theirs[both]) & (per_p <= POSITION_TOLERANCE)
+    # ... and a pixel centre on an open edge of a mesh (a floor's border, say): the caster's hit lies on the edge
+    # (a barycentric coordinate within EDGE_TIE of 0) and Mitsuba's ray passes it by
+    lone = np.nonzero((hit_o & ~hit_t).reshape(-1))[0]
+    ties.reshape(-1)[lone[_on_triangle_edge(caster, g, lone)]] = True
     same = ~ties[both]
     pos_err = float(np.max(per_p)) if both.any() else 0.0
     n_err = float(np.max(per_n[same])) if same.any() else 0.0
     # pixels where the two renderers disagree (mask, shape, position or normal): the fit leaves them out
     mismatch = hit_o != hit_t
     mismatch[both] = (ours[both] != theirs[both]) | ~(per_p <= POSITION_TOLERANCE) | (per_n > NORMAL_TOLERANCE)
-    return Correspondence(pixels=int(ours.size), hit_pixels=int(both.sum()), mask_mismatches=int((hit_o != hit_t).sum()),
+    return Correspondence(pixels=int(ours.size), hit_pixels=int(both.sum()),
+                          mask_mismatches=int(((hit_o != hit_t) & ~ties).sum()),
                           shape_mismatches=int((both & (ours != theirs) & ~ties).sum()), max_position_error=pos_err,
                           max_normal_error=max(n_err, 0.0), render_seconds=float(aov.get("render_seconds", 0.0)),
                           edge_ties=int(ties.sum()), mismatch=mismatch)

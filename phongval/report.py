@@ -239,6 +239,10 @@ def _sections(fit, dep, context) -> list[tuple[str, list[str], list[list[str]]]]
         ("Correspondence with Mitsuba", ["quantity", "value"],
          [[k, str(v)] for k, v in (context.get("correspondence") or {}).items()]),
         ("Made by", ["quantity", "value"], [[k, str(v)] for k, v in (context.get("provenance") or {}).items()])]
+    if context.get("lighting_error"):
+        out.append(("Lighting error of the caster's light model (white Lambertian scene)", ["quantity", "value"],
+                    [[k, f"{v:.4g}" if isinstance(v, float) else str(v)]
+                     for k, v in context["lighting_error"].items()]))
     sp = context.get("split")
     if sp:
         out.append(("Departure split: the Phong lobe against the caster's transport", ["part", "RMS", "share"],
@@ -330,6 +334,12 @@ def verdict(fit, dep, context: dict | None = None) -> list[str]:
     if bad:
         out.append(f"{bad} of the material's pixels are NaN or infinite in the reference or the Phong image: they "
                    f"are left out of every metric.")
+    le = (context or {}).get("lighting_error")
+    if le:
+        out.append(f"The caster's light model ({le['env_lights']} environment directions) departs from Mitsuba's "
+                   f"lighting by {100 * le['excess']:.2g}% RMS beyond the noise ({100 * le['rms']:.2g}% measured, "
+                   f"{100 * le['noise']:.2g}% noise), on a white Lambertian copy of the scene: residuals of that "
+                   f"size are the light model's, not Phong's.")
     out += list((context or {}).get("lobe_sentences", []))
     if (context or {}).get("split"):
         out.append(split_sentence(context["split"]))

@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 
 from benchmarks.bench_envmap import env_scene_xml, map_directions, sky_map, write_map
-from phongval.envmap import (DEFAULT_ENV_LIGHTS, EnvironmentMap, cell_power, lighting_error, median_cut,
-                             white_lambertian_xml)
+from phongval.envmap import DEFAULT_ENV_LIGHTS, EnvironmentMap, cell_power, median_cut
+from phongval.lighting import lighting_error, white_lambertian_xml
 from phongval.errors import InputError, SceneError
 from phongval.reference import render_reference
 from phongval.scene import load_scene

@@ -86,9 +86,14 @@ def test_envmap_scene_validates(tmp_path, monkeypatch, capsys):
     out = tmp_path / "rep"
     rc = cli.main(["validate", path, *SMALL, "--out", str(out)])
     err = capsys.readouterr().err
-    assert rc in (0, 1) and "Traceback" not in err, err
+    assert rc == 0 and "Traceback" not in err, err  # the floor's open-edge hit/miss pixels are ties, not failures
     doc = json.loads((out / "fit.json").read_text())
     assert set(doc["materials"]) | set(doc["not_fitted"]) == {m.name for m in scene.materials}
     corr = doc["correspondence"]
     assert corr["shape_mismatches"] == 0 and corr["max_position_error"] <= corr["position_tolerance"]
-    assert corr["mask_mismatches"] <= ENVMAP_EDGE_TIES and (rc == 0) == (corr["mask_mismatches"] == 0)
+    assert corr["mask_mismatches"] == 0 and 0 < corr["edge_ties"] <= ENVMAP_EDGE_TIES, corr
+    # the report measures the light model's own error (a white Lambertian copy against Mitsuba) and shows it
+    le = doc["lighting_error"]
+    assert le["env_lights"] == 64 and le["pixels"] > 0 and 0 <= le["excess"] <= le["rms"]
+    assert "light model (64 environment directions) departs" in (out / f"{next(iter(doc['materials']))}.html"
+                                                                     ).read_text()
