@@ -1,0 +1,54 @@
+"""The README's table of the committed reports: one row per material of every report folder under a directory
+(default reports/), floors and not-fitted materials included, read from each fit.json.
+
+    python tools/report_table.py [REPORTS_DIR]
+"""
+
+from __future__ import annotations
+
+import glob
+import json
+import os
+import sys
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+def fmt(v, spec=".4g") -> str:
+    return "-" if v is None else format(v, spec)
+
+
+def rows(folder: str) -> list[str]:
+    out = []
+    for path in sorted(glob.glob(os.path.join(folder, "*", "fit.json"))):
+        with open(path) as fh:
+            doc = json.load(fh)
+        scene = os.path.basename(os.path.dirname(path))
+        spp = doc["reference"].get("spp")
+        for name, m in doc["materials"].items():
+            n = m["optimum"]["n"]
+            ci = (m.get("posterior") or {}).get("n", {}).get("ci68")
+            n_text = "-" if n is None else (f"{n:.4g} [{ci[0]:.4g}, {ci[1]:.4g}]" if ci else f"{n:.4g}")
+            d = m["diagnostics"]
+            conv = "yes" if d.get("converged") else "no"
+            entry = next((e for e in doc.get("index_entries", []) if e.get("material") == name), {})
+            check = entry.get("anomalies", "-")
+            out.append(f"| {scene} | {name} | {m['model']} | {m['optimum']['k_d'][1]:.4g} | {m['optimum']['k_s'][1]:.4g} "
+                       f"| {n_text} | {fmt(m['chi2']['reduced_chi2_noise_only'], '.3g')} "
+                       f"| {fmt(m['departure']['metrics']['flip'], '.3f')} | {spp} | {conv} | {check} |")
+        for name, why in doc.get("not_fitted", {}).items():
+            out.append(f"| {scene} | {name} | not fitted: {' '.join(why.split())[:90]} | | | | | | {spp} | | |")
+    return out
+
+
+def main() -> int:
+    folder = sys.argv[1] if len(sys.argv) > 1 else os.path.join(ROOT, "reports")
+    print("| scene | material | model | K_D (g) | K_S (g) | n [68%] | reduced chi2, noise only | FLIP | spp "
+          "| posterior converged | check |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
+    print("\n".join(rows(folder)))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
