@@ -136,7 +136,7 @@ def test_missing_scene_file(tmp_path, env, args):
     (["render", SCENE, "--resolution=-32x24", "--out", "o.png"], "argument --resolution: expected positive"),
     (["validate", SCENE, "--resolution", "32x0", "--out", "rep"], "argument --resolution: expected positive"),
     (["reference", SCENE, "--spp", "-4", "--out", "r.exr"], "argument --spp: expected a positive integer, got '-4'"),
-    (["validate", SCENE, "--spp", "0", "--out", "rep"], "argument --spp: expected a positive integer, got '0'"),
+    (["validate", SCENE, "--spp", "0", "--out", "rep"], "argument --spp: expected a positive integer or 'auto', got '0'"),
     (["fit", SCENE, "--spp", "-1", "--out", "f.json"], "argument --spp: expected a positive integer, got '-1'"),
     (["reference", SCENE, *SMALL, "--batches", "1", "--out", "r.exr"], "--batches: expected at least 2 batches"),
     (["render", SCENE, "--supersample", "-2", "--out", "o.png"], "argument --supersample: expected a positive"),
