@@ -44,6 +44,7 @@ from .reference import (INTEGRATORS, Correspondence, Reference, ReferenceCache, 
 from .report import anomalies, write_index, write_material_report, write_mtl
 from .scene import SPOT_FALLOFFS, PhongParams, Scene, file_digest, load_scene, referenced_files
 from .shading import Basis, compute_basis
+from .textures import TextureEvaluator, texture_evaluator
 
 __all__ = ["SceneOptions", "ReferenceOptions", "CasterOptions", "FitOptions", "ReportOptions", "ValidateConfig",
            "FitRun", "ValidationResult", "Progress", "load", "reference_for", "fit", "fit_document", "validate",
@@ -262,7 +263,19 @@ def reference_for(scene: Scene, options: ReferenceOptions, progress: Progress | 
     return ref, integrator
 
 
-def _basis(scene: Scene, ref: Reference, options: CasterOptions) -> tuple[Basis, dict | None]:
+TEXTURED_AUTO_SUPERSAMPLE = 4  # the fixed k a textured scene uses when asked for 'auto' (not textured yet)
+
+
+def _basis(scene: Scene, ref: Reference, options: CasterOptions, texture: TextureEvaluator | None = None
+           ) -> tuple[Basis, dict | None]:
+    """The Phong basis; with `texture`, each sample's diffuse term times its texture value (K_D(x) = k_d T(x))."""
+    if texture is not None:
+        k = options.supersample
+        if k == "auto":
+            log.warning("textured materials: adaptive supersampling does not evaluate textures yet; using k = %d",
+                        TEXTURED_AUTO_SUPERSAMPLE)
+            k = TEXTURED_AUTO_SUPERSAMPLE
+        return compute_basis(scene, supersample=k, texture=texture), None
     if options.supersample == "auto":
         sigma = np.sqrt(noise_variance(ref.mean, ref.variance))  # refine to the noise the fit sees
         basis, adaptive = adaptive_basis(scene, sigma, max_supersample=options.max_supersample)
@@ -278,7 +291,8 @@ def fit_scene(scene: Scene, ref: Reference, integrator: str, config: ValidateCon
     if config.fit.material:
         scene.material_index(config.fit.material)  # a clear error for an unknown name
     t0 = time.perf_counter()
-    basis, adaptive = _basis(scene, ref, config.caster)
+    texture = texture_evaluator(scene, config.reference.variant)
+    basis, adaptive = _basis(scene, ref, config.caster, texture)
     t_basis = time.perf_counter() - t0
     fit_config = config.fit.config(config.reference.seed)
     fits, skipped = {}, {}
@@ -297,6 +311,8 @@ def fit_scene(scene: Scene, ref: Reference, integrator: str, config: ValidateCon
         if adaptive is not None:
             result.extra["adaptive_supersampling"] = adaptive
         result.extra["pixel_index"] = data.pixels
+        if texture is not None and name in texture.textures:  # fit.json names the texture K_D scales
+            result.extra["k_d_texture"] = {**texture.textures[name].to_dict(), "evaluation": texture.stats.to_dict()}
         fits[name] = result
     return FitRun(scene=scene, reference=ref, integrator=integrator, fits=fits, skipped=skipped, basis=basis,
                   basis_seconds=t_basis, adaptive=adaptive)

@@ -483,13 +483,18 @@ def write_index(folder: str, entries: list[dict]) -> tuple[str, str]:
 
 
 def write_mtl(path: str, fits: dict) -> str:
-    """The fitted materials as Wavefront MTL (Ka, Kd, Ks = pi x phongval's K; Ns = n; see the module docstring)."""
+    """The fitted materials as Wavefront MTL (Ka, Kd, Ks = pi x phongval's K; Ns = n; see the module docstring).
+    A material whose K_D scales a bitmap texture (fit.extra["k_d_texture"], phongval.textures) gets
+    `map_Kd <file>` (the bitmap's absolute path) beside Kd = pi k_d, which MTL multiplies by the map."""
     lines = ["# phongval fit: Kd = pi K_D (albedo), Ka = pi K_A, Ks = pi K_S, Ns = n", ""]
     for name, fit in fits.items():
         o = fit.optimum
         lines.append(f"newmtl {name}")
         for key, mtl in (("k_a", "Ka"), ("k_d", "Kd"), ("k_s", "Ks")):
             lines.append(f"{mtl} " + " ".join(f"{math.pi * v:.6g}" for v in o[key]))
+        tex = fit.extra.get("k_d_texture") or {}
+        if tex.get("plugin") == "bitmap" and tex.get("file"):
+            lines.append(f"map_Kd {tex['file']}")
         lines.append(f"Ns {o['n'] if o.get('n') is not None else 0:.6g}")
         lines.append("illum 2")
         lines.append("")

@@ -578,8 +578,11 @@ class BasisAccumulator:
         self.total = np.zeros(npx)
         self.spec = [[] for _ in range(self.M)]
 
-    def add(self, t: SampleTerms, weight: np.ndarray) -> None:
+    def add(self, t: SampleTerms, weight: np.ndarray, texture: np.ndarray | None = None) -> None:
+        """Add samples t with weights (N,); texture (N, 3) float64, each sample's T(x) multiplying its diffuse term
+        (K_D(x) = k_d T(x), phongval.textures), or None for T = 1."""
         npx = self.npx
+        diffuse = t.diffuse if texture is None else t.diffuse * texture
         self.total += np.bincount(t.pixel, minlength=npx)
         self.miss += np.bincount(t.pixel, weights=(~t.hit) * weight, minlength=npx)
         for m in range(self.M):
@@ -592,7 +595,7 @@ class BasisAccumulator:
             self.cov[m] += np.bincount(pix, weights=t.reflect[on] * wt, minlength=npx)
             self.emi[m] += np.bincount(pix, weights=t.emit[on] * wt, minlength=npx)
             for c in range(3):
-                self.dif[m, :, c] += np.bincount(pix, weights=t.diffuse[on, c] * wt, minlength=npx)
+                self.dif[m, :, c] += np.bincount(pix, weights=diffuse[on, c] * wt, minlength=npx)
             r = on & t.reflect
             self.spec[m].append((t.pixel[r], t.spec_h[r], t.spec_w[r] * weight[r][:, None, None]))
 
@@ -612,13 +615,15 @@ class BasisAccumulator:
 
 
 def compute_basis(scene: Scene, supersample: int = 1, shadows: bool = True, caster: RayCaster | None = None,
-                  tile_samples: int = DEFAULT_TILE_SAMPLES) -> Basis:
-    """The per-pixel, per-material Phong basis of the whole image (tiled like `render`)."""
+                  tile_samples: int = DEFAULT_TILE_SAMPLES, texture=None) -> Basis:
+    """The per-pixel, per-material Phong basis of the whole image (tiled like `render`). texture : a callable
+    GBuffer -> (N, 3) T(x) per sample (phongval.textures.TextureEvaluator), multiplying each sample's diffuse term
+    before it is accumulated; None: T = 1."""
     caster = caster or RayCaster(scene)
     acc = BasisAccumulator(scene)
     w = 1.0 / supersample ** 2
     for rows in _tiles(scene, supersample, tile_samples):
         g = caster.primary(supersample, rows)
         t = sample_terms(caster, g, shadows)
-        acc.add(t, np.full(len(g), w))
+        acc.add(t, np.full(len(g), w), None if texture is None else texture(g))
     return acc.basis()

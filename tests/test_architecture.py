@@ -26,7 +26,7 @@ LAYERS = [
     {"scene", "mitsuba_phong"},
     {"raycast"},
     {"shading", "reference"},
-    {"adaptive", "fitting", "lobe"},
+    {"adaptive", "fitting", "lobe", "textures"},
     {"analysis", "regress"},
     {"report"},
     {"pipeline"},
