@@ -227,12 +227,18 @@ class TextureEvaluator:
             out[idx] = self.evaluate(g, idx)
         return out
 
-    def evaluate(self, g: GBuffer, idx: np.ndarray) -> np.ndarray:
-        """T at the samples idx (K,) of g, all of them hits: (K, 3) float64."""
+    def evaluate(self, g: GBuffer, idx: np.ndarray, trace: bool = True) -> np.ndarray:
+        """T at the samples idx (K,) of g, all of them hits: (K, 3) float64. trace False: every interaction is
+        rebuilt from the caster's hit, none traced by Mitsuba (and nothing is counted)."""
         mi = mitsuba(self._variant)  # the variant may have been switched since (references, AOVs)
         import drjit as dr  # with mitsuba: the heavy optional dependency stays out of the module's import
 
         o = self.scene.camera.origin
+        if not trace:
+            ray = mi.Ray3f(mi.Point3f(float(o[0]), float(o[1]), float(o[2])),
+                           mi.Vector3f(np.ascontiguousarray(-g.view[idx].T, np.float32)))
+            rho = self._reflectance(mi, self._caster_hit(mi, dr, g, idx), ray, self._flags)
+            return np.array(rho, np.float64).reshape(3, -1).T
         d = np.ascontiguousarray(-g.view[idx].T, np.float32)
         ray = mi.Ray3f(mi.Point3f(float(o[0]), float(o[1]), float(o[2])), mi.Vector3f(d))
         pi = self._ms.ray_intersect_preliminary(ray, coherent=True)
