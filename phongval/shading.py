@@ -618,12 +618,14 @@ def compute_basis(scene: Scene, supersample: int = 1, shadows: bool = True, cast
                   tile_samples: int = DEFAULT_TILE_SAMPLES, texture=None) -> Basis:
     """The per-pixel, per-material Phong basis of the whole image (tiled like `render`). texture : a callable
     GBuffer -> (N, 3) T(x) per sample (phongval.textures.TextureEvaluator), multiplying each sample's diffuse term
-    before it is accumulated; None: T = 1."""
+    before it is accumulated; None: T = 1. texture(g) is called before the tile's Phong terms are computed and its
+    result read (np.asarray) after them, so an evaluator may work meanwhile (TextureEvaluator's Mitsuba kernel does)."""
     caster = caster or RayCaster(scene)
     acc = BasisAccumulator(scene)
     w = 1.0 / supersample ** 2
     for rows in _tiles(scene, supersample, tile_samples):
         g = caster.primary(supersample, rows)
+        tex = None if texture is None else texture(g)  # started first: Mitsuba evaluates it while the terms run
         t = sample_terms(caster, g, shadows)
-        acc.add(t, np.full(len(g), w), None if texture is None else texture(g))
+        acc.add(t, np.full(len(g), w), None if tex is None else np.asarray(tex))
     return acc.basis()

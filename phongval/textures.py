@@ -34,7 +34,7 @@ from .raycast import GBuffer
 from .reference import POSITION_TOLERANCE
 from .scene import Scene, referenced_files
 
-__all__ = ["TextureInfo", "TextureStats", "TextureEvaluator", "find_textures", "texture_evaluator",
+__all__ = ["TextureInfo", "TextureStats", "TextureEvaluator", "PendingTexture", "find_textures", "texture_evaluator",
            "DIFFUSE_PARAMETERS", "TEXTURE_PLUGINS", "UV_TEXTURES"]
 
 log = logging.getLogger("phongval")
@@ -219,46 +219,59 @@ class TextureEvaluator:
         s, sh, pos, rb = (int(v) for v in self._counts)
         return TextureStats(samples=s, shape_mismatches=sh, position_mismatches=pos, rebuilt=rb)
 
-    def __call__(self, g: GBuffer) -> np.ndarray:
-        out = np.ones((len(g), 3))
+    def __call__(self, g: GBuffer) -> "PendingTexture":
+        """Start evaluating T at every sample of g; np.asarray(the result) is (N, 3) float64 (1 where untextured).
+        Mitsuba's kernel runs in its own threads meanwhile, so a caller can compute something else before it reads
+        the values (compute_basis computes the tile's Phong terms)."""
         sel = g.hit & self.textured[g.material]
         idx = np.nonzero(sel)[0]
-        if len(idx):
-            out[idx] = self.evaluate(g, idx)
-        return out
+        return PendingTexture(self, g, idx, self._launch(g, idx) if len(idx) else None)
 
     def evaluate(self, g: GBuffer, idx: np.ndarray, trace: bool = True) -> np.ndarray:
         """T at the samples idx (K,) of g, all of them hits: (K, 3) float64. trace False: every interaction is
         rebuilt from the caster's hit, none traced by Mitsuba (and nothing is counted)."""
+        if not trace:
+            mi, dr = self._modules()
+            rho = self._reflectance(mi, self._caster_hit(mi, dr, g, idx), self._rays(mi, g, idx), self._flags)
+            return np.array(rho, np.float64).reshape(3, -1).T
+        return self._finish(g, idx, self._launch(g, idx))
+
+    def _modules(self):
         mi = mitsuba(self._variant)  # the variant may have been switched since (references, AOVs)
         import drjit as dr  # with mitsuba: the heavy optional dependency stays out of the module's import
 
+        return mi, dr
+
+    def _rays(self, mi, g: GBuffer, idx: np.ndarray):
         o = self.scene.camera.origin
-        if not trace:
-            ray = mi.Ray3f(mi.Point3f(float(o[0]), float(o[1]), float(o[2])),
-                           mi.Vector3f(np.ascontiguousarray(-g.view[idx].T, np.float32)))
-            rho = self._reflectance(mi, self._caster_hit(mi, dr, g, idx), ray, self._flags)
-            return np.array(rho, np.float64).reshape(3, -1).T
-        d = np.ascontiguousarray(-g.view[idx].T, np.float32)
-        ray = mi.Ray3f(mi.Point3f(float(o[0]), float(o[1]), float(o[2])), mi.Vector3f(d))
+        return mi.Ray3f(mi.Point3f(float(o[0]), float(o[1]), float(o[2])),
+                        mi.Vector3f(np.ascontiguousarray(-g.view[idx].T, np.float32)))
+
+    def _launch(self, g: GBuffer, idx: np.ndarray):
+        """Trace the samples idx in Mitsuba and evaluate T there: one kernel, launched, not waited for."""
+        mi, dr = self._modules()
+        ray = self._rays(mi, g, idx)
         pi = self._ms.ray_intersect_preliminary(ray, coherent=True)
         rho = self._reflectance(mi, pi, ray, self._flags)
-        dr.eval(pi.t, pi.shape_index, rho)  # one kernel for the trace, the interaction and the texture
-        t_m = np.asarray(pi.t)  # float32: a miss is inf
-        s_m = np.asarray(pi.shape_index)
+        dr.eval(pi.t, pi.shape_index, rho)  # asynchronous in the llvm backend: reading the values waits for it
+        return pi.t, pi.shape_index, rho
+
+    def _finish(self, g: GBuffer, idx: np.ndarray, launched) -> np.ndarray:
+        """Read a launched evaluation; check Mitsuba's hits against the caster's and rebuild the ones that differ."""
+        t, shape_index, rho = launched
+        t_m = np.asarray(t)  # float32: a miss is inf
+        s_m = np.asarray(shape_index)
         out = np.asarray(rho, np.float64).reshape(3, -1).T
-        valid = np.isfinite(t_m)
         ours = self._shape_index[g.shape[idx]]
-        same_shape = valid & (s_m == ours)
+        same_shape = np.isfinite(t_m) & (s_m == ours)
         near = np.abs(np.where(same_shape, t_m, 0.0) - g.t[idx]) <= self._tolerance
         bad = ~(same_shape & near)
         self._counts += (len(idx), int((~same_shape).sum()), int((same_shape & ~near).sum()), int(bad.sum()))
         if bad.any():
+            mi, dr = self._modules()
             sub = idx[bad]
-            ray = mi.Ray3f(mi.Point3f(float(o[0]), float(o[1]), float(o[2])),
-                           mi.Vector3f(np.ascontiguousarray(-g.view[sub].T, np.float32)))
-            out[bad] = np.array(self._reflectance(mi, self._caster_hit(mi, dr, g, sub), ray, self._flags),
-                                np.float64).reshape(3, -1).T
+            out[bad] = np.array(self._reflectance(mi, self._caster_hit(mi, dr, g, sub), self._rays(mi, g, sub),
+                                                  self._flags), np.float64).reshape(3, -1).T
         return out
 
     @staticmethod
@@ -299,6 +312,28 @@ class TextureEvaluator:
                 uv[on, 0] = np.where(den > 0, (d22 * q1 - d12 * q2) / den, 0.0)
                 uv[on, 1] = np.where(den > 0, (d11 * q2 - d12 * q1) / den, 0.0)
         return uv
+
+
+class PendingTexture:
+    """T(x) of a G-buffer's samples being evaluated by Mitsuba (TextureEvaluator.__call__): np.asarray(it), or
+    .values(), waits for it and gives (N, 3) float64, 1 where the sample is not on a textured material."""
+
+    def __init__(self, evaluator: TextureEvaluator, g: GBuffer, idx: np.ndarray, launched):
+        self._parts = (evaluator, g, idx, launched)
+        self._values: np.ndarray | None = None
+
+    def values(self) -> np.ndarray:
+        if self._values is None:
+            evaluator, g, idx, launched = self._parts
+            out = np.ones((len(g), 3))
+            if launched is not None:
+                out[idx] = evaluator._finish(g, idx, launched)
+            self._values, self._parts = out, None
+        return self._values
+
+    def __array__(self, dtype=None, copy=None):
+        v = self.values()
+        return v if dtype is None else v.astype(dtype)
 
 
 def texture_evaluator(scene: Scene, variant: str | None = None) -> TextureEvaluator | None:
