@@ -17,14 +17,17 @@ interaction from the ray), and the mismatch is counted (`TextureStats`).
 Detection reads Mitsuba's own scene objects (not the XML text): for each phongval material, the BSDF of its first
 shape in Mitsuba's `scene.shapes()` (through a `twosided` wrapper), and the child texture bound to its diffuse
 reflectance (`reflectance` of diffuse, `diffuse_reflectance` of plastic and roughplastic, `base_color` of
-principled). A texture is one when Mitsuba says it is spatially varying (`Texture.is_spatially_varying`).
+principled). A texture is one when Mitsuba says it is spatially varying (`Texture.is_spatially_varying`) or when it
+is not a constant spectrum (a mesh attribute, which Mitsuba does not report as spatially varying).
 """
 
 from __future__ import annotations
 
+import functools
 import logging
 import os
 from dataclasses import dataclass
+from typing import Callable
 
 import numpy as np
 
@@ -136,6 +139,14 @@ def _material_bsdfs(scene: Scene, ms) -> dict[int, object]:
     return out
 
 
+def _varies(tex) -> bool:
+    """Whether a Mitsuba texture can vary over a surface. Mitsuba's own `is_spatially_varying` says so for bitmaps,
+    checkerboards and volumes, but not for mesh attributes (vertex colours), so anything that is not one of the
+    constant spectra (SRGBReflectanceSpectrum, UniformSpectrum, RegularSpectrum, ...: class names ending in
+    Spectrum, which vary with wavelength alone) counts as a texture too."""
+    return bool(tex.is_spatially_varying()) or not tex.class_name().endswith("Spectrum")
+
+
 def _texture_of(mi, scene: Scene, name: str, bsdf) -> TextureInfo | None:
     inner = bsdf
     if bsdf.class_name() in _WRAPPERS:
@@ -145,7 +156,7 @@ def _texture_of(mi, scene: Scene, name: str, bsdf) -> TextureInfo | None:
     if param is None:
         return None
     for child_name, tex in _children(mi, inner):
-        if child_name != param or not hasattr(tex, "is_spatially_varying") or not tex.is_spatially_varying():
+        if child_name != param or not _varies(tex):
             continue
         cls = tex.class_name()
         plugin = next((p for prefix, p in TEXTURE_PLUGINS.items() if cls.startswith(prefix)), cls)
@@ -225,7 +236,9 @@ class TextureEvaluator:
         the values (compute_basis computes the tile's Phong terms)."""
         sel = g.hit & self.textured[g.material]
         idx = np.nonzero(sel)[0]
-        return PendingTexture(self, g, idx, self._launch(g, idx) if len(idx) else None)
+        launched = self._launch(g, idx) if len(idx) else None
+        return PendingTexture(len(g), idx, None if launched is None else functools.partial(self._finish, g, idx,
+                                                                                            launched))
 
     def evaluate(self, g: GBuffer, idx: np.ndarray, trace: bool = True) -> np.ndarray:
         """T at the samples idx (K,) of g, all of them hits: (K, 3) float64. trace False: every interaction is
@@ -318,16 +331,16 @@ class PendingTexture:
     """T(x) of a G-buffer's samples being evaluated by Mitsuba (TextureEvaluator.__call__): np.asarray(it), or
     .values(), waits for it and gives (N, 3) float64, 1 where the sample is not on a textured material."""
 
-    def __init__(self, evaluator: TextureEvaluator, g: GBuffer, idx: np.ndarray, launched):
-        self._parts = (evaluator, g, idx, launched)
+    def __init__(self, samples: int, idx: np.ndarray, finish: Callable[[], np.ndarray] | None):
+        self._parts = (samples, idx, finish)
         self._values: np.ndarray | None = None
 
     def values(self) -> np.ndarray:
         if self._values is None:
-            evaluator, g, idx, launched = self._parts
-            out = np.ones((len(g), 3))
-            if launched is not None:
-                out[idx] = evaluator._finish(g, idx, launched)
+            samples, idx, finish = self._parts
+            out = np.ones((samples, 3))
+            if finish is not None:
+                out[idx] = finish()
             self._values, self._parts = out, None
         return self._values
 

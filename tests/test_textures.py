@@ -53,7 +53,7 @@ def _write_bitmap(path: str, seed: int = 0) -> np.ndarray:
     return img
 
 
-def _plane_xml(texture: str, size: int = SIZE, origin: str = f"0, 0, {DISTANCE}") -> str:
+def _plane_xml(texture: str, size: int = SIZE, origin: str = f"0, 0, {DISTANCE}", ply: str | None = None) -> str:
     """A head-on textured diffuse plane (Mitsuba's rectangle, scaled to twice the view's half-width h) under a
     directional light along its normal, direct integrator.
 
@@ -63,8 +63,11 @@ def _plane_xml(texture: str, size: int = SIZE, origin: str = f"0, 0, {DISTANCE}"
     (bilinear kinks) at u' = (2i + 1) / 8 (u = (2i + 1) / 16); a checkerboard with to_uv scaled by 4 has its edges at
     u = k / 8. All of them are multiples of 1 / (2 size) offset by 1/4 when size is a multiple of 32... of 8 for
     edges, 16 for centres: so for size 32 and 48, every feature is on a pixel boundary. Another camera `origin`
-    (still looking at the plane's centre) breaks that alignment: a realistic view."""
+    (still looking at the plane's centre) breaks that alignment: a realistic view. ply: a PLY mesh file in place of
+    the rectangle (its own vertices)."""
     h = DISTANCE * math.tan(math.radians(FOV) / 2)
+    shape = (f'<shape type="ply" id="plane"><string name="filename" value="{ply}"/>' if ply else
+             f'<shape type="rectangle" id="plane"><transform name="to_world"><scale value="{2 * h!r}"/></transform>')
     return f"""<scene version="3.0.0">
     <integrator type="direct"/>
     <sensor type="perspective">
@@ -75,8 +78,7 @@ def _plane_xml(texture: str, size: int = SIZE, origin: str = f"0, 0, {DISTANCE}"
             <rfilter type="box"/></film>
     </sensor>
     <bsdf type="diffuse" id="textured">{texture}</bsdf>
-    <shape type="rectangle" id="plane">
-        <transform name="to_world"><scale value="{2 * h!r}"/></transform>
+    {shape}
         <ref id="textured"/>
     </shape>
     <emitter type="directional" id="sun">
@@ -97,8 +99,25 @@ CHECKER = ('<texture type="checkerboard" name="reflectance"><rgb name="color0" v
            '<rgb name="color1" value="0.8, 0.6, 0.25"/><transform name="to_uv"><scale x="4" y="4"/></transform>'
            '</texture>')
 
+def _write_vertex_colour_quad(path: str) -> None:
+    """The plane of _plane_xml as a two-triangle PLY quad whose vertex colours are one affine function of (x, y)
+    (so the triangles interpolate it without a kink: the midpoint rule integrates every pixel exactly)."""
+    s = 2 * DISTANCE * math.tan(math.radians(FOV) / 2)
+    V = np.array([[-s, -s, 0.0], [s, -s, 0.0], [s, s, 0.0], [-s, s, 0.0]])
+    C = np.array([0.5, 0.4, 0.3]) + V[:, :1] / s * np.array([0.1, -0.05, 0.08]) + V[:, 1:2] / s * np.array(
+        [-0.07, 0.1, 0.05])
+    head = ["ply", "format ascii 1.0", "element vertex 4"] + [f"property float {c}" for c in "xyzrgb"] + [
+        "element face 2", "property list uchar int vertex_indices", "end_header"]
+    rows = [" ".join(repr(float(x)) for x in (*v, *c)) for v, c in zip(V, C)]
+    with open(path, "w") as fh:
+        fh.write("\n".join(head + rows + ["3 0 1 2", "3 0 2 3"]) + "\n")
+
+
+VERTEX_COLOUR = '<texture type="mesh_attribute" name="reflectance"><string name="name" value="vertex_color"/></texture>'
+
 CASES = {
     "checkerboard": None,
+    "mesh_attribute": "vertex_color",
     "bitmap-nearest-repeat-exr": ("nearest", "repeat", "tex.exr"),
     "bitmap-bilinear-repeat-png": ("bilinear", "repeat", "tex.png"),
     "bitmap-nearest-clamp-png": ("nearest", "clamp", "tex.png"),
@@ -107,15 +126,19 @@ CASES = {
 
 
 def _write_case(tmp_path, case: str, size: int = SIZE) -> str:
-    spec = CASES[case]
+    spec, ply = CASES[case], None
     if spec is None:
         tex = CHECKER
+    elif spec == "vertex_color":
+        ply = "quad.ply"
+        _write_vertex_colour_quad(str(tmp_path / ply))
+        tex = VERTEX_COLOUR
     else:
         filter_type, wrap, fname = spec
         _write_bitmap(str(tmp_path / fname))
         tex = _bitmap(fname, filter_type, wrap)
     path = tmp_path / f"{case}.xml"
-    path.write_text(_plane_xml(tex, size))
+    path.write_text(_plane_xml(tex, size, ply=ply))
     return str(path)
 
 
@@ -126,7 +149,7 @@ def test_textured_basis_matches_mitsubas_render_at_every_pixel(tmp_path, case):
     ev = texture_evaluator(scene)
     assert ev is not None and set(ev.textures) == {"textured"}
     info = ev.textures["textured"]
-    assert info.plugin == ("checkerboard" if CASES[case] is None else "bitmap")
+    assert info.plugin == {None: "checkerboard", "vertex_color": "mesh_attribute"}.get(CASES[case], "bitmap")
     if info.plugin == "bitmap":
         assert info.file == str(tmp_path / CASES[case][2])  # the file itself, found from Mitsuba's name for it
     basis = compute_basis(scene, SUPERSAMPLE, texture=ev)
