@@ -312,7 +312,9 @@ def fit_scene(scene: Scene, ref: Reference, integrator: str, config: ValidateCon
             result.extra["adaptive_supersampling"] = adaptive
         result.extra["pixel_index"] = data.pixels
         if texture is not None and name in texture.textures:  # fit.json names the texture K_D scales
-            result.extra["k_d_texture"] = {**texture.textures[name].to_dict(), "evaluation": texture.stats.to_dict()}
+            k = TEXTURED_AUTO_SUPERSAMPLE if config.caster.supersample == "auto" else config.caster.supersample
+            result.extra["k_d_texture"] = {**texture.textures[name].to_dict(), "supersample": k,
+                                           "evaluation": texture.stats.to_dict()}  # counts over the scene's basis
         fits[name] = result
     return FitRun(scene=scene, reference=ref, integrator=integrator, fits=fits, skipped=skipped, basis=basis,
                   basis_seconds=t_basis, adaptive=adaptive)

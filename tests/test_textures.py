@@ -251,3 +251,28 @@ def test_untextured_scene_basis_is_unchanged_bit_for_bit():
                 assert all(np.array_equal(x, y) for pa, pb in zip(a, b) for x, y in zip(pa, pb))
             else:
                 assert np.array_equal(np.asarray(a), np.asarray(b)), f.name
+
+
+def test_detection_through_twosided_and_plastic(tmp_path):
+    """A bitmap bound to a twosided roughplastic's diffuse_reflectance is found (a constant reflectance is not), and
+    Mitsuba's eval_diffuse_reflectance there is the bitmap itself: T equals, bit for bit, that of the same bitmap on
+    a diffuse plane seen by the same rays."""
+    _write_bitmap(str(tmp_path / "tex.exr"))
+    diffuse = _plane_xml(_bitmap("tex.exr", "bilinear", "repeat"))
+    plastic = diffuse.replace('<bsdf type="diffuse" id="textured">', '<bsdf type="twosided" id="textured"><bsdf '
+                              'type="roughplastic">').replace('name="reflectance"', 'name="diffuse_reflectance"')
+    plastic = plastic.replace("</texture></bsdf>", "</texture></bsdf></bsdf>")
+    plain = diffuse.replace(_bitmap("tex.exr", "bilinear", "repeat"), '<rgb name="reflectance" value="0.3"/>')
+    paths = {}
+    for name, xml in (("diffuse", diffuse), ("plastic", plastic), ("plain", plain)):
+        paths[name] = tmp_path / f"{name}.xml"
+        paths[name].write_text(xml)
+    scenes = {n: load_scene(str(p)) for n, p in paths.items()}
+    info = find_textures(scenes["plastic"])["textured"]
+    assert (info.bsdf, info.parameter, info.plugin) == ("RoughPlastic", "diffuse_reflectance", "bitmap")
+    assert scenes["plastic"].materials[0].twosided
+    assert find_textures(scenes["plain"]) == {}
+    g = RayCaster(scenes["diffuse"]).primary(2)
+    t_diffuse = np.asarray(texture_evaluator(scenes["diffuse"])(g))
+    t_plastic = np.asarray(texture_evaluator(scenes["plastic"])(g))
+    assert np.ptp(t_diffuse) > 0.1 and np.array_equal(t_plastic, t_diffuse)
