@@ -257,8 +257,9 @@ class TextureEvaluator:
 
     def _rays(self, mi, g: GBuffer, idx: np.ndarray):
         o = self.scene.camera.origin
-        return mi.Ray3f(mi.Point3f(float(o[0]), float(o[1]), float(o[2])),
-                        mi.Vector3f(np.ascontiguousarray(-g.view[idx].T, np.float32)))
+        d = np.empty((3, len(idx)), np.float32)
+        np.negative(g.view[idx].T, out=d)  # one gather, then negated and rounded into Mitsuba's layout
+        return mi.Ray3f(mi.Point3f(float(o[0]), float(o[1]), float(o[2])), mi.Vector3f(d))
 
     def _launch(self, g: GBuffer, idx: np.ndarray):
         """Trace the samples idx in Mitsuba and evaluate T there: one kernel, launched, not waited for."""
@@ -338,9 +339,12 @@ class PendingTexture:
     def values(self) -> np.ndarray:
         if self._values is None:
             samples, idx, finish = self._parts
-            out = np.ones((samples, 3))
-            if finish is not None:
-                out[idx] = finish()
+            if finish is not None and len(idx) == samples:  # every sample textured
+                out = finish()
+            else:
+                out = np.ones((samples, 3))
+                if finish is not None:
+                    out[idx] = finish()
             self._values, self._parts = out, None
         return self._values
 
