@@ -56,10 +56,11 @@ _WRAPPERS = ("TwoSided", "TwoSidedBRDF")
 
 @dataclass(frozen=True)
 class TextureInfo:
-    """The texture K_D scales for one material. parameter : the BSDF parameter it is bound to; plugin : the texture
-    plugin (bitmap, checkerboard, mesh_attribute, volume, or Mitsuba's class name); file : the bitmap's file
-    (absolute path, or its name as Mitsuba reports it when that file cannot be found), None for other plugins;
-    raw : the bitmap's `raw` flag (no sRGB decoding), None for other plugins."""
+    """The texture K_D scales for one material. bsdf : Mitsuba's class of the BSDF holding it (SmoothDiffuse,
+    RoughPlastic, ...; inside a twosided wrapper, the wrapped one); parameter : the BSDF parameter it is bound to;
+    plugin : the texture plugin (bitmap, checkerboard, mesh_attribute, volume, or Mitsuba's class name);
+    file : the bitmap's file (absolute path, or its name as Mitsuba reports it when that file cannot be found),
+    None for other plugins; raw : the bitmap's `raw` flag (no sRGB decoding), None for other plugins."""
     material: str
     bsdf: str
     parameter: str

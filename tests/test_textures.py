@@ -20,7 +20,6 @@ from phongval import pipeline
 from phongval.raycast import RayCaster
 from phongval.reference import Reference, render_reference
 from phongval.regress import z_test
-from phongval.report import write_mtl
 from phongval.scene import load_scene
 from phongval.shading import compute_basis
 from phongval.textures import TextureEvaluator, find_textures, texture_evaluator
@@ -28,7 +27,7 @@ from phongval.textures import TextureEvaluator, find_textures, texture_evaluator
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SCENES = os.path.join(ROOT, "reference_scenes")
 
-SIZE = 32  # pixels per side (a multiple of 32 keeps every texture feature on a pixel boundary, see _plane_xml)
+SIZE = 32  # pixels per side (a multiple of 8 keeps every texture feature on a pixel boundary, see _plane_xml)
 DISTANCE = 2.0  # camera to plane
 FOV = 40.0  # degrees, along x
 IRRADIANCE = 3.0  # E of the directional light, W/m^2, along the plane's normal (N.L = 1)
@@ -61,8 +60,8 @@ def _plane_xml(texture: str, size: int = SIZE, origin: str = f"0, 0, {DISTANCE}"
     of the rectangle's uv (which runs over [0, 1]). With to_uv scaled by 2 the texture sees u' = 2u in [0.5, 1.5]
     (across the wrap at 1), and a 4-texel bitmap has its texel edges at u' = i / 4 (u = i / 8) and its texel centres
     (bilinear kinks) at u' = (2i + 1) / 8 (u = (2i + 1) / 16); a checkerboard with to_uv scaled by 4 has its edges at
-    u = k / 8. All of them are multiples of 1 / (2 size) offset by 1/4 when size is a multiple of 32... of 8 for
-    edges, 16 for centres: so for size 32 and 48, every feature is on a pixel boundary. Another camera `origin`
+    u = k / 8. Pixel boundaries lie on the grid u = 1/4 + j / (2 size), which holds every multiple of 1/16 when
+    size is a multiple of 8: then every feature is on a pixel boundary. Another camera `origin`
     (still looking at the plane's centre) breaks that alignment: a realistic view. ply: a PLY mesh file in place of
     the rectangle (its own vertices)."""
     h = DISTANCE * math.tan(math.radians(FOV) / 2)
