@@ -38,7 +38,8 @@ from .reference import POSITION_TOLERANCE
 from .scene import Scene, referenced_files
 
 __all__ = ["TextureInfo", "TextureStats", "TextureEvaluator", "PendingTexture", "find_textures", "texture_evaluator",
-           "DIFFUSE_PARAMETERS", "TEXTURE_PLUGINS", "UV_TEXTURES"]
+           "DIFFUSE_PARAMETERS", "TEXTURE_PLUGINS", "UV_TEXTURES",
+           "TEXTURE_THREADS"]
 
 log = logging.getLogger("phongval")
 
@@ -49,6 +50,11 @@ DIFFUSE_PARAMETERS = {"SmoothDiffuse": "reflectance", "SmoothPlastic": "diffuse_
 TEXTURE_PLUGINS = {"Bitmap": "bitmap", "Checkerboard": "checkerboard", "MeshAttribute": "mesh_attribute",
                    "Volume": "volume"}
 """The start of a Mitsuba texture's class name -> its XML plugin name (others keep their class name)."""
+
+TEXTURE_THREADS = 1
+"""drjit threads while a texture kernel runs (restored when its values are read). The kernel overlaps the tile's
+numba Phong terms, which take both cores; with drjit's default 2 threads as well the cores were oversubscribed and
+each tile's wait stalled (benchmarks/bench_textures.py: 1.6x the untextured basis with 2 threads, 1.1-1.3x with 1)."""
 
 UV_TEXTURES = ("bitmap", "checkerboard")  # textures that Mitsuba evaluates from the hit's uv alone
 _WRAPPERS = ("TwoSided", "TwoSidedBRDF")
@@ -203,7 +209,8 @@ def _textures(mi, scene: Scene, ms) -> dict[str, TextureInfo]:
 class TextureEvaluator:
     """T(x) at the caster's camera samples, by Mitsuba: call it with a GBuffer to get (N, 3) float64, the texture
     value of each sample on a textured material and 1 elsewhere (untextured materials, misses). It keeps the
-    Mitsuba scene (built once) and counts what it did (`stats`). Not thread-safe (its counters)."""
+    Mitsuba scene (built once) and counts what it did (`stats`). Not thread-safe (its counters). While an evaluation
+    is pending (called, not yet read), drjit runs on TEXTURE_THREADS threads; reading it restores the count."""
 
     def __init__(self, scene: Scene, variant: str | None = None, textures: dict[str, TextureInfo] | None = None):
         self.scene = scene
@@ -220,6 +227,7 @@ class TextureEvaluator:
                                      np.int64)
         self._tolerance = POSITION_TOLERANCE * scene.extent
         self._counts = np.zeros(4, np.int64)
+        self._saved_threads: int | None = None  # drjit's thread count while a launched kernel is pending
         # bitmaps and checkerboards read the hit's uv alone (with the shading frame, which twosided needs for the
         # side): half the cost of a full interaction; any other texture gets everything Mitsuba computes
         uv_only = all(i.plugin in UV_TEXTURES for i in self.textures.values())
@@ -265,6 +273,9 @@ class TextureEvaluator:
     def _launch(self, g: GBuffer, idx: np.ndarray):
         """Trace the samples idx in Mitsuba and evaluate T there: one kernel, launched, not waited for."""
         mi, dr = self._modules()
+        if self._saved_threads is None:  # restored by _finish, once the kernel's values are read
+            self._saved_threads = dr.thread_count()
+            dr.set_thread_count(TEXTURE_THREADS)
         ray = self._rays(mi, g, idx)
         pi = self._ms.ray_intersect_preliminary(ray, coherent=True)
         rho = self._reflectance(mi, pi, ray, self._flags)
@@ -274,9 +285,12 @@ class TextureEvaluator:
     def _finish(self, g: GBuffer, idx: np.ndarray, launched) -> np.ndarray:
         """Read a launched evaluation; check Mitsuba's hits against the caster's and rebuild the ones that differ."""
         t, shape_index, rho = launched
-        t_m = np.asarray(t)  # float32: a miss is inf
-        s_m = np.asarray(shape_index)
-        out = np.asarray(rho, np.float64).reshape(3, -1).T
+        try:
+            t_m = np.asarray(t)  # float32: a miss is inf
+            s_m = np.asarray(shape_index)
+            out = np.asarray(rho, np.float64).reshape(3, -1).T
+        finally:
+            self._restore_threads()
         ours = self._shape_index[g.shape[idx]]
         same_shape = np.isfinite(t_m) & (s_m == ours)
         near = np.abs(np.where(same_shape, t_m, 0.0) - g.t[idx]) <= self._tolerance
@@ -288,6 +302,12 @@ class TextureEvaluator:
             out[bad] = np.array(self._reflectance(mi, self._caster_hit(mi, dr, g, sub), self._rays(mi, g, sub),
                                                   self._flags), np.float64).reshape(3, -1).T
         return out
+
+    def _restore_threads(self) -> None:
+        if self._saved_threads is not None:
+            _, dr = self._modules()
+            dr.set_thread_count(self._saved_threads)
+            self._saved_threads = None
 
     @staticmethod
     def _reflectance(mi, pi, ray, flags):

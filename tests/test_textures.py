@@ -12,6 +12,7 @@ import dataclasses
 import math
 import os
 
+import drjit as dr
 import numpy as np
 import OpenImageIO as oiio
 import pytest
@@ -151,7 +152,9 @@ def test_textured_basis_matches_mitsubas_render_at_every_pixel(tmp_path, case):
     assert info.plugin == {None: "checkerboard", "vertex_color": "mesh_attribute"}.get(CASES[case], "bitmap")
     if info.plugin == "bitmap":
         assert info.file == str(tmp_path / CASES[case][2])  # the file itself, found from Mitsuba's name for it
+    threads = dr.thread_count()
     basis = compute_basis(scene, SUPERSAMPLE, texture=ev)
+    assert dr.thread_count() == threads  # drjit's own thread count is restored once the values are read
     assert np.all(basis.coverage[0] == 1.0)  # the plane fills the view
     caster = basis.diffuse[0] / math.pi  # K_D(x) = (1/pi) T(x): L = rho(x) E / pi
     zt = z_test(ref.mean, ref.variance, caster, BATCHES)
