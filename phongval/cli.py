@@ -18,8 +18,8 @@ from tqdm import tqdm
 from . import pipeline, regress
 from .errors import InputError, PhongvalError
 from .imageio import atomic_path, check_output, write_image
-from .pipeline import (CasterOptions, FitOptions, ReferenceOptions, ReportOptions, SceneOptions, ValidateConfig,
-                       ValidationResult)
+from .pipeline import (AUTO_START_SPP, CasterOptions, FitOptions, ReferenceOptions, ReportOptions, SceneOptions,
+                       ValidateConfig, ValidationResult)
 from .batch import run_batch
 from .reference import INTEGRATORS, check_correspondence, default_integrator, save_reference
 from .scene import SPOT_FALLOFFS, PhongParams, load_scene
@@ -133,9 +133,9 @@ def _batches(text: str) -> int:
     return v
 
 
-def _supersample(text: str):
-    """--supersample: a positive k (k x k stratified samples per pixel) or `auto` (adaptive, to the reference
-    noise)."""
+def _int_or_auto(text: str):
+    """A positive integer or `auto`: --spp of validate (auto: doublings until the fits settle) and --supersample
+    (auto: adaptive, to the reference noise)."""
     if text == "auto":
         return "auto"
     try:
@@ -151,6 +151,8 @@ def _add_scene_options(p: argparse.ArgumentParser):
     p.add_argument("--spot-falloff", choices=SPOT_FALLOFFS, default=SceneOptions.spot_falloff,
                    help="spot falloff model: Mitsuba's linear ramp (exact) or the seed's (D.L)^sd (default "
                         f"{SceneOptions.spot_falloff})")
+    p.add_argument("--env-lights", type=_positive_int, default=SceneOptions.env_lights, metavar="N",
+                   help=f"directional lights per envmap emitter (median cut; default {SceneOptions.env_lights})")
 
 
 def cmd_render(args) -> int:
@@ -183,8 +185,11 @@ def _add_reference_options(p: argparse.ArgumentParser, spp: int = QUICK_SPP, bat
     p.add_argument("--integrator", choices=INTEGRATORS, default=None,
                    help="Mitsuba integrator (default: the scene's own when it is path or direct, else path)")
     if scene_spp:
-        p.add_argument("--spp", type=_positive_int, default=None, metavar="N",
-                       help=f"samples per pixel (default: the scene's own sample_count, at least {spp})")
+        p.add_argument("--spp", type=_int_or_auto, default="auto", metavar="N|auto",
+                       help=f"samples per pixel, or auto (the default): from {AUTO_START_SPP} spp, double the "
+                            f"batches until another doubling would not change any material's fit")
+        p.add_argument("--max-spp", type=_positive_int, default=ReferenceOptions.max_spp, metavar="N",
+                       help=f"cap of --spp auto (default {ReferenceOptions.max_spp})")
         p.set_defaults(min_spp=spp)
     else:
         p.add_argument("--spp", type=_positive_int, default=spp, metavar="N",
@@ -253,11 +258,13 @@ def cmd_regress(args) -> int:
 
 
 def scene_options(args) -> SceneOptions:
-    return SceneOptions(resolution=args.resolution, area_samples=args.area_samples, spot_falloff=args.spot_falloff)
+    return SceneOptions(resolution=args.resolution, area_samples=args.area_samples, spot_falloff=args.spot_falloff,
+                        env_lights=args.env_lights)
 
 
 def reference_options(args) -> ReferenceOptions:
-    return ReferenceOptions(integrator=args.integrator, spp=args.spp, min_spp=getattr(args, "min_spp", 1),
+    extra = {"max_spp": args.max_spp} if getattr(args, "max_spp", None) is not None else {}
+    return ReferenceOptions(integrator=args.integrator, spp=args.spp, min_spp=getattr(args, "min_spp", 1), **extra,
                             batches=args.batches, seed=args.seed, max_depth=args.max_depth, variant=args.variant,
                             cache_dir=args.cache_dir, use_cache=not args.no_cache,
                             path=getattr(args, "reference", None))
@@ -313,11 +320,17 @@ def validation_summary(result: ValidationResult) -> list[str]:
         m = f["departure"]["metrics"]
         lines.append(f"  {name}: RMSE {m['rmse']:.4g}, rel. MSE {m['rel_mse']:.3g}, SMAPE {m['smape']:.3g}, "
                      f"FLIP {m['flip']:.3g}, CIEDE2000 {m['ciede2000']:.3g}")
+    auto = doc.get("spp_auto")
+    if auto:
+        steps = ", ".join(f"{st['spp']}" for st in auto["stages"])
+        lines.append(f"spp auto: {auto['spp']} spp ({steps}); stopped: {auto['rule']}")
     c = doc["correspondence"]
     mm = c.get("mismatched_pixels", 0)
     lines.append(f"correspondence: {c['mask_mismatches']} mask mismatches, position {c['max_position_error']:.1e} "
                  f"of the scene size, normals {c['max_normal_error']:.1e} ({'pass' if c['passed'] else 'FAIL'}"
-                 + (f": {mm} pixels disagree and are left out of the fit)" if mm else ")"))
+                 + (f": {mm} pixels disagree and are left out of the fit" if mm else "")
+                 + (f", {c['edge_ties']} of them on edges two shapes share)" if c.get("edge_ties") else ")"
+                    if mm else ")"))
     lines.append(f"report: {os.path.join(result.out, 'index.html')} (timings: "
                  + ", ".join(f"{k} {v:.2f}" for k, v in doc["timings"].items()) + ")")
     if result.reused:
@@ -397,7 +410,7 @@ def _add_fit_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--walkers", type=_positive_int, default=FitOptions.walkers, metavar="W")
     p.add_argument("--steps", type=_positive_int, default=FitOptions.steps, metavar="S",
                    help=f"cap on posterior steps (default {FitOptions.steps}); reaching it is reported as not converged")
-    p.add_argument("--supersample", type=_supersample, default=CasterOptions.supersample, metavar="K|auto",
+    p.add_argument("--supersample", type=_int_or_auto, default=CasterOptions.supersample, metavar="K|auto",
                    help=f"k x k samples per pixel for the Phong basis (default {CasterOptions.supersample}), or "
                         "auto: one sample where the integrand is smooth, refined (3x3, 9x9, ...) until the estimated "
                         "aliasing error is below the reference's sigma")

@@ -31,16 +31,18 @@ import numpy as np
 from .adaptive import LEVELS as AUTO_LEVELS
 from .adaptive import adaptive_basis
 from .analysis import exact_split, flip_map, local_pairs, material_departure, pixel_angles
+from .envmap import DEFAULT_ENV_LIGHTS
 from .errors import InputError, OutputError, PhongvalError, SceneError
 from .fitting import FitConfig, FitResult, fit_material, material_data
 from .imageio import atomic_path, check_output, deferred_interrupt
+from .lighting import lighting_error
 from .lobe import (directional_albedo, intrinsic_fits, lobe_residual, lobe_slices, observed_ranges, phong_lobe_from_params,
                    physical_bsdfs, plot_albedo, plot_halfdiff_residual, plot_lobe_slices, tabulate, halfdiff_residual)
 from .mitsuba_phong import export_fitted_xml
 from .noise import noise_variance
 from .raycast import RayCaster
 from .reference import (INTEGRATORS, Correspondence, Reference, ReferenceCache, check_correspondence,
-                        default_integrator, load_reference, render_reference)
+                        combine_references, default_integrator, load_reference, render_reference)
 from .report import anomalies, write_index, write_material_report, write_mtl
 from .scene import SPOT_FALLOFFS, PhongParams, Scene, file_digest, load_scene, referenced_files
 from .shading import Basis, compute_basis
@@ -51,6 +53,11 @@ __all__ = ["SceneOptions", "ReferenceOptions", "CasterOptions", "FitOptions", "R
            "run_key", "up_to_date", "scene_label", "provenance", "validate_many", "fit_scene", "fit_json"]
 
 log = logging.getLogger("phongval")
+AUTO_START_SPP = 64  # --spp auto's first reference
+AUTO_BATCHES = 8  # batches of each doubling's new reference (its own noise estimate)
+AUTO_NOISE_SHARE = 0.10  # a material is settled when the noise explains under this share of the residual variance
+AUTO_WIDTH_CHANGE = 0.10  # ... or when its 68% widths moved by less than this fraction over the last doubling
+AUTO_WIDTH_PARAMS = ("k_d.g", "k_s.g", "n")
 LOBE_DPI = 90  # the lobe figures' resolution: the seed's table (11 in wide) is then 990 px, within MAX_FIGURE_WIDTH
 
 Progress = Callable[[str], Callable[[int, int], None] | None]
@@ -75,11 +82,13 @@ class SceneOptions:
     resolution: tuple[int, int] | None = None
     area_samples: int = 16
     spot_falloff: str = "mitsuba"
+    env_lights: int = DEFAULT_ENV_LIGHTS  # directional lights per envmap emitter (median cut, phongval.envmap)
 
     def __post_init__(self):
         if self.resolution is not None and (len(self.resolution) != 2 or min(self.resolution) < 1):
             _bad(self, "resolution", "(width, height), both >= 1", self.resolution)
         _positive(self, "area_samples")
+        _positive(self, "env_lights")
         if self.spot_falloff not in SPOT_FALLOFFS:
             _bad(self, "spot_falloff", f"one of {', '.join(SPOT_FALLOFFS)}", self.spot_falloff)
 
@@ -90,8 +99,9 @@ class ReferenceOptions:
     scene's own sample_count, at least min_spp. path: an existing reference EXR to use instead of rendering.
     cache_dir None: $PHONGVAL_CACHE or ~/.cache/phongval; use_cache False: neither read nor write it."""
     integrator: str | None = None
-    spp: int | None = None
+    spp: int | str | None = "auto"
     min_spp: int = 256
+    max_spp: int = 2048
     batches: int = 16
     seed: int = 0
     max_depth: int | None = None
@@ -103,14 +113,19 @@ class ReferenceOptions:
     def __post_init__(self):
         if self.integrator is not None and self.integrator not in INTEGRATORS:
             _bad(self, "integrator", f"one of {', '.join(INTEGRATORS)} or None", self.integrator)
-        for name in ("spp", "max_depth"):
-            if getattr(self, name) is not None:
-                _positive(self, name)
+        if self.spp is not None and self.spp != "auto":
+            _positive(self, "spp", "a positive integer, 'auto' or None")
+        if self.max_depth is not None:
+            _positive(self, "max_depth")
         _positive(self, "min_spp")
+        if not isinstance(self.max_spp, int) or self.max_spp < AUTO_START_SPP:
+            _bad(self, "max_spp", f"an integer >= {AUTO_START_SPP} (where --spp auto starts)", self.max_spp)
         if not isinstance(self.batches, int) or self.batches < 2:
             _bad(self, "batches", "an integer >= 2 (the noise estimate needs two batches)", self.batches)
 
     def spp_for(self, scene: Scene) -> int:
+        if self.spp == "auto":
+            raise ValueError("spp 'auto' has no fixed value: auto_reference chooses it")
         return self.spp if self.spp is not None else max(scene.sample_count, self.min_spp)
 
     def cache(self) -> ReferenceCache | None:
@@ -236,6 +251,7 @@ def scene_label(path: str) -> str:
 # ------------------------------------------------------------------------------------------------------ stages
 def load(scene_path: str, options: SceneOptions = SceneOptions()) -> Scene:
     return load_scene(scene_path, area_light_samples=options.area_samples, spot_falloff=options.spot_falloff,
+                      env_lights=options.env_lights,
                       resolution=options.resolution)
 
 
@@ -284,15 +300,21 @@ def _basis(scene: Scene, ref: Reference, options: CasterOptions, texture: Textur
 
 
 def fit_scene(scene: Scene, ref: Reference, integrator: str, config: ValidateConfig,
-              exclude: np.ndarray | None = None, progress: Progress | None = None) -> FitRun:
+              exclude: np.ndarray | None = None, progress: Progress | None = None,
+              basis: tuple[Basis, dict | None] | None = None, texture: TextureEvaluator | None = None) -> FitRun:
     """Fit every fittable material (or config.fit.material). A material that cannot be fitted (not fittable, no
-    usable pixels, no light) is recorded in `skipped` with its reason; the others are still fitted."""
+    usable pixels, no light) is recorded in `skipped` with its reason; the others are still fitted. basis: the
+    (Basis, adaptive record) to reuse, else computed here. texture: the scene's TextureEvaluator (the one that
+    made `basis`, when given); None: found here when the basis is computed here."""
     names = [config.fit.material] if config.fit.material else [m.name for m in scene.materials]
     if config.fit.material:
         scene.material_index(config.fit.material)  # a clear error for an unknown name
     t0 = time.perf_counter()
-    texture = texture_evaluator(scene, config.reference.variant)
-    basis, adaptive = _basis(scene, ref, config.caster, texture)
+    if basis is None:
+        texture = texture if texture is not None else texture_evaluator(scene, config.reference.variant)
+        basis, adaptive = _basis(scene, ref, config.caster, texture)
+    else:
+        basis, adaptive = basis  # made by the caller, with `texture` when the scene has textures
     t_basis = time.perf_counter() - t0
     fit_config = config.fit.config(config.reference.seed)
     fits, skipped = {}, {}
@@ -320,9 +342,79 @@ def fit_scene(scene: Scene, ref: Reference, integrator: str, config: ValidateCon
                   basis_seconds=t_basis, adaptive=adaptive)
 
 
+def _widths(f: FitResult) -> dict[str, float]:
+    """The 68% widths of the posterior's K_D, K_S (green) and n, where the fit has them."""
+    post = f.posterior or {}
+    return {k: float(post[k]["ci68"][1] - post[k]["ci68"][0]) for k in AUTO_WIDTH_PARAMS if k in post}
+
+
+def _settled(f: FitResult, before: FitResult | None) -> str | None:
+    """Why one more doubling of spp would not change this material's fit, or None when it might: the noise explains
+    under AUTO_NOISE_SHARE of the residual variance (1 / the noise-only reduced chi-square), or every 68% width
+    moved by less than AUTO_WIDTH_CHANGE since the last doubling (the widths no longer follow the noise)."""
+    chi = f.chi2["reduced_chi2_noise_only"]
+    if chi > 0 and 1.0 / chi < AUTO_NOISE_SHARE:
+        return f"noise {100 / chi:.1f}% of the residual variance"
+    if before is None:
+        return None
+    now, then = _widths(f), _widths(before)
+    if not now or set(now) != set(then):
+        return None
+    moved = max(abs(now[k] - then[k]) / then[k] if then[k] > 0 else float("inf") for k in now)
+    return f"68% widths moved {100 * moved:.1f}% over the last doubling" if moved < AUTO_WIDTH_CHANGE else None
+
+
+def auto_reference(scene: Scene, config: ValidateConfig, exclude: np.ndarray | None = None,
+                   progress: Progress | None = None) -> tuple[Reference, str, FitRun, dict]:
+    """`--spp auto`: render the reference in doublings and refit after each (the basis is computed once); stop
+    when every fitted material is settled (`_settled`) or the next doubling would pass config.reference.max_spp.
+
+    The first reference has AUTO_START_SPP samples; each doubling renders a new, independent reference with as
+    many samples as all before it (AUTO_BATCHES batches, seeds after the earlier ones') and combines them
+    (`combine_references`: spp-weighted mean, the variances of the parts' means). Every part is a reference of its
+    own in the cache, so a later run continues from the parts an earlier one rendered and one that asks for fewer
+    takes a prefix of them; batches grow with the doublings, so Mitsuba's per-render cost stays small. Returns the
+    combined reference, its integrator, its fits and the record of every doubling for fit.json."""
+    opts = config.reference
+    texture = texture_evaluator(scene, opts.variant)
+    basis = None if config.caster.supersample == "auto" else _basis(scene, None, config.caster, texture)
+    parts, stages, before, rule = [], [], {}, None
+    while True:
+        t0 = time.perf_counter()
+        new_spp = AUTO_START_SPP if not parts else sum(int(r.meta["spp"]) for r in parts)
+        part_opts = dataclasses.replace(opts, spp=new_spp, batches=AUTO_BATCHES,
+                                        seed=opts.seed + AUTO_BATCHES * len(parts))
+        part, integrator = reference_for(scene, part_opts, progress)
+        parts.append(part)
+        ref = combine_references(parts)
+        t_ref = time.perf_counter() - t0
+        run = fit_scene(scene, ref, integrator, config, exclude, progress, basis=basis, texture=texture)
+        basis = (run.basis, run.adaptive) if config.caster.supersample != "auto" else None
+        why = {n: _settled(f, before.get(n)) for n, f in run.fits.items()}
+        spp = int(ref.meta["spp"])
+        stages.append({"spp": spp, "render_seconds": part.meta.get("render_seconds", 0.0)
+                       if part.meta.get("cache") != "hit" else 0.0, "seconds": time.perf_counter() - t0,
+                       "reference_seconds": t_ref,
+                       "materials": {n: {"reduced_chi2_noise_only": f.chi2["reduced_chi2_noise_only"],
+                                         "widths_68": _widths(f), "settled": why[n]} for n, f in run.fits.items()}})
+        log.info("spp auto: %d spp, %s", spp, "; ".join(f"{n}: {w or 'not settled'}" for n, w in why.items()))
+        if all(why.values()):
+            rule = "every material settled: " + "; ".join(f"{n}: {w}" for n, w in why.items())
+            break
+        if 2 * spp > opts.max_spp:
+            rule = (f"--max-spp {opts.max_spp} reached; not settled: "
+                    + ", ".join(n for n, w in why.items() if not w))
+            break
+        before = run.fits
+    return ref, integrator, run, {"spp": spp, "max_spp": opts.max_spp, "rule": rule, "stages": stages,
+                                  "noise_share": AUTO_NOISE_SHARE, "width_change": AUTO_WIDTH_CHANGE}
+
+
 def fit(scene_path: str, config: ValidateConfig = ValidateConfig(), progress: Progress | None = None) -> FitRun:
     """Load the scene, get its reference and fit its materials (no correspondence check, no report)."""
     scene = load(scene_path, config.scene)
+    if config.reference.spp == "auto":
+        return auto_reference(scene, config, progress=progress)[2]
     ref, integrator = reference_for(scene, config.reference, progress)
     return fit_scene(scene, ref, integrator, config, progress=progress)
 
@@ -462,11 +554,13 @@ def _render_fitted(scene_path: str, run: FitRun, config: ValidateConfig, stage: 
     export_fitted_xml(scene_path, _plugin_params(run.fits), render_xml)
     try:
         fitted = load(render_xml, config.scene)
-        opts = dataclasses.replace(config.reference, integrator=run.integrator, path=None,
-                                   spp=run.reference.meta.get("spp", config.reference.spp_for(run.scene)),
-                                   batches=run.reference.meta.get("batches", config.reference.batches),
-                                   seed=run.reference.meta.get("seed", config.reference.seed))
-        ref, _ = reference_for(fitted, opts, progress)
+        base = dataclasses.replace(config.reference, integrator=run.integrator, path=None)
+        meta = run.reference.meta
+        parts = meta.get("parts") or [{"spp": meta.get("spp"), "batches": meta.get("batches"),
+                                       "seed": meta.get("seed")}]
+        refs = [reference_for(fitted, dataclasses.replace(base, spp=p["spp"], batches=p["batches"],
+                                                          seed=p["seed"]), progress)[0] for p in parts]
+        ref = refs[0] if len(refs) == 1 else combine_references(refs)
     finally:
         os.remove(render_xml)
     return ref
@@ -553,9 +647,30 @@ def lobe_sentences(record: dict) -> list[str]:
     return out
 
 
+LIGHTING_ERROR_SPP = 256  # the white-Lambertian direct render: cheap, and its noise is reported beside the error
+
+
+def _lighting_error(scene: Scene, config: ValidateConfig, caster: RayCaster) -> dict | None:
+    """For a scene lit by an environment map (where the caster's N directions stand in for an integral), the
+    caster's lighting against Mitsuba's on a white Lambertian copy of the scene (phongval.lighting): how much of a
+    residual is the light model rather than Phong. None for scenes of delta lights only (exact by construction)."""
+    if getattr(scene, "environment", None) is None:
+        return None
+    log.info("lighting error of %d environment directions (white Lambertian render)", len(scene.lights))
+    t = time.perf_counter()
+    k = config.caster.supersample if isinstance(config.caster.supersample, int) else 4
+    try:
+        err = lighting_error(scene, supersample=k, spp=LIGHTING_ERROR_SPP, batches=8, seed=config.reference.seed,
+                             variant=config.reference.variant, cache=config.reference.cache(), caster=caster)
+    except PhongvalError as exc:
+        log.warning("lighting error not measured: %s", exc)
+        return None
+    return {**err.to_dict(), "env_lights": config.scene.env_lights, "seconds": time.perf_counter() - t}
+
+
 def _write_reports(stage: str, label: str, run: FitRun, caster: RayCaster, centres, corr: Correspondence,
-                   timings: dict, fitted_ref: Reference | None, made_by: dict, config_variant: str | None
-                   ) -> tuple[dict, list[dict], dict, dict]:
+                   timings: dict, fitted_ref: Reference | None, made_by: dict, config_variant: str | None,
+                   light_err: dict | None = None) -> tuple[dict, list[dict], dict, dict]:
     """Departures, exact splits (with fitted_ref, Mitsuba's render of the fitted Phong) and report pages of every
     fitted material, the scene's index and MTL, into `stage`."""
     scene, ref, fits, basis = run.scene, run.reference, run.fits, run.basis
@@ -565,7 +680,7 @@ def _write_reports(stage: str, label: str, run: FitRun, caster: RayCaster, centr
     angles = pixel_angles(scene, caster, gbuffer=centres)
     H, W = basis.shape
     context = {"overrides": ref.meta.get("overrides", []), "correspondence": corr.to_dict(), "timings": timings,
-               "provenance": made_by}
+               "provenance": made_by, "lighting_error": light_err}
     flip_error = flip_map(ref.mean, phong) if fits else None  # one FLIP map; each material averages its pixels
     departures, entries, splits, lobes = {}, [], {}, {}
     physical = _physical_bsdfs(scene.path, config_variant) if fits else {}
@@ -627,20 +742,29 @@ def validate(scene_path: str, out: str | None = None, config: ValidateConfig = V
     scene = load(scene_path, config.scene)
     check_output(os.path.join(out, "fit.json"))
     timings = {}
-    t = time.perf_counter()
-    log.info("reference (%s)", label)
-    ref, integrator = reference_for(scene, config.reference, progress)
-    timings["reference_s"] = time.perf_counter() - t
+    auto = config.reference.spp == "auto"
+    if not auto:
+        t = time.perf_counter()
+        log.info("reference (%s)", label)
+        ref, integrator = reference_for(scene, config.reference, progress)
+        timings["reference_s"] = time.perf_counter() - t
     t = time.perf_counter()
     log.info("correspondence check")
     caster = RayCaster(scene)
     centres = caster.primary(1)  # the pixel-centre G-buffer, shared by the correspondence check and the angles
     corr = check_correspondence(scene, caster=caster, variant=config.reference.variant, gbuffer=centres)
     timings["correspondence_s"] = time.perf_counter() - t
-    log.info("ray cast and fits")
     t = time.perf_counter()
-    run = fit_scene(scene, ref, integrator, config, exclude=corr.mismatch, progress=progress)
-    timings["raycast_and_fit_s"] = time.perf_counter() - t
+    spp_auto = None
+    if auto:
+        log.info("reference (%s) and fits, doubling spp until they settle", label)
+        ref, integrator, run, spp_auto = auto_reference(scene, config, corr.mismatch, progress)
+        timings["reference_s"] = sum(st["reference_seconds"] for st in spp_auto["stages"])
+        timings["raycast_and_fit_s"] = time.perf_counter() - t - timings["reference_s"]
+    else:
+        log.info("ray cast and fits")
+        run = fit_scene(scene, ref, integrator, config, exclude=corr.mismatch, progress=progress)
+        timings["raycast_and_fit_s"] = time.perf_counter() - t
     t = time.perf_counter()
     log.info("analysis and reports")
     # every report file is written into a staging folder inside `out` and published only when all of them are
@@ -653,8 +777,12 @@ def validate(scene_path: str, out: str | None = None, config: ValidateConfig = V
             t_split = time.perf_counter()
             fitted_ref = _render_fitted(scene_path, run, config, stage, progress)
             timings["split_render_s"] = time.perf_counter() - t_split
+        light_err = _lighting_error(scene, config, caster)
+        timings_le = light_err.pop("seconds", None) if light_err else None
+        if timings_le is not None:
+            timings["lighting_error_s"] = timings_le
         departures, entries, splits, lobes = _write_reports(stage, label, run, caster, centres, corr, timings,
-                                                            fitted_ref, made_by, config.reference.variant)
+                                                            fitted_ref, made_by, config.reference.variant, light_err)
         fitted_xml_error = _export_fitted(scene_path, run.fits, stage, out)
         timings["analysis_and_report_s"] = time.perf_counter() - t
         timings["total_s"] = time.perf_counter() - t_all
@@ -664,6 +792,10 @@ def validate(scene_path: str, out: str | None = None, config: ValidateConfig = V
                                    fitted_xml_error)
         for n, rec in lobes.items():
             doc["materials"][n]["lobe"] = rec
+        if spp_auto is not None:
+            doc["spp_auto"] = spp_auto
+        if light_err:
+            doc["lighting_error"] = light_err
         with atomic_path(os.path.join(stage, "fit.json")) as tmp:
             with open(tmp, "w") as fh:
                 json.dump(doc, fh, indent=1, default=float)

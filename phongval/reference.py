@@ -24,10 +24,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ._mitsuba import choose_variant, clean_mitsuba_message, isolated_file_resolver, mitsuba
 from .errors import InputError, PhongvalError
 from .scene import Scene, file_digest
 
-__all__ = ["Reference", "ReferenceCache", "render_reference", "render_aov", "Correspondence", "check_correspondence",
+__all__ = ["Reference", "ReferenceCache", "render_reference", "combine_references", "render_aov", "Correspondence",
+           "check_correspondence",
            "INTEGRATORS", "default_integrator", "default_cache_dir", "load_reference", "save_reference", "REFERENCE_FORMAT",
            "batch_key"]
 
@@ -69,6 +71,26 @@ class Reference:
                                 f"a reference with non-finite pixels is not used")
 
 
+def combine_references(parts: list[Reference]) -> Reference:
+    """Independent references of one scene (other seeds, any spp each) as one: the spp-weighted mean, and the
+    variance of that mean, sum of (spp_i / N)^2 times each part's variance of its own mean (the parts share no
+    samples). Metadata: the first part's, with the total spp and batches, a key over the parts' keys, the summed
+    render time, and `parts` listing each part's key, spp, batches and seed."""
+    if not parts:
+        raise ValueError("combine_references: no references")
+    spp = np.array([float(r.meta["spp"]) for r in parts])
+    total = float(spp.sum())
+    mean = sum((n / total) * r.mean for n, r in zip(spp, parts))
+    var = sum((n / total) ** 2 * r.variance for n, r in zip(spp, parts))
+    first = parts[0].meta
+    meta = {**first, "spp": int(total), "batches": int(sum(r.meta["batches"] for r in parts)),
+            "key": request_key({"combined": [r.meta["key"] for r in parts]}),
+            "render_seconds": float(sum(r.meta.get("render_seconds", 0.0) for r in parts
+                                        if r.meta.get("cache") != "hit")),
+            "parts": [{k: r.meta.get(k) for k in ("key", "spp", "batches", "seed", "cache")} for r in parts]}
+    return Reference(mean=mean, variance=var, meta=meta)
+
+
 # --------------------------------------------------------------------------------------------- Mitsuba side
 _REGISTERED: set[str] = set()
 
@@ -84,16 +106,18 @@ def _register_direct(mi):
         area and environment emitters by one light sample each), plus emission seen by the camera."""
 
         def __init__(self, props=None):
-            super().__init__(props if props is not None else mi.Properties())
+            props = props if props is not None else mi.Properties()
+            super().__init__(props)
+            self.hide = bool(props.get("hide_emitters", False))  # as Mitsuba's own integrators: no visible emission
 
         def sample(self, scene, sampler, ray, medium=None, active=True):
             si = scene.ray_intersect(ray, active)
             valid = si.is_valid()
             result = mi.Spectrum(0.0)
             env = scene.environment()
-            if env is not None:
+            if env is not None and not self.hide:
                 result += dr.select(~valid, env.eval(si, ~valid), 0.0)
-            hit_emitter = si.emitter(scene, valid)
+            hit_emitter = si.emitter(scene, valid) if not self.hide else None
             if hit_emitter is not None:  # scalar variants give None where the surface emits nothing
                 result += dr.select(valid, hit_emitter.eval(si, valid), 0.0)
             if isinstance(valid, bool) and not valid:  # scalar variants: no BSDF to evaluate on a miss
@@ -125,10 +149,10 @@ def _sensor_dict(mi, scene: Scene, sampler: dict) -> dict:
 
 
 def _load_mitsuba_scene(mi, scene: Scene):
-    from ._mitsuba import clean_mitsuba_message
-
+    """The Mitsuba scene of `scene`, with the same load-time parameters, its `<path>`s kept out of the resolver."""
     try:
-        return mi.load_file(scene.path, optimize=False)
+        with isolated_file_resolver(mi):
+            return mi.load_file(scene.path, optimize=False, **dict(scene.parameters))
     except Exception as exc:  # noqa: BLE001 - Mitsuba raises RuntimeError for every load failure
         raise InputError(f"{scene.path}: {clean_mitsuba_message(exc)}") from None
 
@@ -160,10 +184,12 @@ def _versions() -> dict:
     return {"mitsuba": mitsuba.__version__, "drjit": drjit.__version__}
 
 
-def _request(scene: Scene, integrator: str, spp: int, batches: int, seed: int, max_depth: int, variant: str) -> dict:
+def _request(scene: Scene, integrator: str, spp: int, batches: int, seed: int, max_depth: int, variant: str,
+             hide_emitters: bool = False) -> dict:
     cam = scene.camera
     return {"format": REFERENCE_FORMAT, "scene_digest": file_digest(scene.source_files), "integrator": integrator,
             "max_depth": max_depth if integrator == "path" else None, "spp": spp, "batches": batches, "seed": seed,
+            "parameters": [list(kv) for kv in scene.parameters], "hide_emitters": hide_emitters,
             "resolution": [cam.width, cam.height], "film": [cam.full_width, cam.full_height],
             "crop_offset": list(cam.crop_offset), "variant": variant, **_versions()}
 
@@ -181,9 +207,8 @@ def render_reference(scene: Scene, integrator: str = "direct", spp: int = 64, ba
                      max_depth: int | None = None, variant: str | None = None, cache: "ReferenceCache | None" = None,
                      progress=None) -> Reference:
     """Render (or take from `cache`) the Mitsuba reference of `scene`: `batches` independent renders of
-    ceil(spp / batches) samples per pixel each, seeds seed, seed+1, ...; mean and variance of the mean."""
-    from ._mitsuba import choose_variant, mitsuba
-
+    ceil(spp / batches) samples per pixel each, seeds seed, seed+1, ...; mean and variance of the mean.
+    Each finished batch is cached until the combined reference is stored, so an interrupted render resumes."""
     if integrator not in INTEGRATORS:
         raise InputError(f"--integrator: expected one of {', '.join(INTEGRATORS)}, got {integrator!r}")
     if spp < 1:
@@ -191,25 +216,29 @@ def render_reference(scene: Scene, integrator: str = "direct", spp: int = 64, ba
     if batches < 2:
         raise InputError(f"--batches: expected at least 2 batches (the noise estimate needs them), got {batches}")
     if max_depth is None:
-        max_depth = int(scene.integrator_params.get("max_depth", DEFAULT_MAX_DEPTH)) if scene.integrator == "path" \
-            else DEFAULT_MAX_DEPTH
+        own_path = "path" in (scene.integrator, scene.integrator_params.get("nested"))
+        max_depth = int(scene.integrator_params.get("max_depth", DEFAULT_MAX_DEPTH)) if own_path else DEFAULT_MAX_DEPTH
+    if max_depth < -1:
+        raise InputError(f"--max-depth: expected -1 (unbounded, Mitsuba's default) or a depth >= 0, got {max_depth}")
+    hide = bool(scene.integrator_params.get("hide_emitters", False))
     variant = choose_variant(variant)
     per_batch = math.ceil(spp / batches)
-    request = _request(scene, integrator, per_batch * batches, batches, seed, max_depth, variant)
+    request = _request(scene, integrator, per_batch * batches, batches, seed, max_depth, variant, hide)
     key = request_key(request)
+    batch_keys = [batch_key(key, b) for b in range(batches)]
     if cache is not None:
         hit = cache.get(key)
         if hit is not None:
-            cache.drop_batches(batch_key(key, b) for b in range(batches))  # left by a run stopped after the put
+            cache.drop_batches(batch_keys)  # left by a run stopped after the put
             return hit
     mi = mitsuba(variant)
     ms = _load_mitsuba_scene(mi, scene)
     overrides = _overrides(ms, integrator, per_batch * batches)
     if integrator == "direct":
         _register_direct(mi)
-        integ = mi.load_dict({"type": "phongval_direct"})
+        integ = mi.load_dict({"type": "phongval_direct", "hide_emitters": hide})
     else:
-        integ = mi.load_dict({"type": "path", "max_depth": int(max_depth)})
+        integ = mi.load_dict({"type": "path", "max_depth": int(max_depth), "hide_emitters": hide})
     sensor = mi.load_dict(_sensor_dict(mi, scene, {"type": "independent", "sample_count": per_batch}))
     t0 = time.perf_counter()
     total = None
@@ -217,7 +246,6 @@ def render_reference(scene: Scene, integrator: str = "direct", spp: int = 64, ba
     # Each finished batch is cached on its own (atomically, keyed by the request and the batch index), so an
     # interrupted render resumes from the batches it had finished. Mitsuba's float32 image is stored exactly, so a
     # resumed reference equals an uninterrupted one bit for bit. The batches are dropped once combined.
-    batch_keys = [batch_key(key, b) for b in range(batches)]
     cached = 0
     for b in range(batches):
         img = cache.get_batch(batch_keys[b]) if cache is not None else None
@@ -361,8 +389,6 @@ def render_aov(scene: Scene, variant: str | None = None) -> dict:
     """Mitsuba's view of the pixel centres: position (H, W, 3), shading normal (H, W, 3) and shape index (H, W)
     (position in Mitsuba's scene.shapes(), -1 where nothing is hit), from the `aov` integrator with one sample per pixel at
     the pixel centre (stratified sampler without jitter)."""
-    from ._mitsuba import choose_variant, mitsuba
-
     mi = mitsuba(choose_variant(variant))
     ms = _load_mitsuba_scene(mi, scene)
     sensor = mi.load_dict(_sensor_dict(mi, scene, {"type": "stratified", "sample_count": 1, "jitter": False}))
@@ -390,6 +416,7 @@ def render_aov(scene: Scene, variant: str | None = None) -> dict:
 
 POSITION_TOLERANCE = 1e-5  # hit positions, relative to the scene's extent
 NORMAL_TOLERANCE = 1e-5  # 1 - |n_caster . n_mitsuba|
+EDGE_TIE = 1e-6  # a barycentric coordinate this close to 0 puts the caster's hit on a triangle's edge
 
 
 @dataclass(frozen=True)
@@ -403,6 +430,7 @@ class Correspondence:
     max_normal_error: float  # 1 - |n_caster . n_mitsuba|, worst pixel
     position_tolerance: float = POSITION_TOLERANCE
     render_seconds: float = 0.0  # Mitsuba's time in mi.render for the AOV pass
+    edge_ties: int = 0  # pixels on an edge two shapes share: the same point, another shape's name (left out)
     mismatch: np.ndarray | None = field(default=None, repr=False, compare=False)  # (H, W) pixels that disagree
 
     @property
@@ -417,6 +445,29 @@ class Correspondence:
     def to_dict(self) -> dict:
         d = {f.name: getattr(self, f.name) for f in dataclasses.fields(self) if f.name != "mismatch"}
         return {**d, "mismatched_pixels": self.mismatched_pixels, "passed": self.passed}
+
+
+def _on_triangle_edge(caster, g, idx: np.ndarray) -> np.ndarray:
+    """(len(idx),) bool: the caster's hit of G-buffer sample i lies on an edge of its triangle (a barycentric
+    coordinate within EDGE_TIE of 0). For the few pixels where only the caster hits: solved here, in float64."""
+    a = caster.arrays
+    n_meshes = len(caster.scene.meshes)
+    out = np.zeros(len(idx), bool)
+    for j, i in enumerate(idx):
+        if g.prim[i] < 0 or g.shape[i] < 0 or g.shape[i] >= n_meshes:
+            continue  # analytic shapes have no edges
+        rows = np.nonzero((a.tri_shape == g.shape[i]) & (a.tri_local == g.prim[i]))[0]
+        if not len(rows):
+            continue
+        t = rows[0]
+        d, e1, e2 = g.p[i] - a.v0[t], a.e1[t], a.e2[t]
+        d00, d01, d11, d20, d21 = e1 @ e1, e1 @ e2, e2 @ e2, d @ e1, d @ e2
+        den = d00 * d11 - d01 * d01
+        if den <= 0:
+            continue
+        b1, b2 = (d11 * d20 - d01 * d21) / den, (d00 * d21 - d01 * d20) / den
+        out[j] = min(b1, b2, 1.0 - b1 - b2) <= EDGE_TIE
+    return out
 
 
 def check_correspondence(scene: Scene, caster=None, variant: str | None = None, aov: dict | None = None,
@@ -441,12 +492,23 @@ def check_correspondence(scene: Scene, caster=None, variant: str | None = None, 
     nrm = nrm / np.maximum(np.linalg.norm(nrm, axis=-1, keepdims=True), 1e-300)
     per_n = 1 - np.abs(np.einsum("ij,ij->i", n[both], nrm))
     per_n = np.where(np.isfinite(per_n), per_n, 1.0)  # a NaN or zero normal from Mitsuba counts as a full miss
+    # an edge tie: a pixel centre on an edge two shapes share (a Cornell box's wall corners), where both renderers
+    # hit the same point but name different shapes. Not a disagreement about the scene, but no one material's either:
+    # it is left out of the fit and counted, and the normals there are not compared
+    ties = np.zeros_like(both)
+    ties[both] = (ours[both] != theirs[both]) & (per_p <= POSITION_TOLERANCE)
+    # ... and a pixel centre on an open edge of a mesh (a floor's border, say): the caster's hit lies on the edge
+    # (a barycentric coordinate within EDGE_TIE of 0) and Mitsuba's ray passes it by
+    lone = np.nonzero((hit_o & ~hit_t).reshape(-1))[0]
+    ties.reshape(-1)[lone[_on_triangle_edge(caster, g, lone)]] = True
+    same = ~ties[both]
     pos_err = float(np.max(per_p)) if both.any() else 0.0
-    n_err = float(np.max(per_n)) if both.any() else 0.0
+    n_err = float(np.max(per_n[same])) if same.any() else 0.0
     # pixels where the two renderers disagree (mask, shape, position or normal): the fit leaves them out
     mismatch = hit_o != hit_t
     mismatch[both] = (ours[both] != theirs[both]) | ~(per_p <= POSITION_TOLERANCE) | (per_n > NORMAL_TOLERANCE)
-    return Correspondence(pixels=int(ours.size), hit_pixels=int(both.sum()), mask_mismatches=int((hit_o != hit_t).sum()),
-                          shape_mismatches=int((both & (ours != theirs)).sum()), max_position_error=pos_err,
+    return Correspondence(pixels=int(ours.size), hit_pixels=int(both.sum()),
+                          mask_mismatches=int(((hit_o != hit_t) & ~ties).sum()),
+                          shape_mismatches=int((both & (ours != theirs) & ~ties).sum()), max_position_error=pos_err,
                           max_normal_error=max(n_err, 0.0), render_seconds=float(aov.get("render_seconds", 0.0)),
-                          mismatch=mismatch)
+                          edge_ties=int(ties.sum()), mismatch=mismatch)
