@@ -46,6 +46,7 @@ from .reference import (INTEGRATORS, Correspondence, Reference, ReferenceCache, 
 from .report import anomalies, write_index, write_material_report, write_mtl
 from .scene import SPOT_FALLOFFS, PhongParams, Scene, file_digest, load_scene, referenced_files
 from .shading import Basis, compute_basis
+from .textures import TextureEvaluator, texture_evaluator
 
 __all__ = ["SceneOptions", "ReferenceOptions", "CasterOptions", "FitOptions", "ReportOptions", "ValidateConfig",
            "FitRun", "ValidationResult", "Progress", "load", "reference_for", "fit", "fit_document", "validate",
@@ -278,7 +279,19 @@ def reference_for(scene: Scene, options: ReferenceOptions, progress: Progress | 
     return ref, integrator
 
 
-def _basis(scene: Scene, ref: Reference, options: CasterOptions) -> tuple[Basis, dict | None]:
+TEXTURED_AUTO_SUPERSAMPLE = 4  # the fixed k a textured scene uses when asked for 'auto' (not textured yet)
+
+
+def _basis(scene: Scene, ref: Reference, options: CasterOptions, texture: TextureEvaluator | None = None
+           ) -> tuple[Basis, dict | None]:
+    """The Phong basis; with `texture`, each sample's diffuse term times its texture value (K_D(x) = k_d T(x))."""
+    if texture is not None:
+        k = options.supersample
+        if k == "auto":
+            log.warning("textured materials: adaptive supersampling does not evaluate textures yet; using k = %d",
+                        TEXTURED_AUTO_SUPERSAMPLE)
+            k = TEXTURED_AUTO_SUPERSAMPLE
+        return compute_basis(scene, supersample=k, texture=texture), None
     if options.supersample == "auto":
         sigma = np.sqrt(noise_variance(ref.mean, ref.variance))  # refine to the noise the fit sees
         basis, adaptive = adaptive_basis(scene, sigma, max_supersample=options.max_supersample)
@@ -288,15 +301,20 @@ def _basis(scene: Scene, ref: Reference, options: CasterOptions) -> tuple[Basis,
 
 def fit_scene(scene: Scene, ref: Reference, integrator: str, config: ValidateConfig,
               exclude: np.ndarray | None = None, progress: Progress | None = None,
-              basis: tuple[Basis, dict | None] | None = None) -> FitRun:
+              basis: tuple[Basis, dict | None] | None = None, texture: TextureEvaluator | None = None) -> FitRun:
     """Fit every fittable material (or config.fit.material). A material that cannot be fitted (not fittable, no
     usable pixels, no light) is recorded in `skipped` with its reason; the others are still fitted. basis: the
-    (Basis, adaptive record) to reuse, else computed here."""
+    (Basis, adaptive record) to reuse, else computed here. texture: the scene's TextureEvaluator (the one that
+    made `basis`, when given); None: found here when the basis is computed here."""
     names = [config.fit.material] if config.fit.material else [m.name for m in scene.materials]
     if config.fit.material:
         scene.material_index(config.fit.material)  # a clear error for an unknown name
     t0 = time.perf_counter()
-    basis, adaptive = basis if basis is not None else _basis(scene, ref, config.caster)
+    if basis is None:
+        texture = texture if texture is not None else texture_evaluator(scene, config.reference.variant)
+        basis, adaptive = _basis(scene, ref, config.caster, texture)
+    else:
+        basis, adaptive = basis  # made by the caller, with `texture` when the scene has textures
     t_basis = time.perf_counter() - t0
     fit_config = config.fit.config(config.reference.seed)
     fits, skipped = {}, {}
@@ -315,6 +333,10 @@ def fit_scene(scene: Scene, ref: Reference, integrator: str, config: ValidateCon
         if adaptive is not None:
             result.extra["adaptive_supersampling"] = adaptive
         result.extra["pixel_index"] = data.pixels
+        if texture is not None and name in texture.textures:  # fit.json names the texture K_D scales
+            k = TEXTURED_AUTO_SUPERSAMPLE if config.caster.supersample == "auto" else config.caster.supersample
+            result.extra["k_d_texture"] = {**texture.textures[name].to_dict(), "supersample": k,
+                                           "evaluation": texture.stats.to_dict()}  # counts over the scene's basis
         fits[name] = result
     return FitRun(scene=scene, reference=ref, integrator=integrator, fits=fits, skipped=skipped, basis=basis,
                   basis_seconds=t_basis, adaptive=adaptive)
@@ -354,7 +376,8 @@ def auto_reference(scene: Scene, config: ValidateConfig, exclude: np.ndarray | N
     takes a prefix of them; batches grow with the doublings, so Mitsuba's per-render cost stays small. Returns the
     combined reference, its integrator, its fits and the record of every doubling for fit.json."""
     opts = config.reference
-    basis = None if config.caster.supersample == "auto" else _basis(scene, None, config.caster)
+    texture = texture_evaluator(scene, opts.variant)
+    basis = None if config.caster.supersample == "auto" else _basis(scene, None, config.caster, texture)
     parts, stages, before, rule = [], [], {}, None
     while True:
         t0 = time.perf_counter()
@@ -365,7 +388,7 @@ def auto_reference(scene: Scene, config: ValidateConfig, exclude: np.ndarray | N
         parts.append(part)
         ref = combine_references(parts)
         t_ref = time.perf_counter() - t0
-        run = fit_scene(scene, ref, integrator, config, exclude, progress, basis=basis)
+        run = fit_scene(scene, ref, integrator, config, exclude, progress, basis=basis, texture=texture)
         basis = (run.basis, run.adaptive) if config.caster.supersample != "auto" else None
         why = {n: _settled(f, before.get(n)) for n, f in run.fits.items()}
         spp = int(ref.meta["spp"])
