@@ -244,7 +244,7 @@ class Material:
     twosided: bool = False
     fittable: bool = True
     reason: str = ""
-    texture_notes: tuple[str, ...] = ()  # one per textured value replaced by its mean (textures: not yet supported)
+    texture_notes: tuple[str, ...] = ()  # one per textured value whose mean stands in for it (see _TEXTURE_FATE)
 
 
 # ------------------------------------------------------------------------------------------------------------ scene
@@ -348,6 +348,13 @@ _TEXTURES = {"BitmapTexture": "bitmap", "Checkerboard": "checkerboard", "MeshAtt
              "VolumeAdapter": "volume", "SRGBReflectanceSpectrum": "srgb", "UniformSpectrum": "uniform"}
 
 
+# what becomes of a textured value beyond its starting value: a diffuse reflectance keeps its pattern in the fit
+# (phongval.textures evaluates it at each caster sample, K_D(x) = k_d T(x)); anything else is its mean throughout
+_DIFFUSE_TEXTURE = "; the fit keeps the texture's pattern (K_D(x) = k_d T(x), evaluated by Mitsuba at each hit)"
+_MEAN_ONLY = "; the caster uses the mean throughout (only diffuse reflectance textures keep their pattern)"
+_TEXTURE_FATE = {"reflectance": _DIFFUSE_TEXTURE, "diffuse_reflectance": _DIFFUSE_TEXTURE, "base_color": _DIFFUSE_TEXTURE}
+
+
 class _Reader:
     """Reads a BSDF's spectra and floats back from mi.traverse, recording every texture met: a textured value is
     replaced by its mean (bitmap: mean of its texels; checkerboard: mean of its two colours, the area average over
@@ -380,10 +387,10 @@ class _Reader:
         else:
             mean = _vec(default)
             self.notes.append(f"{self.where}.{key}: {what} whose mean phongval cannot compute; the default "
-                              f"{_fmt(mean)} is used instead (textures are not supported yet)")
+                              f"{_fmt(mean)} is the starting value{_TEXTURE_FATE.get(key, _MEAN_ONLY)}")
             return mean
-        self.notes.append(f"{self.where}.{key}: {what} replaced by its mean {_fmt(mean)} (textures are not "
-                          f"supported yet)")
+        self.notes.append(f"{self.where}.{key}: {what}: its mean {_fmt(mean)} is the starting value"
+                          f"{_TEXTURE_FATE.get(key, _MEAN_ONLY)}")
         return mean
 
     def scalar(self, key: str, default: float) -> float:
