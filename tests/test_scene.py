@@ -277,7 +277,8 @@ def test_textured_reflectance_is_named_and_warned(tmp_path):
     np.testing.assert_allclose(photo.phong.k_d, texels.reshape(-1, 3).mean(axis=0) / math.pi, rtol=F32)
     assert "checkerboard texture 'checks'" in board.texture_notes[0] and "mean" in board.texture_notes[0]
     assert "bitmap texture" in photo.texture_notes[0]
-    assert sum("replaced by its mean" in msg for msg in msgs) == 2
+    # a diffuse reflectance keeps its pattern in the fit (phongval.textures); the mean is its starting value
+    assert sum("is the starting value; the fit keeps the texture's pattern" in msg for msg in msgs) == 2
     assert str(tmp_path / "t.exr") in s.source_files
 
 
@@ -333,7 +334,8 @@ def test_textured_spot_light_is_named_and_its_mean_used(tmp_path):
                              '</texture></emitter>')
     # Mitsuba multiplies the intensity by the projected texture; its texel mean here is 0.75, so I_0 = 6
     np.testing.assert_allclose(s.lights[0].intensity, 8 * texels.reshape(-1, 3).mean(axis=0), rtol=F32)
-    assert any("gobo.texture: bitmap texture replaced by its mean" in msg for msg in msgs)
+    assert any("gobo.texture: bitmap texture: its mean" in msg and "the caster uses the mean throughout" in msg
+               for msg in msgs)
 
 
 def test_one_material_mitsuba_cannot_read_never_stops_the_scene(tmp_path, monkeypatch):
