@@ -57,7 +57,7 @@ def main(argv=None) -> int:
     bounds = (max(1e-6 * scale, F.SIGMA_MODEL_FLOOR * noise), 10 * scale)
 
     def one_model():
-        prob = F._Problem(stats, ("D", "S"), bounds)
+        prob = F.ProfileLikelihood(stats, ("D", "S"), bounds)
         return F.profile_optimum(prob, cfg), prob.evals
 
     t_one = median_time(one_model, args.repeat)
@@ -137,7 +137,7 @@ def main(argv=None) -> int:
     rp = F.fit_material(data, F.FitConfig())
     t_post = rp.timings["posterior_s"]
     d = rp.diagnostics
-    lp = F._LogPosterior(F._Problem(stats, ("D", "S"), bounds))
+    lp = F.LogPosterior(F.ProfileLikelihood(stats, ("D", "S"), bounds))
     o = rp.optimum
     x0 = np.concatenate([o["k_d"], o["k_s"], [np.log10(o["n"] or 1.0), np.log10(o["sigma_model"])]])
     walkers = x0 * (1 + 1e-3 * np.random.default_rng(0).standard_normal((16, len(x0))))
@@ -163,7 +163,7 @@ def main(argv=None) -> int:
     print("global stage on the profile likelihood (300 evaluations, then one LN_BOBYQA polish):")
     results = {}
     for alg in ("GN_DIRECT_L", "GN_CRS2_LM", "GN_ESCH", "GN_ISRES", "GN_MLSL_LDS"):
-        prob = F._Problem(stats, ("D", "S"), bounds)
+        prob = F.ProfileLikelihood(stats, ("D", "S"), bounds)
         lo, hi = [math.log10(F.N_MIN), prob.v_lo], [math.log10(F.N_MAX), prob.v_hi]
         best = [np.inf, None]
 

@@ -12,10 +12,16 @@ discrepancy: without it the posterior of an approximate model is absurdly narrow
 Sufficient statistics. The reference variances are quantized to bins of VARIANCE_BIN (10%) in log sigma^2 -- finer
 than their own uncertainty (a variance from B batches is uncertain by sqrt(2/(B-1)), 37% for B = 16) -- and
 the likelihood is defined with the quantized values. Within a bin every weight 1/(sigma_b^2 + sigma_model^2) is the
-same, so the Gram sums sum_p b_p b_p^T, sum_p b_p y_p and sum_p y_p^2 per (bin, channel) are exact. Only the entries
-with S(n) depend on n; they are tabulated with piecewise Chebyshev interpolation in log10 n (CHEB_SEGMENTS per
-decade, CHEB_NODES nodes each), accurate to ~1e-14 relative (tests/test_fitting.py checks it against the direct
-pixel sum). A likelihood evaluation then costs O(bins), whatever the image size.
+same, so the Gram sums sum_p b_p b_p^T, sum_p b_p r_p and sum_p r_p^2 per (bin, channel) are exact; r = y - theta0 . b
+is the residual about a first linear solution, so that a chi-square is a sum of small numbers even when the noise is
+1e-12 of the signal. Only the entries with S(n) depend on n. Where the highlight misses the material, they fall by
+hundreds of decades across n (S ~ exp(n max log V.R)): a polynomial in log10 n cannot follow that even relative to
+its own segment, and the Gram the optimiser saw was not the data's (issue 12: K_S = 1e16 on a diffuse floor). So
+each is stored as log V(n) = env n + F(log10 n), with env the exact envelope slope of its largest sample and F
+(bounded, smooth) tabulated with piecewise Chebyshev interpolation (CHEB_SEGMENTS per decade, CHEB_NODES nodes
+each); the S column is scaled per channel by its own size when assembled. Every entry is then accurate relative to
+itself: 3e-13 on the floor of issue 12 up to n = 400, 7e-11 at n = 1e6 on a glossy material (float64 rounding of
+n log V.R itself; tests/test_fit_trust.py). A likelihood evaluation costs O(bins), whatever the image size.
 
 Optimum (variable projection). For fixed (n, sigma_model) the linear K >= 0 solve a 3-variable non-negative least
 squares exactly (all active sets are enumerated), so nlopt searches only log10 n and log10 sigma_model: a global
@@ -45,13 +51,14 @@ from .errors import InputError, PhongvalError
 from .regress import F32_FLOOR  # the relative float32 rounding floor of Mitsuba's film, one value for both
 
 __all__ = ["MaterialData", "material_data", "SufficientStats", "sufficient_stats", "quantize_variance", "FitConfig",
-           "FitResult", "fit_material", "profile_optimum", "N_MIN", "N_MAX", "VARIANCE_BIN", "MODELS"]
+           "FitResult", "fit_material", "ProfileLikelihood", "LogPosterior", "profile_optimum", "N_MIN", "N_MAX",
+           "VARIANCE_BIN", "MODELS"]
 
 N_MIN, N_MAX = 0.1, 1e6
 K_MAX = 1e6  # upper end of the flat prior on every K (far above any physical value)
 VARIANCE_BIN = 0.1  # width of the variance bins in natural log (10%)
 SIGMA_MODEL_FLOOR = 1e-2  # lower bound of sigma_model, relative to the median noise: below it sigma_model is unmeasurable
-CHEB_SEGMENTS = 2  # per decade of n (16 nodes each: worst error 3.7e-15 against the pixel sum)
+CHEB_SEGMENTS = 2  # per decade of n, 16 nodes each, interpolating log V - envelope (see "statistics" below)
 CHEB_NODES = 16
 TERMS = ("A", "D", "S")
 MODELS = ("D", "A+D", "D+S", "A+D+S")
@@ -161,6 +168,14 @@ def material_data(scene, basis, reference, material: str, integrator: str, exclu
 
 
 # ---------------------------------------------------------------------------------------- statistics
+# The n-dependent sums, one kind each per (bin, channel): S A, S D, S S, S r+ and S r-, with r = y - theta0 . b the
+# residual about a first linear solution theta0 (split into its positive and negative parts so that every sum is of
+# non-negative terms). Each such sum is V(n) = sum_p f_p S_p(n)^j (j = 2 for S S); S_p(n) = sum over samples of
+# w (V.R)^n falls like exp(n max log V.R), by hundreds of decades over n where the highlight misses the material.
+KIND_POWER = np.array([1, 1, 2, 1, 1], np.int64)  # j per kind: S A, S D, S S, S r+, S r-
+N_KINDS = 5
+
+
 def _cheb_nodes(a: float, b: float, q: int) -> np.ndarray:
     k = np.arange(q)
     return 0.5 * (a + b) + 0.5 * (b - a) * np.cos(np.pi * (k + 0.5) / q)
@@ -180,14 +195,20 @@ def _cheb_coefficients(values: np.ndarray) -> np.ndarray:
 class SufficientStats:
     """Per (variance bin, channel) sums that make a likelihood evaluation O(bins).
 
-    var_b (B, 3): the quantized variance of bin b in channel c (1 where empty); count (B, 3); fixed (B, 3, 6):
-    sums of A^2, A D, D^2, A y, D y, y^2; cheb: Chebyshev coefficients in u = log10 n of the n-dependent sums
-    S A, S D, S S, S y, evaluated by _spec_at. The likelihood loops over the occupied (bin, channel) entries only,
+    var_b (B, 3) float64: the quantized variance of bin b in channel c (1 where empty); count (B, 3); theta0 (3, 3):
+    per channel the first linear solution (K_A, K_D, 0) about which the data are centred, r = y - theta0 . b (so that
+    the chi-square is a sum of small numbers, not a difference of huge ones when the noise is tiny); fixed (B, 3, 6):
+    sums of A^2, A D, D^2, A r, D r, r^2. The n-dependent sums V_k(n), k over KIND_POWER's kinds, are stored as
+    log V_k(n) = env_k n + F_k(log10 n): env (B, 3, 5) the envelope slope (j times the largest log V.R among the
+    contributing samples; -inf where the sum is 0 for every n) and F, bounded and smooth, as Chebyshev coefficients
+    cheb (segments, q, B, 3, 5) in u = log10 n. The likelihood loops over the occupied (bin, channel) entries only,
     in channel-major order: e_chan, e_bin, e_var, e_count, e_fixed (E, 6)."""
     var_b: np.ndarray
     count: np.ndarray
+    theta0: np.ndarray
     fixed: np.ndarray
-    cheb: np.ndarray  # (segments, q, B, 3, 4)
+    env: np.ndarray
+    cheb: np.ndarray
     u_lo: float
     seg_width: float
     has_S: bool
@@ -202,6 +223,10 @@ class SufficientStats:
         """(e_chan, e_bin, e_var, e_count, e_fixed) of the occupied (bin, channel) entries."""
         return self._entries
 
+    def kernel_args(self) -> tuple:
+        """The arguments every likelihood kernel takes after (u, s2): the entries, theta0, env, cheb, u_lo, width."""
+        return (*self.entries(), self.theta0, self.env, self.cheb, self.u_lo, self.seg_width)
+
 
 def _bin_sums(idx: np.ndarray, nb_: int, vals: np.ndarray) -> np.ndarray:
     """Sum vals (P, 3, K) into bins idx (P, 3) -> (nb_, 3, K)."""
@@ -212,21 +237,70 @@ def _bin_sums(idx: np.ndarray, nb_: int, vals: np.ndarray) -> np.ndarray:
     return out
 
 
+@nb.njit(cache=True)
+def _pixel_log_max(spix, logc, w, npix):
+    """(P, 3): per pixel and channel the largest log V.R among the samples that reach it (w > 0); -inf if none."""
+    out = np.full((npix, 3), -np.inf)
+    for s in range(spix.shape[0]):
+        p = spix[s]
+        for li in range(logc.shape[1]):
+            lc = logc[s, li]
+            if lc > -np.inf:
+                for c in range(3):
+                    if w[s, li, c] > 0.0 and lc > out[p, c]:
+                        out[p, c] = lc
+    return out
+
+
 @nb.njit(cache=True, parallel=True)
-def _node_sums(ns, spix, logc, w, npix, idx, A, D, y, vals):
-    """For every n in ns: S_pc(n) from the samples, then its bin sums S A, S D, S S, S y into vals (N, B, 3, 4)."""
+def _node_logs(ns, spix, logc, w, lmax, idx, fac, power, env, out):
+    """For every n in ns: F_k = log V_k(n) - env_k n per (bin, channel, kind) into out (N, B, 3, 5), summed in the
+    log domain. Per pixel, S_p(n) = exp(n lmax_p) r_p with r_p = sum w exp(n (log V.R - lmax_p)) >= the largest
+    sample's w > 0, so no pixel underflows; a pixel's term relative to its entry's envelope is
+    log f + j log r_p + n (j lmax_p - env), at most log f + j log r_p, and a log-sum-exp adds the terms."""
+    npix = lmax.shape[0]
+    nbins = env.shape[0]
     for jj in nb.prange(ns.shape[0]):
         j = np.int64(jj)
-        S = np.zeros((npix, 3))
-        _accumulate_specular(spix, logc, w, ns[j], S)
+        n = ns[j]
+        r = np.zeros((npix, 3))
+        for s in range(spix.shape[0]):
+            p = spix[s]
+            for li in range(logc.shape[1]):
+                lc = logc[s, li]
+                if lc > -np.inf:
+                    e0 = math.exp(n * (lc - lmax[p, 0]))
+                    same = lmax[p, 1] == lmax[p, 0] and lmax[p, 2] == lmax[p, 0]
+                    for c in range(3):
+                        wv = w[s, li, c]
+                        if wv > 0.0:
+                            r[p, c] += wv * (e0 if same else math.exp(n * (lc - lmax[p, c])))
+        tmax = np.full((nbins, 3, N_KINDS), -np.inf)
+        terms = np.full((npix, 3, N_KINDS), -np.inf)
+        for p in range(npix):
+            for c in range(3):
+                if r[p, c] <= 0.0:
+                    continue
+                lr = math.log(r[p, c])
+                b = idx[p, c]
+                for k in range(N_KINDS):
+                    f = fac[p, c, k]
+                    if f > 0.0:
+                        t = math.log(f) + power[k] * lr + n * (power[k] * lmax[p, c] - env[b, c, k])
+                        terms[p, c, k] = t
+                        if t > tmax[b, c, k]:
+                            tmax[b, c, k] = t
+        acc = np.zeros((nbins, 3, N_KINDS))
         for p in range(npix):
             for c in range(3):
                 b = idx[p, c]
-                sv = S[p, c]
-                vals[j, b, c, 0] += sv * A[p, c]
-                vals[j, b, c, 1] += sv * D[p, c]
-                vals[j, b, c, 2] += sv * sv
-                vals[j, b, c, 3] += sv * y[p, c]
+                for k in range(N_KINDS):
+                    if terms[p, c, k] > -np.inf:
+                        acc[b, c, k] += math.exp(terms[p, c, k] - tmax[b, c, k])
+        for b in range(nbins):
+            for c in range(3):
+                for k in range(N_KINDS):
+                    out[j, b, c, k] = tmax[b, c, k] + math.log(acc[b, c, k]) if acc[b, c, k] > 0.0 else 0.0
 
 
 def _variance_levels(var: np.ndarray) -> np.ndarray:
@@ -238,6 +312,31 @@ def quantize_variance(var: np.ndarray) -> np.ndarray:
     return np.exp(_variance_levels(var) * VARIANCE_BIN)
 
 
+def _first_solution(data: MaterialData, A: np.ndarray) -> np.ndarray:
+    """theta0 (3, 3): per channel the weighted least-squares (K_A, K_D) without S and without bounds, the centre of
+    the statistics (any value is exact; a close one keeps the sums small)."""
+    th = np.zeros((3, 3))
+    w = 1.0 / np.sqrt(quantize_variance(data.var))
+    for c in range(3):
+        cols = [k for k, col in ((0, A[:, c]), (1, data.D[:, c])) if np.any(col != 0)]
+        if not cols:
+            continue
+        X = np.stack([(A[:, c], data.D[:, c])[k] for k in cols], 1) * w[:, c:c + 1]
+        sol = np.linalg.lstsq(X, data.y[:, c] * w[:, c], rcond=None)[0]
+        th[c, cols] = sol
+    return th
+
+
+def _envelopes(lmax: np.ndarray, idx: np.ndarray, fac: np.ndarray, nbins: int) -> np.ndarray:
+    """env (B, 3, 5): per entry and kind the largest j lmax_p over its contributing pixels (f > 0); -inf if none."""
+    env = np.full((nbins, 3, N_KINDS), -np.inf)
+    for c in range(3):
+        for k in range(N_KINDS):
+            ok = (fac[:, c, k] > 0) & np.isfinite(lmax[:, c])
+            np.maximum.at(env[:, c, k], idx[ok, c], KIND_POWER[k] * lmax[ok, c])
+    return env
+
+
 def sufficient_stats(data: MaterialData) -> SufficientStats:
     level = _variance_levels(data.var)  # the quantized log variance
     levels, idx = np.unique(level, return_inverse=True)  # only occupied bins are kept
@@ -246,30 +345,37 @@ def sufficient_stats(data: MaterialData) -> SufficientStats:
     count = _bin_sums(idx, nbins, np.ones(data.var.shape + (1,)))[..., 0]
     var_b = np.where(count > 0, np.exp(levels * VARIANCE_BIN)[:, None], 1.0)
     A = np.ascontiguousarray(np.broadcast_to(data.A, data.y.shape))
-    fixed = _bin_sums(idx, nbins, np.stack([A * A, A * data.D, data.D * data.D, A * data.y, data.D * data.y,
-                                            data.y * data.y], -1))
+    theta0 = _first_solution(data, A)
+    r = data.y - theta0[:, 0] * A - theta0[:, 1] * data.D
+    fixed = _bin_sums(idx, nbins, np.stack([A * A, A * data.D, data.D * data.D, A * r, data.D * r, r * r], -1))
     has_S = len(data.spix) > 0
     u_lo, u_hi = math.log10(N_MIN), math.log10(N_MAX)
     nseg = int(round((u_hi - u_lo) * CHEB_SEGMENTS))
     width = (u_hi - u_lo) / nseg
-    cheb = np.zeros((nseg, CHEB_NODES, nbins, 3, 4))
+    cheb = np.zeros((nseg, CHEB_NODES, nbins, 3, N_KINDS))
+    env = np.full((nbins, 3, N_KINDS), -np.inf)
     if has_S:
+        logc = data.log_cos
+        lmax = _pixel_log_max(data.spix, logc, data.w, data.n_pixels)
+        fac = np.ascontiguousarray(np.stack([A, data.D, np.ones_like(r), np.maximum(r, 0), np.maximum(-r, 0)], -1))
+        env = _envelopes(lmax, idx, fac, nbins)
         nodes = np.concatenate([_cheb_nodes(u_lo + s * width, u_lo + (s + 1) * width, CHEB_NODES)
                                 for s in range(nseg)])
-        vals = np.zeros((len(nodes), nbins, 3, 4))
-        _node_sums(10.0 ** nodes, data.spix, data.log_cos, data.w, data.n_pixels, idx, np.ascontiguousarray(A), data.D,
-                   data.y, vals)
+        vals = np.zeros((len(nodes), nbins, 3, N_KINDS))
+        _node_logs(10.0 ** nodes, data.spix, logc, data.w, lmax, np.ascontiguousarray(idx), fac, KIND_POWER,
+                   np.where(np.isfinite(env), env, 0.0), vals)
         for s in range(nseg):
             # nodes run from the segment's top to its bottom (cos), matching _cheb_coefficients' x_k
             cheb[s] = _cheb_coefficients(vals[s * CHEB_NODES:(s + 1) * CHEB_NODES])
-    return SufficientStats(var_b=var_b, count=count, fixed=fixed, cheb=cheb, u_lo=u_lo, seg_width=width,
-                           has_S=has_S)
+        has_S = bool(np.any(np.isfinite(env[:, :, 2])))
+    return SufficientStats(var_b=var_b, count=count, theta0=theta0, fixed=fixed, env=env, cheb=cheb, u_lo=u_lo,
+                           seg_width=width, has_S=has_S)
 
 
 @nb.njit(cache=True)
 def _spec_at(cheb, u, u_lo, width, out):
-    """The n-dependent sums at one u = log10 n into out (B, 3, 4): sum_j T_j(x) c_j, with T_j from the
-    three-term recurrence (|T_j| <= 1) and the sum taken elementwise over the contiguous coefficients."""
+    """F_k at one u = log10 n into out (B, 3, 5): sum_j T_j(x) c_j, with T_j from the three-term recurrence
+    (|T_j| <= 1) and the sum taken elementwise over the contiguous coefficients."""
     nseg = cheb.shape[0]
     seg = int((u - u_lo) / width)
     seg = min(max(seg, 0), nseg - 1)
@@ -290,17 +396,33 @@ def _spec_at(cheb, u, u_lo, width, out):
 
 
 @nb.njit(cache=True)
-def _assemble(u, s2, e_chan, e_bin, e_var, e_count, e_fixed, cheb, u_lo, width, has_S, spec, G, g, yy):
-    """Weighted Gram G (3, 3, 3) [channel, term, term], g (3, 3), yy (3,) over the occupied (bin, channel) entries;
-    returns sum_p log(var_p + s2)."""
-    if has_S:
-        _spec_at(cheb, u, u_lo, width, spec)
+def _assemble(u, s2, e_chan, e_bin, e_var, e_count, e_fixed, theta0, env, cheb, u_lo, width, has_S, spec, G, g,
+              yy, lsc):
+    """Weighted Gram G (3, 3, 3) [channel, term, term], g (3, 3) = sum w b r, yy (3,) = sum w r^2 over the occupied
+    (bin, channel) entries, with the S column scaled by exp(-lsc[c]) per channel (lsc (3,) written here: half the
+    log of the largest S S entry, so the scaled entries are O(1) however far S(n) has fallen); returns
+    sum_p log(var_p + s2)."""
+    n = 10.0 ** u
     for c in range(3):
         for i in range(3):
             g[c, i] = 0.0
             for j in range(3):
                 G[c, i, j] = 0.0
         yy[c] = 0.0
+        lsc[c] = 0.0
+    top = np.full(3, -1, np.int64)  # per channel the bin of the largest S S entry
+    if has_S:
+        _spec_at(cheb, u, u_lo, width, spec)
+        best = np.full(3, -np.inf)
+        for e in range(e_var.shape[0]):
+            c, b = e_chan[e], e_bin[e]
+            if env[b, c, 2] > -np.inf:
+                val = env[b, c, 2] * n + spec[b, c, 2]
+                if val > best[c]:
+                    best[c], top[c] = val, b
+        for c in range(3):
+            if top[c] >= 0:
+                lsc[c] = 0.5 * best[c]
     logdet = 0.0
     for e in range(e_var.shape[0]):
         c = e_chan[e]
@@ -314,12 +436,25 @@ def _assemble(u, s2, e_chan, e_bin, e_var, e_count, e_fixed, cheb, u_lo, width, 
         g[c, 0] += w * f[3]
         g[c, 1] += w * f[4]
         yy[c] += w * f[5]
-        if has_S:
+        t = top[c]
+        if t >= 0:
             b = e_bin[e]
-            G[c, 0, 2] += w * spec[b, c, 0]
-            G[c, 1, 2] += w * spec[b, c, 1]
-            G[c, 2, 2] += w * spec[b, c, 2]
-            g[c, 2] += w * spec[b, c, 3]
+            # log of each entry less its scale: slopes and logs differenced first, so the dominant entry is exact
+            for k in range(N_KINDS):
+                if env[b, c, k] > -np.inf:
+                    half = 0.5 * KIND_POWER[k]
+                    rel = (env[b, c, k] - half * env[t, c, 2]) * n + spec[b, c, k] - half * spec[t, c, 2]
+                    v = w * math.exp(rel)
+                    if k == 0:
+                        G[c, 0, 2] += v
+                    elif k == 1:
+                        G[c, 1, 2] += v
+                    elif k == 2:
+                        G[c, 2, 2] += v
+                    elif k == 3:
+                        g[c, 2] += v
+                    else:
+                        g[c, 2] -= v
     for c in range(3):
         G[c, 1, 0] = G[c, 0, 1]
         G[c, 2, 0] = G[c, 0, 2]
@@ -328,26 +463,28 @@ def _assemble(u, s2, e_chan, e_bin, e_var, e_count, e_fixed, cheb, u_lo, width, 
 
 
 @nb.njit(cache=True)
-def _solve_sub(G, g, mask, th):
-    """Solve G_FF theta_F = g_F for the set F = bits of mask (<= 3 unknowns), Gaussian elimination. False if
-    singular."""
+def _solve_sub(G, h, mask, th):
+    """Solve G_FF theta_F = h_F for the set F = bits of mask (<= 3 unknowns), Gaussian elimination. False if
+    singular (a pivot below 1e-14 of the largest diagonal entry, or not positive)."""
     idx = np.empty(3, np.int64)
     m = 0
+    scale = 0.0
     for i in range(3):
         if mask & (1 << i):
             idx[m] = i
             m += 1
+            scale = max(scale, abs(G[i, i]))
     a = np.empty((3, 4))
     for r in range(m):
         for c in range(m):
             a[r, c] = G[idx[r], idx[c]]
-        a[r, m] = g[idx[r]]
+        a[r, m] = h[idx[r]]
     for col in range(m):
         piv = col
         for r in range(col + 1, m):
             if abs(a[r, col]) > abs(a[piv, col]):
                 piv = r
-        if abs(a[piv, col]) <= 1e-300:
+        if abs(a[piv, col]) <= max(1e-300, 1e-14 * scale):
             return False
         if piv != col:
             for c in range(m + 1):
@@ -367,16 +504,33 @@ def _solve_sub(G, g, mask, th):
 
 
 @nb.njit(cache=True)
-def _nnls3(G, g, free_mask, best):
-    """Exact non-negative least squares over the terms in free_mask: every active set is tried (<= 7)."""
-    th = np.empty(3)
-    best_val = 0.0
+def _centred_value(G, g, th0, th):
+    """chi^2 - sum w r^2 at theta: d^T G d - 2 d^T g with d = theta - theta0 (small numbers, no cancellation)."""
+    val = 0.0
     for i in range(3):
+        di = th[i] - th0[i]
+        for j in range(3):
+            val += di * G[i, j] * (th[j] - th0[j])
+        val -= 2.0 * di * g[i]
+    return val
+
+
+@nb.njit(cache=True)
+def _nnls3(G, g, th0, free_mask, best):
+    """Exact non-negative least squares over the terms in free_mask: every active set is tried (<= 7) and theta = 0.
+    g is centred (sum w b r); returns chi^2 - sum w r^2 at the best theta (written to best)."""
+    th = np.empty(3)
+    h = np.empty(3)
+    for i in range(3):
+        h[i] = g[i]
+        for j in range(3):
+            h[i] += G[i, j] * th0[j]
         best[i] = 0.0
+    best_val = _centred_value(G, g, th0, best)
     for mask in range(1, 8):
         if mask & ~free_mask:
             continue
-        if not _solve_sub(G, g, mask, th):
+        if not _solve_sub(G, h, mask, th):
             continue
         ok = True
         for i in range(3):
@@ -384,11 +538,7 @@ def _nnls3(G, g, free_mask, best):
                 ok = False
         if not ok:
             continue
-        val = 0.0
-        for i in range(3):
-            for j in range(3):
-                val += th[i] * G[i, j] * th[j]
-            val -= 2.0 * th[i] * g[i]
+        val = _centred_value(G, g, th0, th)
         if val < best_val:
             best_val = val
             for i in range(3):
@@ -397,29 +547,37 @@ def _nnls3(G, g, free_mask, best):
 
 
 @nb.njit(cache=True)
-def _profile(u, s2, e_chan, e_bin, e_var, e_count, e_fixed, cheb, u_lo, width, has_S, free_mask, thetas):
-    """(chi^2, sum log var) at (u, s2) with the linear parameters solved exactly (written to thetas (3, 3))."""
-    spec = np.empty((cheb.shape[2], 3, 4))
+def _profile(u, s2, e_chan, e_bin, e_var, e_count, e_fixed, theta0, env, cheb, u_lo, width, has_S, free_mask,
+             thetas):
+    """(chi^2, sum log var) at (u, s2) with the linear parameters solved exactly (written to thetas (3, 3), K_S in
+    its own units)."""
+    spec = np.empty((cheb.shape[2], 3, N_KINDS))
     G = np.empty((3, 3, 3))
     g = np.empty((3, 3))
     yy = np.empty(3)
-    logdet = _assemble(u, s2, e_chan, e_bin, e_var, e_count, e_fixed, cheb, u_lo, width, has_S, spec, G, g, yy)
+    lsc = np.empty(3)
+    logdet = _assemble(u, s2, e_chan, e_bin, e_var, e_count, e_fixed, theta0, env, cheb, u_lo, width, has_S, spec,
+                       G, g, yy, lsc)
     chi2 = 0.0
     for c in range(3):
-        chi2 += yy[c] + _nnls3(G[c], g[c], free_mask, thetas[c])
+        chi2 += yy[c] + _nnls3(G[c], g[c], theta0[c], free_mask, thetas[c])
+        if thetas[c, 2] != 0.0:
+            thetas[c, 2] *= math.exp(-lsc[c])  # back from the scaled S column
     return chi2, logdet
 
 
 @nb.njit(cache=True)
-def _log_posterior(x, cols, lo, hi, has_u, e_chan, e_bin, e_var, e_count, e_fixed, cheb, u_lo, width, has_S, out):
+def _log_posterior(x, cols, lo, hi, has_u, e_chan, e_bin, e_var, e_count, e_fixed, theta0, env, cheb, u_lo, width,
+                   has_S, out):
     """-(chi^2 + sum log var)/2 for each walker row of x = (K per free term and channel..., [log10 n], log10 sigma):
     cols[j] is the term of x[:, 3j:3j+3]; -inf outside the box lo <= x <= hi (the flat priors). One serial loop:
     for the 16-32 walkers of a half-ensemble a parallel region costs more than it saves."""
     nd = x.shape[1]
-    spec = np.empty((cheb.shape[2], 3, 4))
+    spec = np.empty((cheb.shape[2], 3, N_KINDS))
     G = np.empty((3, 3, 3))
     g = np.empty((3, 3))
     yy = np.empty(3)
+    lsc = np.empty(3)
     theta = np.zeros((3, 3))
     nt = cols.shape[0]
     for w in range(x.shape[0]):
@@ -430,20 +588,17 @@ def _log_posterior(x, cols, lo, hi, has_u, e_chan, e_bin, e_var, e_count, e_fixe
         if not inside:
             out[w] = -np.inf
             continue
-        for j in range(nt):
-            for c in range(3):
-                theta[c, cols[j]] = x[w, 3 * j + c]
         u = x[w, 3 * nt] if has_u else 0.0
         s2 = 10.0 ** (2.0 * x[w, nd - 1])
-        logdet = _assemble(u, s2, e_chan, e_bin, e_var, e_count, e_fixed, cheb, u_lo, width, has_S, spec, G, g, yy)
+        logdet = _assemble(u, s2, e_chan, e_bin, e_var, e_count, e_fixed, theta0, env, cheb, u_lo, width, has_S,
+                           spec, G, g, yy, lsc)
+        for j in range(nt):
+            for c in range(3):
+                v = x[w, 3 * j + c]
+                theta[c, cols[j]] = v * math.exp(lsc[c]) if cols[j] == 2 else v  # K_S onto the scaled column
         chi2 = 0.0
         for c in range(3):
-            chi2 += yy[c]
-            for i in range(3):
-                ti = theta[c, i]
-                chi2 -= 2.0 * ti * g[c, i]
-                for k in range(3):
-                    chi2 += ti * G[c, i, k] * theta[c, k]
+            chi2 += yy[c] + _centred_value(G[c], g[c], theta0[c], theta[c])
         out[w] = -0.5 * (chi2 + logdet)
 
 
@@ -487,7 +642,7 @@ class FitResult:
                 "ambient_basis": self.ambient_kind, **self.extra}
 
 
-class _Problem:
+class ProfileLikelihood:
     """The profile likelihood of one model (a subset of the terms A, D, S) on the sufficient statistics."""
 
     def __init__(self, stats: SufficientStats, terms: tuple[str, ...], s_bounds: tuple[float, float]):
@@ -500,12 +655,15 @@ class _Problem:
         self.N = float(np.nansum(stats.count))
         self.evals = 0
 
-    def linear(self, u: float, v: float):
+    def linear(self, u: float, v: float) -> tuple[np.ndarray, float, float]:
+        """(thetas (3, 3) float64 [channel, K_A K_D K_S], chi^2, sum log var) at (u = log10 n, v = log10 sigma_model),
+        the K >= 0 solved exactly. The chi^2 is not clamped: the centred sums keep it >= 0 to rounding, and a
+        negative one is a broken Gram that the fit's invariants must see."""
         st = self.stats
         thetas = np.zeros((3, 3))
-        chi2, logdet = _profile(float(u), 10.0 ** (2 * v), *st.entries(), st.cheb, st.u_lo, st.seg_width,
-                                self.has_S and st.has_S, self.free_mask, thetas)
-        return thetas, max(float(chi2), 0.0), float(logdet)
+        chi2, logdet = _profile(float(u), 10.0 ** (2 * v), *st.kernel_args(), self.has_S and st.has_S,
+                                self.free_mask, thetas)
+        return thetas, float(chi2), float(logdet)
 
     def neg_loglike(self, u: float, v: float) -> float:
         """-log L profiled over the linear parameters (constants dropped)."""
@@ -517,7 +675,7 @@ class _Problem:
         return 3 * len(self.terms) + (1 if self.has_S else 0) + 1
 
 
-def profile_optimum(problem: _Problem, config: FitConfig, u_fixed: float = 0.0) -> tuple[float, float, float]:
+def profile_optimum(problem: ProfileLikelihood, config: FitConfig, u_fixed: float = 0.0) -> tuple[float, float, float]:
     """(u, v, -log L) at the optimum: GN_DIRECT_L over the box, then LN_BOBYQA from the best `starts` points."""
     import nlopt
 
@@ -570,7 +728,7 @@ def profile_optimum(problem: _Problem, config: FitConfig, u_fixed: float = 0.0) 
     return u, v, best[0]
 
 
-def _profile_flatness(problem: _Problem, v: float) -> float:
+def _profile_flatness(problem: ProfileLikelihood, v: float) -> float:
     """Range of -log L over n (on a grid, sigma_model fixed): ~0 means n (and K_S) are not constrained."""
     us = np.linspace(math.log10(N_MIN), math.log10(N_MAX), 57)
     vals = [problem.neg_loglike(u, v) for u in us]
@@ -580,14 +738,15 @@ def _profile_flatness(problem: _Problem, v: float) -> float:
 def _column_strength(stats: SufficientStats, term: int, s2: float) -> float:
     """max over n of sqrt(sum_p w_p b_p^2) for basis column `term`: the change in chi^2^(1/2) per unit K."""
     us = np.linspace(math.log10(N_MIN), math.log10(N_MAX), 29) if term == 2 else np.array([0.0])
-    spec = np.empty((stats.var_b.shape[0], 3, 4))
-    G, g, yy = np.empty((3, 3, 3)), np.empty((3, 3)), np.empty(3)
-    best = 0.0
+    spec = np.empty((stats.var_b.shape[0], 3, N_KINDS))
+    G, g, yy, lsc = np.empty((3, 3, 3)), np.empty((3, 3)), np.empty(3), np.empty(3)
+    best = -np.inf  # log of the largest sqrt(sum w b^2)
     for u in us:
-        _assemble(float(u), s2, *stats.entries(), stats.cheb, stats.u_lo, stats.seg_width, stats.has_S, spec, G, g,
-                  yy)
-        best = max(best, float(np.max(G[:, term, term])))
-    return math.sqrt(best)
+        _assemble(float(u), s2, *stats.kernel_args(), stats.has_S, spec, G, g, yy, lsc)
+        with np.errstate(divide="ignore"):
+            logs = 0.5 * np.log(G[:, term, term]) + (lsc if term == 2 else 0.0)
+        best = max(best, float(np.max(logs)))
+    return math.exp(min(best, 700.0))
 
 
 def fit_material(data: MaterialData, config: FitConfig = FitConfig(), progress=None) -> FitResult:
@@ -619,7 +778,7 @@ def fit_material(data: MaterialData, config: FitConfig = FitConfig(), progress=N
         terms = tuple(name.split("+"))
         if any(t not in available for t in terms):
             continue
-        prob = _Problem(stats, terms, s_bounds)
+        prob = ProfileLikelihood(stats, terms, s_bounds)
         u, v, nll = profile_optimum(prob, config)
         thetas, chi2, _ = prob.linear(u, v)
         N = 3 * data.n_pixels
@@ -730,11 +889,11 @@ def unresolved_lobe(data: MaterialData) -> str:
 
 
 # ------------------------------------------------------------------------------------------- posterior
-class _LogPosterior:
+class LogPosterior:
     """Vectorised log posterior over walkers: x = (K per free term and channel..., [u], v). The flat priors are the
     box 0 <= K <= K_MAX, N_MIN <= n <= N_MAX (log-uniform), v_lo <= v <= v_hi."""
 
-    def __init__(self, prob: _Problem):
+    def __init__(self, prob: ProfileLikelihood):
         self.prob = prob
         self.nlin = 3 * len(prob.terms)
         self.u_lo, self.u_hi = math.log10(N_MIN), math.log10(N_MAX)
@@ -747,8 +906,8 @@ class _LogPosterior:
         x = np.ascontiguousarray(np.atleast_2d(x), dtype=np.float64)
         st = self.prob.stats
         out = np.empty(len(x))
-        _log_posterior(x, self.cols, self.lo, self.hi, self.prob.has_S, *st.entries(), st.cheb, st.u_lo,
-                       st.seg_width, self.prob.has_S and st.has_S, out)
+        _log_posterior(x, self.cols, self.lo, self.hi, self.prob.has_S, *st.kernel_args(), self.prob.has_S and st.has_S,
+                       out)
         return np.where(np.isfinite(out), out, -np.inf)
 
 
@@ -779,10 +938,10 @@ def _finite(x) -> float | None:
     return float(x) if np.isfinite(x) else None
 
 
-def _sample_posterior(prob: _Problem, thetas: np.ndarray, u: float, v: float, config: FitConfig, progress):
+def _sample_posterior(prob: ProfileLikelihood, thetas: np.ndarray, u: float, v: float, config: FitConfig, progress):
     import emcee
 
-    lp = _LogPosterior(prob)
+    lp = LogPosterior(prob)
     names = [f"{PARAM_NAMES[t]}.{c}" for t in prob.terms for c in "rgb"]
     if prob.has_S:
         names.append("log10_n")
@@ -873,7 +1032,7 @@ def _sample_posterior(prob: _Problem, thetas: np.ndarray, u: float, v: float, co
     return post, correlations, diagnostics
 
 
-def _laplace_covariance(lp: _LogPosterior, x0: np.ndarray, prob: _Problem):
+def _laplace_covariance(lp: LogPosterior, x0: np.ndarray, prob: ProfileLikelihood):
     """Inverse of the numerical Hessian of -log p at x0 (None when it is not positive definite)."""
     nd = len(x0)
     h = 1e-4 * np.maximum(np.abs(x0), 1e-3)

@@ -49,8 +49,8 @@ def direct_neg_loglike(data, theta, n, s2):
 def test_statistics_equal_the_direct_pixel_sum():
     data = synthetic("roughconductor_directional.xml", "gold", GOLD, 1e-3, seed=1)
     stats = F.sufficient_stats(data)
-    prob = F._Problem(stats, ("A", "D", "S"), (1e-5, 1.0))
-    lp = F._LogPosterior(prob)
+    prob = F.ProfileLikelihood(stats, ("A", "D", "S"), (1e-5, 1.0))
+    lp = F.LogPosterior(prob)
     rng = np.random.default_rng(0)
     for n in (0.3, 4.0, 25.0, 311.0, 7.7e3, 2e5):
         theta = np.abs(rng.normal(0.5, 0.3, (3, 3)))
