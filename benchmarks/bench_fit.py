@@ -61,7 +61,8 @@ def main(argv=None) -> int:
         return F.profile_optimum(prob, cfg), prob.evals
 
     t_one = median_time(one_model, args.repeat)
-    (u, v, nll), evals = one_model()
+    opt, evals = one_model()
+    u, v, nll = opt.u, opt.v, opt.neg_loglike
     t_all = median_time(lambda: F.fit_material(data, cfg), args.repeat)
 
     # (i) plain all-parameter nlopt fit, re-shading the pixels at every evaluation

@@ -39,6 +39,7 @@ nested models (D, A+D, D+S, A+D+S) are compared by BIC and the choice is reporte
 
 from __future__ import annotations
 
+import logging
 import math
 import time
 from dataclasses import dataclass, field
@@ -63,6 +64,12 @@ CHEB_NODES = 16
 TERMS = ("A", "D", "S")
 MODELS = ("D", "A+D", "D+S", "A+D+S")
 PARAM_NAMES = {"A": "k_a", "D": "k_d", "S": "k_s"}
+CHI2_INVARIANT_TOL = 1e-9  # issue 12: the statistics' chi-square equals the pixel sum at the optimum, relative
+NLL_START_TOL = 1e-9  # relative slack of "-log L at the optimum is no worse than at the starting values"
+TINY_SPECULAR = 1e-3  # a specular term below this fraction of the diffuse signal absorbs a bias, not a highlight
+CHUNK = 250  # emcee steps between convergence checks (the last chunk is shortened to the cap)
+
+log = logging.getLogger(__name__)
 
 
 # ---------------------------------------------------------------------------------------------------- data
@@ -82,6 +89,8 @@ class MaterialData:
     ambient_kind: str  # "I_AL", "unit" or "none"
     n_bsdf: float | None = None  # the shininess its BSDF converts to (the lobe the reference holds), if glossy
     samples: np.ndarray | None = None  # (P,) camera samples per pixel
+    start: np.ndarray | None = None  # (3, 3) float64 [channel, K_A K_D K_S]: the BSDF-derived starting values
+    n_start: float = 1.0  # the BSDF-derived starting shininess
 
     @property
     def n_pixels(self) -> int:
@@ -161,7 +170,9 @@ def material_data(scene, basis, reference, material: str, integrator: str, exclu
     keep = lut[pix] >= 0
     glossy = np.any(np.asarray(mat.phong.k_s) > 0) and mat.phong.shininess > 1
     nsamp = basis.samples.reshape(-1)[flat]
-    return MaterialData(n_bsdf=float(mat.phong.shininess) if glossy else None, samples=nsamp,
+    start = np.stack([mat.phong.k_a, mat.phong.k_d, mat.phong.k_s], 1).astype(np.float64)
+    return MaterialData(n_bsdf=float(mat.phong.shininess) if glossy else None, samples=nsamp, start=start,
+                        n_start=float(mat.phong.shininess),
                         material=material, pixels=flat, y=y, var=var, A=A, D=D, spix=lut[pix][keep],
                         h=np.ascontiguousarray(h[keep]),
                         w=np.ascontiguousarray(w[keep]), ambient_kind=kind)
@@ -675,57 +686,93 @@ class ProfileLikelihood:
         return 3 * len(self.terms) + (1 if self.has_S else 0) + 1
 
 
-def profile_optimum(problem: ProfileLikelihood, config: FitConfig, u_fixed: float = 0.0) -> tuple[float, float, float]:
-    """(u, v, -log L) at the optimum: GN_DIRECT_L over the box, then LN_BOBYQA from the best `starts` points."""
-    import nlopt
+@dataclass(frozen=True)
+class ProfileOptimum:
+    """The optimum of one model's profile likelihood: u = log10 n, v = log10 sigma_model, -log L there; stages: one
+    dict per nlopt stage (stage, ok, result); failures: why a stage or an evaluation is not trusted ('' if none)."""
+    u: float
+    v: float
+    neg_loglike: float
+    stages: tuple
+    failures: tuple
+
+
+NLOPT_RESULTS = {1: "SUCCESS", 2: "STOPVAL_REACHED", 3: "FTOL_REACHED", 4: "XTOL_REACHED", 5: "MAXEVAL_REACHED",
+                 6: "MAXTIME_REACHED", -1: "FAILURE", -2: "INVALID_ARGS", -3: "OUT_OF_MEMORY", -4: "ROUNDOFF_LIMITED",
+                 -5: "FORCED_STOP"}
+POLISH_EVALS = 400  # evaluation cap of one LN_BOBYQA polish; reaching it means the polish did not converge
+
+
+def _run_stage(opt, x0: list, name: str, converged_codes: tuple[int, ...]) -> dict:
+    """Run one nlopt stage: {stage, ok, result}. ok is False on an nlopt failure (an exception other than
+    roundoff) or when the result code is not one of converged_codes; the caller flags it (no silent fallback) and
+    takes the stage's best point from the evaluations it saw. ROUNDOFF_LIMITED is nlopt's "the tolerances are
+    below what rounding allows; the result is typically useful": ok, and so named."""
+    import nlopt  # nlopt stays inside the fitting functions (README: heavy dependencies where used)
+
+    try:
+        opt.optimize(x0)
+        code = int(opt.last_optimize_result())
+    except nlopt.RoundoffLimited:
+        return {"stage": name, "ok": True, "result": "ROUNDOFF_LIMITED"}
+    except (nlopt.ForcedStop, RuntimeError) as exc:
+        return {"stage": name, "ok": False, "result": f"{type(exc).__name__}: {exc}"}
+    return {"stage": name, "ok": code in converged_codes, "result": NLOPT_RESULTS.get(code, str(code))}
+
+
+def profile_optimum(problem: ProfileLikelihood, config: FitConfig, u_fixed: float = 0.0) -> ProfileOptimum:
+    """The optimum over (u, v): GN_DIRECT_L over the box, then LN_BOBYQA from the best `starts` distinct points.
+    A stage that raises or ends with a failure code, a polish that stops at POLISH_EVALS, and a non-finite -log L
+    (replaced by 1e300 for the optimiser) are listed in `failures`."""
+    import nlopt  # see _run_stage
 
     dims = 2 if problem.has_S else 1
     lo = [math.log10(N_MIN), problem.v_lo][2 - dims:]
     hi = [math.log10(N_MAX), problem.v_hi][2 - dims:]
     seen: list[tuple[float, list[float]]] = []
+    failures: list[str] = []
 
     def f(x, grad):
         u, v = (x[0], x[1]) if dims == 2 else (u_fixed, x[0])
         val = problem.neg_loglike(u, v)
+        if not math.isfinite(val):
+            failures.append(f"-log L is {val} at n = {10 ** u:.6g}, sigma_model = {10 ** v:.6g}")
+            val = 1e300
         seen.append((val, list(x)))
         return val
 
-    g = nlopt.opt(nlopt.GN_DIRECT_L, dims)
-    g.set_lower_bounds(lo)
-    g.set_upper_bounds(hi)
-    g.set_min_objective(f)
+    def box(opt):
+        opt.set_lower_bounds(lo)
+        opt.set_upper_bounds(hi)
+        opt.set_min_objective(f)
+        return opt
+
+    g = box(nlopt.opt(nlopt.GN_DIRECT_L, dims))
     g.set_maxeval(config.global_evals)
-    try:
-        g.optimize([0.5 * (a + b) for a, b in zip(lo, hi)])
-    except (nlopt.RoundoffLimited, RuntimeError):
-        pass
+    stages = [_run_stage(g, [0.5 * (a + b) for a, b in zip(lo, hi)], "global GN_DIRECT_L", (1, 2, 3, 4, 5, 6))]
+    if not seen:
+        raise PhongvalError(f"the global stage made no evaluation ({stages[0]['result']})")
     seen.sort(key=lambda t: t[0])
-    starts, picked = [], []
+    starts: list[list[float]] = []
     for val, x in seen:  # the best distinct points
-        if all(np.max(np.abs(np.subtract(x, p)) / np.subtract(hi, lo)) > 0.05 for p in picked):
-            picked.append(x)
+        if all(np.max(np.abs(np.subtract(x, p)) / np.subtract(hi, lo)) > 0.05 for p in starts):
             starts.append(x)
         if len(starts) >= config.starts:
             break
     best = (seen[0][0], seen[0][1])
-    for x0 in starts:
-        loc = nlopt.opt(nlopt.LN_BOBYQA, dims)
-        loc.set_lower_bounds(lo)
-        loc.set_upper_bounds(hi)
-        loc.set_min_objective(f)
+    for i, x0 in enumerate(starts):
+        loc = box(nlopt.opt(nlopt.LN_BOBYQA, dims))
         loc.set_xtol_abs(1e-10)
         loc.set_ftol_abs(1e-12)
-        loc.set_maxeval(400)
-        try:
-            x = loc.optimize(x0)
-            val = loc.last_optimum_value()
-        except (nlopt.RoundoffLimited, RuntimeError):
-            val, x = min(seen, key=lambda t: t[0])
-        if val < best[0]:
-            best = (val, list(x))
+        loc.set_maxeval(POLISH_EVALS)
+        first = len(seen)
+        stages.append(_run_stage(loc, x0, f"polish {i + 1} LN_BOBYQA", (1, 2, 3, 4)))
+        if len(seen) > first:
+            best = min(best, min(seen[first:], key=lambda t: t[0]), key=lambda t: t[0])
+    failures += [f"{s['stage']}: {s['result']}" for s in stages if not s["ok"]]
     x = best[1]
     u, v = (x[0], x[1]) if dims == 2 else (u_fixed, x[0])
-    return u, v, best[0]
+    return ProfileOptimum(u=u, v=v, neg_loglike=best[0], stages=tuple(stages), failures=tuple(failures))
 
 
 def _profile_flatness(problem: ProfileLikelihood, v: float) -> float:
@@ -749,14 +796,16 @@ def _column_strength(stats: SufficientStats, term: int, s2: float) -> float:
     return math.exp(min(best, 700.0))
 
 
-def fit_material(data: MaterialData, config: FitConfig = FitConfig(), progress=None) -> FitResult:
-    """Optimum, model choice and posterior of the Phong parameters of one material."""
-    t0 = time.perf_counter()
-    stats = sufficient_stats(data)
-    t_stats = time.perf_counter() - t0
+def _sigma_bounds(data: MaterialData) -> tuple[float, float]:
+    """The prior range of sigma_model: from SIGMA_MODEL_FLOOR x the median noise (and 1e-6 of the rms signal) to 10 x
+    the rms signal."""
     scale = float(np.sqrt(np.mean(data.y ** 2))) or 1.0
     noise = float(np.sqrt(np.median(data.var)))
-    s_bounds = (max(1e-6 * scale, SIGMA_MODEL_FLOOR * noise, 1e-300), 10 * scale)
+    return max(1e-6 * scale, SIGMA_MODEL_FLOOR * noise, 1e-300), 10 * scale
+
+
+def _available_terms(data: MaterialData, stats: SufficientStats, s_bounds) -> tuple[list[str], dict[str, str]]:
+    """The terms the data can support, and why each other one is left out."""
     left_out: dict[str, str] = {}
     available = ["D"]
     s2_probe = s_bounds[0] ** 2
@@ -772,85 +821,184 @@ def fit_material(data: MaterialData, config: FitConfig = FitConfig(), progress=N
     if _column_strength(stats, 1, s2_probe) < 1.0:
         raise PhongvalError(f"material {data.material!r}: no light reaches its pixels (the diffuse basis is 0); "
                             f"nothing to fit")
+    return available, left_out
+
+
+def _fit_models(data: MaterialData, stats: SufficientStats, available: list[str], s_bounds, config: FitConfig
+                ) -> dict:
+    """The optimum of every nested model the available terms allow, with its BIC, AIC and nlopt stages."""
     models = {}
-    t1 = time.perf_counter()
+    N = 3 * data.n_pixels
     for name in MODELS:
         terms = tuple(name.split("+"))
         if any(t not in available for t in terms):
             continue
         prob = ProfileLikelihood(stats, terms, s_bounds)
-        u, v, nll = profile_optimum(prob, config)
-        thetas, chi2, _ = prob.linear(u, v)
-        N = 3 * data.n_pixels
-        models[name] = {"terms": terms, "u": u, "v": v, "neg_loglike": nll, "k": prob.k(),
-                        "bic": 2 * nll + prob.k() * math.log(N), "aic": 2 * nll + 2 * prob.k(),
-                        "evals": prob.evals, "thetas": thetas, "chi2": chi2, "problem": prob}
-    t_opt = time.perf_counter() - t1
+        opt = profile_optimum(prob, config)
+        thetas, chi2, _ = prob.linear(opt.u, opt.v)
+        models[name] = {"terms": terms, "u": opt.u, "v": opt.v, "neg_loglike": opt.neg_loglike, "k": prob.k(),
+                        "bic": 2 * opt.neg_loglike + prob.k() * math.log(N),
+                        "aic": 2 * opt.neg_loglike + 2 * prob.k(), "evals": prob.evals, "thetas": thetas,
+                        "chi2": chi2, "chi2_statistics": chi2, "problem": prob, "nlopt": list(opt.stages),
+                        "failures": list(opt.failures)}
+    return models
+
+
+def _choose_model(models: dict, available: list[str], left_out: dict[str, str]) -> tuple[str, str, dict]:
+    """(chosen model, the reason, left_out with the terms BIC or a flat profile in n did not keep)."""
+    left_out = dict(left_out)
     choice = min(models, key=lambda m: models[m]["bic"])
-    best = models[choice]
-    listing = ", ".join(f"{m} ({models[m]['bic']:.1f})" for m in models)
-    reason = f"lowest BIC among {listing}"
-    if "S" in best["terms"]:
-        flat = _profile_flatness(best["problem"], best["v"])
-        if flat < 0.5:
+    reason = "lowest BIC among " + ", ".join(f"{m} ({models[m]['bic']:.1f})" for m in models)
+    if "S" in models[choice]["terms"]:
+        flat = _profile_flatness(models[choice]["problem"], models[choice]["v"])
+        alt = [m for m in models if "S" not in models[m]["terms"]]
+        if flat < 0.5 and alt:
             # the profile in n is flat: the highlight does not constrain n; fall back to the best model without S
-            alt = [m for m in models if "S" not in models[m]["terms"]]
-            if alt:
-                choice = min(alt, key=lambda m: models[m]["bic"])
-                best = models[choice]
-                left_out["k_s, n"] = f"the profile likelihood is flat in n (range {flat:.2f} in log L)"
-                reason += f"; {choice} kept since n is not constrained"
+            choice = min(alt, key=lambda m: models[m]["bic"])
+            left_out["k_s, n"] = f"the profile likelihood is flat in n (range {flat:.2f} in log L)"
+            reason += f"; {choice} kept since n is not constrained"
     for t, key in (("A", "k_a"), ("S", "k_s, n")):
-        if t in available and t not in best["terms"] and key not in left_out:
-            bigger = "+".join(x for x in TERMS if x in best["terms"] or x == t)
+        if t in available and t not in models[choice]["terms"] and key not in left_out:
+            bigger = "+".join(x for x in TERMS if x in models[choice]["terms"] or x == t)
             if bigger in models:
                 left_out[key] = (f"not supported by the data: BIC {models[choice]['bic']:.1f} for {choice} against "
                                  f"{models[bigger]['bic']:.1f} for {bigger}")
-    prob = best["problem"]
-    thetas = best["thetas"]
-    u, v = best["u"], best["v"]
-    # the reported chi-square figures are summed over the pixels once, from the residuals (the O(1) quadratic form
-    # loses digits to cancellation when the weights are huge; it is exact enough for the search, not for a report)
-    S = data.specular(10.0 ** u) if "S" in best["terms"] else np.zeros_like(data.y)
-    resid = data.y - thetas[:, 0] * data.A - thetas[:, 1] * data.D - thetas[:, 2] * S
+    return choice, reason, left_out
+
+
+def _model_image(data: MaterialData, thetas: np.ndarray, n: float | None) -> tuple[np.ndarray, np.ndarray]:
+    """(specular part, whole model) (P, 3) float64 of the linear parameters thetas (3, 3) and n (None: no S)."""
+    S = data.specular(n) if n is not None else np.zeros_like(data.y)
+    spec = thetas[:, 2] * S if n is not None else np.zeros_like(data.y)
+    return spec, thetas[:, 0] * data.A + thetas[:, 1] * data.D + spec
+
+
+def _optimum_summary(data: MaterialData, best: dict, v_hi: float) -> tuple[dict, dict, list[str], dict]:
+    """(optimum, chi-square figures, parameters at a prior bound, pixel sums for the invariants) of the chosen
+    model. The reported chi-square figures are summed over the pixels once, from the residuals."""
+    u, v, thetas = best["u"], best["v"], best["thetas"]
+    has_S = "S" in best["terms"]
+    spec, model = _model_image(data, thetas, 10.0 ** u if has_S else None)
+    resid = data.y - model
     varq = quantize_variance(data.var)
+    var = varq + 10.0 ** (2 * v)
     chi2_noise = float(np.sum(resid ** 2 / varq))
-    best["chi2"] = float(np.sum(resid ** 2 / (varq + 10.0 ** (2 * v))))
+    chi2 = float(np.sum(resid ** 2 / var))
     N = 3 * data.n_pixels
     dof = max(N - best["k"], 1)
-    optimum = {PARAM_NAMES[t]: thetas[:, TERMS.index(t)].tolist() for t in TERMS}
-    for t in TERMS:
-        if t not in best["terms"]:
-            optimum[PARAM_NAMES[t]] = [0.0, 0.0, 0.0]
-    optimum["n"] = 10.0 ** u if "S" in best["terms"] else None
+    optimum = {PARAM_NAMES[t]: (thetas[:, TERMS.index(t)] if t in best["terms"] else np.zeros(3)).tolist()
+               for t in TERMS}
+    optimum["n"] = 10.0 ** u if has_S else None
     optimum["sigma_model"] = 10.0 ** v
-    chi2 = {"chi2": best["chi2"], "dof": dof, "reduced_chi2": best["chi2"] / dof,
-            "chi2_noise_only": chi2_noise, "reduced_chi2_noise_only": chi2_noise / dof,
-            "aic": best["aic"], "bic": best["bic"], "neg_loglike": best["neg_loglike"]}
+    figures = {"chi2": chi2, "dof": dof, "reduced_chi2": chi2 / dof, "chi2_noise_only": chi2_noise,
+               "reduced_chi2_noise_only": chi2_noise / dof, "aic": best["aic"], "bic": best["bic"],
+               "neg_loglike": best["neg_loglike"]}
     at_bound = []
-    if "S" in best["terms"] and min(abs(u - math.log10(N_MIN)), abs(u - math.log10(N_MAX))) < 1e-3:
+    if has_S and min(abs(u - math.log10(N_MIN)), abs(u - math.log10(N_MAX))) < 1e-3:
         at_bound.append("n")
-    if abs(v - prob.v_hi) < 1e-3:
+    if abs(v - v_hi) < 1e-3:
         at_bound.append("sigma_model")
-    posterior, correlations, diagnostics = {}, {}, {"posterior": "not run"}
+    diffuse = float(np.sum(np.abs(model - spec)))
+    pixels = {"chi2": chi2, "neg_loglike": 0.5 * (chi2 + float(np.sum(np.log(var)))), "var": var,
+              "specular_fraction": float(np.sum(np.abs(spec))) / diffuse if diffuse > 0 else math.inf}
+    return optimum, figures, at_bound, pixels
+
+
+def _start_neg_loglike(data: MaterialData, terms: tuple[str, ...], var: np.ndarray) -> float | None:
+    """-log L of the BSDF-derived starting values restricted to the model's terms, with the optimum's variances
+    var (P, 3); None when the material carries no starting values or they lie outside the prior box."""
+    if data.start is None:
+        return None
+    th = np.where([t in terms for t in TERMS], data.start, 0.0)
+    n = data.n_start if "S" in terms else None
+    if np.any(th < 0) or np.any(th > K_MAX) or (n is not None and not N_MIN <= n <= N_MAX):
+        return None
+    _, model = _model_image(data, th, n)
+    return 0.5 * float(np.sum((data.y - model) ** 2 / var + np.log(var)))
+
+
+def _invariants(data: MaterialData, models: dict, choice: str, pixels: dict) -> tuple[dict, dict]:
+    """The fit's invariants (issue 12 item 2) and a flag {name: message} for each one broken (fit_material logs each
+    as a warning): the statistics' chi-square equals the pixel sum (CHI2_INVARIANT_TOL); -log L at the optimum is no
+    worse than at the starting values; every nlopt stage of every model ended well."""
+    best = models[choice]
+    flags: dict[str, str] = {}
+    stat, pix = best["chi2_statistics"], pixels["chi2"]
+    rel = abs(stat - pix) / max(abs(pix), 1e-300)
+    if not rel <= CHI2_INVARIANT_TOL:
+        flags["chi2_statistics_vs_pixels"] = (f"chi-square from the sufficient statistics {stat:.17g} differs from "
+                                              f"the pixel sum {pix:.17g} by {rel:.3g} relative (tolerance "
+                                              f"{CHI2_INVARIANT_TOL:g})")
+    start = _start_neg_loglike(data, best["terms"], pixels["var"])
+    worse = start is not None and pixels["neg_loglike"] > start + NLL_START_TOL * abs(start)
+    if worse:
+        flags["worse_than_start"] = (f"-log L at the optimum {pixels['neg_loglike']:.10g} is worse than at the "
+                                     f"BSDF-derived starting values {start:.10g}")
+    failed = {m: models[m]["failures"] for m in models if models[m]["failures"]}
+    if failed:
+        flags["optimizer"] = "; ".join(f"{m}: {', '.join(f)}" for m, f in failed.items())
+    invariants = {"chi2_statistics": stat, "chi2_pixels": pix, "chi2_relative_difference": rel,
+                  "neg_loglike_optimum": pixels["neg_loglike"], "neg_loglike_start": start,
+                  "nlopt": {m: models[m]["nlopt"] for m in models}}
+    return invariants, flags
+
+
+def fit_material(data: MaterialData, config: FitConfig = FitConfig(), progress=None) -> FitResult:
+    """Optimum, model choice and posterior of the Phong parameters of one material."""
+    t0 = time.perf_counter()
+    stats = sufficient_stats(data)
+    t_stats = time.perf_counter() - t0
+    s_bounds = _sigma_bounds(data)
+    available, left_out = _available_terms(data, stats, s_bounds)
+    t1 = time.perf_counter()
+    models = _fit_models(data, stats, available, s_bounds, config)
+    choice, reason, left_out = _choose_model(models, available, left_out)
+    best = models[choice]
+    t_opt = time.perf_counter() - t1
+    optimum, figures, at_bound, pixels = _optimum_summary(data, best, best["problem"].v_hi)
+    best["chi2"] = figures["chi2"]
     t2 = time.perf_counter()
+    invariants, flags = _invariants(data, models, choice, pixels)
+    t_inv = time.perf_counter() - t2
+    posterior, correlations, diagnostics = {}, {}, {"posterior": "not run"}
+    t3 = time.perf_counter()
     if config.posterior:
-        posterior, correlations, diagnostics = _sample_posterior(prob, thetas, u, v, config, progress)
-    t_post = time.perf_counter() - t2
-    diagnostics["at_bound"] = at_bound
-    unresolved = unresolved_lobe(data)
-    if unresolved:
-        diagnostics["not_identifiable"] = unresolved
-    if at_bound:
-        diagnostics["at_bound_reason"] = (f"{', '.join(at_bound)} at the edge of its prior range: the data push it "
-                                          f"there, so its value and interval are not a measurement")
+        posterior, correlations, diagnostics = _sample_posterior(best["problem"], best["thetas"], best["u"],
+                                                                 best["v"], config, progress)
+        flags.update(diagnostics.pop("flags"))
+    t_post = time.perf_counter() - t3
+    diagnostics.update(_fit_notes(data, best, at_bound, pixels))
+    diagnostics["invariants"] = invariants
+    diagnostics["flags"] = flags
+    for name, msg in flags.items():  # loudly: every broken invariant is a warning as well as a flag
+        log.warning("material %r: %s: %s", data.material, name, msg)
     return FitResult(
         material=data.material, model=choice, reason=reason, left_out=left_out,
         models={m: {k: models[m][k] for k in ("k", "bic", "aic", "neg_loglike", "chi2", "evals")} for m in models},
-        optimum=optimum, posterior=posterior, correlations=correlations, chi2=chi2, diagnostics=diagnostics,
+        optimum=optimum, posterior=posterior, correlations=correlations, chi2=figures, diagnostics=diagnostics,
         n_pixels=data.n_pixels, ambient_kind=data.ambient_kind,
-        timings={"statistics_s": t_stats, "optimum_s": t_opt, "posterior_s": t_post,
+        timings={"statistics_s": t_stats, "optimum_s": t_opt, "invariants_s": t_inv, "posterior_s": t_post,
                  "evaluations": sum(models[m]["evals"] for m in models)})
+
+
+def _fit_notes(data: MaterialData, best: dict, at_bound: list[str], pixels: dict) -> dict:
+    """The diagnoses that qualify the numbers: parameters at a prior bound, an unresolved lobe, a specular term
+    that only absorbs a bias."""
+    notes: dict = {"at_bound": at_bound}
+    unresolved = unresolved_lobe(data)
+    if unresolved:
+        notes["not_identifiable"] = unresolved
+    if at_bound:
+        notes["at_bound_reason"] = (f"{', '.join(at_bound)} at the edge of its prior range: the data push it "
+                                    f"there, so its value and interval are not a measurement")
+    if "S" in best["terms"]:
+        frac = pixels["specular_fraction"]
+        notes["specular_fraction"] = _finite(frac)
+        if frac < TINY_SPECULAR:
+            notes["specular_absorbs_bias"] = (
+                f"the specular term is {frac:.2g} of the diffuse signal (below {TINY_SPECULAR:g}): BIC kept it to "
+                f"absorb a small systematic (such as Mitsuba's float32 bias), not a highlight")
+    return notes
 
 
 def unresolved_lobe(data: MaterialData) -> str:
@@ -911,49 +1059,23 @@ class LogPosterior:
         return np.where(np.isfinite(out), out, -np.inf)
 
 
-def _split_rhat(chains: np.ndarray) -> float:
-    """Rank-normalised split R-hat (Vehtari et al. 2021) of chains (n_chain, n_draw), max of bulk and folded."""
-    from scipy import stats as st
-
-    n = chains.shape[1] // 2
-    if n < 4:
-        return float("nan")
-    split = np.concatenate([chains[:, :n], chains[:, n:2 * n]])
-
-    def rhat(c):
-        r = st.rankdata(c.reshape(-1)).reshape(c.shape)
-        z = st.norm.ppf((r - 0.375) / (c.size + 0.25))
-        m = z.shape[1]
-        means = z.mean(axis=1)
-        B = m * means.var(ddof=1)
-        Wv = z.var(axis=1, ddof=1).mean()
-        return math.sqrt(((m - 1) / m * Wv + B / m) / Wv) if Wv > 0 else float("nan")
-
-    med = np.median(split)
-    return max(rhat(split), rhat(np.abs(split - med)))
-
-
 def _finite(x) -> float | None:
     """x as a float, None when it is NaN or infinite (fit.json holds no NaN)."""
     return float(x) if np.isfinite(x) else None
 
 
-def _sample_posterior(prob: ProfileLikelihood, thetas: np.ndarray, u: float, v: float, config: FitConfig, progress):
-    import emcee
-
-    lp = LogPosterior(prob)
+def _parameter_names(prob: ProfileLikelihood) -> list[str]:
     names = [f"{PARAM_NAMES[t]}.{c}" for t in prob.terms for c in "rgb"]
-    if prob.has_S:
-        names.append("log10_n")
-    names.append("log10_sigma_model")
-    x0 = np.concatenate([thetas[:, t] for t in prob.free] + ([np.array([u])] if prob.has_S else [])
-                        + [np.array([v])])
+    return names + (["log10_n"] if prob.has_S else []) + ["log10_sigma_model"]
+
+
+def _walker_start(lp: LogPosterior, x0: np.ndarray, prob: ProfileLikelihood, nw: int,
+                  rng: np.random.Generator) -> np.ndarray:
+    """(nw, ndim) starting walkers: the Laplace ball around the optimum x0, unless some direction is nearly flat (a
+    huge variance): then a diagonal ball with each spread capped at half the parameter's size, so no walker starts
+    far out where proposals could overflow; reflected into the prior box."""
     ndim = len(x0)
-    rng = np.random.default_rng(config.seed)
     cov = _laplace_covariance(lp, x0, prob)
-    nw = max(config.walkers, 2 * ndim + 2)
-    # the Laplace ball, unless some direction is nearly flat (a huge variance): then a diagonal ball with each
-    # spread capped at half the parameter's size, so no walker starts far out where proposals could overflow
     cap = 0.5 * (np.abs(x0) + 1e-6)
     sd = np.sqrt(np.diag(cov)) if cov is not None else np.full(ndim, np.inf)
     if cov is not None and np.all(np.isfinite(sd)) and np.all(sd <= cap):
@@ -967,29 +1089,30 @@ def _sample_posterior(prob: ProfileLikelihood, thetas: np.ndarray, u: float, v: 
     if prob.has_S:
         start[:, nlin] = np.clip(start[:, nlin], math.log10(N_MIN), math.log10(N_MAX))
     # a dimension whose spread collapsed (a parameter pinned at a bound) gets a small spread of its own, so the
-    # walkers are linearly independent; emcee's own check compares scales across parameters and is skipped below
+    # walkers are linearly independent; emcee's own check compares scales across parameters and is skipped
     spread = start.std(axis=0)
     tiny = spread <= 1e-9 * (np.abs(x0) + 1e-12)
     if np.any(tiny):
         start[:, tiny] = np.abs(x0[tiny] + 1e-6 * (np.abs(x0[tiny]) + 1e-9) * rng.standard_normal((nw, tiny.sum())))
-    # differential-evolution moves: on an 8-parameter rough-plastic posterior they cut the autocorrelation time from
-    # 161 to 50 steps against emcee's default stretch move; adding the snooker variant at 20% gave no smaller tau
-    # and 1.27x the median time on 3 materials x 2 seeds (benchmarks/bench_moves.py), so DE alone is the default
-    moves = {"de": [(emcee.moves.DEMove(), 1.0)],
-             "de+snooker": [(emcee.moves.DEMove(), 0.8), (emcee.moves.DESnookerMove(), 0.2)]}[config.moves]
-    sampler = emcee.EnsembleSampler(nw, ndim, lp, vectorize=True, moves=moves)
-    sampler.random_state = np.random.RandomState(config.seed).get_state()  # emcee's own generator, seeded
-    state = start
-    steps = 0
+    return start
+
+
+def _run_chain(sampler, start: np.ndarray, config: FitConfig, progress) -> tuple[int, bool, np.ndarray]:
+    """Run emcee in chunks of CHUNK steps until the chain is 50 autocorrelation times long (checked from
+    min(min_steps, max_steps) on) or exactly max_steps is reached: (steps, converged, tau (ndim,))."""
+    import emcee  # emcee stays inside the fitting functions (README: heavy dependencies where used)
+
+    first_check = min(config.min_steps, config.max_steps)
+    state, steps = start, 0
+    tau = np.full(start.shape[1], np.nan)
     converged = False
-    tau = np.full(ndim, np.nan)
-    chunk = 250
     while steps < config.max_steps:
-        state = sampler.run_mcmc(state, chunk, progress=False, skip_initial_state_check=True)
-        steps += chunk
+        n = min(CHUNK, config.max_steps - steps)
+        state = sampler.run_mcmc(state, n, progress=False, skip_initial_state_check=True)
+        steps += n
         if progress:
-            progress(min(steps, config.max_steps), config.max_steps)
-        if steps < config.min_steps:
+            progress(steps, config.max_steps)
+        if steps < first_check:
             continue
         try:
             tau = sampler.get_autocorr_time(tol=50)
@@ -999,17 +1122,68 @@ def _sample_posterior(prob: ProfileLikelihood, thetas: np.ndarray, u: float, v: 
             tau = sampler.get_autocorr_time(tol=0)
     if progress:
         progress(config.max_steps, config.max_steps)
-    if not np.any(np.isfinite(tau)):  # the cap came before min_steps: estimate tau anyway (reported as such)
-        tau = sampler.get_autocorr_time(tol=0)
-    # a parameter the walkers do not move (pinned at a bound) has no autocorrelation time (0/0): None in fit.json
-    tmax = float(np.max(tau[np.isfinite(tau)])) if np.any(np.isfinite(tau)) else float("nan")
+    return steps, converged, tau
+
+
+def _arviz_diagnostics(chain: np.ndarray, names: list[str], thin: int) -> dict:
+    """Rank-normalised split R-hat (max of bulk and folded) and bulk and tail ESS from ArviZ, per parameter, of the
+    chain (draws, walkers, ndim) thinned by `thin` (a fraction of tau: ArviZ's cost is per draw; the ESS of a
+    chain thinned below tau is that of the whole chain). The walkers are ArviZ's chains."""
+    import arviz as az  # ArviZ pulls in xarray and pandas (seconds to import): only the posterior needs it
+
+    x = np.ascontiguousarray(np.transpose(chain[::thin], (1, 0, 2)))  # (chain, draw, ndim)
+    out = {}
+    with np.errstate(invalid="ignore", divide="ignore"):
+        for i, name in enumerate(names):
+            xi = x[:, :, i]
+            out[name] = {"rhat": float(az.rhat(xi, method="rank")), "ess_bulk": float(az.ess(xi, method="bulk")),
+                         "ess_tail": float(az.ess(xi, method="tail"))}
+    return out
+
+
+def _chain_diagnostics(sampler, steps: int, converged: bool, tau: np.ndarray, names: list[str], config: FitConfig,
+                       nw: int) -> tuple[np.ndarray, dict, dict]:
+    """(the chain after burn-in (draws, walkers, ndim), diagnostics, flags): emcee's autocorrelation times, ArviZ's
+    R-hat and ESS, acceptance; parameters whose diagnostics are undefined (a walker set that does not move) are
+    None in the diagnostics and flagged."""
+    finite = np.isfinite(tau)
+    tmax = float(np.max(tau[finite])) if finite.any() else float("nan")
     burn = int(min(steps // 2, max(math.ceil(2 * tmax), steps // 5))) if np.isfinite(tmax) else steps // 2
     chain = sampler.get_chain(discard=burn)  # (steps, walkers, ndim)
-    flat = chain.reshape(-1, ndim)
-    ess = float(flat.shape[0] / tmax) if np.isfinite(tmax) and tmax > 0 else float("nan")
-    rhat = max(_split_rhat(chain[:, :, i].T) for i in range(ndim))
+    thin = max(1, int(tmax // 4)) if np.isfinite(tmax) else 1
+    per = _arviz_diagnostics(chain, names, thin)
+    rhats = [p["rhat"] for p in per.values() if np.isfinite(p["rhat"])]
+    ess = [p["ess_bulk"] for p in per.values() if np.isfinite(p["ess_bulk"])]
+    tails = [p["ess_tail"] for p in per.values() if np.isfinite(p["ess_tail"])]
+    rhat = max(rhats) if rhats else float("nan")
+    flags = {}
+    undefined = [n for n, p, t in zip(names, per.values(), tau) if not (np.isfinite(p["rhat"]) and np.isfinite(t))]
+    if undefined:
+        flags["chain_diagnostics_undefined"] = (f"R-hat or tau undefined for {', '.join(undefined)} (the walkers do "
+                                                f"not move it: pinned at a bound?)")
+    diagnostics = {"converged": converged, "steps": steps, "walkers": nw, "burn_in": burn, "thin_for_arviz": thin,
+                   "tau": {n_: _finite(t) for n_, t in zip(names, tau)}, "tau_max": _finite(tmax),
+                   "acceptance_fraction": float(np.mean(sampler.acceptance_fraction)),
+                   "ess": _finite(min(ess)) if ess else None, "ess_tail": _finite(min(tails)) if tails else None,
+                   "rhat_max": _finite(rhat), "rhat_below_1.01": bool(rhat < 1.01),
+                   "per_parameter": {n_: {k: _finite(v) for k, v in p.items()} for n_, p in per.items()},
+                   "estimators": "tau: emcee get_autocorr_time; R-hat (rank, split, bulk and folded) and ESS (bulk, "
+                                 "tail; minimum over the parameters): ArviZ " + _arviz_version(),
+                   "criterion": "chain longer than 50 autocorrelation times (emcee get_autocorr_time(tol=50))",
+                   "reason": "" if converged else f"cap of {config.max_steps} steps reached before 50 tau"}
+    return chain, diagnostics, flags
+
+
+def _arviz_version() -> str:
+    import arviz as az  # see _arviz_diagnostics
+
+    return az.__version__
+
+
+def _posterior_summary(flat: np.ndarray, names: list[str]) -> dict:
+    """Median, 68% and 95% intervals, std and stderr per parameter of the draws flat (draws, ndim); n and
+    sigma_model also in their own units."""
     q = np.percentile(flat, [2.5, 16, 50, 84, 97.5], axis=0)
-    samples = flat.copy()
     post = {}
     for i, name in enumerate(names):
         post[name] = {"median": float(q[2, i]), "ci68": [float(q[1, i]), float(q[3, i])],
@@ -1020,16 +1194,50 @@ def _sample_posterior(prob: ProfileLikelihood, thetas: np.ndarray, u: float, v: 
             p = post[col]
             post[key] = {"median": 10 ** p["median"], "ci68": [10 ** p["ci68"][0], 10 ** p["ci68"][1]],
                          "ci95": [10 ** p["ci95"][0], 10 ** p["ci95"][1]]}
-    corr = np.corrcoef(samples.T) if ndim > 1 else np.ones((1, 1))
-    diagnostics = {"converged": converged, "steps": steps, "walkers": nw, "burn_in": burn,
-                   "tau": {n_: _finite(t) for n_, t in zip(names, tau)}, "tau_max": _finite(tmax),
-                   "acceptance_fraction": float(np.mean(sampler.acceptance_fraction)),
-                   "ess": _finite(ess), "rhat_max": _finite(rhat), "rhat_below_1.01": bool(rhat < 1.01),
-                   "criterion": "chain longer than 50 autocorrelation times (emcee get_autocorr_time(tol=50))",
-                   "reason": "" if converged else f"cap of {config.max_steps} steps reached before 50 tau"}
-    correlations = {"names": names, "matrix": np.nan_to_num(corr).tolist(),
-                    "samples_thinned": samples[:: max(1, int(tmax // 2) if np.isfinite(tmax) else 1)][:4000].tolist()}
-    return post, correlations, diagnostics
+    return post
+
+
+def _correlations(flat: np.ndarray, names: list[str], tmax: float | None) -> tuple[dict, dict]:
+    """(correlations {names, matrix, samples_thinned}, flags): a correlation that is NaN (a parameter that does not
+    vary) is None, with a flag naming the parameters."""
+    ndim = flat.shape[1]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        corr = np.corrcoef(flat.T) if ndim > 1 else np.ones((1, 1))
+    bad = ~np.isfinite(corr)
+    flags = {}
+    if bad.any():
+        which = sorted({names[i] for i in np.nonzero(bad.any(axis=1))[0]})
+        flags["correlations_undefined"] = f"correlations of {', '.join(which)} are undefined (no variation): null"
+    matrix = [[_finite(c) for c in row] for row in corr]
+    step = max(1, int(tmax // 2)) if tmax else 1
+    return {"names": names, "matrix": matrix, "samples_thinned": flat[::step][:4000].tolist()}, flags
+
+
+def _sample_posterior(prob: ProfileLikelihood, thetas: np.ndarray, u: float, v: float, config: FitConfig, progress):
+    """(posterior summary, correlations, diagnostics with their 'flags') from emcee started around the optimum."""
+    import emcee  # see _run_chain
+
+    lp = LogPosterior(prob)
+    names = _parameter_names(prob)
+    x0 = np.concatenate([thetas[:, t] for t in prob.free] + ([np.array([u])] if prob.has_S else [])
+                        + [np.array([v])])
+    ndim = len(x0)
+    nw = max(config.walkers, 2 * ndim + 2)
+    start = _walker_start(lp, x0, prob, nw, np.random.default_rng(config.seed))
+    # differential-evolution moves: on an 8-parameter rough-plastic posterior they cut the autocorrelation time from
+    # 161 to 50 steps against emcee's default stretch move; adding the snooker variant at 20% gave no smaller tau
+    # and 1.27x the median time on 3 materials x 2 seeds (benchmarks/bench_moves.py), so DE alone is the default
+    moves = {"de": [(emcee.moves.DEMove(), 1.0)],
+             "de+snooker": [(emcee.moves.DEMove(), 0.8), (emcee.moves.DESnookerMove(), 0.2)]}[config.moves]
+    sampler = emcee.EnsembleSampler(nw, ndim, lp, vectorize=True, moves=moves)
+    sampler.random_state = np.random.RandomState(config.seed).get_state()  # emcee's own generator, seeded
+    steps, converged, tau = _run_chain(sampler, start, config, progress)
+    chain, diagnostics, flags = _chain_diagnostics(sampler, steps, converged, tau, names, config, nw)
+    flat = chain.reshape(-1, ndim)
+    correlations, cflags = _correlations(flat, names, diagnostics["tau_max"])
+    flags.update(cflags)
+    diagnostics["flags"] = flags
+    return _posterior_summary(flat, names), correlations, diagnostics
 
 
 def _laplace_covariance(lp: LogPosterior, x0: np.ndarray, prob: ProfileLikelihood):

@@ -160,7 +160,7 @@ def _param_rows(fit) -> list[tuple[str, str, str, str, str]]:
 
 def _correlations(fit, threshold=0.1) -> list[tuple[str, str, float]]:
     names = fit.correlations.get("names") or []
-    m = np.array(fit.correlations.get("matrix") or [])
+    m = np.array(fit.correlations.get("matrix") or [], dtype=float)  # an undefined (null) correlation is NaN
     out = []
     for i in range(len(names)):
         for j in range(i + 1, len(names)):
