@@ -1,0 +1,84 @@
+"""Every Phong-exact material of every bundled scene (issue 12 item 3): a diffuse BSDF under delta lights with
+direct lighting only (the `direct` integrator, or `path` with max_depth 2), floors included, fitted through the CLI
+as a user would. Phong is exact there, so the fit must give K_D = rho / pi and model D; where BIC adds a specular
+term only to absorb Mitsuba's float32 bias, the term must stay below 1e-3 of the diffuse signal and be flagged."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import xml.etree.ElementTree as ET
+
+import pytest
+
+from phongval import cli
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+SCENES = os.path.join(ROOT, "reference_scenes")
+KD_RTOL = 5e-3  # issue 12 item 3: K_D = rho / pi within 0.5%
+TINY_SPECULAR = 1e-3  # issue 12 item 3: a specular term kept by BIC must stay below 1e-3 of the diffuse one
+DELTA_EMITTERS = {"point", "spot", "directional"}
+
+
+def phong_exact_materials(path: str) -> dict[str, list[float]]:
+    """{material id: rho} of the diffuse BSDFs of a scene whose every emitter is a delta light and whose
+    integrator computes direct lighting only; {} for any other scene. Read from the XML alone (the scene's own
+    statement of its BSDFs, lights and integrator), independently of phongval's scene loader."""
+    root = ET.parse(path).getroot()
+    integ = root.find("integrator")
+    kind = integ.get("type") if integ is not None else "path"
+    depth = {e.get("name"): e.get("value") for e in (integ if integ is not None else [])}.get("max_depth")
+    if not (kind == "direct" or (kind == "path" and depth == "2")):
+        return {}
+    emitters = [e.get("type") for e in root.iter("emitter")]
+    if not emitters or any(t not in DELTA_EMITTERS for t in emitters):
+        return {}
+    out = {}
+    for b in root.findall("bsdf"):
+        if b.get("type") != "diffuse":
+            continue
+        refl = {e.get("name"): e.get("value") for e in b if e.tag == "rgb"}.get("reflectance")
+        rho = [float(x) for x in refl.split(",")]
+        if max(rho) > 0:
+            out[b.get("id")] = rho
+    return out
+
+
+CASES = [(name, mat, rho) for name in sorted(os.listdir(SCENES)) if name.endswith(".xml")
+         for mat, rho in phong_exact_materials(os.path.join(SCENES, name)).items()]
+
+
+def test_the_case_list_covers_floors_and_objects():
+    # guards the selector itself, against a count by hand from the XML: of the 20 bundled scenes, 5 are not
+    # Phong-exact (area_light_room, diffuse_room_point, glass_mirror and plastic_and_clay_room trace max_depth
+    # 6-8; roughconductor_directional has a constant emitter); the other 15 hold 20 diffuse materials (15 floors,
+    # 5 clay objects)
+    assert len({c[0] for c in CASES}) == 15 and len(CASES) == 20, CASES
+    assert sum(c[1] == "floor_white" for c in CASES) == 15
+    assert ("diffuse_mesh_two_lights.xml", "floor_white", [0.5, 0.5, 0.5]) in CASES  # issue 12's floor
+
+
+@pytest.fixture(scope="module")
+def cache_dir(tmp_path_factory):
+    return str(tmp_path_factory.mktemp("refcache"))
+
+
+@pytest.mark.parametrize("name", sorted({c[0] for c in CASES}))
+def test_phong_exact_material_gives_rho_over_pi_and_model_d(tmp_path, monkeypatch, cache_dir, name):
+    monkeypatch.setenv("PHONGVAL_CACHE", cache_dir)
+    out = tmp_path / "fit.json"
+    assert cli.main(["fit", os.path.join(SCENES, name), "--resolution", "64x48", "--spp", "256", "--batches", "8",
+                     "--no-posterior", "--out", str(out)]) == 0
+    fitted = json.loads(out.read_text())["materials"]
+    for _, mat, rho in (c for c in CASES if c[0] == name):
+        m = fitted[mat]
+        kd = m["optimum"]["k_d"]
+        for c in range(3):
+            assert kd[c] == pytest.approx(rho[c] / math.pi, rel=KD_RTOL), (mat, c, kd, m["model"])
+        d = m["diagnostics"]
+        if m["model"] != "D":
+            # only a bias-absorbing specular term is allowed, and it must say so
+            assert m["model"] == "D+S" and d["specular_fraction"] < TINY_SPECULAR, (mat, m["model"], d)
+            assert "specular_absorbs_bias" in d, (mat, d)
+        assert not d["flags"], (mat, d["flags"])
