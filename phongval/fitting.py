@@ -65,6 +65,8 @@ TERMS = ("A", "D", "S")
 MODELS = ("D", "A+D", "D+S", "A+D+S")
 PARAM_NAMES = {"A": "k_a", "D": "k_d", "S": "k_s"}
 CHI2_INVARIANT_TOL = 1e-9  # issue 12: the statistics' chi-square equals the pixel sum at the optimum, relative
+GRAM_TOL = 1e-9  # each n-dependent Gram entry against its pixel sum, relative to the sum of its terms' magnitudes
+CHI2_PRECISION_FLAG = 0.1  # a chi-square rounding-limited beyond this (0.05 in log L) is flagged
 NLL_START_TOL = 1e-9  # relative slack of "-log L at the optimum is no worse than at the starting values"
 TINY_SPECULAR = 1e-3  # a specular term below this fraction of the diffuse signal absorbs a bias, not a highlight
 CHUNK = 250  # emcee steps between convergence checks (the last chunk is shortened to the cap)
@@ -722,8 +724,8 @@ def _run_stage(opt, x0: list, name: str, converged_codes: tuple[int, ...]) -> di
 
 def profile_optimum(problem: ProfileLikelihood, config: FitConfig, u_fixed: float = 0.0) -> ProfileOptimum:
     """The optimum over (u, v): GN_DIRECT_L over the box, then LN_BOBYQA from the best `starts` distinct points.
-    A stage that raises or ends with a failure code, a polish that stops at POLISH_EVALS, and a non-finite -log L
-    (replaced by 1e300 for the optimiser) are listed in `failures`."""
+    A stage that raises or ends with a failure code, the polish that gave the optimum stopping at POLISH_EVALS,
+    and a non-finite -log L (replaced by 1e300 for the optimiser) are listed in `failures`."""
     import nlopt  # see _run_stage
 
     dims = 2 if problem.has_S else 1
@@ -760,6 +762,7 @@ def profile_optimum(problem: ProfileLikelihood, config: FitConfig, u_fixed: floa
         if len(starts) >= config.starts:
             break
     best = (seen[0][0], seen[0][1])
+    best_stage = 0
     for i, x0 in enumerate(starts):
         loc = box(nlopt.opt(nlopt.LN_BOBYQA, dims))
         loc.set_xtol_abs(1e-10)
@@ -767,9 +770,12 @@ def profile_optimum(problem: ProfileLikelihood, config: FitConfig, u_fixed: floa
         loc.set_maxeval(POLISH_EVALS)
         first = len(seen)
         stages.append(_run_stage(loc, x0, f"polish {i + 1} LN_BOBYQA", (1, 2, 3, 4)))
-        if len(seen) > first:
-            best = min(best, min(seen[first:], key=lambda t: t[0]), key=lambda t: t[0])
-    failures += [f"{s['stage']}: {s['result']}" for s in stages if not s["ok"]]
+        if len(seen) > first and min(seen[first:], key=lambda t: t[0])[0] < best[0]:
+            best, best_stage = min(seen[first:], key=lambda t: t[0]), len(stages) - 1
+    # an nlopt failure anywhere is a flag; a polish stopped at its cap only when the optimum is its point (another
+    # polish that converged to a better point makes it harmless), and the global stage only if it failed
+    failures += [f"{s['stage']}: {s['result']}" for i, s in enumerate(stages)
+                 if not s["ok"] and (i == best_stage or s["result"] not in ("MAXEVAL_REACHED",))]
     x = best[1]
     u, v = (x[0], x[1]) if dims == 2 else (u_fixed, x[0])
     return ProfileOptimum(u=u, v=v, neg_loglike=best[0], stages=tuple(stages), failures=tuple(failures))
@@ -866,11 +872,12 @@ def _choose_model(models: dict, available: list[str], left_out: dict[str, str]) 
     return choice, reason, left_out
 
 
-def _model_image(data: MaterialData, thetas: np.ndarray, n: float | None) -> tuple[np.ndarray, np.ndarray]:
-    """(specular part, whole model) (P, 3) float64 of the linear parameters thetas (3, 3) and n (None: no S)."""
-    S = data.specular(n) if n is not None else np.zeros_like(data.y)
+def _model_image(data: MaterialData, thetas: np.ndarray, n: float | None):
+    """(S(n) or None, specular part, whole model), each (P, 3) float64, of the linear parameters thetas (3, 3) and
+    n (None: no S)."""
+    S = data.specular(n) if n is not None else None
     spec = thetas[:, 2] * S if n is not None else np.zeros_like(data.y)
-    return spec, thetas[:, 0] * data.A + thetas[:, 1] * data.D + spec
+    return S, spec, thetas[:, 0] * data.A + thetas[:, 1] * data.D + spec
 
 
 def _optimum_summary(data: MaterialData, best: dict, v_hi: float) -> tuple[dict, dict, list[str], dict]:
@@ -878,7 +885,7 @@ def _optimum_summary(data: MaterialData, best: dict, v_hi: float) -> tuple[dict,
     model. The reported chi-square figures are summed over the pixels once, from the residuals."""
     u, v, thetas = best["u"], best["v"], best["thetas"]
     has_S = "S" in best["terms"]
-    spec, model = _model_image(data, thetas, 10.0 ** u if has_S else None)
+    S, spec, model = _model_image(data, thetas, 10.0 ** u if has_S else None)
     resid = data.y - model
     varq = quantize_variance(data.var)
     var = varq + 10.0 ** (2 * v)
@@ -899,7 +906,7 @@ def _optimum_summary(data: MaterialData, best: dict, v_hi: float) -> tuple[dict,
     if abs(v - v_hi) < 1e-3:
         at_bound.append("sigma_model")
     diffuse = float(np.sum(np.abs(model - spec)))
-    pixels = {"chi2": chi2, "neg_loglike": 0.5 * (chi2 + float(np.sum(np.log(var)))), "var": var,
+    pixels = {"chi2": chi2, "S": S, "neg_loglike": 0.5 * (chi2 + float(np.sum(np.log(var)))), "var": var,
               "specular_fraction": float(np.sum(np.abs(spec))) / diffuse if diffuse > 0 else math.inf}
     return optimum, figures, at_bound, pixels
 
@@ -913,22 +920,66 @@ def _start_neg_loglike(data: MaterialData, terms: tuple[str, ...], var: np.ndarr
     n = data.n_start if "S" in terms else None
     if np.any(th < 0) or np.any(th > K_MAX) or (n is not None and not N_MIN <= n <= N_MAX):
         return None
-    _, model = _model_image(data, th, n)
+    _, _, model = _model_image(data, th, n)
     return 0.5 * float(np.sum((data.y - model) ** 2 / var + np.log(var)))
+
+
+def _gram_check(data: MaterialData, best: dict, S: np.ndarray | None) -> tuple[float, float, float]:
+    """At the optimum: (the worst relative error of an n-dependent Gram entry of the statistics against its pixel
+    sum, relative to the sum of its terms' magnitudes; the first-order change of chi-square those errors make at
+    the optimum's K; sum w r^2, the size of the sums the chi-square is formed from). S (P, 3): S(n) at the
+    optimum, None for a model without S."""
+    st = best["problem"].stats
+    u, s2 = best["u"] if S is not None else 0.0, 10.0 ** (2 * best["v"])
+    spec = np.empty((st.var_b.shape[0], 3, N_KINDS))
+    G, g, yy, lsc = np.empty((3, 3, 3)), np.empty((3, 3)), np.empty(3), np.empty(3)
+    _assemble(float(u), s2, *st.kernel_args(), S is not None, spec, G, g, yy, lsc)
+    if S is None:
+        return 0.0, 0.0, float(yy.sum())
+    w = 1.0 / (quantize_variance(data.var) + s2)
+    A = np.broadcast_to(data.A, data.y.shape)
+    r0 = data.y - st.theta0[:, 0] * A - st.theta0[:, 1] * data.D
+    Ss = S * np.exp(-lsc)  # the statistics' scaled S column
+    worst, dchi2 = 0.0, 0.0
+    d = best["thetas"] - st.theta0
+    for c in range(3):
+        ks = best["thetas"][c, 2] * math.exp(lsc[c])  # K_S on the scaled column
+        errs = []
+        for col, got in ((A[:, c], G[c, 0, 2]), (data.D[:, c], G[c, 1, 2]), (Ss[:, c], G[c, 2, 2]),
+                         (r0[:, c], g[c, 2])):
+            terms = w[:, c] * Ss[:, c] * col
+            mag = float(np.sum(np.abs(terms)))
+            errs.append(got - float(np.sum(terms)))
+            if mag > 0:
+                worst = max(worst, abs(errs[-1]) / mag)
+        dchi2 += abs(2 * ks * (d[c, 0] * errs[0] + d[c, 1] * errs[1]) + ks * ks * errs[2] - 2 * ks * errs[3])
+    return worst, dchi2, float(yy.sum())
 
 
 def _invariants(data: MaterialData, models: dict, choice: str, pixels: dict) -> tuple[dict, dict]:
     """The fit's invariants (issue 12 item 2) and a flag {name: message} for each one broken (fit_material logs each
-    as a warning): the statistics' chi-square equals the pixel sum (CHI2_INVARIANT_TOL); -log L at the optimum is no
-    worse than at the starting values; every nlopt stage of every model ended well."""
+    as a warning): every n-dependent Gram entry equals its pixel sum (GRAM_TOL); the statistics' chi-square
+    equals the pixel sum to CHI2_INVARIANT_TOL relative, beyond what the entries' own rounding makes of it (a
+    chi-square far below the signal is a difference of large sums: 'chi2_precision' says how far it can be
+    trusted, and a precision coarser than CHI2_PRECISION_FLAG is flagged); -log L at the optimum is no worse than
+    at the starting values; every nlopt stage of every model ended well."""
     best = models[choice]
     flags: dict[str, str] = {}
     stat, pix = best["chi2_statistics"], pixels["chi2"]
+    gram_err, dchi2, scale = _gram_check(data, best, pixels["S"])
+    if not gram_err <= GRAM_TOL:
+        flags["gram_vs_pixels"] = (f"an n-dependent Gram entry of the statistics differs from its pixel sum by "
+                                   f"{gram_err:.3g} of its terms' size (tolerance {GRAM_TOL:g})")
+    precision = 2 * dchi2 + 1e-14 * scale
     rel = abs(stat - pix) / max(abs(pix), 1e-300)
-    if not rel <= CHI2_INVARIANT_TOL:
+    if not abs(stat - pix) <= CHI2_INVARIANT_TOL * max(abs(pix), 1.0) + precision:
         flags["chi2_statistics_vs_pixels"] = (f"chi-square from the sufficient statistics {stat:.17g} differs from "
                                               f"the pixel sum {pix:.17g} by {rel:.3g} relative (tolerance "
-                                              f"{CHI2_INVARIANT_TOL:g})")
+                                              f"{CHI2_INVARIANT_TOL:g} + rounding {precision:.3g})")
+    if precision > CHI2_PRECISION_FLAG:
+        flags["statistics_precision"] = (f"the chi-square from the statistics is rounding-limited to +-{precision:.3g}"
+                                         f" (a fit far below its signal: sum w r^2 = {scale:.3g}); -log L differences "
+                                         f"below that, and the posterior's shape at that scale, are not resolved")
     start = _start_neg_loglike(data, best["terms"], pixels["var"])
     worse = start is not None and pixels["neg_loglike"] > start + NLL_START_TOL * abs(start)
     if worse:
@@ -938,6 +989,7 @@ def _invariants(data: MaterialData, models: dict, choice: str, pixels: dict) -> 
     if failed:
         flags["optimizer"] = "; ".join(f"{m}: {', '.join(f)}" for m, f in failed.items())
     invariants = {"chi2_statistics": stat, "chi2_pixels": pix, "chi2_relative_difference": rel,
+                  "chi2_precision": precision, "gram_relative_error": gram_err,
                   "neg_loglike_optimum": pixels["neg_loglike"], "neg_loglike_start": start,
                   "nlopt": {m: models[m]["nlopt"] for m in models}}
     return invariants, flags
@@ -1097,9 +1149,34 @@ def _walker_start(lp: LogPosterior, x0: np.ndarray, prob: ProfileLikelihood, nw:
     return start
 
 
+RHAT_MAX = 1.01  # the usual bar on rank-normalised split R-hat (Vehtari et al. 2021)
+
+
+def _burn_and_thin(tau: np.ndarray, steps: int) -> tuple[int, int]:
+    """(burn-in, thinning for ArviZ) of a chain of `steps` with autocorrelation times tau: burn max(2 tau, steps/5)
+    capped at steps/2; thin tau/4 (ArviZ's cost is per draw; thinning below tau keeps the ESS)."""
+    finite = np.isfinite(tau)
+    tmax = float(np.max(tau[finite])) if finite.any() else float("nan")
+    if not np.isfinite(tmax):
+        return steps // 2, 1
+    return int(min(steps // 2, max(math.ceil(2 * tmax), steps // 5))), max(1, int(tmax // 4))
+
+
+def _max_rhat(sampler, tau: np.ndarray, steps: int) -> float:
+    """The largest ArviZ R-hat over the parameters of the chain after burn-in (NaN for a parameter that does not
+    move is left out; NaN if none is defined)."""
+    burn, thin = _burn_and_thin(tau, steps)
+    chain = sampler.get_chain(discard=burn)
+    vals = [p["rhat"] for p in _arviz_diagnostics(chain, [str(i) for i in range(chain.shape[2])], thin,
+                                                    ess=False).values()]
+    vals = [v for v in vals if np.isfinite(v)]
+    return max(vals) if vals else float("nan")
+
+
 def _run_chain(sampler, start: np.ndarray, config: FitConfig, progress) -> tuple[int, bool, np.ndarray]:
-    """Run emcee in chunks of CHUNK steps until the chain is 50 autocorrelation times long (checked from
-    min(min_steps, max_steps) on) or exactly max_steps is reached: (steps, converged, tau (ndim,))."""
+    """Run emcee in chunks of CHUNK steps until the chain is converged -- 50 autocorrelation times long (emcee's
+    criterion) and every R-hat below RHAT_MAX (ArviZ), checked from min(min_steps, max_steps) on -- or exactly
+    max_steps is reached: (steps, converged, tau (ndim,))."""
     import emcee  # emcee stays inside the fitting functions (README: heavy dependencies where used)
 
     first_check = min(config.min_steps, config.max_steps)
@@ -1116,16 +1193,18 @@ def _run_chain(sampler, start: np.ndarray, config: FitConfig, progress) -> tuple
             continue
         try:
             tau = sampler.get_autocorr_time(tol=50)
-            converged = True
-            break
         except emcee.autocorr.AutocorrError:
             tau = sampler.get_autocorr_time(tol=0)
+            continue
+        if _max_rhat(sampler, tau, steps) < RHAT_MAX:
+            converged = True
+            break
     if progress:
         progress(config.max_steps, config.max_steps)
     return steps, converged, tau
 
 
-def _arviz_diagnostics(chain: np.ndarray, names: list[str], thin: int) -> dict:
+def _arviz_diagnostics(chain: np.ndarray, names: list[str], thin: int, ess: bool = True) -> dict:
     """Rank-normalised split R-hat (max of bulk and folded) and bulk and tail ESS from ArviZ, per parameter, of the
     chain (draws, walkers, ndim) thinned by `thin` (a fraction of tau: ArviZ's cost is per draw; the ESS of a
     chain thinned below tau is that of the whole chain). The walkers are ArviZ's chains."""
@@ -1136,8 +1215,9 @@ def _arviz_diagnostics(chain: np.ndarray, names: list[str], thin: int) -> dict:
     with np.errstate(invalid="ignore", divide="ignore"):
         for i, name in enumerate(names):
             xi = x[:, :, i]
-            out[name] = {"rhat": float(az.rhat(xi, method="rank")), "ess_bulk": float(az.ess(xi, method="bulk")),
-                         "ess_tail": float(az.ess(xi, method="tail"))}
+            out[name] = {"rhat": float(az.rhat(xi, method="rank"))}
+            if ess:
+                out[name].update(ess_bulk=float(az.ess(xi, method="bulk")), ess_tail=float(az.ess(xi, method="tail")))
     return out
 
 
@@ -1148,9 +1228,8 @@ def _chain_diagnostics(sampler, steps: int, converged: bool, tau: np.ndarray, na
     None in the diagnostics and flagged."""
     finite = np.isfinite(tau)
     tmax = float(np.max(tau[finite])) if finite.any() else float("nan")
-    burn = int(min(steps // 2, max(math.ceil(2 * tmax), steps // 5))) if np.isfinite(tmax) else steps // 2
+    burn, thin = _burn_and_thin(tau, steps)
     chain = sampler.get_chain(discard=burn)  # (steps, walkers, ndim)
-    thin = max(1, int(tmax // 4)) if np.isfinite(tmax) else 1
     per = _arviz_diagnostics(chain, names, thin)
     rhats = [p["rhat"] for p in per.values() if np.isfinite(p["rhat"])]
     ess = [p["ess_bulk"] for p in per.values() if np.isfinite(p["ess_bulk"])]
@@ -1165,12 +1244,15 @@ def _chain_diagnostics(sampler, steps: int, converged: bool, tau: np.ndarray, na
                    "tau": {n_: _finite(t) for n_, t in zip(names, tau)}, "tau_max": _finite(tmax),
                    "acceptance_fraction": float(np.mean(sampler.acceptance_fraction)),
                    "ess": _finite(min(ess)) if ess else None, "ess_tail": _finite(min(tails)) if tails else None,
-                   "rhat_max": _finite(rhat), "rhat_below_1.01": bool(rhat < 1.01),
+                   "rhat_max": _finite(rhat), "rhat_below_1.01": bool(rhat < RHAT_MAX),
                    "per_parameter": {n_: {k: _finite(v) for k, v in p.items()} for n_, p in per.items()},
                    "estimators": "tau: emcee get_autocorr_time; R-hat (rank, split, bulk and folded) and ESS (bulk, "
                                  "tail; minimum over the parameters): ArviZ " + _arviz_version(),
-                   "criterion": "chain longer than 50 autocorrelation times (emcee get_autocorr_time(tol=50))",
-                   "reason": "" if converged else f"cap of {config.max_steps} steps reached before 50 tau"}
+                   "criterion": f"chain longer than 50 autocorrelation times (emcee get_autocorr_time(tol=50)) and "
+                                f"every R-hat below {RHAT_MAX} (ArviZ)",
+                   "reason": "" if converged else (f"cap of {config.max_steps} steps reached before 50 tau "
+                                                   f"({50 * tmax:.0f} steps) with R-hat below {RHAT_MAX} (max "
+                                                   f"{rhat:.4f})")}
     return chain, diagnostics, flags
 
 

@@ -1,21 +1,24 @@
 """Fits you can trust (issue 12): the n-dependent Gram entries of a material the highlight misses, checked entry by
 entry against plain-NumPy pixel sums; the fit of a Phong-exact floor."""
 
+import dataclasses
 import math
 import os
 
 import numpy as np
 import pytest
-from scipy.optimize import nnls
 
 from phongval import fitting as F
 from phongval.reference import Reference
 from phongval.scene import PhongParams, load_scene
 from phongval.shading import compute_basis
 
+from pixel_sums import numpy_profile, numpy_specular
+
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SCENES = os.path.join(ROOT, "reference_scenes")
 CHI2_TOL = 1e-9  # issue 12 item 2: the profile chi-square from the statistics equals the pixel sum to 1e-9 relative
+GRAM_TOL = 1e-9  # each n-dependent Gram entry against its pixel sum, relative to its terms' magnitudes
 K_TOL = 1e-7  # the profile's K against scipy's NNLS of the weighted design matrix (NNLS's own tolerance ~1e-10)
 FLOOR_RHO = 0.5  # floor_white's reflectance in diffuse_mesh_two_lights.xml: Phong-exact K_D = rho / pi
 
@@ -35,39 +38,12 @@ def floor_data(sigma_rel=1e-4, seed=7, res=(64, 48), k=2):
     return F.material_data(scene, basis, ref, "floor_white", "direct")
 
 
-def numpy_specular(data, n):
-    """S_pc(n) (P, 3) in plain NumPy from MaterialData's arrays: sum over a pixel's samples and lights of
-    (V.R)^n w, with V.R = 1 - h; samples with V.R <= 0 add nothing."""
-    vr = 1.0 - data.h  # (S, n_l)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        f = np.where(vr > 0, np.exp(n * np.log(np.where(vr > 0, vr, 1.0))), 0.0)
-    contrib = np.einsum("sl,slc->sc", f, data.w)
-    out = np.zeros((data.n_pixels, 3))
-    np.add.at(out, data.spix, contrib)
-    return out
-
-
-def numpy_weights(data, s2):
-    """1 / (quantized variance + s2): the variance rounded to the nearest multiple of 0.1 in natural log (the
-    likelihood's definition, README 'Likelihood'), written out here independently of fitting.py."""
-    level = np.floor(np.log(data.var) / 0.1 + 0.5)
-    return 1.0 / (np.exp(level * 0.1) + s2)
-
-
-def numpy_profile(data, n, s2):
-    """Per channel, NNLS of the weighted design [D, S(n)] (columns scaled to unit norm: S is 1e-100 of D at large
-    n) against y: (K_D, K_S) (3, 2) and the chi-square, all from plain NumPy/SciPy."""
-    S = numpy_specular(data, n)
-    w = np.sqrt(numpy_weights(data, s2))
-    ks, chi2 = np.zeros((3, 2)), 0.0
-    for c in range(3):
-        X = np.stack([data.D[:, c], S[:, c]], 1) * w[:, c:c + 1]
-        norms = np.linalg.norm(X, axis=0)
-        norms[norms == 0] = 1.0
-        coef, _ = nnls(X / norms, data.y[:, c] * w[:, c])
-        ks[c] = coef / norms
-        chi2 += float(np.sum((data.y[:, c] * w[:, c] - X @ ks[c]) ** 2))
-    return ks, chi2
+def floor_data_sigma(sigma, seed=11):
+    """floor_data with Gaussian noise of absolute sigma and reference variance sigma^2 exactly (the fit's float32
+    floor bypassed)."""
+    data = floor_data(sigma_rel=0.0)
+    y = data.y + sigma * np.random.default_rng(seed).standard_normal(data.y.shape)
+    return dataclasses.replace(data, y=y, var=np.full_like(data.var, sigma ** 2))
 
 
 # n at segment edges of the interpolation in log10 n (half a decade each, from 0.1) and inside them, up to where
@@ -90,3 +66,170 @@ def test_floor_profile_equals_the_pixel_sum_at_every_n():
         S = numpy_specular(data, n)
         np.testing.assert_allclose(th[:, 2] * S.max(axis=0), ks[:, 1] * S.max(axis=0),
                                    atol=K_TOL * float(np.max(data.y)))
+
+
+# ------------------------------------------------------------------------------------- invariants (item 2)
+RECOVER_RTOL = 1e-6  # noiseless synthetic data: the parameters come back to 1e-6 relative (issue 4)
+SEGMENT_EDGES = (10 ** 0.5, 100.0)  # edges of the half-decade Chebyshev segments (from log10 0.1 = -1)
+
+
+def plastic_data(n_truth, sigma, res=(48, 36), k=2, seed=None):
+    """blue_plastic of roughplastic_sphere_spot.xml rendered by the caster with K_D, K_S and shininess n_truth,
+    with reference variance sigma^2 exactly (the fit's float32 floor bypassed, so sigma can be 1e-12); Gaussian
+    noise of that sigma when seed is given."""
+    scene = load_scene(os.path.join(SCENES, "roughplastic_sphere_spot.xml"), resolution=res)
+    basis = compute_basis(scene, supersample=k)
+    truth = PhongParams(k_d=[0.08, 0.11, 0.2], k_s=[0.3, 0.3, 0.3], shininess=n_truth)
+    params = [m.phong for m in scene.materials]
+    params[scene.material_index("blue_plastic")] = truth
+    img = basis.radiance(params)
+    if seed is not None:
+        img = img + sigma * np.random.default_rng(seed).standard_normal(img.shape)
+    data = F.material_data(scene, basis, Reference(mean=img, variance=np.full_like(img, sigma ** 2)),
+                           "blue_plastic", "direct")
+    return dataclasses.replace(data, var=np.full_like(data.var, sigma ** 2)), truth
+
+
+def assert_invariants_hold(r, allow=()):
+    """No flag but those in allow; the statistics' chi-square equals the pixel sum to CHI2_TOL relative (or to
+    the rounding the fit reports for a specular fit far below its signal); -log L no worse than the start."""
+    inv = r.diagnostics["invariants"]
+    assert set(r.diagnostics["flags"]) <= set(allow), r.diagnostics["flags"]
+    assert inv["gram_relative_error"] <= GRAM_TOL, inv
+    diff = abs(inv["chi2_statistics"] - inv["chi2_pixels"])
+    assert diff <= CHI2_TOL * max(inv["chi2_pixels"], 1.0) + inv["chi2_precision"], inv
+    # the rounding allowance is flagged whenever it could matter to the likelihood (more than 0.1 in chi-square)
+    assert ("statistics_precision" in r.diagnostics["flags"]) == (inv["chi2_precision"] > 0.1), inv
+    if "S" not in r.model:  # no allowance without the specular sums (a chi-square below 1 is compared absolutely)
+        assert diff <= CHI2_TOL * max(inv["chi2_pixels"], 1.0), inv
+    assert inv["neg_loglike_start"] is None or inv["neg_loglike_optimum"] <= inv["neg_loglike_start"], inv
+
+
+@pytest.mark.parametrize("n_truth", (0.1, *SEGMENT_EDGES, 36.15, 1e6))
+def test_noiseless_fit_at_prior_and_segment_edges(n_truth):
+    data, truth = plastic_data(n_truth, 1e-4)
+    r = F.fit_material(data, F.FitConfig(posterior=False))
+    assert_invariants_hold(r)
+    if n_truth == 1e6:
+        # (V.R)^1e6 is 1/e at V.R = 1 - 1e-6: no caster sample of this sphere comes that close, so the highlight is
+        # invisible and the fit must say so rather than invent K_S and n
+        assert r.model == "D" and "k_s, n" in r.left_out, (r.model, r.left_out)
+        np.testing.assert_allclose(r.optimum["k_d"], truth.k_d, rtol=RECOVER_RTOL)
+        return
+    assert r.model == "D+S", (r.model, r.reason)
+    for key in ("k_d", "k_s"):
+        np.testing.assert_allclose(r.optimum[key], getattr(truth, key), rtol=RECOVER_RTOL)
+    assert r.optimum["n"] == pytest.approx(n_truth, rel=RECOVER_RTOL)
+    assert ("n" in r.diagnostics["at_bound"]) == (n_truth == F.N_MIN)  # the prior's lower edge is reported
+
+
+SIGMAS = (1e-12, 1e-9, 1e-6, 1e-4, 1e-2, 1.0)
+
+
+@pytest.mark.parametrize("sigma", SIGMAS)
+def test_diffuse_fit_invariants_hold_for_reference_sigmas_from_1e_12_to_1(sigma):
+    # the floor's signal is ~0.2; sigma = 1 buries it, 1e-12 is below float64's view of it (the fit's sigma_model
+    # floor, 1e-6 of the rms signal, takes over): the statistics must equal the pixel sums all the way
+    data = floor_data_sigma(sigma)
+    r = F.fit_material(data, F.FitConfig(posterior=False))
+    assert_invariants_hold(r)
+    assert r.model == "D" or sigma >= 1.0, (r.model, r.reason)
+
+
+@pytest.mark.parametrize("sigma", SIGMAS)
+def test_specular_fit_invariants_hold_for_reference_sigmas_from_1e_12_to_1(sigma):
+    data, truth = plastic_data(30.0, sigma, seed=3)
+    r = F.fit_material(data, F.FitConfig(posterior=False))
+    # below sigma ~ 1e-5 a perfect specular fit is a chi-square of ~1e3 formed from sums of ~1e13: the fit must
+    # say that its statistics are rounding-limited there (measured: +-0.4..40 in chi-square at 1e-6..1e-12)
+    assert_invariants_hold(r, allow=("statistics_precision",) if sigma <= 1e-6 else ())
+    if sigma <= 1e-4:
+        # independent truth: each K_D within 10 sigma(K_D) of the truth; sigma(K_D) < sigma / sqrt(sum w D^2 /
+        # w) = sigma / |D| < sigma here (|D| > 1 over the sphere's pixels), and sigma_model >= 1e-6 of the rms
+        np.testing.assert_allclose(r.optimum["k_d"], truth.k_d, atol=10 * max(sigma, 1e-6), rtol=0)
+        assert r.model == "D+S"
+
+
+def test_a_wrong_statistic_is_flagged_and_logged(monkeypatch, caplog):
+    data, _ = plastic_data(30.0, 1e-3, seed=1)
+    real = F.sufficient_stats
+
+    def off_by_1e_6(d):  # sum w r^2 one part in a million too large: the chi-square no longer matches the pixels
+        st = real(d)
+        fixed = st.fixed.copy()
+        fixed[..., 5] *= 1 + 1e-6
+        return dataclasses.replace(st, fixed=fixed)
+
+    monkeypatch.setattr(F, "sufficient_stats", off_by_1e_6)
+    with caplog.at_level("WARNING", logger="phongval.fitting"):
+        r = F.fit_material(data, F.FitConfig(posterior=False))
+    assert "chi2_statistics_vs_pixels" in r.diagnostics["flags"]
+    assert any("chi2_statistics_vs_pixels" in rec.getMessage() for rec in caplog.records)
+
+
+def test_a_failed_optimizer_stage_and_a_bad_optimum_are_flagged(monkeypatch, caplog):
+    # truth = the scene's own BSDF-derived starting values, so -log L there is the noise minimum
+    scene = load_scene(os.path.join(SCENES, "roughplastic_sphere_spot.xml"), resolution=(48, 36))
+    basis = compute_basis(scene, supersample=2)
+    img = basis.radiance([m.phong for m in scene.materials])
+    sigma = 1e-4
+    img = img + sigma * np.random.default_rng(2).standard_normal(img.shape)
+    data = F.material_data(scene, basis, Reference(mean=img, variance=np.full_like(img, sigma ** 2)),
+                           "blue_plastic", "direct")
+    r = F.fit_material(data, F.FitConfig(posterior=False))
+    assert not r.diagnostics["flags"], r.diagnostics["flags"]  # the unbroken fit
+    real = F.ProfileLikelihood.neg_loglike
+    calls = {"n": 0}
+
+    def fails_once(self, u, v):  # the 5th evaluation (inside the global stage) raises
+        calls["n"] += 1
+        if calls["n"] == 5:
+            raise RuntimeError("broken objective")
+        return real(self, u, v)
+
+    monkeypatch.setattr(F.ProfileLikelihood, "neg_loglike", fails_once)
+    with caplog.at_level("WARNING", logger="phongval.fitting"):
+        r = F.fit_material(data, F.FitConfig(posterior=False))
+    flags = r.diagnostics["flags"]
+    assert "optimizer" in flags and "global GN_DIRECT_L: RuntimeError: broken objective" in flags["optimizer"], flags
+    assert any("optimizer" in rec.getMessage() for rec in caplog.records)
+    # an optimiser that cannot move (one global evaluation, polishes of 1 evaluation) stops at n = 10^2.5 against
+    # the truth 21.7: -log L there is worse than at the starting values (the truth)
+    monkeypatch.setattr(F.ProfileLikelihood, "neg_loglike", real)
+    monkeypatch.setattr(F, "POLISH_EVALS", 1)
+    caplog.clear()
+    with caplog.at_level("WARNING", logger="phongval.fitting"):
+        r = F.fit_material(data, F.FitConfig(posterior=False, global_evals=1, starts=1))
+    flags = r.diagnostics["flags"]
+    assert "worse_than_start" in flags, (flags, r.diagnostics["invariants"], r.optimum)
+    assert any("worse_than_start" in rec.getMessage() for rec in caplog.records)
+
+
+# ---------------------------------------------------------------------------- steps and convergence (item 4)
+def test_steps_cap_is_honoured_exactly_and_the_diagnosis_is_real():
+    data = floor_data(sigma_rel=1e-3)
+    # 610: not a multiple of the 250-step chunk, and below the default minimum of 1000 steps
+    short = F.fit_material(data, F.FitConfig(max_steps=610))
+    d = short.diagnostics
+    assert d["steps"] == 610 and d["burn_in"] < 610
+    # the criterion, recomputed from the reported numbers: converged means 50 tau (emcee) and R-hat < 1.01 (ArviZ)
+    assert d["converged"] == (610 >= 50 * d["tau_max"] and d["rhat_max"] < 1.01), d
+    assert d["converged"] or "cap of 610 steps" in d["reason"]
+    long = F.fit_material(data, F.FitConfig(max_steps=20000))
+    d = long.diagnostics
+    summary = {k: d[k] for k in ("rhat_max", "ess", "tau_max", "steps")}
+    assert d["converged"] and d["steps"] < 20000 and d["steps"] >= 50 * d["tau_max"], summary
+    assert d["steps"] % F.CHUNK == 0  # stopped at a check
+    assert d["rhat_max"] < 1.01 and d["ess"] >= 1000, summary  # ArviZ's split R-hat and bulk ESS  # ArviZ: split R-hat and bulk ESS of a converged chain
+    # the short chain's spread of K_D agrees with the long one's only roughly; the long one's median is within 3
+    # sigma of the truth rho / pi (an independent value)
+    post = long.posterior["k_d.g"]
+    assert abs(post["median"] - FLOOR_RHO / math.pi) < 3 * post["std"]
+
+
+def test_an_undefined_correlation_is_null_and_flagged():
+    flat = np.random.default_rng(0).standard_normal((500, 3))
+    flat[:, 1] = 0.25  # a parameter the walkers do not move
+    corr, flags = F._correlations(flat, ["a", "b", "c"], 10.0)
+    assert corr["matrix"][0][1] is None and corr["matrix"][1][1] is None and corr["matrix"][0][2] is not None
+    assert "correlations_undefined" in flags and "b" in flags["correlations_undefined"]
