@@ -7,6 +7,7 @@ every evaluation, (ii) lmfit (least_squares) on the same weighted residuals with
 optimum, and the posterior: effective samples and its wall time.
 
     bash tools/env.sh python benchmarks/bench_fit.py
+    bash tools/env.sh python benchmarks/bench_fit.py --invariants-only   # the invariants' share of a fit
 
 Targets (issue 4): the optimum at least 100x faster than (i); at least 1000 effective samples in at most 5 s.
 """
@@ -17,6 +18,7 @@ import argparse
 import math
 import os
 import sys
+import time
 
 import numpy as np
 
@@ -30,6 +32,8 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeat", type=int, default=5)
     ap.add_argument("--size", type=int, default=256)
+    ap.add_argument("--invariants-only", action="store_true",
+                    help="only the cost of the fit's invariants against the fit itself (issue 12 item 2)")
     args = ap.parse_args(argv)
 
     import lmfit
@@ -49,6 +53,9 @@ def main(argv=None) -> int:
           f"samples; medians of {args.repeat}")
 
     cfg = F.FitConfig(posterior=False)
+    invariant_costs(F, data, args.repeat)
+    if args.invariants_only:
+        return 0
     t_stats = median_time(lambda: F.sufficient_stats(data), args.repeat)
     stats = F.sufficient_stats(data)
     r = F.fit_material(data, cfg)
@@ -208,6 +215,24 @@ def main(argv=None) -> int:
           f"{t_plain / (t_one + t_stats):.0f}x (target >= 100); posterior {'meets' if d['ess'] >= 1000 and t_post <= 5 else 'MISSES'} "
           f">= 1000 ESS in <= 5 s")
     return 0
+
+
+def invariant_costs(F, data, repeat: int) -> None:
+    """The invariants' time (timings['invariants_s']: Gram entries and chi-square against pixel sums, -log L at the
+    starting values, nlopt codes) against the whole fit measured in the same runs, with and without the
+    posterior; medians and ranges over `repeat` fits after a warm-up (target: <= 5%)."""
+    for label, cfg in (("optimum only", F.FitConfig(posterior=False)), ("with posterior", F.FitConfig())):
+        F.fit_material(data, cfg)  # warm-up (JIT, ArviZ import)
+        inv, whole = [], []
+        for _ in range(repeat):
+            t0 = time.perf_counter()
+            r = F.fit_material(data, cfg)
+            whole.append(time.perf_counter() - t0)
+            inv.append(r.timings["invariants_s"])
+        ratio = np.array(inv) / np.array(whole)
+        print(f"invariants, fit {label}: {1e3 * np.median(inv):.2f} ms (range {1e3 * min(inv):.2f}-"
+              f"{1e3 * max(inv):.2f}) of a {np.median(whole):.3f} s fit (range {min(whole):.3f}-{max(whole):.3f}): "
+              f"RATIO {100 * np.median(ratio):.2f}% (range {100 * ratio.min():.2f}-{100 * ratio.max():.2f}%)")
 
 
 if __name__ == "__main__":

@@ -30,13 +30,14 @@ SCENES = sorted(f for f in os.listdir(EXTREME) if f.endswith(".xml"))
 # tolerance covers the reference noise of 64 spp in 8 batches at 48x36 and the caster's k = 4 pixel integral.
 RECOVER_RTOL = 2e-2
 # Not here, because Mitsuba's float32 reference is what departs (measured, see README "Stiff and extreme cases"):
-# scale_tiny.xml (Mitsuba renders the 1e-4 scene 2.2% darker than the 1e4 one; the caster's two images agree to
-# 1e-7) and narrow_spot.xml (Mitsuba's falloff ramp from a float32 cos of a 0.1 degree cone is off by a few percent).
-# Their fits must carry a diagnosis instead.
+# scale_tiny.xml's ground (Mitsuba renders the 1e-4 scene 2.2% darker than the 1e4 one; the caster's two images
+# agree to 1e-7) and narrow_spot.xml (Mitsuba's falloff ramp from a float32 cos of a 0.1 degree cone is off by a few
+# percent); and sharp_conductor.xml's mirror. Their fits must carry a diagnosis other than "not converged" instead.
 EXACT = {"grazing.xml": {"ground": 0.5}, "light_touching.xml": {"ground": 0.5},
-         "far_light.xml": {"ground": 0.5, "clay": 0.6},
-         "scale_huge.xml": {"ground": 0.5, "clay": 0.7}, "black_white.xml": {"ground": 0.5, "white": 1.0},
-         "dynamic_range.xml": {"clay": 0.6}, "degenerate_mesh.xml": {"clay": 0.5}}
+         "far_light.xml": {"ground": 0.5, "clay": 0.6}, "scale_tiny.xml": {"clay": 0.7},
+         "scale_huge.xml": {"ground": 0.5, "clay": 0.7}, "black_white.xml": {"ground": 0.5, "white": 1.0, "black": 0.0},
+         "dynamic_range.xml": {"clay": 0.6}, "degenerate_mesh.xml": {"clay": 0.5},
+         "sharp_conductor.xml": {"floor_grey": 0.5}}
 DEPARTS = 2.0  # reduced chi-square (noise only) above which a fit reports that the model departs from the data
 
 
@@ -72,8 +73,10 @@ def _diagnosed(m: dict) -> list[str]:
 def test_validate_stays_finite_and_recovers_or_diagnoses(tmp_path, monkeypatch, name):
     monkeypatch.setenv("PHONGVAL_CACHE", str(tmp_path / "cache"))
     out = tmp_path / "rep"
+    # the default --steps (5000): every Phong-exact fit here converges by 4000 steps (measured), so convergence is
+    # tested, not excused
     rc = cli.main(["validate", os.path.join(EXTREME, name), "--resolution", "48x36", "--spp", "64", "--batches",
-                   "8", "--steps", "600", "--out", str(out)])
+                   "8", "--out", str(out)])
     assert rc == 0
     doc = json.loads((out / "fit.json").read_text())
     bad = [(p, v) for p, v in _numbers(doc) if not math.isfinite(v)]
@@ -83,11 +86,19 @@ def test_validate_stays_finite_and_recovers_or_diagnoses(tmp_path, monkeypatch, 
     for mat, m in fitted.items():
         rho = EXACT.get(name, {}).get(mat)
         kd = m["optimum"]["k_d"][1]
+        d = m["diagnostics"]
+        # the convergence diagnosis is the stated criterion, recomputed from the reported numbers
+        assert d["converged"] == (d["steps"] >= 50 * d["tau_max"] and d["rhat_max"] < 1.01), (mat, d)
+        assert not d["flags"], (mat, d["flags"])
         if rho is not None:
             assert kd == pytest.approx(rho / math.pi, rel=RECOVER_RTOL, abs=1e-6), (mat, kd, m["model"])
+            assert m["model"] == "D", (mat, m["model"], m["model_reason"])
+            # a black material sits at the prior's edge K_D = 0, where the walkers explore a half-normal and mix
+            # slowly (tau ~ 240): there only the answer is checked
+            assert d["converged"] or rho == 0, (mat, d["reason"])
         else:
-            # not Phong-exact: the numbers must come with a diagnosis
-            assert _diagnosed(m), (mat, m["diagnostics"], m["chi2"])
+            # not Phong-exact: the numbers must come with a real diagnosis, not only an unfinished chain
+            assert [x for x in _diagnosed(m) if x != "not converged"], (mat, m["diagnostics"], m["chi2"])
     for mat, why in doc["not_fitted"].items():
         assert why and "\n" not in why
 

@@ -16,6 +16,8 @@ from phongval.reference import Reference, ReferenceCache, render_reference
 from phongval.scene import PhongParams, load_scene
 from phongval.shading import compute_basis
 
+from pixel_sums import numpy_neg_loglike, numpy_specular, numpy_weights
+
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SCENES = os.path.join(ROOT, "reference_scenes")
 STATS_TOL = 1e-9  # issue 4: the tabulated statistics equal the direct pixel sum to 1e-9 relative
@@ -39,11 +41,8 @@ PLASTIC = PhongParams(k_d=[0.08, 0.11, 0.2], k_s=[0.3, 0.3, 0.3], shininess=30.0
 
 
 def direct_neg_loglike(data, theta, n, s2):
-    """-log L summed pixel by pixel (the definition the statistics must reproduce)."""
-    S = data.specular(n)
-    model = theta[:, 0] * data.A + theta[:, 1] * data.D + theta[:, 2] * S
-    var = F.quantize_variance(data.var) + s2
-    return 0.5 * float(np.sum((data.y - model) ** 2 / var + np.log(var)))
+    """-log L summed pixel by pixel in plain NumPy (tests/pixel_sums.py, independent of fitting.py's helpers)."""
+    return numpy_neg_loglike(data, theta, n, s2)
 
 
 def test_statistics_equal_the_direct_pixel_sum():
@@ -64,8 +63,8 @@ def test_statistics_equal_the_direct_pixel_sum():
 
     n, s2 = 25.0, 1e-7
     th, _, _ = prob.linear(math.log10(n), 0.5 * math.log10(s2))
-    w = 1 / np.sqrt(F.quantize_variance(data.var) + s2)
-    S = data.specular(n)
+    w = np.sqrt(numpy_weights(data, s2))
+    S = numpy_specular(data, n)
     for c in range(3):
         X = np.stack([np.full(data.n_pixels, data.A[c]), data.D[:, c], S[:, c]], 1) * w[:, c:c + 1]
         ref, _ = nnls(X, data.y[:, c] * w[:, c])
