@@ -19,6 +19,7 @@ SCENES = os.path.join(ROOT, "reference_scenes")
 KD_RTOL = 5e-3  # issue 12 item 3: K_D = rho / pi within 0.5%
 TINY_SPECULAR = 1e-3  # issue 12 item 3: a specular term kept by BIC must stay below 1e-3 of the diffuse one
 DELTA_EMITTERS = {"point", "spot", "directional"}
+ISSUE_12_SCENE = "diffuse_mesh_two_lights.xml"  # its floor fitted K_D = 0, K_S = 1e16 (issue 12)
 
 
 def phong_exact_materials(path: str) -> dict[str, list[float]]:
@@ -68,8 +69,11 @@ def cache_dir(tmp_path_factory):
 def test_phong_exact_material_gives_rho_over_pi_and_model_d(tmp_path, monkeypatch, cache_dir, name):
     monkeypatch.setenv("PHONGVAL_CACHE", cache_dir)
     out = tmp_path / "fit.json"
-    assert cli.main(["fit", os.path.join(SCENES, name), "--resolution", "64x48", "--spp", "256", "--batches", "8",
-                     "--no-posterior", "--out", str(out)]) == 0
+    # small images, except issue 12's own case at the scene's own 160x120 (at 64x48 its floor fitted right before
+    # the fix too; the clay spheres of diffuse_directional and diffuse_spot fitted D+S with K_S ~ 1e-4 there)
+    res = [] if name == ISSUE_12_SCENE else ["--resolution", "64x48"]
+    assert cli.main(["fit", os.path.join(SCENES, name), *res, "--spp", "256", "--batches", "16", "--no-posterior",
+                     "--out", str(out)]) == 0
     fitted = json.loads(out.read_text())["materials"]
     for _, mat, rho in (c for c in CASES if c[0] == name):
         m = fitted[mat]
