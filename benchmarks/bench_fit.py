@@ -69,7 +69,7 @@ def main(argv=None) -> int:
 
     t_one = median_time(one_model, args.repeat)
     opt, evals = one_model()
-    u, v, nll = opt.u, opt.v, opt.neg_loglike
+    u, nll = opt.u, opt.neg_loglike
     t_all = median_time(lambda: F.fit_material(data, cfg), args.repeat)
 
     # (i) plain all-parameter nlopt fit, re-shading the pixels at every evaluation

@@ -13,8 +13,9 @@ Sufficient statistics. The reference variances are quantized to bins of VARIANCE
 than their own uncertainty (a variance from B batches is uncertain by sqrt(2/(B-1)), 37% for B = 16) -- and
 the likelihood is defined with the quantized values. Within a bin every weight 1/(sigma_b^2 + sigma_model^2) is the
 same, so the Gram sums sum_p b_p b_p^T, sum_p b_p r_p and sum_p r_p^2 per (bin, channel) are exact; r = y - theta0 . b
-is the residual about a first linear solution, so that a chi-square is a sum of small numbers even when the noise is
-1e-12 of the signal. Only the entries with S(n) depend on n. Where the highlight misses the material, they fall by
+is the residual about a first linear solution (K_A, K_D without S), so that the chi-square of a diffuse fit is a sum
+of small numbers even when the noise is 1e-12 of the signal (a specular fit far below its signal remains a
+difference of large sums: see "Invariants"). Only the entries with S(n) depend on n. Where the highlight misses the material, they fall by
 hundreds of decades across n (S ~ exp(n max log V.R)): a polynomial in log10 n cannot follow that even relative to
 its own segment, and the Gram the optimiser saw was not the data's (issue 12: K_S = 1e16 on a diffuse floor). So
 each is stored as log V(n) = env n + F(log10 n), with env the exact envelope slope of its largest sample and F
@@ -27,10 +28,18 @@ Optimum (variable projection). For fixed (n, sigma_model) the linear K >= 0 solv
 squares exactly (all active sets are enumerated), so nlopt searches only log10 n and log10 sigma_model: a global
 stage (GN_DIRECT_L, deterministic) and local polishes (LN_BOBYQA) from the best points found.
 
+Invariants (issue 12), checked in every fit at the optimum and recorded in diagnostics.invariants, each broken one a
+flag in diagnostics.flags and a logging warning: every n-dependent Gram entry equals its pixel sum (GRAM_TOL); the
+statistics' chi-square equals the pixel sum to CHI2_INVARIANT_TOL beyond the rounding its entries' measured errors
+make of it at the optimum's K (chi2_precision, flagged when above CHI2_PRECISION_FLAG); -log L at the optimum is
+no worse than at the BSDF-derived starting values; no nlopt stage failed; no correlation is undefined. Their cost
+is under 1% of a fit (benchmarks/bench_fit.py --invariants-only).
+
 Posterior (emcee, differential-evolution moves). Flat priors on 0 <= K <= K_MAX, log-uniform on n in [N_MIN, N_MAX] and on
 sigma_model in [SIGMA_MODEL_FLOOR x median noise, 10 x the rms signal]; walkers start in a ball around the optimum
-shaped by the Laplace approximation; the run stops when the chain is longer than 50 autocorrelation times (emcee's
-own criterion) or at a cap, which is reported as not converged.
+shaped by the Laplace approximation; the run stops when it has converged -- the chain is longer than 50
+autocorrelation times (emcee's own criterion) and every rank-normalised split R-hat is below 1.01 (ArviZ) -- or at
+exactly the cap of max_steps, which is reported as not converged. ESS (bulk and tail) is ArviZ's.
 
 Leaving out what the data cannot support: a term whose basis column is (nearly) zero on the material's pixels is
 fixed at 0 with the reason (no highlight visible -> K_S and n; no ambient light and a direct reference -> K_A); the
@@ -52,8 +61,8 @@ from .errors import InputError, PhongvalError
 from .regress import F32_FLOOR  # the relative float32 rounding floor of Mitsuba's film, one value for both
 
 __all__ = ["MaterialData", "material_data", "SufficientStats", "sufficient_stats", "quantize_variance", "FitConfig",
-           "FitResult", "fit_material", "ProfileLikelihood", "LogPosterior", "profile_optimum", "N_MIN", "N_MAX",
-           "VARIANCE_BIN", "MODELS"]
+           "FitResult", "fit_material", "ProfileLikelihood", "ProfileOptimum", "LogPosterior", "profile_optimum",
+           "N_MIN", "N_MAX", "VARIANCE_BIN", "MODELS", "CHUNK", "RHAT_MAX", "CHI2_INVARIANT_TOL", "GRAM_TOL"]
 
 N_MIN, N_MAX = 0.1, 1e6
 K_MAX = 1e6  # upper end of the flat prior on every K (far above any physical value)
