@@ -418,6 +418,26 @@ def _spec_at(cheb, u, u_lo, width, out):
 
 
 @nb.njit(cache=True)
+def _add_specular(w, b, c, t, n, env, spec, G, g):
+    """Add entry (bin b, channel c)'s n-dependent sums, weight w, to G[c] and g[c], each as exp of its log less the
+    channel's scale (that of bin t's S S): slopes and logs are differenced first, so the dominant entry is exact."""
+    for k in range(N_KINDS):
+        if env[b, c, k] > -np.inf:
+            half = 0.5 * KIND_POWER[k]
+            v = w * math.exp((env[b, c, k] - half * env[t, c, 2]) * n + spec[b, c, k] - half * spec[t, c, 2])
+            if k == 0:
+                G[c, 0, 2] += v
+            elif k == 1:
+                G[c, 1, 2] += v
+            elif k == 2:
+                G[c, 2, 2] += v
+            elif k == 3:
+                g[c, 2] += v
+            else:
+                g[c, 2] -= v
+
+
+@nb.njit(cache=True)
 def _assemble(u, s2, e_chan, e_bin, e_var, e_count, e_fixed, theta0, env, cheb, u_lo, width, has_S, spec, G, g,
               yy, lsc):
     """Weighted Gram G (3, 3, 3) [channel, term, term], g (3, 3) = sum w b r, yy (3,) = sum w r^2 over the occupied
@@ -458,25 +478,8 @@ def _assemble(u, s2, e_chan, e_bin, e_var, e_count, e_fixed, theta0, env, cheb, 
         g[c, 0] += w * f[3]
         g[c, 1] += w * f[4]
         yy[c] += w * f[5]
-        t = top[c]
-        if t >= 0:
-            b = e_bin[e]
-            # log of each entry less its scale: slopes and logs differenced first, so the dominant entry is exact
-            for k in range(N_KINDS):
-                if env[b, c, k] > -np.inf:
-                    half = 0.5 * KIND_POWER[k]
-                    rel = (env[b, c, k] - half * env[t, c, 2]) * n + spec[b, c, k] - half * spec[t, c, 2]
-                    v = w * math.exp(rel)
-                    if k == 0:
-                        G[c, 0, 2] += v
-                    elif k == 1:
-                        G[c, 1, 2] += v
-                    elif k == 2:
-                        G[c, 2, 2] += v
-                    elif k == 3:
-                        g[c, 2] += v
-                    else:
-                        g[c, 2] -= v
+        if top[c] >= 0:
+            _add_specular(w, e_bin[e], c, top[c], n, env, spec, G, g)
     for c in range(3):
         G[c, 1, 0] = G[c, 0, 1]
         G[c, 2, 0] = G[c, 0, 2]
