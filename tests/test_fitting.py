@@ -1,7 +1,6 @@
 """Fitting: the O(1) statistics against direct pixel sums, recovery of known parameters, variable projection
 against a plain all-parameter fit, interval coverage, and fits of Mitsuba references."""
 
-import dataclasses
 import json
 import math
 import os
@@ -117,32 +116,42 @@ def _one_thread():
     numba.set_num_threads(1)  # two worker processes on two cores: no oversubscription
 
 
+COVERAGE_SEEDS = 400
+COVER68_TOL, COVER95_TOL = 0.03, 0.02  # issue 12 item 4: 68% +- 3 and 95% +- 2 percentage points
+
+
 def _coverage_one(seed):
     data = synthetic("roughplastic_sphere_spot.xml", "blue_plastic", PLASTIC, 4e-3, seed=seed, res=(32, 24), k=1)
-    r = F.fit_material(data, F.FitConfig(walkers=32, min_steps=800, max_steps=800, seed=seed))
+    # chains run to convergence (50 tau and R-hat < 1.01, default cap): with a fixed 800 steps (16 tau) the 68%
+    # intervals covered the truth only 62.5-65.2% of the time (issue 12)
+    r = F.fit_material(data, F.FitConfig(walkers=32, seed=seed))
     truth = {"k_d.g": PLASTIC.k_d[1], "k_s.g": PLASTIC.k_s[1], "log10_n": math.log10(PLASTIC.shininess)}
     out = {}
     for key, t in truth.items():
         p = r.posterior[key]
         out[key] = (p["ci68"][0] <= t <= p["ci68"][1], p["ci95"][0] <= t <= p["ci95"][1])
-    return r.model, out
+    return r.model, out, r.diagnostics["converged"]
 
 
 @pytest.mark.slow
 def test_posterior_intervals_cover_the_truth():
-    # 400 independent noise draws; the 68% and 95% credible intervals must cover the truth within 6 and 4
-    # percentage points of nominal (issue 4). Runs on both cores.
+    # COVERAGE_SEEDS independent noise draws, each chain run to convergence; the 68% and 95% credible intervals must
+    # cover the truth within 3 and 2 percentage points of nominal (issue 12). The seeds are fixed, so the outcome is
+    # deterministic; the binomial spread of a coverage over 400 draws is 2.3 points at 68% and 1.1 at 95%, so the
+    # bands are 1.3 and 1.8 of those: a true coverage of 64% would be caught about 2 times in 3. Both cores.
     from concurrent.futures import ProcessPoolExecutor
 
     with ProcessPoolExecutor(2, initializer=_one_thread) as pool:
-        results = list(pool.map(_coverage_one, range(400), chunksize=10))
-    assert all(model == "D+S" for model, _ in results)
+        results = list(pool.map(_coverage_one, range(COVERAGE_SEEDS), chunksize=10))
+    assert all(model == "D+S" for model, _, _ in results)
+    assert np.mean([conv for _, _, conv in results]) >= 0.99
     for key in ("k_d.g", "k_s.g", "log10_n"):
-        c68 = np.mean([out[key][0] for _, out in results])
-        c95 = np.mean([out[key][1] for _, out in results])
-        print(f"coverage {key}: 68% interval {100 * c68:.1f}%, 95% interval {100 * c95:.1f}% over 400 seeds")
-        assert abs(c68 - 0.68) <= 0.06, (key, c68)
-        assert abs(c95 - 0.95) <= 0.04, (key, c95)
+        c68 = np.mean([out[key][0] for _, out, _ in results])
+        c95 = np.mean([out[key][1] for _, out, _ in results])
+        print(f"coverage {key}: 68% interval {100 * c68:.1f}%, 95% interval {100 * c95:.1f}% over "
+              f"{COVERAGE_SEEDS} seeds")
+        assert abs(c68 - 0.68) <= COVER68_TOL, (key, c68)
+        assert abs(c95 - 0.95) <= COVER95_TOL, (key, c95)
 
 
 @pytest.fixture(scope="module")
