@@ -122,8 +122,9 @@ COVER68_TOL, COVER95_TOL = 0.03, 0.02  # issue 12 item 4: 68% +- 3 and 95% +- 2 
 
 def _coverage_one(seed):
     data = synthetic("roughplastic_sphere_spot.xml", "blue_plastic", PLASTIC, 4e-3, seed=seed, res=(32, 24), k=1)
-    # chains run to convergence (50 tau and R-hat < 1.01, default cap): with a fixed 800 steps (16 tau) the 68%
-    # intervals covered the truth only 62.5-65.2% of the time (issue 12)
+    # chains run to convergence (50 tau and R-hat < 1.01, the default cap): the intervals the default fit reports.
+    # (Issue 12 quoted 62.5-65.2% for 68% from another setup; here 400 seeds at a fixed 800 steps, not converged,
+    # give 68-70% with the code before and after issue 12.)
     r = F.fit_material(data, F.FitConfig(walkers=32, seed=seed))
     truth = {"k_d.g": PLASTIC.k_d[1], "k_s.g": PLASTIC.k_s[1], "log10_n": math.log10(PLASTIC.shininess)}
     out = {}
