@@ -1,7 +1,6 @@
 """Fitting: the O(1) statistics against direct pixel sums, recovery of known parameters, variable projection
 against a plain all-parameter fit, interval coverage, and fits of Mitsuba references."""
 
-import dataclasses
 import json
 import math
 import os
@@ -15,6 +14,8 @@ from phongval import fitting as F
 from phongval.reference import Reference, ReferenceCache, render_reference
 from phongval.scene import PhongParams, load_scene
 from phongval.shading import compute_basis
+
+from pixel_sums import numpy_neg_loglike, numpy_specular, numpy_weights
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SCENES = os.path.join(ROOT, "reference_scenes")
@@ -39,18 +40,15 @@ PLASTIC = PhongParams(k_d=[0.08, 0.11, 0.2], k_s=[0.3, 0.3, 0.3], shininess=30.0
 
 
 def direct_neg_loglike(data, theta, n, s2):
-    """-log L summed pixel by pixel (the definition the statistics must reproduce)."""
-    S = data.specular(n)
-    model = theta[:, 0] * data.A + theta[:, 1] * data.D + theta[:, 2] * S
-    var = F.quantize_variance(data.var) + s2
-    return 0.5 * float(np.sum((data.y - model) ** 2 / var + np.log(var)))
+    """-log L summed pixel by pixel in plain NumPy (tests/pixel_sums.py, independent of fitting.py's helpers)."""
+    return numpy_neg_loglike(data, theta, n, s2)
 
 
 def test_statistics_equal_the_direct_pixel_sum():
     data = synthetic("roughconductor_directional.xml", "gold", GOLD, 1e-3, seed=1)
     stats = F.sufficient_stats(data)
-    prob = F._Problem(stats, ("A", "D", "S"), (1e-5, 1.0))
-    lp = F._LogPosterior(prob)
+    prob = F.ProfileLikelihood(stats, ("A", "D", "S"), (1e-5, 1.0))
+    lp = F.LogPosterior(prob)
     rng = np.random.default_rng(0)
     for n in (0.3, 4.0, 25.0, 311.0, 7.7e3, 2e5):
         theta = np.abs(rng.normal(0.5, 0.3, (3, 3)))
@@ -64,8 +62,8 @@ def test_statistics_equal_the_direct_pixel_sum():
 
     n, s2 = 25.0, 1e-7
     th, _, _ = prob.linear(math.log10(n), 0.5 * math.log10(s2))
-    w = 1 / np.sqrt(F.quantize_variance(data.var) + s2)
-    S = data.specular(n)
+    w = np.sqrt(numpy_weights(data, s2))
+    S = numpy_specular(data, n)
     for c in range(3):
         X = np.stack([np.full(data.n_pixels, data.A[c]), data.D[:, c], S[:, c]], 1) * w[:, c:c + 1]
         ref, _ = nnls(X, data.y[:, c] * w[:, c])
@@ -118,32 +116,43 @@ def _one_thread():
     numba.set_num_threads(1)  # two worker processes on two cores: no oversubscription
 
 
+COVERAGE_SEEDS = 400
+COVER68_TOL, COVER95_TOL = 0.03, 0.02  # issue 12 item 4: 68% +- 3 and 95% +- 2 percentage points
+
+
 def _coverage_one(seed):
     data = synthetic("roughplastic_sphere_spot.xml", "blue_plastic", PLASTIC, 4e-3, seed=seed, res=(32, 24), k=1)
-    r = F.fit_material(data, F.FitConfig(walkers=32, min_steps=800, max_steps=800, seed=seed))
+    # chains run to convergence (50 tau and R-hat < 1.01, the default cap): the intervals the default fit reports.
+    # (Issue 12 quoted 62.5-65.2% for 68% from another setup; here 400 seeds at a fixed 800 steps, not converged,
+    # give 68-70% with the code before and after issue 12.)
+    r = F.fit_material(data, F.FitConfig(walkers=32, seed=seed))
     truth = {"k_d.g": PLASTIC.k_d[1], "k_s.g": PLASTIC.k_s[1], "log10_n": math.log10(PLASTIC.shininess)}
     out = {}
     for key, t in truth.items():
         p = r.posterior[key]
         out[key] = (p["ci68"][0] <= t <= p["ci68"][1], p["ci95"][0] <= t <= p["ci95"][1])
-    return r.model, out
+    return r.model, out, r.diagnostics["converged"]
 
 
 @pytest.mark.slow
 def test_posterior_intervals_cover_the_truth():
-    # 400 independent noise draws; the 68% and 95% credible intervals must cover the truth within 6 and 4
-    # percentage points of nominal (issue 4). Runs on both cores.
+    # COVERAGE_SEEDS independent noise draws, each chain run to convergence; the 68% and 95% credible intervals must
+    # cover the truth within 3 and 2 percentage points of nominal (issue 12). The seeds are fixed, so the outcome is
+    # deterministic; the binomial spread of a coverage over 400 draws is 2.3 points at 68% and 1.1 at 95%, so the
+    # bands are 1.3 and 1.8 of those: a true coverage of 64% would be caught about 2 times in 3. Both cores.
     from concurrent.futures import ProcessPoolExecutor
 
     with ProcessPoolExecutor(2, initializer=_one_thread) as pool:
-        results = list(pool.map(_coverage_one, range(400), chunksize=10))
-    assert all(model == "D+S" for model, _ in results)
+        results = list(pool.map(_coverage_one, range(COVERAGE_SEEDS), chunksize=10))
+    assert all(model == "D+S" for model, _, _ in results)
+    assert np.mean([conv for _, _, conv in results]) >= 0.99
     for key in ("k_d.g", "k_s.g", "log10_n"):
-        c68 = np.mean([out[key][0] for _, out in results])
-        c95 = np.mean([out[key][1] for _, out in results])
-        print(f"coverage {key}: 68% interval {100 * c68:.1f}%, 95% interval {100 * c95:.1f}% over 400 seeds")
-        assert abs(c68 - 0.68) <= 0.06, (key, c68)
-        assert abs(c95 - 0.95) <= 0.04, (key, c95)
+        c68 = np.mean([out[key][0] for _, out, _ in results])
+        c95 = np.mean([out[key][1] for _, out, _ in results])
+        print(f"coverage {key}: 68% interval {100 * c68:.1f}%, 95% interval {100 * c95:.1f}% over "
+              f"{COVERAGE_SEEDS} seeds")
+        assert abs(c68 - 0.68) <= COVER68_TOL, (key, c68)
+        assert abs(c95 - 0.95) <= COVER95_TOL, (key, c95)
 
 
 @pytest.fixture(scope="module")
