@@ -33,6 +33,7 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.dirname(HERE))
 
 from benchmarks.scenes import sphere_on_plane  # noqa: E402
+from benchmarks.timing import times  # noqa: E402
 
 __all__ = ["map_directions", "sky_map", "write_map", "env_scene_xml", "SUN_ELEVATION_DEG", "SUN_RADIUS_DEG"]
 
@@ -118,16 +119,6 @@ def env_scene_xml(folder: str, map_file: str, *, shapes: str = "sphere_plane", w
     return path
 
 
-def _times(fn, repeat: int) -> np.ndarray:
-    fn()  # warm-up: JIT, caches
-    out = []
-    for _ in range(repeat):
-        t = time.perf_counter()
-        fn()
-        out.append(time.perf_counter() - t)
-    return np.array(out)
-
-
 def _fmt(ts: np.ndarray, unit: float = 1e3) -> str:
     return f"{np.median(ts) * unit:8.1f} [{ts.min() * unit:.1f}-{ts.max() * unit:.1f}]"
 
@@ -157,7 +148,7 @@ def curve(folder: str, spp: int, repeat: int) -> None:
             caster = RayCaster(scene)
             err = lighting_error(scene, supersample=4, spp=spp, batches=16, cache=cache, caster=caster)
             white = white_params(scene)
-            ts = _times(lambda: render(scene, params=white, supersample=4, caster=caster), repeat)
+            ts = times(lambda: render(scene, params=white, supersample=4, caster=caster), repeat)
             print(f"{weighting:>9} {n:5d} {err.rms:8.4f} {err.noise:8.4f} {err.excess:8.4f} {err.bias:+8.4f}   "
                   f"{_fmt(ts)}")
 

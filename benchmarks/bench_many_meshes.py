@@ -12,12 +12,12 @@ import argparse
 import os
 import sys
 import tempfile
-import time
 
 import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 from benchmarks.scenes import icosphere, write_ply  # noqa: E402
+from benchmarks.timing import times  # noqa: E402
 
 GRID = 10  # 10 x 10 = 100 meshes
 
@@ -57,16 +57,6 @@ def write_scenes(folder: str, size: int) -> tuple[str, str]:
         f.write(head + '<shape type="ply" id="all"><string name="filename" value="all.ply"/><ref id="w"/></shape>'
                        "</scene>")
     return many, one
-
-
-def times(fn, repeat: int) -> np.ndarray:
-    fn()  # warm-up: numba and Mitsuba compile once
-    out = []
-    for _ in range(repeat):
-        t = time.perf_counter()
-        fn()
-        out.append(time.perf_counter() - t)
-    return np.array(out)
 
 
 def main(argv=None) -> int:
