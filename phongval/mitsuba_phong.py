@@ -80,7 +80,7 @@ def lobe_weights(k_d_mean: float, k_s_mean: float, n: float, variant: str) -> tu
     raise InputError(f"{PLUGIN_NAME}: variant: expected one of {', '.join(PHONG_VARIANTS)}, got {variant!r}")
 
 
-def _plugin_class(m):
+def _plugin_class(m):  # a class factory: its length is the plugin class's methods, each short
     """The plugin class for one Mitsuba variant module `m` (mitsuba.scalar_rgb, mitsuba.llvm_ad_rgb, ...)."""
     import drjit as dr  # Mitsuba's array library: only needed where the plugin is built
     import mitsuba  # the variant-independent enums (BSDFFlags, ParamFlags) live in the top-level module

@@ -726,22 +726,19 @@ def _validation_document(run: FitRun, key: str, config: ValidateConfig, corr: Co
     return doc
 
 
-def validate(scene_path: str, out: str | None = None, config: ValidateConfig = ValidateConfig(),
-             progress: Progress | None = None, command: str | None = None) -> ValidationResult:
-    """Validate one scene into folder `out` (default reports/<scene name>): reference, correspondence check, fits,
-    departure analysis, reports and fit.json. When `out` already holds the results of the same inputs (run key)
-    and config.report.force is False, they are reused as they are. The folder is published whole or not at all.
-    command: what to record as the command that made the report (the CLI passes its argv)."""
-    label = scene_label(scene_path)
-    out = out or os.path.join("reports", label)
-    key = run_key(scene_path, config)
-    done = None if config.report.force else up_to_date(out, key)
-    if done is not None:
-        return ValidationResult(scene_path=scene_path, label=label, out=out, document=done, reused=True)
-    t_all = time.perf_counter()
-    scene = load(scene_path, config.scene)
-    check_output(os.path.join(out, "fit.json"))
-    timings = {}
+@dataclass(frozen=True)
+class _Measured:
+    """What validate measured before writing anything: the fits and what they came from."""
+    run: FitRun
+    corr: Correspondence
+    caster: RayCaster
+    centres: object  # the pixel-centre GBuffer
+    spp_auto: dict | None
+
+
+def _measure(scene: Scene, config: ValidateConfig, label: str, timings: dict,
+             progress: Progress | None) -> _Measured:
+    """Reference (fixed, or in doublings for --spp auto), the correspondence check and the fits."""
     auto = config.reference.spp == "auto"
     if not auto:
         t = time.perf_counter()
@@ -765,43 +762,70 @@ def validate(scene_path: str, out: str | None = None, config: ValidateConfig = V
         log.info("ray cast and fits")
         run = fit_scene(scene, ref, integrator, config, exclude=corr.mismatch, progress=progress)
         timings["raycast_and_fit_s"] = time.perf_counter() - t
+    return _Measured(run=run, corr=corr, caster=caster, centres=centres, spp_auto=spp_auto)
+
+
+def _write_folder(stage: str, out: str, scene_path: str, label: str, key: str, config: ValidateConfig,
+                  m: _Measured, timings: dict, made_by: dict, progress: Progress | None, t_all: float):
+    """Every report file into `stage`, fit.json last; returns (fit.json's document, departures)."""
+    run = m.run
     t = time.perf_counter()
+    fitted_ref = None
+    if config.report.split and run.fits:
+        log.info("the fitted Phong rendered by Mitsuba (exact split)")
+        fitted_ref = _render_fitted(scene_path, run, config, stage, progress)
+        timings["split_render_s"] = time.perf_counter() - t
+    light_err = _lighting_error(run.scene, config, m.caster)
+    if light_err:
+        timings["lighting_error_s"] = light_err.pop("seconds")
+    departures, entries, splits, lobes = _write_reports(stage, label, run, m.caster, m.centres, m.corr, timings,
+                                                        fitted_ref, made_by, config.reference.variant, light_err)
+    fitted_xml_error = _export_fitted(scene_path, run.fits, stage, out)
+    timings["analysis_and_report_s"] = time.perf_counter() - t
+    timings["total_s"] = time.perf_counter() - t_all
+    files = sorted(os.path.relpath(os.path.join(d, f), stage) for d, _, fs in os.walk(stage) for f in fs
+                   if f != "fit.json" and not f.startswith(".phongval-"))
+    doc = _validation_document(run, key, config, m.corr, timings, departures, splits, entries, files, made_by,
+                               fitted_xml_error)
+    for n, rec in lobes.items():
+        doc["materials"][n]["lobe"] = rec
+    if m.spp_auto is not None:
+        doc["spp_auto"] = m.spp_auto
+    if light_err:
+        doc["lighting_error"] = light_err
+    with atomic_path(os.path.join(stage, "fit.json")) as tmp:
+        with open(tmp, "w") as fh:
+            json.dump(doc, fh, indent=1, default=float)
+    return doc, departures
+
+
+def validate(scene_path: str, out: str | None = None, config: ValidateConfig = ValidateConfig(),
+             progress: Progress | None = None, command: str | None = None) -> ValidationResult:
+    """Validate one scene into folder `out` (default reports/<scene name>): reference, correspondence check, fits,
+    departure analysis, reports and fit.json. When `out` already holds the results of the same inputs (run key)
+    and config.report.force is False, they are reused as they are. The folder is published whole or not at all.
+    command: what to record as the command that made the report (the CLI passes its argv)."""
+    label = scene_label(scene_path)
+    out = out or os.path.join("reports", label)
+    key = run_key(scene_path, config)
+    done = None if config.report.force else up_to_date(out, key)
+    if done is not None:
+        return ValidationResult(scene_path=scene_path, label=label, out=out, document=done, reused=True)
+    t_all = time.perf_counter()
+    scene = load(scene_path, config.scene)
+    check_output(os.path.join(out, "fit.json"))
+    timings = {}
+    m = _measure(scene, config, label, timings, progress)
     log.info("analysis and reports")
+    made_by = provenance(command or f"phongval.pipeline.validate({scene_path!r}, {out!r}, {config!r})")
     # every report file is written into a staging folder inside `out` and published only when all of them are
     # complete (fit.json last), so a failure or an interrupt leaves `out` as it was: no half-written report
-    made_by = provenance(command or f"phongval.pipeline.validate({scene_path!r}, {out!r}, {config!r})")
     with _Staged(out) as stage:
-        fitted_ref = None
-        if config.report.split and run.fits:
-            log.info("the fitted Phong rendered by Mitsuba (exact split)")
-            t_split = time.perf_counter()
-            fitted_ref = _render_fitted(scene_path, run, config, stage, progress)
-            timings["split_render_s"] = time.perf_counter() - t_split
-        light_err = _lighting_error(scene, config, caster)
-        timings_le = light_err.pop("seconds", None) if light_err else None
-        if timings_le is not None:
-            timings["lighting_error_s"] = timings_le
-        departures, entries, splits, lobes = _write_reports(stage, label, run, caster, centres, corr, timings,
-                                                            fitted_ref, made_by, config.reference.variant, light_err)
-        fitted_xml_error = _export_fitted(scene_path, run.fits, stage, out)
-        timings["analysis_and_report_s"] = time.perf_counter() - t
-        timings["total_s"] = time.perf_counter() - t_all
-        files = sorted(os.path.relpath(os.path.join(d, f), stage) for d, _, fs in os.walk(stage) for f in fs
-                       if f != "fit.json" and not f.startswith(".phongval-"))
-        doc = _validation_document(run, key, config, corr, timings, departures, splits, entries, files, made_by,
-                                   fitted_xml_error)
-        for n, rec in lobes.items():
-            doc["materials"][n]["lobe"] = rec
-        if spp_auto is not None:
-            doc["spp_auto"] = spp_auto
-        if light_err:
-            doc["lighting_error"] = light_err
-        with atomic_path(os.path.join(stage, "fit.json")) as tmp:
-            with open(tmp, "w") as fh:
-                json.dump(doc, fh, indent=1, default=float)
+        doc, departures = _write_folder(stage, out, scene_path, label, key, config, m, timings, made_by, progress,
+                                        t_all)
         _publish(stage, out)
     return ValidationResult(scene_path=scene_path, label=label, out=out, document=doc, reused=False,
-                            fits=run.fits, departures=departures, correspondence=corr)
+                            fits=m.run.fits, departures=departures, correspondence=m.corr)
 
 
 def validate_many(scene_paths: list[str], out: str = "reports", config: ValidateConfig = ValidateConfig(),

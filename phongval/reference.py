@@ -203,6 +203,32 @@ def batch_key(key: str, batch: int) -> str:
     return request_key({"reference": key, "batch": int(batch)})
 
 
+def _render_batches(mi, ms, sensor, integ, per_batch: int, batches: int, seed: int, key: str, batch_keys: list,
+                    cache, progress) -> tuple[np.ndarray, np.ndarray, int]:
+    """(sum, sum of squares, batches taken from the cache) of the batch images, (H, W, 3) float64 each.
+
+    Each finished batch is cached on its own (atomically, keyed by the request and the batch index), so an
+    interrupted render resumes from the batches it had finished. Mitsuba's float32 image is stored exactly, so a
+    resumed reference equals an uninterrupted one bit for bit. The batches are dropped once combined."""
+    total = sq = None
+    cached = 0
+    for b in range(batches):
+        img = cache.get_batch(batch_keys[b]) if cache is not None else None
+        if img is None:
+            img = np.array(mi.render(ms, sensor=sensor, integrator=integ, spp=per_batch, seed=seed + b),
+                           dtype=np.float64)[..., :3]
+            if cache is not None:
+                cache.put_batch(batch_keys[b], img, {"key": batch_keys[b], "reference": key, "batch": b,
+                                                     "seed": seed + b, "spp": per_batch})
+        else:
+            cached += 1
+        total = img if total is None else total + img
+        sq = img * img if sq is None else sq + img * img
+        if progress:
+            progress(b + 1, batches)
+    return total, sq, cached
+
+
 def render_reference(scene: Scene, integrator: str = "direct", spp: int = 64, batches: int = 8, seed: int = 0,
                      max_depth: int | None = None, variant: str | None = None, cache: "ReferenceCache | None" = None,
                      progress=None) -> Reference:
@@ -241,26 +267,8 @@ def render_reference(scene: Scene, integrator: str = "direct", spp: int = 64, ba
         integ = mi.load_dict({"type": "path", "max_depth": int(max_depth), "hide_emitters": hide})
     sensor = mi.load_dict(_sensor_dict(mi, scene, {"type": "independent", "sample_count": per_batch}))
     t0 = time.perf_counter()
-    total = None
-    sq = None
-    # Each finished batch is cached on its own (atomically, keyed by the request and the batch index), so an
-    # interrupted render resumes from the batches it had finished. Mitsuba's float32 image is stored exactly, so a
-    # resumed reference equals an uninterrupted one bit for bit. The batches are dropped once combined.
-    cached = 0
-    for b in range(batches):
-        img = cache.get_batch(batch_keys[b]) if cache is not None else None
-        if img is None:
-            img = np.array(mi.render(ms, sensor=sensor, integrator=integ, spp=per_batch, seed=seed + b),
-                           dtype=np.float64)[..., :3]
-            if cache is not None:
-                cache.put_batch(batch_keys[b], img, {"key": batch_keys[b], "reference": key, "batch": b,
-                                                     "seed": seed + b, "spp": per_batch})
-        else:
-            cached += 1
-        total = img if total is None else total + img
-        sq = img * img if sq is None else sq + img * img
-        if progress:
-            progress(b + 1, batches)
+    total, sq, cached = _render_batches(mi, ms, sensor, integ, per_batch, batches, seed, key, batch_keys, cache,
+                                        progress)
     elapsed = time.perf_counter() - t0
     mean = total / batches
     # unbiased sample variance of the batch means, divided by B: the variance of the overall mean

@@ -302,6 +302,8 @@ def _pack_lights(lights):
     return (kind, vec(1), vec(2), vec(3), vec(4), sca(5), sca(6), np.array([c[7] for c in codes], np.int64), sca(8))
 
 
+# one fused kernel by design (its length is the point): camera rays, float64 refinement, shading and shadow
+# packets per block of 64 pixels, so that no per-sample array exists at any k (README "Measured figures")
 @nb.njit(parallel=True, cache=True)
 def _lit_rows(fn_isect, fn_occl, tris, args, has_tris, R, tx, ty, full_w, full_h, origin, near, far, y0, y1, width, k,
               offx, offy, embree_rows, v0, e1, e2, ng, F, VN, has_vn, tri_mat, q_kind, q_from, q_mat, q_flip,
