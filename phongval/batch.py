@@ -453,7 +453,11 @@ def fit_task(job: Job, ref: dict, out: str, store: str, variant: str | None, for
     else:
         with _job_log() as buf:
             try:
-                doc = pipeline.validate(job.scene, folder, job.config(store, variant, force)).document
+                pipeline.validate(job.scene, folder, job.config(store, variant, force))
+                # as stored: a rerun reads the same fit.json back, so the table is the same whether a job ran now
+                # or was resumed (the in-memory document holds numpy scalars, whose reprs differ)
+                with open(os.path.join(folder, "fit.json")) as fh:
+                    doc = json.load(fh)
                 # the run key validate computed and stored: the job key a rerun compares
                 result.update(status="ok", error=None, key=doc["run_key"], fit=_summary(doc))
             except Exception as exc:  # noqa: BLE001 - a failing job is recorded, never fatal to the batch
@@ -553,7 +557,7 @@ def _csv_value(v) -> str:
     if isinstance(v, bool):
         return "true" if v else "false"
     if isinstance(v, float):
-        return repr(v)  # shortest round-trip form: the CSV holds the exact doubles
+        return repr(float(v))  # shortest round-trip form (of a numpy scalar too): the CSV holds the exact doubles
     return str(v)
 
 

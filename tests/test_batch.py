@@ -180,7 +180,7 @@ def test_serial_batch_failure_resume_and_table(tmp_path, capsys):
     (job / "fit.json").unlink()
     assert main(argv) == 1
     assert "3 jobs (1 done earlier), 2 to run" in capsys.readouterr().err
-    assert _comparable(batch.read_results_csv(str(out / "results.csv"))) == _comparable(rows)
+    assert _differences(batch.read_results_csv(str(out / "results.csv")), rows) == []
 
 
 # ---------------------------------------------------------------------------------------- Dask cluster
