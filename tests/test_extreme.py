@@ -77,8 +77,11 @@ def test_validate_stays_finite_and_recovers_or_diagnoses(tmp_path, monkeypatch, 
     # tested, not excused
     rc = cli.main(["validate", os.path.join(EXTREME, name), "--resolution", "48x36", "--spp", "64", "--batches",
                    "8", "--out", str(out)])
-    assert rc == 0
     doc = json.loads((out / "fit.json").read_text())
+    # exit 1 exactly when the correspondence check fails (the degenerate mesh's NaN-normal triangles, which Mitsuba
+    # renders black): the report is written all the same
+    assert rc == (0 if doc["correspondence"]["passed"] else 1), (rc, doc["correspondence"])
+    assert doc["correspondence"]["passed"] or name == "degenerate_mesh.xml"
     bad = [(p, v) for p, v in _numbers(doc) if not math.isfinite(v)]
     assert not bad, bad[:5]
     fitted = doc["materials"]
