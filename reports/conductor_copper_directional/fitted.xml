@@ -1,0 +1,47 @@
+<?xml version="1.0" encoding="utf-8"?>
+<!-- conductor_copper_directional.xml with fitted materials replaced by phongval_phong (classic): copper, floor_white -->
+<scene version="3.0.0">
+    <integrator type="direct" />
+    <sensor type="perspective">
+        <float name="fov" value="40" />
+        <transform name="to_world">
+            <lookat origin="0, 2.5, 6" target="0, 0.8, 0" up="0, 1, 0" />
+        </transform>
+        <sampler type="independent">
+            <integer name="sample_count" value="64" />
+        </sampler>
+        <film type="hdrfilm">
+            <integer name="width" value="160" />
+            <integer name="height" value="120" />
+            <rfilter type="box" />
+        </film>
+    </sensor>
+    <bsdf type="phongval_phong" id="floor_white">
+        <rgb name="k_d" value="0.15915601772218196, 0.1591560176671263, 0.15915601780233699" />
+        <rgb name="k_s" value="0.0, 0.0, 0.0" />
+        <float name="n" value="1.0" />
+        <string name="variant" value="classic" />
+    </bsdf>
+    <shape type="rectangle" id="floor">
+        <transform name="to_world">
+            <rotate x="1" angle="-90" />
+            <scale value="6" />
+        </transform>
+        <ref id="floor_white" />
+    </shape>
+    <bsdf type="phongval_phong" id="copper">
+        <rgb name="k_d" value="0.052970316561450966, 0.034472804965910236, 0.028383053199245542" />
+        <rgb name="k_s" value="7.148273793164097, 4.63453728831308, 3.8190807119741548" />
+        <float name="n" value="60.1760297170371" />
+        <string name="variant" value="classic" />
+    </bsdf>
+    <shape type="sphere" id="ball">
+        <point name="center" value="0, 1, 0" />
+        <float name="radius" value="1" />
+        <ref id="copper" />
+    </shape>
+    <emitter type="directional" id="sun">
+        <vector name="direction" value="-0.4, -1, -0.5" />
+        <rgb name="irradiance" value="3, 3, 3" />
+    </emitter>
+</scene>

@@ -1,0 +1,55 @@
+<?xml version="1.0" encoding="utf-8"?>
+<!-- diffuse_mesh_two_lights.xml with fitted materials replaced by phongval_phong (classic): clay, floor_white -->
+<scene version="3.0.0">
+    <integrator type="path">
+        <integer name="max_depth" value="2" />
+    </integrator>
+    <sensor type="perspective">
+        <float name="fov" value="40" />
+        <transform name="to_world">
+            <lookat origin="0, 2.5, 6" target="0, 0.8, 0" up="0, 1, 0" />
+        </transform>
+        <sampler type="independent">
+            <integer name="sample_count" value="64" />
+        </sampler>
+        <film type="hdrfilm">
+            <integer name="width" value="160" />
+            <integer name="height" value="120" />
+            <rfilter type="box" />
+        </film>
+    </sensor>
+    <bsdf type="phongval_phong" id="floor_white">
+        <rgb name="k_d" value="0.15915705179657558, 0.15915705179657558, 0.15915705194593197" />
+        <rgb name="k_s" value="0.0, 0.0, 0.0" />
+        <float name="n" value="1.0" />
+        <string name="variant" value="classic" />
+    </bsdf>
+    <shape type="rectangle" id="floor">
+        <transform name="to_world">
+            <rotate x="1" angle="-90" />
+            <scale value="6" />
+        </transform>
+        <ref id="floor_white" />
+    </shape>
+    <bsdf type="phongval_phong" id="clay">
+        <rgb name="k_d" value="0.19094131469307987, 0.19094131469307987, 0.0636475991251327" />
+        <rgb name="k_s" value="0.0, 0.0, 0.0" />
+        <float name="n" value="1.0" />
+        <string name="variant" value="classic" />
+    </bsdf>
+    <shape type="ply" id="ball">
+        <string name="filename" value="../../reference_scenes/meshes/icosphere3.ply" />
+        <transform name="to_world">
+            <translate y="1" />
+        </transform>
+        <ref id="clay" />
+    </shape>
+    <emitter type="point" id="lamp">
+        <point name="position" value="-2, 4, 3" />
+        <rgb name="intensity" value="25, 25, 25" />
+    </emitter>
+    <emitter type="directional" id="sun">
+        <vector name="direction" value="0.6, -1, -0.2" />
+        <rgb name="irradiance" value="1.2, 1.2, 1.2" />
+    </emitter>
+</scene>

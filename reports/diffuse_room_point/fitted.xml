@@ -1,0 +1,51 @@
+<?xml version="1.0" encoding="utf-8"?>
+<!-- diffuse_room_point.xml with fitted materials replaced by phongval_phong (classic): clay, walls -->
+<scene version="3.0.0">
+    <integrator type="path">
+        <integer name="max_depth" value="8" />
+    </integrator>
+    <sensor type="perspective">
+        <float name="fov" value="70" />
+        <transform name="to_world">
+            <lookat origin="0, 2, 2.9" target="0, 1, 0" up="0, 1, 0" />
+        </transform>
+        <sampler type="independent">
+            <integer name="sample_count" value="64" />
+        </sampler>
+        <film type="hdrfilm">
+            <integer name="width" value="160" />
+            <integer name="height" value="120" />
+            <rfilter type="box" />
+        </film>
+    </sensor>
+    <bsdf type="twosided" id="walls">
+        <bsdf type="phongval_phong">
+            <rgb name="k_d" value="0.3771200464182496, 0.3721879642589796, 0.36733337626788304" />
+            <rgb name="k_s" value="0.0, 0.0, 0.0" />
+            <float name="n" value="1.0" />
+            <string name="variant" value="classic" />
+        </bsdf>
+    </bsdf>
+    <shape type="cube" id="room">
+        <transform name="to_world">
+            <scale x="3" y="2" z="3" />
+            <translate y="2" />
+        </transform>
+        <ref id="walls" />
+    </shape>
+    <bsdf type="phongval_phong" id="clay">
+        <rgb name="k_d" value="0.33293994804019666, 0.23746827273952348, 0.14233396920595112" />
+        <rgb name="k_s" value="0.00843626670962906, 0.006206171832000022, 0.003791432210137143" />
+        <float name="n" value="0.11523967575478045" />
+        <string name="variant" value="classic" />
+    </bsdf>
+    <shape type="sphere" id="ball">
+        <point name="center" value="0, 0.8, 0" />
+        <float name="radius" value="0.8" />
+        <ref id="clay" />
+    </shape>
+    <emitter type="point" id="lamp">
+        <point name="position" value="1, 3.5, 1" />
+        <rgb name="intensity" value="20, 20, 20" />
+    </emitter>
+</scene>

@@ -1,0 +1,49 @@
+<?xml version="1.0" encoding="utf-8"?>
+<!-- diffuse_sphere_point.xml with fitted materials replaced by phongval_phong (classic): clay, floor_white -->
+<scene version="3.0.0">
+    <integrator type="path">
+        <integer name="max_depth" value="2" />
+    </integrator>
+    <sensor type="perspective">
+        <float name="fov" value="40" />
+        <transform name="to_world">
+            <lookat origin="0, 2.5, 6" target="0, 0.8, 0" up="0, 1, 0" />
+        </transform>
+        <sampler type="independent">
+            <integer name="sample_count" value="64" />
+        </sampler>
+        <film type="hdrfilm">
+            <integer name="width" value="160" />
+            <integer name="height" value="120" />
+            <rfilter type="box" />
+        </film>
+    </sensor>
+    <bsdf type="phongval_phong" id="floor_white">
+        <rgb name="k_d" value="0.15915505163142799, 0.159155052507292, 0.159155051858002" />
+        <rgb name="k_s" value="0.0, 0.0, 0.0" />
+        <float name="n" value="1.0" />
+        <string name="variant" value="classic" />
+    </bsdf>
+    <shape type="rectangle" id="floor">
+        <transform name="to_world">
+            <rotate x="1" angle="-90" />
+            <scale value="6" />
+        </transform>
+        <ref id="floor_white" />
+    </shape>
+    <bsdf type="phongval_phong" id="clay">
+        <rgb name="k_d" value="0.2228044822258614, 0.1591460740167898, 0.0954877364914735" />
+        <rgb name="k_s" value="1.1820961287570693e-05, 8.436477979578094e-06, 4.951513566748708e-06" />
+        <float name="n" value="0.3395825349724948" />
+        <string name="variant" value="classic" />
+    </bsdf>
+    <shape type="sphere" id="ball">
+        <point name="center" value="0, 1, 0" />
+        <float name="radius" value="1" />
+        <ref id="clay" />
+    </shape>
+    <emitter type="point" id="lamp">
+        <point name="position" value="2, 5, 3" />
+        <rgb name="intensity" value="40, 40, 40" />
+    </emitter>
+</scene>

@@ -1,0 +1,61 @@
+<?xml version="1.0" encoding="utf-8"?>
+<!-- glass_mirror.xml with fitted materials replaced by phongval_phong (classic): clay, floor_white -->
+<scene version="3.0.0">
+    <integrator type="path">
+        <integer name="max_depth" value="6" />
+    </integrator>
+    <sensor type="perspective">
+        <float name="fov" value="40" />
+        <transform name="to_world">
+            <lookat origin="0, 2.5, 6" target="0, 0.8, 0" up="0, 1, 0" />
+        </transform>
+        <sampler type="independent">
+            <integer name="sample_count" value="64" />
+        </sampler>
+        <film type="hdrfilm">
+            <integer name="width" value="160" />
+            <integer name="height" value="120" />
+            <rfilter type="box" />
+        </film>
+    </sensor>
+    <bsdf type="phongval_phong" id="floor_white">
+        <rgb name="k_d" value="0.16223874338478758, 0.161496298377677, 0.16062502251376837" />
+        <rgb name="k_s" value="0.0, 0.0, 0.0" />
+        <float name="n" value="1.0" />
+        <string name="variant" value="classic" />
+    </bsdf>
+    <shape type="rectangle" id="floor">
+        <transform name="to_world">
+            <rotate x="1" angle="-90" />
+            <scale value="6" />
+        </transform>
+        <ref id="floor_white" />
+    </shape>
+    <bsdf type="dielectric" id="glass" />
+    <bsdf type="conductor" id="mirror" />
+    <bsdf type="phongval_phong" id="clay">
+        <rgb name="k_d" value="0.17047405370211105, 0.12201558746154227, 0.07341327918886287" />
+        <rgb name="k_s" value="0.01474543111682012, 0.010423079820377776, 0.006169470504878647" />
+        <float name="n" value="0.5415879681069745" />
+        <string name="variant" value="classic" />
+    </bsdf>
+    <shape type="sphere" id="glass_ball">
+        <point name="center" value="-1.5, 1, 0" />
+        <float name="radius" value="0.7" />
+        <ref id="glass" />
+    </shape>
+    <shape type="sphere" id="mirror_ball">
+        <point name="center" value="0, 1, 0" />
+        <float name="radius" value="0.7" />
+        <ref id="mirror" />
+    </shape>
+    <shape type="sphere" id="clay_ball">
+        <point name="center" value="1.5, 1, 0" />
+        <float name="radius" value="0.7" />
+        <ref id="clay" />
+    </shape>
+    <emitter type="point" id="lamp">
+        <point name="position" value="2, 5, 3" />
+        <rgb name="intensity" value="40, 40, 40" />
+    </emitter>
+</scene>

@@ -1,0 +1,51 @@
+<?xml version="1.0" encoding="utf-8"?>
+<!-- plastic_ggx_a0.05.xml with fitted materials replaced by phongval_phong (classic): floor_white, plastic -->
+<scene version="3.0.0">
+    <integrator type="direct" />
+    <sensor type="perspective">
+        <float name="fov" value="40" />
+        <transform name="to_world">
+            <lookat origin="0, 2.5, 6" target="0, 0.8, 0" up="0, 1, 0" />
+        </transform>
+        <sampler type="independent">
+            <integer name="sample_count" value="64" />
+        </sampler>
+        <film type="hdrfilm">
+            <integer name="width" value="160" />
+            <integer name="height" value="120" />
+            <rfilter type="box" />
+        </film>
+    </sensor>
+    <bsdf type="phongval_phong" id="floor_white">
+        <rgb name="k_d" value="0.15915486050336733, 0.15915486049029587, 0.15915486038660986" />
+        <rgb name="k_s" value="0.0, 0.0, 0.0" />
+        <float name="n" value="1.0" />
+        <string name="variant" value="classic" />
+    </bsdf>
+    <shape type="rectangle" id="floor">
+        <transform name="to_world">
+            <rotate x="1" angle="-90" />
+            <scale value="6" />
+        </transform>
+        <ref id="floor_white" />
+    </shape>
+    <bsdf type="phongval_phong" id="plastic">
+        <rgb name="k_d" value="0.0897577129211679, 0.11902378529790723, 0.20682378872613202" />
+        <rgb name="k_s" value="1.1536352096690634, 1.156589223714091, 1.1654148655865255" />
+        <float name="n" value="228.94983265981335" />
+        <string name="variant" value="classic" />
+    </bsdf>
+    <shape type="sphere" id="ball">
+        <point name="center" value="0, 1, 0" />
+        <float name="radius" value="1" />
+        <ref id="plastic" />
+    </shape>
+    <emitter type="spot" id="spot">
+        <transform name="to_world">
+            <lookat origin="1, 6, 3" target="0, 0.5, 0" />
+        </transform>
+        <rgb name="intensity" value="120, 120, 120" />
+        <float name="cutoff_angle" value="30" />
+        <float name="beam_width" value="20" />
+    </emitter>
+</scene>

@@ -1,0 +1,47 @@
+<?xml version="1.0" encoding="utf-8"?>
+<!-- principled_point.xml with fitted materials replaced by phongval_phong (classic): floor_white, principled -->
+<scene version="3.0.0">
+    <integrator type="direct" />
+    <sensor type="perspective">
+        <float name="fov" value="40" />
+        <transform name="to_world">
+            <lookat origin="0, 2.5, 6" target="0, 0.8, 0" up="0, 1, 0" />
+        </transform>
+        <sampler type="independent">
+            <integer name="sample_count" value="64" />
+        </sampler>
+        <film type="hdrfilm">
+            <integer name="width" value="160" />
+            <integer name="height" value="120" />
+            <rfilter type="box" />
+        </film>
+    </sensor>
+    <bsdf type="phongval_phong" id="floor_white">
+        <rgb name="k_d" value="0.15915505189586773, 0.15915505007042482, 0.1591550486810613" />
+        <rgb name="k_s" value="0.0, 0.0, 0.0" />
+        <float name="n" value="1.0" />
+        <string name="variant" value="classic" />
+    </bsdf>
+    <shape type="rectangle" id="floor">
+        <transform name="to_world">
+            <rotate x="1" angle="-90" />
+            <scale value="6" />
+        </transform>
+        <ref id="floor_white" />
+    </shape>
+    <bsdf type="phongval_phong" id="principled">
+        <rgb name="k_d" value="0.19650781585610907, 0.07482868634327185, 0.05049319803121959" />
+        <rgb name="k_s" value="0.7947582545476913, 0.35104410198476266, 0.2623102374697959" />
+        <float name="n" value="25.10351141560871" />
+        <string name="variant" value="classic" />
+    </bsdf>
+    <shape type="sphere" id="ball">
+        <point name="center" value="0, 1, 0" />
+        <float name="radius" value="1" />
+        <ref id="principled" />
+    </shape>
+    <emitter type="point" id="lamp">
+        <point name="position" value="2, 5, 3" />
+        <rgb name="intensity" value="40, 40, 40" />
+    </emitter>
+</scene>
