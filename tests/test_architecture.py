@@ -6,7 +6,8 @@ Rules (README "Architecture"):
 - no module takes another module's `_private` name (`from .x import _y`, `x._y`, or a private field of another
   module's object such as `caster._embree`); what is shared is public and documented. Modules whose own name starts
   with `_` (`_embree`, `_mitsuba`) are private to the package, not to themselves: their public names may be used;
-- argparse lives in cli.py alone: everything below it takes typed options.
+- argparse lives in the command line alone (cli.py and its parser, cli_args.py): everything below takes typed
+  options.
 """
 
 from __future__ import annotations
@@ -31,6 +32,7 @@ LAYERS = [
     {"report"},
     {"pipeline"},
     {"study", "batch"},
+    {"cli_args"},
     {"cli"},
     {"__main__"},
 ]
@@ -116,7 +118,7 @@ def test_no_private_name_taken_from_another_module(name):
     assert bad == [], f"{name} takes private names of other modules: {bad}"
 
 
-@pytest.mark.parametrize("name", sorted(set(MODULES) - {"cli"}))
+@pytest.mark.parametrize("name", sorted(set(MODULES) - {"cli", "cli_args"}))
 def test_argparse_only_in_the_cli(name):
     used = [node.lineno for node in ast.walk(MODULES[name])
             if isinstance(node, (ast.Import, ast.ImportFrom))
