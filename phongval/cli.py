@@ -294,8 +294,9 @@ def cmd_batch(args) -> int:
     return 0 if res["stats"]["failed"] == 0 else 1
 
 
-_RUN = {"render": cmd_render, "reference": cmd_reference, "fit": cmd_fit, "validate": cmd_validate,
-        "study-time": cmd_study_time, "regress": cmd_regress, "batch": cmd_batch}
+# subcommand -> the name of its function, looked up when it runs (so a test or a caller may replace one)
+_RUN = {"render": "cmd_render", "reference": "cmd_reference", "fit": "cmd_fit", "validate": "cmd_validate",
+        "study-time": "cmd_study_time", "regress": "cmd_regress", "batch": "cmd_batch"}
 
 
 class _LogFormat(logging.Formatter):
@@ -337,7 +338,7 @@ def main(argv: list[str] | None = None) -> int:
             warnings.simplefilter("default")  # each distinct warning once per place, as Python shows them
             args = ap.parse_args(argv)
             args.command_line = "phongval " + shlex.join(argv)  # recorded in reports as what made them
-            return _RUN[args.command](args)
+            return globals()[_RUN[args.command]](args)
     except PhongvalError as exc:
         log.error("%s", exc)
         return 2
