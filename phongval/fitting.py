@@ -1283,6 +1283,9 @@ def _posterior_summary(flat: np.ndarray, names: list[str]) -> dict:
     return post
 
 
+THINNED_KEEP = 2000  # posterior samples kept in fit.json for the corner plot
+
+
 def _correlations(flat: np.ndarray, names: list[str], tmax: float | None) -> tuple[dict, dict]:
     """(correlations {names, matrix, samples_thinned}, flags): a correlation that is NaN (a parameter that does not
     vary) is None, with a flag naming the parameters."""
@@ -1296,7 +1299,11 @@ def _correlations(flat: np.ndarray, names: list[str], tmax: float | None) -> tup
         flags["correlations_undefined"] = f"correlations of {', '.join(which)} are undefined (no variation): null"
     matrix = [[_finite(c) for c in row] for row in corr]
     step = max(1, int(tmax // 2)) if tmax else 1
-    return {"names": names, "matrix": matrix, "samples_thinned": flat[::step][:4000].tolist()}, flags
+    # kept for the corner plot only: THINNED_KEEP samples at 6 significant digits (far below the chain's own Monte
+    # Carlo error) keep fit.json small; the 17-digit 4000-sample list was ~0.9 MB per material
+    kept = flat[::step][:THINNED_KEEP]
+    return {"names": names, "matrix": matrix,
+            "samples_thinned": [[float(f"{v:.6g}") for v in row] for row in kept]}, flags
 
 
 def _sample_posterior(prob: ProfileLikelihood, thetas: np.ndarray, u: float, v: float, config: FitConfig, progress):
