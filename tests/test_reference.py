@@ -71,14 +71,15 @@ def test_regression_check_can_fail(tmp_path):
 
 def test_noise_estimate_is_honest():
     # Two independent references of a path-traced rough plastic scene (different seeds): if the variance of each
-    # mean is unbiased, E[(m1 - m2)^2] = E[v1 + v2], so the ratio of the sums over all pixels is ~1. Measured over
-    # four seed pairs: 0.97-0.99 at 256 spp, 0.93-1.04 at 64 spp (heavy-tailed path-tracing noise); NOISE_TOL
-    # covers that scatter, while a variance missing its 1/B (B = 16) would give 1/16.
+    # mean is unbiased, E[(m1 - m2)^2] = E[v1 + v2], so the ratio of the sums over all pixels is ~1 (`pytest -s`
+    # prints it); NOISE_TOL covers the scatter of heavy-tailed path-tracing noise between seed pairs, while a
+    # variance missing its 1/B (B = 16) would give 1/16.
     NOISE_TOL = 0.1
     scene = load_scene(scene_path("roughplastic_sphere_spot.xml"), resolution=(80, 60))
     a = render_reference(scene, "path", spp=256, batches=16, seed=0, max_depth=3)
     b = render_reference(scene, "path", spp=256, batches=16, seed=500, max_depth=3)
     ratio = ((a.mean - b.mean) ** 2).sum() / (a.variance + b.variance).sum()
+    print(f"noise estimate: sum (m1 - m2)^2 / sum (v1 + v2) = {ratio:.4f} (seeds 0 and 500, 256 spp, 16 batches)")
     assert abs(ratio - 1) < NOISE_TOL
     assert np.mean(a.variance > 0) > 0.5  # noise is measured where the scene is lit
 
