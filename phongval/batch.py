@@ -21,6 +21,7 @@ material), sorted by job (manifest order) and material, so its content does not 
 
 from __future__ import annotations
 
+import base64
 import contextlib
 import csv
 import dataclasses
@@ -44,6 +45,7 @@ from .imageio import atomic_path, check_output, write_text
 from .pipeline import CasterOptions, FitOptions, ReferenceOptions, ReportOptions, SceneOptions, ValidateConfig
 from .reference import INTEGRATORS, default_cache_dir, default_integrator
 from .scene import file_digest, referenced_files
+from .sweeps import write_sweep_plots
 
 log = logging.getLogger("phongval")
 
@@ -593,7 +595,10 @@ def _g(v, fmt=".4g") -> str:
     return "-" if v is None or v == "" else format(v, fmt) if isinstance(v, float) else str(v)
 
 
-def write_batch_index(out: str, manifest: Manifest, rows: list[dict], summary: str) -> tuple[str, str]:
+def write_batch_index(out: str, manifest: Manifest, rows: list[dict], summary: str,
+                      plots: list[tuple[str, str, bytes]] = ()) -> tuple[str, str]:
+    """index.html and index.md: the summary, the sweep plots (sweeps.write_sweep_plots: (param, file, png)), a row
+    per job and material."""
     head = ["job", "variant", "integrator", "spp", "material", "status", "model", "K_D (g)", "K_S (g)", "n [68%]",
             "red. chi2", "RMSE", "FLIP"]
 
@@ -610,12 +615,16 @@ def write_batch_index(out: str, manifest: Manifest, rows: list[dict], summary: s
          "sans-serif;max-width:1300px;margin:1em auto}td,th{border:1px solid #ccc;padding:2px 6px;font-size:13px}"
          "table{border-collapse:collapse}</style></head><body>",
          f"<h1>phongval batch: {html.escape(os.path.basename(manifest.path))}</h1>",
-         f"<p>{html.escape(summary)}</p><p>Table: <a href='results.csv'>results.csv</a>, "
-         f"<a href='results.parquet'>results.parquet</a>. {html.escape(note)}</p><table><tr>"
-         + "".join(f"<th>{html.escape(c)}</th>" for c in head) + "</tr>"]
-    md = [f"# phongval batch: {os.path.basename(manifest.path)}", "", summary, "",
-          f"Table: [results.csv](results.csv), [results.parquet](results.parquet). {note}", "",
-          "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+         f"<p>{html.escape(summary)}</p>"]
+    md = [f"# phongval batch: {os.path.basename(manifest.path)}", "", summary, ""]
+    for param, name, png in plots:
+        h.append(f"<h2>Sweep of {html.escape(param)}</h2><img alt='{html.escape(param)}' style='max-width:100%' "
+                 f"src='data:image/png;base64,{base64.b64encode(png).decode()}'>")
+        md += [f"## Sweep of {param}", "", f"![{param}]({name})", ""]
+    h.append(f"<p>Table: <a href='results.csv'>results.csv</a>, <a href='results.parquet'>results.parquet</a>. "
+             f"{html.escape(note)}</p><table><tr>" + "".join(f"<th>{html.escape(c)}</th>" for c in head) + "</tr>")
+    md += [f"Table: [results.csv](results.csv), [results.parquet](results.parquet). {note}", "",
+           "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for r in rows:
         c = cells(r)
         hc = [html.escape(x) for x in c]
@@ -732,7 +741,7 @@ def _finish(manifest: Manifest, out: str, results: dict, ref_records: dict, todo
                f"resumed from an earlier run; {rendered} references rendered, "
                f"{sum(1 for r in ref_records.values() if r.get('key') and not r.get('rendered'))} found in the store.")
     csv_path, pq_path = write_tables(out, manifest, rows)
-    index = write_batch_index(out, manifest, rows, summary)
+    index = write_batch_index(out, manifest, rows, summary, write_sweep_plots(out, rows, manifest.param_columns))
     stats.update(ok=ok, failed=len(manifest.jobs) - ok, references_rendered=rendered,
                  wall_s=time.perf_counter() - t_start)
     _say(summary)

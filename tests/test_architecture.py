@@ -30,7 +30,7 @@ LAYERS = [
     {"adaptive", "fitting", "lobe", "textures"},
     {"analysis", "regress", "lighting"},
     {"report"},
-    {"pipeline"},
+    {"pipeline", "sweeps"},
     {"study", "batch"},
     {"cli_args"},
     {"cli"},

@@ -153,6 +153,9 @@ def test_serial_batch_failure_resume_and_table(tmp_path, capsys):
     assert "nosuchbsdf" in index and "results.parquet" in index
     assert "jobs/plastic_ggx_a0.15__plastic.alpha=0.1__direct_16spp/plastic.html" in index
     assert (out / "jobs" / "plastic_ggx_a0.15__plastic.alpha=0.1__direct_16spp" / "plastic.html").is_file()
+    # the sweep's plot: n and FLIP against alpha, embedded in the index and beside it for index.md
+    assert "Sweep of plastic.alpha" in index and (out / "sweep_plastic.alpha.png").stat().st_size > 1000
+    assert "](sweep_plastic.alpha.png)" in (out / "index.md").read_text()
     # the Parquet table holds the same rows as the CSV, typed
     import pyarrow.parquet as pq
 
@@ -181,6 +184,55 @@ def test_serial_batch_failure_resume_and_table(tmp_path, capsys):
     assert main(argv) == 1
     assert "3 jobs (1 done earlier), 2 to run" in capsys.readouterr().err
     assert _differences(batch.read_results_csv(str(out / "results.csv")), rows) == []
+
+
+# ------------------------------------------------------------------------------------------ sweep plots
+def _row(alpha, material, n=None, lo=None, hi=None, flip=0.1, spp=16, status="ok", **other):
+    return {"scene": "s.xml", "material": material, "integrator": "direct", "spp": spp, "status": status,
+            "param:plastic.alpha": alpha, "n": n, "n_lo68": lo, "n_hi68": hi, "flip": flip,
+            **{f"param:{k}": v for k, v in other.items()}}
+
+
+def test_sweep_series_groups_by_everything_but_the_swept_value():
+    from phongval.sweeps import sweep_series
+
+    rows = [_row(0.3, "plastic", 4.0, 3.5, 4.4, 0.2), _row(0.1, "plastic", 49.0, 47.0, 51.0, 0.3),
+            _row(0.1, "floor", flip=0.01), _row(0.3, "floor", flip=0.02),
+            _row(0.2, "plastic", 10.0, spp=64),  # another spp: a series of one value, not drawn
+            _row(0.2, "plastic", status="error")]  # a failed job is no point
+    series = sweep_series(rows, ["plastic.alpha"])["plastic.alpha"]
+    by = {s.label: s for s in series}
+    assert sorted(by) == ["s.xml: floor (direct, 16 spp)", "s.xml: plastic (direct, 16 spp)"]
+    p = by["s.xml: plastic (direct, 16 spp)"]
+    # sorted by alpha, each point carried over from its own row
+    assert (p.x, p.n, p.n_lo68, p.n_hi68, p.flip) == ([0.1, 0.3], [49.0, 4.0], [47.0, 3.5], [51.0, 4.4], [0.3, 0.2])
+    assert by["s.xml: floor (direct, 16 spp)"].n == [None, None]
+    # a second swept parameter splits the series of the first
+    two = [_row(a, "plastic", 5.0, **{"floor.reflectance": r}) for a in (0.1, 0.3) for r in (0.2, 0.5)]
+    labels = sorted(s.label for s in sweep_series(two, ["plastic.alpha", "floor.reflectance"])["plastic.alpha"])
+    assert labels == ["s.xml: plastic (direct, 16 spp, floor.reflectance=0.2)",
+                      "s.xml: plastic (direct, 16 spp, floor.reflectance=0.5)"]
+
+
+def test_sweep_plot_draws_the_intervals_and_walters_curve():
+    from phongval.sweeps import plot_sweep, sweep_series
+
+    rows = [_row(a, "plastic", n, n - 1, n + 2) for a, n in ((0.05, 180.0), (0.1, 48.0), (0.3, 4.5))]
+    fig = plot_sweep("plastic.alpha", sweep_series(rows, ["plastic.alpha"])["plastic.alpha"])
+    ax_n, ax_f = fig.axes
+    walter = [ln for ln in ax_n.get_lines() if ln.get_label().startswith("Walter")]
+    assert len(walter) == 1
+    a, n = walter[0].get_xdata(), walter[0].get_ydata()
+    # Walter et al. 2007: Blinn-Phong n = 2/alpha^2 - 2, the mirror-lobe exponent a quarter of it
+    np.testing.assert_allclose(n, (2 / a ** 2 - 2) / 4, rtol=1e-12)
+    assert a.min() == pytest.approx(0.05) and a.max() == pytest.approx(0.3)
+    # the error bars span [n_lo68, n_hi68] of each row
+    bars = ax_n.containers[0]
+    np.testing.assert_allclose(bars.lines[0].get_ydata(), [180.0, 48.0, 4.5])
+    segs = bars.lines[2][0].get_segments()
+    np.testing.assert_allclose([(s[0][1], s[1][1]) for s in segs], [(179, 182), (47, 50), (3.5, 6.5)])
+    assert ax_n.get_xscale() == "log" and ax_n.get_yscale() == "log"
+    np.testing.assert_allclose(ax_f.get_lines()[0].get_ydata(), [0.1, 0.1, 0.1])
 
 
 # ---------------------------------------------------------------------------------------- Dask cluster

@@ -1,0 +1,135 @@
+"""Plots of a batch's sweeps: the fitted shininess n, with its 68% interval, and FLIP against each swept parameter.
+
+A batch manifest sweeps one BSDF parameter (a roughness alpha, say) over a set of values. Its table row per job and
+material (batch._rows) carries the swept value in the column "param:<bsdf>.<param>". For each swept parameter, the
+rows that differ only in its value form a series (same scene, material, integrator and spp, every other swept value
+equal). Where the parameter is a microfacet roughness (its name ends in "alpha"), the n panel also draws Walter et
+al. 2007's conversion for the classic (mirror-vector) Phong exponent, (2 / alpha^2 - 2) / 4 (lobe.mirror_phong_exponent),
+so a reader sees where the fitted n follows it and where it departs.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .lobe import mirror_phong_exponent
+from .report import pyplot, save_figure
+
+__all__ = ["SweepSeries", "sweep_series", "plot_sweep", "write_sweep_plots"]
+
+MIN_POINTS = 2  # a series needs at least this many distinct swept values to be drawn
+LOG_SPAN = 4.0  # an axis is logarithmic when its positive values span at least this ratio
+
+
+@dataclass
+class SweepSeries:
+    """One material's fits along one swept parameter, sorted by the swept value."""
+
+    param: str
+    label: str
+    x: list = field(default_factory=list)
+    n: list = field(default_factory=list)  # the optimum; None where the chosen model has no specular term
+    n_lo68: list = field(default_factory=list)
+    n_hi68: list = field(default_factory=list)
+    flip: list = field(default_factory=list)
+
+
+def _num(v) -> float | None:
+    """A finite float, else None (the table holds None, '' or NaN for a value that does not exist)."""
+    try:
+        f = float(v)
+    except (TypeError, ValueError):
+        return None
+    return f if math.isfinite(f) else None
+
+
+def sweep_series(rows: list[dict], param_columns) -> dict[str, list[SweepSeries]]:
+    """{param: [series]} from the batch table's rows (status "ok" only), one series per (scene, material,
+    integrator, spp, the other swept values) with at least MIN_POINTS distinct values of the parameter."""
+    out = {}
+    for param in param_columns:
+        col = f"param:{param}"
+        groups: dict[tuple, list[dict]] = {}
+        for r in rows:
+            if r.get("status") != "ok" or _num(r.get(col)) is None:
+                continue
+            others = tuple((p, str(r.get(f"param:{p}"))) for p in param_columns if p != param)
+            key = (r["scene"], r["material"], r["integrator"], int(r["spp"]), others)
+            groups.setdefault(key, []).append(r)
+        series = []
+        for (scene, material, integrator, spp, others), members in groups.items():
+            members = sorted(members, key=lambda r: _num(r[col]))
+            if len({_num(r[col]) for r in members}) < MIN_POINTS:
+                continue
+            extra = "".join(f", {p}={v}" for p, v in others)
+            s = SweepSeries(param=param, label=f"{scene}: {material} ({integrator}, {spp} spp{extra})")
+            for r in members:
+                s.x.append(_num(r[col]))
+                s.n.append(_num(r.get("n")))
+                s.n_lo68.append(_num(r.get("n_lo68")))
+                s.n_hi68.append(_num(r.get("n_hi68")))
+                s.flip.append(_num(r.get("flip")))
+            series.append(s)
+        if series:
+            out[param] = series
+    return out
+
+
+def _log_axis(values) -> bool:
+    v = [x for x in values if x is not None]
+    return bool(v) and min(v) > 0 and max(v) / min(v) >= LOG_SPAN
+
+
+def _errorbars(s: SweepSeries):
+    """(x, n, [below, above]) of the points that have an optimum n; a missing interval is a zero-length bar."""
+    pts = [(x, n, lo, hi) for x, n, lo, hi in zip(s.x, s.n, s.n_lo68, s.n_hi68) if n is not None]
+    if not pts:
+        return None
+    x, n, lo, hi = (np.array([p[i] if p[i] is not None else p[1] for p in pts], dtype=float) for i in range(4))
+    return x, n, np.vstack([np.maximum(n - lo, 0), np.maximum(hi - n, 0)])
+
+
+def plot_sweep(param: str, series: list[SweepSeries]):
+    """The figure of one swept parameter: n [68%] against it (with Walter's curve for a roughness), FLIP beside."""
+    plt = pyplot()
+    fig, (ax_n, ax_f) = plt.subplots(1, 2, figsize=(11, 4.2))
+    xs = [x for s in series for x in s.x]
+    for s in series:
+        bars = _errorbars(s)
+        if bars is not None:
+            ax_n.errorbar(bars[0], bars[1], yerr=bars[2], marker="o", ms=4, capsize=3, label=s.label)
+        fx = [(x, f) for x, f in zip(s.x, s.flip) if f is not None]
+        if fx:
+            ax_f.plot(*zip(*fx), marker="o", ms=4, label=s.label)
+    if param.split(".")[-1].lower().endswith("alpha"):
+        a = np.geomspace(min(xs), max(xs), 200) if _log_axis(xs) else np.linspace(min(xs), max(xs), 200)
+        a = a[(a > 0) & (a < 1)]  # the conversion gives n > 0 for alpha < 1 only
+        if a.size:
+            ax_n.plot(a, mirror_phong_exponent(a), "k--", lw=1, label="Walter 2007: (2/alpha^2 - 2) / 4")
+    for ax in (ax_n, ax_f):
+        ax.set_xlabel(param)
+        if _log_axis(xs):
+            ax.set_xscale("log")
+        ax.grid(alpha=0.3)
+    if _log_axis([n for s in series for n in s.n] + [n for s in series for n in s.n_lo68]):
+        ax_n.set_yscale("log")
+    ax_n.set_ylabel("fitted n (68% interval)")
+    ax_f.set_ylabel("FLIP (mean)")
+    ax_n.set_title(f"shininess against {param}")
+    ax_f.set_title(f"FLIP against {param}")
+    ax_n.legend(fontsize=7)
+    fig.tight_layout()
+    return fig
+
+
+def write_sweep_plots(out: str, rows: list[dict], param_columns) -> list[tuple[str, str, bytes]]:
+    """Write sweep_<param>.png into `out` for every swept parameter with a series; [(param, file name, png)]."""
+    written = []
+    for param, series in sweep_series(rows, param_columns).items():
+        name = "sweep_" + "".join(c if c.isalnum() or c in "._-" else "_" for c in param) + ".png"
+        written.append((param, name, save_figure(plot_sweep(param, series), os.path.join(out, name))))
+    return written
