@@ -97,14 +97,18 @@ def plot_sweep(param: str, series: list[SweepSeries]):
     """The figure of one swept parameter: n [68%] against it (with Walter's curve for a roughness), FLIP beside."""
     plt = pyplot()
     fig, (ax_n, ax_f) = plt.subplots(1, 2, figsize=(11, 4.2))
+    from matplotlib.ticker import NullFormatter
+
     xs = [x for s in series for x in s.x]
-    for s in series:
+    colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    for i, s in enumerate(series):
+        c = colours[i % len(colours)]  # one colour per series in both panels
         bars = _errorbars(s)
         if bars is not None:
-            ax_n.errorbar(bars[0], bars[1], yerr=bars[2], marker="o", ms=4, capsize=3, label=s.label)
+            ax_n.errorbar(bars[0], bars[1], yerr=bars[2], marker="o", ms=4, capsize=3, color=c, label=s.label)
         fx = [(x, f) for x, f in zip(s.x, s.flip) if f is not None]
         if fx:
-            ax_f.plot(*zip(*fx), marker="o", ms=4, label=s.label)
+            ax_f.plot(*zip(*fx), marker="o", ms=4, color=c, label=s.label)
     if param.split(".")[-1].lower().endswith("alpha"):
         a = np.geomspace(min(xs), max(xs), 200) if _log_axis(xs) else np.linspace(min(xs), max(xs), 200)
         a = a[(a > 0) & (a < 1)]  # the conversion gives n > 0 for alpha < 1 only
@@ -114,6 +118,9 @@ def plot_sweep(param: str, series: list[SweepSeries]):
         ax.set_xlabel(param)
         if _log_axis(xs):
             ax.set_xscale("log")
+            ax.xaxis.set_minor_formatter(NullFormatter())
+            ticks = sorted(set(xs))  # the swept values themselves, labelled
+            ax.set_xticks(ticks, [f"{t:g}" for t in ticks], fontsize=8)
         ax.grid(alpha=0.3)
     if _log_axis([n for s in series for n in s.n] + [n for s in series for n in s.n_lo68]):
         ax_n.set_yscale("log")
@@ -122,6 +129,7 @@ def plot_sweep(param: str, series: list[SweepSeries]):
     ax_n.set_title(f"shininess against {param}")
     ax_f.set_title(f"FLIP against {param}")
     ax_n.legend(fontsize=7)
+    ax_f.legend(fontsize=7)
     fig.tight_layout()
     return fig
 
