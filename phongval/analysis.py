@@ -165,14 +165,17 @@ class Departure:
 
 
 def material_departure(scene, material: str, phong_image: np.ndarray, reference, mask: np.ndarray,
-                       angles: dict, flip_error: np.ndarray | None = None) -> Departure:
+                       angles: dict, flip_error: np.ndarray | None = None,
+                       variance: np.ndarray | None = None) -> Departure:
     """Residuals, sigma units, angle bins and metrics of `phong_image` against `reference` on `mask` (flip_error:
-    see image_metrics)."""
+    see image_metrics). variance (mask.sum(), 3): the variance the fit assumed at the mask's pixels in row-major
+    order (fitting.material_variance); None: the reference's noise alone (noise.noise_variance)."""
     res = np.where(mask[..., None], reference.mean - phong_image, np.nan)
 
     # the fit's noise model (float32 floors relative to each pixel and to the material's rms signal)
     sigma = np.zeros_like(reference.mean)
-    sigma[mask] = np.sqrt(noise_variance(reference.mean[mask], reference.variance[mask]))
+    sigma[mask] = np.sqrt(noise_variance(reference.mean[mask], reference.variance[mask]) if variance is None
+                          else variance)
     z = res / np.maximum(sigma, 1e-300)
     bins = {}
     cov = {}

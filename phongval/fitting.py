@@ -58,9 +58,9 @@ import numba as nb
 import numpy as np
 
 from .errors import InputError, PhongvalError
-from .noise import noise_variance
+from .noise import footprint_variance, noise_variance
 
-__all__ = ["MaterialData", "material_data", "SufficientStats", "sufficient_stats", "quantize_variance", "FitConfig",
+__all__ = ["MaterialData", "material_data", "material_variance", "SufficientStats", "sufficient_stats", "quantize_variance", "FitConfig",
            "FitResult", "fit_material", "ProfileLikelihood", "ProfileOptimum", "LogPosterior", "profile_optimum",
            "N_MIN", "N_MAX", "VARIANCE_BIN", "MODELS", "CHUNK", "RHAT_MAX", "CHI2_INVARIANT_TOL", "GRAM_TOL"]
 
@@ -133,6 +133,19 @@ def _accumulate_specular(spix, logc, w, n, out):
                     out[p, c] += f * w[s, li, c]
 
 
+def material_variance(basis, reference, m: int, k_d, flat: np.ndarray) -> np.ndarray:
+    """(P, 3) the variance the fit assumes at pixels `flat` (flattened indices) of material index m: the
+    reference's noise (noise.noise_variance) with the footprint terms of shadow and terminator edges inside a pixel
+    (noise.footprint_variance), weighted by k_d (the BSDF-derived K_D)."""
+    mean = reference.mean.reshape(-1, 3)[flat]
+    footprint = None
+    if basis.diffuse_sq is not None and basis.light_set_varies is not None:
+        footprint = footprint_variance(k_d, basis.diffuse[m].reshape(-1, 3)[flat],
+                                       basis.diffuse_sq[m].reshape(-1, 3)[flat], basis.samples.reshape(-1)[flat],
+                                       basis.light_set_varies.reshape(-1)[flat], reference.meta.get("spp"))
+    return noise_variance(mean, reference.variance.reshape(-1, 3)[flat], footprint)
+
+
 def material_data(scene, basis, reference, material: str, integrator: str, exclude: np.ndarray | None = None
                   ) -> MaterialData:
     """Collect the pixels fully covered by `material`, its basis and the reference there; `exclude` (H, W) bool
@@ -159,7 +172,7 @@ def material_data(scene, basis, reference, material: str, integrator: str, exclu
         raise PhongvalError(f"material {material!r}: no pixel is fully covered by it; nothing to fit")
     y = reference.mean.reshape(-1, 3)[flat] - mat.phong.k_e * basis.emission[m].reshape(-1)[flat, None]
     mean = reference.mean.reshape(-1, 3)[flat]
-    var = noise_variance(mean, reference.variance.reshape(-1, 3)[flat])
+    var = material_variance(basis, reference, m, mat.phong.k_d, flat)
     if np.any(basis.ambient > 0):
         A, kind = np.asarray(basis.ambient, float), "I_AL"
     elif integrator == "path":

@@ -33,7 +33,7 @@ from .adaptive import adaptive_basis
 from .analysis import exact_split, flip_map, local_pairs, material_departure, pixel_angles
 from .envmap import DEFAULT_ENV_LIGHTS
 from .errors import InputError, OutputError, PhongvalError, SceneError
-from .fitting import FitConfig, FitResult, fit_material, material_data
+from .fitting import FitConfig, FitResult, fit_material, material_data, material_variance
 from .imageio import atomic_path, check_output, deferred_interrupt
 from .lighting import lighting_error
 from .lobe import (directional_albedo, intrinsic_fits, lobe_residual, lobe_slices, observed_ranges, phong_lobe_from_params,
@@ -688,7 +688,9 @@ def _write_reports(stage: str, label: str, run: FitRun, caster: RayCaster, centr
         mask = np.zeros(H * W, bool)
         mask[f.extra["pixel_index"]] = True
         mask = mask.reshape(H, W)
-        dep = material_departure(scene, name, phong, ref, mask, angles, flip_error)
+        m = scene.material_index(name)
+        var = material_variance(basis, ref, m, scene.materials[m].phong.k_d, f.extra["pixel_index"])
+        dep = material_departure(scene, name, phong, ref, mask, angles, flip_error, variance=var)
         departures[name] = dep
         ctx = dict(context)
         if fitted_ref is not None:

@@ -555,6 +555,11 @@ class Basis:
     specular_samples: tuple  # per material: (pixel (S,), h (S, n_l), w (S, n_l, 3) / samples of the pixel) of its reflecting samples
     samples: np.ndarray  # (H, W) camera samples per pixel (k^2, or per pixel when adaptive)
     background: np.ndarray | None = None  # (H, W, 3) what the misses show, averaged over the pixel's samples
+    # (M, H, W, 3) the weighted mean over the pixel's samples of the squared diffuse term: with `diffuse`, the spread
+    # of the diffuse integrand inside the pixel (noise.footprint_variance)
+    diffuse_sq: np.ndarray | None = None
+    # (H, W) bool: the pixel's samples do not all see the same set of lights (a shadow or terminator edge crosses it)
+    light_set_varies: np.ndarray | None = None
 
     def specular(self, m: int, shininess: float) -> np.ndarray:
         pix, h, w = self.specular_samples[m]
@@ -597,6 +602,12 @@ class BasisAccumulator:
         self.bg = np.zeros((npx, 3))
         self.total = np.zeros(npx)
         self.spec = [[] for _ in range(self.M)]
+        self.dif_sq = np.zeros((self.M, npx, 3))
+        # each sample's set of contributing lights, hashed to a float (random weights per light, fixed seed): a pixel
+        # whose samples' hashes differ has a shadow or terminator edge inside it
+        self.light_keys = 1.0 + np.random.default_rng(0).random(len(self.scene.lights))
+        self.set_lo = np.full(npx, np.inf)
+        self.set_hi = np.full(npx, -np.inf)
 
     def add(self, t: SampleTerms, weight: np.ndarray, texture: np.ndarray | None = None) -> None:
         """Add samples t with weights (N,); texture (N, 3) float64, each sample's T(x) multiplying its diffuse term
@@ -605,6 +616,10 @@ class BasisAccumulator:
         diffuse = t.diffuse if texture is None else t.diffuse * texture
         self.total += np.bincount(t.pixel, minlength=npx)
         self.miss += np.bincount(t.pixel, weights=(~t.hit) * weight, minlength=npx)
+        key = np.isfinite(t.spec_h).astype(np.float64) @ self.light_keys if len(self.light_keys) else \
+            np.zeros(len(t.pixel))
+        np.minimum.at(self.set_lo, t.pixel, key)
+        np.maximum.at(self.set_hi, t.pixel, key)
         bg = t.background if t.background is not None else np.where(t.hit[:, None], 0.0, self.scene.ambient / math.pi)
         for c in range(3):
             self.bg[:, c] += np.bincount(t.pixel, weights=bg[:, c] * weight, minlength=npx)
@@ -619,6 +634,7 @@ class BasisAccumulator:
             self.emi[m] += np.bincount(pix, weights=t.emit[on] * wt, minlength=npx)
             for c in range(3):
                 self.dif[m, :, c] += np.bincount(pix, weights=diffuse[on, c] * wt, minlength=npx)
+                self.dif_sq[m, :, c] += np.bincount(pix, weights=diffuse[on, c] ** 2 * wt, minlength=npx)
             r = on & t.reflect
             self.spec[m].append((t.pixel[r], t.spec_h[r], t.spec_w[r] * weight[r][:, None, None]))
 
@@ -635,7 +651,8 @@ class BasisAccumulator:
                      emission=self.emi.reshape(M, H, W), diffuse=self.dif.reshape(M, H, W, 3),
                      pure=(self.cnt == self.total[None, :]).reshape(M, H, W), ambient=self.scene.ambient,
                      miss=self.miss.reshape(H, W), specular_samples=tuple(packed), samples=self.total.reshape(H, W),
-                     background=self.bg.reshape(H, W, 3))
+                     background=self.bg.reshape(H, W, 3), diffuse_sq=self.dif_sq.reshape(M, H, W, 3),
+                     light_set_varies=(self.set_hi > self.set_lo).reshape(H, W))
 
 
 def compute_basis(scene: Scene, supersample: int = 1, shadows: bool = True, caster: RayCaster | None = None,

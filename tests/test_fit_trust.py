@@ -233,3 +233,61 @@ def test_an_undefined_correlation_is_null_and_flagged():
     corr, flags = F._correlations(flat, ["a", "b", "c"], 10.0)
     assert corr["matrix"][0][1] is None and corr["matrix"][1][1] is None and corr["matrix"][0][2] is not None
     assert "correlations_undefined" in flags and "b" in flags["correlations_undefined"]
+
+
+# ----------------------------------------------------------------------------------- shadow edges in a pixel
+def test_footprint_variance_of_a_pixel_one_sixteenth_shadowed():
+    # 16 caster samples, one shadowed (d = 0), 15 lit (d = L): the integrand's spread over the pixel is the
+    # Bernoulli variance p (1 - p) L^2 with p = 1/16 (independent of the code: the textbook formula)
+    from phongval.noise import footprint_variance
+
+    L, p, k_d, spp = 2.5, 1 / 16, np.array([0.1, 0.2, 0.3]), 64
+    d = np.array([[(1 - p) * L] * 3, [L] * 3])
+    d_sq = np.array([[(1 - p) * L ** 2] * 3, [L ** 2] * 3])
+    caster, floor = footprint_variance(k_d, d, d_sq, np.array([16, 16]), np.array([True, False]), spp)
+    spread = p * (1 - p) * L ** 2 * k_d ** 2
+    np.testing.assert_allclose(caster[0], spread / 16, rtol=1e-12)
+    np.testing.assert_allclose(floor[0], spread / spp, rtol=1e-12)
+    assert not caster[1].any() and not floor[1].any()  # a pixel whose samples see the same lights adds nothing
+    assert not footprint_variance(k_d, d, d_sq, np.array([16, 16]), np.array([True, True]), None)[1].any()
+    # the floor lifts a measured variance below it (batches that all missed the shadow) and leaves a larger one;
+    # the caster's share adds to either (float32 rounding aside: a mean of 0 and an rms of 1 give 1e-12)
+    from phongval.noise import noise_variance
+
+    measured = np.array([[0.0] * 3, [1.0] * 3])
+    got = noise_variance(np.zeros((2, 3)), measured, (caster[[0, 0]], floor[[0, 0]]))
+    np.testing.assert_allclose(got[0], floor[0] + caster[0] + 1e-12, rtol=1e-9)
+    np.testing.assert_allclose(got[1], 1.0 + caster[0] + 1e-12, rtol=1e-9)
+
+
+def test_a_shadow_edge_inside_a_pixel_is_seen_by_the_basis():
+    # conductor_copper_directional.xml at its 160x120: the copper sphere's shadow on the floor crosses pixel
+    # (x 95, y 91) so that 1 of the 16 samples of a 4 x 4 supersampling is shadowed (measured: the k = 4 diffuse term
+    # is exactly 15/16 of the centre ray's); the basis must flag the pixel and hold the samples' second moment
+    scene = load_scene(os.path.join(SCENES, "conductor_copper_directional.xml"))
+    m = scene.material_index("floor_white")
+    centre = compute_basis(scene, supersample=1).diffuse[m][91, 95]
+    b = compute_basis(scene, supersample=4)
+    np.testing.assert_allclose(b.diffuse[m][91, 95], 15 / 16 * centre, rtol=1e-9)
+    assert b.light_set_varies[91, 95] and not b.light_set_varies[60, 20]  # a fully lit floor pixel far from it
+    p = 1 / 16
+    np.testing.assert_allclose(b.diffuse_sq[m][91, 95] - b.diffuse[m][91, 95] ** 2, p * (1 - p) * centre ** 2,
+                               rtol=1e-9)
+
+
+def test_a_reference_that_missed_a_small_shadow_does_not_blow_up_the_floor(tmp_path):
+    # The same floor at 64 spp (direct, 8 batches, seed 0: --spp auto's first stage): all 64 samples of pixel (95, 91) are lit, so its batches
+    # agree (variance ~0) while 5.5% of the pixel is in shadow. Without the footprint floor the pixel alone sits
+    # 45,000 sigma off and the Phong-exact floor's noise-only reduced chi-square read 2.2e5; with it, the floor reads
+    # like the noise (FLOOR_CHI2_MAX) and K_D = rho/pi within the Phong-exact tests' 0.5%.
+    from phongval import pipeline
+    from phongval.pipeline import FitOptions, ReferenceOptions, ValidateConfig
+
+    FLOOR_CHI2_MAX = 3.0
+    cfg = ValidateConfig(reference=ReferenceOptions(spp=64, batches=8, cache_dir=str(tmp_path / "cache")),
+                         fit=FitOptions(posterior=False))
+    out = pipeline.validate(os.path.join(SCENES, "conductor_copper_directional.xml"), str(tmp_path / "out"), cfg)
+    floor = out.document["materials"]["floor_white"]
+    assert floor["model"] == "D"
+    np.testing.assert_allclose(floor["optimum"]["k_d"], FLOOR_RHO / math.pi, rtol=5e-3)
+    assert floor["chi2"]["reduced_chi2_noise_only"] < FLOOR_CHI2_MAX
