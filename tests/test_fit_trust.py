@@ -290,4 +290,6 @@ def test_a_reference_that_missed_a_small_shadow_does_not_blow_up_the_floor(tmp_p
     floor = out.document["materials"]["floor_white"]
     assert floor["model"] == "D"
     np.testing.assert_allclose(floor["optimum"]["k_d"], FLOOR_RHO / math.pi, rtol=5e-3)
+    print(f"floor_white at 64 spp: noise-only reduced chi-square {floor['chi2']['reduced_chi2_noise_only']:.3g}, "
+          f"K_D {floor['optimum']['k_d'][1]:.5f} (rho/pi {FLOOR_RHO / math.pi:.5f})")
     assert floor["chi2"]["reduced_chi2_noise_only"] < FLOOR_CHI2_MAX
