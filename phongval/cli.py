@@ -154,10 +154,11 @@ def cmd_regress(args) -> int:
         corr = check_correspondence(load_scene(path), variant=args.variant)
         ok = info["ok"] and corr.passed
         failures += not ok
-        print(f"  {'PASS' if ok else 'FAIL'} {name}: {100 * info['pass_fraction']:.2f}% of pixels within "
-              f"|t| <= {info['threshold']:.1f} (t, {info['dof']} dof, Bonferroni, alpha {regress.ALPHA}), max |t| "
-              f"{info['max_abs_t']:.1f}; correspondence: {corr.mask_mismatches} mask and {corr.shape_mismatches} "
-              f"shape mismatches, position {corr.max_position_error:.1e} of the scene size")
+        print(f"  {'PASS' if ok else 'FAIL'} {name}: {info['failed_pixels']} of {info['pixels']} pixels outside "
+              f"|t| <= {info['threshold']:.1f} (t, {info['dof']} dof, Bonferroni, alpha {regress.ALPHA}; every pixel "
+              f"must pass), max |t| {info['max_abs_t']:.1f}; correspondence: {corr.mask_mismatches} mask and {corr.shape_mismatches} "
+              f"shape mismatches, position {corr.max_position_error:.1e} of the scene size, normals "
+              f"{corr.max_normal_error:.1e} (1 - n.n'), {corr.normal_flips} flipped on two-sided materials")
         for p in info.get("written", []):
             print(f"    wrote {p}")
     print(f"(b) caster against its golden arrays (relative tolerance {regress.GOLDEN_RTOL:g}):")
@@ -217,7 +218,9 @@ def validation_summary(result: ValidationResult) -> list[str]:
     c = doc["correspondence"]
     mm = c.get("mismatched_pixels", 0)
     lines.append(f"correspondence: {c['mask_mismatches']} mask mismatches, position {c['max_position_error']:.1e} "
-                 f"of the scene size, normals {c['max_normal_error']:.1e} ({'pass' if c['passed'] else 'FAIL'}"
+                 f"of the scene size, normals {c['max_normal_error']:.1e}"
+                 + (f", {c['normal_flips']} flipped normals on two-sided materials" if c.get("normal_flips") else "")
+                 + f" ({'pass' if c['passed'] else 'FAIL'}"
                  + (f": {mm} pixels disagree and are left out of the fit" if mm else "")
                  + (f", {c['edge_ties']} of them on edges two shapes share)" if c.get("edge_ties") else ")"
                     if mm else ")"))

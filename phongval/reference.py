@@ -423,7 +423,7 @@ def render_aov(scene: Scene, variant: str | None = None) -> dict:
 
 
 POSITION_TOLERANCE = 1e-5  # hit positions, relative to the scene's extent
-NORMAL_TOLERANCE = 1e-5  # 1 - |n_caster . n_mitsuba|
+NORMAL_TOLERANCE = 1e-5  # 1 - n_caster . n_mitsuba (one-sided materials), 1 - |n_caster . n_mitsuba| (two-sided)
 EDGE_TIE = 1e-6  # a barycentric coordinate this close to 0 puts the caster's hit on a triangle's edge
 
 
@@ -435,7 +435,9 @@ class Correspondence:
     mask_mismatches: int
     shape_mismatches: int
     max_position_error: float  # relative to the scene's extent
-    max_normal_error: float  # 1 - |n_caster . n_mitsuba|, worst pixel
+    max_normal_error: float  # 1 - n_caster . n_mitsuba (1 - |.| on two-sided materials), worst pixel
+    normal_flips: int = 0  # pixels of two-sided materials where the two normals point opposite ways (not an error:
+    # the caster orients a two-sided material's normal towards the viewer, Mitsuba its BSDF's frame)
     position_tolerance: float = POSITION_TOLERANCE
     render_seconds: float = 0.0  # Mitsuba's time in mi.render for the AOV pass
     edge_ties: int = 0  # pixels on an edge two shapes share: the same point, another shape's name (left out)
@@ -498,7 +500,11 @@ def check_correspondence(scene: Scene, caster=None, variant: str | None = None, 
     per_p = np.linalg.norm(p[both] - aov["position"][both], axis=-1) / scene.extent
     nrm = aov["normal"][both]
     nrm = nrm / np.maximum(np.linalg.norm(nrm, axis=-1, keepdims=True), 1e-300)
-    per_n = 1 - np.abs(np.einsum("ij,ij->i", n[both], nrm))
+    # sign-aware: a one-sided material's flipped normal turns its front away (black in the caster), so it is a full
+    # miss (up to 2); a two-sided material is shaded the same from either side, so a flip there is counted only
+    cos_n = np.einsum("ij,ij->i", n[both], nrm)
+    twosided = np.array([m.twosided for m in scene.materials] + [False])[g.material.reshape(ours.shape)[both]]
+    per_n = np.where(twosided, 1 - np.abs(cos_n), 1 - cos_n)
     per_n = np.where(np.isfinite(per_n), per_n, 1.0)  # a NaN or zero normal from Mitsuba counts as a full miss
     # an edge tie: a pixel centre on an edge two shapes share (a Cornell box's wall corners), where both renderers
     # hit the same point but name different shapes. Not a disagreement about the scene, but no one material's either:
@@ -512,6 +518,7 @@ def check_correspondence(scene: Scene, caster=None, variant: str | None = None, 
     same = ~ties[both]
     pos_err = float(np.max(per_p)) if both.any() else 0.0
     n_err = float(np.max(per_n[same])) if same.any() else 0.0
+    flips = int(np.sum(twosided & same & (cos_n < 0)))
     # pixels where the two renderers disagree (mask, shape, position or normal): the fit leaves them out
     mismatch = hit_o != hit_t
     mismatch[both] = (ours[both] != theirs[both]) | ~(per_p <= POSITION_TOLERANCE) | (per_n > NORMAL_TOLERANCE)
@@ -519,4 +526,4 @@ def check_correspondence(scene: Scene, caster=None, variant: str | None = None, 
                           mask_mismatches=int(((hit_o != hit_t) & ~ties).sum()),
                           shape_mismatches=int((both & (ours != theirs) & ~ties).sum()), max_position_error=pos_err,
                           max_normal_error=max(n_err, 0.0), render_seconds=float(aov.get("render_seconds", 0.0)),
-                          edge_ties=int(ties.sum()), mismatch=mismatch)
+                          edge_ties=int(ties.sum()), normal_flips=flips, mismatch=mismatch)

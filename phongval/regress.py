@@ -7,8 +7,11 @@
     estimated from them; a floor of F32_FLOOR |mean| stands for the float32 rounding of Mitsuba's film where a pixel's
     radiance is constant). A pixel passes when |t| stays below the two-sided Bonferroni threshold at family-wise
     level alpha over all pixels and channels; pixels with no measured noise pass when the difference is below
-    ABS_TOL of the image maximum. The scene passes when at least PASS_FRACTION of its pixels pass. On failure the
-    reference, the caster image and the |t| map are written for inspection.
+    ABS_TOL of the image maximum. The scene passes when every pixel passes (the Bonferroni threshold already allows
+    for the number of pixels: at family-wise level alpha, a correct caster fails one pixel or more in a fraction
+    alpha of the references; issue 12 removed the 0.5% of pixels that could be arbitrarily wrong on top of it,
+    which let a silhouette or shadow-edge bug of ~100 pixels at 160x120 pass). On failure the reference, the caster
+    image and the |t| map are written for inspection.
 (b) Against golden arrays of the caster itself (tests/golden/*.npz, small, in the repo): any change in the caster's
     output beyond GOLDEN_RTOL shows without Mitsuba.
 """
@@ -28,7 +31,7 @@ from .scene import load_scene
 from .shading import render
 
 __all__ = ["ZTest", "z_test", "regress_scene", "golden_check", "write_golden", "PHONG_EXACT_SCENES",
-           "GOLDEN_SCENES", "PASS_FRACTION", "GOLDEN_RTOL"]
+           "GOLDEN_SCENES", "GOLDEN_RTOL"]
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SCENES_DIR = os.path.join(ROOT, "reference_scenes")
@@ -39,7 +42,6 @@ GOLDEN_SCENES = ("diffuse_sphere_point.xml", "roughplastic_sphere_spot.xml", "ro
                  "diffuse_mesh_two_lights.xml")
 GOLDEN_SIZE = (40, 30)
 GOLDEN_SUPERSAMPLE = 2
-PASS_FRACTION = 0.995
 ALPHA = 0.01
 ABS_TOL = 1e-6
 GOLDEN_RTOL = 1e-9  # float64 reassociation only; anything larger is a change in the caster
@@ -58,8 +60,13 @@ class ZTest:
         return float(self.passed.mean())
 
     @property
+    def failed_pixels(self) -> int:
+        """Pixels with a channel outside the threshold."""
+        return int((~self.passed).sum())
+
+    @property
     def ok(self) -> bool:
-        return self.pass_fraction >= PASS_FRACTION
+        return bool(self.passed.all())
 
 
 def z_test(mean: np.ndarray, variance: np.ndarray, image: np.ndarray, batches: int, alpha: float = ALPHA) -> ZTest:
@@ -90,7 +97,8 @@ def regress_scene(path: str, spp: int = 256, batches: int = 16, supersample: int
     ref.check_finite(path)
     img = render(scene, "lit", supersample=supersample)
     zt = z_test(ref.mean, ref.variance, img, batches)
-    info = {"scene": path, "pass_fraction": zt.pass_fraction, "threshold": zt.threshold, "dof": zt.dof,
+    info = {"scene": path, "pass_fraction": zt.pass_fraction, "failed_pixels": zt.failed_pixels,
+            "pixels": int(zt.passed.size), "threshold": zt.threshold, "dof": zt.dof,
             "max_abs_t": float(np.abs(zt.t).max()), "variant": ref.meta.get("variant"), "ok": zt.ok}
     if not zt.ok and out_dir:
 

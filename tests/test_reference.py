@@ -21,19 +21,42 @@ from phongval.shading import render
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SCENES = os.path.join(ROOT, "reference_scenes")
-CORR_TOL = 1e-5  # issue 3: positions within 1e-5 of the scene size, zero mask mismatches
+# The worst correspondence of each bundled scene at its own resolution, as `python tools/correspondence_figures.py`
+# printed it (Mitsuba 3 llvm_ad_rgb; scene: (hit position error relative to the scene size, sign-aware normal error
+# 1 - n.n')); no scene has a mask, shape or edge-tie mismatch nor a flipped normal. The test allows CORR_MARGIN
+# times each: float32 rounding in Mitsuba moves with its version and JIT back-end, not by orders of magnitude.
+CORR_WORST = {
+    "area_light_room.xml": (1.01e-06, 7.03e-11), "conductor_copper_directional.xml": (2.67e-07, 1.04e-11),
+    "conductor_gold_directional.xml": (2.67e-07, 1.04e-11), "diffuse_directional.xml": (2.67e-07, 1.04e-11),
+    "diffuse_mesh_two_lights.xml": (2.37e-07, 5.59e-12), "diffuse_room_point.xml": (1.01e-06, 7.03e-11),
+    "diffuse_sphere_point.xml": (2.67e-07, 1.04e-11), "diffuse_spot.xml": (2.67e-07, 1.04e-11),
+    "glass_mirror.xml": (6.31e-07, 1.18e-10), "plastic_and_clay_room.xml": (2.72e-06, 6.62e-10),
+    "plastic_beckmann_a0.05.xml": (2.67e-07, 1.04e-11), "plastic_beckmann_a0.15.xml": (2.67e-07, 1.04e-11),
+    "plastic_beckmann_a0.30.xml": (2.67e-07, 1.04e-11), "plastic_ggx_a0.05.xml": (2.67e-07, 1.04e-11),
+    "plastic_ggx_a0.15.xml": (2.67e-07, 1.04e-11), "plastic_ggx_a0.30.xml": (2.67e-07, 1.04e-11),
+    "principled_point.xml": (2.67e-07, 1.04e-11), "roughconductor_directional.xml": (2.67e-07, 1.04e-11),
+    "roughplastic_sphere_spot.xml": (2.67e-07, 1.04e-11), "several_lights.xml": (5.56e-07, 5.57e-11),
+}
+# the cropped mixed-shape scene below, measured the same way (check_correspondence on it): 2.34e-6 and 3.5e-9
+MIXED_CROP_WORST = (2.34e-06, 3.53e-09)
+CORR_MARGIN = 2.0
 
 
 def scene_path(name):
     return os.path.join(SCENES, name)
 
 
-@pytest.mark.parametrize("name", sorted(f for f in os.listdir(SCENES) if f.endswith(".xml")))
+def test_every_bundled_scene_has_a_measured_worst_case():
+    assert set(CORR_WORST) == {f for f in os.listdir(SCENES) if f.endswith(".xml")}
+
+
+@pytest.mark.parametrize("name", sorted(CORR_WORST))
 def test_correspondence_on_bundled_scenes(name):
     c = check_correspondence(load_scene(scene_path(name)))
-    assert c.mask_mismatches == 0 and c.shape_mismatches == 0
-    assert c.max_position_error <= CORR_TOL and c.max_normal_error <= 1e-5
-    assert c.hit_pixels > 0
+    assert c.mask_mismatches == 0 and c.shape_mismatches == 0 and c.edge_ties == 0 and c.normal_flips == 0
+    pos, nrm = CORR_WORST[name]
+    assert c.max_position_error <= CORR_MARGIN * pos and c.max_normal_error <= CORR_MARGIN * nrm, c
+    assert c.hit_pixels > 0 and c.passed
 
 
 def test_correspondence_with_analytic_shapes_and_crop(tmp_path):
@@ -47,19 +70,58 @@ def test_correspondence_with_analytic_shapes_and_crop(tmp_path):
     scene = load_scene(str(p))
     assert (scene.camera.width, scene.camera.height) == (30, 25)
     c = check_correspondence(scene)
-    assert c.mask_mismatches == 0 and c.shape_mismatches == 0 and c.max_position_error <= CORR_TOL
+    assert c.mask_mismatches == 0 and c.shape_mismatches == 0
+    assert c.max_position_error <= CORR_MARGIN * MIXED_CROP_WORST[0], c
+    assert c.max_normal_error <= CORR_MARGIN * MIXED_CROP_WORST[1], c
+
+
+def flipped_normals(scene, material):
+    """The caster's pixel-centre G-buffer with the shading normals of one material's samples reversed."""
+    from phongval.raycast import RayCaster
+
+    caster = RayCaster(scene)
+    g = caster.primary(1)
+    on = (g.material == scene.material_index(material))[:, None]
+    return caster, dataclasses.replace(g, n_sh=np.where(on, -g.n_sh, g.n_sh)), int(on.sum())
+
+
+def test_a_flipped_one_sided_normal_fails_the_correspondence():
+    # clay is one-sided: a reversed normal turns its front away from the camera (the caster would shade it black)
+    scene = load_scene(scene_path("diffuse_sphere_point.xml"), resolution=(40, 30))
+    caster, g, flipped = flipped_normals(scene, "clay")
+    c = check_correspondence(scene, caster=caster, gbuffer=g)
+    assert flipped > 0 and c.max_normal_error == pytest.approx(2.0, abs=1e-9) and not c.passed
+    assert c.mismatched_pixels == flipped and c.normal_flips == 0  # each flipped pixel left out, none excused
+
+
+def test_a_flipped_two_sided_normal_is_counted_not_failed():
+    # walls is twosided: the caster orients its normal towards the viewer, so a flip changes no pixel; it is counted
+    scene = load_scene(scene_path("diffuse_room_point.xml"), resolution=(40, 30))
+    caster, g, flipped = flipped_normals(scene, "walls")
+    c = check_correspondence(scene, caster=caster, gbuffer=g)
+    assert flipped > 0 and c.normal_flips == flipped and c.passed, c
+    assert c.max_normal_error <= CORR_MARGIN * CORR_WORST["diffuse_room_point.xml"][1]
 
 
 @pytest.mark.parametrize("name", regress.PHONG_EXACT_SCENES)
 def test_caster_agrees_with_mitsuba_where_phong_is_exact(tmp_path, name):
     zt, info = regress.regress_scene(scene_path(name), cache=ReferenceCache(str(tmp_path)))
-    assert zt.pass_fraction >= regress.PASS_FRACTION, info
+    assert zt.ok and info["failed_pixels"] == 0, info  # every pixel (issue 12)
 
 
-def test_regression_check_can_fail(tmp_path):
-    # K_D 2% too large on the sphere: a systematic error the t-test must see in far more than 0.5% of pixels
+@pytest.fixture(scope="module")
+def sphere_reference(tmp_path_factory):
+    """diffuse_sphere_point.xml at its own 160x120: the scene, its direct reference (256 spp, 16 batches) and the
+    caster's correct image (k = 8), as regress renders them."""
     scene = load_scene(scene_path("diffuse_sphere_point.xml"))
-    ref = render_reference(scene, "direct", spp=256, batches=16, cache=ReferenceCache(str(tmp_path)))
+    ref = render_reference(scene, "direct", spp=256, batches=16,
+                           cache=ReferenceCache(str(tmp_path_factory.mktemp("sphere"))))
+    return scene, ref, render(scene, supersample=8)
+
+
+def test_regression_check_can_fail(tmp_path, sphere_reference):
+    # K_D 2% too large on the sphere: a systematic error the t-test must see in far more than 0.5% of pixels
+    scene, ref, _ = sphere_reference
     clay = scene.materials[scene.material_index("clay")].phong
     wrong = render(scene, supersample=8, params={"clay": dataclasses.replace(clay, k_d=clay.k_d * 1.02)})
     assert not regress.z_test(ref.mean, ref.variance, wrong, 16).ok
@@ -67,6 +129,46 @@ def test_regression_check_can_fail(tmp_path):
     spot = load_scene(scene_path("diffuse_spot.xml"), spot_falloff="seed")
     ref = render_reference(spot, "direct", spp=256, batches=16, cache=ReferenceCache(str(tmp_path)))
     assert not regress.z_test(ref.mean, ref.variance, render(spot, supersample=8), 16).ok
+
+
+OLD_PASS_FRACTION = 0.995  # what regress allowed before issue 12: 0.5% of pixels arbitrarily wrong (96 at 160x120)
+
+
+def eroded_outline(img, mask, part):
+    """img with the pixels of mask's outline (mask pixels with a 4-neighbour outside it) where `part` (H, W) is
+    True replaced by an outside 4-neighbour's value: the object's silhouette eroded by one pixel there."""
+    from scipy import ndimage
+
+    out = img.copy()
+    edge = mask & ~ndimage.binary_erosion(mask) & part
+    H, W = mask.shape
+    for y, x in zip(*np.nonzero(edge)):
+        for dy, dx in ((0, -1), (0, 1), (-1, 0), (1, 0)):
+            if 0 <= y + dy < H and 0 <= x + dx < W and not mask[y + dy, x + dx]:
+                out[y, x] = img[y + dy, x + dx]
+                break
+    return out, int(edge.sum())
+
+
+def test_a_one_pixel_silhouette_bug_fails_every_pixel_but_passed_the_old_allowance(sphere_reference):
+    # the caster's image with the left half of the sphere's outline eroded by one pixel (the floor's value seen
+    # where the ball's edge pixels should be): 100 pixels changed, of which 51 fail the z-test (measured with this
+    # test's own z_test; thin-coverage edge pixels stay within the noise); 51 of 19200 is 0.27%, inside the old
+    # 0.5% allowance, while the whole outline (200 pixels, 126 failing) would have failed either rule
+    from phongval.raycast import RayCaster
+
+    scene, ref, img = sphere_reference
+    H, W = img.shape[:2]
+    g = RayCaster(scene).primary(1)
+    ball = (g.material == scene.material_index("clay")).reshape(H, W)
+    left = np.broadcast_to(np.arange(W)[None, :] < np.nonzero(ball)[1].mean(), (H, W))
+    bug, changed = eroded_outline(img, ball, left)
+    assert 50 <= changed <= 150
+    assert regress.z_test(ref.mean, ref.variance, img, 16).ok  # the correct image passes
+    zt = regress.z_test(ref.mean, ref.variance, bug, 16)
+    assert 10 <= zt.failed_pixels < (1 - OLD_PASS_FRACTION) * H * W, zt.failed_pixels  # some tens of pixels
+    assert zt.pass_fraction >= OLD_PASS_FRACTION  # the old rule would have passed it
+    assert not zt.ok  # every pixel must pass now
 
 
 def test_noise_estimate_is_honest():
