@@ -62,7 +62,7 @@ from .noise import noise_variance
 
 __all__ = ["MaterialData", "material_data", "SufficientStats", "sufficient_stats", "quantize_variance", "FitConfig",
            "FitResult", "fit_material", "ProfileLikelihood", "ProfileOptimum", "LogPosterior", "profile_optimum",
-           "N_MIN", "N_MAX", "VARIANCE_BIN", "MODELS", "CHUNK", "RHAT_MAX", "CHI2_INVARIANT_TOL", "GRAM_TOL"]
+           "N_MIN", "N_MAX", "K_MAX", "outside_prior", "VARIANCE_BIN", "MODELS", "CHUNK", "RHAT_MAX", "CHI2_INVARIANT_TOL", "GRAM_TOL"]
 
 N_MIN, N_MAX = 0.1, 1e6
 K_MAX = 1e6  # upper end of the flat prior on every K (far above any physical value)
@@ -854,14 +854,37 @@ def _fit_models(data: MaterialData, stats: SufficientStats, available: list[str]
     return models
 
 
+def outside_prior(model: dict) -> str | None:
+    """Why a model's optimum lies outside the prior box (every K in [0, K_MAX], n in [N_MIN, N_MAX]), or None.
+    The profile solves the K's in closed form without an upper bound, so a lobe that misses the material's pixels
+    can return K_S ~ 1e21 times an S(n) of ~1e-25: a model the prior gives zero probability (issue 12)."""
+    for t in model["terms"]:
+        k = model["thetas"][:, TERMS.index(t)]
+        if not (np.all(k >= 0) and np.all(k <= K_MAX)):
+            worst = float(k[np.argmax(np.abs(k))])
+            return f"{PARAM_NAMES[t].upper()} = {worst:.3g} outside the prior's [0, {K_MAX:g}]"
+    if "S" in model["terms"] and not N_MIN <= 10.0 ** model["u"] <= N_MAX:
+        return f"n = {10.0 ** model['u']:.3g} outside the prior's [{N_MIN:g}, {N_MAX:g}]"
+    return None
+
+
 def _choose_model(models: dict, available: list[str], left_out: dict[str, str]) -> tuple[str, str, dict]:
-    """(chosen model, the reason, left_out with the terms BIC or a flat profile in n did not keep)."""
+    """(chosen model, the reason, left_out with the terms BIC, the prior box or a flat profile in n did not keep).
+    Only models whose optimum lies inside the prior box are candidates (when none does, all are, and the reason
+    says so)."""
     left_out = dict(left_out)
-    choice = min(models, key=lambda m: models[m]["bic"])
-    reason = "lowest BIC among " + ", ".join(f"{m} ({models[m]['bic']:.1f})" for m in models)
+    outside = {m: why for m in models if (why := outside_prior(models[m]))}
+    candidates = [m for m in models if m not in outside] or list(models)
+    choice = min(candidates, key=lambda m: models[m]["bic"])
+    reason = "lowest BIC among " + ", ".join(f"{m} ({models[m]['bic']:.1f})" for m in candidates)
+    if outside:
+        reason += "; not candidates, optimum outside the prior box: " + "; ".join(
+            f"{m} ({why})" for m, why in outside.items())
+        if len(outside) == len(models):
+            reason += " (no model's optimum lies inside it)"
     if "S" in models[choice]["terms"]:
         flat = _profile_flatness(models[choice]["problem"], models[choice]["v"])
-        alt = [m for m in models if "S" not in models[m]["terms"]]
+        alt = [m for m in candidates if "S" not in models[m]["terms"]]
         if flat < 0.5 and alt:
             # the profile in n is flat: the highlight does not constrain n; fall back to the best model without S
             choice = min(alt, key=lambda m: models[m]["bic"])
@@ -870,7 +893,9 @@ def _choose_model(models: dict, available: list[str], left_out: dict[str, str]) 
     for t, key in (("A", "k_a"), ("S", "k_s, n")):
         if t in available and t not in models[choice]["terms"] and key not in left_out:
             bigger = "+".join(x for x in TERMS if x in models[choice]["terms"] or x == t)
-            if bigger in models:
+            if bigger in outside:
+                left_out[key] = f"the optimum of {bigger} lies outside the prior box: {outside[bigger]}"
+            elif bigger in models:
                 left_out[key] = (f"not supported by the data: BIC {models[choice]['bic']:.1f} for {choice} against "
                                  f"{models[bigger]['bic']:.1f} for {bigger}")
     return choice, reason, left_out

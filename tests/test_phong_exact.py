@@ -20,6 +20,7 @@ KD_RTOL = 5e-3  # issue 12 item 3: K_D = rho / pi within 0.5%
 TINY_SPECULAR = 1e-3  # issue 12 item 3: a specular term kept by BIC must stay below 1e-3 of the diffuse one
 DELTA_EMITTERS = {"point", "spot", "directional"}
 ISSUE_12_SCENE = "diffuse_mesh_two_lights.xml"  # its floor fitted K_D = 0, K_S = 1e16 (issue 12)
+K_S_MAX_EXACT = 1.0  # where Phong is exact the true K_S is 0; a bias-absorbing term is far below 1 (issue 12)
 
 
 def phong_exact_materials(path: str) -> dict[str, list[float]]:
@@ -80,9 +81,29 @@ def test_phong_exact_material_gives_rho_over_pi_and_model_d(tmp_path, monkeypatc
         kd = m["optimum"]["k_d"]
         for c in range(3):
             assert kd[c] == pytest.approx(rho[c] / math.pi, rel=KD_RTOL), (mat, c, kd, m["model"])
+        # issue 12: a K far outside the prior box (K_S = 1e16, 4.5e21) is never a fitted value
+        assert m["model"] == "D" or max(m["optimum"]["k_s"]) < K_S_MAX_EXACT, (mat, m["model"], m["optimum"])
         d = m["diagnostics"]
         if m["model"] != "D":
             # only a bias-absorbing specular term is allowed, and it must say so
             assert m["model"] == "D+S" and d["specular_fraction"] < TINY_SPECULAR, (mat, m["model"], d)
             assert "specular_absorbs_bias" in d, (mat, d)
         assert not d["flags"], (mat, d["flags"])
+
+
+def test_small_size_spp_auto_floor_is_not_fitted_outside_the_prior_box(tmp_path, monkeypatch, cache_dir):
+    # issue 12 at small size, the command a user runs (spp auto, the default): the floor fitted D+S with
+    # K_S = 4.509e21, n = 67.15 (`phongval validate reference_scenes/diffuse_mesh_two_lights.xml --resolution 48x36
+    # --out DIR --no-posterior` before the prior-box filter); D+S's optimum lies outside the prior box
+    # (K <= fitting.K_MAX = 1e6), so it is no candidate and the reason names it
+    monkeypatch.setenv("PHONGVAL_CACHE", cache_dir)
+    out = tmp_path / "dm"
+    assert cli.main(["validate", os.path.join(SCENES, ISSUE_12_SCENE), "--resolution", "48x36", "--out", str(out),
+                     "--no-posterior"]) == 0
+    floor = json.loads((out / "fit.json").read_text())["materials"]["floor_white"]
+    assert floor["model"] == "D" or max(floor["optimum"]["k_s"]) < K_S_MAX_EXACT, (floor["model"], floor["optimum"])
+    for c in range(3):
+        assert floor["optimum"]["k_d"][c] == pytest.approx(0.5 / math.pi, rel=KD_RTOL)
+    # the rejected model is named with its out-of-box K, in the reason and in what was left out
+    assert "D+S (K_S = " in floor["model_reason"] and "outside the prior box" in floor["model_reason"], floor
+    assert "outside the prior box: K_S = " in floor["left_out"]["k_s, n"], floor["left_out"]
