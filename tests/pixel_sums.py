@@ -5,7 +5,7 @@ the code with an independent truth."""
 import numpy as np
 from scipy.optimize import nnls
 
-__all__ = ["numpy_specular", "numpy_weights", "numpy_neg_loglike", "numpy_profile"]
+__all__ = ["numpy_specular", "numpy_weights", "numpy_neg_loglike", "numpy_profile", "numpy_chi2_at_optimum"]
 
 
 def numpy_specular(data, n):
@@ -50,3 +50,15 @@ def numpy_neg_loglike(data, theta, n, s2):
     model = theta[:, 0] * data.A + theta[:, 1] * data.D + theta[:, 2] * S
     var = 1.0 / numpy_weights(data, s2)
     return 0.5 * float(np.sum((data.y - model) ** 2 / var + np.log(var)))
+
+
+def numpy_chi2_at_optimum(data, optimum):
+    """sum w (y - model)^2 over the material's pixels at a fit's reported optimum (fit.json's `optimum`: k_a, k_d,
+    k_s per channel, n or None, sigma_model), in plain NumPy: the pixel sum the statistics' chi-square must equal,
+    formed without fitting.py's specular evaluation, variance quantization or model image."""
+    theta = np.stack([np.asarray(optimum[k], float) for k in ("k_a", "k_d", "k_s")], axis=1)
+    n = optimum["n"]
+    S = numpy_specular(data, n) if n is not None else np.zeros_like(data.y)
+    model = theta[:, 0] * data.A + theta[:, 1] * data.D + theta[:, 2] * S
+    w = numpy_weights(data, float(optimum["sigma_model"]) ** 2)
+    return float(np.sum(w * (data.y - model) ** 2))

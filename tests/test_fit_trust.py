@@ -13,7 +13,7 @@ from phongval.reference import Reference
 from phongval.scene import PhongParams, load_scene
 from phongval.shading import compute_basis
 
-from pixel_sums import numpy_profile, numpy_specular
+from pixel_sums import numpy_chi2_at_optimum, numpy_profile, numpy_specular
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SCENES = os.path.join(ROOT, "reference_scenes")
@@ -90,18 +90,22 @@ def plastic_data(n_truth, sigma, res=(48, 36), k=2, seed=None):
     return dataclasses.replace(data, var=np.full_like(data.var, sigma ** 2)), truth
 
 
-def assert_invariants_hold(r, allow=()):
+def assert_invariants_hold(r, data, allow=()):
     """No flag but those in allow; the statistics' chi-square equals the pixel sum to CHI2_TOL relative (or to
-    the rounding the fit reports for a specular fit far below its signal); -log L no worse than the start."""
+    the rounding the fit reports for a specular fit far below its signal), both the fit's own pixel sum and one
+    formed independently in plain NumPy (pixel_sums) at the reported optimum; -log L no worse than the start."""
     inv = r.diagnostics["invariants"]
     assert set(r.diagnostics["flags"]) <= set(allow), r.diagnostics["flags"]
     assert inv["gram_relative_error"] <= GRAM_TOL, inv
-    diff = abs(inv["chi2_statistics"] - inv["chi2_pixels"])
-    assert diff <= CHI2_TOL * max(inv["chi2_pixels"], 1.0) + inv["chi2_precision"], inv
+    independent = numpy_chi2_at_optimum(data, r.optimum)
+    for pixels in (inv["chi2_pixels"], independent):
+        assert abs(inv["chi2_statistics"] - pixels) <= CHI2_TOL * max(pixels, 1.0) + inv["chi2_precision"], (
+            pixels, inv)
+    diff = abs(inv["chi2_statistics"] - independent)
     # the rounding allowance is flagged whenever it could matter to the likelihood (more than 0.1 in chi-square)
     assert ("statistics_precision" in r.diagnostics["flags"]) == (inv["chi2_precision"] > 0.1), inv
     if "S" not in r.model:  # no allowance without the specular sums (a chi-square below 1 is compared absolutely)
-        assert diff <= CHI2_TOL * max(inv["chi2_pixels"], 1.0), inv
+        assert diff <= CHI2_TOL * max(independent, 1.0), (independent, inv)
     assert inv["neg_loglike_start"] is None or inv["neg_loglike_optimum"] <= inv["neg_loglike_start"], inv
 
 
@@ -109,7 +113,7 @@ def assert_invariants_hold(r, allow=()):
 def test_noiseless_fit_at_prior_and_segment_edges(n_truth):
     data, truth = plastic_data(n_truth, 1e-4)
     r = F.fit_material(data, F.FitConfig(posterior=False))
-    assert_invariants_hold(r)
+    assert_invariants_hold(r, data)
     if n_truth == 1e6:
         # (V.R)^1e6 is 1/e at V.R = 1 - 1e-6: no caster sample of this sphere comes that close, so the highlight is
         # invisible and the fit must say so rather than invent K_S and n
@@ -132,7 +136,7 @@ def test_diffuse_fit_invariants_hold_for_reference_sigmas_from_1e_12_to_1(sigma)
     # floor, 1e-6 of the rms signal, takes over): the statistics must equal the pixel sums all the way
     data = floor_data_sigma(sigma)
     r = F.fit_material(data, F.FitConfig(posterior=False))
-    assert_invariants_hold(r)
+    assert_invariants_hold(r, data)
     assert r.model == "D" or sigma >= 1.0, (r.model, r.reason)
 
 
@@ -142,7 +146,7 @@ def test_specular_fit_invariants_hold_for_reference_sigmas_from_1e_12_to_1(sigma
     r = F.fit_material(data, F.FitConfig(posterior=False))
     # below sigma ~ 1e-5 a perfect specular fit is a chi-square of ~1e3 formed from sums of ~1e13: the fit must
     # say that its statistics are rounding-limited there (measured: +-0.4..40 in chi-square at 1e-6..1e-12)
-    assert_invariants_hold(r, allow=("statistics_precision",) if sigma <= 1e-6 else ())
+    assert_invariants_hold(r, data, allow=("statistics_precision",) if sigma <= 1e-6 else ())
     if sigma <= 1e-4:
         # independent truth: each K_D within 10 sigma(K_D) of the truth; sigma(K_D) < sigma / sqrt(sum w D^2 /
         # w) = sigma / |D| < sigma here (|D| > 1 over the sphere's pixels), and sigma_model >= 1e-6 of the rms
