@@ -156,7 +156,8 @@ def cmd_regress(args) -> int:
         failures += not ok
         print(f"  {'PASS' if ok else 'FAIL'} {name}: {info['failed_pixels']} of {info['pixels']} pixels outside "
               f"|t| <= {info['threshold']:.1f} (t, {info['dof']} dof, Bonferroni, alpha {regress.ALPHA}; every pixel "
-              f"must pass), max |t| {info['max_abs_t']:.1f}; correspondence: {corr.mask_mismatches} mask and {corr.shape_mismatches} "
+              f"must pass), max |t| {info['max_abs_t']:.1f}; correspondence: {corr.mask_mismatches} mask and "
+              f"{corr.shape_mismatches} "
               f"shape mismatches, position {corr.max_position_error:.1e} of the scene size, normals "
               f"{corr.max_normal_error:.1e} (1 - n.n'), {corr.normal_flips} flipped on two-sided materials")
         for p in info.get("written", []):
