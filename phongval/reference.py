@@ -26,7 +26,7 @@ import numpy as np
 
 from ._mitsuba import choose_variant, clean_mitsuba_message, isolated_file_resolver, mitsuba
 from .errors import InputError, PhongvalError
-from .scene import Scene, file_digest
+from .scene import Scene, file_digest, group_shapes
 
 __all__ = ["Reference", "ReferenceCache", "render_reference", "combine_references", "render_aov", "Correspondence",
            "check_correspondence",
@@ -407,19 +407,35 @@ def render_aov(scene: Scene, variant: str | None = None) -> dict:
     parts = dict(sensor.film().bitmap().split())
     value = np.rint(np.array(parts["si"], dtype=np.float64)).astype(np.int64)
     value = value.reshape(scene.camera.height, scene.camera.width)
-    # The aov's shape index is the shape's registry id in JIT variants (process-wide, so it keeps growing from
-    # scene to scene) and its position + 1 in scalar variants; 0 is a miss. Map it to positions in shapes().
-    ids = {}
-    for pos, shape in enumerate(ms.shapes()):
-        if mi.variant().startswith("scalar"):
-            ids[pos + 1] = pos
-        else:
-            import drjit as dr
-
-            ids[int(dr.reinterpret_array(mi.UInt32, mi.ShapePtr(shape))[0])] = pos
-    lut = np.vectorize(lambda v: ids.get(int(v), -1), otypes=[np.int64])
+    shape, member = _aov_shape_index(mi, ms, value)
     return {"position": np.array(parts["pp"], dtype=np.float64), "normal": np.array(parts["nn"], dtype=np.float64),
-            "shape": lut(value), "render_seconds": seconds}
+            "shape": shape, "member": member, "render_seconds": seconds}
+
+
+def _aov_shape_index(mi, ms, value: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The aov's shape index (H, W) as (position in scene.shapes(), or -1; the group shape's number of
+    `phongval.scene.group_shapes`, or -1). The aov reports the shape's registry id in JIT variants (process-wide,
+    so it keeps growing from scene to scene) and its position + 1 in scalar variants; 0 is a miss. On an instance's
+    hit, the scalar variants report the Instance's position + 1 and the JIT variants the registry id of the group's
+    shape that was hit (the same for every instance of the group): that is its `member` number, and the position is
+    -1 (the hit's place tells the instances apart)."""
+    ids, members = {}, {}
+    jit = not mi.variant().startswith("scalar")
+    if jit:
+        import drjit as dr
+
+        def reg(shape):
+            return int(dr.reinterpret_array(mi.UInt32, mi.ShapePtr(shape))[0])
+        k = 0
+        for shapes in group_shapes(mi, ms).values():
+            for inner in shapes:
+                members[reg(inner)] = k
+                k += 1
+    for pos, shape in enumerate(ms.shapes()):
+        ids[pos + 1 if not jit else reg(shape)] = pos
+    pos_of = np.vectorize(lambda v: ids.get(int(v), -1), otypes=[np.int64])
+    member_of = np.vectorize(lambda v: members.get(int(v), -1), otypes=[np.int64])
+    return pos_of(value), member_of(value)
 
 
 POSITION_TOLERANCE = 1e-5  # hit positions, relative to the scene's extent
@@ -488,9 +504,15 @@ def check_correspondence(scene: Scene, caster=None, variant: str | None = None, 
     cam = scene.camera
     g = gbuffer if gbuffer is not None else caster.primary(1)
     shapes = np.array([m.index for m in scene.meshes] + [q.index for q in scene.quadrics] + [-1])
-    ours = shapes[g.shape].reshape(cam.height, cam.width)
-    theirs = aov["shape"]
-    hit_o = ours >= 0
+    members = np.array([m.member for m in scene.meshes] + [q.member for q in scene.quadrics] + [-1])
+    theirs_member = aov.get("member", np.full(aov["shape"].shape, -1))
+    # where Mitsuba names a shape group's shape (JIT variants), the caster's shape is compared by that number;
+    # elsewhere by position in scene.shapes() (an instance's, for a group's shape in scalar variants)
+    by_member = theirs_member >= 0
+    ours = np.where(by_member, members[g.shape].reshape(cam.height, cam.width),
+                    shapes[g.shape].reshape(cam.height, cam.width))
+    theirs = np.where(by_member, theirs_member, aov["shape"])
+    hit_o = shapes[g.shape].reshape(cam.height, cam.width) >= 0
     hit_t = theirs >= 0
     both = hit_o & hit_t
     p = g.p.reshape(cam.height, cam.width, 3)

@@ -43,7 +43,7 @@ __all__ = [
     "Camera", "PointLight", "SpotLight", "DirectionalLight", "TriangleMesh", "Quadric", "PhongParams", "Material",
     "Scene", "load_scene", "x_fov_from", "SPOT_FALLOFFS", "DEFAULT_AREA_LIGHT_SAMPLES", "BSDFReading",
     "phong_from_bsdf", "read_bsdf", "referenced_files", "file_digest", "area_light_patches", "EmitterOptions",
-    "EmitterReading", "EMITTER_READERS",
+    "EmitterReading", "EMITTER_READERS", "group_shapes", "instance_groups", "ShapeInstance",
 ]
 
 DEFAULT_AREA_LIGHT_SAMPLES = 16
@@ -164,7 +164,8 @@ class TriangleMesh:
     faces: np.ndarray
     normals: np.ndarray | None
     material: int
-    index: int = -1  # position in Mitsuba's scene.shapes()
+    index: int = -1  # position in Mitsuba's scene.shapes() (of its instance, for a shape of a shape group)
+    member: int = -1  # for a shape of a shape group: its number among all groups' shapes (`group_shapes`), else -1
 
 
 @dataclass(frozen=True)
@@ -176,7 +177,8 @@ class Quadric:
     to_world: np.ndarray
     material: int
     flip_normals: bool = False
-    index: int = -1  # position in Mitsuba's scene.shapes()
+    index: int = -1  # position in Mitsuba's scene.shapes() (of its instance, for a shape of a shape group)
+    member: int = -1  # for a shape of a shape group: its number among all groups' shapes (`group_shapes`), else -1
 
     @property
     def from_world(self) -> np.ndarray:
@@ -940,51 +942,185 @@ class _Shapes:
     area_lights: tuple[SpotLight, ...]
 
 
-def _read_shapes(mi, ms, path: str, area_light_samples: int, hide_emitters: bool, notes: list[str]) -> _Shapes:
-    """Every shape of the scene with its material. A named BSDF is one material shared by its shapes; an unnamed
-    (nested) one is named after its shape; an emitting shape has its own material (its K_E). With hide_emitters
-    the camera does not see emission, so K_E is 0 while the area light still lights the scene."""
-    kinds = {int(mi.ShapeType.Sphere): "sphere", int(mi.ShapeType.Disk): "disk",
-             int(mi.ShapeType.Cylinder): "cylinder"}
-    materials: list[Material] = []
-    by_key: dict[tuple, int] = {}  # ("bsdf", id) for a named BSDF, ("shape", index) for one of its own
-    meshes, quadrics, lights = [], [], []
-    shape_names: set[str] = set()
-    material_names: set[str] = set()
-    for si, shape in enumerate(ms.shapes()):
-        if shape.class_name() == "Instance":
-            raise SceneError(f"{path}: shape {si} is an instance of a shapegroup; instances are not supported "
-                             f"(Mitsuba does not expose a shape group's shapes); expected plain shapes")
-        sname = _shape_name(shape, si, shape_names)
+# --------------------------------------------------------------------------------------- shape groups, instances
+@dataclass(frozen=True)
+class ShapeInstance:
+    """One `instance` of a `shapegroup`: its position in Mitsuba's scene.shapes(), its group's id, its to_world
+    (4, 4) as Mitsuba holds it, the group's shapes (Mitsuba's objects, in the group's order) and their numbers among
+    all groups' shapes (`group_shapes`' order, the `member` of each copy)."""
+    index: int
+    group: str
+    to_world: np.ndarray
+    shapes: tuple
+    members: tuple[int, ...]
+
+
+def _node_children(state, node) -> list:
+    """The parser nodes `node` holds (resolved references), in the file's order."""
+    return [state.nodes[node.props[key].index()] for key in node.props.keys()
+            if str(node.props.type(key)).endswith("ResolvedReference")]
+
+
+def group_shapes(mi, ms) -> dict[str, list]:
+    """{shape group id: its shapes as Mitsuba built them, in the group's order}, groups in the scene's order.
+    Mitsuba's Python API has no accessor for a group's shapes (an Instance traverses its to_world alone), but its
+    traversal of the scene names every parameter by the path of the objects that own it, `<group id>.<shape>.
+    <parameter>`, and holds the owning object: a group's shapes are the Shape objects, not among scene.shapes(),
+    that own parameters under its id. The numbering of these shapes in this order is each copy's `member`."""
+    top = {sh.ptr for sh in ms.shapes()}
+    out: dict[str, list] = {}
+    seen: set[int] = set()
+    for key, value in mi.traverse(ms).properties.items():
+        owner = value[2]
+        if isinstance(owner, mi.Shape) and owner.ptr not in top and owner.ptr not in seen:
+            seen.add(owner.ptr)
+            out.setdefault(key.split(".", 1)[0], []).append(owner)
+    return out
+
+
+def instance_groups(mi, ms, state, path: str) -> list[ShapeInstance]:
+    """Every instance of the scene (`ms` loaded with optimize=False, `state` Mitsuba's parse of the same file):
+    the k-th Instance of scene.shapes() is the k-th `instance` node of the scene, checked by its to_world; its
+    group is the node's reference, and the group's shapes come from `group_shapes`, checked against the count of
+    shapes the group node holds."""
+    nodes = [n for n in _node_children(state, state.nodes[0]) if n.props.plugin_name() == "instance"]
+    placed = [(si, sh) for si, sh in enumerate(ms.shapes()) if sh.class_name() == "Instance"]
+    if not placed:
+        return []
+    if len(nodes) != len(placed):
+        raise SceneError(f"{path}: {len(placed)} instances in Mitsuba's scene but {len(nodes)} instance elements "
+                         f"in its file; expected instances at the scene's top level")
+    groups = group_shapes(mi, ms)
+    first, k = {}, 0
+    for g in groups:
+        first[g], k = k, k + len(groups[g])
+    out = []
+    for (si, shape), node in zip(placed, nodes):
+        ref = next((node.props[key].id() for key in node.props.keys()
+                    if str(node.props.type(key)).endswith(".Reference")), None)
+        if ref not in state.id_to_index:
+            raise SceneError(f"{path}: instance {si} refers to {ref!r}, not a shapegroup of the scene")
+        tw = _matrix(mi.traverse(shape)["to_world"])
+        parsed = _matrix(node.props["to_world"]) if "to_world" in node.props.keys() else np.eye(4)
+        if not np.allclose(tw, parsed, rtol=1e-5, atol=1e-5 * max(1.0, float(np.abs(parsed).max()))):
+            raise SceneError(f"{path}: instance {si}'s to_world does not match its element's; expected Mitsuba "
+                             f"to keep the file's order of instances")
+        count = len(_node_children(state, state.nodes[state.id_to_index[ref]]))
+        if count != len(groups.get(ref, ())):
+            raise SceneError(f"{path}: shapegroup {ref!r} holds {count} shapes, Mitsuba's traversal gave "
+                             f"{len(groups.get(ref, ()))}; expected shapes Mitsuba traverses")
+        out.append(ShapeInstance(index=si, group=ref, to_world=tw, shapes=tuple(groups[ref]),
+                                 members=tuple(range(first[ref], first[ref] + len(groups[ref])))))
+    return out
+
+
+def _placed_mesh(V: np.ndarray, F: np.ndarray, N: np.ndarray | None, T: np.ndarray
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+    """A group's mesh placed by an instance's to_world T, as Mitsuba's Instance sees it: points by T; normals by
+    the inverse transpose of T's linear part, left unnormalised (Mitsuba interpolates the group's normals, then
+    transforms and normalises, so the caster's interpolate-then-normalise gives the same normal); and, where T
+    mirrors (det < 0), each triangle's winding reversed, so the face normal stays the transformed one (Mitsuba's
+    Instance transforms the face normal; the cross product of mirrored edges would point the other way)."""
+    A = T[:3, :3]
+    V2 = V @ A.T + T[:3, 3]
+    N2 = None if N is None else N @ np.linalg.inv(A)
+    F2 = F[:, [0, 2, 1]] if np.linalg.det(A) < 0 else F
+    return V2, np.ascontiguousarray(F2), N2
+
+
+_INSTANCE_TEXTURE_REASON = ("a textured diffuse reflectance on a shape of a shapegroup: phongval evaluates "
+                            "textures at Mitsuba's top-level shapes, which an instance's shapes are not, and a "
+                            "mean would stand in for the texture silently")
+
+
+class _ShapeReader:
+    """Reads shapes one by one into materials, meshes, quadrics and area-light patches (`_read_shapes`)."""
+
+    def __init__(self, mi, path: str, area_light_samples: int, hide_emitters: bool, notes: list[str]):
+        self.mi, self.path, self.samples, self.hide, self.notes = mi, path, area_light_samples, hide_emitters, notes
+        self.kinds = {int(mi.ShapeType.Sphere): "sphere", int(mi.ShapeType.Disk): "disk",
+                      int(mi.ShapeType.Cylinder): "cylinder"}
+        self.materials: list[Material] = []
+        self.by_key: dict[tuple, int] = {}  # ("bsdf", id) named, ("shape", index) or ("member", k) of its own
+        self.meshes, self.quadrics, self.lights = [], [], []
+        self.shape_names: set[str] = set()
+        self.material_names: set[str] = set()
+
+    def material(self, shape, own_key: tuple, own_name: str, in_group: bool) -> int:
         bsdf, emitter = shape.bsdf(), shape.emitter()
-        key = ("bsdf", bsdf.id()) if bsdf.id() and emitter is None else ("shape", si)
-        if key not in by_key:
-            m = _read_material(mi, bsdf, _unique(key[1] if key[0] == "bsdf" else sname, material_names), emitter)
-            if emitter is not None and hide_emitters:
+        key = ("bsdf", bsdf.id()) if bsdf.id() and emitter is None else own_key
+        if key not in self.by_key:
+            m = _read_material(self.mi, bsdf, _unique(key[1] if key[0] == "bsdf" else own_name,
+                                                      self.material_names), emitter)
+            if emitter is not None and self.hide:
                 m = dataclasses.replace(m, phong=dataclasses.replace(m.phong, k_e=_vec(0.0)))
+            if in_group and m.fittable and any(f".{k}:" in n for k in _TEXTURE_FATE for n in m.texture_notes):
+                m = dataclasses.replace(m, fittable=False, reason=_INSTANCE_TEXTURE_REASON)
             if not m.fittable and emitter is None:
-                notes.append(f"material {m.name}: not fittable ({m.reason})")
-            notes.extend(m.texture_notes)
-            by_key[key] = len(materials)
-            materials.append(m)
-        mid = by_key[key]
+                self.notes.append(f"material {m.name}: not fittable ({m.reason})")
+            self.notes.extend(m.texture_notes)
+            self.by_key[key] = len(self.materials)
+            self.materials.append(m)
+        return self.by_key[key]
+
+    def geometry(self, shape, sname: str, mid: int, index: int, T: np.ndarray | None = None, member: int = -1):
+        """Adds one shape, placed by an instance's to_world T when it is a group's shape."""
         if shape.is_mesh():
-            V, F, N = _mesh_arrays(shape, sname, notes)
-            meshes.append(TriangleMesh(name=sname, vertices=V, faces=F, normals=N, material=mid, index=si))
+            V, F, N = _mesh_arrays(shape, sname, self.notes)
+            if T is not None:
+                V, F, N = _placed_mesh(V, F, N, T)
+            self.meshes.append(TriangleMesh(name=sname, vertices=V, faces=F, normals=N, material=mid, index=index,
+                                            member=member))
             geo = (V, F)
         else:
-            kind = kinds.get(int(shape.shape_type()))
+            kind = self.kinds.get(int(shape.shape_type()))
             if kind is None:
-                raise SceneError(f"{path}: shape {sname!r} of type {shape.class_name()} not supported; expected a "
-                                 f"mesh, sphere, disk or cylinder")
-            tw = _matrix(mi.traverse(shape)["to_world"])
-            quadrics.append(Quadric(name=sname, kind=kind, to_world=tw, material=mid,
-                                    flip_normals=bool(shape.has_flipped_normals()), index=si))
+                raise SceneError(f"{self.path}: shape {sname!r} of type {shape.class_name()} not supported; "
+                                 f"expected a mesh, sphere, disk or cylinder")
+            tw = _matrix(self.mi.traverse(shape)["to_world"])
+            tw = tw if T is None else T @ tw
+            self.quadrics.append(Quadric(name=sname, kind=kind, to_world=tw, material=mid,
+                                         flip_normals=bool(shape.has_flipped_normals()), index=index,
+                                         member=member))
             geo = _tessellate_quadric(kind, tw)
-        if emitter is not None:
-            le = _Reader(mi, emitter, f"{sname}.emitter").rgb("radiance", 0.0)
-            lights.extend(area_light_patches(sname, geo[0], geo[1], le, area_light_samples))
-    return _Shapes(tuple(materials), tuple(meshes), tuple(quadrics), tuple(lights))
+        if shape.emitter() is not None:
+            le = _Reader(self.mi, shape.emitter(), f"{sname}.emitter").rgb("radiance", 0.0)
+            self.lights.extend(area_light_patches(sname, geo[0], geo[1], le, self.samples))
+
+    def instance(self, inst: ShapeInstance, shape, member_names: dict[int, str]) -> None:
+        """Each of the group's shapes, placed by the instance's to_world after its own; its material is the group
+        shape's own (one material per BSDF, shared by every instance)."""
+        iname = _unique(shape.id() or f"instance{inst.index}", self.shape_names)
+        for member, inner in zip(inst.members, inst.shapes):
+            if member not in member_names:
+                member_names[member] = _shape_name(inner, member, set(member_names.values()))
+            mname = member_names[member]
+            mid = self.material(inner, ("member", member), mname, True)
+            self.geometry(inner, _unique(f"{iname}/{mname}", self.shape_names), mid, inst.index, inst.to_world,
+                          member)
+
+
+def _read_shapes(mi, ms, path: str, area_light_samples: int, hide_emitters: bool, notes: list[str],
+                 state=None) -> _Shapes:
+    """Every shape of the scene with its material. A named BSDF is one material shared by its shapes; an unnamed
+    (nested) one is named after its shape; an emitting shape has its own material (its K_E). With hide_emitters
+    the camera does not see emission, so K_E is 0 while the area light still lights the scene. An instance of a
+    shapegroup becomes the group's shapes, each placed by the instance's to_world (`instance_groups`; `state` is
+    Mitsuba's parse of the scene, needed only when it has instances)."""
+    r = _ShapeReader(mi, path, area_light_samples, hide_emitters, notes)
+    instances = {i.index: i for i in instance_groups(mi, ms, state, path)} if state is not None else {}
+    member_names: dict[int, str] = {}
+    for si, shape in enumerate(ms.shapes()):
+        if shape.class_name() == "Instance":
+            if si not in instances:
+                raise SceneError(f"{path}: shape {si} is an instance of a shapegroup, read without the scene's "
+                                 f"parse; expected load_scene")
+            r.instance(instances[si], shape, member_names)
+            continue
+        sname = _shape_name(shape, si, r.shape_names)
+        mid = r.material(shape, ("shape", si), sname, False)
+        r.geometry(shape, sname, mid, si)
+    return _Shapes(tuple(r.materials), tuple(r.meshes), tuple(r.quadrics), tuple(r.lights))
 
 
 @dataclass(frozen=True)
@@ -1111,7 +1247,7 @@ def load_scene(path: str, area_light_samples: int = DEFAULT_AREA_LIGHT_SAMPLES, 
     notes: list[str] = []
     cam, sample_count, rfilter = _read_camera(mi, ms, path, resolution, notes)
     integ_name, integ_params = _read_integrator(mi, parsed[0])
-    shapes = _read_shapes(mi, ms, path, area_light_samples, integ_params["hide_emitters"], notes)
+    shapes = _read_shapes(mi, ms, path, area_light_samples, integ_params["hide_emitters"], notes, parsed[0])
     lights, ambient, environment = _read_emitters(
         mi, ms, path, EmitterOptions(spot_falloff, area_light_samples, env_lights, path), notes)
     if integ_params["hide_emitters"]:
