@@ -394,13 +394,14 @@ class ReferenceCache:
 
 # ---------------------------------------------------------------------------------------- correspondence
 def render_aov(scene: Scene, variant: str | None = None) -> dict:
-    """Mitsuba's view of the pixel centres: position (H, W, 3), shading normal (H, W, 3) and shape index (H, W)
-    (position in Mitsuba's scene.shapes(), -1 where nothing is hit), from the `aov` integrator with one sample per pixel at
-    the pixel centre (stratified sampler without jitter)."""
+    """Mitsuba's view of the pixel centres: position (H, W, 3), shading normal (H, W, 3), geometric normal
+    "geo_normal" (H, W, 3), shape index (H, W) (position in Mitsuba's scene.shapes(), -1 where nothing is hit) and
+    "member" (H, W) (a shape group's shape, see `_aov_shape_index`), from the `aov` integrator with one sample per
+    pixel at the pixel centre (stratified sampler without jitter)."""
     mi = mitsuba(choose_variant(variant))
     ms = _load_mitsuba_scene(mi, scene)
     sensor = mi.load_dict(_sensor_dict(mi, scene, {"type": "stratified", "sample_count": 1, "jitter": False}))
-    aov = mi.load_dict({"type": "aov", "aovs": "pp:position,nn:sh_normal,si:shape_index"})
+    aov = mi.load_dict({"type": "aov", "aovs": "pp:position,nn:sh_normal,ng:geo_normal,si:shape_index"})
     t0 = time.perf_counter()
     mi.render(ms, sensor=sensor, integrator=aov, spp=1)
     seconds = time.perf_counter() - t0
@@ -409,7 +410,8 @@ def render_aov(scene: Scene, variant: str | None = None) -> dict:
     value = value.reshape(scene.camera.height, scene.camera.width)
     shape, member = _aov_shape_index(mi, ms, value)
     return {"position": np.array(parts["pp"], dtype=np.float64), "normal": np.array(parts["nn"], dtype=np.float64),
-            "shape": shape, "member": member, "render_seconds": seconds}
+            "geo_normal": np.array(parts["ng"], dtype=np.float64), "shape": shape, "member": member,
+            "render_seconds": seconds}
 
 
 def _aov_shape_index(mi, ms, value: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

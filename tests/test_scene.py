@@ -316,10 +316,8 @@ def test_non_box_filters_are_recorded(tmp_path, rfilter):
     assert s.film_filter == rfilter and any(f"filter {rfilter}" in msg for msg in msgs)
 
 
-def test_instances_and_unknown_emitters_are_refused_in_one_line(tmp_path):
-    with pytest.raises(SceneError, match="instance of a shapegroup; instances are not supported"):
-        load(tmp_path, '<shape type="shapegroup" id="g"><shape type="sphere"/></shape>'
-                       '<shape type="instance"><ref id="g"/></shape>')
+def test_unknown_emitters_are_refused_in_one_line(tmp_path):
+    # (instances of shape groups load: tests/test_instances.py)
     with pytest.raises(SceneError, match=r"emitter 'p' of type projector .* not supported"):
         load(tmp_path, '<shape type="sphere"/><emitter type="projector" id="p"/>')
 
