@@ -45,7 +45,7 @@ import numpy as np
 
 from ._mitsuba import choose_variant, clean_mitsuba_message
 from .errors import InputError, SceneError
-from .scene import PhongParams
+from .scene import PhongParams, group_shapes
 
 __all__ = [
     "MODELS", "GRAZING_DEG", "SEED_INCIDENCES_DEG", "LobeFunction",
@@ -267,11 +267,17 @@ def physical_bsdfs(scene_xml_path: str, variant: str | None = None,
             raise SceneError(msg if scene_xml_path in msg else f"{scene_xml_path}: {msg}") from None
         out: dict[str, PhysicalBsdf] = {}
         for si, shape in enumerate(ms.shapes()):
+            if shape.class_name() == "Instance":  # its BSDF is not its group's shapes' (below)
+                continue
             sname = shape.id() or f"shape{si}"
             bsdf = shape.bsdf()
             name = sname if shape.emitter() is not None else (bsdf.id() or f"{sname}.bsdf")
             if name not in out:
                 out[name] = PhysicalBsdf(name=name, plugin=bsdf.class_name(), variant=var, uv=tuple(uv), bsdf=bsdf)
+        for shapes in group_shapes(mi, ms).values():  # a shape group's named BSDFs
+            for bsdf in (s.bsdf() for s in shapes if s.emitter() is None and s.bsdf().id()):
+                out.setdefault(bsdf.id(), PhysicalBsdf(name=bsdf.id(), plugin=bsdf.class_name(), variant=var,
+                                                       uv=tuple(uv), bsdf=bsdf))
     return out
 
 

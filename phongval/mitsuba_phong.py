@@ -435,14 +435,18 @@ def _replace_bsdf(old: ET.Element, name: str | None, params, variant: str) -> ET
 
 
 def export_fitted_xml(scene_xml_path: str, params_by_material: dict, out_path: str, variant: str = "classic",
-                      relative_to: str | None = None) -> str:
+                      relative_to: str | None = None, group_members: dict[str, int] | None = None) -> str:
     """Write `scene_xml_path` to `out_path` with every material in `params_by_material` ({material name:
     PhongParams}) replaced by ``phongval_phong`` with its K_D, K_S and n (K_A and K_E are left out: the path tracer
     does the interreflection, and emission stays with the scene's emitters). Material names are phongval's
     (phongval.scene): a BSDF's id, "<shape id>.bsdf" for an unnamed BSDF inside a shape, or the shape id of an
     emitting shape. Materials not listed keep their BSDFs. Relative file names (meshes, textures, includes) are
     rewritten relative to out_path's folder, so they resolve from there (or relative to `relative_to`, for a file
-    written into a staging folder and moved to that folder later). Written atomically. Returns out_path."""
+    written into a staging folder and moved to that folder later). Written atomically. Returns out_path.
+
+    group_members: {material name: k} for a material that is the unnamed BSDF of a shape inside a `shapegroup`,
+    k the shape's number among the file's shape groups' shapes in the file's order (`TriangleMesh.member`); such a
+    BSDF is replaced where it is, so every instance of the group shows the fitted material."""
     from .imageio import write_text
 
     if variant not in PHONG_VARIANTS:
@@ -461,6 +465,14 @@ def export_fitted_xml(scene_xml_path: str, params_by_material: dict, out_path: s
                 raise InputError(f"export_fitted_xml: material {name!r}: expected PhongParams, got "
                                  f"{type(p).__name__}")
     done: set[str] = set()
+    by_member = {k: name for name, k in (group_members or {}).items() if name in todo}
+    members = [c for g in root.iter("shape") if g.get("type") == "shapegroup" for c in g if c.tag == "shape"]
+    for k, name in by_member.items():
+        inner = [j for j, c in enumerate(members[k]) if c.tag == "bsdf" and c.get("id") is None
+                 ] if k < len(members) else []  # a named BSDF is found by its id below
+        if inner and root.find("include") is None:  # an included file's groups would shift the numbering
+            members[k][inner[0]] = _replace_bsdf(members[k][inner[0]], None, todo[name], variant)
+            done.add(name)
 
     def walk(parent):
         for i, child in enumerate(list(parent)):

@@ -532,14 +532,26 @@ def _plugin_params(fits: dict[str, FitResult]) -> dict[str, PhongParams]:
     return out
 
 
-def _export_fitted(scene_path: str, fits: dict, stage: str, out: str) -> str | None:
+def _group_members(scene: Scene, names) -> dict[str, int]:
+    """{material name: its shape's number among the shape groups' shapes} for each material in `names` that is a
+    shape group's own unnamed BSDF (what export_fitted_xml needs to find it in the file)."""
+    out = {}
+    for s in list(scene.meshes) + list(scene.quadrics):
+        name = scene.materials[s.material].name
+        if s.member >= 0 and name in names:
+            out.setdefault(name, s.member)
+    return out
+
+
+def _export_fitted(scene: Scene, fits: dict, stage: str, out: str) -> str | None:
     """fitted.xml in the report: the scene with every fitted material replaced by the plugin with its fitted
     parameters (paths relative to `out`, where it is published). None, with a warning, when the scene's form does
     not allow it (a material defined in an included file, say): the rest of the report does not depend on it."""
     if not fits:
         return None
     try:
-        export_fitted_xml(scene_path, _plugin_params(fits), os.path.join(stage, "fitted.xml"), relative_to=out)
+        export_fitted_xml(scene.path, _plugin_params(fits), os.path.join(stage, "fitted.xml"), relative_to=out,
+                          group_members=_group_members(scene, fits))
     except PhongvalError as exc:
         log.warning("fitted.xml not written: %s", exc)
         return str(exc)
@@ -551,7 +563,8 @@ def _render_fitted(scene_path: str, run: FitRun, config: ValidateConfig, stage: 
     """Mitsuba's render of the scene with the fitted materials as phongval_phong: the same integrator, spp,
     batches and seeds as the reference, so the exact split compares like with like."""
     render_xml = os.path.join(stage, ".phongval-fitted-render.xml")  # paths relative to the stage, where it is
-    export_fitted_xml(scene_path, _plugin_params(run.fits), render_xml)
+    export_fitted_xml(scene_path, _plugin_params(run.fits), render_xml, group_members=_group_members(run.scene,
+                                                                                                    run.fits))
     try:
         fitted = load(render_xml, config.scene)
         base = dataclasses.replace(config.reference, integrator=run.integrator, path=None)
@@ -780,7 +793,7 @@ def _write_folder(stage: str, out: str, scene_path: str, label: str, key: str, c
         timings["lighting_error_s"] = light_err.pop("seconds")
     departures, entries, splits, lobes = _write_reports(stage, label, run, m.caster, m.centres, m.corr, timings,
                                                         fitted_ref, made_by, config.reference.variant, light_err)
-    fitted_xml_error = _export_fitted(scene_path, run.fits, stage, out)
+    fitted_xml_error = _export_fitted(run.scene, run.fits, stage, out)
     timings["analysis_and_report_s"] = time.perf_counter() - t
     timings["total_s"] = time.perf_counter() - t_all
     files = sorted(os.path.relpath(os.path.join(d, f), stage) for d, _, fs in os.walk(stage) for f in fs

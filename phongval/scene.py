@@ -966,7 +966,8 @@ def group_shapes(mi, ms) -> dict[str, list]:
     Mitsuba's Python API has no accessor for a group's shapes (an Instance traverses its to_world alone), but its
     traversal of the scene names every parameter by the path of the objects that own it, `<group id>.<shape>.
     <parameter>`, and holds the owning object: a group's shapes are the Shape objects, not among scene.shapes(),
-    that own parameters under its id. The numbering of these shapes in this order is each copy's `member`."""
+    that own parameters under its id. The numbering of these shapes in this order (the file's, checked by
+    `instance_groups`) is each copy's `member`."""
     top = {sh.ptr for sh in ms.shapes()}
     out: dict[str, list] = {}
     seen: set[int] = set()
@@ -991,6 +992,10 @@ def instance_groups(mi, ms, state, path: str) -> list[ShapeInstance]:
         raise SceneError(f"{path}: {len(placed)} instances in Mitsuba's scene but {len(nodes)} instance elements "
                          f"in its file; expected instances at the scene's top level")
     groups = group_shapes(mi, ms)
+    in_file = [n.props.id() for n in state.nodes if n.props.plugin_name() == "shapegroup"]
+    if [g for g in in_file if g in groups] != list(groups):
+        raise SceneError(f"{path}: Mitsuba traverses the shape groups in the order {list(groups)}, the file holds "
+                         f"{in_file}; expected the file's order (the numbering of the groups' shapes relies on it)")
     first, k = {}, 0
     for g in groups:
         first[g], k = k, k + len(groups[g])
@@ -1054,14 +1059,18 @@ class _ShapeReader:
                                                       self.material_names), emitter)
             if emitter is not None and self.hide:
                 m = dataclasses.replace(m, phong=dataclasses.replace(m.phong, k_e=_vec(0.0)))
-            if in_group and m.fittable and any(f".{k}:" in n for k in _TEXTURE_FATE for n in m.texture_notes):
-                m = dataclasses.replace(m, fittable=False, reason=_INSTANCE_TEXTURE_REASON)
             if not m.fittable and emitter is None:
                 self.notes.append(f"material {m.name}: not fittable ({m.reason})")
             self.notes.extend(m.texture_notes)
             self.by_key[key] = len(self.materials)
             self.materials.append(m)
-        return self.by_key[key]
+        mid = self.by_key[key]
+        m = self.materials[mid]
+        if in_group and m.fittable and any(f".{k}:" in n for k in _TEXTURE_FATE for n in m.texture_notes):
+            # a textured BSDF shared by a top-level shape (read first) and a group's shape
+            self.materials[mid] = dataclasses.replace(m, fittable=False, reason=_INSTANCE_TEXTURE_REASON)
+            self.notes.append(f"material {m.name}: not fittable ({_INSTANCE_TEXTURE_REASON})")
+        return mid
 
     def geometry(self, shape, sname: str, mid: int, index: int, T: np.ndarray | None = None, member: int = -1):
         """Adds one shape, placed by an instance's to_world T when it is a group's shape."""

@@ -137,11 +137,13 @@ def _bitmap_file(scene: Scene, name: str | None) -> str | None:
 
 
 def _material_bsdfs(scene: Scene, ms) -> dict[int, object]:
-    """phongval material index -> the Mitsuba BSDF of its first shape."""
+    """phongval material index -> the Mitsuba BSDF of its first top-level shape. A shape group's shapes are left
+    out: scene.shapes() holds their instance, whose BSDF is not theirs, and Mitsuba's hits there are the instance's
+    (phongval.scene does not fit a textured diffuse material on a group's shape, and says why)."""
     shapes = ms.shapes()
     out: dict[int, object] = {}
     for s in list(scene.meshes) + list(scene.quadrics):
-        if s.material not in out and 0 <= s.index < len(shapes):
+        if s.material not in out and 0 <= s.index < len(shapes) and s.member < 0:
             out[s.material] = shapes[s.index].bsdf()
     return out
 

@@ -228,8 +228,9 @@ def test_validate_fits_rho_over_pi_on_instanced_materials(smooth, tmp_path):
     assert doc["correspondence"]["passed"] and not doc["not_fitted"]
     for name in ("floor", "blob", "ball"):
         k_d = np.array(doc["materials"][name]["optimum"]["k_d"])
-        # K_D_TOLERANCE: 1% relative; the fit's own spread at 32 spp over these pixels is ~0.2% (measured over
-        # seeds), so 1% is ~5 sigma, and a K_D off by a missing or wrong instance transform is off by far more
+        # K_D_TOLERANCE: 1% relative. Measured with --seed 1..5 at these settings: the worst error of any
+        # channel 0.2% (ball), standard deviation over seeds <= 0.06%; a material of the wrong group shape is off
+        # by 40% or more (the reflectances differ that much)
         np.testing.assert_allclose(k_d, np.array(RHO[name]) / np.pi, rtol=K_D_TOLERANCE, err_msg=name)
     # fitted.xml: the group's BSDFs (named) are replaced by the plugin inside the shape group
     fitted = load(out / "fitted.xml")
@@ -250,3 +251,31 @@ def test_textured_diffuse_on_an_instance_is_not_fitted_with_a_reason(tmp_path):
     mats = {m.name: m for m in load(tmp_path / "s.xml").materials}
     assert not mats["painted"].fittable and "shapegroup" in mats["painted"].reason
     assert mats["floor"].fittable
+
+
+def test_unnamed_bsdfs_of_a_group_are_exported_in_place(smooth, tmp_path):
+    """fitted.xml for a group whose shapes have unnamed BSDFs (phongval names them after the shape): each is
+    replaced inside the group, found by its shape's number among the groups' shapes."""
+    from phongval.mitsuba_phong import PLUGIN_NAME, export_fitted_xml
+    from phongval.scene import PhongParams
+
+    src = tmp_path / "unnamed.xml"
+    xml = (smooth / "instanced.xml").read_text().replace('<bsdf type="diffuse" id="blob">', '<bsdf type="diffuse">')
+    src.write_text(xml.replace('<bsdf type="diffuse" id="ball">', '<bsdf type="diffuse">'))
+    (tmp_path / "blob.obj").write_text((smooth / "blob.obj").read_text())
+    scene = load(src)
+    members = {}
+    for s in scene.meshes + scene.quadrics:
+        if s.member >= 0:
+            members.setdefault(scene.materials[s.material].name, s.member)
+    assert set(members) == {"blob", "sphere1"}  # the mesh's file stem; a sphere has none: its kind and number
+    given = {"blob": PhongParams(k_d=[0.1, 0.2, 0.3]), "sphere1": PhongParams(k_d=[0.3, 0.2, 0.1])}
+    out = export_fitted_xml(str(src), given, str(tmp_path / "fitted.xml"), group_members=members)
+    fitted = load(out)
+    for s in fitted.meshes + fitted.quadrics:
+        m = fitted.materials[s.material]
+        if s.member >= 0:  # every instance's copy carries the parameters given for its group shape's material
+            assert m.bsdf == PLUGIN_NAME
+            np.testing.assert_allclose(m.phong.k_d, given[m.name].k_d, rtol=1e-6)
+        else:
+            assert m.name == "floor" and m.bsdf == "diffuse"
