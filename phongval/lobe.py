@@ -255,7 +255,7 @@ def physical_bsdfs(scene_xml_path: str, variant: str | None = None,
     The objects are Mitsuba's own, loaded from the XML (exact: textures, anisotropy, `nonlinear`, a twosided
     wrapper's own front and back all stay as Mitsuba built them, which `Material.bsdf_params` summarises only).
     Names follow `phongval.scene.load_scene`: the BSDF's id, else ``<shape id>.bsdf``; an emitting shape's material
-    is named after the shape."""
+    is named after the shape. The shapes of shape groups (`phongval.scene.group_shapes`) give their named BSDFs."""
     if not os.path.isfile(scene_xml_path):
         raise SceneError(f"{scene_xml_path}: scene file not found")
     var = choose_variant(variant)

@@ -6,7 +6,8 @@ reads through ``<include>``, ``<path>`` and ``$name``) comes from Mitsuba's own 
 is a frozen dataclass; arrays are float64.
 
 Reading is split by concept: `_read_camera`, `_read_integrator`, `_read_shapes` (with `read_bsdf` for materials,
-through the twosided, mask and blendbsdf wrappers) and `_read_emitters`, whose `EMITTER_READERS` registry takes one
+through the twosided, mask and blendbsdf wrappers; an `instance` of a `shapegroup` becomes copies of the group's
+shapes, `instance_groups`) and `_read_emitters`, whose `EMITTER_READERS` registry takes one
 function per Mitsuba emitter class. A material phongval cannot fit is a Material with fittable False and a reason,
 never an exception; textured values are replaced by their mean and named in `Material.texture_notes`.
 
