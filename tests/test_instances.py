@@ -228,7 +228,7 @@ def test_validate_fits_rho_over_pi_on_instanced_materials(smooth, tmp_path):
     assert doc["correspondence"]["passed"] and not doc["not_fitted"]
     for name in ("floor", "blob", "ball"):
         k_d = np.array(doc["materials"][name]["optimum"]["k_d"])
-        # K_D_TOLERANCE: 1% relative. Measured with --seed 1..5 at these settings: the worst error of any
+        # K_D_TOLERANCE: 1% relative. Measured with --seed 1..3 at these settings: the worst error of any
         # channel 0.2% (ball), standard deviation over seeds <= 0.06%; a material of the wrong group shape is off
         # by 40% or more (the reflectances differ that much)
         np.testing.assert_allclose(k_d, np.array(RHO[name]) / np.pi, rtol=K_D_TOLERANCE, err_msg=name)
