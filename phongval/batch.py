@@ -68,7 +68,7 @@ _SETTINGS = {
     "posterior": "true or false",
 }
 _DEFAULTS = {"spp": [256], "batches": 16, "seed": 0, "max_depth": None, "resolution": None, "area_samples": 16,
-             "spot_falloff": "mitsuba", "supersample": 4, "walkers": 32, "steps": 5000, "posterior": True,
+             "spot_falloff": "mitsuba", "supersample": 4, "walkers": 32, "steps": 10000, "posterior": True,
              "integrators": None}
 _TOP_KEYS = {"defaults", "scene", "variant"}
 _SCENE_KEYS = {"path", "sweep"} | set(_SETTINGS)

@@ -638,7 +638,7 @@ def _log_posterior(x, cols, lo, hi, has_u, e_chan, e_bin, e_var, e_count, e_fixe
 class FitConfig:
     """Settings of a fit. walkers/max_steps for emcee; starts = local polishes after the global stage."""
     walkers: int = 32
-    max_steps: int = 5000
+    max_steps: int = 10000
     min_steps: int = 1000
     global_evals: int = 150
     starts: int = 3

@@ -151,7 +151,7 @@ class FitOptions:
     """The fits. material None: every fittable material; posterior False: optimum and model choice only. The
     posterior's seed is the reference's (ReferenceOptions.seed), so one --seed fixes the whole run."""
     walkers: int = 32
-    steps: int = 5000
+    steps: int = 10000
     posterior: bool = True
     material: str | None = None
 

@@ -73,7 +73,7 @@ def _diagnosed(m: dict) -> list[str]:
 def test_validate_stays_finite_and_recovers_or_diagnoses(tmp_path, monkeypatch, name):
     monkeypatch.setenv("PHONGVAL_CACHE", str(tmp_path / "cache"))
     out = tmp_path / "rep"
-    # the default --steps (5000): every Phong-exact fit here converges by 4000 steps (measured), so convergence is
+    # the default --steps (10000): every Phong-exact fit here converges by 4000 steps (measured), so convergence is
     # tested, not excused
     rc = cli.main(["validate", os.path.join(EXTREME, name), "--resolution", "48x36", "--spp", "64", "--batches",
                    "8", "--out", str(out)])
