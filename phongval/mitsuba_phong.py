@@ -17,6 +17,10 @@ tracer does the interreflection that K_A stands for. K_E comes from the scene's 
 Parameters (XML or ``mi.load_dict``):
 - ``k_d``: RGB or a texture (the caster's K_D, radiance per unit irradiance; a diffuse BSDF has K_D = rho / pi);
 - ``k_s``: RGB (or a texture); ``n``: the exponent (float >= 0);
+- ``sampling_n``, ``sampling_weight`` (optional, default -1: follow the parameters): importance sampling frozen at
+  the exponent ``sampling_n`` and the lobe probability ``sampling_weight`` (``pdf`` returns the density drawn from,
+  so renders stay unbiased). With them fixed, a render at a fixed seed traces the same paths whatever k_d, k_s and
+  n are, so it is a smooth function of them (phongval.transport_fit differentiates it by finite differences);
 - ``variant``:
   - ``classic``: the caster's Phong, above;
   - ``normalized``: energy-conserving (Lafortune & Willems 1994): k_d and k_s are albedos and
@@ -139,6 +143,10 @@ def _plugin_class(m):  # a class factory: its length is the plugin class's metho
             self.k_d = props.get_unbounded_texture("k_d", 0.5)
             self.k_s = props.get_unbounded_texture("k_s", 0.0)
             self.n = m.Float(n)
+            # sampling frozen at given values (phongval.transport_fit): the sampled paths then do not depend on
+            # the parameters, so a fixed-seed render is a smooth function of k_d, k_s and n; -1 follows them
+            self.sampling_n = m.Float(float(props.get("sampling_n", -1.0)))
+            self.sampling_weight = m.Float(float(props.get("sampling_weight", -1.0)))
             self.m_components = [diffuse_flags, glossy_flags]
             self.m_flags = diffuse_flags | glossy_flags
             if self.k_d.is_spatially_varying() or self.k_s.is_spatially_varying():
@@ -151,6 +159,11 @@ def _plugin_class(m):  # a class factory: its length is the plugin class's metho
             self.n_value = float(np.array(self.n, dtype=np.float64).reshape(-1)[0])
             w_d, w_s = lobe_weights(kd, ks, self.n_value, self.phong_variant)
             self.spec_weight = 0.5 if w_d + w_s <= 0 else w_s / (w_d + w_s)
+            fixed_w = float(np.array(self.sampling_weight, dtype=np.float64).reshape(-1)[0])
+            fixed_n = float(np.array(self.sampling_n, dtype=np.float64).reshape(-1)[0])
+            if 0.0 <= fixed_w <= 1.0:
+                self.spec_weight = fixed_w
+            self.n_sample = self.sampling_n if fixed_n >= 0 else self.n
 
         def phong_params(self):
             """(variant, k_d (3,), k_s (3,), n): the parameters as Mitsuba stores them, float64 (a textured k_d
@@ -162,6 +175,8 @@ def _plugin_class(m):  # a class factory: its length is the plugin class's metho
             cb.put("k_d", self.k_d, mitsuba.ParamFlags.Differentiable)
             cb.put("k_s", self.k_s, mitsuba.ParamFlags.Differentiable)
             cb.put("n", self.n, mitsuba.ParamFlags.NonDifferentiable)
+            cb.put("sampling_n", self.sampling_n, mitsuba.ParamFlags.NonDifferentiable)
+            cb.put("sampling_weight", self.sampling_weight, mitsuba.ParamFlags.NonDifferentiable)
 
         def parameters_changed(self, keys=None):
             self._update()
@@ -178,10 +193,11 @@ def _plugin_class(m):  # a class factory: its length is the plugin class's metho
             return cos_o * inv_pi, lobe * ((self.n + 2.0) * inv_2pi) * cos_o
 
         def _lobe_pdf(self, wi, wo):
+            ns = self.n_sample
             if self.phong_variant == "blinn":
                 H = half_vector(wi, wo)
-                return (self.n + 1.0) * inv_2pi * pow1m(h_half(H), self.n) / (4.0 * dr.maximum(dr.dot(wi, H), 1e-12))
-            return (self.n + 1.0) * inv_2pi * pow1m(h_mirror(wi, wo), self.n)
+                return (ns + 1.0) * inv_2pi * pow1m(h_half(H), ns) / (4.0 * dr.maximum(dr.dot(wi, H), 1e-12))
+            return (ns + 1.0) * inv_2pi * pow1m(h_mirror(wi, wo), ns)
 
         def _parts(self, ctx):
             has_d = ctx.is_enabled(flags.DiffuseReflection, 0)
@@ -227,7 +243,7 @@ def _plugin_class(m):  # a class factory: its length is the plugin class's metho
             spec = sample1 < w
             wo_d = m.warp.square_to_cosine_hemisphere(sample2)
             # cos(alpha) = u^(1/(n+1)) with u = 1 - sample2.x in (0, 1]: 1 - cos(alpha) = -expm1(log(u) / (n+1))
-            h = -expm1(dr.log(1.0 - sample2.x) / (self.n + 1.0))
+            h = -expm1(dr.log(1.0 - sample2.x) / (self.n_sample + 1.0))
             sin_a = dr.safe_sqrt(h * (2.0 - h))
             sin_p, cos_p = dr.sincos(2.0 * dr.pi * sample2.y)
             local = m.Vector3f(sin_a * cos_p, sin_a * sin_p, 1.0 - h)

@@ -31,7 +31,7 @@ from .scene import Scene, file_digest
 __all__ = ["Reference", "ReferenceCache", "render_reference", "combine_references", "render_aov", "Correspondence",
            "check_correspondence",
            "INTEGRATORS", "default_integrator", "default_cache_dir", "load_reference", "save_reference", "REFERENCE_FORMAT",
-           "batch_key"]
+           "batch_key", "mitsuba_scene_and_sensor"]
 
 INTEGRATORS = ("path", "direct")
 REFERENCE_FORMAT = 1  # bump when the stored layout or the rendering recipe changes
@@ -520,3 +520,11 @@ def check_correspondence(scene: Scene, caster=None, variant: str | None = None, 
                           shape_mismatches=int((both & (ours != theirs) & ~ties).sum()), max_position_error=pos_err,
                           max_normal_error=max(n_err, 0.0), render_seconds=float(aov.get("render_seconds", 0.0)),
                           edge_ties=int(ties.sum()), mismatch=mismatch)
+
+
+def mitsuba_scene_and_sensor(mi, scene: Scene, spp: int):
+    """(Mitsuba scene, sensor) of `scene` as its references render it: the scene loaded as render_reference loads
+    it, and the sensor built from phongval's camera (box filter, independent sampler at `spp`). For renderers
+    that render the same scene many times (phongval.transport_fit)."""
+    return _load_mitsuba_scene(mi, scene), mi.load_dict(_sensor_dict(mi, scene, {"type": "independent",
+                                                                                 "sample_count": int(spp)}))
