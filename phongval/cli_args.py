@@ -123,7 +123,9 @@ def validate_config(args) -> ValidateConfig:
         caster=CasterOptions(supersample=args.supersample, max_supersample=args.max_supersample),
         fit=FitOptions(walkers=args.walkers, steps=args.steps, posterior=not args.no_posterior,
                        material=args.material),
-        report=ReportOptions(split=getattr(args, "split", False), force=getattr(args, "force", False)))
+        report=ReportOptions(split=getattr(args, "split", False), force=getattr(args, "force", False),
+                             transport_fit=getattr(args, "transport_fit", False),
+                             transport_spp=getattr(args, "transport_spp", ReportOptions.transport_spp)))
 
 
 def _add_fit_options(p: argparse.ArgumentParser) -> None:
@@ -179,6 +181,11 @@ def _add_validate(sub) -> None:
     v.add_argument("--split", action="store_true",
                    help="also render the fitted Phong in Mitsuba (same integrator, spp and seeds) and split each "
                         "material's departure exactly: the Phong lobe's error and the caster's transport error")
+    v.add_argument("--transport-fit", action="store_true",
+                   help="also fit each material's K_D, K_S and n with Mitsuba's path tracer in the loop (fixed-seed "
+                        "renders of the phongval_phong plugin), beside the caster's fit; costly")
+    v.add_argument("--transport-spp", type=_positive_int, default=ReportOptions.transport_spp, metavar="N",
+                   help="samples per pixel of each render of --transport-fit (default %(default)s)")
     v.add_argument("--force", action="store_true",
                    help="redo the work even when the report folder holds the results of the same inputs")
     _add_fit_options(v)

@@ -47,6 +47,7 @@ from .report import anomalies, write_index, write_material_report, write_mtl
 from .scene import SPOT_FALLOFFS, PhongParams, Scene, file_digest, load_scene, referenced_files
 from .shading import Basis, compute_basis
 from .textures import TextureEvaluator, texture_evaluator
+from .transport_fit import TransportFitOptions, caster_comparison, distance_sentence, transport_fit
 
 __all__ = ["SceneOptions", "ReferenceOptions", "CasterOptions", "FitOptions", "ReportOptions", "ValidateConfig",
            "FitRun", "ValidationResult", "Progress", "load", "reference_for", "fit", "fit_document", "validate",
@@ -166,10 +167,16 @@ class FitOptions:
 @dataclass(frozen=True)
 class ReportOptions:
     """split : also render the fitted Phong in Mitsuba (the phongval_phong plugin) and split each material's
-    departure exactly into the Phong lobe's error and the caster's transport error; force : redo a folder that
-    holds the results of the same inputs."""
+    departure exactly into the Phong lobe's error and the caster's transport error; transport_fit : also fit each
+    material's K_D, K_S and n with Mitsuba's path tracer in the loop (phongval.transport_fit; costly), at
+    transport_spp samples per pixel per render; force : redo a folder that holds the results of the same inputs."""
     split: bool = False
     force: bool = False
+    transport_fit: bool = False
+    transport_spp: int = 16
+
+    def __post_init__(self):
+        _positive(self, "transport_spp")
 
 
 @dataclass(frozen=True)
@@ -566,6 +573,26 @@ def _render_fitted(scene_path: str, run: FitRun, config: ValidateConfig, stage: 
     return ref
 
 
+def _transport_fit(scene_path: str, run: FitRun, config: ValidateConfig, progress: Progress | None) -> dict | None:
+    """fit.json's `transport_fit`: every fitted material's K_D, K_S and n fitted with Mitsuba's path tracer in the
+    loop, beside the caster's fit (caster_comparison, and the sentence saying how far apart they are). None, with a
+    warning, when Mitsuba cannot do it: the rest of the report does not depend on it."""
+    cam = run.scene.camera
+    opts = TransportFitOptions(spp=config.report.transport_spp, variant=config.reference.variant)
+    try:
+        tf = transport_fit(scene_path, run.reference, run.fits, run.integrator, (cam.width, cam.height), opts,
+                           hide_emitters=bool(run.scene.integrator_params.get("hide_emitters", False)),
+                           progress=_notify(progress, "transport-aware fit (LM iterations)"))
+    except PhongvalError as exc:
+        log.warning("transport-aware fit not done: %s", exc)
+        return {"error": str(exc)}
+    doc = tf.to_dict()
+    for name, m in tf.materials.items():
+        comp = caster_comparison(run.fits[name], m)
+        doc["materials"][name].update(caster_comparison=comp, sentence=distance_sentence(name, comp))
+    return doc
+
+
 def _index_entry(label: str, f: FitResult, dep, page: str, md: str, context: dict) -> dict:
     o = f.optimum
     base = os.path.splitext(os.path.basename(page))[0]
@@ -670,7 +697,8 @@ def _lighting_error(scene: Scene, config: ValidateConfig, caster: RayCaster) -> 
 
 def _write_reports(stage: str, label: str, run: FitRun, caster: RayCaster, centres, corr: Correspondence,
                    timings: dict, fitted_ref: Reference | None, made_by: dict, config_variant: str | None,
-                   light_err: dict | None = None) -> tuple[dict, list[dict], dict, dict]:
+                   light_err: dict | None = None, transport: dict | None = None
+                   ) -> tuple[dict, list[dict], dict, dict]:
     """Departures, exact splits (with fitted_ref, Mitsuba's render of the fitted Phong) and report pages of every
     fitted material, the scene's index and MTL, into `stage`."""
     scene, ref, fits, basis = run.scene, run.reference, run.fits, run.basis
@@ -691,6 +719,9 @@ def _write_reports(stage: str, label: str, run: FitRun, caster: RayCaster, centr
         dep = material_departure(scene, name, phong, ref, mask, angles, flip_error)
         departures[name] = dep
         ctx = dict(context)
+        if transport and name in transport.get("materials", {}):
+            ctx["transport_fit"] = {**transport["materials"][name], "renders": transport["renders"],
+                                    "seconds": transport["seconds"]}
         if fitted_ref is not None:
             ctx["split"] = exact_split(ref, fitted_ref, phong, mask, angles, [li.name for li in scene.lights])
             splits[name] = {k: v for k, v in ctx["split"].items() if k != "maps"}
@@ -775,11 +806,18 @@ def _write_folder(stage: str, out: str, scene_path: str, label: str, key: str, c
         log.info("the fitted Phong rendered by Mitsuba (exact split)")
         fitted_ref = _render_fitted(scene_path, run, config, stage, progress)
         timings["split_render_s"] = time.perf_counter() - t
+    transport = None
+    if config.report.transport_fit and run.fits:
+        log.info("transport-aware fit (Mitsuba's path tracer in the loop)")
+        t_tf = time.perf_counter()
+        transport = _transport_fit(scene_path, run, config, progress)
+        timings["transport_fit_s"] = time.perf_counter() - t_tf
     light_err = _lighting_error(run.scene, config, m.caster)
     if light_err:
         timings["lighting_error_s"] = light_err.pop("seconds")
     departures, entries, splits, lobes = _write_reports(stage, label, run, m.caster, m.centres, m.corr, timings,
-                                                        fitted_ref, made_by, config.reference.variant, light_err)
+                                                        fitted_ref, made_by, config.reference.variant, light_err,
+                                                        transport)
     fitted_xml_error = _export_fitted(scene_path, run.fits, stage, out)
     timings["analysis_and_report_s"] = time.perf_counter() - t
     timings["total_s"] = time.perf_counter() - t_all
@@ -793,6 +831,8 @@ def _write_folder(stage: str, out: str, scene_path: str, label: str, key: str, c
         doc["spp_auto"] = m.spp_auto
     if light_err:
         doc["lighting_error"] = light_err
+    if transport is not None:
+        doc["transport_fit"] = transport
     with atomic_path(os.path.join(stage, "fit.json")) as tmp:
         with open(tmp, "w") as fh:
             json.dump(doc, fh, indent=1, default=float)

@@ -21,7 +21,7 @@ from .imageio import atomic_path, srgb_encode, write_text
 from .viewer import VIEWER_SCRIPT, VIEWER_STYLE, comparison_html, png_bytes
 
 __all__ = ["write_material_report", "write_index", "write_mtl", "pyplot", "save_figure", "verdict", "anomalies",
-           "thumbnail_png", "split_sentence", "MAX_FIGURE_WIDTH", "NOISE_VERDICT"]
+           "thumbnail_png", "split_sentence", "transport_fit_table", "MAX_FIGURE_WIDTH", "NOISE_VERDICT"]
 
 MAX_FIGURE_WIDTH = 1024  # pixels: a figure strip of four images, each about 250 px wide
 NOISE_VERDICT = 2.0  # noise-only reduced chi-square up to which Phong "reproduces the material within the noise"
@@ -253,7 +253,26 @@ def _sections(fit, dep, context) -> list[tuple[str, list[str], list[list[str]]]]
                      ["total: reference - caster", f"{sp['total']['rms']:.4g}", "100%"],
                      ["cross term 2 mean(material . transport)", f"{sp['cross_term']:.4g}", "-"],
                      ["noise of the material part (RMS sigma)", f"{sp['material']['noise_rms']:.4g}", "-"]]))
+    tf = context.get("transport_fit")
+    if tf:
+        out.append(transport_fit_table(tf))
     return out
+
+
+def _g(v, fmt: str = ".4g") -> str:
+    return "-" if v is None else format(v, fmt)
+
+
+def transport_fit_table(tf: dict) -> tuple[str, list[str], list[list[str]]]:
+    """The transport-aware fit beside the caster's (phongval.transport_fit): per parameter the caster's optimum and
+    68% width, the transport-aware optimum and standard error, and their distance in the caster's widths."""
+    rows = [[p, _g(c["caster"]), _g(c["caster_width68"]), _g(c["transport"]), _g(c["transport_stderr"]),
+             _g(c["distance_widths"], ".3g")] for p, c in tf["caster_comparison"]["parameters"].items()]
+    rows.append(["renders, seconds (the whole scene)", str(tf.get("renders", "-")), "-", _g(tf.get("seconds")), "-",
+                 "-"])
+    return ("Transport-aware fit: Mitsuba's path tracer in the loop, beside the caster's fit",
+            ["parameter", "caster", "caster 68% width", "transport-aware", "standard error",
+             "distance (caster 68% widths)"], rows)
 
 
 def anomalies(fit, context: dict | None = None) -> list[str]:
@@ -343,6 +362,8 @@ def verdict(fit, dep, context: dict | None = None) -> list[str]:
     out += list((context or {}).get("lobe_sentences", []))
     if (context or {}).get("split"):
         out.append(split_sentence(context["split"]))
+    if (context or {}).get("transport_fit"):
+        out.append(context["transport_fit"]["sentence"])
     found = anomalies(fit, context)
     if found:
         out.append("Check before trusting the numbers: " + "; ".join(found) + ".")
