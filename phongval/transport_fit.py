@@ -74,7 +74,7 @@ class TransportFitOptions:
     spp: int = 16
     seed: int = 1_000_003
     check_seed: int = 2_000_003
-    max_iterations: int = 8
+    max_iterations: int = 20
     tolerance_se: float = 1.0  # converged when no parameter moved by more than this many standard errors in a step
     variant: str | None = None  # None: as phongval's references choose (llvm_ad_rgb where it runs)
 

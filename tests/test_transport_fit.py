@@ -9,6 +9,7 @@ of the same pixels, whose K_A stands in for the light from the walls, is biased 
 from __future__ import annotations
 
 import math
+import os
 
 import numpy as np
 import pytest
@@ -139,3 +140,35 @@ def test_frozen_sampling_draws_the_same_directions_whatever_the_parameters():
     p.update()
     wo_b = np.array(free.sample(ctx, si, s1, s2)[0].wo, dtype=np.float64)
     assert np.mean(np.any(wo_a != wo_b, axis=0)) > 0.1
+
+
+def test_validate_transport_fit_goes_into_fit_json_and_the_page(tmp_path):
+    # the flag through the command line's parser to the pipeline: fit.json's transport_fit holds each material's
+    # optimum with its standard errors, renders and seconds, beside the caster's fit; the page has the table and
+    # the sentence; without the flag there is no transport_fit (it is costly, off by default)
+    from phongval.cli_args import build_parser, validate_config
+
+    path = str(tmp_path / "room.xml")
+    with open(path, "w") as fh:
+        fh.write(ROOM)
+    argv = ["validate", path, "--resolution", "32x24", "--spp", "32", "--batches", "4", "--no-posterior",
+            "--material", "ball_paint", "--cache-dir", str(tmp_path / "cache")]
+    off = validate_config(build_parser().parse_args(argv))
+    assert off.report.transport_fit is False
+    cfg = validate_config(build_parser().parse_args(argv + ["--transport-fit", "--transport-spp", "4"]))
+    assert cfg.report.transport_fit and cfg.report.transport_spp == 4
+    res = pipeline.validate(path, str(tmp_path / "out"), cfg)
+    tf = res.document["transport_fit"]
+    m = tf["materials"]["ball_paint"]
+    assert tf["renders"] > 0 and tf["seconds"] > 0 and tf["settings"]["spp"] == 4
+    assert set(m["values"]) == set(PARAMS) | {"n"} and m["stderr"]["k_d.r"] > 0
+    comp = m["caster_comparison"]["parameters"]["k_d.r"]
+    assert comp["caster"] == res.document["materials"]["ball_paint"]["optimum"]["k_d"][0]
+    assert comp["distance_widths"] is None  # no posterior: no 68% widths to measure the distance in
+    assert "no posterior" in m["sentence"]
+    md = [f for f in os.listdir(tmp_path / "out") if f.endswith(".md") and "ball_paint" in f]
+    assert len(md) == 1, os.listdir(tmp_path / "out")
+    page = open(os.path.join(tmp_path, "out", md[0])).read()
+    assert "Transport-aware fit" in page and m["sentence"] in page
+    off_res = pipeline.validate(path, str(tmp_path / "out_off"), off)
+    assert "transport_fit" not in off_res.document
