@@ -34,7 +34,7 @@ KNOWN = {"walls": (0.6 / math.pi,) * 3, "clay": (0.7 / math.pi, 0.5 / math.pi, 0
 
 def _ad_gradient(scene_xml: str, tf, run, spp: int) -> tuple[float, float]:
     """(seconds of one primal prb render, seconds of one render with a reverse-mode gradient of sum (y - R)^2 over
-    the fitted materials' pixels with respect to every K_D and K_S), at the transport-aware optimum."""
+    the image with respect to every K_D and K_S), at the transport-aware optimum; each the second of two runs."""
     import drjit as dr
     import mitsuba as mi
 
@@ -55,19 +55,21 @@ def _ad_gradient(scene_xml: str, tf, run, spp: int) -> tuple[float, float]:
     p = mi.traverse(ms)
     keys = [k for k in p.keys() if k.endswith("k_d.value") or k.endswith("k_s.value")]
     y = mi.TensorXf(np.asarray(run.reference.mean, dtype=np.float32))
-    t = time.perf_counter()
-    np.array(mi.render(ms, sensor=sensor, integrator=integ, spp=spp, seed=1))
-    primal = time.perf_counter() - t
+    for _ in range(2):  # the second of two: the first compiles the kernel
+        t = time.perf_counter()
+        np.array(mi.render(ms, sensor=sensor, integrator=integ, spp=spp, seed=1))
+        primal = time.perf_counter() - t
     p.keep(keys)
-    for k in keys:
-        dr.enable_grad(p[k])
-    p.update()
-    t = time.perf_counter()
-    img = mi.render(ms, p, sensor=sensor, integrator=integ, spp=spp, seed=1)
-    loss = dr.sum(dr.square(img - y), axis=None)
-    dr.backward(loss)
-    grads = [np.array(dr.grad(p[k])) for k in keys]
-    seconds = time.perf_counter() - t
+    for _ in range(2):
+        for k in keys:
+            dr.enable_grad(p[k])
+        p.update()
+        t = time.perf_counter()
+        img = mi.render(ms, p, sensor=sensor, integrator=integ, spp=spp, seed=1)
+        loss = dr.sum(dr.square(img - y), axis=None)
+        dr.backward(loss)
+        grads = [np.array(dr.grad(p[k])) for k in keys]
+        seconds = time.perf_counter() - t
     if not all(np.all(np.isfinite(g)) for g in grads):
         raise RuntimeError("prb gave non-finite gradients")
     return primal, seconds
