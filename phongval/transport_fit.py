@@ -476,9 +476,10 @@ def distance_sentence(name: str, comparison: dict) -> str:
     par = comparison["parameters"]
     kd = ", ".join(f"{par[p]['transport']:.3g}" for p in PARAMS[:3])
     kd_c = ", ".join(f"{par[p]['caster']:.3g}" for p in PARAMS[:3])
-    head = (f"With Mitsuba's transport in the loop, {name}'s own best Phong is K_D = ({kd}), K_S = "
-            f"{par['k_s']['transport']:.3g}, n = {10 ** par['log10_n']['transport']:.3g}, where the caster's fit has "
-            f"K_D = ({kd_c})")
+    ks = par["k_s"]["transport"]
+    lobe = (f"K_S = {ks:.3g}, n = {10 ** par['log10_n']['transport']:.3g}" if ks > 0 else "K_S = 0 (no lobe)")
+    head = (f"With Mitsuba's transport in the loop, {name}'s own best Phong is K_D = ({kd}), {lobe}, where the "
+            f"caster's fit has K_D = ({kd_c})")
     d, p = comparison["max_distance_widths"], comparison["max_distance_param"]
     if d is None:
         return head + "; the caster's fit has no posterior here, so the distance in its 68% widths is not known."
