@@ -197,5 +197,6 @@ def _add_subset(acc: BasisAccumulator, t, sel: np.ndarray, weight: float) -> Non
     """Add the samples `sel` of terms t, each with weight 1 / (samples of its pixel)."""
     if sel.any():
         acc.add(replace(t, **{f: getattr(t, f)[sel] for f in ("pixel", "material", "hit", "reflect", "emit",
-                                                               "diffuse", "spec_h", "spec_w", "background")}),
+                                                               "diffuse", "spec_h", "spec_w", "background",
+                                                               "spec_hb", "spec_vh") if getattr(t, f) is not None}),
                 np.full(int(sel.sum()), weight))

@@ -62,7 +62,8 @@ from .noise import noise_variance
 
 __all__ = ["MaterialData", "material_data", "SufficientStats", "sufficient_stats", "quantize_variance", "FitConfig",
            "FitResult", "fit_material", "ProfileLikelihood", "ProfileOptimum", "LogPosterior", "profile_optimum",
-           "N_MIN", "N_MAX", "VARIANCE_BIN", "MODELS", "CHUNK", "RHAT_MAX", "CHI2_INVARIANT_TOL", "GRAM_TOL"]
+           "N_MIN", "N_MAX", "VARIANCE_BIN", "MODELS", "CHUNK", "RHAT_MAX", "CHI2_INVARIANT_TOL", "GRAM_TOL",
+           "laplace_widths"]
 
 N_MIN, N_MAX = 0.1, 1e6
 K_MAX = 1e6  # upper end of the flat prior on every K (far above any physical value)
@@ -102,6 +103,8 @@ class MaterialData:
     samples: np.ndarray | None = None  # (P,) camera samples per pixel
     start: np.ndarray | None = None  # (3, 3) float64 [channel, K_A K_D K_S]: the BSDF-derived starting values
     n_start: float = 1.0  # the BSDF-derived starting shininess
+    h_half: np.ndarray | None = None  # (S, n_l) float32 1 - N.H of the specular samples (the model family's Blinn)
+    v_dot_h: np.ndarray | None = None  # (S, n_l) float32 V.H (the model family's Schlick); None without half vectors
 
     @property
     def n_pixels(self) -> int:
@@ -167,7 +170,7 @@ def material_data(scene, basis, reference, material: str, integrator: str, exclu
     else:
         A, kind = np.zeros(3), "none"
     D = basis.diffuse[m].reshape(-1, 3)[flat]
-    pix, h, w = basis.specular_samples[m]
+    pix, h, w, h_half, v_dot_h = (tuple(basis.specular_samples[m]) + (None, None))[:5]
     lut = np.full(H * W, -1, np.int64)
     lut[flat] = np.arange(len(flat))
     keep = lut[pix] >= 0
@@ -178,7 +181,9 @@ def material_data(scene, basis, reference, material: str, integrator: str, exclu
                         n_start=float(mat.phong.shininess),
                         material=material, pixels=flat, y=y, var=var, A=A, D=D, spix=lut[pix][keep],
                         h=np.ascontiguousarray(h[keep]),
-                        w=np.ascontiguousarray(w[keep]), ambient_kind=kind)
+                        w=np.ascontiguousarray(w[keep]), ambient_kind=kind,
+                        h_half=None if h_half is None else np.ascontiguousarray(h_half[keep]),
+                        v_dot_h=None if v_dot_h is None else np.ascontiguousarray(v_dot_h[keep]))
 
 
 # ---------------------------------------------------------------------------------------- statistics
@@ -650,6 +655,7 @@ class FitResult:
     timings: dict
     ambient_kind: str
     extra: dict = field(default_factory=dict)
+    profile: object = field(default=None, repr=False, compare=False)  # the chosen model's ProfileLikelihood (not JSON)
 
     def to_dict(self) -> dict:
         return {"material": self.material, "model": self.model, "model_reason": self.reason,
@@ -1032,7 +1038,7 @@ def fit_material(data: MaterialData, config: FitConfig = FitConfig(), progress=N
         material=data.material, model=choice, reason=reason, left_out=left_out,
         models={m: {k: models[m][k] for k in ("k", "bic", "aic", "neg_loglike", "chi2", "evals")} for m in models},
         optimum=optimum, posterior=posterior, correlations=correlations, chi2=figures, diagnostics=diagnostics,
-        n_pixels=data.n_pixels, ambient_kind=data.ambient_kind,
+        n_pixels=data.n_pixels, ambient_kind=data.ambient_kind, profile=best["problem"],
         timings={"statistics_s": t_stats, "optimum_s": t_opt, "invariants_s": t_inv, "posterior_s": t_post,
                  "evaluations": sum(models[m]["evals"] for m in models)})
 
@@ -1324,6 +1330,26 @@ def _sample_posterior(prob: ProfileLikelihood, thetas: np.ndarray, u: float, v: 
     flags.update(cflags)
     diagnostics["flags"] = flags
     return _posterior_summary(flat, names), correlations, diagnostics
+
+
+def laplace_widths(result: FitResult) -> dict:
+    """The Laplace approximation at the optimum of a fit's chosen model, on the posterior's parameters (K per free
+    term and channel, log10 n, log10 sigma_model): {"names", "optimum", "sd", "cov"}, each parameter's standard
+    deviation sqrt(diag of the inverse Hessian of -log p); sd and cov None (with "reason") when that Hessian is not
+    positive definite (a parameter at a bound of its prior)."""
+    prob = result.profile
+    if prob is None:
+        raise PhongvalError(f"material {result.material!r}: the fit holds no profile likelihood (made elsewhere)")
+    o = result.optimum
+    x0 = np.concatenate([np.asarray(o[PARAM_NAMES[t]], float) for t in prob.terms]
+                        + ([np.array([math.log10(o["n"])])] if prob.has_S else [])
+                        + [np.array([math.log10(o["sigma_model"])])])
+    cov = _laplace_covariance(LogPosterior(prob), x0, prob)
+    out = {"names": _parameter_names(prob), "optimum": x0.tolist()}
+    if cov is None:
+        return {**out, "sd": None, "cov": None, "reason": "the Hessian of -log p at the optimum is not positive "
+                                                           "definite (a parameter at a bound of its prior?)"}
+    return {**out, "sd": np.sqrt(np.diag(cov)).tolist(), "cov": cov.tolist()}
 
 
 def _laplace_covariance(lp: LogPosterior, x0: np.ndarray, prob: ProfileLikelihood):

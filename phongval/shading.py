@@ -128,9 +128,22 @@ def _light_sample(kind, pos, dirn, inten, att, cutoff, beam, model, sd, px, py, 
             tmax, True)
 
 
+@nb.njit(cache=True, inline="always")
+def _half_terms(lx, ly, lz, Vx, Vy, Vz, Nx, Ny, Nz):
+    """(1 - N.H, V.H) with H = (L + V) / |L + V|: 1 - N.H = |H - N|^2 / 2 from the vectors (no cancellation near the
+    half-vector peak, as h = 1 - V.R) and V.H = L.H = |L + V| / 2 = cos(theta_d); (1, 0) where L = -V."""
+    sx, sy, sz = lx + Vx, ly + Vy, lz + Vz
+    s = math.sqrt(sx * sx + sy * sy + sz * sz)
+    if not s > 0.0:
+        return 1.0, 0.0
+    inv = 1.0 / s
+    dx, dy, dz = sx * inv - Nx, sy * inv - Ny, sz * inv - Nz
+    return 0.5 * (dx * dx + dy * dy + dz * dz), 0.5 * s
+
+
 @nb.njit(parallel=True, cache=True)
 def _light_kernel(kind, pos, dirn, inten, att, cutoff, beam, model, sd, p, N, V, ng, active, extent, offset_rel,
-                  L, dist, I, ndl, h, origin, tmax, lit):
+                  L, dist, I, ndl, h, origin, tmax, lit, half, hb, vh):
     for ii in nb.prange(p.shape[0]):
         i = np.int64(ii)
         (L[i, 0], L[i, 1], L[i, 2], dist[i], I[i, 0], I[i, 1], I[i, 2], ndl[i], h[i], origin[i, 0], origin[i, 1],
@@ -141,10 +154,16 @@ def _light_kernel(kind, pos, dirn, inten, att, cutoff, beam, model, sd, p, N, V,
             lit[i] = False
             ndl[i] = 0.0
             h[i] = np.inf
+        if half:  # the model family's lobes (phongval.family): N.H for Blinn-Phong, V.H for Schlick's Fresnel
+            if lit[i]:
+                hb[i], vh[i] = _half_terms(L[i, 0], L[i, 1], L[i, 2], V[i, 0], V[i, 1], V[i, 2], N[i, 0], N[i, 1],
+                                           N[i, 2])
+            else:
+                hb[i], vh[i] = np.inf, 0.0
 
 
 @nb.njit(parallel=True, cache=True)
-def _accumulate_light(li, ndl, I, h, lit, occ, diffuse, spec_h, spec_w):
+def _accumulate_light(li, ndl, I, h, lit, occ, diffuse, spec_h, spec_w, half, hb, vh, spec_hb, spec_vh):
     for ii in nb.prange(ndl.shape[0]):
         i = np.int64(ii)
         if lit[i] and not occ[i]:
@@ -152,11 +171,17 @@ def _accumulate_light(li, ndl, I, h, lit, occ, diffuse, spec_h, spec_w):
                 diffuse[i, c] += ndl[i] * I[i, c]
                 spec_w[i, li, c] = I[i, c]
             spec_h[i, li] = h[i]
+            if half:
+                spec_hb[i, li] = hb[i]
+                spec_vh[i, li] = vh[i]
 
 
-def _light_buffers(n):
+def _light_buffers(n, half: bool = False):
+    """The light kernel's outputs for n samples; the half-vector pair (1 - N.H, V.H) in float32, or empty arrays
+    when not wanted."""
+    m = n if half else 0
     return (np.empty((n, 3)), np.empty(n), np.empty((n, 3)), np.empty(n), np.empty(n), np.empty((n, 3)),
-            np.empty(n), np.empty(n, np.bool_))
+            np.empty(n), np.empty(n, np.bool_), half, np.empty(m, np.float32), np.empty(m, np.float32))
 
 
 @dataclass(frozen=True)
@@ -167,7 +192,9 @@ class SampleTerms:
     diffuse (N, 3) = sum_i (N.L_i) I_i v_i; spec_h (N, n_l) = 1 - V.R_i (inf where light i does not contribute);
     spec_w (N, n_l, 3) = I_i v_i where light i contributes (N.L_i > 0), else 0; background (N, 3) the radiance a
     sample that hits nothing shows (the constant emitter's and the environment map's, envmap.miss_radiance), 0 on
-    hits (None: the constant emitter's alone)."""
+    hits (None: the constant emitter's alone). For the model family (phongval.family), float32 (N, n_l):
+    spec_hb = 1 - N.H_i (inf where light i does not contribute) and spec_vh = V.H_i (0 there), H_i the half
+    vector of V and L_i; None when not computed (sample_terms(half=False))."""
     pixel: np.ndarray
     material: np.ndarray
     hit: np.ndarray
@@ -177,6 +204,8 @@ class SampleTerms:
     spec_h: np.ndarray
     spec_w: np.ndarray
     background: np.ndarray | None = None
+    spec_hb: np.ndarray | None = None
+    spec_vh: np.ndarray | None = None
 
     def specular(self, shininess: np.ndarray | float) -> np.ndarray:
         """sum_i (V.R_i)^n I_i v_i, shape (N, 3); shininess scalar or per sample (N,)."""
@@ -204,7 +233,7 @@ class LightSample(NamedTuple):
     """One light at the samples of a G-buffer, without shadows (see `light_geometry`). L (N, 3) unit direction to
     the light; dist (N,) distance to it (inf for directional); I (N, 3) the irradiance it brings along L (the seed's
     I_i with falloff and attenuation); ndl (N,) N.L; h (N,) 1 - V.R; origin (N, 3), tmax (N,) its shadow ray;
-    lit (N,) bool where it contributes."""
+    lit (N,) bool where it contributes; half, h_half (1 - N.H), v_dot_h (V.H): see `sample_terms` (empty here)."""
     L: np.ndarray
     dist: np.ndarray
     I: np.ndarray
@@ -213,6 +242,9 @@ class LightSample(NamedTuple):
     origin: np.ndarray
     tmax: np.ndarray
     lit: np.ndarray
+    half: bool
+    h_half: np.ndarray
+    v_dot_h: np.ndarray
 
 
 def light_geometry(caster: RayCaster, g: GBuffer, N: np.ndarray, reflect: np.ndarray):
@@ -226,8 +258,9 @@ def light_geometry(caster: RayCaster, g: GBuffer, N: np.ndarray, reflect: np.nda
         yield LightSample(*buf)
 
 
-def sample_terms(caster: RayCaster, g: GBuffer, shadows: bool = True) -> SampleTerms:
-    """The per-light Phong basis at each sample of G-buffer g (shadow rays cast to every light)."""
+def sample_terms(caster: RayCaster, g: GBuffer, shadows: bool = True, half: bool = True) -> SampleTerms:
+    """The per-light Phong basis at each sample of G-buffer g (shadow rays cast to every light); half: also the
+    half-vector terms 1 - N.H and V.H of the model family (SampleTerms.spec_hb, spec_vh)."""
     scene = caster.scene
     n = len(g)
     N, reflect, emit = orient(scene, g)
@@ -235,17 +268,20 @@ def sample_terms(caster: RayCaster, g: GBuffer, shadows: bool = True) -> SampleT
     diffuse = np.zeros((n, 3))
     spec_h = np.full((n, nl), np.inf)
     spec_w = np.zeros((n, nl, 3))
-    buf = _light_buffers(n)
+    m = n if half else 0
+    spec_hb, spec_vh = np.full((m, nl), np.inf, np.float32), np.zeros((m, nl), np.float32)
+    buf = _light_buffers(n, half)
     p = np.ascontiguousarray(g.p)
     V = np.ascontiguousarray(g.view)
     for li, light in enumerate(scene.lights):
         _light_kernel(*_light_code(light), p, N, V, g.n_geo, reflect, caster.extent, OFFSET_RELATIVE, *buf)
-        L, dist, I, ndl, h, origin, tmax, lit = buf
+        L, dist, I, ndl, h, origin, tmax, lit, _, hb, vh = buf
         occ = caster.occluded(origin, L, tmax, mask=lit) if shadows else np.zeros(n, np.bool_)
-        _accumulate_light(li, ndl, I, h, lit, occ, diffuse, spec_h, spec_w)
+        _accumulate_light(li, ndl, I, h, lit, occ, diffuse, spec_h, spec_w, half, hb, vh, spec_hb, spec_vh)
     background = np.where(g.hit[:, None], 0.0, miss_radiance(scene.ambient, scene.environment, -g.view))
     return SampleTerms(pixel=g.pixel, material=g.material, hit=g.hit, reflect=reflect, emit=emit, diffuse=diffuse,
-                       spec_h=spec_h, spec_w=spec_w, background=background)
+                       spec_h=spec_h, spec_w=spec_w, background=background, spec_hb=spec_hb if half else None,
+                       spec_vh=spec_vh if half else None)
 
 
 @nb.njit(parallel=True, cache=True)
@@ -552,12 +588,14 @@ class Basis:
     pure: np.ndarray
     ambient: np.ndarray
     miss: np.ndarray  # (H, W) fraction of the pixel's samples that hit nothing (they show the background)
-    specular_samples: tuple  # per material: (pixel (S,), h (S, n_l), w (S, n_l, 3) / samples of the pixel) of its reflecting samples
+    # per material, of its reflecting samples: (pixel (S,), h (S, n_l), w (S, n_l, 3) / samples of the pixel,
+    # h_half = 1 - N.H (S, n_l) float32, v_dot_h = V.H (S, n_l) float32), the last two None without half vectors
+    specular_samples: tuple
     samples: np.ndarray  # (H, W) camera samples per pixel (k^2, or per pixel when adaptive)
     background: np.ndarray | None = None  # (H, W, 3) what the misses show, averaged over the pixel's samples
 
     def specular(self, m: int, shininess: float) -> np.ndarray:
-        pix, h, w = self.specular_samples[m]
+        pix, h, w = self.specular_samples[m][:3]
         H, W = self.shape
         vals = np.einsum("sl,slc->sc", specular_power(h, shininess), w)
         out = np.zeros((H * W, 3))
@@ -620,17 +658,22 @@ class BasisAccumulator:
             for c in range(3):
                 self.dif[m, :, c] += np.bincount(pix, weights=diffuse[on, c] * wt, minlength=npx)
             r = on & t.reflect
-            self.spec[m].append((t.pixel[r], t.spec_h[r], t.spec_w[r] * weight[r][:, None, None]))
+            half = (t.spec_hb[r], t.spec_vh[r]) if t.spec_hb is not None else (None, None)
+            self.spec[m].append((t.pixel[r], t.spec_h[r], t.spec_w[r] * weight[r][:, None, None], *half))
 
     def basis(self) -> Basis:
         H, W, M = self.H, self.W, self.M
         nl = len(self.scene.lights)
         packed = []
         for m in range(M):
-            if self.spec[m]:
-                packed.append(tuple(np.concatenate([s[i] for s in self.spec[m]]) for i in range(3)))
+            parts = self.spec[m]
+            if parts:
+                half = all(s[3] is not None for s in parts)
+                packed.append(tuple(np.concatenate([s[i] for s in parts]) if i < 3 or half else None
+                                    for i in range(5)))
             else:
-                packed.append((np.zeros(0, np.int64), np.zeros((0, nl)), np.zeros((0, nl, 3))))
+                packed.append((np.zeros(0, np.int64), np.zeros((0, nl)), np.zeros((0, nl, 3)),
+                               np.zeros((0, nl), np.float32), np.zeros((0, nl), np.float32)))
         return Basis(shape=(H, W), coverage=self.cov.reshape(M, H, W),
                      emission=self.emi.reshape(M, H, W), diffuse=self.dif.reshape(M, H, W, 3),
                      pure=(self.cnt == self.total[None, :]).reshape(M, H, W), ambient=self.scene.ambient,
@@ -639,17 +682,18 @@ class BasisAccumulator:
 
 
 def compute_basis(scene: Scene, supersample: int = 1, shadows: bool = True, caster: RayCaster | None = None,
-                  tile_samples: int = DEFAULT_TILE_SAMPLES, texture=None) -> Basis:
+                  tile_samples: int = DEFAULT_TILE_SAMPLES, texture=None, half: bool = True) -> Basis:
     """The per-pixel, per-material Phong basis of the whole image (tiled like `render`). texture : a callable
     GBuffer -> (N, 3) T(x) per sample (phongval.textures.TextureEvaluator), multiplying each sample's diffuse term
     before it is accumulated; None: T = 1. texture(g) is called before the tile's Phong terms are computed and its
-    result read (np.asarray) after them, so an evaluator may work meanwhile (TextureEvaluator's Mitsuba kernel does)."""
+    result read (np.asarray) after them, so an evaluator may work meanwhile (TextureEvaluator's Mitsuba kernel does).
+    half: also store each specular sample's 1 - N.H and V.H (float32) for the model family (phongval.family)."""
     caster = caster or RayCaster(scene)
     acc = BasisAccumulator(scene)
     w = 1.0 / supersample ** 2
     for rows in _tiles(scene, supersample, tile_samples):
         g = caster.primary(supersample, rows)
         tex = None if texture is None else texture(g)  # started first: Mitsuba evaluates it while the terms run
-        t = sample_terms(caster, g, shadows)
+        t = sample_terms(caster, g, shadows, half)
         acc.add(t, np.full(len(g), w), None if tex is None else np.asarray(tex))
     return acc.basis()
