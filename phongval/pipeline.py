@@ -33,6 +33,7 @@ from .adaptive import adaptive_basis
 from .analysis import exact_split, flip_map, local_pairs, material_departure, pixel_angles
 from .envmap import DEFAULT_ENV_LIGHTS
 from .errors import InputError, OutputError, PhongvalError, SceneError
+from .family import fit_family, fresnel_f0, view_angles
 from .fitting import FitConfig, FitResult, fit_material, material_data
 from .imageio import atomic_path, check_output, deferred_interrupt
 from .lighting import lighting_error
@@ -299,13 +300,23 @@ def _basis(scene: Scene, ref: Reference, options: CasterOptions, texture: Textur
     return compute_basis(scene, supersample=options.supersample), None
 
 
+def _family(scene: Scene, name: str, data, result: FitResult, fit_config, theta_o: np.ndarray) -> None:
+    """The model family of one material (phongval.family) into result.extra["family"], its time into timings."""
+    t = time.perf_counter()
+    f0, source = fresnel_f0(scene.materials[scene.material_index(name)])
+    result.extra["family"] = fit_family(data, result, fit_config, f0, theta_o[data.pixels], source)
+    result.timings["family_s"] = time.perf_counter() - t
+
+
 def fit_scene(scene: Scene, ref: Reference, integrator: str, config: ValidateConfig,
               exclude: np.ndarray | None = None, progress: Progress | None = None,
-              basis: tuple[Basis, dict | None] | None = None, texture: TextureEvaluator | None = None) -> FitRun:
+              basis: tuple[Basis, dict | None] | None = None, texture: TextureEvaluator | None = None,
+              centres=None) -> FitRun:
     """Fit every fittable material (or config.fit.material). A material that cannot be fitted (not fittable, no
     usable pixels, no light) is recorded in `skipped` with its reason; the others are still fitted. basis: the
     (Basis, adaptive record) to reuse, else computed here. texture: the scene's TextureEvaluator (the one that
-    made `basis`, when given); None: found here when the basis is computed here."""
+    made `basis`, when given); None: found here when the basis is computed here. centres: the pixel-centre
+    G-buffer (for the family's view angles), cast here when not given."""
     names = [config.fit.material] if config.fit.material else [m.name for m in scene.materials]
     if config.fit.material:
         scene.material_index(config.fit.material)  # a clear error for an unknown name
@@ -317,6 +328,7 @@ def fit_scene(scene: Scene, ref: Reference, integrator: str, config: ValidateCon
         basis, adaptive = basis  # made by the caller, with `texture` when the scene has textures
     t_basis = time.perf_counter() - t0
     fit_config = config.fit.config(config.reference.seed)
+    theta_o = view_angles(scene, centres if centres is not None else RayCaster(scene).primary(1))
     fits, skipped = {}, {}
     for name in names:
         mat = scene.materials[scene.material_index(name)]
@@ -326,6 +338,7 @@ def fit_scene(scene: Scene, ref: Reference, integrator: str, config: ValidateCon
         try:
             data = material_data(scene, basis, ref, name, integrator, exclude=exclude)
             result = fit_material(data, fit_config, progress=_notify(progress, f"posterior {name}"))
+            _family(scene, name, data, result, fit_config, theta_o)
         except PhongvalError as exc:
             skipped[name] = str(exc)
             continue
@@ -365,7 +378,7 @@ def _settled(f: FitResult, before: FitResult | None) -> str | None:
 
 
 def auto_reference(scene: Scene, config: ValidateConfig, exclude: np.ndarray | None = None,
-                   progress: Progress | None = None) -> tuple[Reference, str, FitRun, dict]:
+                   progress: Progress | None = None, centres=None) -> tuple[Reference, str, FitRun, dict]:
     """`--spp auto`: render the reference in doublings and refit after each (the basis is computed once); stop
     when every fitted material is settled (`_settled`) or the next doubling would pass config.reference.max_spp.
 
@@ -388,7 +401,9 @@ def auto_reference(scene: Scene, config: ValidateConfig, exclude: np.ndarray | N
         parts.append(part)
         ref = combine_references(parts)
         t_ref = time.perf_counter() - t0
-        run = fit_scene(scene, ref, integrator, config, exclude, progress, basis=basis, texture=texture)
+        centres = centres if centres is not None else RayCaster(scene).primary(1)
+        run = fit_scene(scene, ref, integrator, config, exclude, progress, basis=basis, texture=texture,
+                        centres=centres)
         basis = (run.basis, run.adaptive) if config.caster.supersample != "auto" else None
         why = {n: _settled(f, before.get(n)) for n, f in run.fits.items()}
         spp = int(ref.meta["spp"])
@@ -755,12 +770,12 @@ def _measure(scene: Scene, config: ValidateConfig, label: str, timings: dict,
     spp_auto = None
     if auto:
         log.info("reference (%s) and fits, doubling spp until they settle", label)
-        ref, integrator, run, spp_auto = auto_reference(scene, config, corr.mismatch, progress)
+        ref, integrator, run, spp_auto = auto_reference(scene, config, corr.mismatch, progress, centres)
         timings["reference_s"] = sum(st["reference_seconds"] for st in spp_auto["stages"])
         timings["raycast_and_fit_s"] = time.perf_counter() - t - timings["reference_s"]
     else:
         log.info("ray cast and fits")
-        run = fit_scene(scene, ref, integrator, config, exclude=corr.mismatch, progress=progress)
+        run = fit_scene(scene, ref, integrator, config, exclude=corr.mismatch, progress=progress, centres=centres)
         timings["raycast_and_fit_s"] = time.perf_counter() - t
     return _Measured(run=run, corr=corr, caster=caster, centres=centres, spp_auto=spp_auto)
 

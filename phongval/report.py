@@ -17,6 +17,7 @@ import warnings
 
 import numpy as np
 
+from .family import GRAZING_DEG, MEMBERS, family_sentences
 from .imageio import atomic_path, srgb_encode, write_text
 from .viewer import VIEWER_SCRIPT, VIEWER_STYLE, comparison_html, png_bytes
 
@@ -209,6 +210,38 @@ def _correlations(fit, threshold=0.1) -> list[tuple[str, str, float]]:
     return sorted(out, key=lambda t: -abs(t[2]))
 
 
+def _g(x, fmt: str = ".4g") -> str:
+    return "-" if x is None else format(x, fmt)
+
+
+def _family_table(fit) -> dict | None:
+    """The fit's model-family table (fit.extra["family"], phongval.family), None when it has none."""
+    return (getattr(fit, "extra", None) or {}).get("family")
+
+
+def family_rows(table: dict) -> list[list[str]]:
+    """The family table's rows (phongval.family): per member its chosen model, K_S and n (green) with Laplace
+    68% widths, BIC against classic, the noise-only reduced chi-square and the residual overall and at grazing view."""
+    rows = []
+    for m in MEMBERS:
+        r = table.get(m)
+        if r is None:
+            continue
+        if "error" in r:
+            rows.append([r["label"], "not fitted: " + r["error"]] + ["-"] * 6)
+            continue
+        lap = r.get("laplace") or {}
+        ks = _g(r["k_s"][1]) + (f" +/- {lap['k_s'][1]:.2g}" if lap.get("k_s") else "")
+        n = "-" if r["n"] is None else _g(r["n"]) + (f" [{lap['n_ci68'][0]:.4g}, {lap['n_ci68'][1]:.4g}]"
+                                                     if lap.get("n_ci68") else "")
+        res, gz = r["residual"]["all"], r["residual"]["grazing"]
+        rel = lambda x: "-" if x is None else f"{100 * x:.3g}%"  # noqa: E731
+        rows.append([r["label"] + (" (= classic, reparametrised)" if r.get("same_fit_as") else ""), r["model"], ks,
+                     n, f"{r['bic']:.6g} ({r['delta_bic']:+.1f})", _g(r["reduced_chi2_noise_only"]),
+                     rel(res["relative_rms"]), f"{rel(gz['relative_rms'])} ({gz['pixels']} px)"])
+    return rows
+
+
 def _sections(fit, dep, context) -> list[tuple[str, list[str], list[list[str]]]]:
     """(title, header, rows) tables shared by the HTML and Markdown pages."""
     c = fit.chi2
@@ -229,6 +262,9 @@ def _sections(fit, dep, context) -> list[tuple[str, list[str], list[list[str]]]]
         ("Chain diagnostics", ["quantity", "value"],
          [[k, f"{v:.4g}" if isinstance(v, float) else str(v)] for k, v in d.items() if k != "tau"]
          + [[f"tau {k}", f"{v:.3g}" if v is not None else "-"] for k, v in (d.get("tau") or {}).items()]),
+        ("What would fix the departure: the model family on these pixels (Laplace 68% widths)",
+         ["member", "model", "K_S (g)", "n [68%]", "BIC (minus classic)", "noise-only red. chi2", "residual RMS",
+          f"residual RMS, theta_o > {GRAZING_DEG:.0f} deg"], family_rows(_family_table(fit) or {})),
         ("Metrics (material pixels)", ["metric", "value"], [[k, f"{v:.5g}"] for k, v in dep.metrics.items()]),
         ("Angular coverage (degrees)", ["angle", "min", "max"],
          [[k, f"{v[0]:.1f}", f"{v[1]:.1f}"] for k, v in dep.coverage.items()]),
@@ -340,6 +376,7 @@ def verdict(fit, dep, context: dict | None = None) -> list[str]:
                    f"lighting by {100 * le['excess']:.2g}% RMS beyond the noise ({100 * le['rms']:.2g}% measured, "
                    f"{100 * le['noise']:.2g}% noise), on a white Lambertian copy of the scene: residuals of that "
                    f"size are the light model's, not Phong's.")
+    out += family_sentences(_family_table(fit))
     out += list((context or {}).get("lobe_sentences", []))
     if (context or {}).get("split"):
         out.append(split_sentence(context["split"]))

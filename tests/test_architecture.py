@@ -28,7 +28,7 @@ LAYERS = [
     {"raycast"},
     {"shading", "reference"},
     {"adaptive", "fitting", "lobe", "textures"},
-    {"analysis", "regress", "lighting"},
+    {"analysis", "regress", "lighting", "family"},
     {"report"},
     {"pipeline"},
     {"study", "batch"},
