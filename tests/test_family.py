@@ -64,16 +64,19 @@ def test_schlick_weight_by_hand():
 
 
 # ------------------------------------------------------------------------------------------ synthetic fits
-LAPLACE_VS_DRAWS = 0.15  # relative: the sd of ~hundreds of thinned, nearly independent draws is uncertain by ~5%
+LAPLACE_VS_DRAWS = 0.1  # relative: the sd of ~3000 thinned draws (ESS ~1000) is uncertain by ~2-3%
 GLOSSY = PhongParams(k_d=[0.08, 0.11, 0.2], k_s=[0.3, 0.3, 0.3], shininess=30.0)
+# n = 300: K_S and n correlate at 0.85 here, so K_S' 's width is 0.63 of 2 pi/(n + 2) sd(K_S) (at n = 30 the two
+# terms of the Jacobian nearly cancel and a width without the dK'/dn term would pass unnoticed)
+SHARP = PhongParams(k_d=[0.08, 0.11, 0.2], k_s=[0.3, 0.3, 0.3], shininess=300.0)
 
 
-def _synthetic(half=True, sigma=1e-3, seed=1):
+def _synthetic(half=True, sigma=1e-3, seed=1, truth=GLOSSY):
     """A classic Phong image of the rough-conductor scene's gold (the caster's basis) with Gaussian noise."""
     sc = load_scene(os.path.join(SCENES, "roughconductor_directional.xml"), resolution=(48, 36))
     basis = compute_basis(sc, supersample=2, half=half)
     params = [m.phong for m in sc.materials]
-    params[sc.material_index("gold")] = GLOSSY
+    params[sc.material_index("gold")] = truth
     img = basis.radiance(params)
     noisy = img + sigma * np.random.default_rng(seed).standard_normal(img.shape)
     return sc, F.material_data(sc, basis, Reference(mean=noisy, variance=np.full_like(img, sigma ** 2)), "gold",
@@ -97,7 +100,7 @@ def test_classic_fit_is_unchanged_by_the_half_vectors():
 def test_normalised_member_is_classic_reparametrised():
     # K_S' = K_S 2 pi/(n + 2) with the same optimum, chi-square and BIC; Blinn and Schlick are fitted on their own
     # data, and on a classic Phong image (the truth is classic) neither beats classic
-    sc, data = _synthetic()
+    sc, data = _synthetic(truth=SHARP)
     cfg = F.FitConfig(posterior=False)
     classic = F.fit_material(data, cfg)
     theta_o = np.zeros(data.n_pixels)
@@ -148,8 +151,8 @@ def test_family_table_tool_bad_input(tmp_path):
 # ------------------------------------------------------------------------------- Blinn-Phong from Mitsuba
 BLINN_TRUTH = PhongParams(k_d=[0.15, 0.1, 0.05], k_s=[0.5, 0.4, 0.3], shininess=80.0)
 SUPERSAMPLE = 8  # the plugin-vs-caster check's k: the pixel-box quadrature error is below the reference noise
-KS_TOL = 0.02  # relative, on K_S (green); measured: see the report (well above 5 Laplace widths)
-N_TOL = 0.02  # relative, on n
+KS_TOL = 0.01  # relative, on K_S and K_D; measured: K_S -0.2% (1.1 Laplace sd), K_D -0.01%
+N_TOL = 0.01  # relative, on n; measured -0.3% (3 Laplace sd: the k = 8 pixel quadrature)
 
 
 @pytest.fixture(scope="module")
