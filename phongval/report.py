@@ -236,7 +236,10 @@ def family_rows(table: dict) -> list[list[str]]:
                                                      if lap.get("n_ci68") else "")
         res, gz = r["residual"]["all"], r["residual"]["grazing"]
         rel = lambda x: "-" if x is None else f"{100 * x:.3g}%"  # noqa: E731
-        rows.append([r["label"] + (" (= classic, reparametrised)" if r.get("same_fit_as") else ""), r["model"], ks,
+        label = r["label"] + (" (= classic, reparametrised)" if r.get("same_fit_as") else "")
+        if r.get("f0"):
+            label += f" (F0 = {r['f0'][1]:.3g}: {r.get('f0_source', '')})"
+        rows.append([label, r["model"], ks,
                      n, f"{r['bic']:.6g} ({r['delta_bic']:+.1f})", _g(r["reduced_chi2_noise_only"]),
                      rel(res["relative_rms"]), f"{rel(gz['relative_rms'])} ({gz['pixels']} px)"])
     return rows
