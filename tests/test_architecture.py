@@ -28,7 +28,7 @@ LAYERS = [
     {"raycast"},
     {"shading", "reference"},
     {"adaptive", "fitting", "lobe", "textures"},
-    {"analysis", "regress", "lighting", "transport_fit"},
+    {"analysis", "regress", "lighting", "transport_fit", "family"},
     {"report"},
     {"pipeline", "sweeps"},
     {"study", "batch"},
