@@ -51,14 +51,14 @@ from __future__ import annotations
 import logging
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from functools import cached_property
 
 import numba as nb
 import numpy as np
 
 from .errors import InputError, PhongvalError
-from .noise import noise_variance
+from .noise import model_variance, noise_variance
 
 __all__ = ["MaterialData", "material_data", "SufficientStats", "sufficient_stats", "quantize_variance", "FitConfig",
            "FitResult", "fit_material", "ProfileLikelihood", "ProfileOptimum", "LogPosterior", "profile_optimum",
@@ -631,6 +631,7 @@ class FitConfig:
     seed: int = 0
     posterior: bool = True
     moves: str = "de"  # emcee moves: "de" (differential evolution) or "de+snooker" (80/20; benchmarks/bench_moves.py)
+    weights: str = "measured"  # the likelihood's var_p: "measured" (data.var) or "model" (`model_weighted`)
 
 
 @dataclass(frozen=True)
@@ -999,9 +1000,24 @@ def _invariants(data: MaterialData, models: dict, choice: str, pixels: dict) -> 
     return invariants, flags
 
 
+def model_weighted(data: MaterialData, config: FitConfig) -> MaterialData:
+    """data with var replaced by noise.model_variance of the optimum fitted with the measured variances: weights
+    that do not follow each pixel's own realisation, so they do not bias K low (noise.py; tests/test_weights.py)."""
+    stats = sufficient_stats(data)
+    s_bounds = _sigma_bounds(data)
+    available, left_out = _available_terms(data, stats, s_bounds)
+    models = _fit_models(data, stats, available, s_bounds, config)
+    best = models[_choose_model(models, available, left_out)[0]]
+    _, _, model = _model_image(data, best["thetas"], 10.0 ** best["u"] if "S" in best["terms"] else None)
+    return replace(data, var=model_variance(model, data.var))
+
+
 def fit_material(data: MaterialData, config: FitConfig = FitConfig(), progress=None) -> FitResult:
-    """Optimum, model choice and posterior of the Phong parameters of one material."""
+    """Optimum, model choice and posterior of the Phong parameters of one material (config.weights "model": with
+    the variances `model_weighted` predicts)."""
     t0 = time.perf_counter()
+    if config.weights == "model":
+        data = model_weighted(data, config)
     stats = sufficient_stats(data)
     t_stats = time.perf_counter() - t0
     s_bounds = _sigma_bounds(data)

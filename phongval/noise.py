@@ -3,15 +3,25 @@
 Used by the fit (the likelihood's weights), by the departure analysis (residuals in sigma units), by adaptive
 supersampling (the noise it refines to) and by the regression harness (its z-tests). One place, so that all four
 see the same sigma.
+
+A pixel's batch variance is estimated from the same samples as its mean, and for Monte Carlo pixels the two are
+correlated (a realisation that caught more rare bright paths has both a higher mean and a higher variance). Weights
+1 / var_p then favour the low realisations and bias every fitted scale low, by far more than its standard error
+(issue 16: the walls of the default scene, K_D 0.319 at 64 spp against 0.357 at 2048). `model_variance` gives the
+fit weights that do not depend on the pixel's own realisation: each channel's measured variances regressed on the
+fitted model's prediction of the pixel, var ~ c0 + a m + b m^2.
 """
 
 from __future__ import annotations
 
 import numpy as np
+from scipy.optimize import nnls
 
-__all__ = ["F32_FLOOR", "noise_variance"]
+__all__ = ["F32_FLOOR", "GLM_ITERATIONS", "noise_variance", "model_variance"]
 
 F32_FLOOR = 1e-6  # relative rounding of Mitsuba's float32 film accumulation: a floor under the measured noise
+GLM_ITERATIONS = 8  # iteratively reweighted least squares steps of model_variance's gamma regression
+GLM_MU_FLOOR = 1e-3  # the regression's weights 1 / mu^2 use mu >= this x the mean measured variance
 
 
 def noise_variance(mean: np.ndarray, variance: np.ndarray) -> np.ndarray:
@@ -22,3 +32,34 @@ def noise_variance(mean: np.ndarray, variance: np.ndarray) -> np.ndarray:
     whose batches agree exactly (a constant or black pixel) still has the noise of Mitsuba's float32 film."""
     rms = float(np.sqrt(np.mean(mean ** 2))) if mean.size else 0.0
     return np.maximum(variance, 0) + (F32_FLOOR * mean) ** 2 + (F32_FLOOR * (rms or 1.0)) ** 2
+
+
+def _gamma_regression(m: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """mu = c0 + a m + b m^2 (c0, a, b >= 0) fitted to v by a gamma GLM with identity link (IRLS: weighted least
+    squares with weights 1 / mu^2). At its solution sum_p (v_p / mu_p - 1) = 0: the measured variances are, on
+    average over the pixels, what the prediction says (a noise-only chi-square with these weights is ~1)."""
+    X = np.stack([np.ones_like(m), m, m * m], 1)
+    scale = np.maximum(np.abs(X).max(0), 1e-300)
+    Xs = X / scale
+    mean_v = float(v.mean())
+    if not mean_v > 0:
+        return np.zeros_like(m)
+    mu = np.full_like(m, mean_v)
+    for _ in range(GLM_ITERATIONS):
+        sw = 1.0 / np.maximum(mu, GLM_MU_FLOOR * mean_v)
+        coef, _ = nnls(Xs * sw[:, None], v * sw)
+        mu = Xs @ coef
+    return mu
+
+
+def model_variance(model: np.ndarray, measured: np.ndarray) -> np.ndarray:
+    """The variance of the mean that pixels with these model values have, independent of each pixel's own
+    realisation: per channel, the measured variances regressed on the model, var ~ c0 + a m + b m^2 (c0, a, b >= 0;
+    a gamma regression, `_gamma_regression`), plus noise_variance's float32 floors of the model.
+
+    model, measured : ndarray (P, 3) float64: a fitted model's value of each pixel and the variance of the pixel's
+    mean its batches measured (noise_variance of the reference). Returns (P, 3) float64."""
+    m = np.maximum(np.asarray(model, np.float64), 0.0)
+    v = np.maximum(np.asarray(measured, np.float64), 0.0)
+    pred = np.stack([_gamma_regression(m[:, c], v[:, c]) for c in range(m.shape[1])], 1)
+    return noise_variance(m, pred)

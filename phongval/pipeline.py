@@ -154,13 +154,17 @@ class FitOptions:
     steps: int = 5000
     posterior: bool = True
     material: str | None = None
+    weights: str = "model"  # the likelihood's pixel variances: "model" (predicted from a first fit) or "measured"
 
     def __post_init__(self):
         _positive(self, "walkers")
         _positive(self, "steps")
+        if self.weights not in ("model", "measured"):
+            _bad(self, "weights", "'model' or 'measured'", self.weights)
 
     def config(self, seed: int) -> FitConfig:
-        return FitConfig(walkers=self.walkers, max_steps=self.steps, seed=seed, posterior=self.posterior)
+        return FitConfig(walkers=self.walkers, max_steps=self.steps, seed=seed, posterior=self.posterior,
+                         weights=self.weights)
 
 
 @dataclass(frozen=True)
