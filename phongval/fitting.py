@@ -58,7 +58,7 @@ import numba as nb
 import numpy as np
 
 from .errors import InputError, PhongvalError
-from .noise import model_variance, noise_variance
+from .noise import OWN_REALISATION_CORR, model_variance, noise_variance, own_realisation_correlation
 
 __all__ = ["MaterialData", "material_data", "SufficientStats", "sufficient_stats", "quantize_variance", "FitConfig",
            "FitResult", "fit_material", "ProfileLikelihood", "ProfileOptimum", "LogPosterior", "profile_optimum",
@@ -1000,24 +1000,30 @@ def _invariants(data: MaterialData, models: dict, choice: str, pixels: dict) -> 
     return invariants, flags
 
 
-def model_weighted(data: MaterialData, config: FitConfig) -> MaterialData:
-    """data with var replaced by noise.model_variance of the optimum fitted with the measured variances: weights
-    that do not follow each pixel's own realisation, so they do not bias K low (noise.py; tests/test_weights.py)."""
+def model_weighted(data: MaterialData, config: FitConfig) -> tuple[MaterialData, dict]:
+    """(data, record): data with var replaced by noise.model_variance of the optimum fitted with the measured
+    variances, when those follow the pixels' own realisation (noise.own_realisation_correlation above
+    OWN_REALISATION_CORR: weights 1 / var_p then bias K low; noise.py, tests/test_weights.py), else data itself."""
     stats = sufficient_stats(data)
     s_bounds = _sigma_bounds(data)
     available, left_out = _available_terms(data, stats, s_bounds)
     models = _fit_models(data, stats, available, s_bounds, config)
     best = models[_choose_model(models, available, left_out)[0]]
     _, _, model = _model_image(data, best["thetas"], 10.0 ** best["u"] if "S" in best["terms"] else None)
-    return replace(data, var=model_variance(model, data.var))
+    pred = model_variance(model, data.var)
+    r = own_realisation_correlation(data.y, model, data.var, pred)
+    use = r > OWN_REALISATION_CORR
+    return (replace(data, var=pred) if use else data), {"variance": "model" if use else "measured",
+                                                        "own_realisation_correlation": r}
 
 
 def fit_material(data: MaterialData, config: FitConfig = FitConfig(), progress=None) -> FitResult:
     """Optimum, model choice and posterior of the Phong parameters of one material (config.weights "model": with
     the variances `model_weighted` predicts)."""
     t0 = time.perf_counter()
+    weights = {"variance": "measured"}
     if config.weights == "model":
-        data = model_weighted(data, config)
+        data, weights = model_weighted(data, config)
     stats = sufficient_stats(data)
     t_stats = time.perf_counter() - t0
     s_bounds = _sigma_bounds(data)
@@ -1041,6 +1047,7 @@ def fit_material(data: MaterialData, config: FitConfig = FitConfig(), progress=N
     t_post = time.perf_counter() - t3
     diagnostics.update(_fit_notes(data, best, at_bound, pixels))
     diagnostics["invariants"] = invariants
+    diagnostics["weights"] = weights
     diagnostics["flags"] = flags
     for name, msg in flags.items():  # loudly: every broken invariant is a warning as well as a flag
         log.warning("material %r: %s: %s", data.material, name, msg)

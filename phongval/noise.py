@@ -17,10 +17,15 @@ from __future__ import annotations
 import numpy as np
 from scipy.optimize import nnls
 
-__all__ = ["F32_FLOOR", "GLM_ITERATIONS", "noise_variance", "model_variance"]
+__all__ = ["F32_FLOOR", "GLM_ITERATIONS", "OWN_REALISATION_CORR", "noise_variance", "model_variance",
+           "own_realisation_correlation"]
 
 F32_FLOOR = 1e-6  # relative rounding of Mitsuba's float32 film accumulation: a floor under the measured noise
 GLM_ITERATIONS = 8  # iteratively reweighted least squares steps of model_variance's gamma regression
+# model_variance replaces the measured variances when their rank correlation with the pixels' own deviations exceeds
+# this: 0.69-0.79 for the path-traced materials of the default scene, |r| < 0.08 for the Phong-exact direct-lit ones
+# (whose footprint noise the model's value does not predict, tests/test_phong_exact.py), > 0.5 in tests/test_weights.py
+OWN_REALISATION_CORR = 0.3
 GLM_MU_FLOOR = 1e-3  # the regression's weights 1 / mu^2 use mu >= this x the mean measured variance
 
 
@@ -63,3 +68,19 @@ def model_variance(model: np.ndarray, measured: np.ndarray) -> np.ndarray:
     v = np.maximum(np.asarray(measured, np.float64), 0.0)
     pred = np.stack([_gamma_regression(m[:, c], v[:, c]) for c in range(m.shape[1])], 1)
     return noise_variance(m, pred)
+
+
+def own_realisation_correlation(y: np.ndarray, model: np.ndarray, measured: np.ndarray,
+                                predicted: np.ndarray) -> float:
+    """Spearman's rank correlation, over pixels and channels, of each pixel's deviation from the model (y - model)
+    / sqrt(predicted) with its measured batch variance (less noise_variance's float32 floors, which follow the
+    pixel's own mean by construction) over the predicted one: ~0 when the batch variances are independent of the
+    realisation, high for Monte Carlo pixels whose rare bright samples raise mean and variance together.
+    All (P, 3) float64; 0 when either is constant (no Monte Carlo noise)."""
+    from scipy.stats import spearmanr
+
+    raw = np.maximum(measured - noise_variance(y, np.zeros_like(y)), 0.0)
+    z, q = ((y - model) / np.sqrt(predicted)).ravel(), (raw / predicted).ravel()
+    if np.ptp(z) == 0 or np.ptp(q) == 0:
+        return 0.0
+    return float(spearmanr(z, q)[0])

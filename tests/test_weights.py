@@ -57,6 +57,7 @@ def test_measured_weights_bias_k_low_and_model_weights_do_not():
         measured = F.fit_material(data, F.FitConfig(posterior=False))
         model = F.fit_material(data, F.FitConfig(posterior=False, weights="model"))
         assert measured.model == model.model == "D"
+        assert model.diagnostics["weights"]["variance"] == "model", model.diagnostics["weights"]
         se = standard_error(data, model_variance(K_TRUE * data.D, data.var), var_true)
         z_measured.append((np.array(measured.optimum["k_d"]) - K_TRUE) / se)
         z_model.append((np.array(model.optimum["k_d"]) - K_TRUE) / se)
@@ -68,6 +69,23 @@ def test_measured_weights_bias_k_low_and_model_weights_do_not():
     # the noise-only chi-square with the predicted variances stays honest: its expectation is 1 (the regression's
     # mean ratio, test below); over 3P = 9000 terms its spread is a few percent
     np.testing.assert_allclose(chi2, 1.0, atol=CHI2_TOL)
+
+
+def test_variances_independent_of_the_realisation_are_kept():
+    """Gaussian pixels whose variances scatter independently of their values (a footprint's spread, say): the
+    rank correlation is ~0 (its null spread is 1 / sqrt(3P) ~ 0.02), so the measured variances stay the weights and
+    the fit is the measured-weight one."""
+    rng = np.random.default_rng(2)
+    D = np.repeat(rng.uniform(0.2, 1.0, (P, 1)), 3, 1)
+    var = (0.05 * K_TRUE * D) ** 2 * rng.uniform(0.2, 5.0, (P, 3))
+    y = K_TRUE * D + np.sqrt(var) * rng.standard_normal((P, 3))
+    data = F.MaterialData(material="g", pixels=np.arange(P), y=y, var=var, A=np.zeros(3), D=D,
+                          spix=np.zeros(0, np.int64), h=np.zeros((0, 1)), w=np.zeros((0, 1, 3)), ambient_kind="none")
+    kept = F.fit_material(data, F.FitConfig(posterior=False, weights="model"))
+    assert kept.diagnostics["weights"]["variance"] == "measured", kept.diagnostics["weights"]
+    assert abs(kept.diagnostics["weights"]["own_realisation_correlation"]) < 0.1
+    plain = F.fit_material(data, F.FitConfig(posterior=False))
+    assert kept.optimum["k_d"] == plain.optimum["k_d"]
 
 
 def test_model_variance_is_the_regression_of_the_measured_on_the_model():
