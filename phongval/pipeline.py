@@ -57,6 +57,7 @@ AUTO_START_SPP = 64  # --spp auto's first reference
 AUTO_BATCHES = 8  # batches of each doubling's new reference (its own noise estimate)
 AUTO_NOISE_SHARE = 0.10  # a material is settled when the noise explains under this share of the residual variance
 AUTO_WIDTH_CHANGE = 0.10  # ... or when its 68% widths moved by less than this fraction over the last doubling
+AUTO_DRIFT = 1.0  # ... and, either way, its optimum moved by less than this many of its 68% widths (the drift guard)
 AUTO_WIDTH_PARAMS = ("k_d.g", "k_s.g", "n")
 LOBE_DPI = 90  # the lobe figures' resolution: the seed's table (11 in wide) is then 990 px, within MAX_FIGURE_WIDTH
 
@@ -352,11 +353,31 @@ def _widths(f: FitResult) -> dict[str, float]:
     return {k: float(post[k]["ci68"][1] - post[k]["ci68"][0]) for k in AUTO_WIDTH_PARAMS if k in post}
 
 
+def _optimum_values(f: FitResult) -> dict[str, float]:
+    """The optimum's K_D, K_S (green) and n, keyed like AUTO_WIDTH_PARAMS (n absent without a specular term)."""
+    o = f.optimum
+    vals = {"k_d.g": o["k_d"][1], "k_s.g": o["k_s"][1], "n": o.get("n")}
+    return {k: float(v) for k, v in vals.items() if v is not None}
+
+
+def _drift(f: FitResult, before: FitResult) -> float:
+    """The largest move of the optimum's K_D, K_S and n over the last doubling, in units of its 68% width now."""
+    now, then, widths = _optimum_values(f), _optimum_values(before), _widths(f)
+    moves = [abs(now[k] - then[k]) / widths[k] if widths[k] > 0 else float("inf")
+             for k in widths if k in now and k in then]
+    return max(moves, default=0.0)
+
+
 def _settled(f: FitResult, before: FitResult | None) -> str | None:
     """Why one more doubling of spp would not change this material's fit, or None when it might: the noise explains
     under AUTO_NOISE_SHARE of the residual variance (1 / the noise-only reduced chi-square), or every 68% width
-    moved by less than AUTO_WIDTH_CHANGE since the last doubling (the widths no longer follow the noise)."""
+    moved by less than AUTO_WIDTH_CHANGE since the last doubling (the widths no longer follow the noise); and in
+    either case, after the first doubling, the optimum moved by less than AUTO_DRIFT of its 68% widths (the drift
+    guard: the widths can settle while the optimum still moves with the noise's share of the weights)."""
     chi = f.chi2["reduced_chi2_noise_only"]
+    drift = _drift(f, before) if before is not None else 0.0
+    if drift >= AUTO_DRIFT:
+        return None
     if chi > 0 and 1.0 / chi < AUTO_NOISE_SHARE:
         return f"noise {100 / chi:.1f}% of the residual variance"
     if before is None:
@@ -365,7 +386,8 @@ def _settled(f: FitResult, before: FitResult | None) -> str | None:
     if not now or set(now) != set(then):
         return None
     moved = max(abs(now[k] - then[k]) / then[k] if then[k] > 0 else float("inf") for k in now)
-    return f"68% widths moved {100 * moved:.1f}% over the last doubling" if moved < AUTO_WIDTH_CHANGE else None
+    return (f"68% widths moved {100 * moved:.1f}% and the optimum {drift:.2f} widths over the last doubling"
+            if moved < AUTO_WIDTH_CHANGE else None)
 
 
 def auto_reference(scene: Scene, config: ValidateConfig, exclude: np.ndarray | None = None,
@@ -400,7 +422,8 @@ def auto_reference(scene: Scene, config: ValidateConfig, exclude: np.ndarray | N
                        if part.meta.get("cache") != "hit" else 0.0, "seconds": time.perf_counter() - t0,
                        "reference_seconds": t_ref,
                        "materials": {n: {"reduced_chi2_noise_only": f.chi2["reduced_chi2_noise_only"],
-                                         "widths_68": _widths(f), "settled": why[n]} for n, f in run.fits.items()}})
+                                         "widths_68": _widths(f), "optimum": _optimum_values(f),
+                                         "settled": why[n]} for n, f in run.fits.items()}})
         log.info("spp auto: %d spp, %s", spp, "; ".join(f"{n}: {w or 'not settled'}" for n, w in why.items()))
         if all(why.values()):
             rule = "every material settled: " + "; ".join(f"{n}: {w}" for n, w in why.items())
@@ -411,7 +434,8 @@ def auto_reference(scene: Scene, config: ValidateConfig, exclude: np.ndarray | N
             break
         before = run.fits
     return ref, integrator, run, {"spp": spp, "max_spp": opts.max_spp, "rule": rule, "stages": stages,
-                                  "noise_share": AUTO_NOISE_SHARE, "width_change": AUTO_WIDTH_CHANGE}
+                                  "noise_share": AUTO_NOISE_SHARE, "width_change": AUTO_WIDTH_CHANGE,
+                                  "drift": AUTO_DRIFT}
 
 
 def fit(scene_path: str, config: ValidateConfig = ValidateConfig(), progress: Progress | None = None) -> FitRun:

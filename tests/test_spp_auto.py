@@ -79,3 +79,28 @@ def test_combined_references_are_the_pooled_estimate():
     np.testing.assert_allclose(c.mean, samples.mean(0), rtol=1e-12)
     np.testing.assert_allclose(c.variance, sigma ** 2 / 192, rtol=1e-12)
     assert c.meta["spp"] == 192 and c.meta["batches"] == 16 and [p["key"] for p in c.meta["parts"]] == ["a", "b"]
+
+
+def _fit(kd: float, width: float, chi2_noise: float):
+    """A FitResult carrying only what the settle rule reads: the optimum (K_D green), the 68% interval of K_D
+    (width about the optimum) and the noise-only reduced chi-square."""
+    from phongval.fitting import FitResult
+
+    post = {"k_d.g": {"ci68": [kd - width / 2, kd + width / 2]}}
+    return FitResult(material="m", model="A+D", reason="", left_out={}, models={},
+                     optimum={"k_a": [0.1] * 3, "k_d": [kd] * 3, "k_s": [0.0] * 3, "n": None, "sigma_model": 0.01},
+                     posterior=post, correlations={}, chi2={"reduced_chi2_noise_only": chi2_noise}, diagnostics={},
+                     n_pixels=100, timings={}, ambient_kind="unit")
+
+
+def test_settle_rule_waits_while_the_optimum_drifts():
+    """Widths that no longer change (0.0030 -> 0.0029, a 3% move, under AUTO_WIDTH_CHANGE) settle a material only
+    when its optimum stayed within AUTO_DRIFT of its 68% width: the default scene's walls moved K_D 0.342 -> 0.345
+    -> 0.350 between doublings with widths ~0.003 (issue 16), i.e. ~1-1.7 widths per doubling, and must not stop."""
+    before = _fit(0.342, 0.0030, 2.0)
+    assert pipeline._settled(_fit(0.3425, 0.0029, 2.0), before).startswith("68% widths moved 3.3%")
+    assert pipeline._settled(_fit(0.342 + 1.5 * 0.0029, 0.0029, 2.0), before) is None
+    # the noise-share rule (noise 5% of the residual variance) is guarded the same way after the first doubling
+    assert pipeline._settled(_fit(0.342, 0.0030, 20.0), None).startswith("noise 5.0%")
+    assert pipeline._settled(_fit(0.3425, 0.0020, 20.0), before).startswith("noise 5.0%")
+    assert pipeline._settled(_fit(0.342 + 1.5 * 0.0020, 0.0020, 20.0), before) is None
