@@ -23,9 +23,10 @@ __all__ = ["F32_FLOOR", "GLM_ITERATIONS", "OWN_REALISATION_CORR", "noise_varianc
 F32_FLOOR = 1e-6  # relative rounding of Mitsuba's float32 film accumulation: a floor under the measured noise
 GLM_ITERATIONS = 8  # iteratively reweighted least squares steps of model_variance's gamma regression
 # model_variance replaces the measured variances when their rank correlation with the pixels' own deviations exceeds
-# this: 0.69-0.79 for the path-traced materials of the default scene, |r| < 0.08 for the Phong-exact direct-lit ones
-# (whose footprint noise the model's value does not predict, tests/test_phong_exact.py), > 0.5 in tests/test_weights.py
-OWN_REALISATION_CORR = 0.3
+# this: on the default scene's path-traced materials 0.69-0.79 at 64 spp, 0.19-0.39 at 2048 (the skew falls with the
+# samples, the bias with it); |r| < 0.08 on the Phong-exact direct-lit ones (tests/test_phong_exact.py), whose
+# footprint noise the model's value does not predict (model weights made BIC keep a bias-absorbing term there)
+OWN_REALISATION_CORR = 0.1
 GLM_MU_FLOOR = 1e-3  # the regression's weights 1 / mu^2 use mu >= this x the mean measured variance
 
 
