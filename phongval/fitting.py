@@ -51,14 +51,15 @@ from __future__ import annotations
 import logging
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from functools import cached_property
 
 import numba as nb
 import numpy as np
 
 from .errors import InputError, PhongvalError
-from .noise import footprint_variance, noise_variance
+from .noise import (OWN_REALISATION_CORR, footprint_variance, model_variance, noise_variance,
+                    own_realisation_correlation)
 
 __all__ = ["MaterialData", "material_data", "material_variance", "SufficientStats", "sufficient_stats", "quantize_variance", "FitConfig",
            "FitResult", "fit_material", "ProfileLikelihood", "ProfileOptimum", "LogPosterior", "profile_optimum",
@@ -103,6 +104,7 @@ class MaterialData:
     samples: np.ndarray | None = None  # (P,) camera samples per pixel
     start: np.ndarray | None = None  # (3, 3) float64 [channel, K_A K_D K_S]: the BSDF-derived starting values
     n_start: float = 1.0  # the BSDF-derived starting shininess
+    footprint: np.ndarray | None = None  # (P, 3) the part of var that shadow edges inside pixels add (material_variance)
     h_half: np.ndarray | None = None  # (S, n_l) float32 1 - N.H of the specular samples (the model family's Blinn)
     v_dot_h: np.ndarray | None = None  # (S, n_l) float32 V.H (the model family's Schlick); None without half vectors
 
@@ -176,6 +178,7 @@ def material_data(scene, basis, reference, material: str, integrator: str, exclu
     y = reference.mean.reshape(-1, 3)[flat] - mat.phong.k_e * basis.emission[m].reshape(-1)[flat, None]
     mean = reference.mean.reshape(-1, 3)[flat]
     var = material_variance(basis, reference, m, mat.phong.k_d, flat)
+    footprint = var - noise_variance(reference.mean.reshape(-1, 3)[flat], reference.variance.reshape(-1, 3)[flat])
     if np.any(basis.ambient > 0):
         A, kind = np.asarray(basis.ambient, float), "I_AL"
     elif integrator == "path":
@@ -192,7 +195,7 @@ def material_data(scene, basis, reference, material: str, integrator: str, exclu
     start = np.stack([mat.phong.k_a, mat.phong.k_d, mat.phong.k_s], 1).astype(np.float64)
     return MaterialData(n_bsdf=float(mat.phong.shininess) if glossy else None, samples=nsamp, start=start,
                         n_start=float(mat.phong.shininess),
-                        material=material, pixels=flat, y=y, var=var, A=A, D=D, spix=lut[pix][keep],
+                        material=material, pixels=flat, y=y, var=var, footprint=footprint, A=A, D=D, spix=lut[pix][keep],
                         h=np.ascontiguousarray(h[keep]),
                         w=np.ascontiguousarray(w[keep]), ambient_kind=kind,
                         h_half=None if h_half is None else np.ascontiguousarray(h_half[keep]),
@@ -649,6 +652,7 @@ class FitConfig:
     seed: int = 0
     posterior: bool = True
     moves: str = "de"  # emcee moves: "de" (differential evolution) or "de+snooker" (80/20; benchmarks/bench_moves.py)
+    weights: str = "measured"  # the likelihood's var_p: "measured" (data.var) or "model" (`model_weighted`)
 
 
 @dataclass(frozen=True)
@@ -1043,9 +1047,32 @@ def _invariants(data: MaterialData, models: dict, choice: str, pixels: dict) -> 
     return invariants, flags
 
 
+def model_weighted(data: MaterialData, config: FitConfig) -> tuple[MaterialData, dict]:
+    """(data, record): data with var replaced by noise.model_variance of the optimum fitted with the measured
+    variances, when those follow the pixels' own realisation (noise.own_realisation_correlation above
+    OWN_REALISATION_CORR: weights 1 / var_p then bias K low; noise.py, tests/test_weights.py), else data itself."""
+    stats = sufficient_stats(data)
+    s_bounds = _sigma_bounds(data)
+    available, left_out = _available_terms(data, stats, s_bounds)
+    models = _fit_models(data, stats, available, s_bounds, config)
+    best = models[_choose_model(models, available, left_out)[0]]
+    _, _, model = _model_image(data, best["thetas"], 10.0 ** best["u"] if "S" in best["terms"] else None)
+    # the regression sees the measured noise; the footprint of shadow edges inside a pixel is added back per pixel
+    foot = data.footprint if data.footprint is not None else np.zeros_like(data.var)
+    pred = model_variance(model, data.var - foot)
+    r = own_realisation_correlation(data.y, model, data.var - foot, pred)
+    use = r > OWN_REALISATION_CORR
+    return (replace(data, var=pred + foot) if use else data), {"variance": "model" if use else "measured",
+                                                        "own_realisation_correlation": r}
+
+
 def fit_material(data: MaterialData, config: FitConfig = FitConfig(), progress=None) -> FitResult:
-    """Optimum, model choice and posterior of the Phong parameters of one material."""
+    """Optimum, model choice and posterior of the Phong parameters of one material (config.weights "model": with
+    the variances `model_weighted` predicts)."""
     t0 = time.perf_counter()
+    weights = {"variance": "measured"}
+    if config.weights == "model":
+        data, weights = model_weighted(data, config)
     stats = sufficient_stats(data)
     t_stats = time.perf_counter() - t0
     s_bounds = _sigma_bounds(data)
@@ -1069,6 +1096,7 @@ def fit_material(data: MaterialData, config: FitConfig = FitConfig(), progress=N
     t_post = time.perf_counter() - t3
     diagnostics.update(_fit_notes(data, best, at_bound, pixels))
     diagnostics["invariants"] = invariants
+    diagnostics["weights"] = weights
     diagnostics["flags"] = flags
     for name, msg in flags.items():  # loudly: every broken invariant is a warning as well as a flag
         log.warning("material %r: %s: %s", data.material, name, msg)
