@@ -18,6 +18,7 @@ import glob
 import hashlib
 import json
 import logging
+import math
 import os
 import shutil
 import subprocess
@@ -34,7 +35,7 @@ from .analysis import exact_split, flip_map, local_pairs, material_departure, pi
 from .envmap import DEFAULT_ENV_LIGHTS
 from .errors import InputError, OutputError, PhongvalError, SceneError
 from .family import fit_family, fresnel_f0, view_angles
-from .fitting import FitConfig, FitResult, fit_material, material_data, material_variance
+from .fitting import FitConfig, FitResult, fit_material, laplace_widths, material_data, material_variance
 from .imageio import atomic_path, check_output, deferred_interrupt
 from .lighting import lighting_error
 from .lobe import (directional_albedo, intrinsic_fits, lobe_residual, lobe_slices, observed_ranges, phong_lobe_from_params,
@@ -368,9 +369,23 @@ def fit_scene(scene: Scene, ref: Reference, integrator: str, config: ValidateCon
 
 
 def _widths(f: FitResult) -> dict[str, float]:
-    """The 68% widths of the posterior's K_D, K_S (green) and n, where the fit has them."""
+    """The 68% widths of K_D, K_S (green) and n where the fit has them: the posterior's, else the Laplace
+    approximation's at the optimum (2 sd; n's through its log10, 2 sd n ln 10), which --spp auto's intermediate
+    doublings use instead of a posterior of their own."""
     post = f.posterior or {}
-    return {k: float(post[k]["ci68"][1] - post[k]["ci68"][0]) for k in AUTO_WIDTH_PARAMS if k in post}
+    if post:
+        return {k: float(post[k]["ci68"][1] - post[k]["ci68"][0]) for k in AUTO_WIDTH_PARAMS if k in post}
+    try:
+        lap = laplace_widths(f)
+    except PhongvalError:
+        return {}
+    if lap.get("sd") is None:
+        return {}
+    sd = dict(zip(lap["names"], lap["sd"]))
+    out = {k: 2.0 * sd[k] for k in AUTO_WIDTH_PARAMS if k in sd}
+    if "log10_n" in sd and f.optimum.get("n"):
+        out["n"] = 2.0 * sd["log10_n"] * f.optimum["n"] * math.log(10.0)
+    return out
 
 
 def _optimum_values(f: FitResult) -> dict[str, float]:
@@ -425,6 +440,8 @@ def auto_reference(scene: Scene, config: ValidateConfig, exclude: np.ndarray | N
     texture = texture_evaluator(scene, opts.variant)
     basis = None if config.caster.supersample == "auto" else _basis(scene, None, config.caster, texture)
     parts, stages, before, rule = [], [], {}, None
+    # the doublings decide with the optimum and Laplace widths; the posterior runs once, on the final reference
+    stage_config = dataclasses.replace(config, fit=dataclasses.replace(config.fit, posterior=False))
     while True:
         t0 = time.perf_counter()
         new_spp = AUTO_START_SPP if not parts else sum(int(r.meta["spp"]) for r in parts)
@@ -435,7 +452,7 @@ def auto_reference(scene: Scene, config: ValidateConfig, exclude: np.ndarray | N
         ref = combine_references(parts)
         t_ref = time.perf_counter() - t0
         centres = centres if centres is not None else RayCaster(scene).primary(1)
-        run = fit_scene(scene, ref, integrator, config, exclude, progress, basis=basis, texture=texture,
+        run = fit_scene(scene, ref, integrator, stage_config, exclude, progress, basis=basis, texture=texture,
                         centres=centres)
         basis = (run.basis, run.adaptive) if config.caster.supersample != "auto" else None
         why = {n: _settled(f, before.get(n)) for n, f in run.fits.items()}
@@ -455,6 +472,9 @@ def auto_reference(scene: Scene, config: ValidateConfig, exclude: np.ndarray | N
                     + ", ".join(n for n, w in why.items() if not w))
             break
         before = run.fits
+    if config.fit.posterior:
+        run = fit_scene(scene, ref, integrator, config, exclude, progress, basis=basis, texture=texture,
+                        centres=centres)
     return ref, integrator, run, {"spp": spp, "max_spp": opts.max_spp, "rule": rule, "stages": stages,
                                   "noise_share": AUTO_NOISE_SHARE, "width_change": AUTO_WIDTH_CHANGE,
                                   "drift": AUTO_DRIFT}
