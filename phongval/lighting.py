@@ -19,13 +19,13 @@ from .errors import InputError, SceneError
 from .raycast import RayCaster
 from .reference import render_reference
 from .scene import PhongParams
+from .scene_xml import expand_scene_xml
 from .shading import compute_basis, render
 
 __all__ = ["LightingError", "white_lambertian_xml", "white_scene", "white_params", "compare_lighting",
            "lighting_error"]
 
 _WHITE = "1, 1, 1"
-_MAX_INCLUDE_DEPTH = 16
 
 
 def _white_bsdf(el: ET.Element, twosided: bool) -> None:
@@ -42,48 +42,13 @@ def _white_bsdf(el: ET.Element, twosided: bool) -> None:
     ET.SubElement(inner, "rgb", {"name": "reflectance", "value": _WHITE})
 
 
-def _inline_includes(root: ET.Element, folder: str, paths: list[str], depth: int = 0) -> None:
-    """Replace every <include filename=.../> by the children of the included scene (recursively), collecting
-    the folders relative names must be resolved in."""
-    if depth > _MAX_INCLUDE_DEPTH:
-        raise SceneError(f"{folder}: <include> nested more than {_MAX_INCLUDE_DEPTH} deep")
-    for parent in list(root.iter()):
-        for i, child in enumerate(list(parent)):
-            if child.tag != "include":
-                continue
-            name = child.get("filename", "")
-            cands = [os.path.join(folder, name)] + [os.path.join(p, name) for p in paths]
-            found = next((c for c in cands if os.path.isfile(c)), None)
-            if found is None:
-                raise SceneError(f"{folder}: included file {name!r} not found")
-            sub = ET.parse(found).getroot()
-            sub_folder = os.path.dirname(os.path.abspath(found))
-            if sub_folder not in paths:
-                paths.append(sub_folder)
-            _inline_includes(sub, sub_folder, paths, depth + 1)
-            idx = list(parent).index(child)
-            parent.remove(child)
-            for k, node in enumerate(list(sub)):
-                parent.insert(idx + k, node)
-
-
-def white_lambertian_xml(path: str) -> str:
+def white_lambertian_xml(path: str, parameters=()) -> str:
     """The scene file `path` with every BSDF replaced by a white Lambertian (reflectance 1; `twosided` kept
     two-sided), as XML text that loads from any folder: includes are inlined, and the scene's own folder, its
     <path> folders and those of included files are given as absolute <path> entries first. Shapes without a BSDF
     (Mitsuba's default diffuse 0.5) get a white one too. Emitters, sensor, integrator and geometry are kept."""
-    folder = os.path.dirname(os.path.abspath(path))
-    try:
-        root = ET.parse(path).getroot()
-    except ET.ParseError as exc:
-        raise SceneError(f"{path}: {exc}") from None
-    paths: list[str] = [folder]
-    for el in list(root):
-        if el.tag == "path" and el.get("value"):
-            p = os.path.normpath(os.path.join(folder, el.get("value")))
-            paths.append(p)
-            root.remove(el)
-    _inline_includes(root, folder, paths)
+    expanded = expand_scene_xml(path, parameters)
+    root = expanded.root
     parent = {c: p for p in root.iter() for c in p}
     bsdf_ids = set()
     for el in list(root.iter("bsdf")):
@@ -99,8 +64,8 @@ def white_lambertian_xml(path: str) -> str:
         has = any(c.tag == "bsdf" or (c.tag == "ref" and c.get("id") in bsdf_ids) for c in shape)
         if not has:
             _white_bsdf(ET.SubElement(shape, "bsdf"), False)
-    for k, p in enumerate(dict.fromkeys(paths)):
-        root.insert(k, ET.Element("path", {"value": p}))
+    for d in reversed(expanded.search_dirs):  # Mitsuba prepends each <path>: the first to search comes last
+        root.insert(0, ET.Element("path", {"value": d}))
     return ET.tostring(root, encoding="unicode")
 
 
@@ -135,7 +100,7 @@ class LightingError:
 def white_scene(scene, folder: str):
     """A copy of `scene` (phongval.scene.Scene) whose file is the white-Lambertian XML written into `folder`:
     what phongval.reference renders for the lighting error."""
-    text = white_lambertian_xml(scene.path)
+    text = white_lambertian_xml(scene.path, scene.parameters)
     stem = os.path.splitext(os.path.basename(scene.path))[0]
     out = os.path.join(folder, f"{stem}__white_lambertian.xml")
     with open(out, "w") as f:

@@ -248,28 +248,33 @@ def _using_variant(variant: str):
             mi.set_variant(old)
 
 
-def physical_bsdfs(scene_xml_path: str, variant: str | None = None,
-                   uv: tuple[float, float] = (0.5, 0.5)) -> dict[str, PhysicalBsdf]:
+def physical_bsdfs(scene_xml_path: str, variant: str | None = None, uv: tuple[float, float] = (0.5, 0.5),
+                   shape_materials=None, parameters=()) -> dict[str, PhysicalBsdf]:
     """Every material of a Mitsuba scene as a `PhysicalBsdf`, keyed by phongval's material name.
 
     The objects are Mitsuba's own, loaded from the XML (exact: textures, anisotropy, `nonlinear`, a twosided
     wrapper's own front and back all stay as Mitsuba built them, which `Material.bsdf_params` summarises only).
-    Names follow `phongval.scene.load_scene`: the BSDF's id, else ``<shape id>.bsdf``; an emitting shape's material
-    is named after the shape."""
+    Names follow `phongval.scene.load_scene`: shape i has material `shape_materials[i]` (`Scene.shape_materials()`);
+    without it, the BSDF's id, else the shape's id (or `shape<i>`). parameters : the load-time `$name` values."""
     if not os.path.isfile(scene_xml_path):
         raise SceneError(f"{scene_xml_path}: scene file not found")
     var = choose_variant(variant)
     with _using_variant(var) as mi:
         try:
-            ms = mi.load_file(scene_xml_path, optimize=False)
+            ms = mi.load_file(scene_xml_path, optimize=False, **dict(parameters))
         except Exception as exc:  # Mitsuba raises RuntimeError for every load failure
             msg = clean_mitsuba_message(exc)
             raise SceneError(msg if scene_xml_path in msg else f"{scene_xml_path}: {msg}") from None
         out: dict[str, PhysicalBsdf] = {}
         for si, shape in enumerate(ms.shapes()):
-            sname = shape.id() or f"shape{si}"
             bsdf = shape.bsdf()
-            name = sname if shape.emitter() is not None else (bsdf.id() or f"{sname}.bsdf")
+            if shape_materials is not None:
+                name = shape_materials[si] if si < len(shape_materials) else None
+                if name is None:
+                    continue
+            else:
+                sname = shape.id() or f"shape{si}"
+                name = sname if shape.emitter() is not None else (bsdf.id() or sname)
             if name not in out:
                 out[name] = PhysicalBsdf(name=name, plugin=bsdf.class_name(), variant=var, uv=tuple(uv), bsdf=bsdf)
     return out

@@ -53,7 +53,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .errors import InputError
+from .errors import InputError, SceneError
+from .scene_xml import expand_scene_xml, resolve, shape_elements, substitute
 
 __all__ = ["PLUGIN_NAME", "PHONG_VARIANTS", "DEFAULT_VARIANTS", "register", "registered_variants", "lobe_weights",
            "phong_params_of", "AlbedoResult", "directional_albedo", "normalized_albedo", "export_fitted_xml"]
@@ -435,32 +436,54 @@ def _replace_bsdf(old: ET.Element, name: str | None, params, variant: str) -> ET
 
 
 def export_fitted_xml(scene_xml_path: str, params_by_material: dict, out_path: str, variant: str = "classic",
-                      relative_to: str | None = None) -> str:
+                      relative_to: str | None = None, shape_materials=None, parameters=()) -> str:
     """Write `scene_xml_path` to `out_path` with every material in `params_by_material` ({material name:
     PhongParams}) replaced by ``phongval_phong`` with its K_D, K_S and n (K_A and K_E are left out: the path tracer
     does the interreflection, and emission stays with the scene's emitters). Material names are phongval's
-    (phongval.scene): a BSDF's id, "<shape id>.bsdf" for an unnamed BSDF inside a shape, or the shape id of an
-    emitting shape. Materials not listed keep their BSDFs. Relative file names (meshes, textures, includes) are
-    rewritten relative to out_path's folder, so they resolve from there (or relative to `relative_to`, for a file
-    written into a staging folder and moved to that folder later). Written atomically. Returns out_path."""
+    (phongval.scene): a BSDF's id, or for a shape with a material of its own (an unnamed BSDF, Mitsuba's default
+    diffuse, an emitting shape) the name in `shape_materials` (a sequence: the material name of shape i of
+    Mitsuba's Scene.shapes(), from `Scene.shape_materials()`); without it such a shape is named by its id.
+    Materials not listed keep their BSDFs. The scene is written as one file: its `<include>`s are inlined
+    (phongval.scene_xml) and its search folders given as `<path>`s, so the materials of included files are
+    replaced too; relative file names are rewritten relative to out_path's folder (or to `relative_to`, for a file
+    written into a staging folder and moved there later). parameters : the load-time `$name` values, written as the
+    file's `<default>`s. Written atomically. Returns out_path."""
     from .imageio import write_text
 
     if variant not in PHONG_VARIANTS:
         raise InputError(f"export_fitted_xml: variant: expected one of {', '.join(PHONG_VARIANTS)}, got {variant!r}")
     if not os.path.isfile(scene_xml_path):
         raise InputError(f"{scene_xml_path}: scene file not found")
-    try:
-        tree = ET.parse(scene_xml_path)
-    except ET.ParseError as exc:
-        raise InputError(f"{scene_xml_path}: not valid XML ({exc})") from None
-    root = tree.getroot()
-    todo = dict(params_by_material)
-    for name, p in todo.items():
+    for name, p in params_by_material.items():
         for key in ("k_d", "k_s", "shininess"):
             if not hasattr(p, key):
                 raise InputError(f"export_fitted_xml: material {name!r}: expected PhongParams, got "
                                  f"{type(p).__name__}")
+    try:
+        expanded = expand_scene_xml(scene_xml_path, parameters)
+    except SceneError as exc:
+        raise InputError(str(exc)) from None
+    root = expanded.root
+    done = _replace_materials(root, dict(params_by_material), variant, shape_materials)
+    missing = [k for k in params_by_material if k not in done]
+    if missing:
+        raise InputError(f"{scene_xml_path}: material {missing[0]!r}: no such BSDF id or shape with a material of "
+                         f"its own in the scene; expected one of the scene's materials")
+    out_dir = os.path.abspath(relative_to) if relative_to else os.path.dirname(os.path.abspath(out_path))
+    _relocate(root, expanded, out_dir)
+    ET.indent(root, space="    ")  # the replaced elements come in unindented; the bundled scenes use 4 spaces
+    text = ET.tostring(root, encoding="unicode")
+    write_text(out_path, '<?xml version="1.0" encoding="utf-8"?>\n'
+               f"<!-- {os.path.basename(scene_xml_path)} with fitted materials replaced by {PLUGIN_NAME} "
+               f"({variant}): {', '.join(sorted(done))} -->\n" + text + "\n")
+    return out_path
+
+
+def _replace_materials(root: ET.Element, todo: dict, variant: str, shape_materials) -> set[str]:
+    """Replace, in place, each BSDF declared with an id in `todo`, and each shape whose own material is in `todo`.
+    Returns the names replaced."""
     done: set[str] = set()
+    declared = {el.get("id") for el in root.iter("bsdf") if el.get("id")}
 
     def walk(parent):
         for i, child in enumerate(list(parent)):
@@ -469,47 +492,58 @@ def export_fitted_xml(scene_xml_path: str, params_by_material: dict, out_path: s
                 parent[i] = _replace_bsdf(child, name, todo[name], variant)
                 done.add(name)
                 continue
-            if child.tag == "shape":
-                sid = child.get("id")
-                emits = child.find("emitter") is not None
-                key = sid if emits else (f"{sid}.bsdf" if sid else None)
-                if key in todo and key not in done:
-                    inner = [j for j, c in enumerate(child) if c.tag in ("bsdf", "ref")]
-                    old = child[inner[0]] if inner else None
-                    if old is not None and old.tag == "bsdf":
-                        child[inner[0]] = _replace_bsdf(old, None, todo[key], variant)
-                    else:  # a shared BSDF by reference, or Mitsuba's default diffuse: this shape alone changes
-                        new = _plugin_element(None, todo[key], variant)
-                        if old is not None:
-                            ref = _find_bsdf(root, old.get("id"))
-                            if ref is not None and ref.get("type") == "twosided":
-                                new = _replace_bsdf(ref, None, todo[key], variant)
-                            new.tail = old.tail
-                            child[inner[0]] = new
-                        else:
-                            child.append(new)
-                    done.add(key)
             walk(child)
 
     walk(root)
-    missing = [k for k in todo if k not in done]
-    if missing:
-        raise InputError(f"{scene_xml_path}: material {missing[0]!r}: no such BSDF id, unnamed shape BSDF "
-                         f"('<shape id>.bsdf') or emitting shape in the file; expected one of the scene's materials")
-    src_dir = os.path.dirname(os.path.abspath(scene_xml_path))
-    out_dir = os.path.abspath(relative_to) if relative_to else os.path.dirname(os.path.abspath(out_path))
+    for k, shape in enumerate(shape_elements(root)):
+        key = shape.get("id") if shape_materials is None else (
+            shape_materials[k] if k < len(shape_materials) else None)
+        if key in todo and key not in done and key not in declared:
+            _replace_shape_bsdf(root, shape, todo[key], variant)
+            done.add(key)
+    return done
+
+
+def _replace_shape_bsdf(root: ET.Element, shape: ET.Element, params, variant: str) -> None:
+    """Give `shape` alone the plugin: its nested BSDF replaced, a shared one by reference or Mitsuba's default
+    diffuse replaced by a BSDF of its own (inside the shared BSDF's twosided wrapper when it has one)."""
+    inner = [j for j, c in enumerate(shape) if c.tag in ("bsdf", "ref")]
+    old = shape[inner[0]] if inner else None
+    if old is not None and old.tag == "bsdf":
+        shape[inner[0]] = _replace_bsdf(old, None, params, variant)
+        return
+    new = _plugin_element(None, params, variant)
+    if old is None:
+        shape.append(new)
+        return
+    ref = _find_bsdf(root, old.get("id"))
+    if ref is not None and ref.get("type") == "twosided":
+        new = _replace_bsdf(ref, None, params, variant)
+    new.tail = old.tail
+    shape[inner[0]] = new
+
+
+def _relocate(root: ET.Element, expanded, out_dir: str) -> None:
+    """Make the tree read the same files from `out_dir`: relative file names resolved as Mitsuba resolves them
+    and rewritten relative to out_dir, the search folders given as <path>s (in Mitsuba's order: each <path> is
+    prepended, so the first to search comes last), and the load-time values as <default>s."""
     for el in root.iter():
-        if el.tag == "string" and el.get("name") == "filename" or el.tag == "include":
-            value = el.get("value") if el.tag == "string" else el.get("filename")
-            if value and not os.path.isabs(value) and "$" not in value:
-                new = os.path.relpath(os.path.join(src_dir, value), out_dir)
-                el.set("value" if el.tag == "string" else "filename", new)
-    ET.indent(root, space="    ")  # the replaced elements come in unindented; the bundled scenes use 4 spaces
-    text = ET.tostring(root, encoding="unicode")
-    write_text(out_path, '<?xml version="1.0" encoding="utf-8"?>\n'
-               f"<!-- {os.path.basename(scene_xml_path)} with fitted materials replaced by {PLUGIN_NAME} "
-               f"({variant}): {', '.join(sorted(done))} -->\n" + text + "\n")
-    return out_path
+        attr = "value" if el.tag == "string" and el.get("name") == "filename" else (
+            "filename" if el.tag == "spectrum" and el.get("filename") else None)
+        value = el.get(attr) if attr else None
+        if value and not os.path.isabs(value):
+            found = resolve(substitute(value, expanded.values), expanded.search_dirs)
+            if found is not None and "$" not in value:
+                el.set(attr, os.path.relpath(found, out_dir))
+    for d in reversed(expanded.search_dirs):
+        path_el = ET.Element("path", {"value": os.path.relpath(d, out_dir)})
+        root.insert(0, path_el)
+    defaults = {el.get("name"): el for el in root.iter("default")}
+    for name, value in expanded.values.items():
+        if name in defaults:
+            defaults[name].set("value", value)
+        else:
+            root.insert(0, ET.Element("default", {"name": name, "value": value}))
 
 
 def _find_bsdf(root: ET.Element, bsdf_id: str | None) -> ET.Element | None:

@@ -532,14 +532,15 @@ def _plugin_params(fits: dict[str, FitResult]) -> dict[str, PhongParams]:
     return out
 
 
-def _export_fitted(scene_path: str, fits: dict, stage: str, out: str) -> str | None:
+def _export_fitted(scene, fits: dict, stage: str, out: str) -> str | None:
     """fitted.xml in the report: the scene with every fitted material replaced by the plugin with its fitted
     parameters (paths relative to `out`, where it is published). None, with a warning, when the scene's form does
     not allow it (a material defined in an included file, say): the rest of the report does not depend on it."""
     if not fits:
         return None
     try:
-        export_fitted_xml(scene_path, _plugin_params(fits), os.path.join(stage, "fitted.xml"), relative_to=out)
+        export_fitted_xml(scene.path, _plugin_params(fits), os.path.join(stage, "fitted.xml"), relative_to=out,
+                          shape_materials=scene.shape_materials(), parameters=scene.parameters)
     except PhongvalError as exc:
         log.warning("fitted.xml not written: %s", exc)
         return str(exc)
@@ -551,7 +552,8 @@ def _render_fitted(scene_path: str, run: FitRun, config: ValidateConfig, stage: 
     """Mitsuba's render of the scene with the fitted materials as phongval_phong: the same integrator, spp,
     batches and seeds as the reference, so the exact split compares like with like."""
     render_xml = os.path.join(stage, ".phongval-fitted-render.xml")  # paths relative to the stage, where it is
-    export_fitted_xml(scene_path, _plugin_params(run.fits), render_xml)
+    export_fitted_xml(scene_path, _plugin_params(run.fits), render_xml, shape_materials=run.scene.shape_materials(),
+                      parameters=run.scene.parameters)
     try:
         fitted = load(render_xml, config.scene)
         base = dataclasses.replace(config.reference, integrator=run.integrator, path=None)
@@ -581,11 +583,12 @@ LOBE_MODEL_LABELS = {"phong": "classic Phong (the seed's)", "normalized": "norma
                      "blinn": "Blinn-Phong", "phong_schlick": "Phong with Schlick's Fresnel on K_S"}
 
 
-def _physical_bsdfs(scene_path: str, variant: str | None) -> dict:
+def _physical_bsdfs(scene, variant: str | None) -> dict:
     """The scene's BSDFs as Mitsuba builds them, for the BSDF-space view; empty (with a warning) when Mitsuba cannot
     give them, since the view is an addition to the report, not a condition of it."""
     try:
-        return physical_bsdfs(scene_path, variant)
+        return physical_bsdfs(scene.path, variant, shape_materials=scene.shape_materials(),
+                              parameters=scene.parameters)
     except PhongvalError as exc:
         log.warning("BSDF-space view left out: %s", exc)
         return {}
@@ -683,7 +686,7 @@ def _write_reports(stage: str, label: str, run: FitRun, caster: RayCaster, centr
                "provenance": made_by, "lighting_error": light_err}
     flip_error = flip_map(ref.mean, phong) if fits else None  # one FLIP map; each material averages its pixels
     departures, entries, splits, lobes = {}, [], {}, {}
-    physical = _physical_bsdfs(scene.path, config_variant) if fits else {}
+    physical = _physical_bsdfs(scene, config_variant) if fits else {}
     for name, f in fits.items():
         mask = np.zeros(H * W, bool)
         mask[f.extra["pixel_index"]] = True
@@ -780,7 +783,7 @@ def _write_folder(stage: str, out: str, scene_path: str, label: str, key: str, c
         timings["lighting_error_s"] = light_err.pop("seconds")
     departures, entries, splits, lobes = _write_reports(stage, label, run, m.caster, m.centres, m.corr, timings,
                                                         fitted_ref, made_by, config.reference.variant, light_err)
-    fitted_xml_error = _export_fitted(scene_path, run.fits, stage, out)
+    fitted_xml_error = _export_fitted(run.scene, run.fits, stage, out)
     timings["analysis_and_report_s"] = time.perf_counter() - t
     timings["total_s"] = time.perf_counter() - t_all
     files = sorted(os.path.relpath(os.path.join(d, f), stage) for d, _, fs in os.walk(stage) for f in fs

@@ -116,7 +116,8 @@ def _register_direct(mi):
             result = mi.Spectrum(0.0)
             env = scene.environment()
             if env is not None and not self.hide:
-                result += dr.select(~valid, env.eval(si, ~valid), 0.0)
+                miss = valid == False  # noqa: E712 (`~` of scalar variants' Python bool is an int, -1 or -2)
+                result += dr.select(miss, env.eval(si, miss), 0.0)
             hit_emitter = si.emitter(scene, valid) if not self.hide else None
             if hit_emitter is not None:  # scalar variants give None where the surface emits nothing
                 result += dr.select(valid, hit_emitter.eval(si, valid), 0.0)

@@ -296,6 +296,15 @@ class Scene:
         d = float(np.linalg.norm(hi - lo))
         return d if d > 0 else max(1.0, float(np.abs(lo).max()))
 
+    def shape_materials(self) -> list[str | None]:
+        """The material name of each shape of Mitsuba's Scene.shapes(), by its index (None for an index phongval
+        holds no shape for): how fitted.xml and the BSDF-space view find a shape's own, unnamed material."""
+        shapes = [s for s in list(self.meshes) + list(self.quadrics) if s.index >= 0]
+        out: list[str | None] = [None] * (max((s.index for s in shapes), default=-1) + 1)
+        for s in shapes:
+            out[s.index] = self.materials[s.material].name
+        return out
+
     def with_params(self, params: dict[str, PhongParams]) -> "Scene":
         """A copy whose materials use the given Phong parameters (by material name)."""
         mats = []

@@ -23,7 +23,7 @@ PACKAGE = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__)
 LAYERS = [
     {"errors", "noise", "_embree"},
     {"viewer"},
-    {"imageio", "_mitsuba", "envmap"},
+    {"imageio", "_mitsuba", "envmap", "scene_xml"},
     {"scene", "mitsuba_phong"},
     {"raycast"},
     {"shading", "reference"},

@@ -357,6 +357,55 @@ def test_export_keeps_twosided_wrappers_emitters_and_relative_paths(tmp_path):
     assert "meshes/icosphere3.ply" in open(mesh_out).read()  # rewritten relative to out_dir, not made absolute
 
 
+_INCLUDED_SCENE = """<scene version="3.0.0">
+    <path value="lib"/>
+    <default name="spp" value="4"/>
+    <sensor type="perspective">
+        <float name="fov" value="40"/>
+        <transform name="to_world"><lookat origin="0, 0, 5" target="0, 0, 0" up="0, 1, 0"/></transform>
+        <sampler type="independent"><integer name="sample_count" value="$spp"/></sampler>
+        <film type="hdrfilm"><integer name="width" value="16"/><integer name="height" value="12"/></film>
+    </sensor>
+    <include filename="materials.xml"/>
+    <shape type="obj">
+        <string name="filename" value="meshes/tri_$which.obj"/>
+        <bsdf type="diffuse"><rgb name="reflectance" value="0.5, 0.4, 0.3"/></bsdf>
+    </shape>
+    <shape type="sphere"><point name="center" x="1" y="0" z="0"/><ref id="shared"/></shape>
+    <emitter type="point"><point name="position" x="0" y="0" z="4"/><rgb name="intensity" value="10"/></emitter>
+</scene>
+"""
+_INCLUDED_MATERIALS = """<scene version="3.0.0">
+    <bsdf type="diffuse" id="shared"><rgb name="reflectance" value="0.2"/></bsdf>
+</scene>
+"""
+
+
+def test_export_reaches_included_materials_path_files_and_unnamed_shape_bsdfs(tmp_path):
+    # the scene form Mitsuba's own documentation scenes use: a material defined in an <include>d file found through
+    # <path>, a mesh file found through <path> with a $name in its file name given at load time, and an unnamed
+    # BSDF nested in a shape that has no id (phongval names it after the mesh file, tri_b). Every listed material
+    # must come back as the plugin with exactly the given values (float32), from a folder elsewhere.
+    lib = tmp_path / "src" / "lib"
+    (lib / "meshes").mkdir(parents=True)
+    (lib / "meshes" / "tri_b.obj").write_text("v -1 -1 0\nv 1 -1 0\nv 0 1 0\nf 1 2 3\n")
+    (lib / "materials.xml").write_text(_INCLUDED_MATERIALS)
+    src = tmp_path / "src" / "scene.xml"
+    src.write_text(_INCLUDED_SCENE)
+    scene = load_scene(str(src), parameters={"which": "b"})
+    assert scene.shape_materials() == ["tri_b", "shared"]
+    fitted = {"tri_b": PhongParams(k_d=[0.11, 0.12, 0.13], k_s=0.3, shininess=7.0),
+              "shared": PhongParams(k_d=0.05, k_s=0.2, shininess=12.0)}
+    out = mp.export_fitted_xml(str(src), fitted, str(tmp_path / "elsewhere" / "fitted.xml"),
+                               shape_materials=scene.shape_materials(), parameters=scene.parameters)
+    back = {m.name: m for m in load_scene(out).materials}  # no parameters: fitted.xml's <default>s carry them
+    assert sorted(back) == ["shared", "tri_b"]
+    for name, p in fitted.items():
+        assert back[name].bsdf == mp.PLUGIN_NAME, name
+        np.testing.assert_array_equal(back[name].phong.k_d, p.k_d.astype(F32).astype(np.float64))
+        assert back[name].phong.shininess == p.shininess
+
+
 def test_export_names_a_missing_material(tmp_path):
     src = os.path.join(SCENES, "diffuse_sphere_point.xml")
     with pytest.raises(InputError, match=r"diffuse_sphere_point.xml: material 'nope'"):

@@ -262,3 +262,29 @@ def test_fallback_warning_shows_the_probe_stderr(monkeypatch):
             assert pm.choose_variant() == "scalar_rgb"
     finally:
         pm.probe_variant.cache_clear()  # the real probe runs again for the next test
+
+
+SKY_SCENE = """<scene version="3.0.0">
+    <integrator type="direct"/>
+    <sensor type="perspective">
+        <float name="fov" value="30"/>
+        <transform name="to_world"><lookat origin="0, 0, 6" target="0, 0, 0" up="0, 1, 0"/></transform>
+        <film type="hdrfilm"><integer name="width" value="16"/><integer name="height" value="12"/></film>
+    </sensor>
+    <shape type="sphere"><float name="radius" value="0.5"/>
+        <bsdf type="diffuse"><rgb name="reflectance" value="0.6"/></bsdf></shape>
+    <emitter type="constant"><rgb name="radiance" value="0.7, 0.5, 0.3"/></emitter>
+</scene>
+"""
+SKY_RADIANCE = (0.7, 0.5, 0.3)  # the constant emitter's radiance in SKY_SCENE
+
+
+@pytest.mark.parametrize("variant", ["scalar_rgb", "llvm_ad_rgb"])
+def test_direct_reference_shows_the_environment_where_rays_miss(tmp_path, variant):
+    # camera rays that miss see the environment's radiance, exactly (a constant emitter: no sampling involved).
+    # scalar variants once crashed here: `~valid` of a Python bool is an int, which Emitter.eval rejects
+    path = tmp_path / "sky.xml"
+    path.write_text(SKY_SCENE)
+    ref = render_reference(load_scene(str(path)), "direct", spp=4, batches=2, variant=variant)
+    corner = ref.mean[0, 0]  # the sphere (radius 0.5 at 6 units, fov 30) covers the centre only
+    np.testing.assert_allclose(corner, SKY_RADIANCE, rtol=1e-6)
