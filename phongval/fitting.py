@@ -71,7 +71,7 @@ SIGMA_MODEL_FLOOR = 1e-2  # lower bound of sigma_model, relative to the median n
 CHEB_SEGMENTS = 2  # per decade of n, 16 nodes each, interpolating log V - envelope (see "statistics" below)
 CHEB_NODES = 16
 TERMS = ("A", "D", "S")
-MODELS = ("D", "A+D", "D+S", "A+D+S")
+MODELS = ("A", "D", "A+D", "D+S", "A+D+S")  # "A" only where no light but the ambient reaches a material
 PARAM_NAMES = {"A": "k_a", "D": "k_d", "S": "k_s"}
 CHI2_INVARIANT_TOL = 1e-9  # issue 12: the statistics' chi-square equals the pixel sum at the optimum, relative
 GRAM_TOL = 1e-9  # each n-dependent Gram entry against its pixel sum, relative to the sum of its terms' magnitudes
@@ -829,8 +829,12 @@ def _available_terms(data: MaterialData, stats: SufficientStats, s_bounds) -> tu
     else:
         available.append("S")
     if _column_strength(stats, 1, s2_probe) < 1.0:
-        raise PhongvalError(f"material {data.material!r}: no light reaches its pixels (the diffuse basis is 0); "
-                            f"nothing to fit")
+        if "A" not in available or _column_strength(stats, 0, s2_probe) < 1.0:
+            raise PhongvalError(f"material {data.material!r}: no light reaches its pixels (the diffuse basis is 0"
+                                f"{'' if 'A' in available else ' and the scene has no ambient light'}); nothing to fit")
+        # lit by the ambient term alone (a constant sky, say): the seed's K_A I_AL is the model, model A
+        available.remove("D")
+        left_out["k_d"] = "no light source other than the ambient reaches the material's pixels (the diffuse basis is 0)"
     return available, left_out
 
 
@@ -841,7 +845,7 @@ def _fit_models(data: MaterialData, stats: SufficientStats, available: list[str]
     N = 3 * data.n_pixels
     for name in MODELS:
         terms = tuple(name.split("+"))
-        if any(t not in available for t in terms):
+        if any(t not in available for t in terms) or (name == "A" and "D" in available):
             continue
         prob = ProfileLikelihood(stats, terms, s_bounds)
         opt = profile_optimum(prob, config)

@@ -523,11 +523,12 @@ def _fitted_params(scene: Scene, fits: dict[str, FitResult]) -> list[PhongParams
 
 def _plugin_params(fits: dict[str, FitResult]) -> dict[str, PhongParams]:
     """The fitted K_D, K_S and n of every fitted material for the phongval_phong plugin (no K_A: a path tracer does
-    the interreflection K_A stands for)."""
+    the interreflection K_A stands for). A material of model A (lit by the ambient alone: a constant sky, which
+    Mitsuba lights the scene with as a light source) gets K_D = K_A, the Lambertian K_A I_AL is under that sky."""
     out = {}
     for name, f in fits.items():
         o = f.optimum
-        out[name] = PhongParams(k_d=o["k_d"], k_s=o["k_s"] if o["n"] is not None else 0.0,
+        out[name] = PhongParams(k_d=o["k_a"] if f.model == "A" else o["k_d"], k_s=o["k_s"] if o["n"] is not None else 0.0,
                                 shininess=o["n"] if o["n"] is not None else 1.0)
     return out
 

@@ -126,3 +126,45 @@ def test_validate_reuses_results_of_unchanged_inputs(tmp_path):
     assert "up to date" not in run("--spp", "32")  # a changed scene file
     (out / "clay.html").unlink()
     assert "up to date" not in run("--spp", "32")  # a missing report file
+
+
+SKY_RHO = 0.6  # the sphere's diffuse reflectance in SKY (a constant sky of radiance SKY_L, direct integrator)
+SKY_L = (0.7, 0.5, 0.3)
+SKY = f"""<scene version="3.0.0">
+    <integrator type="direct"/>
+    <sensor type="perspective">
+        <float name="fov" value="30"/>
+        <transform name="to_world"><lookat origin="0, 0, 6" target="0, 0, 0" up="0, 1, 0"/></transform>
+        <film type="hdrfilm"><integer name="width" value="48"/><integer name="height" value="36"/></film>
+    </sensor>
+    <shape type="sphere"><float name="radius" value="1.2"/>
+        <bsdf type="diffuse"><rgb name="reflectance" value="{SKY_RHO}"/></bsdf></shape>
+    <emitter type="constant"><rgb name="radiance" value="{', '.join(map(str, SKY_L))}"/></emitter>
+</scene>
+"""
+# Mitsuba's direct integrator samples the sky with one light sample per camera sample, a relative standard deviation
+# of about 2 per sample (measured: 6.5% over 16 pixels x 64 spp). Over the sphere's ~1000 pixels at 512 spp that is
+# 0.3% on K_A, so the issue's 1% bound is over 3 standard deviations
+SKY_SPP = 512
+KA_RTOL = 0.01
+
+
+def test_a_material_lit_by_a_constant_sky_alone_is_fitted_as_the_ambient_term(tmp_path):
+    # a convex diffuse object under a uniform sky of radiance L sees the whole unoccluded hemisphere: Mitsuba's
+    # radiance is rho L, and the seed's K_A I_AL with phongval's I_AL = pi L (phongval.scene) gives K_A = rho / pi
+    # with no other light (model A). This material was once refused as "no light reaches its pixels".
+    path = tmp_path / "sky.xml"
+    path.write_text(SKY)
+    out = tmp_path / "rep"
+    env = {**os.environ, "PHONGVAL_CACHE": str(tmp_path / "cache")}
+    r = subprocess.run([sys.executable, "-m", "phongval", "validate", str(path), "--spp", str(SKY_SPP), "--batches", "8",
+                        "--no-posterior", "--out", str(out)], capture_output=True, text=True, env=env, timeout=900)
+    assert r.returncode == 0, r.stderr
+    doc = json.loads((out / "fit.json").read_text())
+    assert doc["not_fitted"] == {}
+    (name, mat), = doc["materials"].items()
+    assert mat["model"] == "A"
+    np.testing.assert_allclose(mat["optimum"]["k_a"], SKY_RHO / np.pi, rtol=KA_RTOL)
+    assert mat["optimum"]["k_d"] == [0.0, 0.0, 0.0]
+    # fitted.xml: Mitsuba lights the scene with the sky, so the plugin carries K_A as its K_D
+    assert f'name="k_d" value="{mat["optimum"]["k_a"][0]!r}' in (out / "fitted.xml").read_text()
