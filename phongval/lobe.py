@@ -37,6 +37,7 @@ import contextlib
 import functools
 import importlib
 import math
+import logging
 import os
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -46,6 +47,8 @@ import numpy as np
 from ._mitsuba import choose_variant, clean_mitsuba_message
 from .errors import InputError, SceneError
 from .scene import PhongParams
+
+log = logging.getLogger("phongval")
 
 __all__ = [
     "MODELS", "GRAZING_DEG", "SEED_INCIDENCES_DEG", "LobeFunction",
@@ -275,6 +278,12 @@ def physical_bsdfs(scene_xml_path: str, variant: str | None = None, uv: tuple[fl
             else:
                 sname = shape.id() or f"shape{si}"
                 name = sname if shape.emitter() is not None else (bsdf.id() or sname)
+            if name not in out and "MeshAttribute[" in str(bsdf):
+                # a mesh attribute is evaluated from the shape's mesh, which a bare (theta, phi, uv) query has
+                # not: Mitsuba's scalar variants crash on it. The material has no BSDF-space view.
+                log.warning("%s: material %r: its BSDF reads a mesh attribute; no BSDF-space view", scene_xml_path,
+                            name)
+                continue
             if name not in out:
                 out[name] = PhysicalBsdf(name=name, plugin=bsdf.class_name(), variant=var, uv=tuple(uv), bsdf=bsdf)
     return out

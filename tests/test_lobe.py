@@ -296,3 +296,52 @@ def test_bad_input_names_the_field(clay):
         L.physical_bsdf(ROOM, "marble")
     with pytest.raises(InputError, match="incidence_deg"):
         L.lobe_slices(clay, L.PhongLobe(), incidence_deg=(95.0,))
+
+
+_ATTRIBUTE_PLY = """ply
+format ascii 1.0
+element vertex 3
+property float x
+property float y
+property float z
+element face 1
+property list uchar int vertex_indices
+property float weight
+end_header
+-1 -1 0
+1 -1 0
+0 1 0
+3 0 1 2 0.25
+"""
+_ATTRIBUTE_SCENE = """<scene version="3.0.0">
+    <sensor type="perspective"><transform name="to_world"><lookat origin="0, 0, 5" target="0, 0, 0" up="0, 1, 0"/>
+        </transform><film type="hdrfilm"><integer name="width" value="8"/><integer name="height" value="6"/></film>
+    </sensor>
+    <shape type="ply" id="blended"><string name="filename" value="tri.ply"/>
+        <bsdf type="blendbsdf"><texture type="mesh_attribute" name="weight"><string name="name" value="face_weight"/>
+            </texture><bsdf type="diffuse"/><bsdf type="conductor"/></bsdf></shape>
+    <shape type="sphere" id="plain"><point name="center" x="3" y="0" z="0"/><bsdf type="diffuse"/></shape>
+    <emitter type="point"><point name="position" x="0" y="0" z="4"/></emitter>
+</scene>
+"""
+
+
+def test_bsdf_space_view_leaves_out_a_bsdf_that_reads_a_mesh_attribute(tmp_path):
+    # the view tabulates a BSDF at bare directions and a uv, with no shape: a mesh attribute there made Mitsuba's
+    # scalar variants crash the process (SIGSEGV, found on Mitsuba's own tests/scenes/mesh_attributes). Run in a
+    # subprocess so that a crash is a failed assertion, not a dead test runner.
+    import subprocess
+    import sys
+
+    (tmp_path / "tri.ply").write_text(_ATTRIBUTE_PLY)
+    (tmp_path / "s.xml").write_text(_ATTRIBUTE_SCENE)
+    code = ("from phongval.lobe import physical_bsdfs, tabulate\n"
+            f"got = physical_bsdfs({str(tmp_path / 's.xml')!r}, 'scalar_rgb')\n"
+            "[tabulate(b) for b in got.values()]\n"
+            "print(sorted(got))\n")
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=600,
+                         env={**os.environ, "PYTHONPATH": root})
+    assert res.returncode == 0, res.stderr[-2000:]
+    assert res.stdout.strip().endswith("['plain']")  # after Mitsuba's own log lines
+    assert "'blended': its BSDF reads a mesh attribute" in res.stderr
