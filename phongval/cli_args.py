@@ -4,6 +4,7 @@ option dataclasses), and the typed options built from parsed arguments. cli.py r
 from __future__ import annotations
 
 import argparse
+import re
 import os
 
 from .errors import InputError
@@ -64,7 +65,16 @@ def _int_or_auto(text: str):
         raise argparse.ArgumentTypeError(f"expected a positive integer or 'auto', got {text!r}") from None
 
 
+def _define(text: str) -> tuple[str, str]:
+    name, sep, value = text.partition("=")
+    if not sep or not re.fullmatch(r"\w+", name):
+        raise argparse.ArgumentTypeError(f"expected NAME=VALUE (a $NAME of the scene), got {text!r}")
+    return name, value
+
+
 def _add_scene_options(p: argparse.ArgumentParser):
+    p.add_argument("-D", dest="define", type=_define, action="append", default=[], metavar="NAME=VALUE",
+                   help="set the scene's $NAME, as Mitsuba's own -D (over its <default>; repeatable)")
     p.add_argument("--resolution", type=_resolution, metavar="WxH", help="override the film size")
     p.add_argument("--area-samples", type=_positive_int, default=SceneOptions.area_samples, metavar="N",
                    help=f"point-light patches per area emitter (default {SceneOptions.area_samples})")
@@ -105,7 +115,7 @@ def _add_reference_options(p: argparse.ArgumentParser, spp: int = QUICK_SPP, bat
 
 def scene_options(args) -> SceneOptions:
     return SceneOptions(resolution=args.resolution, area_samples=args.area_samples, spot_falloff=args.spot_falloff,
-                        env_lights=args.env_lights)
+                        env_lights=args.env_lights, parameters=tuple(sorted(dict(args.define).items())))
 
 
 def reference_options(args) -> ReferenceOptions:

@@ -83,6 +83,7 @@ class SceneOptions:
     area_samples: int = 16
     spot_falloff: str = "mitsuba"
     env_lights: int = DEFAULT_ENV_LIGHTS  # directional lights per envmap emitter (median cut, phongval.envmap)
+    parameters: tuple[tuple[str, str], ...] = ()  # the scene's $name values (-D NAME=VALUE), sorted pairs
 
     def __post_init__(self):
         if self.resolution is not None and (len(self.resolution) != 2 or min(self.resolution) < 1):
@@ -251,8 +252,8 @@ def scene_label(path: str) -> str:
 # ------------------------------------------------------------------------------------------------------ stages
 def load(scene_path: str, options: SceneOptions = SceneOptions()) -> Scene:
     return load_scene(scene_path, area_light_samples=options.area_samples, spot_falloff=options.spot_falloff,
-                      env_lights=options.env_lights,
-                      resolution=options.resolution)
+                      env_lights=options.env_lights, resolution=options.resolution,
+                      parameters=dict(options.parameters))
 
 
 def _notify(progress: Progress | None, label: str):
@@ -439,7 +440,7 @@ def run_key(path: str, config: ValidateConfig) -> str:
     setting, and phongval's own source."""
     if not os.path.isfile(path):
         raise SceneError(f"{path}: scene file not found")
-    h = hashlib.sha256(file_digest(referenced_files(path)).encode())
+    h = hashlib.sha256(file_digest(referenced_files(path, config.scene.parameters)).encode())
     h.update(json.dumps(config.settings(), sort_keys=True, default=str).encode())
     h.update(file_digest(sorted(glob.glob(os.path.join(os.path.dirname(os.path.abspath(__file__)), "*.py")))).encode())
     return h.hexdigest()[:32]

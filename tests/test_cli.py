@@ -110,3 +110,38 @@ def test_bad_params_files(tmp_path, content, expect):
     r = run("render", SCENE, "--params", str(p), "--out", str(tmp_path / "o.png"))
     assert r.returncode == 2 and expect in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr
     assert not (tmp_path / "o.png").exists()
+
+
+DEFINE_SCENE = """<scene version="3.0.0">
+    <sensor type="perspective">
+        <float name="fov" value="20"/>
+        <transform name="to_world"><lookat origin="0, 0, 5" target="0, 0, 0" up="0, 1, 0"/></transform>
+        <film type="hdrfilm"><integer name="width" value="9"/><integer name="height" value="9"/></film>
+    </sensor>
+    <shape type="sphere"><bsdf type="diffuse"><rgb name="reflectance" value="$rho"/></bsdf></shape>
+    <emitter type="directional"><vector name="direction" x="0" y="0" z="-1"/><rgb name="irradiance" value="2"/>
+    </emitter>
+</scene>
+"""
+
+
+def test_define_sets_a_scene_parameter_without_a_default(tmp_path):
+    # `$rho` has no <default>: Mitsuba's own CLI takes it as -D rho=...; so must every phongval subcommand that
+    # reads a scene. At the centre pixel the sphere faces both the camera and the light (N.L = 1): a diffuse BSDF of
+    # reflectance rho under irradiance E = 2 has radiance rho E / pi (phongval.scene's units).
+    from phongval.pipeline import SceneOptions, ValidateConfig, run_key
+
+    path = tmp_path / "s.xml"
+    path.write_text(DEFINE_SCENE)
+    r = run("render", str(path), "--out", str(tmp_path / "a.exr"), "--supersample", "1", "-D", "rho=0.25")
+    assert r.returncode == 0, r.stderr
+    centre = read_exr(str(tmp_path / "a.exr"))[0][4, 4, :3]
+    np.testing.assert_allclose(centre, 0.25 * 2 / np.pi, rtol=1e-6)  # float32 EXR
+    missing = run("render", str(path), "--out", str(tmp_path / "b.exr"))
+    assert missing.returncode == 2 and "Traceback" not in missing.stderr and "rho" in missing.stderr
+    assert len(missing.stderr.strip().splitlines()) == 1
+    bad = run("render", str(path), "--out", str(tmp_path / "c.exr"), "-D", "rho")
+    assert bad.returncode == 2 and "expected NAME=VALUE" in bad.stderr
+    # the values enter validate's run key, so a report made with another value is not reused
+    keys = {run_key(str(path), ValidateConfig(scene=SceneOptions(parameters=(("rho", v),)))) for v in ("0.2", "0.3")}
+    assert len(keys) == 2
