@@ -62,7 +62,7 @@ from .noise import noise_variance
 
 __all__ = ["MaterialData", "material_data", "SufficientStats", "sufficient_stats", "quantize_variance", "FitConfig",
            "FitResult", "fit_material", "ProfileLikelihood", "ProfileOptimum", "LogPosterior", "profile_optimum",
-           "N_MIN", "N_MAX", "VARIANCE_BIN", "MODELS", "CHUNK", "RHAT_MAX", "CHI2_INVARIANT_TOL", "GRAM_TOL"]
+           "N_MIN", "N_MAX", "VARIANCE_BIN", "MODELS", "MIN_PIXELS", "CHUNK", "RHAT_MAX", "CHI2_INVARIANT_TOL", "GRAM_TOL"]
 
 N_MIN, N_MAX = 0.1, 1e6
 K_MAX = 1e6  # upper end of the flat prior on every K (far above any physical value)
@@ -73,6 +73,8 @@ CHEB_NODES = 16
 TERMS = ("A", "D", "S")
 MODELS = ("A", "D", "A+D", "D+S", "A+D+S")  # "A" only where no light but the ambient reaches a material
 PARAM_NAMES = {"A": "k_a", "D": "k_d", "S": "k_s"}
+FULL_MODEL_PARAMETERS = 11  # A+D+S: K_A, K_D, K_S per channel, n and sigma_model
+MIN_PIXELS = FULL_MODEL_PARAMETERS // 3 + 1  # a material needs more values (3 per pixel) than that: 4 pixels
 CHI2_INVARIANT_TOL = 1e-9  # issue 12: the statistics' chi-square equals the pixel sum at the optimum, relative
 GRAM_TOL = 1e-9  # each n-dependent Gram entry against its pixel sum, relative to the sum of its terms' magnitudes
 CHI2_PRECISION_FLAG = 0.1  # a chi-square rounding-limited beyond this (0.05 in log L) is flagged
@@ -157,6 +159,10 @@ def material_data(scene, basis, reference, material: str, integrator: str, exclu
                             f"the caster disagree there (see the correspondence check); nothing to fit")
     if len(flat) == 0:
         raise PhongvalError(f"material {material!r}: no pixel is fully covered by it; nothing to fit")
+    if len(flat) < MIN_PIXELS:
+        raise PhongvalError(f"material {material!r}: only {len(flat)} fully covered pixel(s), {3 * len(flat)} values; "
+                            f"expected at least {MIN_PIXELS} pixels, more values than the {FULL_MODEL_PARAMETERS} "
+                            f"parameters of the full model A+D+S; render it larger (--resolution)")
     y = reference.mean.reshape(-1, 3)[flat] - mat.phong.k_e * basis.emission[m].reshape(-1)[flat, None]
     mean = reference.mean.reshape(-1, 3)[flat]
     var = noise_variance(mean, reference.variance.reshape(-1, 3)[flat])

@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from phongval import fitting as F
+from phongval.errors import PhongvalError
 from phongval.reference import Reference, ReferenceCache, render_reference
 from phongval.scene import PhongParams, load_scene
 from phongval.shading import compute_basis
@@ -220,3 +221,27 @@ def test_fit_cli_writes_json_usable_as_params(tmp_path):
     bad = subprocess.run([sys.executable, "-m", "phongval", "fit", scene, "--material", "nosuch", "--out",
                           str(tmp_path / "x.json")], capture_output=True, text=True, env=env)
     assert bad.returncode == 2 and "nosuch" in bad.stderr and not (tmp_path / "x.json").exists()
+
+
+def test_a_material_with_fewer_pixels_than_the_full_model_needs_is_refused():
+    # the full model A+D+S has 11 parameters (3 x K_A, K_D, K_S, n, sigma_model) and a pixel gives 3 values: a
+    # material of 3 or fewer fully covered pixels was fitted with about as many parameters as values. Counted here
+    # from the basis itself (pure and fully covered pixels), at two sizes of the same scene.
+    scene_path = os.path.join(SCENES, "diffuse_sphere_point.xml")
+    seen = {}
+    for res in ((3, 2), (4, 3), (6, 4), (48, 36)):  # 1, 2, 4 and 344 pixels of clay (measured)
+        scene = load_scene(scene_path, resolution=res)
+        basis = compute_basis(scene, supersample=2)
+        m = scene.material_index("clay")
+        count = int((basis.pure[m] & (basis.coverage[m] >= 1.0 - 1e-12)).sum())
+        ref = Reference(mean=basis.radiance([mt.phong for mt in scene.materials]),
+                        variance=np.full((res[1], res[0], 3), 1e-6))
+        if 0 < count < 4:
+            with pytest.raises(PhongvalError, match=rf"'clay': only {count} fully covered pixel\(s\), {3 * count} "
+                                                    r"values; expected at least 4 pixels"):
+                F.material_data(scene, basis, ref, "clay", "direct")
+            seen["refused"] = count
+        elif count >= 4:
+            assert F.material_data(scene, basis, ref, "clay", "direct").n_pixels == count
+            seen["fitted"] = count
+    assert set(seen) == {"refused", "fitted"}, seen  # both sides of the bound were exercised
