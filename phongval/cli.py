@@ -220,7 +220,9 @@ def validation_summary(result: ValidationResult) -> list[str]:
                  f"of the scene size, normals {c['max_normal_error']:.1e} ({'pass' if c['passed'] else 'FAIL'}"
                  + (f": {mm} pixels disagree and are left out of the fit" if mm else "")
                  + (f", {c['edge_ties']} of them on edges two shapes share)" if c.get("edge_ties") else ")"
-                    if mm else ")"))
+                    if mm else ")")
+                 + (f"; {c['perturbed_normals']} pixels of bump- or normal-mapped materials, whose normals Mitsuba "
+                    f"perturbs, not compared" if c.get("perturbed_normals") else ""))
     lines.append(f"report: {os.path.join(result.out, 'index.html')} (timings: "
                  + ", ".join(f"{k} {v:.2f}" for k, v in doc["timings"].items()) + ")")
     if result.reused:

@@ -440,6 +440,7 @@ class Correspondence:
     position_tolerance: float = POSITION_TOLERANCE
     render_seconds: float = 0.0  # Mitsuba's time in mi.render for the AOV pass
     edge_ties: int = 0  # pixels on an edge two shapes share: the same point, another shape's name (left out)
+    perturbed_normals: int = 0  # pixels of bump- or normal-mapped materials: normals not compared (Mitsuba's differ)
     mismatch: np.ndarray | None = field(default=None, repr=False, compare=False)  # (H, W) pixels that disagree
 
     @property
@@ -479,6 +480,20 @@ def _on_triangle_edge(caster, g, idx: np.ndarray) -> np.ndarray:
     return out
 
 
+NORMAL_PERTURBING = ("bumpmap", "normalmap")  # BSDFs whose shading normals Mitsuba perturbs by design
+
+
+def _perturbed_normals(scene: Scene, g, shape_shape: tuple[int, int]) -> np.ndarray:
+    """(H, W) bool: the caster's pixel centre is on a material whose BSDF (or a wrapper in it) is a bump or normal
+    map. Mitsuba's shading normal there is the perturbed one, which the caster does not reproduce (the material is
+    not fitted), so its normals are not compared; the pixels are counted."""
+    perturbing = np.array([m.bsdf in NORMAL_PERTURBING or any(m.reason.startswith(f"{p}:") or f" {p}:" in m.reason
+                                                             for p in NORMAL_PERTURBING) for m in scene.materials]
+                          + [False], bool)
+    mat = np.array([m.material for m in scene.meshes] + [q.material for q in scene.quadrics] + [-1])
+    return perturbing[mat[g.shape]].reshape(shape_shape)
+
+
 def check_correspondence(scene: Scene, caster=None, variant: str | None = None, aov: dict | None = None,
                          gbuffer=None) -> Correspondence:
     """Compare Mitsuba's AOVs with the caster's G-buffer at pixel centres (`gbuffer`, cast when not given)."""
@@ -510,6 +525,8 @@ def check_correspondence(scene: Scene, caster=None, variant: str | None = None, 
     # (a barycentric coordinate within EDGE_TIE of 0) and Mitsuba's ray passes it by
     lone = np.nonzero((hit_o & ~hit_t).reshape(-1))[0]
     ties.reshape(-1)[lone[_on_triangle_edge(caster, g, lone)]] = True
+    perturbed = _perturbed_normals(scene, g, ours.shape) & both
+    per_n = np.where(perturbed[both], 0.0, per_n)
     same = ~ties[both]
     pos_err = float(np.max(per_p)) if both.any() else 0.0
     n_err = float(np.max(per_n[same])) if same.any() else 0.0
@@ -520,4 +537,4 @@ def check_correspondence(scene: Scene, caster=None, variant: str | None = None, 
                           mask_mismatches=int(((hit_o != hit_t) & ~ties).sum()),
                           shape_mismatches=int((both & (ours != theirs) & ~ties).sum()), max_position_error=pos_err,
                           max_normal_error=max(n_err, 0.0), render_seconds=float(aov.get("render_seconds", 0.0)),
-                          edge_ties=int(ties.sum()), mismatch=mismatch)
+                          edge_ties=int(ties.sum()), perturbed_normals=int(perturbed.sum()), mismatch=mismatch)

@@ -288,3 +288,41 @@ def test_direct_reference_shows_the_environment_where_rays_miss(tmp_path, varian
     ref = render_reference(load_scene(str(path)), "direct", spp=4, batches=2, variant=variant)
     corner = ref.mean[0, 0]  # the sphere (radius 0.5 at 6 units, fov 30) covers the centre only
     np.testing.assert_allclose(corner, SKY_RADIANCE, rtol=1e-6)
+
+
+BUMPED_SCENE = """<scene version="3.0.0">
+    <sensor type="perspective">
+        <float name="fov" value="30"/>
+        <transform name="to_world"><lookat origin="0, 0, 6" target="0, 0, 0" up="0, 1, 0"/></transform>
+        <film type="hdrfilm"><integer name="width" value="24"/><integer name="height" value="18"/></film>
+    </sensor>
+    <texture type="bitmap" id="bumps"><string name="filename" value="bumps.exr"/><boolean name="raw" value="true"/>
+    </texture>
+    <shape type="sphere" id="bumped"><point name="center" x="-0.8" y="0" z="0"/><float name="radius" value="0.7"/>
+        <bsdf type="bumpmap"><ref id="bumps"/><float name="scale" value="2"/><bsdf type="diffuse"/></bsdf></shape>
+    <shape type="sphere" id="plain"><point name="center" x="0.8" y="0" z="0"/><float name="radius" value="0.7"/>
+        <bsdf type="diffuse"/></shape>
+    <emitter type="point"><point name="position" x="0" y="0" z="5"/></emitter>
+</scene>
+"""
+
+
+def test_bump_mapped_normals_are_counted_not_compared(tmp_path):
+    # Mitsuba's shading normals on a bump-mapped material are perturbed by design (the material is not fitted);
+    # they failed the whole scene's correspondence. They are not compared but counted: the pixels whose caster
+    # material is the bump-mapped one (counted here from the caster's own G-buffer), the plain sphere's normals are
+    # still compared at the usual tolerance.
+    from phongval.raycast import RayCaster
+
+    path = tmp_path / "bumped.xml"
+    path.write_text(BUMPED_SCENE)
+    height = np.random.default_rng(1).random((16, 16, 1))  # a rough height field
+    write_image(str(tmp_path / "bumps.exr"), np.repeat(height, 3, axis=2))
+    scene = load_scene(str(path))
+    g = RayCaster(scene).primary(1)
+    bumped = scene.material_index("bumped")
+    mats = np.array([m.material for m in scene.meshes] + [q.material for q in scene.quadrics] + [-1])
+    expected = int((mats[g.shape] == bumped).sum())
+    c = check_correspondence(scene)
+    assert expected > 20 and c.perturbed_normals == expected
+    assert c.passed and c.max_normal_error <= 1e-5 and c.mask_mismatches == 0
