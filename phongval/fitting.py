@@ -63,7 +63,7 @@ from .noise import (OWN_REALISATION_CORR, footprint_variance, model_variance, no
 
 __all__ = ["MaterialData", "material_data", "material_variance", "SufficientStats", "sufficient_stats", "quantize_variance", "FitConfig",
            "FitResult", "fit_material", "ProfileLikelihood", "ProfileOptimum", "LogPosterior", "profile_optimum",
-           "N_MIN", "N_MAX", "K_MAX", "outside_prior", "VARIANCE_BIN", "MODELS", "CHUNK", "RHAT_MAX",
+           "N_MIN", "N_MAX", "K_MAX", "outside_prior", "VARIANCE_BIN", "MODELS", "MIN_PIXELS", "CHUNK", "RHAT_MAX",
            "CHI2_INVARIANT_TOL", "GRAM_TOL", "laplace_widths"]
 
 N_MIN, N_MAX = 0.1, 1e6
@@ -73,8 +73,10 @@ SIGMA_MODEL_FLOOR = 1e-2  # lower bound of sigma_model, relative to the median n
 CHEB_SEGMENTS = 2  # per decade of n, 16 nodes each, interpolating log V - envelope (see "statistics" below)
 CHEB_NODES = 16
 TERMS = ("A", "D", "S")
-MODELS = ("D", "A+D", "D+S", "A+D+S")
+MODELS = ("A", "D", "A+D", "D+S", "A+D+S")  # "A" only where no light but the ambient reaches a material
 PARAM_NAMES = {"A": "k_a", "D": "k_d", "S": "k_s"}
+FULL_MODEL_PARAMETERS = 11  # A+D+S: K_A, K_D, K_S per channel, n and sigma_model
+MIN_PIXELS = FULL_MODEL_PARAMETERS // 3 + 1  # a material needs more values (3 per pixel) than that: 4 pixels
 CHI2_INVARIANT_TOL = 1e-9  # issue 12: the statistics' chi-square equals the pixel sum at the optimum, relative
 GRAM_TOL = 1e-9  # each n-dependent Gram entry against its pixel sum, relative to the sum of its terms' magnitudes
 CHI2_PRECISION_FLAG = 0.1  # a chi-square rounding-limited beyond this (0.05 in log L) is flagged
@@ -175,6 +177,10 @@ def material_data(scene, basis, reference, material: str, integrator: str, exclu
                             f"the caster disagree there (see the correspondence check); nothing to fit")
     if len(flat) == 0:
         raise PhongvalError(f"material {material!r}: no pixel is fully covered by it; nothing to fit")
+    if len(flat) < MIN_PIXELS:
+        raise PhongvalError(f"material {material!r}: only {len(flat)} fully covered pixel(s), {3 * len(flat)} values; "
+                            f"expected at least {MIN_PIXELS} pixels, more values than the {FULL_MODEL_PARAMETERS} "
+                            f"parameters of the full model A+D+S; render it larger (--resolution)")
     y = reference.mean.reshape(-1, 3)[flat] - mat.phong.k_e * basis.emission[m].reshape(-1)[flat, None]
     mean = reference.mean.reshape(-1, 3)[flat]
     var = material_variance(basis, reference, m, mat.phong.k_d, flat)
@@ -852,8 +858,12 @@ def _available_terms(data: MaterialData, stats: SufficientStats, s_bounds) -> tu
     else:
         available.append("S")
     if _column_strength(stats, 1, s2_probe) < 1.0:
-        raise PhongvalError(f"material {data.material!r}: no light reaches its pixels (the diffuse basis is 0); "
-                            f"nothing to fit")
+        if "A" not in available or _column_strength(stats, 0, s2_probe) < 1.0:
+            raise PhongvalError(f"material {data.material!r}: no light reaches its pixels (the diffuse basis is 0"
+                                f"{'' if 'A' in available else ' and the scene has no ambient light'}); nothing to fit")
+        # lit by the ambient term alone (a constant sky, say): the seed's K_A I_AL is the model, model A
+        available.remove("D")
+        left_out["k_d"] = "no light source other than the ambient reaches the material's pixels (the diffuse basis is 0)"
     return available, left_out
 
 
@@ -864,7 +874,7 @@ def _fit_models(data: MaterialData, stats: SufficientStats, available: list[str]
     N = 3 * data.n_pixels
     for name in MODELS:
         terms = tuple(name.split("+"))
-        if any(t not in available for t in terms):
+        if any(t not in available for t in terms) or (name == "A" and "D" in available):
             continue
         prob = ProfileLikelihood(stats, terms, s_bounds)
         opt = profile_optimum(prob, config)

@@ -87,6 +87,7 @@ class SceneOptions:
     area_samples: int = 16
     spot_falloff: str = "mitsuba"
     env_lights: int = DEFAULT_ENV_LIGHTS  # directional lights per envmap emitter (median cut, phongval.envmap)
+    parameters: tuple[tuple[str, str], ...] = ()  # the scene's $name values (-D NAME=VALUE), sorted pairs
 
     def __post_init__(self):
         if self.resolution is not None and (len(self.resolution) != 2 or min(self.resolution) < 1):
@@ -265,8 +266,8 @@ def scene_label(path: str) -> str:
 # ------------------------------------------------------------------------------------------------------ stages
 def load(scene_path: str, options: SceneOptions = SceneOptions()) -> Scene:
     return load_scene(scene_path, area_light_samples=options.area_samples, spot_falloff=options.spot_falloff,
-                      env_lights=options.env_lights,
-                      resolution=options.resolution)
+                      env_lights=options.env_lights, resolution=options.resolution,
+                      parameters=dict(options.parameters))
 
 
 def _notify(progress: Progress | None, label: str):
@@ -509,7 +510,7 @@ def run_key(path: str, config: ValidateConfig) -> str:
     setting, and phongval's own source."""
     if not os.path.isfile(path):
         raise SceneError(f"{path}: scene file not found")
-    h = hashlib.sha256(file_digest(referenced_files(path)).encode())
+    h = hashlib.sha256(file_digest(referenced_files(path, config.scene.parameters)).encode())
     h.update(json.dumps(config.settings(), sort_keys=True, default=str).encode())
     h.update(file_digest(sorted(glob.glob(os.path.join(os.path.dirname(os.path.abspath(__file__)), "*.py")))).encode())
     return h.hexdigest()[:32]
@@ -593,11 +594,12 @@ def _fitted_params(scene: Scene, fits: dict[str, FitResult]) -> list[PhongParams
 
 def _plugin_params(fits: dict[str, FitResult]) -> dict[str, PhongParams]:
     """The fitted K_D, K_S and n of every fitted material for the phongval_phong plugin (no K_A: a path tracer does
-    the interreflection K_A stands for)."""
+    the interreflection K_A stands for). A material of model A (lit by the ambient alone: a constant sky, which
+    Mitsuba lights the scene with as a light source) gets K_D = K_A, the Lambertian K_A I_AL is under that sky."""
     out = {}
     for name, f in fits.items():
         o = f.optimum
-        out[name] = PhongParams(k_d=o["k_d"], k_s=o["k_s"] if o["n"] is not None else 0.0,
+        out[name] = PhongParams(k_d=o["k_a"] if f.model == "A" else o["k_d"], k_s=o["k_s"] if o["n"] is not None else 0.0,
                                 shininess=o["n"] if o["n"] is not None else 1.0)
     return out
 
@@ -621,6 +623,7 @@ def _export_fitted(scene: Scene, fits: dict, stage: str, out: str) -> str | None
         return None
     try:
         export_fitted_xml(scene.path, _plugin_params(fits), os.path.join(stage, "fitted.xml"), relative_to=out,
+                          shape_materials=scene.shape_materials(), parameters=scene.parameters,
                           group_members=_group_members(scene, fits))
     except PhongvalError as exc:
         log.warning("fitted.xml not written: %s", exc)
@@ -633,8 +636,8 @@ def _render_fitted(scene_path: str, run: FitRun, config: ValidateConfig, stage: 
     """Mitsuba's render of the scene with the fitted materials as phongval_phong: the same integrator, spp,
     batches and seeds as the reference, so the exact split compares like with like."""
     render_xml = os.path.join(stage, ".phongval-fitted-render.xml")  # paths relative to the stage, where it is
-    export_fitted_xml(scene_path, _plugin_params(run.fits), render_xml, group_members=_group_members(run.scene,
-                                                                                                    run.fits))
+    export_fitted_xml(scene_path, _plugin_params(run.fits), render_xml, shape_materials=run.scene.shape_materials(),
+                      parameters=run.scene.parameters, group_members=_group_members(run.scene, run.fits))
     try:
         fitted = load(render_xml, config.scene)
         base = dataclasses.replace(config.reference, integrator=run.integrator, path=None)
@@ -684,11 +687,12 @@ LOBE_MODEL_LABELS = {"phong": "classic Phong (the seed's)", "normalized": "norma
                      "blinn": "Blinn-Phong", "phong_schlick": "Phong with Schlick's Fresnel on K_S"}
 
 
-def _physical_bsdfs(scene_path: str, variant: str | None) -> dict:
+def _physical_bsdfs(scene, variant: str | None) -> dict:
     """The scene's BSDFs as Mitsuba builds them, for the BSDF-space view; empty (with a warning) when Mitsuba cannot
     give them, since the view is an addition to the report, not a condition of it."""
     try:
-        return physical_bsdfs(scene_path, variant)
+        return physical_bsdfs(scene.path, variant, shape_materials=scene.shape_materials(),
+                              parameters=scene.parameters)
     except PhongvalError as exc:
         log.warning("BSDF-space view left out: %s", exc)
         return {}
@@ -787,7 +791,7 @@ def _write_reports(stage: str, label: str, run: FitRun, caster: RayCaster, centr
                "provenance": made_by, "lighting_error": light_err}
     flip_error = flip_map(ref.mean, phong) if fits else None  # one FLIP map; each material averages its pixels
     departures, entries, splits, lobes = {}, [], {}, {}
-    physical = _physical_bsdfs(scene.path, config_variant) if fits else {}
+    physical = _physical_bsdfs(scene, config_variant) if fits else {}
     for name, f in fits.items():
         mask = np.zeros(H * W, bool)
         mask[f.extra["pixel_index"]] = True

@@ -116,7 +116,8 @@ def _register_direct(mi):
             result = mi.Spectrum(0.0)
             env = scene.environment()
             if env is not None and not self.hide:
-                result += dr.select(~valid, env.eval(si, ~valid), 0.0)
+                miss = valid == False  # noqa: E712 (`~` of scalar variants' Python bool is an int, -1 or -2)
+                result += dr.select(miss, env.eval(si, miss), 0.0)
             hit_emitter = si.emitter(scene, valid) if not self.hide else None
             if hit_emitter is not None:  # scalar variants give None where the surface emits nothing
                 result += dr.select(valid, hit_emitter.eval(si, valid), 0.0)
@@ -459,6 +460,7 @@ class Correspondence:
     position_tolerance: float = POSITION_TOLERANCE
     render_seconds: float = 0.0  # Mitsuba's time in mi.render for the AOV pass
     edge_ties: int = 0  # pixels on an edge two shapes share: the same point, another shape's name (left out)
+    perturbed_normals: int = 0  # pixels of bump- or normal-mapped materials: normals not compared (Mitsuba's differ)
     mismatch: np.ndarray | None = field(default=None, repr=False, compare=False)  # (H, W) pixels that disagree
 
     @property
@@ -496,6 +498,20 @@ def _on_triangle_edge(caster, g, idx: np.ndarray) -> np.ndarray:
         b1, b2 = (d11 * d20 - d01 * d21) / den, (d00 * d21 - d01 * d20) / den
         out[j] = min(b1, b2, 1.0 - b1 - b2) <= EDGE_TIE
     return out
+
+
+NORMAL_PERTURBING = ("bumpmap", "normalmap")  # BSDFs whose shading normals Mitsuba perturbs by design
+
+
+def _perturbed_normals(scene: Scene, g, shape_shape: tuple[int, int]) -> np.ndarray:
+    """(H, W) bool: the caster's pixel centre is on a material whose BSDF (or a wrapper in it) is a bump or normal
+    map. Mitsuba's shading normal there is the perturbed one, which the caster does not reproduce (the material is
+    not fitted), so its normals are not compared; the pixels are counted."""
+    perturbing = np.array([m.bsdf in NORMAL_PERTURBING or any(m.reason.startswith(f"{p}:") or f" {p}:" in m.reason
+                                                             for p in NORMAL_PERTURBING) for m in scene.materials]
+                          + [False], bool)
+    mat = np.array([m.material for m in scene.meshes] + [q.material for q in scene.quadrics] + [-1])
+    return perturbing[mat[g.shape]].reshape(shape_shape)
 
 
 def check_correspondence(scene: Scene, caster=None, variant: str | None = None, aov: dict | None = None,
@@ -539,6 +555,8 @@ def check_correspondence(scene: Scene, caster=None, variant: str | None = None, 
     # (a barycentric coordinate within EDGE_TIE of 0) and Mitsuba's ray passes it by
     lone = np.nonzero((hit_o & ~hit_t).reshape(-1))[0]
     ties.reshape(-1)[lone[_on_triangle_edge(caster, g, lone)]] = True
+    perturbed = _perturbed_normals(scene, g, ours.shape) & both
+    per_n = np.where(perturbed[both], 0.0, per_n)
     same = ~ties[both]
     pos_err = float(np.max(per_p)) if both.any() else 0.0
     n_err = float(np.max(per_n[same])) if same.any() else 0.0
@@ -550,7 +568,8 @@ def check_correspondence(scene: Scene, caster=None, variant: str | None = None, 
                           mask_mismatches=int(((hit_o != hit_t) & ~ties).sum()),
                           shape_mismatches=int((both & (ours != theirs) & ~ties).sum()), max_position_error=pos_err,
                           max_normal_error=max(n_err, 0.0), render_seconds=float(aov.get("render_seconds", 0.0)),
-                          edge_ties=int(ties.sum()), normal_flips=flips, mismatch=mismatch)
+                          edge_ties=int(ties.sum()), normal_flips=flips, perturbed_normals=int(perturbed.sum()),
+                          mismatch=mismatch)
 
 
 def mitsuba_scene_and_sensor(mi, scene: Scene, spp: int):

@@ -365,3 +365,67 @@ def test_fallback_warning_shows_the_probe_stderr(monkeypatch):
             assert pm.choose_variant() == "scalar_rgb"
     finally:
         pm.probe_variant.cache_clear()  # the real probe runs again for the next test
+
+
+SKY_SCENE = """<scene version="3.0.0">
+    <integrator type="direct"/>
+    <sensor type="perspective">
+        <float name="fov" value="30"/>
+        <transform name="to_world"><lookat origin="0, 0, 6" target="0, 0, 0" up="0, 1, 0"/></transform>
+        <film type="hdrfilm"><integer name="width" value="16"/><integer name="height" value="12"/></film>
+    </sensor>
+    <shape type="sphere"><float name="radius" value="0.5"/>
+        <bsdf type="diffuse"><rgb name="reflectance" value="0.6"/></bsdf></shape>
+    <emitter type="constant"><rgb name="radiance" value="0.7, 0.5, 0.3"/></emitter>
+</scene>
+"""
+SKY_RADIANCE = (0.7, 0.5, 0.3)  # the constant emitter's radiance in SKY_SCENE
+
+
+@pytest.mark.parametrize("variant", ["scalar_rgb", "llvm_ad_rgb"])
+def test_direct_reference_shows_the_environment_where_rays_miss(tmp_path, variant):
+    # camera rays that miss see the environment's radiance, exactly (a constant emitter: no sampling involved).
+    # scalar variants once crashed here: `~valid` of a Python bool is an int, which Emitter.eval rejects
+    path = tmp_path / "sky.xml"
+    path.write_text(SKY_SCENE)
+    ref = render_reference(load_scene(str(path)), "direct", spp=4, batches=2, variant=variant)
+    corner = ref.mean[0, 0]  # the sphere (radius 0.5 at 6 units, fov 30) covers the centre only
+    np.testing.assert_allclose(corner, SKY_RADIANCE, rtol=1e-6)
+
+
+BUMPED_SCENE = """<scene version="3.0.0">
+    <sensor type="perspective">
+        <float name="fov" value="30"/>
+        <transform name="to_world"><lookat origin="0, 0, 6" target="0, 0, 0" up="0, 1, 0"/></transform>
+        <film type="hdrfilm"><integer name="width" value="24"/><integer name="height" value="18"/></film>
+    </sensor>
+    <texture type="bitmap" id="bumps"><string name="filename" value="bumps.exr"/><boolean name="raw" value="true"/>
+    </texture>
+    <shape type="sphere" id="bumped"><point name="center" x="-0.8" y="0" z="0"/><float name="radius" value="0.7"/>
+        <bsdf type="bumpmap"><ref id="bumps"/><float name="scale" value="2"/><bsdf type="diffuse"/></bsdf></shape>
+    <shape type="sphere" id="plain"><point name="center" x="0.8" y="0" z="0"/><float name="radius" value="0.7"/>
+        <bsdf type="diffuse"/></shape>
+    <emitter type="point"><point name="position" x="0" y="0" z="5"/></emitter>
+</scene>
+"""
+
+
+def test_bump_mapped_normals_are_counted_not_compared(tmp_path):
+    # Mitsuba's shading normals on a bump-mapped material are perturbed by design (the material is not fitted);
+    # they failed the whole scene's correspondence. They are not compared but counted: the pixels whose caster
+    # material is the bump-mapped one (counted here from the caster's own G-buffer), the plain sphere's normals are
+    # still compared at the usual tolerance.
+    from phongval.raycast import RayCaster
+
+    path = tmp_path / "bumped.xml"
+    path.write_text(BUMPED_SCENE)
+    height = np.random.default_rng(1).random((16, 16, 1))  # a rough height field
+    write_image(str(tmp_path / "bumps.exr"), np.repeat(height, 3, axis=2))
+    scene = load_scene(str(path))
+    g = RayCaster(scene).primary(1)
+    bumped = scene.material_index("bumped")
+    mats = np.array([m.material for m in scene.meshes] + [q.material for q in scene.quadrics] + [-1])
+    expected = int((mats[g.shape] == bumped).sum())
+    c = check_correspondence(scene)
+    assert expected > 20 and c.perturbed_normals == expected
+    assert c.passed and c.max_normal_error <= 1e-5 and c.mask_mismatches == 0
