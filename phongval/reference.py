@@ -555,6 +555,12 @@ def check_correspondence(scene: Scene, caster=None, variant: str | None = None, 
     # (a barycentric coordinate within EDGE_TIE of 0) and Mitsuba's ray passes it by
     lone = np.nonzero((hit_o & ~hit_t).reshape(-1))[0]
     ties.reshape(-1)[lone[_on_triangle_edge(caster, g, lone)]] = True
+    # ... and a pixel centre on an edge inside one mesh where its normal jumps (a flat-shaded mesh: the triangles on
+    # either side have other face normals): both renderers hit the same point of the same shape, and each may take
+    # either triangle's normal
+    jumps = (ours[both] == theirs[both]) & (per_p <= POSITION_TOLERANCE) & (per_n > NORMAL_TOLERANCE)
+    on = np.nonzero(both.reshape(-1))[0][jumps]
+    ties.reshape(-1)[on[_on_triangle_edge(caster, g, on)]] = True
     perturbed = _perturbed_normals(scene, g, ours.shape) & both
     per_n = np.where(perturbed[both], 0.0, per_n)
     same = ~ties[both]

@@ -429,3 +429,46 @@ def test_bump_mapped_normals_are_counted_not_compared(tmp_path):
     c = check_correspondence(scene)
     assert expected > 20 and c.perturbed_normals == expected
     assert c.passed and c.max_normal_error <= 1e-5 and c.mask_mismatches == 0
+
+
+ROOF_OBJ = """v -1 -1 0
+v 0 -1 0.6
+v 0 1 0.6
+v -1 1 0
+v 1 -1 0
+v 1 1 0
+f 1 2 3
+f 1 3 4
+f 2 5 6
+f 2 6 3
+"""
+ROOF_XML = """<scene version="3.0.0">
+    <integrator type="direct"/>
+    <sensor type="perspective">
+        <float name="fov" value="40"/>
+        <transform name="to_world"><lookat origin="0, 0, 5" target="0, 0, 0" up="0, 1, 0"/></transform>
+        <film type="hdrfilm"><integer name="width" value="33"/><integer name="height" value="25"/>
+            <rfilter type="box"/></film>
+    </sensor>
+    <bsdf type="diffuse" id="clay"><rgb name="reflectance" value="0.5"/></bsdf>
+    <shape type="obj"><string name="filename" value="roof.obj"/><boolean name="face_normals" value="true"/>
+        <ref id="clay"/></shape>
+    <emitter type="point"><point name="position" x="2" y="1" z="4"/><rgb name="intensity" value="20"/></emitter>
+</scene>
+"""
+
+
+def test_a_flat_shaded_meshs_ridge_through_pixel_centres_is_an_edge_tie(tmp_path):
+    # A flat-shaded roof (two faces meeting at a ridge on x = 0, z = 0.6) seen from straight above through a
+    # 33 x 25 film: the centre column's pixel centres (x = 0 exactly, odd width) lie on the ridge, where the normal
+    # jumps and each renderer may take either face's normal (before the tie rule: 17 such pixels with
+    # 1 - n.n' = 0.53, a failed correspondence). Where those pixels can be, independently of the code: column 16,
+    # and rows 12 +- 10, since a centre-column ray meets z = 0.6 at y = 4.4 k (2 tan 20deg / 33) for row 12 - k,
+    # inside the ridge's |y| <= 1 for |k| <= 10.
+    (tmp_path / "roof.obj").write_text(ROOF_OBJ)
+    (tmp_path / "roof.xml").write_text(ROOF_XML)
+    c = check_correspondence(load_scene(str(tmp_path / "roof.xml")))
+    assert c.passed and c.mask_mismatches == 0 and c.shape_mismatches == 0
+    ys, xs = np.nonzero(c.mismatch)
+    assert 1 <= c.edge_ties <= 21 and len(ys) == c.edge_ties
+    assert set(xs.tolist()) == {16} and ys.min() >= 2 and ys.max() <= 22
