@@ -1,6 +1,7 @@
 <?xml version="1.0" encoding="utf-8"?>
 <!-- area_light_room.xml with fitted materials replaced by phongval_phong (classic): plastic, walls -->
 <scene version="3.0.0">
+    <path value="../../reference_scenes" />
     <integrator type="path">
         <integer name="max_depth" value="8" />
     </integrator>
@@ -20,9 +21,9 @@
     </sensor>
     <bsdf type="twosided" id="walls">
         <bsdf type="phongval_phong">
-            <rgb name="k_d" value="0.19576018780078516, 0.19541695476566032, 0.19408886951630794" />
-            <rgb name="k_s" value="0.003452228258054858, 0.005015076979873843, 0.009714207269893669" />
-            <float name="n" value="6.141441566639636" />
+            <rgb name="k_d" value="0.19593962553505048, 0.1955998862730727, 0.19434500395044513" />
+            <rgb name="k_s" value="0.003476050014625514, 0.005072593244643589, 0.009911349511535026" />
+            <float name="n" value="6.457503947940256" />
             <string name="variant" value="classic" />
         </bsdf>
     </bsdf>
@@ -34,9 +35,9 @@
         <ref id="walls" />
     </shape>
     <bsdf type="phongval_phong" id="plastic">
-        <rgb name="k_d" value="0.07215253413779951, 0.0963672407892628, 0.16886576488000313" />
-        <rgb name="k_s" value="0.12285549739835734, 0.1274344075658407, 0.14141521875244462" />
-        <float name="n" value="12.608024043235938" />
+        <rgb name="k_d" value="0.07213770571581016, 0.096350482694681, 0.16893831077721566" />
+        <rgb name="k_s" value="0.12320941982100839, 0.12765583233589284, 0.14131332495541782" />
+        <float name="n" value="12.620367773333738" />
         <string name="variant" value="classic" />
     </bsdf>
     <shape type="sphere" id="ball">

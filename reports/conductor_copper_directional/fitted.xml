@@ -1,6 +1,7 @@
 <?xml version="1.0" encoding="utf-8"?>
 <!-- conductor_copper_directional.xml with fitted materials replaced by phongval_phong (classic): copper, floor_white -->
 <scene version="3.0.0">
+    <path value="../../reference_scenes" />
     <integrator type="direct" />
     <sensor type="perspective">
         <float name="fov" value="40" />
@@ -17,7 +18,7 @@
         </film>
     </sensor>
     <bsdf type="phongval_phong" id="floor_white">
-        <rgb name="k_d" value="0.15915601772218196, 0.1591560176671263, 0.15915601780233699" />
+        <rgb name="k_d" value="0.15915501699821427, 0.15915501699824358, 0.15915501699824885" />
         <rgb name="k_s" value="0.0, 0.0, 0.0" />
         <float name="n" value="1.0" />
         <string name="variant" value="classic" />
@@ -30,9 +31,9 @@
         <ref id="floor_white" />
     </shape>
     <bsdf type="phongval_phong" id="copper">
-        <rgb name="k_d" value="0.052970316561450966, 0.034472804965910236, 0.028383053199245542" />
-        <rgb name="k_s" value="7.148273793164097, 4.63453728831308, 3.8190807119741548" />
-        <float name="n" value="60.1760297170371" />
+        <rgb name="k_d" value="0.05680834450017006, 0.03690288808403977, 0.03039629299454406" />
+        <rgb name="k_s" value="7.293756414866496, 4.753641734793488, 3.923056742185257" />
+        <float name="n" value="63.50855478553832" />
         <string name="variant" value="classic" />
     </bsdf>
     <shape type="sphere" id="ball">

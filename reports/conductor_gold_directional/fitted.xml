@@ -1,6 +1,7 @@
 <?xml version="1.0" encoding="utf-8"?>
 <!-- conductor_gold_directional.xml with fitted materials replaced by phongval_phong (classic): floor_white, gold -->
 <scene version="3.0.0">
+    <path value="../../reference_scenes" />
     <integrator type="direct" />
     <sensor type="perspective">
         <float name="fov" value="40" />
@@ -17,7 +18,7 @@
         </film>
     </sensor>
     <bsdf type="phongval_phong" id="floor_white">
-        <rgb name="k_d" value="0.15915601772462515, 0.1591560176973125, 0.15915601777453683" />
+        <rgb name="k_d" value="0.15915501699821555, 0.1591550169982476, 0.15915501699827853" />
         <rgb name="k_s" value="0.0, 0.0, 0.0" />
         <float name="n" value="1.0" />
         <string name="variant" value="classic" />
@@ -30,9 +31,9 @@
         <ref id="floor_white" />
     </shape>
     <bsdf type="phongval_phong" id="gold">
-        <rgb name="k_d" value="0.05345965004861904, 0.04435513105671572, 0.017840555066908504" />
-        <rgb name="k_s" value="7.227625842354802, 5.9851106241675645, 2.4271587574767453" />
-        <float name="n" value="59.848208728900644" />
+        <rgb name="k_d" value="0.05762826952720172, 0.04775261582156616, 0.01935713586653653" />
+        <rgb name="k_s" value="7.405911974899663, 6.146587432727377, 2.5004465998156635" />
+        <float name="n" value="63.47483891278053" />
         <string name="variant" value="classic" />
     </bsdf>
     <shape type="sphere" id="ball">

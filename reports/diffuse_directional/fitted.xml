@@ -1,6 +1,7 @@
 <?xml version="1.0" encoding="utf-8"?>
 <!-- diffuse_directional.xml with fitted materials replaced by phongval_phong (classic): clay, floor_white -->
 <scene version="3.0.0">
+    <path value="../../reference_scenes" />
     <integrator type="path">
         <integer name="max_depth" value="2" />
     </integrator>
@@ -19,7 +20,7 @@
         </film>
     </sensor>
     <bsdf type="phongval_phong" id="floor_white">
-        <rgb name="k_d" value="0.15915489726602447, 0.1591548972841482, 0.1591548972841482" />
+        <rgb name="k_d" value="0.15915489726596674, 0.15915489728409124, 0.15915489728409124" />
         <rgb name="k_s" value="0.0, 0.0, 0.0" />
         <float name="n" value="1.0" />
         <string name="variant" value="classic" />
@@ -32,9 +33,9 @@
         <ref id="floor_white" />
     </shape>
     <bsdf type="phongval_phong" id="clay">
-        <rgb name="k_d" value="0.2546356110673188, 0.09548825121361564, 0.09548825121361564" />
-        <rgb name="k_s" value="1.2269377092497602e-05, 4.707831072157819e-06, 4.707831072157819e-06" />
-        <float name="n" value="0.6401178307607928" />
+        <rgb name="k_d" value="0.25463556691749817, 0.0954882342545357, 0.0954882342545357" />
+        <rgb name="k_s" value="1.2304105136885722e-05, 4.721166264268905e-06, 4.721166264268905e-06" />
+        <float name="n" value="0.6373677637103532" />
         <string name="variant" value="classic" />
     </bsdf>
     <shape type="sphere" id="ball">
