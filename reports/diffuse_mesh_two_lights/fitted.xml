@@ -1,6 +1,7 @@
 <?xml version="1.0" encoding="utf-8"?>
 <!-- diffuse_mesh_two_lights.xml with fitted materials replaced by phongval_phong (classic): clay, floor_white -->
 <scene version="3.0.0">
+    <path value="../../reference_scenes" />
     <integrator type="path">
         <integer name="max_depth" value="2" />
     </integrator>
@@ -19,7 +20,7 @@
         </film>
     </sensor>
     <bsdf type="phongval_phong" id="floor_white">
-        <rgb name="k_d" value="0.15915705179657558, 0.15915705179657558, 0.15915705194593197" />
+        <rgb name="k_d" value="0.1591570359259493, 0.1591570359259493, 0.159157036075751" />
         <rgb name="k_s" value="0.0, 0.0, 0.0" />
         <float name="n" value="1.0" />
         <string name="variant" value="classic" />
@@ -32,7 +33,7 @@
         <ref id="floor_white" />
     </shape>
     <bsdf type="phongval_phong" id="clay">
-        <rgb name="k_d" value="0.19094131469307987, 0.19094131469307987, 0.0636475991251327" />
+        <rgb name="k_d" value="0.19094125134444354, 0.19094125134444354, 0.06364760524208923" />
         <rgb name="k_s" value="0.0, 0.0, 0.0" />
         <float name="n" value="1.0" />
         <string name="variant" value="classic" />

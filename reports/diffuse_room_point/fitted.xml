@@ -1,6 +1,7 @@
 <?xml version="1.0" encoding="utf-8"?>
 <!-- diffuse_room_point.xml with fitted materials replaced by phongval_phong (classic): clay, walls -->
 <scene version="3.0.0">
+    <path value="../../reference_scenes" />
     <integrator type="path">
         <integer name="max_depth" value="8" />
     </integrator>
@@ -20,7 +21,7 @@
     </sensor>
     <bsdf type="twosided" id="walls">
         <bsdf type="phongval_phong">
-            <rgb name="k_d" value="0.3771200464182496, 0.3721879642589796, 0.36733337626788304" />
+            <rgb name="k_d" value="0.3774778875115395, 0.37260814365386224, 0.36778923596707547" />
             <rgb name="k_s" value="0.0, 0.0, 0.0" />
             <float name="n" value="1.0" />
             <string name="variant" value="classic" />
@@ -34,9 +35,9 @@
         <ref id="walls" />
     </shape>
     <bsdf type="phongval_phong" id="clay">
-        <rgb name="k_d" value="0.33293994804019666, 0.23746827273952348, 0.14233396920595112" />
-        <rgb name="k_s" value="0.00843626670962906, 0.006206171832000022, 0.003791432210137143" />
-        <float name="n" value="0.11523967575478045" />
+        <rgb name="k_d" value="0.33310480160002187, 0.23756223682506336, 0.1423565582323162" />
+        <rgb name="k_s" value="0.008369042162476137, 0.006181192473844866, 0.003795939719252235" />
+        <float name="n" value="0.12034598485950317" />
         <string name="variant" value="classic" />
     </bsdf>
     <shape type="sphere" id="ball">

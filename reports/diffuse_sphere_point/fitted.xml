@@ -1,6 +1,7 @@
 <?xml version="1.0" encoding="utf-8"?>
 <!-- diffuse_sphere_point.xml with fitted materials replaced by phongval_phong (classic): clay, floor_white -->
 <scene version="3.0.0">
+    <path value="../../reference_scenes" />
     <integrator type="path">
         <integer name="max_depth" value="2" />
     </integrator>
@@ -19,7 +20,7 @@
         </film>
     </sensor>
     <bsdf type="phongval_phong" id="floor_white">
-        <rgb name="k_d" value="0.15915505163142799, 0.159155052507292, 0.159155051858002" />
+        <rgb name="k_d" value="0.1591550499087564, 0.15915505078460876, 0.15915505013537332" />
         <rgb name="k_s" value="0.0, 0.0, 0.0" />
         <float name="n" value="1.0" />
         <string name="variant" value="classic" />
@@ -32,9 +33,9 @@
         <ref id="floor_white" />
     </shape>
     <bsdf type="phongval_phong" id="clay">
-        <rgb name="k_d" value="0.2228044822258614, 0.1591460740167898, 0.0954877364914735" />
-        <rgb name="k_s" value="1.1820961287570693e-05, 8.436477979578094e-06, 4.951513566748708e-06" />
-        <float name="n" value="0.3395825349724948" />
+        <rgb name="k_d" value="0.22280439310395933, 0.15914601128040742, 0.09548769695190101" />
+        <rgb name="k_s" value="1.1906256545605771e-05, 8.49634685385752e-06, 4.988818477745296e-06" />
+        <float name="n" value="0.33814967618380093" />
         <string name="variant" value="classic" />
     </bsdf>
     <shape type="sphere" id="ball">

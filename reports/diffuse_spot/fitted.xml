@@ -1,6 +1,7 @@
 <?xml version="1.0" encoding="utf-8"?>
 <!-- diffuse_spot.xml with fitted materials replaced by phongval_phong (classic): clay, floor_white -->
 <scene version="3.0.0">
+    <path value="../../reference_scenes" />
     <integrator type="path">
         <integer name="max_depth" value="2" />
     </integrator>
@@ -19,7 +20,7 @@
         </film>
     </sensor>
     <bsdf type="phongval_phong" id="floor_white">
-        <rgb name="k_d" value="0.15915337400245894, 0.15915337399067506, 0.15915337399350166" />
+        <rgb name="k_d" value="0.1591533779370822, 0.15915337793832515, 0.15915337793800954" />
         <rgb name="k_s" value="0.0, 0.0, 0.0" />
         <float name="n" value="1.0" />
         <string name="variant" value="classic" />
@@ -32,9 +33,9 @@
         <ref id="floor_white" />
     </shape>
     <bsdf type="phongval_phong" id="clay">
-        <rgb name="k_d" value="0.06365708561745982, 0.19097123114078357, 0.12731414858592263" />
-        <rgb name="k_s" value="4.60057537804494e-06, 1.3823801779069618e-05, 9.224614247296015e-06" />
-        <float name="n" value="0.42406570595057025" />
+        <rgb name="k_d" value="0.06365707066726546, 0.19097117609865236, 0.12731411396235257" />
+        <rgb name="k_s" value="4.613251070340019e-06, 1.3873321099322188e-05, 9.256210821333197e-06" />
+        <float name="n" value="0.4227438849265482" />
         <string name="variant" value="classic" />
     </bsdf>
     <shape type="sphere" id="ball">

@@ -1,6 +1,7 @@
 <?xml version="1.0" encoding="utf-8"?>
 <!-- glass_mirror.xml with fitted materials replaced by phongval_phong (classic): clay, floor_white -->
 <scene version="3.0.0">
+    <path value="../../reference_scenes" />
     <integrator type="path">
         <integer name="max_depth" value="6" />
     </integrator>
@@ -19,7 +20,7 @@
         </film>
     </sensor>
     <bsdf type="phongval_phong" id="floor_white">
-        <rgb name="k_d" value="0.16223874338478758, 0.161496298377677, 0.16062502251376837" />
+        <rgb name="k_d" value="0.16251909550538082, 0.16160547465457478, 0.16067468612687286" />
         <rgb name="k_s" value="0.0, 0.0, 0.0" />
         <float name="n" value="1.0" />
         <string name="variant" value="classic" />
@@ -34,9 +35,9 @@
     <bsdf type="dielectric" id="glass" />
     <bsdf type="conductor" id="mirror" />
     <bsdf type="phongval_phong" id="clay">
-        <rgb name="k_d" value="0.17047405370211105, 0.12201558746154227, 0.07341327918886287" />
-        <rgb name="k_s" value="0.01474543111682012, 0.010423079820377776, 0.006169470504878647" />
-        <float name="n" value="0.5415879681069745" />
+        <rgb name="k_d" value="0.17018324458769635, 0.12202433306846035, 0.07348561932033444" />
+        <rgb name="k_s" value="0.014156711548287413, 0.010044589870015922, 0.0059883041184751774" />
+        <float name="n" value="0.5121452534428083" />
         <string name="variant" value="classic" />
     </bsdf>
     <shape type="sphere" id="glass_ball">

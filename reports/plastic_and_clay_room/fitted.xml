@@ -1,6 +1,7 @@
 <?xml version="1.0" encoding="utf-8"?>
 <!-- plastic_and_clay_room.xml with fitted materials replaced by phongval_phong (classic): blue_plastic, clay, walls -->
 <scene version="3.0.0">
+    <path value="../../reference_scenes" />
     <integrator type="path">
         <integer name="max_depth" value="6" />
     </integrator>
@@ -20,9 +21,9 @@
     </sensor>
     <bsdf type="twosided" id="walls">
         <bsdf type="phongval_phong">
-            <rgb name="k_d" value="0.3590078623799141, 0.3572076462121678, 0.36052769170942195" />
-            <rgb name="k_s" value="0.011562579130804473, 0.01110607390422857, 0.010097577999796084" />
-            <float name="n" value="0.26724233709102413" />
+            <rgb name="k_d" value="0.3588581974345634, 0.3573059655105988, 0.3606599537228454" />
+            <rgb name="k_s" value="0.011912847837155344, 0.011143717982016096, 0.01001847514701375" />
+            <float name="n" value="0.24684268265056303" />
             <string name="variant" value="classic" />
         </bsdf>
     </bsdf>
@@ -34,9 +35,9 @@
         <ref id="walls" />
     </shape>
     <bsdf type="phongval_phong" id="clay">
-        <rgb name="k_d" value="0.3119648462499068, 0.22392113193507626, 0.13626980513957315" />
-        <rgb name="k_s" value="0.03491174630584776, 0.024462969240001978, 0.013687007618241563" />
-        <float name="n" value="0.2897968368260921" />
+        <rgb name="k_d" value="0.31216793792014086, 0.22410955549679726, 0.13633389627859405" />
+        <rgb name="k_s" value="0.03473077656272205, 0.024357804044735455, 0.013650324149905713" />
+        <float name="n" value="0.28650384850181104" />
         <string name="variant" value="classic" />
     </bsdf>
     <shape type="sphere" id="clay_ball">
@@ -45,9 +46,9 @@
         <ref id="clay" />
     </shape>
     <bsdf type="phongval_phong" id="blue_plastic">
-        <rgb name="k_d" value="0.11662899006826792, 0.157682843769454, 0.2799191953233981" />
-        <rgb name="k_s" value="0.13830218081389647, 0.1433319612346531, 0.15815265908691886" />
-        <float name="n" value="13.315091093526187" />
+        <rgb name="k_d" value="0.11654509239420842, 0.1576139133570758, 0.2798412030138054" />
+        <rgb name="k_s" value="0.1378618922851932, 0.14281703067509946, 0.15758706668273786" />
+        <float name="n" value="13.170320497206548" />
         <string name="variant" value="classic" />
     </bsdf>
     <shape type="sphere" id="plastic_ball">

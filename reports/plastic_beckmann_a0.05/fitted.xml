@@ -1,6 +1,7 @@
 <?xml version="1.0" encoding="utf-8"?>
 <!-- plastic_beckmann_a0.05.xml with fitted materials replaced by phongval_phong (classic): floor_white, plastic -->
 <scene version="3.0.0">
+    <path value="../../reference_scenes" />
     <integrator type="direct" />
     <sensor type="perspective">
         <float name="fov" value="40" />
@@ -17,7 +18,7 @@
         </film>
     </sensor>
     <bsdf type="phongval_phong" id="floor_white">
-        <rgb name="k_d" value="0.15915486053833283, 0.1591548605138093, 0.15915486046926658" />
+        <rgb name="k_d" value="0.15915486169810444, 0.1591548616735821, 0.15915486162904297" />
         <rgb name="k_s" value="0.0, 0.0, 0.0" />
         <float name="n" value="1.0" />
         <string name="variant" value="classic" />
@@ -30,9 +31,9 @@
         <ref id="floor_white" />
     </shape>
     <bsdf type="phongval_phong" id="plastic">
-        <rgb name="k_d" value="0.08979663019311947, 0.11975085663665502, 0.20961719191685824" />
-        <rgb name="k_s" value="1.4074598364187891, 1.4104225861232174, 1.419293222994686" />
-        <float name="n" value="219.0430075837058" />
+        <rgb name="k_d" value="0.08979663188280632, 0.11975086063290839, 0.20961721253798932" />
+        <rgb name="k_s" value="1.4074600399515382, 1.4104227726893932, 1.4192933410089499" />
+        <float name="n" value="219.04302238136592" />
         <string name="variant" value="classic" />
     </bsdf>
     <shape type="sphere" id="ball">

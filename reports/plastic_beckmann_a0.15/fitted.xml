@@ -1,6 +1,7 @@
 <?xml version="1.0" encoding="utf-8"?>
 <!-- plastic_beckmann_a0.15.xml with fitted materials replaced by phongval_phong (classic): floor_white, plastic -->
 <scene version="3.0.0">
+    <path value="../../reference_scenes" />
     <integrator type="direct" />
     <sensor type="perspective">
         <float name="fov" value="40" />
@@ -17,7 +18,7 @@
         </film>
     </sensor>
     <bsdf type="phongval_phong" id="floor_white">
-        <rgb name="k_d" value="0.1591548604865898, 0.1591548604549809, 0.15915486037076254" />
+        <rgb name="k_d" value="0.1591548616463642, 0.15915486161475678, 0.15915486153054584" />
         <rgb name="k_s" value="0.0, 0.0, 0.0" />
         <float name="n" value="1.0" />
         <string name="variant" value="classic" />
@@ -30,9 +31,9 @@
         <ref id="floor_white" />
     </shape>
     <bsdf type="phongval_phong" id="plastic">
-        <rgb name="k_d" value="0.08578724909873, 0.11464689416280467, 0.2012289038741704" />
-        <rgb name="k_s" value="0.15345962774641447, 0.15617269640019515, 0.16430692660663537" />
-        <float name="n" value="19.845312266407678" />
+        <rgb name="k_d" value="0.08578725258347197, 0.1146469005646011, 0.20122893117446308" />
+        <rgb name="k_s" value="0.15345965947556336, 0.15617272407027286, 0.16430691925717467" />
+        <float name="n" value="19.845318660804715" />
         <string name="variant" value="classic" />
     </bsdf>
     <shape type="sphere" id="ball">

@@ -1,6 +1,7 @@
 <?xml version="1.0" encoding="utf-8"?>
 <!-- plastic_beckmann_a0.30.xml with fitted materials replaced by phongval_phong (classic): floor_white, plastic -->
 <scene version="3.0.0">
+    <path value="../../reference_scenes" />
     <integrator type="direct" />
     <sensor type="perspective">
         <float name="fov" value="40" />
@@ -17,7 +18,7 @@
         </film>
     </sensor>
     <bsdf type="phongval_phong" id="floor_white">
-        <rgb name="k_d" value="0.15915486042115826, 0.15915486041342425, 0.1591548605613322" />
+        <rgb name="k_d" value="0.1591548615809374, 0.1591548615732044, 0.1591548617211076" />
         <rgb name="k_s" value="0.0, 0.0, 0.0" />
         <float name="n" value="1.0" />
         <string name="variant" value="classic" />
@@ -30,9 +31,9 @@
         <ref id="floor_white" />
     </shape>
     <bsdf type="phongval_phong" id="plastic">
-        <rgb name="k_d" value="0.07417428546205218, 0.09965817136996487, 0.17611491096610574" />
-        <rgb name="k_s" value="0.04204544186186701, 0.04475156420354369, 0.05286274465662048" />
-        <float name="n" value="2.9452483169290504" />
+        <rgb name="k_d" value="0.07417430368255266, 0.09965819240821662, 0.1761149794070004" />
+        <rgb name="k_s" value="0.0420454652640087, 0.044751574563213006, 0.05286267207455006" />
+        <float name="n" value="2.945257658297263" />
         <string name="variant" value="classic" />
     </bsdf>
     <shape type="sphere" id="ball">

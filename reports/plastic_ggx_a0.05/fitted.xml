@@ -1,6 +1,7 @@
 <?xml version="1.0" encoding="utf-8"?>
 <!-- plastic_ggx_a0.05.xml with fitted materials replaced by phongval_phong (classic): floor_white, plastic -->
 <scene version="3.0.0">
+    <path value="../../reference_scenes" />
     <integrator type="direct" />
     <sensor type="perspective">
         <float name="fov" value="40" />
@@ -17,7 +18,7 @@
         </film>
     </sensor>
     <bsdf type="phongval_phong" id="floor_white">
-        <rgb name="k_d" value="0.15915486050336733, 0.15915486049029587, 0.15915486038660986" />
+        <rgb name="k_d" value="0.15915486165982995, 0.1591548616467592, 0.15915486154307948" />
         <rgb name="k_s" value="0.0, 0.0, 0.0" />
         <float name="n" value="1.0" />
         <string name="variant" value="classic" />
@@ -30,9 +31,9 @@
         <ref id="floor_white" />
     </shape>
     <bsdf type="phongval_phong" id="plastic">
-        <rgb name="k_d" value="0.0897577129211679, 0.11902378529790723, 0.20682378872613202" />
-        <rgb name="k_s" value="1.1536352096690634, 1.156589223714091, 1.1654148655865255" />
-        <float name="n" value="228.94983265981335" />
+        <rgb name="k_d" value="0.08975774494070778, 0.11902382583751757, 0.2068238613264591" />
+        <rgb name="k_s" value="1.1536357041099432, 1.1565897201917736, 1.1654153363414779" />
+        <float name="n" value="228.94995286794685" />
         <string name="variant" value="classic" />
     </bsdf>
     <shape type="sphere" id="ball">

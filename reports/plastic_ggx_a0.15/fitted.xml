@@ -1,6 +1,7 @@
 <?xml version="1.0" encoding="utf-8"?>
 <!-- plastic_ggx_a0.15.xml with fitted materials replaced by phongval_phong (classic): floor_white, plastic -->
 <scene version="3.0.0">
+    <path value="../../reference_scenes" />
     <integrator type="direct" />
     <sensor type="perspective">
         <float name="fov" value="40" />
@@ -17,7 +18,7 @@
         </film>
     </sensor>
     <bsdf type="phongval_phong" id="floor_white">
-        <rgb name="k_d" value="0.15915486046660793, 0.159154860404295, 0.15915486041237384" />
+        <rgb name="k_d" value="0.15915486161928996, 0.1591548615569804, 0.15915486156506017" />
         <rgb name="k_s" value="0.0, 0.0, 0.0" />
         <float name="n" value="1.0" />
         <string name="variant" value="classic" />
@@ -30,9 +31,9 @@
         <ref id="floor_white" />
     </shape>
     <bsdf type="phongval_phong" id="plastic">
-        <rgb name="k_d" value="0.07876921871098792, 0.10445896277149924, 0.18152985168712063" />
-        <rgb name="k_s" value="0.12718611217902304, 0.12949129198531434, 0.1364038585186898" />
-        <float name="n" value="22.44246052458614" />
+        <rgb name="k_d" value="0.07876912672959438, 0.10445884361271975, 0.18152965235058013" />
+        <rgb name="k_s" value="0.12718615322286211, 0.12949132504265856, 0.1364038497624355" />
+        <float name="n" value="22.442478167605373" />
         <string name="variant" value="classic" />
     </bsdf>
     <shape type="sphere" id="ball">

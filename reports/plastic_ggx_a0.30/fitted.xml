@@ -1,6 +1,7 @@
 <?xml version="1.0" encoding="utf-8"?>
 <!-- plastic_ggx_a0.30.xml with fitted materials replaced by phongval_phong (classic): floor_white, plastic -->
 <scene version="3.0.0">
+    <path value="../../reference_scenes" />
     <integrator type="direct" />
     <sensor type="perspective">
         <float name="fov" value="40" />
@@ -17,7 +18,7 @@
         </film>
     </sensor>
     <bsdf type="phongval_phong" id="floor_white">
-        <rgb name="k_d" value="0.15915486045542027, 0.1591548604472636, 0.1591548603760513" />
+        <rgb name="k_d" value="0.15915486160810302, 0.15915486159994743, 0.15915486152874142" />
         <rgb name="k_s" value="0.0, 0.0, 0.0" />
         <float name="n" value="1.0" />
         <string name="variant" value="classic" />
@@ -30,9 +31,9 @@
         <ref id="floor_white" />
     </shape>
     <bsdf type="phongval_phong" id="plastic">
-        <rgb name="k_d" value="0.06132429912596737, 0.08138776284644389, 0.14158123111276164" />
-        <rgb name="k_s" value="0.031506291454572545, 0.03373545833190332, 0.0404184782557071" />
-        <float name="n" value="3.484870775240122" />
+        <rgb name="k_d" value="0.06132431738083463, 0.08138778931101076, 0.1415813017001798" />
+        <rgb name="k_s" value="0.03150633368070972, 0.033735490960443024, 0.040418442596871135" />
+        <float name="n" value="3.484890339248367" />
         <string name="variant" value="classic" />
     </bsdf>
     <shape type="sphere" id="ball">

@@ -1,6 +1,7 @@
 <?xml version="1.0" encoding="utf-8"?>
 <!-- principled_point.xml with fitted materials replaced by phongval_phong (classic): floor_white, principled -->
 <scene version="3.0.0">
+    <path value="../../reference_scenes" />
     <integrator type="direct" />
     <sensor type="perspective">
         <float name="fov" value="40" />
@@ -17,7 +18,7 @@
         </film>
     </sensor>
     <bsdf type="phongval_phong" id="floor_white">
-        <rgb name="k_d" value="0.15915505189586773, 0.15915505007042482, 0.1591550486810613" />
+        <rgb name="k_d" value="0.15915505021722318, 0.159155048391863, 0.1591550470024881" />
         <rgb name="k_s" value="0.0, 0.0, 0.0" />
         <float name="n" value="1.0" />
         <string name="variant" value="classic" />
@@ -30,9 +31,9 @@
         <ref id="floor_white" />
     </shape>
     <bsdf type="phongval_phong" id="principled">
-        <rgb name="k_d" value="0.19650781585610907, 0.07482868634327185, 0.05049319803121959" />
-        <rgb name="k_s" value="0.7947582545476913, 0.35104410198476266, 0.2623102374697959" />
-        <float name="n" value="25.10351141560871" />
+        <rgb name="k_d" value="0.19652258269811204, 0.07483607083084554, 0.050498892737471844" />
+        <rgb name="k_s" value="0.7949607287165441, 0.35116139783771266, 0.2623970273289286" />
+        <float name="n" value="25.123252039047923" />
         <string name="variant" value="classic" />
     </bsdf>
     <shape type="sphere" id="ball">

@@ -1,6 +1,7 @@
 <?xml version="1.0" encoding="utf-8"?>
 <!-- roughconductor_directional.xml with fitted materials replaced by phongval_phong (classic): floor_white, gold -->
 <scene version="3.0.0">
+    <path value="../../reference_scenes" />
     <integrator type="path">
         <integer name="max_depth" value="2" />
     </integrator>
@@ -19,9 +20,9 @@
         </film>
     </sensor>
     <bsdf type="phongval_phong" id="floor_white">
-        <rgb name="k_d" value="0.17356703037240348, 0.1735669632976066, 0.17356677685791197" />
-        <rgb name="k_s" value="1.522038453701976, 1.522145895293569, 1.5224541350457657" />
-        <float name="n" value="3.442225864486542" />
+        <rgb name="k_d" value="0.17337722856143103, 0.17337713021939236, 0.17337683164469966" />
+        <rgb name="k_s" value="1.262887453773911, 1.262995469059655, 1.2633152788302415" />
+        <float name="n" value="3.3687342989149305" />
         <string name="variant" value="classic" />
     </bsdf>
     <shape type="rectangle" id="floor">
@@ -32,9 +33,9 @@
         <ref id="floor_white" />
     </shape>
     <bsdf type="phongval_phong" id="gold">
-        <rgb name="k_d" value="0.12946558883410464, 0.1077425667976089, 0.04469742400323211" />
-        <rgb name="k_s" value="1.517547670516871, 1.2616636369268872, 0.5288162015679734" />
-        <float name="n" value="13.073659739532953" />
+        <rgb name="k_d" value="0.13874148571203754, 0.1152053403370958, 0.04821497302434936" />
+        <rgb name="k_s" value="1.7899606182935932, 1.4873446232041245, 0.6055269422126067" />
+        <float name="n" value="15.83364509321743" />
         <string name="variant" value="classic" />
     </bsdf>
     <shape type="sphere" id="ball">

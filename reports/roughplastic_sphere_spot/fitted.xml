@@ -1,6 +1,7 @@
 <?xml version="1.0" encoding="utf-8"?>
 <!-- roughplastic_sphere_spot.xml with fitted materials replaced by phongval_phong (classic): blue_plastic, floor_white -->
 <scene version="3.0.0">
+    <path value="../../reference_scenes" />
     <integrator type="path">
         <integer name="max_depth" value="2" />
     </integrator>
@@ -19,7 +20,7 @@
         </film>
     </sensor>
     <bsdf type="phongval_phong" id="floor_white">
-        <rgb name="k_d" value="0.1591548604865898, 0.15915486045498092, 0.15915486037076254" />
+        <rgb name="k_d" value="0.15915486163927037, 0.15915486160766376, 0.15915486152345248" />
         <rgb name="k_s" value="0.0, 0.0, 0.0" />
         <float name="n" value="1.0" />
         <string name="variant" value="classic" />
@@ -32,9 +33,9 @@
         <ref id="floor_white" />
     </shape>
     <bsdf type="phongval_phong" id="blue_plastic">
-        <rgb name="k_d" value="0.08578724900524275, 0.11464689406607874, 0.20122890376807642" />
-        <rgb name="k_s" value="0.15345962653390322, 0.15617269518985952, 0.1643069254022791" />
-        <float name="n" value="19.84531191213472" />
+        <rgb name="k_d" value="0.08578725254468456, 0.11464690044533615, 0.2012289311121051" />
+        <rgb name="k_s" value="0.15345965747714652, 0.15617272240102126, 0.16430691755161392" />
+        <float name="n" value="19.845318320780617" />
         <string name="variant" value="classic" />
     </bsdf>
     <shape type="sphere" id="ball">

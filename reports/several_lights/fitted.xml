@@ -1,6 +1,7 @@
 <?xml version="1.0" encoding="utf-8"?>
 <!-- several_lights.xml with fitted materials replaced by phongval_phong (classic): clay, floor_white, plastic -->
 <scene version="3.0.0">
+    <path value="../../reference_scenes" />
     <integrator type="direct" />
     <sensor type="perspective">
         <float name="fov" value="40" />
@@ -17,7 +18,7 @@
         </film>
     </sensor>
     <bsdf type="phongval_phong" id="floor_white">
-        <rgb name="k_d" value="0.15915486629246306, 0.15915486572186302, 0.1591548657898805" />
+        <rgb name="k_d" value="0.15915486384267452, 0.15915486323753356, 0.1591548634474179" />
         <rgb name="k_s" value="0.0, 0.0, 0.0" />
         <float name="n" value="1.0" />
         <string name="variant" value="classic" />
@@ -30,15 +31,15 @@
         <ref id="floor_white" />
     </shape>
     <bsdf type="phongval_phong" id="clay">
-        <rgb name="k_d" value="0.22281571894482713, 0.15915410829829346, 0.09549245373834878" />
+        <rgb name="k_d" value="0.2228157105597664, 0.15915409895758034, 0.09549245002233109" />
         <rgb name="k_s" value="0.0, 0.0, 0.0" />
         <float name="n" value="1.0" />
         <string name="variant" value="classic" />
     </bsdf>
     <bsdf type="phongval_phong" id="plastic">
-        <rgb name="k_d" value="0.058777884668212044, 0.14731623092311905, 0.0882900521668364" />
-        <rgb name="k_s" value="0.34526076558424335, 0.35892153858866094, 0.34981589296434246" />
-        <float name="n" value="50.6556957351174" />
+        <rgb name="k_d" value="0.05877811359354677, 0.14731875982172962, 0.08829066942313393" />
+        <rgb name="k_s" value="0.3452636405266397, 0.35891758334099516, 0.34981761573337866" />
+        <float name="n" value="50.65663229834628" />
         <string name="variant" value="classic" />
     </bsdf>
     <shape type="sphere" id="left">
