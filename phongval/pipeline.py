@@ -615,6 +615,14 @@ def _group_members(scene: Scene, names) -> dict[str, int]:
     return out
 
 
+def _write_fitted_xml(scene: Scene, fits: dict, path: str, relative_to: str | None = None) -> None:
+    """The scene with every fitted material replaced by the plugin (export_fitted_xml), its shapes' own materials,
+    load-time parameters and shape groups' BSDFs given as the scene reader found them."""
+    export_fitted_xml(scene.path, _plugin_params(fits), path, relative_to=relative_to,
+                      shape_materials=scene.shape_materials(), parameters=scene.parameters,
+                      group_members=_group_members(scene, fits))
+
+
 def _export_fitted(scene: Scene, fits: dict, stage: str, out: str) -> str | None:
     """fitted.xml in the report: the scene with every fitted material replaced by the plugin with its fitted
     parameters (paths relative to `out`, where it is published). None, with a warning, when the scene's form does
@@ -622,9 +630,7 @@ def _export_fitted(scene: Scene, fits: dict, stage: str, out: str) -> str | None
     if not fits:
         return None
     try:
-        export_fitted_xml(scene.path, _plugin_params(fits), os.path.join(stage, "fitted.xml"), relative_to=out,
-                          shape_materials=scene.shape_materials(), parameters=scene.parameters,
-                          group_members=_group_members(scene, fits))
+        _write_fitted_xml(scene, fits, os.path.join(stage, "fitted.xml"), relative_to=out)
     except PhongvalError as exc:
         log.warning("fitted.xml not written: %s", exc)
         return str(exc)
@@ -636,8 +642,7 @@ def _render_fitted(scene_path: str, run: FitRun, config: ValidateConfig, stage: 
     """Mitsuba's render of the scene with the fitted materials as phongval_phong: the same integrator, spp,
     batches and seeds as the reference, so the exact split compares like with like."""
     render_xml = os.path.join(stage, ".phongval-fitted-render.xml")  # paths relative to the stage, where it is
-    export_fitted_xml(scene_path, _plugin_params(run.fits), render_xml, shape_materials=run.scene.shape_materials(),
-                      parameters=run.scene.parameters, group_members=_group_members(run.scene, run.fits))
+    _write_fitted_xml(run.scene, run.fits, render_xml)
     try:
         fitted = load(render_xml, config.scene)
         base = dataclasses.replace(config.reference, integrator=run.integrator, path=None)
