@@ -961,7 +961,10 @@ def _optimum_summary(data: MaterialData, best: dict, v_hi: float) -> tuple[dict,
     optimum["sigma_model"] = 10.0 ** v
     figures = {"chi2": chi2, "dof": dof, "reduced_chi2": chi2 / dof, "chi2_noise_only": chi2_noise,
                "reduced_chi2_noise_only": chi2_noise / dof, "aic": best["aic"], "bic": best["bic"],
-               "neg_loglike": best["neg_loglike"]}
+               "neg_loglike": best["neg_loglike"],
+               # the reference's noise and signal levels (RMS over pixels and channels of sqrt(var_p) and of y):
+               # with sigma_model, where Mitsuba's error per pixel, falling as 1/sqrt(spp), meets Phong's misfit
+               "noise_rms": float(np.sqrt(np.mean(data.var))), "signal_rms": float(np.sqrt(np.mean(data.y ** 2)))}
     at_bound = []
     if has_S and min(abs(u - math.log10(N_MIN)), abs(u - math.log10(N_MAX))) < 1e-3:
         at_bound.append("n")

@@ -462,6 +462,8 @@ def auto_reference(scene: Scene, config: ValidateConfig, exclude: np.ndarray | N
                        if part.meta.get("cache") != "hit" else 0.0, "seconds": time.perf_counter() - t0,
                        "reference_seconds": t_ref,
                        "materials": {n: {"reduced_chi2_noise_only": f.chi2["reduced_chi2_noise_only"],
+                                         "noise_rms": f.chi2["noise_rms"], "signal_rms": f.chi2["signal_rms"],
+                                         "sigma_model": f.optimum["sigma_model"],
                                          "widths_68": _widths(f), "optimum": _optimum_values(f),
                                          "settled": why[n]} for n, f in run.fits.items()}})
         log.info("spp auto: %d spp, %s", spp, "; ".join(f"{n}: {w or 'not settled'}" for n, w in why.items()))
