@@ -64,7 +64,7 @@ from .noise import (OWN_REALISATION_CORR, footprint_variance, model_variance, no
 __all__ = ["MaterialData", "material_data", "material_variance", "SufficientStats", "sufficient_stats", "quantize_variance", "FitConfig",
            "FitResult", "fit_material", "ProfileLikelihood", "ProfileOptimum", "LogPosterior", "profile_optimum",
            "N_MIN", "N_MAX", "K_MAX", "outside_prior", "VARIANCE_BIN", "MODELS", "MIN_PIXELS", "CHUNK", "RHAT_MAX",
-           "CHI2_INVARIANT_TOL", "GRAM_TOL", "laplace_widths"]
+           "CHI2_INVARIANT_TOL", "GRAM_TOL", "laplace_widths", "with_posterior"]
 
 N_MIN, N_MAX = 0.1, 1e6
 K_MAX = 1e6  # upper end of the flat prior on every K (far above any physical value)
@@ -679,6 +679,7 @@ class FitResult:
     ambient_kind: str
     extra: dict = field(default_factory=dict)
     profile: object = field(default=None, repr=False, compare=False)  # the chosen model's ProfileLikelihood (not JSON)
+    point: tuple | None = field(default=None, repr=False, compare=False)  # (thetas, u, v) of the optimum, exact
 
     def to_dict(self) -> dict:
         return {"material": self.material, "model": self.model, "model_reason": self.reason,
@@ -1118,8 +1119,30 @@ def fit_material(data: MaterialData, config: FitConfig = FitConfig(), progress=N
         models={m: {k: models[m][k] for k in ("k", "bic", "aic", "neg_loglike", "chi2", "evals")} for m in models},
         optimum=optimum, posterior=posterior, correlations=correlations, chi2=figures, diagnostics=diagnostics,
         n_pixels=data.n_pixels, ambient_kind=data.ambient_kind, profile=best["problem"],
+        point=(best["thetas"], best["u"], best["v"]),
         timings={"statistics_s": t_stats, "optimum_s": t_opt, "invariants_s": t_inv, "posterior_s": t_post,
                  "evaluations": sum(models[m]["evals"] for m in models)})
+
+
+def with_posterior(result: FitResult, config: FitConfig, progress=None) -> FitResult:
+    """`result` (a fit made with config.posterior False) with the posterior its own fit_material would have added:
+    emcee from the same optimum on the same profile likelihood, so that a fit already made (--spp auto's last
+    doubling) needs no second statistics and optimum. The flags of both are kept."""
+    if result.profile is None or result.point is None:
+        raise PhongvalError(f"material {result.material!r}: the fit holds no profile likelihood (made elsewhere)")
+    if not config.posterior:
+        return result
+    t = time.perf_counter()
+    thetas, u, v = result.point
+    posterior, correlations, diagnostics = _sample_posterior(result.profile, thetas, u, v, config, progress)
+    flags = {**result.diagnostics.get("flags", {}), **diagnostics.pop("flags")}
+    for name, msg in flags.items():
+        if name not in result.diagnostics.get("flags", {}):
+            log.warning("material %r: %s: %s", result.material, name, msg)
+    rest = {k: val for k, val in result.diagnostics.items() if k not in ("posterior", "flags")}
+    timings = {**result.timings, "posterior_s": time.perf_counter() - t}
+    return replace(result, posterior=posterior, correlations=correlations,
+                   diagnostics={**diagnostics, **rest, "flags": flags}, timings=timings)
 
 
 def _fit_notes(data: MaterialData, best: dict, at_bound: list[str], pixels: dict) -> dict:

@@ -35,7 +35,8 @@ from .analysis import exact_split, flip_map, local_pairs, material_departure, pi
 from .envmap import DEFAULT_ENV_LIGHTS
 from .errors import InputError, OutputError, PhongvalError, SceneError
 from .family import fit_family, fresnel_f0, view_angles
-from .fitting import FitConfig, FitResult, fit_material, laplace_widths, material_data, material_variance
+from .fitting import (FitConfig, FitResult, fit_material, laplace_widths, material_data, material_variance,
+                      with_posterior)
 from .imageio import atomic_path, check_output, deferred_interrupt
 from .lighting import lighting_error
 from .lobe import (directional_albedo, intrinsic_fits, lobe_residual, lobe_slices, observed_ranges, phong_lobe_from_params,
@@ -325,12 +326,15 @@ def _family(scene: Scene, name: str, data, result: FitResult, fit_config, theta_
 def fit_scene(scene: Scene, ref: Reference, integrator: str, config: ValidateConfig,
               exclude: np.ndarray | None = None, progress: Progress | None = None,
               basis: tuple[Basis, dict | None] | None = None, texture: TextureEvaluator | None = None,
-              centres=None) -> FitRun:
+              centres=None, family: bool = True, previous: "FitRun | None" = None) -> FitRun:
     """Fit every fittable material (or config.fit.material). A material that cannot be fitted (not fittable, no
     usable pixels, no light) is recorded in `skipped` with its reason; the others are still fitted. basis: the
     (Basis, adaptive record) to reuse, else computed here. texture: the scene's TextureEvaluator (the one that
     made `basis`, when given); None: found here when the basis is computed here. centres: the pixel-centre
-    G-buffer (for the family's view angles), cast here when not given."""
+    G-buffer (for the family's view angles), cast here when not given. family: fit the model family too (--spp
+    auto's doublings leave it to the last). previous: fits of these materials already made on this very `ref`
+    without a posterior (--spp auto's last doubling): each gets its posterior (fitting.with_posterior) instead of
+    a new fit; previous skips are kept."""
     names = [config.fit.material] if config.fit.material else [m.name for m in scene.materials]
     if config.fit.material:
         scene.material_index(config.fit.material)  # a clear error for an unknown name
@@ -342,31 +346,45 @@ def fit_scene(scene: Scene, ref: Reference, integrator: str, config: ValidateCon
         basis, adaptive = basis  # made by the caller, with `texture` when the scene has textures
     t_basis = time.perf_counter() - t0
     fit_config = config.fit.config(config.reference.seed)
-    theta_o = view_angles(scene, centres if centres is not None else RayCaster(scene).primary(1))
+    theta_o = view_angles(scene, centres if centres is not None else RayCaster(scene).primary(1)) if family else None
     fits, skipped = {}, {}
     for name in names:
         mat = scene.materials[scene.material_index(name)]
         if not mat.fittable:
             skipped[name] = mat.reason
             continue
+        if previous is not None and name not in previous.fits:
+            skipped[name] = previous.skipped.get(name, "not fitted at the last doubling")
+            continue
         try:
             data = material_data(scene, basis, ref, name, integrator, exclude=exclude)
-            result = fit_material(data, fit_config, progress=_notify(progress, f"posterior {name}"))
-            _family(scene, name, data, result, fit_config, theta_o)
+            if previous is not None:
+                result = with_posterior(previous.fits[name], fit_config, _notify(progress, f"posterior {name}"))
+                result = dataclasses.replace(result, extra=dict(result.extra))
+            else:
+                result = fit_material(data, fit_config, progress=_notify(progress, f"posterior {name}"))
+            if family:
+                _family(scene, name, data, result, fit_config, theta_o)
         except PhongvalError as exc:
             skipped[name] = str(exc)
             continue
-        result.timings["basis_s"] = t_basis
-        if adaptive is not None:
-            result.extra["adaptive_supersampling"] = adaptive
-        result.extra["pixel_index"] = data.pixels
-        if texture is not None and name in texture.textures:  # fit.json names the texture K_D scales
-            k = TEXTURED_AUTO_SUPERSAMPLE if config.caster.supersample == "auto" else config.caster.supersample
-            result.extra["k_d_texture"] = {**texture.textures[name].to_dict(), "supersample": k,
-                                           "evaluation": texture.stats.to_dict()}  # counts over the scene's basis
+        _annotate(result, config, t_basis, adaptive, data, texture, name)
         fits[name] = result
     return FitRun(scene=scene, reference=ref, integrator=integrator, fits=fits, skipped=skipped, basis=basis,
                   basis_seconds=t_basis, adaptive=adaptive)
+
+
+def _annotate(result: FitResult, config: ValidateConfig, t_basis: float, adaptive: dict | None, data,
+              texture: TextureEvaluator | None, name: str) -> None:
+    """A material's fit records what it came from: the basis time, adaptive supersampling, its pixels, textures."""
+    result.timings["basis_s"] = t_basis
+    if adaptive is not None:
+        result.extra["adaptive_supersampling"] = adaptive
+    result.extra["pixel_index"] = data.pixels
+    if texture is not None and name in texture.textures:  # fit.json names the texture K_D scales
+        k = TEXTURED_AUTO_SUPERSAMPLE if config.caster.supersample == "auto" else config.caster.supersample
+        result.extra["k_d_texture"] = {**texture.textures[name].to_dict(), "supersample": k,
+                                       "evaluation": texture.stats.to_dict()}  # counts over the scene's basis
 
 
 def _widths(f: FitResult) -> dict[str, float]:
@@ -454,7 +472,7 @@ def auto_reference(scene: Scene, config: ValidateConfig, exclude: np.ndarray | N
         t_ref = time.perf_counter() - t0
         centres = centres if centres is not None else RayCaster(scene).primary(1)
         run = fit_scene(scene, ref, integrator, stage_config, exclude, progress, basis=basis, texture=texture,
-                        centres=centres)
+                        centres=centres, family=False)
         basis = (run.basis, run.adaptive) if config.caster.supersample != "auto" else None
         why = {n: _settled(f, before.get(n)) for n, f in run.fits.items()}
         spp = int(ref.meta["spp"])
@@ -475,9 +493,11 @@ def auto_reference(scene: Scene, config: ValidateConfig, exclude: np.ndarray | N
                     + ", ".join(n for n, w in why.items() if not w))
             break
         before = run.fits
-    if config.fit.posterior:
-        run = fit_scene(scene, ref, integrator, config, exclude, progress, basis=basis, texture=texture,
-                        centres=centres)
+    # the last doubling's fits are the final ones: each adds its posterior and the model family, nothing is refitted
+    t_final = time.perf_counter()
+    run = fit_scene(scene, ref, integrator, config, exclude, progress, basis=basis or (run.basis, run.adaptive),
+                    texture=texture, centres=centres, previous=run)
+    stages[-1]["final_seconds"] = time.perf_counter() - t_final
     return ref, integrator, run, {"spp": spp, "max_spp": opts.max_spp, "rule": rule, "stages": stages,
                                   "noise_share": AUTO_NOISE_SHARE, "width_change": AUTO_WIDTH_CHANGE,
                                   "drift": AUTO_DRIFT}

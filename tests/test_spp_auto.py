@@ -104,3 +104,23 @@ def test_settle_rule_waits_while_the_optimum_drifts():
     assert pipeline._settled(_fit(0.342, 0.0030, 20.0), None).startswith("noise 5.0%")
     assert pipeline._settled(_fit(0.3425, 0.0020, 20.0), before).startswith("noise 5.0%")
     assert pipeline._settled(_fit(0.342 + 1.5 * 0.0020, 0.0020, 20.0), before) is None
+
+
+@pytest.mark.slow
+def test_the_last_doublings_fits_get_the_posterior_a_new_fit_would(tmp_path):
+    """--spp auto does not refit its final reference: the last doubling's fits (made without posterior and family)
+    get the posterior and the model family. They must be exactly what a fresh fit of that reference gives, the same
+    optimum, the same posterior draws (same seed, same start, same likelihood) and the same family table."""
+    cfg = _cfg(tmp_path, "plastic", spp="auto", max_spp=128)
+    scene = pipeline.load(os.path.join(SCENES, "plastic_ggx_a0.15.xml"), cfg.scene)
+    ref, integrator, run, record = pipeline.auto_reference(scene, cfg)
+    assert record["stages"][-1]["spp"] == int(ref.meta["spp"])
+    fresh = pipeline.fit_scene(scene, ref, integrator, cfg)
+    a, b = run.fits["plastic"], fresh.fits["plastic"]
+    assert a.posterior, "the final fits carry a posterior"
+    assert a.optimum == b.optimum and a.model == b.model
+    for key in ("k_d.g", "k_s.g", "n", "log10_sigma_model"):
+        assert a.posterior[key] == b.posterior[key], key
+    assert a.correlations == b.correlations
+    assert a.diagnostics == b.diagnostics
+    assert a.extra["family"] == b.extra["family"]
