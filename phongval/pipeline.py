@@ -62,6 +62,8 @@ AUTO_BATCHES = 8  # batches of each doubling's new reference (its own noise esti
 AUTO_NOISE_SHARE = 0.10  # a material is settled when the noise explains under this share of the residual variance
 AUTO_WIDTH_CHANGE = 0.10  # ... or when its 68% widths moved by less than this fraction over the last doubling
 AUTO_DRIFT = 1.0  # ... and, either way, its optimum moved by less than this many of its 68% widths (the drift guard)
+AUTO_PRECISION = 0.003  # ... or when every 68% width is under this fraction of its value (K_D = rho/pi within 0.5%
+# at over 3 sd: a noise-limited material known to that precision cannot change its answer by more samples)
 AUTO_WIDTH_PARAMS = ("k_d.g", "k_s.g", "n")
 LOBE_DPI = 90  # the lobe figures' resolution: the seed's table (11 in wide) is then 990 px, within MAX_FIGURE_WIDTH
 
@@ -427,16 +429,23 @@ def _settled(f: FitResult, before: FitResult | None) -> str | None:
     under AUTO_NOISE_SHARE of the residual variance (1 / the noise-only reduced chi-square), or every 68% width
     moved by less than AUTO_WIDTH_CHANGE since the last doubling (the widths no longer follow the noise); and in
     either case, after the first doubling, the optimum moved by less than AUTO_DRIFT of its 68% widths (the drift
-    guard: the widths can settle while the optimum still moves with the noise's share of the weights)."""
+    guard: the widths can settle while the optimum still moves with the noise's share of the weights). A material
+    whose every 68% width is under AUTO_PRECISION of its value is settled as well: a noise-limited one (Phong
+    exact) is then known to the precision its K_D = rho/pi check asks, and would otherwise take the run to the cap."""
     chi = f.chi2["reduced_chi2_noise_only"]
     drift = _drift(f, before) if before is not None else 0.0
     if drift >= AUTO_DRIFT:
         return None
     if chi > 0 and 1.0 / chi < AUTO_NOISE_SHARE:
         return f"noise {100 / chi:.1f}% of the residual variance"
+    now, values = _widths(f), _optimum_values(f)
+    rel = {k: w / abs(values[k]) if values.get(k) else math.inf for k, w in now.items()}
+    if rel and max(rel.values()) < AUTO_PRECISION:
+        return ("68% widths " + ", ".join(f"{k.split('.')[0].upper()} {100 * r:.2g}%" for k, r in rel.items())
+                + f" of the values, under {100 * AUTO_PRECISION:g}%")
     if before is None:
         return None
-    now, then = _widths(f), _widths(before)
+    then = _widths(before)
     if not now or set(now) != set(then):
         return None
     moved = max(abs(now[k] - then[k]) / then[k] if then[k] > 0 else float("inf") for k in now)
@@ -500,6 +509,7 @@ def auto_reference(scene: Scene, config: ValidateConfig, exclude: np.ndarray | N
     stages[-1]["final_seconds"] = time.perf_counter() - t_final
     return ref, integrator, run, {"spp": spp, "max_spp": opts.max_spp, "rule": rule, "stages": stages,
                                   "noise_share": AUTO_NOISE_SHARE, "width_change": AUTO_WIDTH_CHANGE,
+                                  "precision": AUTO_PRECISION,
                                   "drift": AUTO_DRIFT}
 
 

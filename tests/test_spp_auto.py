@@ -15,7 +15,7 @@ SCENES = os.path.join(ROOT, "reference_scenes")
 SMALL = pipeline.ValidateConfig(scene=pipeline.SceneOptions(resolution=(64, 48)),
                                 fit=pipeline.FitOptions(walkers=16, steps=2000))
 FIXED_SPP = 1024  # the fixed reference the auto run is compared with (issue 16 uses 2048 at full size)
-KD_RTOL = 0.005  # issue 12's K_D = rho/pi tolerance for Phong-exact materials (met at 256 spp, 64x48)
+KD_RTOL = 0.005  # issue 12's K_D = rho/pi tolerance for Phong-exact materials
 
 
 def _cfg(tmp_path, material=None, **reference):
@@ -45,10 +45,11 @@ def test_auto_gives_the_fixed_runs_answer_on_a_departing_material(tmp_path):
 
 
 @pytest.mark.slow
-def test_auto_reuses_cached_batches_and_phong_exact_recovers_rho_over_pi(tmp_path):
-    """diffuse_sphere_point.xml (rho 0.5 floor, rho (0.7, 0.5, 0.3) clay, direct light): noise-limited, so the run
-    goes to its cap; a second run with a higher cap renders only the new batches."""
-    scene = os.path.join(SCENES, "diffuse_sphere_point.xml")
+def test_auto_reuses_cached_batches(tmp_path):
+    """diffuse_room_point.xml (a closed diffuse room, path traced: the interreflection Phong's ambient stands for is
+    not exact, and at 64x48 the noise still moves the fit) goes to its cap; a second run with a higher cap renders
+    only the new batches and takes the earlier parts from the cache."""
+    scene = os.path.join(SCENES, "diffuse_room_point.xml")
     first = pipeline.validate(scene, str(tmp_path / "a"), _cfg(tmp_path, spp="auto", max_spp=128)).document
     assert [st["spp"] for st in first["spp_auto"]["stages"]] == [64, 128]
     assert first["spp_auto"]["rule"].startswith("--max-spp 128 reached")
@@ -59,9 +60,23 @@ def test_auto_reuses_cached_batches_and_phong_exact_recovers_rho_over_pi(tmp_pat
     assert [p["spp"] for p in parts] == [64, 64, 128]
     assert [p["cache"] for p in parts] == ["hit", "hit", None]
     assert [p["key"] for p in parts[:2]] == [p["key"] for p in first["reference"]["parts"]]
+
+
+@pytest.mark.slow
+def test_phong_exact_materials_settle_by_precision_and_recover_rho_over_pi(tmp_path):
+    """diffuse_sphere_point.xml (rho 0.5 floor, rho (0.7, 0.5, 0.3) clay, one point light, direct light): Phong is
+    exact, so only the noise limits the fit, and its widths keep shrinking as 1/sqrt(spp) (the width rule never
+    fires); at 64 spp both K_D are already known far better than AUTO_PRECISION, so the run stops at the first
+    doubling by the precision rule, and each K_D equals rho/pi within issue 12's tolerance."""
+    scene = os.path.join(SCENES, "diffuse_sphere_point.xml")
+    doc = pipeline.validate(scene, str(tmp_path / "a"), _cfg(tmp_path, spp="auto", max_spp=2048)).document
+    rec = doc["spp_auto"]
+    assert [st["spp"] for st in rec["stages"]] == [64], rec["rule"]
+    for name in ("floor_white", "clay"):
+        assert "under 0.3%" in rec["stages"][0]["materials"][name]["settled"], rec["rule"]
     rho = {"floor_white": np.array([0.5, 0.5, 0.5]), "clay": np.array([0.7, 0.5, 0.3])}
     for name, r in rho.items():
-        np.testing.assert_allclose(second["materials"][name]["optimum"]["k_d"], r / np.pi, rtol=KD_RTOL,
+        np.testing.assert_allclose(doc["materials"][name]["optimum"]["k_d"], r / np.pi, rtol=KD_RTOL,
                                    err_msg=name)
 
 
@@ -104,6 +119,16 @@ def test_settle_rule_waits_while_the_optimum_drifts():
     assert pipeline._settled(_fit(0.342, 0.0030, 20.0), None).startswith("noise 5.0%")
     assert pipeline._settled(_fit(0.3425, 0.0020, 20.0), before).startswith("noise 5.0%")
     assert pipeline._settled(_fit(0.342 + 1.5 * 0.0020, 0.0020, 20.0), before) is None
+
+
+def test_precision_rule_settles_a_material_known_to_a_fraction_of_its_value():
+    """AUTO_PRECISION = 0.3%: a 68% width of 0.0009 on K_D 0.342 (0.26%) settles even at the first doubling with
+    the noise dominating (noise-only reduced chi-square 1.1: 91% of the residual variance); 0.0011 (0.32%) does
+    not; and the drift guard holds it too after a doubling (moved 2 widths)."""
+    assert pipeline.AUTO_PRECISION == 0.003
+    assert pipeline._settled(_fit(0.342, 0.0009, 1.1), None).endswith("under 0.3%")
+    assert pipeline._settled(_fit(0.342, 0.0011, 1.1), None) is None
+    assert pipeline._settled(_fit(0.342 + 2 * 0.0009, 0.0009, 1.1), _fit(0.342, 0.0009, 1.1)) is None
 
 
 @pytest.mark.slow
