@@ -45,9 +45,13 @@ def value(optimum: dict, key: str):
     return v[1] if isinstance(v, list) else v
 
 
-def inside(auto_fit, fixed_fit) -> list[str]:
-    """Per parameter 'in' or 'OUT z' (the auto optimum's distance from the fixed optimum in the fixed run's 68%
-    half-widths), '-' where either fit has no such parameter."""
+def inside(auto_fit, fixed_fit, auto_widths: dict) -> list[str]:
+    """Per parameter 'in' or 'OUT h' (the auto optimum's distance from the fixed optimum in the fixed run's 68%
+    half-widths h), then '(z ...)': that distance over the two runs' combined standard deviations, sqrt(sd_a^2 +
+    sd_f^2) with sd half a 68% width (the auto run's Laplace widths of its last doubling): the two references are
+    independent renders, so even two fits of equal spp land inside each other's 68% interval only about half the
+    time (|z| < 1/sqrt(2) for the same sd), while |z| < 2 holds 95% of the time when the widths are right. '-'
+    where either fit has no such parameter."""
     out = []
     for key, post in PARAMS:
         a, f = value(auto_fit.optimum, key), value(fixed_fit.optimum, key)
@@ -57,7 +61,9 @@ def inside(auto_fit, fixed_fit) -> list[str]:
             continue
         lo, hi = p["ci68"]
         half = (hi - lo) / 2
-        out.append("in" if lo <= a <= hi else f"OUT {abs(a - f) / half:.1f}" if half > 0 else "OUT")
+        sd = math.hypot(half, auto_widths.get(post, 0.0) / 2)
+        z = f" (z {abs(a - f) / sd:.1f})" if sd > 0 else ""
+        out.append(("in" if lo <= a <= hi else f"OUT {abs(a - f) / half:.1f}" if half > 0 else "OUT") + z)
     return out
 
 
@@ -84,7 +90,8 @@ def scene_rows(path: str, args, tmp: str) -> list[list[str]]:
         if name in exact:
             rel = value(a.optimum, "k_d") / (exact[name][1] / math.pi) - 1
             kd = f"{100 * rel:+.2f}% ({'ok' if abs(rel) <= KD_RTOL else 'OUT'})"
-        rows.append([label, name, str(spp), rule, a.model, f.model, *inside(a, f), kd,
+        widths = record["stages"][-1]["materials"][name]["widths_68"]
+        rows.append([label, name, str(spp), rule, a.model, f.model, *inside(a, f, widths), kd,
                      f"{t_auto:.0f} / {t_fixed:.0f}"])
     return rows
 
@@ -117,8 +124,10 @@ def main(argv=None) -> int:
     same = sum(r[4] == r[5] for r in fitted)
     cells = [c for r in fitted for c in r[6:9] if c != "-"]
     exact = [r for r in fitted if r[9] != "-"]
+    zs = [float(c.rsplit("z ", 1)[1].rstrip(")")) for c in cells if "(z " in c]
     print(f"\n{len(fitted)} materials: same model {same}; optima inside the fixed 68% interval "
-          f"{sum(c == 'in' for c in cells)} of {len(cells)}; Phong-exact K_D within {100 * KD_RTOL:g}% of rho/pi "
+          f"{sum(c.startswith('in') for c in cells)} of {len(cells)}, within 2 combined sd (|z| < 2) "
+          f"{sum(z < 2 for z in zs)} of {len(zs)}; Phong-exact K_D within {100 * KD_RTOL:g}% of rho/pi "
           f"{sum(r[9].endswith('(ok)') for r in exact)} of {len(exact)}")
     return 0
 
