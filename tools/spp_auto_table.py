@@ -67,6 +67,13 @@ def inside(auto_fit, fixed_fit, auto_widths: dict) -> list[str]:
     return out
 
 
+def model(fit) -> str:
+    """The chosen model, with ' (S absorbs bias)' when its specular term carries under 1e-3 of the diffuse signal
+    (fit.json's specular_absorbs_bias: BIC kept it for a small systematic such as Mitsuba's float32 bias, so it
+    comes and goes with the realisation)."""
+    return fit.model + (" (S absorbs bias)" if "specular_absorbs_bias" in fit.diagnostics else "")
+
+
 def scene_rows(path: str, args, tmp: str) -> list[list[str]]:
     label = os.path.splitext(os.path.basename(path))[0]
     t = time.perf_counter()
@@ -84,14 +91,14 @@ def scene_rows(path: str, args, tmp: str) -> list[list[str]]:
     for name, a in auto.fits.items():
         f = fixed.fits.get(name)
         if f is None:
-            rows.append([label, name, str(spp), rule, a.model, "not fitted", "-", "-", "-", "-", "-"])
+            rows.append([label, name, str(spp), rule, model(a), "not fitted", "-", "-", "-", "-", "-"])
             continue
         kd = "-"
         if name in exact:
             rel = value(a.optimum, "k_d") / (exact[name][1] / math.pi) - 1
             kd = f"{100 * rel:+.2f}% ({'ok' if abs(rel) <= KD_RTOL else 'OUT'})"
         widths = record["stages"][-1]["materials"][name]["widths_68"]
-        rows.append([label, name, str(spp), rule, a.model, f.model, *inside(a, f, widths), kd,
+        rows.append([label, name, str(spp), rule, model(a), model(f), *inside(a, f, widths), kd,
                      f"{t_auto:.0f} / {t_fixed:.0f}"])
     return rows
 
@@ -122,10 +129,13 @@ def main(argv=None) -> int:
         rows += new
     fitted = [r for r in rows if len(r) == len(head) and r[5] not in ("not fitted", "-")]
     same = sum(r[4] == r[5] for r in fitted)
+    bias = sum(r[4] != r[5] and r[4].split()[0].replace("+S", "") == r[5].split()[0].replace("+S", "")
+               and "absorbs" in r[4] + r[5] for r in fitted)
     cells = [c for r in fitted for c in r[6:9] if c != "-"]
     exact = [r for r in fitted if r[9] != "-"]
     zs = [float(c.rsplit("z ", 1)[1].rstrip(")")) for c in cells if "(z " in c]
-    print(f"\n{len(fitted)} materials: same model {same}; optima inside the fixed 68% interval "
+    print(f"\n{len(fitted)} materials: same model {same} (and {bias} differing only by a bias-absorbing S); "
+          f"optima inside the fixed 68% interval "
           f"{sum(c.startswith('in') for c in cells)} of {len(cells)}, within 2 combined sd (|z| < 2) "
           f"{sum(z < 2 for z in zs)} of {len(zs)}; Phong-exact K_D within {100 * KD_RTOL:g}% of rho/pi "
           f"{sum(r[9].endswith('(ok)') for r in exact)} of {len(exact)}")
