@@ -963,9 +963,12 @@ def _optimum_summary(data: MaterialData, best: dict, v_hi: float) -> tuple[dict,
     figures = {"chi2": chi2, "dof": dof, "reduced_chi2": chi2 / dof, "chi2_noise_only": chi2_noise,
                "reduced_chi2_noise_only": chi2_noise / dof, "aic": best["aic"], "bic": best["bic"],
                "neg_loglike": best["neg_loglike"],
-               # the reference's noise and signal levels (RMS over pixels and channels of sqrt(var_p) and of y):
-               # with sigma_model, where Mitsuba's error per pixel, falling as 1/sqrt(spp), meets Phong's misfit
-               "noise_rms": float(np.sqrt(np.mean(data.var))), "signal_rms": float(np.sqrt(np.mean(data.y ** 2)))}
+               # the reference's Monte Carlo noise and signal levels (RMS over pixels and channels of its sigma_p,
+               # without the footprint terms, which do not fall with spp, and of y): with sigma_model, where
+               # Mitsuba's error per pixel, falling as 1/sqrt(spp), meets Phong's misfit
+               "noise_rms": float(np.sqrt(np.mean(data.var - (0.0 if data.footprint is None else data.footprint)))),
+               "signal_rms": float(np.sqrt(np.mean(data.y ** 2))),
+               "noise_share": noise_shares(data, thetas, u if has_S else None, 10.0 ** (2 * v), S)}
     at_bound = []
     if has_S and min(abs(u - math.log10(N_MIN)), abs(u - math.log10(N_MAX))) < 1e-3:
         at_bound.append("n")
@@ -975,6 +978,28 @@ def _optimum_summary(data: MaterialData, best: dict, v_hi: float) -> tuple[dict,
     pixels = {"chi2": chi2, "S": S, "neg_loglike": 0.5 * (chi2 + float(np.sum(np.log(var)))), "var": var,
               "specular_fraction": float(np.sum(np.abs(spec))) / diffuse if diffuse > 0 else math.inf}
     return optimum, figures, at_bound, pixels
+
+
+def noise_shares(data: MaterialData, thetas: np.ndarray, u: float | None, s2: float, S: np.ndarray | None
+                 ) -> dict[str, float]:
+    """The reference noise's share of the fit's information on K_D, K_S (green) and n: with weights w_p = 1 /
+    (var_p + sigma_model^2) and J_p the model's derivative in the parameter at pixel p, sum w_p^2 var_p J_p^2 /
+    sum w_p J_p^2, the mean over the pixels of var_p / (var_p + sigma_model^2) weighted by how much each pixel tells
+    of that parameter (w_p J_p^2). The pixel average (1 / the noise-only reduced chi-square) can be small while the
+    pixels that fix K_S and n (a highlight Mitsuba samples noisily) are still noise-limited, and there the fit's
+    answer still moves with spp; n's derivative is taken by a relative step of 1e-4 in S(n)."""
+    var = quantize_variance(data.var)
+    w = 1.0 / (var + s2)
+    cols = {"k_d.g": np.where(np.arange(3) == 1, data.D, 0.0)}
+    if u is not None and S is not None:
+        n = 10.0 ** u
+        cols["k_s.g"] = np.where(np.arange(3) == 1, S, 0.0)
+        cols["n"] = thetas[:, 2] * (data.specular(n * (1 + 1e-4)) - S) / (1e-4 * n)
+    out = {}
+    for k, J in cols.items():
+        info = float(np.sum(w * J ** 2))
+        out[k] = float(np.sum(w ** 2 * var * J ** 2)) / info if info > 0 else 1.0
+    return out
 
 
 def _start_neg_loglike(data: MaterialData, terms: tuple[str, ...], var: np.ndarray) -> float | None:

@@ -425,20 +425,22 @@ def _drift(f: FitResult, before: FitResult) -> float:
 
 
 def _settled(f: FitResult, before: FitResult | None) -> str | None:
-    """Why one more doubling of spp would not change this material's fit, or None when it might: the noise explains
-    under AUTO_NOISE_SHARE of the residual variance (1 / the noise-only reduced chi-square), or every 68% width
+    """Why one more doubling of spp would not change this material's fit, or None when it might: the noise is
+    under AUTO_NOISE_SHARE of the fit's information on each of K_D, K_S and n (fitting.noise_shares: the share of
+    var_p in var_p + sigma_model^2, weighted by the pixels that fix that parameter), or every 68% width
     moved by less than AUTO_WIDTH_CHANGE since the last doubling (the widths no longer follow the noise); and in
     either case, after the first doubling, the optimum moved by less than AUTO_DRIFT of its 68% widths (the drift
     guard: the widths can settle while the optimum still moves with the noise's share of the weights). A material
     whose every 68% width is under AUTO_PRECISION of its value is settled as well: a noise-limited one (Phong
     exact) is then known to the precision its K_D = rho/pi check asks, and would otherwise take the run to the cap."""
-    chi = f.chi2["reduced_chi2_noise_only"]
     drift = _drift(f, before) if before is not None else 0.0
     if drift >= AUTO_DRIFT:
         return None
-    if chi > 0 and 1.0 / chi < AUTO_NOISE_SHARE:
-        return f"noise {100 / chi:.1f}% of the residual variance"
     now, values = _widths(f), _optimum_values(f)
+    shares = {k: v for k, v in (f.chi2.get("noise_share") or {}).items() if k in now}
+    if shares and max(shares.values()) < AUTO_NOISE_SHARE:
+        return ("noise " + ", ".join(f"{k.split('.')[0].upper()} {100 * v:.2g}%" for k, v in shares.items())
+                + " of the fit's information")
     rel = {k: w / abs(values[k]) if values.get(k) else math.inf for k, w in now.items()}
     if rel and max(rel.values()) < AUTO_PRECISION:
         return ("68% widths " + ", ".join(f"{k.split('.')[0].upper()} {100 * r:.2g}%" for k, r in rel.items())
@@ -489,7 +491,8 @@ def auto_reference(scene: Scene, config: ValidateConfig, exclude: np.ndarray | N
                        if part.meta.get("cache") != "hit" else 0.0, "seconds": time.perf_counter() - t0,
                        "reference_seconds": t_ref,
                        "materials": {n: {"reduced_chi2_noise_only": f.chi2["reduced_chi2_noise_only"],
-                                         "noise_rms": f.chi2["noise_rms"], "signal_rms": f.chi2["signal_rms"],
+                                         "noise_share": f.chi2["noise_share"], "noise_rms": f.chi2["noise_rms"],
+                                         "signal_rms": f.chi2["signal_rms"],
                                          "sigma_model": f.optimum["sigma_model"],
                                          "widths_68": _widths(f), "optimum": _optimum_values(f),
                                          "settled": why[n]} for n, f in run.fits.items()}})

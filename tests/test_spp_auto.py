@@ -3,6 +3,7 @@ must not move against a fixed high-spp reference, the batches must be reused fro
 scene (where only noise limits the fit) must still recover K_D = rho / pi."""
 
 import dataclasses
+import math
 import os
 
 import numpy as np
@@ -96,15 +97,15 @@ def test_combined_references_are_the_pooled_estimate():
     assert c.meta["spp"] == 192 and c.meta["batches"] == 16 and [p["key"] for p in c.meta["parts"]] == ["a", "b"]
 
 
-def _fit(kd: float, width: float, chi2_noise: float):
+def _fit(kd: float, width: float, share: float):
     """A FitResult carrying only what the settle rule reads: the optimum (K_D green), the 68% interval of K_D
-    (width about the optimum) and the noise-only reduced chi-square."""
+    (width about the optimum) and the noise's share of the fit's information on K_D."""
     from phongval.fitting import FitResult
 
     post = {"k_d.g": {"ci68": [kd - width / 2, kd + width / 2]}}
     return FitResult(material="m", model="A+D", reason="", left_out={}, models={},
                      optimum={"k_a": [0.1] * 3, "k_d": [kd] * 3, "k_s": [0.0] * 3, "n": None, "sigma_model": 0.01},
-                     posterior=post, correlations={}, chi2={"reduced_chi2_noise_only": chi2_noise}, diagnostics={},
+                     posterior=post, correlations={}, chi2={"noise_share": {"k_d.g": share}}, diagnostics={},
                      n_pixels=100, timings={}, ambient_kind="unit")
 
 
@@ -112,23 +113,48 @@ def test_settle_rule_waits_while_the_optimum_drifts():
     """Widths that no longer change (0.0030 -> 0.0029, a 3% move, under AUTO_WIDTH_CHANGE) settle a material only
     when its optimum stayed within AUTO_DRIFT of its 68% width: the default scene's walls moved K_D 0.342 -> 0.345
     -> 0.350 between doublings with widths ~0.003 (issue 16), i.e. ~1-1.7 widths per doubling, and must not stop."""
-    before = _fit(0.342, 0.0030, 2.0)
-    assert pipeline._settled(_fit(0.3425, 0.0029, 2.0), before).startswith("68% widths moved 3.3%")
-    assert pipeline._settled(_fit(0.342 + 1.5 * 0.0029, 0.0029, 2.0), before) is None
-    # the noise-share rule (noise 5% of the residual variance) is guarded the same way after the first doubling
-    assert pipeline._settled(_fit(0.342, 0.0030, 20.0), None).startswith("noise 5.0%")
-    assert pipeline._settled(_fit(0.3425, 0.0020, 20.0), before).startswith("noise 5.0%")
-    assert pipeline._settled(_fit(0.342 + 1.5 * 0.0020, 0.0020, 20.0), before) is None
+    before = _fit(0.342, 0.0030, 0.5)
+    assert pipeline._settled(_fit(0.3425, 0.0029, 0.5), before).startswith("68% widths moved 3.3%")
+    assert pipeline._settled(_fit(0.342 + 1.5 * 0.0029, 0.0029, 0.5), before) is None
+    # the noise-share rule (noise 5% of the information on K_D) is guarded the same way after the first doubling
+    assert pipeline._settled(_fit(0.342, 0.0030, 0.05), None).startswith("noise K_D 5%")
+    assert pipeline._settled(_fit(0.3425, 0.0020, 0.05), before).startswith("noise K_D 5%")
+    assert pipeline._settled(_fit(0.342 + 1.5 * 0.0020, 0.0020, 0.05), before) is None
+    assert pipeline._settled(_fit(0.342, 0.0030, 0.11), None) is None  # over AUTO_NOISE_SHARE
 
 
 def test_precision_rule_settles_a_material_known_to_a_fraction_of_its_value():
     """AUTO_PRECISION = 0.3%: a 68% width of 0.0009 on K_D 0.342 (0.26%) settles even at the first doubling with
-    the noise dominating (noise-only reduced chi-square 1.1: 91% of the residual variance); 0.0011 (0.32%) does
-    not; and the drift guard holds it too after a doubling (moved 2 widths)."""
+    the noise dominating (91% of the information); 0.0011 (0.32%) does not; and the drift guard holds it too after
+    a doubling (moved 2 widths)."""
     assert pipeline.AUTO_PRECISION == 0.003
-    assert pipeline._settled(_fit(0.342, 0.0009, 1.1), None).endswith("under 0.3%")
-    assert pipeline._settled(_fit(0.342, 0.0011, 1.1), None) is None
-    assert pipeline._settled(_fit(0.342 + 2 * 0.0009, 0.0009, 1.1), _fit(0.342, 0.0009, 1.1)) is None
+    assert pipeline._settled(_fit(0.342, 0.0009, 0.91), None).endswith("under 0.3%")
+    assert pipeline._settled(_fit(0.342, 0.0011, 0.91), None) is None
+    assert pipeline._settled(_fit(0.342 + 2 * 0.0009, 0.0009, 0.91), _fit(0.342, 0.0009, 0.91)) is None
+
+
+def test_noise_share_counts_the_pixels_that_fix_each_parameter():
+    """Four pixels, D = 1 on all, one specular sample (V.R = 0.9) on pixels 2 and 3 only; their variances v1 (0, 1)
+    and v2 (2, 3), sigma_model^2 = s2, both v's on the likelihood's variance bins (exp of a multiple of 0.1, so the
+    quantisation keeps them). By hand, with w = 1 / (v + s2): the share on K_D is sum w^2 v / sum w over all four
+    pixels, 0.5687 for these numbers; on K_S and n only pixels 2 and 3 inform, so it is v2 / (v2 + s2) = 0.9012,
+    where the pixel average would say 0.70. (conductor_copper_directional at 80x60: a small pixel-average
+    share hid a noise-limited K_S and n, whose optimum at 64 spp lay 20 sd from the fixed 2048-spp one.)"""
+    from phongval import fitting as F
+
+    v1, v2, s2 = math.exp(-9.2), math.exp(-7.0), 1e-4
+    data = F.MaterialData(material="m", pixels=np.arange(4), y=np.full((4, 3), 0.3),
+                          var=np.array([[v1] * 3, [v1] * 3, [v2] * 3, [v2] * 3]), A=np.zeros(3), D=np.ones((4, 3)),
+                          spix=np.array([2, 3]), h=np.full((2, 1), 0.1), w=np.ones((2, 1, 3)), ambient_kind="none")
+    thetas = np.array([[0.0, 0.3, 0.5]] * 3)
+    n = 10.0
+    shares = F.noise_shares(data, thetas, math.log10(n), s2, data.specular(n))
+    w1, w2 = 1 / (v1 + s2), 1 / (v2 + s2)
+    expected_kd = (2 * w1 ** 2 * v1 + 2 * w2 ** 2 * v2) / (2 * w1 + 2 * w2)
+    assert abs(expected_kd - 0.5687) < 1e-4 and abs(v2 / (v2 + s2) - 0.9012) < 1e-4  # the docstring's figures
+    assert shares["k_d.g"] == pytest.approx(expected_kd, rel=1e-9)
+    assert shares["k_s.g"] == pytest.approx(v2 / (v2 + s2), rel=1e-9)
+    assert shares["n"] == pytest.approx(v2 / (v2 + s2), rel=1e-6)  # n's derivative by a relative step
 
 
 @pytest.mark.slow
