@@ -22,12 +22,14 @@ from .imageio import atomic_path, srgb_encode, write_text
 from .viewer import VIEWER_SCRIPT, VIEWER_STYLE, comparison_html, png_bytes
 
 __all__ = ["write_material_report", "write_index", "write_mtl", "pyplot", "save_figure", "verdict", "anomalies",
-           "thumbnail_png", "split_sentence", "transport_fit_table", "MAX_FIGURE_WIDTH", "NOISE_VERDICT"]
+           "thumbnail_png", "split_sentence", "transport_fit_table", "MAX_FIGURE_WIDTH", "NOISE_VERDICT",
+           "SPP_CAPTION"]
 
 MAX_FIGURE_WIDTH = 1024  # pixels: a figure strip of four images, each about 250 px wide
 NOISE_VERDICT = 2.0  # noise-only reduced chi-square up to which Phong "reproduces the material within the noise"
 MIN_BIN_FRACTION = 0.02  # an angle bin speaks for the verdict when it holds at least this share of the pixels
 THUMB_WIDTH = 160  # pixels, reference | Phong side by side
+SPP_CAPTION = "Error against run time: posterior widths and the reference's noise against spp and seconds"
 
 
 def pyplot():
@@ -372,7 +374,8 @@ def split_sentence(split: dict) -> str:
 
 def verdict(fit, dep, context: dict | None = None) -> list[str]:
     """The page's opening sentences: does Phong reproduce the material within the noise, and if not, where does it
-    depart most and by how much; the exact split when it was rendered; then anything that needs checking."""
+    depart most and by how much; the exact split when it was rendered; the equal-error crossover against Mitsuba
+    (context["spp_sentence"], phongval.spp_figure); then anything that needs checking."""
     chi = fit.chi2["reduced_chi2_noise_only"]
     out = []
     if chi <= NOISE_VERDICT:
@@ -404,6 +407,8 @@ def verdict(fit, dep, context: dict | None = None) -> list[str]:
         out.append(split_sentence(context["split"]))
     if (context or {}).get("transport_fit"):
         out.append(context["transport_fit"]["sentence"])
+    if (context or {}).get("spp_sentence"):
+        out.append(context["spp_sentence"])
     found = anomalies(fit, context)
     if found:
         out.append("Check before trusting the numbers: " + "; ".join(found) + ".")
@@ -440,6 +445,8 @@ def write_material_report(folder: str, scene_label: str, fit, dep, reference_mea
     corner = figure_corner(fit, os.path.join(files, "corner.png"))
     if corner:
         figs.append(("Posterior (corner plot)", "corner.png", corner))
+    if context.get("spp_figure"):  # written by the caller into <material>_files/ (phongval.spp_figure)
+        figs.append((SPP_CAPTION, "spp.png", context["spp_figure"]))
     sections = _sections(fit, dep, context)
     title = f"{scene_label}: {fit.material}"
     words = verdict(fit, dep, context)
