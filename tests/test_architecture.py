@@ -30,6 +30,7 @@ LAYERS = [
     {"adaptive", "fitting", "lobe", "textures"},
     {"analysis", "regress", "lighting", "transport_fit", "family"},
     {"report"},
+    {"spp_figure"},
     {"pipeline", "sweeps"},
     {"study", "batch"},
     {"cli_args"},
