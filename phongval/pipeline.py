@@ -48,6 +48,7 @@ from .reference import (INTEGRATORS, Correspondence, Reference, ReferenceCache, 
 from .report import anomalies, write_index, write_material_report, write_mtl
 from .scene import SPOT_FALLOFFS, PhongParams, Scene, file_digest, load_scene, referenced_files
 from .shading import Basis, compute_basis
+from .spp_figure import spp_context
 from .textures import TextureEvaluator, texture_evaluator
 from .transport_fit import TransportFitOptions, caster_comparison, distance_sentence, transport_fit
 
@@ -784,10 +785,11 @@ def _lighting_error(scene: Scene, config: ValidateConfig, caster: RayCaster) -> 
 
 def _write_reports(stage: str, label: str, run: FitRun, caster: RayCaster, centres, corr: Correspondence,
                    timings: dict, fitted_ref: Reference | None, made_by: dict, config_variant: str | None,
-                   light_err: dict | None = None, transport: dict | None = None
-                   ) -> tuple[dict, list[dict], dict, dict]:
+                   light_err: dict | None = None, transport: dict | None = None, spp_auto: dict | None = None
+                   ) -> tuple[dict, list[dict], dict, dict, dict]:
     """Departures, exact splits (with fitted_ref, Mitsuba's render of the fitted Phong) and report pages of every
-    fitted material, the scene's index and MTL, into `stage`."""
+    fitted material, the scene's index and MTL, into `stage`; the last of the returned dicts is each material's
+    equal-error crossover (phongval.spp_figure, from spp_auto's doublings or the fixed reference)."""
     scene, ref, fits, basis = run.scene, run.reference, run.fits, run.basis
     params = _fitted_params(scene, fits)
     amb = np.ones(3) if {f.ambient_kind for f in fits.values()} == {"unit"} else None
@@ -797,7 +799,7 @@ def _write_reports(stage: str, label: str, run: FitRun, caster: RayCaster, centr
     context = {"overrides": ref.meta.get("overrides", []), "correspondence": corr.to_dict(), "timings": timings,
                "provenance": made_by, "lighting_error": light_err}
     flip_error = flip_map(ref.mean, phong) if fits else None  # one FLIP map; each material averages its pixels
-    departures, entries, splits, lobes = {}, [], {}, {}
+    departures, entries, splits, lobes, crossovers = {}, [], {}, {}, {}
     physical = _physical_bsdfs(scene, config_variant) if fits else {}
     for name, f in fits.items():
         mask = np.zeros(H * W, bool)
@@ -819,6 +821,8 @@ def _write_reports(stage: str, label: str, run: FitRun, caster: RayCaster, centr
             lobes[name], ctx["extra_figures"] = _lobe_view(physical[name], f, v, lv,
                                                            os.path.join(stage, f"{name.replace(os.sep, '_')}_files"))
             ctx["lobe_sentences"] = lobe_sentences(lobes[name])
+        ctx.update(spp_context(spp_auto, f, ref.meta, os.path.join(stage, f"{name.replace(os.sep, '_')}_files")))
+        crossovers[name] = ctx["spp_history"]["crossover"]
         page, md = write_material_report(stage, label, f, dep, ref.mean, ctx)
         entries.append(_index_entry(label, f, dep, page, md, ctx))
     for name, why in run.skipped.items():
@@ -826,7 +830,7 @@ def _write_reports(stage: str, label: str, run: FitRun, caster: RayCaster, centr
                         "n": "-", "reduced_chi2": "-", "chi2_noise": "-", "flip": "-", "anomalies": "-"})
     write_index(stage, entries)
     write_mtl(os.path.join(stage, "materials.mtl"), fits)
-    return departures, entries, splits, lobes
+    return departures, entries, splits, lobes, crossovers
 
 
 def _validation_document(run: FitRun, key: str, config: ValidateConfig, corr: Correspondence, timings: dict,
@@ -904,9 +908,9 @@ def _write_folder(stage: str, out: str, scene_path: str, label: str, key: str, c
     light_err = _lighting_error(run.scene, config, m.caster)
     if light_err:
         timings["lighting_error_s"] = light_err.pop("seconds")
-    departures, entries, splits, lobes = _write_reports(stage, label, run, m.caster, m.centres, m.corr, timings,
-                                                        fitted_ref, made_by, config.reference.variant, light_err,
-                                                        transport)
+    departures, entries, splits, lobes, crossovers = _write_reports(
+        stage, label, run, m.caster, m.centres, m.corr, timings, fitted_ref, made_by, config.reference.variant,
+        light_err, transport, m.spp_auto)
     fitted_xml_error = _export_fitted(run.scene, run.fits, stage, out)
     timings["analysis_and_report_s"] = time.perf_counter() - t
     timings["total_s"] = time.perf_counter() - t_all
@@ -916,6 +920,8 @@ def _write_folder(stage: str, out: str, scene_path: str, label: str, key: str, c
                                fitted_xml_error)
     for n, rec in lobes.items():
         doc["materials"][n]["lobe"] = rec
+    for n, rec in crossovers.items():
+        doc["materials"][n]["spp_crossover"] = rec
     if m.spp_auto is not None:
         doc["spp_auto"] = m.spp_auto
     if light_err:
