@@ -11,10 +11,14 @@ taken at the last doubling of `--spp auto` (or at the fixed `--spp N`). When sig
 noise_rms the fit cannot tell the misfit from 0 (its prior floor is 1% of the median noise): Phong is exact within
 the noise and there is no crossover.
 
-Seconds: with `--spp auto` a point's seconds are the run's cumulative wall time up to that doubling (Mitsuba's render
-and the fits); with a fixed `--spp N` the reference's render time (`meta["render_seconds"]`; on a cache hit, the
-time of the render the cache holds). The crossover's seconds scale the last point's seconds per spp, and are left out
-when a doubling's reference came from the cache (its seconds are the fits' alone) or no render time is known.
+Seconds, on two clocks, each quantity against what it cost: the fit's widths against the run's wall time (with
+`--spp auto` the cumulative `seconds` of the doublings: Mitsuba's render and the fits; with a fixed `--spp N` the
+reference's render time alone, `meta["render_seconds"]`, the fit's own time not being in the reference), and the
+reference's noise against Mitsuba's render time (the cumulative `render_seconds` of the doublings, or
+`meta["render_seconds"]`; on a fixed run's cache hit, the time of the render the cache holds). The crossover's
+seconds are Mitsuba's alone, as in `phongval.study`: spp_x times Mitsuba's seconds per spp (its render seconds over
+the last spp). They are left out when a doubling's reference came from the cache (render_seconds 0) or no render
+time is known.
 
 Everything is relative to the material's RMS signal: widths as 68% width / |optimum|, noise and misfit as
 noise_rms / signal_rms and sigma_model / signal_rms.
@@ -64,24 +68,26 @@ def _posterior_widths(fit) -> dict:
     return {k: post[k]["ci68"][1] - post[k]["ci68"][0] for k in WIDTH_PARAMS if k in post}
 
 
-def _point(spp, seconds, widths: dict, noise_rms, signal_rms, sigma_model) -> dict:
-    return {"spp": float(spp), "seconds": seconds, "widths": widths, "noise": noise_rms / signal_rms,
-            "misfit": sigma_model / signal_rms, "noise_rms": noise_rms, "sigma_model": sigma_model}
+def _point(spp, seconds, render_seconds, widths: dict, noise_rms, signal_rms, sigma_model) -> dict:
+    return {"spp": float(spp), "seconds": seconds, "render_seconds": render_seconds, "widths": widths,
+            "noise": noise_rms / signal_rms, "misfit": sigma_model / signal_rms, "noise_rms": noise_rms,
+            "sigma_model": sigma_model}
 
 
-def _auto_points(spp_auto: dict, material: str) -> tuple[list[dict], bool]:
-    """The doublings' points of one material (cumulative seconds), and whether every doubling rendered its
-    reference (no cache hit, so the seconds include Mitsuba's)."""
-    points, total, rendered = [], 0.0, True
+def _auto_points(spp_auto: dict, material: str) -> list[dict]:
+    """The doublings' points of one material: cumulative wall seconds, and cumulative render seconds while every
+    doubling so far rendered its reference (None from a cache hit on: its render time is not known)."""
+    points, total, render = [], 0.0, 0.0
     for st in spp_auto["stages"]:
         total += float(st["seconds"])
-        rendered &= float(st.get("render_seconds", 0.0)) > 0
+        part = float(st.get("render_seconds") or 0.0)
+        render = render + part if render is not None and part > 0 else None
         rec = st["materials"].get(material)
         if rec is None:
             continue
-        points.append(_point(st["spp"], total, _relative(rec.get("widths_68", {}), rec.get("optimum", {})),
+        points.append(_point(st["spp"], total, render, _relative(rec.get("widths_68", {}), rec.get("optimum", {})),
                              rec["noise_rms"], rec["signal_rms"], rec["sigma_model"]))
-    return points, rendered
+    return points
 
 
 def short_rule(rule: str, settled: str | None) -> str:
@@ -94,31 +100,30 @@ def short_rule(rule: str, settled: str | None) -> str:
 
 def spp_history(spp_auto: dict | None, fit, meta: dict) -> dict:
     """One material's error against run time as plain data (JSON-ready):
-    points: [{spp, seconds (cumulative; None when unknown), widths {param: 68% width / |optimum|}, noise
+    points: [{spp, seconds (the run's, cumulative; None when unknown), render_seconds (Mitsuba's, cumulative;
+    None when unknown), widths {param: 68% width / |optimum|}, noise
     (noise_rms / signal_rms), misfit (sigma_model / signal_rms), noise_rms, sigma_model}], one per `--spp auto`
     doubling (Laplace widths, as the doublings decide with) or the single point of a fixed `--spp N` (the
     posterior's widths, none without a posterior); posterior_widths: the final fit's relative posterior widths at
     the last spp ({} without a posterior); crossover {spp, seconds, phong_exact} (spp and seconds None when Phong
-    is exact within the noise, seconds None when the render time is not known); seconds_per_spp; stop {spp, rule};
-    max_spp."""
+    is exact within the noise, seconds Mitsuba's render time to spp, None when not known); seconds_per_spp
+    (Mitsuba's render seconds per spp, None when not known); stop {spp, rule}; max_spp."""
     c = fit.chi2
     post = _relative(_posterior_widths(fit), _fit_optimum(fit))
     points = []
     if spp_auto is not None:
-        points, rendered = _auto_points(spp_auto, fit.material)
+        points = _auto_points(spp_auto, fit.material)
     if points:
         last = spp_auto["stages"][-1]["materials"].get(fit.material) or {}
         stop = {"spp": int(spp_auto["spp"]), "rule": short_rule(spp_auto.get("rule") or "", last.get("settled"))}
         max_spp = int(spp_auto.get("max_spp", stop["spp"]))
     else:
         spp = int(meta["spp"])
-        render = float(meta.get("render_seconds") or 0.0)
-        rendered = render > 0
-        points = [_point(spp, render if rendered else None, post, c["noise_rms"], c["signal_rms"],
-                         fit.optimum["sigma_model"])]
+        render = float(meta.get("render_seconds") or 0.0) or None
+        points = [_point(spp, render, render, post, c["noise_rms"], c["signal_rms"], fit.optimum["sigma_model"])]
         stop, max_spp = {"spp": spp, "rule": f"fixed --spp {spp}"}, spp
     end = points[-1]
-    rate = end["seconds"] / end["spp"] if rendered and end["seconds"] else None
+    rate = end["render_seconds"] / end["spp"] if end["render_seconds"] else None
     x = crossover_spp(end["spp"], end["noise_rms"], end["sigma_model"])
     return {"material": fit.material, "points": points, "posterior_widths": post,
             "crossover": {"spp": x, "seconds": x * rate if x is not None and rate else None,
@@ -146,7 +151,7 @@ def crossover_sentence(h: dict) -> str:
         return (f"Phong is exact within the noise here: more samples keep tightening the fit (Phong's misfit "
                 f"sigma_model = {end['sigma_model']:.2g} is under {100 * EXACT_SHARE:.0f}% of the reference's "
                 f"noise, {here}).")
-    secs = (f" ({_duration(c['seconds'])} at this run's {1e3 * h['seconds_per_spp']:.3g} ms per spp)"
+    secs = (f" ({_duration(c['seconds'])} of rendering at Mitsuba's {1e3 * h['seconds_per_spp']:.3g} ms per spp)"
             if c["seconds"] is not None else "")
     past = (f"; this reference's {_count(h['stop']['spp'])} spp are past it" if c["spp"] <= h["stop"]["spp"]
             else "")
@@ -166,30 +171,24 @@ def _law_segments(h: dict) -> list[np.ndarray]:
     return out
 
 
-def _panel_x(h: dict, axis: str) -> tuple[list | None, object, str]:
-    """The points' x on this panel, the map spp -> x for the extrapolation (None when unknown) and the panel's
-    title."""
+def _panel_x(h: dict, axis: str) -> tuple[list | None, list | None, object, str]:
+    """The x of the widths and of the noise on this panel (None when not known), the map spp -> x of the noise's
+    extrapolation and the crossover (None when not known) and the panel's title."""
     pts, rate = h["points"], h["seconds_per_spp"]
     if axis == "spp":
-        return [p["spp"] for p in pts], (lambda s: s), "against samples per pixel"
-    xs = [p["seconds"] for p in pts]
-    if any(x is None or not x > 0 for x in xs):
-        return None, None, "run time unknown (no render time recorded)"
+        xs = [p["spp"] for p in pts]
+        return xs, xs, (lambda s: s), "against samples per pixel"
+    wall = [p["seconds"] for p in pts]
+    wall = wall if all(x is not None and x > 0 for x in wall) else None
     if rate is None:
-        return xs, None, "renders from the cache: the seconds are the fits' alone"
-    return xs, (lambda s: np.asarray(s) * rate), f"against run time ({1e3 * rate:.3g} ms per spp)"
+        return wall, None, None, "against seconds (Mitsuba's render time not known: cached)"
+    return (wall, [p["render_seconds"] for p in pts], (lambda s: np.asarray(s) * rate),
+            f"against seconds (Mitsuba renders {1e3 * rate:.3g} ms per spp)")
 
 
-def _draw_panel(ax, h: dict, axis: str) -> None:
-    """One panel: the relative widths, the reference's noise (measured and extrapolated as 1/sqrt(spp)), Phong's
-    misfit, the crossover and the stop."""
-    xs, to_x, title = _panel_x(h, axis)
-    ax.set_title(title, fontsize=9)
-    if xs is None:
-        ax.text(0.5, 0.5, "no render time known", transform=ax.transAxes, ha="center", fontsize=9)
-        return
-    pts, end, c = h["points"], h["points"][-1], h["crossover"]
-    posterior = False
+def _draw_widths(ax, h: dict, xs: list) -> None:
+    """The relative 68% widths (markers and lines), the final fit's posterior widths as hollow markers."""
+    pts, end, posterior = h["points"], h["points"][-1], False
     for k in WIDTH_PARAMS:
         sel = [(x, p["widths"][k]) for x, p in zip(xs, pts) if k in p["widths"]]
         colour, marker = WIDTH_STYLES[k]
@@ -202,8 +201,22 @@ def _draw_panel(ax, h: dict, axis: str) -> None:
     if posterior:  # one legend entry for the three hollow markers
         ax.plot([], [], ls="none", marker="o", ms=7, mfc="none", color="grey",
                 label="hollow: the final fit's posterior 68% width / |optimum|")
-    ax.plot(xs, [p["noise"] for p in pts], color=NOISE_COLOUR, lw=1.6, marker=".",
-            label="reference noise: noise_rms / signal_rms")
+
+
+def _draw_panel(ax, h: dict, axis: str) -> None:
+    """One panel: the relative widths, the reference's noise (measured and extrapolated as 1/sqrt(spp)), Phong's
+    misfit, the crossover and the stop."""
+    wx, nx, to_x, title = _panel_x(h, axis)
+    ax.set_title(title, fontsize=9)
+    if wx is None and nx is None:
+        ax.text(0.5, 0.5, "no run time known", transform=ax.transAxes, ha="center", fontsize=9)
+        return
+    pts, end, c = h["points"], h["points"][-1], h["crossover"]
+    if wx is not None:
+        _draw_widths(ax, h, wx)
+    if nx is not None:
+        ax.plot(nx, [p["noise"] for p in pts], color=NOISE_COLOUR, lw=1.6, marker=".",
+                label="reference noise: noise_rms / signal_rms")
     if to_x is not None:
         for i, seg in enumerate(_law_segments(h)):
             ax.plot(to_x(seg), end["noise"] * np.sqrt(end["spp"] / seg), color=NOISE_COLOUR, lw=1, ls="--",
@@ -218,7 +231,7 @@ def _draw_panel(ax, h: dict, axis: str) -> None:
                                                              else ""),
                     transform=ax.get_xaxis_transform(), ha="right", va="top", fontsize=7, color=CROSS_COLOUR)
     rule = h["stop"]["rule"]
-    ax.axvline(xs[-1], color=STOP_COLOUR, lw=2.5, alpha=0.35,
+    ax.axvline((wx or nx)[-1], color=STOP_COLOUR, lw=2.5, alpha=0.35,
                label=rule if rule.startswith("fixed") else f"stop at {_count(h['stop']['spp'])} spp: {rule}")
 
 
@@ -244,7 +257,8 @@ def _axes_style(axes) -> None:
 
 
 def figure_spp(h: dict, path: str) -> bytes:
-    """spp.png: the history (spp_history) against spp (log2 axis) and against cumulative seconds (log axis), in
+    """spp.png: the history (spp_history) against spp (log2 axis) and against cumulative seconds (log axis: the
+    widths at the run's wall time, the noise and the crossover at Mitsuba's render time), in
     units of the material's RMS signal (log axis); returns the PNG's bytes."""
     plt = pyplot()
     fig, axes = plt.subplots(1, 2, figsize=(10.24, 3.8), sharey=True)
@@ -252,7 +266,8 @@ def figure_spp(h: dict, path: str) -> bytes:
         _draw_panel(ax, h, axis)
     _axes_style(axes)
     axes[0].set_xlabel("samples per pixel (spp) of the reference", fontsize=8)
-    axes[1].set_xlabel("cumulative run time, s (Mitsuba render and fits)", fontsize=8)
+    axes[1].set_xlabel("seconds, cumulative (widths: the run's wall time, render and fits;\nnoise and crossover: "
+                       "Mitsuba's render time)", fontsize=8)
     axes[0].set_ylabel("relative to the RMS signal", fontsize=8)
     exact = " (Phong exact within the noise: no crossover)" if h["crossover"]["phong_exact"] else ""
     fig.suptitle(f"{h['material']}: error against run time{exact}", fontsize=10)
@@ -260,7 +275,7 @@ def figure_spp(h: dict, path: str) -> bytes:
     cols = 3
     fig.legend(handles, labels, loc="lower center", ncol=cols, fontsize=7, frameon=False)
     rows = math.ceil(len(labels) / cols)
-    fig.subplots_adjust(left=0.07, right=0.99, top=0.88, wspace=0.06, bottom=0.13 + 0.05 * rows)
+    fig.subplots_adjust(left=0.07, right=0.99, top=0.88, wspace=0.06, bottom=0.16 + 0.05 * rows)
     return save_figure(fig, path)
 
 

@@ -20,28 +20,28 @@ REL = 1e-12  # every expected number below is a few float operations on exact in
 
 # the hand-made --spp auto record: doublings 64 .. 512 spp whose noise falls as 1/sqrt(spp) to 0.02 at 512 spp,
 # Phong's misfit 0.01 throughout, RMS signal 0.5. Crossover by hand: 512 (0.02 / 0.01)^2 = 512 x 4 = 2048 spp.
-# Wall seconds of the doublings 1, 1.5, 2.5, 4.5: cumulative 1, 2.5, 5, 9.5 s, so 9.5 / 512 s per spp and the
-# crossover at 2048 x 9.5 / 512 = 4 x 9.5 = 38 s.
+# Wall seconds of the doublings 1, 1.5, 2.5, 4.5: cumulative 1, 2.5, 5, 9.5 s; Mitsuba's render seconds 0.8 of
+# them: cumulative 0.8, 2, 4, 7.6 s, so 7.6 / 512 s per spp and Mitsuba alone at the crossover takes
+# 2048 x 7.6 / 512 = 4 x 7.6 = 30.4 s.
 STAGE_SPP = (64, 128, 256, 512)
 STAGE_SECONDS = (1.0, 1.5, 2.5, 4.5)
 NOISE_512, SIGMA_MODEL, SIGNAL = 0.02, 0.01, 0.5
 OPTIMUM = {"k_d.g": 0.1, "k_s.g": 0.05, "n": 20.0}
 
 
-def _stage(spp, seconds, render_seconds=None):
+def _stage(spp, seconds):
     noise = NOISE_512 * math.sqrt(512 / spp)
     # 68% widths falling with the noise, a different share of each optimum so a mixed-up key shows
     widths = {"k_d.g": 0.1 * noise, "k_s.g": 0.2 * noise, "n": 300.0 * noise}
-    return {"spp": spp, "seconds": seconds, "render_seconds": 0.8 * seconds if render_seconds is None
-            else render_seconds, "reference_seconds": 0.9 * seconds,
+    return {"spp": spp, "seconds": seconds, "render_seconds": 0.8 * seconds, "reference_seconds": 0.9 * seconds,
             "materials": {"clay": {"reduced_chi2_noise_only": 1.25, "noise_rms": noise, "signal_rms": SIGNAL,
                                    "sigma_model": SIGMA_MODEL, "widths_68": widths, "optimum": dict(OPTIMUM),
                                    "settled": None}}}
 
 
-def _record(render_seconds=None):
+def _record():
     return {"spp": 512, "max_spp": 512, "rule": "--max-spp 512 reached; not settled: clay",
-            "stages": [_stage(s, t, render_seconds) for s, t in zip(STAGE_SPP, STAGE_SECONDS)],
+            "stages": [_stage(s, t) for s, t in zip(STAGE_SPP, STAGE_SECONDS)],
             "noise_share": 0.1, "width_change": 0.1, "drift": 0.5}
 
 
@@ -56,6 +56,7 @@ def test_history_of_a_doubling_record_and_its_crossover():
     h = spp_history(_record(), _fit(), {"spp": 512})
     assert [p["spp"] for p in h["points"]] == list(STAGE_SPP)
     assert [p["seconds"] for p in h["points"]] == pytest.approx([1.0, 2.5, 5.0, 9.5], rel=REL)
+    assert [p["render_seconds"] for p in h["points"]] == pytest.approx([0.8, 2.0, 4.0, 7.6], rel=REL)
     end = h["points"][-1]
     assert end["noise"] == pytest.approx(NOISE_512 / SIGNAL, rel=REL)  # 0.04
     assert end["misfit"] == pytest.approx(SIGMA_MODEL / SIGNAL, rel=REL)  # 0.02
@@ -64,22 +65,28 @@ def test_history_of_a_doubling_record_and_its_crossover():
     # the final fit's posterior: 0.003 / 0.1, 0.0025 / 0.05, 2 / 20
     assert h["posterior_widths"] == pytest.approx({"k_d.g": 0.03, "k_s.g": 0.05, "n": 0.1}, rel=REL)
     assert h["crossover"]["spp"] == pytest.approx(2048.0, rel=REL)
-    assert h["seconds_per_spp"] == pytest.approx(9.5 / 512, rel=REL)
-    assert h["crossover"]["seconds"] == pytest.approx(38.0, rel=REL)
+    assert h["seconds_per_spp"] == pytest.approx(7.6 / 512, rel=REL)
+    assert h["crossover"]["seconds"] == pytest.approx(30.4, rel=REL)
     assert h["crossover"]["phong_exact"] is False
     assert h["stop"] == {"spp": 512, "rule": "--max-spp 512 reached (here not settled)"}
     assert h["max_spp"] == 512
     words = crossover_sentence(h)
-    assert "beyond ~2,048 spp (38 s at this run's 18.6 ms per spp)" in words, words  # 1e3 x 9.5 / 512 = 18.55
+    # 1e3 x 7.6 / 512 = 14.84 ms per spp
+    assert "beyond ~2,048 spp (30.4 s of rendering at Mitsuba's 14.8 ms per spp)" in words, words
 
 
 def test_a_cached_doubling_leaves_the_seconds_out():
     """A doubling whose reference came from the cache (render_seconds 0) took the fits' time alone: the crossover
-    keeps its spp (2048, as above) but has no seconds."""
-    h = spp_history(_record(render_seconds=0.0), _fit(), {"spp": 512})
+    keeps its spp (2048, as above) but has no seconds; the run's wall seconds stay."""
+    rec = _record()
+    rec["stages"][2]["render_seconds"] = 0.0  # the 256-spp part from the cache: Mitsuba's time unknown from there
+    h = spp_history(rec, _fit(), {"spp": 512})
+    render = [p["render_seconds"] for p in h["points"]]
+    assert render[:2] == pytest.approx([0.8, 2.0], rel=REL) and render[2:] == [None, None]
+    assert [p["seconds"] for p in h["points"]] == pytest.approx([1.0, 2.5, 5.0, 9.5], rel=REL)
     assert h["crossover"]["spp"] == pytest.approx(2048.0, rel=REL)
     assert h["seconds_per_spp"] is None and h["crossover"]["seconds"] is None
-    assert "spp:" in crossover_sentence(h) and " s at this run's" not in crossover_sentence(h)
+    assert "spp:" in crossover_sentence(h) and "of rendering" not in crossover_sentence(h)
 
 
 def test_fixed_run_is_one_point_from_the_fit():
@@ -89,7 +96,7 @@ def test_fixed_run_is_one_point_from_the_fit():
     h = spp_history(None, fit, {"spp": 256, "render_seconds": 3.2})
     assert len(h["points"]) == 1
     p = h["points"][0]
-    assert p["spp"] == 256 and p["seconds"] == pytest.approx(3.2, rel=REL)
+    assert p["spp"] == 256 and p["seconds"] == p["render_seconds"] == pytest.approx(3.2, rel=REL)
     assert p["noise"] == pytest.approx(0.03 / SIGNAL, rel=REL) and p["misfit"] == pytest.approx(0.02 / SIGNAL,
                                                                                                  rel=REL)
     assert p["widths"] == pytest.approx({"k_d.g": 0.03, "k_s.g": 0.05, "n": 0.1}, rel=REL)  # the posterior's
@@ -99,7 +106,8 @@ def test_fixed_run_is_one_point_from_the_fit():
     # no render time known (0): no seconds, the spp stays; no posterior: no widths
     h0 = spp_history(None, _fit(noise_rms=0.03, sigma_model=0.02, posterior=False), {"spp": 256,
                                                                                      "render_seconds": 0.0})
-    assert h0["points"][0]["seconds"] is None and h0["crossover"]["seconds"] is None
+    assert h0["points"][0]["seconds"] is None and h0["points"][0]["render_seconds"] is None
+    assert h0["crossover"]["seconds"] is None
     assert h0["crossover"]["spp"] == pytest.approx(576.0, rel=REL) and h0["points"][0]["widths"] == {}
 
 
@@ -152,13 +160,13 @@ def test_figure_is_a_png_of_the_expected_size(tmp_path, case):
 @pytest.mark.parametrize("axis", ["spp", "seconds"])
 def test_the_drawn_noise_meets_the_misfit_at_the_crossover_line(axis):
     """On both panels the dashed 1/sqrt(spp) extrapolation of the noise crosses Phong's misfit line (0.02) at the
-    vertical crossover line: 2048 spp, or 38 s on the seconds panel."""
+    vertical crossover line: 2048 spp, or Mitsuba's 30.4 s on the seconds panel (derived above)."""
     h = spp_history(_record(), _fit(), {"spp": 512})
     plt = pyplot()
     fig, ax = plt.subplots()
     _draw_panel(ax, h, axis)
     lines = {ln.get_label(): ln for ln in ax.get_lines()}
-    x_cross = {"spp": 2048.0, "seconds": 38.0}[axis]
+    x_cross = {"spp": 2048.0, "seconds": 30.4}[axis]
     assert lines["equal-error crossover"].get_xdata()[0] == pytest.approx(x_cross, rel=REL)
     assert lines["Phong's misfit: sigma_model / signal_rms"].get_ydata()[0] == pytest.approx(0.02, rel=REL)
     law = lines["reference noise extrapolated, ~ 1/sqrt(spp)"]
@@ -194,7 +202,7 @@ def test_material_page_shows_the_figure_and_the_sentence(tmp_path):
     page, md = write_material_report(str(tmp_path), "scene", fit, dep, ref, ctx)
     text_md, text_html = open(md).read(), open(page).read()
     sentence = ctx["spp_sentence"]
-    assert "Mitsuba alone beats this Phong fit beyond ~2,048 spp (38 s" in sentence  # derived above
+    assert "Mitsuba alone beats this Phong fit beyond ~2,048 spp (30.4 s" in sentence  # derived above
     assert sentence in text_md and html.escape(sentence) in text_html
     assert f"## {SPP_CAPTION}" in text_md and "(clay_files/spp.png)" in text_md
     assert html.escape(SPP_CAPTION) in text_html
