@@ -34,14 +34,14 @@ import numpy as np
 from .report import pyplot, save_figure
 
 __all__ = ["spp_history", "crossover_spp", "crossover_sentence", "figure_spp", "spp_context", "short_rule",
-           "EXACT_SHARE", "WIDTH_PARAMS"]
+           "EXACT_SHARE", "WIDTH_PARAMS", "RULE_CHARS"]
 
 EXACT_SHARE = 0.05  # sigma_model under this share of noise_rms: Phong exact within the noise (5x the fit's floor)
 WIDTH_PARAMS = ("k_d.g", "k_s.g", "n")
 WIDTH_LABELS = {"k_d.g": "K_D (g)", "k_s.g": "K_S (g)", "n": "n"}
 WIDTH_STYLES = {"k_d.g": ("#4477aa", "o"), "k_s.g": ("#228833", "s"), "n": ("#ccbb44", "^")}
 NOISE_COLOUR, MISFIT_COLOUR, CROSS_COLOUR, STOP_COLOUR = "black", "#cc3311", "#aa3377", "#777777"
-RULE_CHARS = 60  # the stop's annotation is cut to this many characters
+RULE_CHARS = 100  # the stop's annotation is cut to this many characters (two legend lines)
 
 
 def crossover_spp(spp: float, noise_rms: float, sigma_model: float) -> float | None:
@@ -136,6 +136,8 @@ def _count(spp: float) -> str:
 
 
 def _duration(seconds: float) -> str:
+    if seconds < 1:
+        return f"{1e3 * seconds:.3g} ms"
     if seconds < 120:
         return f"{seconds:.3g} s"
     if seconds < 7200:
@@ -227,12 +229,14 @@ def _draw_panel(ax, h: dict, axis: str) -> None:
         if to_x is not None:
             xc = float(to_x(c["spp"]))
             ax.axvline(xc, color=CROSS_COLOUR, lw=1, ls=":", label="equal-error crossover")
-            ax.text(xc, 0.97, f"{_count(c['spp'])} spp " + (f"\n{_duration(c['seconds'])} " if axis == "seconds"
-                                                             else ""),
-                    transform=ax.get_xaxis_transform(), ha="right", va="top", fontsize=7, color=CROSS_COLOUR)
+            label = f" {_count(c['spp'])} spp " + (f"({_duration(c['seconds'])}) " if axis == "seconds" else "")
+            # along the line, on its side towards the data
+            ax.text(xc, 0.5, label, transform=ax.get_xaxis_transform(), rotation=90, va="center", fontsize=7,
+                    ha="left" if c["spp"] < end["spp"] else "right", color=CROSS_COLOUR)
     rule = h["stop"]["rule"]
     ax.axvline((wx or nx)[-1], color=STOP_COLOUR, lw=2.5, alpha=0.35,
-               label=rule if rule.startswith("fixed") else f"stop at {_count(h['stop']['spp'])} spp: {rule}")
+               label=rule if rule.startswith("fixed") else f"stop at {_count(h['stop']['spp'])} spp: "
+               + rule.replace(" (here", "\n(here"))
 
 
 def _axes_style(axes) -> None:

@@ -13,8 +13,8 @@ import pytest
 from phongval import fitting as F
 from phongval.analysis import Departure, angle_bins
 from phongval.report import MAX_FIGURE_WIDTH, SPP_CAPTION, pyplot, write_material_report
-from phongval.spp_figure import (EXACT_SHARE, _draw_panel, crossover_sentence, figure_spp, short_rule, spp_context,
-                                 spp_history)
+from phongval.spp_figure import (EXACT_SHARE, RULE_CHARS, _draw_panel, crossover_sentence, figure_spp, short_rule,
+                                 spp_context, spp_history)
 
 REL = 1e-12  # every expected number below is a few float operations on exact inputs
 
@@ -125,13 +125,35 @@ def test_phong_exact_within_the_noise_has_no_crossover():
     assert h["crossover"]["spp"] == pytest.approx(512 / (1.01 * EXACT_SHARE) ** 2, rel=REL)
 
 
+def test_a_crossover_below_the_first_doubling_is_drawn_there():
+    """sigma_model 0.16 against the noise 0.02 at 512 spp: 512 (0.02 / 0.16)^2 = 512 / 64 = 8 spp, left of the first
+    doubling (64): the sentence says the reference is past it, and the drawn law reaches down to 8 spp, where it
+    meets the misfit 0.16 / 0.5 = 0.32."""
+    rec = _record()
+    for st in rec["stages"]:
+        st["materials"]["clay"]["sigma_model"] = 0.16
+    h = spp_history(rec, _fit(sigma_model=0.16), {"spp": 512})
+    assert h["crossover"]["spp"] == pytest.approx(8.0, rel=REL)
+    assert "beyond ~8 spp" in crossover_sentence(h) and "this reference's 512 spp are past it" in crossover_sentence(h)
+    plt = pyplot()
+    fig, ax = plt.subplots()
+    _draw_panel(ax, h, "spp")
+    law = [ln for ln in ax.get_lines() if ln.get_linestyle() == "--" and ln.get_color() == "black"]
+    xs = np.concatenate([ln.get_xdata() for ln in law])
+    ys = np.concatenate([ln.get_ydata() for ln in law])
+    assert xs.min() == pytest.approx(8.0, rel=REL) and ys[np.argmin(xs)] == pytest.approx(0.32, rel=1e-9)
+    plt.close(fig)
+
+
 def test_short_rule_keeps_the_head_and_this_material():
     # the two rules auto_reference writes
     assert short_rule("--max-spp 256 reached; not settled: clay, walls", None) == \
         "--max-spp 256 reached (here not settled)"
     rule = short_rule("every material settled: clay: noise 3.1% of the residual variance; walls: noise 2%",
                       "noise 3.1% of the residual variance")
-    assert rule.startswith("every material settled (here settled: noise 3.1%") and len(rule) <= 60
+    assert rule == "every material settled (here settled: noise 3.1% of the residual variance)"
+    long = short_rule("every material settled: ...", "68% widths moved 3.1% and the optimum 0.12 widths " * 3)
+    assert len(long) == RULE_CHARS and long.endswith("...")
 
 
 def _png_size(data: bytes) -> tuple[int, int]:
