@@ -274,7 +274,8 @@ def figure_spp(h: dict, path: str) -> bytes:
                        "Mitsuba's render time)", fontsize=8)
     axes[0].set_ylabel("relative to the RMS signal", fontsize=8)
     exact = " (Phong exact within the noise: no crossover)" if h["crossover"]["phong_exact"] else ""
-    fig.suptitle(f"{h['material']}: error against run time{exact}", fontsize=10)
+    bare = "" if h["posterior_widths"] or any(p["widths"] for p in h["points"]) else " (no widths: no posterior)"
+    fig.suptitle(f"{h['material']}: error against run time{exact}{bare}", fontsize=10)
     handles, labels = axes[0].get_legend_handles_labels()
     cols = 3
     fig.legend(handles, labels, loc="lower center", ncol=cols, fontsize=7, frameon=False)
