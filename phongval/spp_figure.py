@@ -69,9 +69,11 @@ def _posterior_widths(fit) -> dict:
 
 
 def _point(spp, seconds, render_seconds, widths: dict, noise_rms, signal_rms, sigma_model) -> dict:
+    """One point; noise and misfit relative to the RMS signal, None for a black material (no signal)."""
+    signal = signal_rms if signal_rms > 0 else None
     return {"spp": float(spp), "seconds": seconds, "render_seconds": render_seconds, "widths": widths,
-            "noise": noise_rms / signal_rms, "misfit": sigma_model / signal_rms, "noise_rms": noise_rms,
-            "sigma_model": sigma_model}
+            "noise": noise_rms / signal if signal else None, "misfit": sigma_model / signal if signal else None,
+            "noise_rms": noise_rms, "sigma_model": sigma_model}
 
 
 def _auto_points(spp_auto: dict, material: str) -> list[dict]:
@@ -216,6 +218,8 @@ def _draw_panel(ax, h: dict, axis: str) -> None:
     pts, end, c = h["points"], h["points"][-1], h["crossover"]
     if wx is not None:
         _draw_widths(ax, h, wx)
+    if any(p["noise"] is None for p in pts):  # a black material: no signal to be relative to
+        nx, to_x = None, None
     if nx is not None:
         ax.plot(nx, [p["noise"] for p in pts], color=NOISE_COLOUR, lw=1.6, marker=".",
                 label="reference noise: noise_rms / signal_rms")
@@ -223,7 +227,7 @@ def _draw_panel(ax, h: dict, axis: str) -> None:
         for i, seg in enumerate(_law_segments(h)):
             ax.plot(to_x(seg), end["noise"] * np.sqrt(end["spp"] / seg), color=NOISE_COLOUR, lw=1, ls="--",
                     label=None if i else "reference noise extrapolated, ~ 1/sqrt(spp)")
-    if not c["phong_exact"]:
+    if not c["phong_exact"] and end["misfit"] is not None:
         ax.axhline(end["misfit"], color=MISFIT_COLOUR, lw=1.2, ls="--",
                    label="Phong's misfit: sigma_model / signal_rms")
         if to_x is not None:

@@ -179,6 +179,17 @@ def test_figure_is_a_png_of_the_expected_size(tmp_path, case):
     assert _png_size(data) == FIGURE_PX and FIGURE_PX[0] <= MAX_FIGURE_WIDTH
 
 
+def test_a_black_material_has_no_relative_noise_but_a_figure(tmp_path):
+    """signal_rms 0 (a black material): nothing is relative to the signal, the crossover (a ratio of noise and
+    misfit, 576 spp as in the fixed-run test) stays, and the figure is still drawn."""
+    fit = _fit(noise_rms=0.03, sigma_model=0.02)
+    fit.chi2["signal_rms"] = 0.0
+    h = spp_history(None, fit, {"spp": 256, "render_seconds": 3.2})
+    assert h["points"][0]["noise"] is None and h["points"][0]["misfit"] is None
+    assert h["crossover"]["spp"] == pytest.approx(576.0, rel=REL)
+    assert _png_size(figure_spp(h, str(tmp_path / "spp.png"))) == FIGURE_PX
+
+
 @pytest.mark.parametrize("axis", ["spp", "seconds"])
 def test_the_drawn_noise_meets_the_misfit_at_the_crossover_line(axis):
     """On both panels the dashed 1/sqrt(spp) extrapolation of the noise crosses Phong's misfit line (0.02) at the
