@@ -284,7 +284,7 @@ def figure_spp(h: dict, path: str) -> bytes:
     cols = 3
     fig.legend(handles, labels, loc="lower center", ncol=cols, fontsize=7, frameon=False)
     rows = math.ceil(len(labels) / cols)
-    fig.subplots_adjust(left=0.07, right=0.99, top=0.88, wspace=0.06, bottom=0.16 + 0.05 * rows)
+    fig.subplots_adjust(left=0.07, right=0.99, top=0.88, wspace=0.06, bottom=0.19 + 0.05 * rows)
     return save_figure(fig, path)
 
 
