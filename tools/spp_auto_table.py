@@ -31,6 +31,9 @@ from phongval import pipeline  # noqa: E402
 from tests.test_phong_exact import KD_RTOL, phong_exact_materials  # noqa: E402
 
 PARAMS = (("k_d", "k_d.g"), ("k_s", "k_s.g"), ("n", "n"))
+# differences below this relative size are Mitsuba's float32 film accumulation, which grows with the samples per
+# batch (up to 128 x 2^-24 ~ 8e-6 here) and which no width sees: the direct-lit floors' K_D are known to ~1e-7
+AGREE_REL = 1e-5
 
 
 def config(resolution, cache: str, spp, posterior: bool, max_spp: int) -> pipeline.ValidateConfig:
@@ -62,7 +65,8 @@ def inside(auto_fit, fixed_fit, auto_widths: dict) -> list[str]:
         lo, hi = p["ci68"]
         half = (hi - lo) / 2
         sd = math.hypot(half, auto_widths.get(post, 0.0) / 2)
-        z = f" (z {abs(a - f) / sd:.1f})" if sd > 0 else ""
+        rel = abs(a - f) / abs(f) if f else math.inf
+        z = f" (z {abs(a - f) / sd:.1f}, {rel:.1g} rel)" if sd > 0 else ""
         out.append(("in" if lo <= a <= hi else f"OUT {abs(a - f) / half:.1f}" if half > 0 else "OUT") + z)
     return out
 
@@ -133,11 +137,13 @@ def main(argv=None) -> int:
                and "absorbs" in r[4] + r[5] for r in fitted)
     cells = [c for r in fitted for c in r[6:9] if c != "-"]
     exact = [r for r in fitted if r[9] != "-"]
-    zs = [float(c.rsplit("z ", 1)[1].rstrip(")")) for c in cells if "(z " in c]
+    zs = [tuple(float(x.split()[-2 if "rel" in x else -1]) for x in c.split("(")[1].rstrip(")").split(", "))
+          for c in cells if "(z " in c]
+    agree = sum(z < 2 or rel < AGREE_REL for z, rel in zs)
     print(f"\n{len(fitted)} materials: same model {same} (and {bias} differing only by a bias-absorbing S); "
           f"optima inside the fixed 68% interval "
           f"{sum(c.startswith('in') for c in cells)} of {len(cells)}, within 2 combined sd (|z| < 2) "
-          f"{sum(z < 2 for z in zs)} of {len(zs)}; Phong-exact K_D within {100 * KD_RTOL:g}% of rho/pi "
+          f"{sum(z < 2 for z, _ in zs)} of {len(zs)} ({agree} with those within {AGREE_REL:g} relative); Phong-exact K_D within {100 * KD_RTOL:g}% of rho/pi "
           f"{sum(r[9].endswith('(ok)') for r in exact)} of {len(exact)}")
     return 0
 
