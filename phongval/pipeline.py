@@ -418,9 +418,12 @@ def _optimum_values(f: FitResult) -> dict[str, float]:
 
 
 def _drift(f: FitResult, before: FitResult) -> float:
-    """The largest move of the optimum's K_D, K_S and n over the last doubling, in units of its 68% width now."""
+    """The largest move of the optimum's K_D, K_S and n over the last doubling, in units of its 68% width now, or
+    of AUTO_PRECISION of its value where that is larger: a move far below the precision the precision rule asks
+    (a Phong-exact floor's K_D moving 2e-5 of its value, twice its 1e-5-wide interval) cannot change the answer."""
     now, then, widths = _optimum_values(f), _optimum_values(before), _widths(f)
-    moves = [abs(now[k] - then[k]) / widths[k] if widths[k] > 0 else float("inf")
+    scale = {k: max(w, AUTO_PRECISION * abs(now.get(k, 0.0))) for k, w in widths.items()}
+    moves = [abs(now[k] - then[k]) / scale[k] if scale[k] > 0 else float("inf")
              for k in widths if k in now and k in then]
     return max(moves, default=0.0)
 

@@ -131,6 +131,12 @@ def test_precision_rule_settles_a_material_known_to_a_fraction_of_its_value():
     assert pipeline._settled(_fit(0.342, 0.0009, 0.91), None).endswith("under 0.3%")
     assert pipeline._settled(_fit(0.342, 0.0011, 0.91), None) is None
     assert pipeline._settled(_fit(0.342 + 2 * 0.0009, 0.0009, 0.91), _fit(0.342, 0.0009, 0.91)) is None
+    # diffuse_spot's floor (reports/diffuse_spot/fit.json, spp_auto.stages): K_D 0.15915707 at 64 spp, 0.15915348 at
+    # 128 with a 68% width of 1.79e-6, i.e. two widths but 7.5e-3 of AUTO_PRECISION * K_D (4.77e-4): the drift is
+    # measured against the larger of the two, so a move far below the asked precision does not hold the run
+    floor = _fit(0.15915348, 1.7927e-6, 0.9995)
+    assert pipeline._drift(floor, _fit(0.15915707, 2.3237e-6, 0.9992)) == pytest.approx(3.59e-6 / (0.003 * 0.15915348))
+    assert pipeline._settled(floor, _fit(0.15915707, 2.3237e-6, 0.9992)).endswith("under 0.3%")
 
 
 def test_noise_share_counts_the_pixels_that_fix_each_parameter():
