@@ -63,6 +63,8 @@ AUTO_BATCHES = 8  # batches of each doubling's new reference (its own noise esti
 AUTO_NOISE_SHARE = 0.10  # a material is settled when the noise explains under this share of the residual variance
 AUTO_WIDTH_CHANGE = 0.10  # ... or when its 68% widths moved by less than this fraction over the last doubling
 AUTO_DRIFT = 1.0  # ... and, either way, its optimum moved by less than this many of its 68% widths (the drift guard)
+AUTO_DRIFT_WINDOW = 2  # ... over each of this many last doublings; the width rule needs them all (one small move
+# can be chance: conductor_copper_directional's n moved 2.9, 0.15, 3.4 widths over its doublings from 64 spp)
 AUTO_PRECISION = 0.003  # ... or when every 68% width is under this fraction of its value (K_D = rho/pi within 0.5%
 # at over 3 sd: a noise-limited material known to that precision cannot change its answer by more samples)
 AUTO_WIDTH_PARAMS = ("k_d.g", "k_s.g", "n")
@@ -428,16 +430,21 @@ def _drift(f: FitResult, before: FitResult) -> float:
     return max(moves, default=0.0)
 
 
-def _settled(f: FitResult, before: FitResult | None) -> str | None:
+def _settled(f: FitResult, history: list[FitResult] | FitResult | None) -> str | None:
     """Why one more doubling of spp would not change this material's fit, or None when it might: the noise is
     under AUTO_NOISE_SHARE of the fit's information on each of K_D, K_S and n (fitting.noise_shares: the share of
     var_p in var_p + sigma_model^2, weighted by the pixels that fix that parameter), or every 68% width
-    moved by less than AUTO_WIDTH_CHANGE since the last doubling (the widths no longer follow the noise); and in
-    either case, after the first doubling, the optimum moved by less than AUTO_DRIFT of its 68% widths (the drift
-    guard: the widths can settle while the optimum still moves with the noise's share of the weights). A material
-    whose every 68% width is under AUTO_PRECISION of its value is settled as well: a noise-limited one (Phong
-    exact) is then known to the precision its K_D = rho/pi check asks, and would otherwise take the run to the cap."""
-    drift = _drift(f, before) if before is not None else 0.0
+    moved by less than AUTO_WIDTH_CHANGE since the last doubling (the widths no longer follow the noise) with
+    AUTO_DRIFT_WINDOW doublings behind it; and in either case the optimum moved by less than AUTO_DRIFT of its 68%
+    widths over each of the last AUTO_DRIFT_WINDOW doublings it has (the drift guard: the widths can settle while
+    the optimum still moves with the noise's share of the weights). A material whose every 68% width is under
+    AUTO_PRECISION of its value is settled as well: a noise-limited one (Phong exact) is then known to the
+    precision its K_D = rho/pi check asks, and would otherwise take the run to the cap.
+    history: this material's fits at the earlier doublings, oldest first (a single fit: the last one)."""
+    history = [] if history is None else [history] if isinstance(history, FitResult) else list(history)
+    chain = (history + [f])[-(AUTO_DRIFT_WINDOW + 1):]
+    drift = max((_drift(b, a) for a, b in zip(chain, chain[1:])), default=0.0)
+    before = history[-1] if history else None
     if drift >= AUTO_DRIFT:
         return None
     now, values = _widths(f), _optimum_values(f)
@@ -449,13 +456,14 @@ def _settled(f: FitResult, before: FitResult | None) -> str | None:
     if rel and max(rel.values()) < AUTO_PRECISION:
         return ("68% widths " + ", ".join(f"{k.split('.')[0].upper()} {100 * r:.2g}%" for k, r in rel.items())
                 + f" of the values, under {100 * AUTO_PRECISION:g}%")
-    if before is None:
+    if len(chain) <= AUTO_DRIFT_WINDOW:
         return None
     then = _widths(before)
     if not now or set(now) != set(then):
         return None
     moved = max(abs(now[k] - then[k]) / then[k] if then[k] > 0 else float("inf") for k in now)
-    return (f"68% widths moved {100 * moved:.1f}% and the optimum {drift:.2f} widths over the last doubling"
+    return (f"68% widths moved {100 * moved:.1f}% over the last doubling and the optimum at most {drift:.2f}"
+            f" widths over each of the last {AUTO_DRIFT_WINDOW}"
             if moved < AUTO_WIDTH_CHANGE else None)
 
 
@@ -473,7 +481,7 @@ def auto_reference(scene: Scene, config: ValidateConfig, exclude: np.ndarray | N
     opts = config.reference
     texture = texture_evaluator(scene, opts.variant)
     basis = None if config.caster.supersample == "auto" else _basis(scene, None, config.caster, texture)
-    parts, stages, before, rule = [], [], {}, None
+    parts, stages, history, rule = [], [], [], None
     # the doublings decide with the optimum and Laplace widths; the posterior runs once, on the final reference
     stage_config = dataclasses.replace(config, fit=dataclasses.replace(config.fit, posterior=False))
     while True:
@@ -489,7 +497,7 @@ def auto_reference(scene: Scene, config: ValidateConfig, exclude: np.ndarray | N
         run = fit_scene(scene, ref, integrator, stage_config, exclude, progress, basis=basis, texture=texture,
                         centres=centres, family=False)
         basis = (run.basis, run.adaptive) if config.caster.supersample != "auto" else None
-        why = {n: _settled(f, before.get(n)) for n, f in run.fits.items()}
+        why = {n: _settled(f, [h[n] for h in history if n in h]) for n, f in run.fits.items()}
         spp = int(ref.meta["spp"])
         stages.append({"spp": spp, "render_seconds": part.meta.get("render_seconds", 0.0)
                        if part.meta.get("cache") != "hit" else 0.0, "seconds": time.perf_counter() - t0,
@@ -508,7 +516,7 @@ def auto_reference(scene: Scene, config: ValidateConfig, exclude: np.ndarray | N
             rule = (f"--max-spp {opts.max_spp} reached; not settled: "
                     + ", ".join(n for n, w in why.items() if not w))
             break
-        before = run.fits
+        history = (history + [run.fits])[-AUTO_DRIFT_WINDOW:]
     # the last doubling's fits are the final ones: each adds its posterior and the model family, nothing is refitted
     t_final = time.perf_counter()
     run = fit_scene(scene, ref, integrator, config, exclude, progress, basis=basis or (run.basis, run.adaptive),
@@ -517,7 +525,7 @@ def auto_reference(scene: Scene, config: ValidateConfig, exclude: np.ndarray | N
     return ref, integrator, run, {"spp": spp, "max_spp": opts.max_spp, "rule": rule, "stages": stages,
                                   "noise_share": AUTO_NOISE_SHARE, "width_change": AUTO_WIDTH_CHANGE,
                                   "precision": AUTO_PRECISION,
-                                  "drift": AUTO_DRIFT}
+                                  "drift": AUTO_DRIFT, "drift_window": AUTO_DRIFT_WINDOW}
 
 
 def fit(scene_path: str, config: ValidateConfig = ValidateConfig(), progress: Progress | None = None) -> FitRun:

@@ -114,13 +114,34 @@ def test_settle_rule_waits_while_the_optimum_drifts():
     when its optimum stayed within AUTO_DRIFT of its 68% width: the default scene's walls moved K_D 0.342 -> 0.345
     -> 0.350 between doublings with widths ~0.003 (issue 16), i.e. ~1-1.7 widths per doubling, and must not stop."""
     before = _fit(0.342, 0.0030, 0.5)
-    assert pipeline._settled(_fit(0.3425, 0.0029, 0.5), before).startswith("68% widths moved 3.3%")
-    assert pipeline._settled(_fit(0.342 + 1.5 * 0.0029, 0.0029, 0.5), before) is None
+    earlier = _fit(0.3418, 0.0031, 0.5)
+    assert pipeline._settled(_fit(0.3425, 0.0029, 0.5), [earlier, before]).startswith("68% widths moved 3.3%")
+    assert pipeline._settled(_fit(0.342 + 1.5 * 0.0029, 0.0029, 0.5), [earlier, before]) is None
+    # the width rule needs AUTO_DRIFT_WINDOW = 2 doublings behind it: one small move may be chance
+    assert pipeline._settled(_fit(0.3425, 0.0029, 0.5), before) is None
     # the noise-share rule (noise 5% of the information on K_D) is guarded the same way after the first doubling
     assert pipeline._settled(_fit(0.342, 0.0030, 0.05), None).startswith("noise K_D 5%")
     assert pipeline._settled(_fit(0.3425, 0.0020, 0.05), before).startswith("noise K_D 5%")
     assert pipeline._settled(_fit(0.342 + 1.5 * 0.0020, 0.0020, 0.05), before) is None
     assert pipeline._settled(_fit(0.342, 0.0030, 0.11), None) is None  # over AUTO_NOISE_SHARE
+
+
+def test_drift_guard_looks_at_the_last_two_doublings():
+    """conductor_copper_directional at 320x240 (its fit.json's spp_auto.stages, when the guard looked at one
+    doubling): n 60.176, 61.326, 61.265 at 64, 128 and 256 spp with 68% widths 0.3925, 0.3949, 0.3973 and K_S's
+    noise share 11.7%. The last move is 0.061 / 0.3973 = 0.15 widths and the widths moved 0.6%, which settled it at
+    256 spp with n 61.27 where the fixed 2048-spp run reads 63.51 (the optimum moved 1.36 and 0.59 over the next two
+    doublings). The move before, 1.15 / 0.3949 = 2.9 widths, is over AUTO_DRIFT: with the window of two it is not
+    settled; with two small moves it is."""
+    assert pipeline.AUTO_DRIFT_WINDOW == 2 and pipeline.AUTO_DRIFT == 1.0
+    seq = [_fit(60.176, 0.3925, 0.3882), _fit(61.326, 0.3949, 0.2735)]
+    last = _fit(61.265, 0.3973, 0.1169)
+    assert pipeline._drift(last, seq[-1]) == pytest.approx(0.061 / 0.3973, rel=1e-9)
+    assert pipeline._drift(seq[1], seq[0]) == pytest.approx(1.15 / 0.3949, rel=1e-9)
+    assert pipeline._settled(last, seq) is None
+    calm = [_fit(61.2, 0.3925, 0.3882), _fit(61.326, 0.3949, 0.2735)]  # moves of 0.32 and 0.15 widths
+    assert pipeline._settled(last, calm) == ("68% widths moved 0.6% over the last doubling and the optimum at most 0.32 widths over each"
+                                          " of the last 2")
 
 
 def test_precision_rule_settles_a_material_known_to_a_fraction_of_its_value():
