@@ -21,9 +21,9 @@
     </sensor>
     <bsdf type="twosided" id="walls">
         <bsdf type="phongval_phong">
-            <rgb name="k_d" value="0.19593962553505048, 0.1955998862730727, 0.19434500395044513" />
-            <rgb name="k_s" value="0.003476050014625514, 0.005072593244643589, 0.009911349511535026" />
-            <float name="n" value="6.457503947940256" />
+            <rgb name="k_d" value="0.19612629308671065, 0.19579679848124643, 0.1945968469845932" />
+            <rgb name="k_s" value="0.0036161453429814834, 0.005200285413905494, 0.00996558006720413" />
+            <float name="n" value="7.052224289855334" />
             <string name="variant" value="classic" />
         </bsdf>
     </bsdf>
@@ -35,9 +35,9 @@
         <ref id="walls" />
     </shape>
     <bsdf type="phongval_phong" id="plastic">
-        <rgb name="k_d" value="0.07213770571581016, 0.096350482694681, 0.16893831077721566" />
-        <rgb name="k_s" value="0.12320941982100839, 0.12765583233589284, 0.14131332495541782" />
-        <float name="n" value="12.620367773333738" />
+        <rgb name="k_d" value="0.07216535530645483, 0.0963778036916369, 0.16900555705539275" />
+        <rgb name="k_s" value="0.12386267483071162, 0.1282267433900357, 0.14150498974928974" />
+        <float name="n" value="12.713909097931559" />
         <string name="variant" value="classic" />
     </bsdf>
     <shape type="sphere" id="ball">

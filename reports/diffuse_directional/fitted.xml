@@ -20,7 +20,7 @@
         </film>
     </sensor>
     <bsdf type="phongval_phong" id="floor_white">
-        <rgb name="k_d" value="0.15915489726596674, 0.15915489728409124, 0.15915489728409124" />
+        <rgb name="k_d" value="0.1591549386861905, 0.1591549386863481, 0.1591549386863481" />
         <rgb name="k_s" value="0.0, 0.0, 0.0" />
         <float name="n" value="1.0" />
         <string name="variant" value="classic" />
@@ -33,9 +33,9 @@
         <ref id="floor_white" />
     </shape>
     <bsdf type="phongval_phong" id="clay">
-        <rgb name="k_d" value="0.25463556691749817, 0.0954882342545357, 0.0954882342545357" />
-        <rgb name="k_s" value="1.2304105136885722e-05, 4.721166264268905e-06, 4.721166264268905e-06" />
-        <float name="n" value="0.6373677637103532" />
+        <rgb name="k_d" value="0.2546465644765265, 0.09549242102940983, 0.09549242102940983" />
+        <rgb name="k_s" value="0.0, 0.0, 0.0" />
+        <float name="n" value="1.0" />
         <string name="variant" value="classic" />
     </bsdf>
     <shape type="sphere" id="ball">

@@ -20,7 +20,7 @@
         </film>
     </sensor>
     <bsdf type="phongval_phong" id="floor_white">
-        <rgb name="k_d" value="0.1591550499087564, 0.15915505078460876, 0.15915505013537332" />
+        <rgb name="k_d" value="0.15915559846292796, 0.1591555992823417, 0.15915560216900196" />
         <rgb name="k_s" value="0.0, 0.0, 0.0" />
         <float name="n" value="1.0" />
         <string name="variant" value="classic" />
@@ -33,9 +33,9 @@
         <ref id="floor_white" />
     </shape>
     <bsdf type="phongval_phong" id="clay">
-        <rgb name="k_d" value="0.22280439310395933, 0.15914601128040742, 0.09548769695190101" />
-        <rgb name="k_s" value="1.1906256545605771e-05, 8.49634685385752e-06, 4.988818477745296e-06" />
-        <float name="n" value="0.33814967618380093" />
+        <rgb name="k_d" value="0.22282011724658257, 0.15915716673377842, 0.09549436508446688" />
+        <rgb name="k_s" value="0.0, 0.0, 0.0" />
+        <float name="n" value="1.0" />
         <string name="variant" value="classic" />
     </bsdf>
     <shape type="sphere" id="ball">

@@ -20,7 +20,7 @@
         </film>
     </sensor>
     <bsdf type="phongval_phong" id="floor_white">
-        <rgb name="k_d" value="0.1591533779370822, 0.15915337793832515, 0.15915337793800954" />
+        <rgb name="k_d" value="0.15915348002913196, 0.15915348002719246, 0.15915348002862229" />
         <rgb name="k_s" value="0.0, 0.0, 0.0" />
         <float name="n" value="1.0" />
         <string name="variant" value="classic" />
@@ -33,9 +33,9 @@
         <ref id="floor_white" />
     </shape>
     <bsdf type="phongval_phong" id="clay">
-        <rgb name="k_d" value="0.06365707066726546, 0.19097117609865236, 0.12731411396235257" />
-        <rgb name="k_s" value="4.613251070340019e-06, 1.3873321099322188e-05, 9.256210821333197e-06" />
-        <float name="n" value="0.4227438849265482" />
+        <rgb name="k_d" value="0.06366144806025412, 0.19098428584141777, 0.12732286286649636" />
+        <rgb name="k_s" value="0.0, 0.0, 0.0" />
+        <float name="n" value="1.0" />
         <string name="variant" value="classic" />
     </bsdf>
     <shape type="sphere" id="ball">

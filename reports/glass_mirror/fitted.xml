@@ -20,7 +20,7 @@
         </film>
     </sensor>
     <bsdf type="phongval_phong" id="floor_white">
-        <rgb name="k_d" value="0.16251909550538082, 0.16160547465457478, 0.16067468612687286" />
+        <rgb name="k_d" value="0.16254900745623765, 0.16161778147237918, 0.16067907789942576" />
         <rgb name="k_s" value="0.0, 0.0, 0.0" />
         <float name="n" value="1.0" />
         <string name="variant" value="classic" />
@@ -35,9 +35,9 @@
     <bsdf type="dielectric" id="glass" />
     <bsdf type="conductor" id="mirror" />
     <bsdf type="phongval_phong" id="clay">
-        <rgb name="k_d" value="0.17018324458769635, 0.12202433306846035, 0.07348561932033444" />
-        <rgb name="k_s" value="0.014156711548287413, 0.010044589870015922, 0.0059883041184751774" />
-        <float name="n" value="0.5121452534428083" />
+        <rgb name="k_d" value="0.17025871459020717, 0.12207464702255261, 0.07351677693147586" />
+        <rgb name="k_s" value="0.014385268407458452, 0.010207841276705433, 0.006085365023740319" />
+        <float name="n" value="0.5367045731342883" />
         <string name="variant" value="classic" />
     </bsdf>
     <shape type="sphere" id="glass_ball">

@@ -18,7 +18,7 @@
         </film>
     </sensor>
     <bsdf type="phongval_phong" id="floor_white">
-        <rgb name="k_d" value="0.1591548616463642, 0.15915486161475678, 0.15915486153054584" />
+        <rgb name="k_d" value="0.15915551075970835, 0.15915551074446582, 0.1591555107028579" />
         <rgb name="k_s" value="0.0, 0.0, 0.0" />
         <float name="n" value="1.0" />
         <string name="variant" value="classic" />
@@ -31,9 +31,9 @@
         <ref id="floor_white" />
     </shape>
     <bsdf type="phongval_phong" id="plastic">
-        <rgb name="k_d" value="0.08578725258347197, 0.1146469005646011, 0.20122893117446308" />
-        <rgb name="k_s" value="0.15345965947556336, 0.15617272407027286, 0.16430691925717467" />
-        <float name="n" value="19.845318660804715" />
+        <rgb name="k_d" value="0.08581215872393727, 0.11468993549219046, 0.20139620862821125" />
+        <rgb name="k_s" value="0.1535715054648291, 0.15626524089379618, 0.1642286080887304" />
+        <float name="n" value="19.88183211787026" />
         <string name="variant" value="classic" />
     </bsdf>
     <shape type="sphere" id="ball">

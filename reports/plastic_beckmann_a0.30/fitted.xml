@@ -18,7 +18,7 @@
         </film>
     </sensor>
     <bsdf type="phongval_phong" id="floor_white">
-        <rgb name="k_d" value="0.1591548615809374, 0.1591548615732044, 0.1591548617211076" />
+        <rgb name="k_d" value="0.15915551073309603, 0.15915551071686962, 0.15915551078999082" />
         <rgb name="k_s" value="0.0, 0.0, 0.0" />
         <float name="n" value="1.0" />
         <string name="variant" value="classic" />
@@ -31,9 +31,9 @@
         <ref id="floor_white" />
     </shape>
     <bsdf type="phongval_phong" id="plastic">
-        <rgb name="k_d" value="0.07417430368255266, 0.09965819240821662, 0.1761149794070004" />
-        <rgb name="k_s" value="0.0420454652640087, 0.044751574563213006, 0.05286267207455006" />
-        <float name="n" value="2.945257658297263" />
+        <rgb name="k_d" value="0.07426253527580069, 0.09977742738644833, 0.176411330680528" />
+        <rgb name="k_s" value="0.04210650747945213, 0.044777838087425206, 0.052665776866894165" />
+        <float name="n" value="2.9754074477524526" />
         <string name="variant" value="classic" />
     </bsdf>
     <shape type="sphere" id="ball">

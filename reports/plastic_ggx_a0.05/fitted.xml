@@ -18,7 +18,7 @@
         </film>
     </sensor>
     <bsdf type="phongval_phong" id="floor_white">
-        <rgb name="k_d" value="0.15915486165982995, 0.1591548616467592, 0.15915486154307948" />
+        <rgb name="k_d" value="0.15915486166314063, 0.15915486165007034, 0.15915486154638991" />
         <rgb name="k_s" value="0.0, 0.0, 0.0" />
         <float name="n" value="1.0" />
         <string name="variant" value="classic" />
@@ -31,9 +31,9 @@
         <ref id="floor_white" />
     </shape>
     <bsdf type="phongval_phong" id="plastic">
-        <rgb name="k_d" value="0.08975774494070778, 0.11902382583751757, 0.2068238613264591" />
-        <rgb name="k_s" value="1.1536357041099432, 1.1565897201917736, 1.1654153363414779" />
-        <float name="n" value="228.94995286794685" />
+        <rgb name="k_d" value="0.08975774476263237, 0.11902382568256718, 0.20682386112598944" />
+        <rgb name="k_s" value="1.153635662959923, 1.1565896685796568, 1.1654153021763962" />
+        <float name="n" value="228.9499388133597" />
         <string name="variant" value="classic" />
     </bsdf>
     <shape type="sphere" id="ball">

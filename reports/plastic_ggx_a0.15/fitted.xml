@@ -18,7 +18,7 @@
         </film>
     </sensor>
     <bsdf type="phongval_phong" id="floor_white">
-        <rgb name="k_d" value="0.15915486161928996, 0.1591548615569804, 0.15915486156506017" />
+        <rgb name="k_d" value="0.1591555107473508, 0.15915551072142375, 0.15915551070349698" />
         <rgb name="k_s" value="0.0, 0.0, 0.0" />
         <float name="n" value="1.0" />
         <string name="variant" value="classic" />
@@ -31,9 +31,9 @@
         <ref id="floor_white" />
     </shape>
     <bsdf type="phongval_phong" id="plastic">
-        <rgb name="k_d" value="0.07876912672959438, 0.10445884361271975, 0.18152965235058013" />
-        <rgb name="k_s" value="0.12718615322286211, 0.12949132504265856, 0.1364038497624355" />
-        <float name="n" value="22.442478167605373" />
+        <rgb name="k_d" value="0.07876627826540798, 0.10446495816182237, 0.1816003256242996" />
+        <rgb name="k_s" value="0.1267895486332675, 0.12910076501626386, 0.1359678758094454" />
+        <float name="n" value="22.3320586507764" />
         <string name="variant" value="classic" />
     </bsdf>
     <shape type="sphere" id="ball">

@@ -18,7 +18,7 @@
         </film>
     </sensor>
     <bsdf type="phongval_phong" id="floor_white">
-        <rgb name="k_d" value="0.15915486160810302, 0.15915486159994743, 0.15915486152874142" />
+        <rgb name="k_d" value="0.1591555107431591, 0.1591555107225988, 0.1591555106955889" />
         <rgb name="k_s" value="0.0, 0.0, 0.0" />
         <float name="n" value="1.0" />
         <string name="variant" value="classic" />
@@ -31,9 +31,9 @@
         <ref id="floor_white" />
     </shape>
     <bsdf type="phongval_phong" id="plastic">
-        <rgb name="k_d" value="0.06132431738083463, 0.08138778931101076, 0.1415813017001798" />
-        <rgb name="k_s" value="0.03150633368070972, 0.033735490960443024, 0.040418442596871135" />
-        <float name="n" value="3.484890339248367" />
+        <rgb name="k_d" value="0.06139443846063358, 0.08147978615158051, 0.14179231481294943" />
+        <rgb name="k_s" value="0.031577800788168575, 0.0337840994805145, 0.04032105637698848" />
+        <float name="n" value="3.5285410405950404" />
         <string name="variant" value="classic" />
     </bsdf>
     <shape type="sphere" id="ball">

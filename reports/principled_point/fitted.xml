@@ -18,7 +18,7 @@
         </film>
     </sensor>
     <bsdf type="phongval_phong" id="floor_white">
-        <rgb name="k_d" value="0.15915505021722318, 0.159155048391863, 0.1591550470024881" />
+        <rgb name="k_d" value="0.15915559810850374, 0.159155600559297, 0.15915559836340804" />
         <rgb name="k_s" value="0.0, 0.0, 0.0" />
         <float name="n" value="1.0" />
         <string name="variant" value="classic" />
@@ -31,9 +31,9 @@
         <ref id="floor_white" />
     </shape>
     <bsdf type="phongval_phong" id="principled">
-        <rgb name="k_d" value="0.19652258269811204, 0.07483607083084554, 0.050498892737471844" />
-        <rgb name="k_s" value="0.7949607287165441, 0.35116139783771266, 0.2623970273289286" />
-        <float name="n" value="25.123252039047923" />
+        <rgb name="k_d" value="0.19652769907736467, 0.07483711591408293, 0.05049940934358491" />
+        <rgb name="k_s" value="0.7947120865309539, 0.3511266678800862, 0.2623794456637871" />
+        <float name="n" value="25.136122028213173" />
         <string name="variant" value="classic" />
     </bsdf>
     <shape type="sphere" id="ball">

@@ -20,9 +20,9 @@
         </film>
     </sensor>
     <bsdf type="phongval_phong" id="floor_white">
-        <rgb name="k_d" value="0.17337722856143103, 0.17337713021939236, 0.17337683164469966" />
-        <rgb name="k_s" value="1.262887453773911, 1.262995469059655, 1.2633152788302415" />
-        <float name="n" value="3.3687342989149305" />
+        <rgb name="k_d" value="0.17337722852502738, 0.17337713018223433, 0.17337683160855863" />
+        <rgb name="k_s" value="1.2628830928490022, 1.262991108235494, 1.2633109164552065" />
+        <float name="n" value="3.3687325064573996" />
         <string name="variant" value="classic" />
     </bsdf>
     <shape type="rectangle" id="floor">
@@ -33,9 +33,9 @@
         <ref id="floor_white" />
     </shape>
     <bsdf type="phongval_phong" id="gold">
-        <rgb name="k_d" value="0.13874148571203754, 0.1152053403370958, 0.04821497302434936" />
-        <rgb name="k_s" value="1.7899606182935932, 1.4873446232041245, 0.6055269422126067" />
-        <float name="n" value="15.83364509321743" />
+        <rgb name="k_d" value="0.13874148752002785, 0.11520534181176459, 0.04821497363570852" />
+        <rgb name="k_s" value="1.789960642476858, 1.4873446414489508, 0.605526948930795" />
+        <float name="n" value="15.833645494338134" />
         <string name="variant" value="classic" />
     </bsdf>
     <shape type="sphere" id="ball">

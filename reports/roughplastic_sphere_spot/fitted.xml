@@ -20,7 +20,7 @@
         </film>
     </sensor>
     <bsdf type="phongval_phong" id="floor_white">
-        <rgb name="k_d" value="0.15915486163927037, 0.15915486160766376, 0.15915486152345248" />
+        <rgb name="k_d" value="0.15915551075970832, 0.15915551074446585, 0.15915551070285788" />
         <rgb name="k_s" value="0.0, 0.0, 0.0" />
         <float name="n" value="1.0" />
         <string name="variant" value="classic" />
@@ -33,9 +33,9 @@
         <ref id="floor_white" />
     </shape>
     <bsdf type="phongval_phong" id="blue_plastic">
-        <rgb name="k_d" value="0.08578725254468456, 0.11464690044533615, 0.2012289311121051" />
-        <rgb name="k_s" value="0.15345965747714652, 0.15617272240102126, 0.16430691755161392" />
-        <float name="n" value="19.845318320780617" />
+        <rgb name="k_d" value="0.08581215875402796, 0.1146899355232301, 0.20139620866159932" />
+        <rgb name="k_s" value="0.15357150585948467, 0.15626524128773206, 0.16422860848136478" />
+        <float name="n" value="19.88183223316797" />
         <string name="variant" value="classic" />
     </bsdf>
     <shape type="sphere" id="ball">

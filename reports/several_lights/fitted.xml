@@ -18,7 +18,7 @@
         </film>
     </sensor>
     <bsdf type="phongval_phong" id="floor_white">
-        <rgb name="k_d" value="0.15915486384267452, 0.15915486323753356, 0.1591548634474179" />
+        <rgb name="k_d" value="0.15915486617568173, 0.15915486594340097, 0.15915486604300716" />
         <rgb name="k_s" value="0.0, 0.0, 0.0" />
         <float name="n" value="1.0" />
         <string name="variant" value="classic" />
@@ -31,15 +31,15 @@
         <ref id="floor_white" />
     </shape>
     <bsdf type="phongval_phong" id="clay">
-        <rgb name="k_d" value="0.2228157105597664, 0.15915409895758034, 0.09549245002233109" />
+        <rgb name="k_d" value="0.2228161599081218, 0.15915439947752202, 0.09549264252947828" />
         <rgb name="k_s" value="0.0, 0.0, 0.0" />
         <float name="n" value="1.0" />
         <string name="variant" value="classic" />
     </bsdf>
     <bsdf type="phongval_phong" id="plastic">
-        <rgb name="k_d" value="0.05877811359354677, 0.14731875982172962, 0.08829066942313393" />
-        <rgb name="k_s" value="0.3452636405266397, 0.35891758334099516, 0.34981761573337866" />
-        <float name="n" value="50.65663229834628" />
+        <rgb name="k_d" value="0.05878274650583868, 0.1473476015732067, 0.08829885507088171" />
+        <rgb name="k_s" value="0.34560117093360865, 0.3593622393107159, 0.3502120235016466" />
+        <float name="n" value="50.732794442920884" />
         <string name="variant" value="classic" />
     </bsdf>
     <shape type="sphere" id="left">
