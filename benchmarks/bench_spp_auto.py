@@ -62,7 +62,16 @@ def main(argv=None) -> int:
         rec = da["spp_auto"]
         print(f"{label}: --spp auto {wa:.1f} s (stopped at {rec['spp']} spp: {rec['rule']}), --spp "
               f"{args.fixed_spp} {wf:.1f} s: {wf / wa:.2f}x faster")
-        print("  doublings: " + ", ".join(f"{st['spp']} spp {st['seconds']:.1f} s" for st in rec["stages"]))
+        print("  doublings: " + ", ".join(f"{st['spp']} spp {st['seconds']:.1f} s" for st in rec["stages"])
+              + f"; the final posteriors and family {rec['stages'][-1].get('final_seconds', 0.0):.1f} s; Mitsuba "
+              f"{sum(st['render_seconds'] for st in rec['stages']):.1f} s in all")
+        # the bound: both runs do the work after the reference, so a run whose reference cost nothing would take
+        # at least that long (fit.json's timings of the fixed run: its stages, wall time outside them aside)
+        t = df["timings"]
+        after = t["correspondence_s"] + t["raycast_and_fit_s"] + t["analysis_and_report_s"]
+        print(f"  fixed run: reference {t['reference_s']:.1f} s (Mitsuba {df['reference']['render_seconds']:.1f} s),"
+              f" correspondence, fits and report {after:.1f} s of {wf:.1f} s: a free reference would make it at"
+              f" most {wf / after:.2f}x faster")
         for name, a in da["materials"].items():
             f = df["materials"].get(name)
             if f is None:
