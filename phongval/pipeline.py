@@ -25,7 +25,7 @@ import subprocess
 import tempfile
 import time
 from dataclasses import dataclass, field
-from typing import Callable
+from typing import Callable, Sequence
 
 import numpy as np
 
@@ -430,7 +430,7 @@ def _drift(f: FitResult, before: FitResult) -> float:
     return max(moves, default=0.0)
 
 
-def _settled(f: FitResult, history: list[FitResult] | FitResult | None) -> str | None:
+def _settled(f: FitResult, history: Sequence[FitResult] = ()) -> str | None:
     """Why one more doubling of spp would not change this material's fit, or None when it might: the noise is
     under AUTO_NOISE_SHARE of the fit's information on each of K_D, K_S and n (fitting.noise_shares: the share of
     var_p in var_p + sigma_model^2, weighted by the pixels that fix that parameter), or every 68% width
@@ -440,11 +440,9 @@ def _settled(f: FitResult, history: list[FitResult] | FitResult | None) -> str |
     the optimum still moves with the noise's share of the weights). A material whose every 68% width is under
     AUTO_PRECISION of its value is settled as well: a noise-limited one (Phong exact) is then known to the
     precision its K_D = rho/pi check asks, and would otherwise take the run to the cap.
-    history: this material's fits at the earlier doublings, oldest first (a single fit: the last one)."""
-    history = [] if history is None else [history] if isinstance(history, FitResult) else list(history)
-    chain = (history + [f])[-(AUTO_DRIFT_WINDOW + 1):]
+    history: this material's fits at the earlier doublings, oldest first."""
+    chain = [*history, f][-(AUTO_DRIFT_WINDOW + 1):]
     drift = max((_drift(b, a) for a, b in zip(chain, chain[1:])), default=0.0)
-    before = history[-1] if history else None
     if drift >= AUTO_DRIFT:
         return None
     now, values = _widths(f), _optimum_values(f)
@@ -458,7 +456,7 @@ def _settled(f: FitResult, history: list[FitResult] | FitResult | None) -> str |
                 + f" of the values, under {100 * AUTO_PRECISION:g}%")
     if len(chain) <= AUTO_DRIFT_WINDOW:
         return None
-    then = _widths(before)
+    then = _widths(chain[-2])
     if not now or set(now) != set(then):
         return None
     moved = max(abs(now[k] - then[k]) / then[k] if then[k] > 0 else float("inf") for k in now)
