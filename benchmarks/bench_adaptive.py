@@ -35,7 +35,7 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     w, h = (int(v) for v in args.resolution.split("x"))
     from phongval.adaptive import adaptive_basis
-    from phongval.fitting import noise_variance
+    from phongval.noise import noise_variance
     from phongval.raycast import RayCaster
     from phongval.reference import render_reference
     from phongval.scene import load_scene

@@ -1,5 +1,5 @@
 """The model family's cost in the Phong basis: `compute_basis` with the half-vector terms (1 - N.H and V.H per
-specular sample and light, float32, phongval.family) against the classic-only basis (half=False), the same scene,
+specular sample and light, float32, phongval.fitting.family) against the classic-only basis (half=False), the same scene,
 RayCaster and k in the same run, interleaved. Prints the medians and ranges of the wall time, the bytes the basis
 holds (its arrays' nbytes) and the peak of numpy allocations during the call (tracemalloc), and each ratio
 family / classic (target: time within ~1.1x). Also the float32 rounding of 1 - N.H: the largest relative error of

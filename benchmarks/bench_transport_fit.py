@@ -1,4 +1,4 @@
-"""Benchmark of the transport-aware fit (phongval.transport_fit) on the default scene, beside the caster's fit.
+"""Benchmark of the transport-aware fit (phongval.fitting.transport) on the default scene, beside the caster's fit.
 
     PYTHONPATH=. python benchmarks/bench_transport_fit.py [--resolution 80x60] [--spp 4] [--ref-spp 256]
         [--steps 1000] [--ad]
@@ -87,7 +87,7 @@ def main(argv=None) -> int:
     w, h = (int(v) for v in args.resolution.lower().split("x"))
 
     from phongval import pipeline
-    from phongval.transport_fit import PARAMS, TransportFitOptions, caster_comparison, transport_fit
+    from phongval.fitting.transport import PARAMS, TransportFitOptions, caster_comparison, transport_fit
 
     cfg = pipeline.ValidateConfig(scene=pipeline.SceneOptions(resolution=(w, h)),
                                   reference=pipeline.ReferenceOptions(spp=args.ref_spp, batches=8,

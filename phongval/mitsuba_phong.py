@@ -20,7 +20,7 @@ Parameters (XML or ``mi.load_dict``):
 - ``sampling_n``, ``sampling_weight`` (optional, default -1: follow the parameters): importance sampling frozen at
   the exponent ``sampling_n`` and the lobe probability ``sampling_weight`` (``pdf`` returns the density drawn from,
   so renders stay unbiased). With them fixed, a render at a fixed seed traces the same paths whatever k_d, k_s and
-  n are, so it is a smooth function of them (phongval.transport_fit differentiates it by finite differences);
+  n are, so it is a smooth function of them (phongval.fitting.transport differentiates it by finite differences);
 - ``variant``:
   - ``classic``: the caster's Phong, above;
   - ``normalized``: energy-conserving (Lafortune & Willems 1994): k_d and k_s are albedos and
@@ -144,7 +144,7 @@ def _plugin_class(m):  # a class factory: its length is the plugin class's metho
             self.k_d = props.get_unbounded_texture("k_d", 0.5)
             self.k_s = props.get_unbounded_texture("k_s", 0.0)
             self.n = m.Float(n)
-            # sampling frozen at given values (phongval.transport_fit): the sampled paths then do not depend on
+            # sampling frozen at given values (phongval.fitting.transport): the sampled paths then do not depend on
             # the parameters, so a fixed-seed render is a smooth function of k_d, k_s and n; -1 follows them
             self.sampling_n = m.Float(float(props.get("sampling_n", -1.0)))
             self.sampling_weight = m.Float(float(props.get("sampling_weight", -1.0)))

@@ -34,9 +34,11 @@ from .adaptive import adaptive_basis
 from .analysis import exact_split, flip_map, local_pairs, material_departure, pixel_angles
 from .envmap import DEFAULT_ENV_LIGHTS
 from .errors import InputError, OutputError, PhongvalError, SceneError
-from .family import fit_family, fresnel_f0, view_angles
-from .fitting import (FitConfig, FitResult, fit_material, laplace_widths, material_data, material_variance,
-                      with_posterior)
+from .fitting.family import fit_family, fresnel_f0, view_angles
+from .fitting.config import FitConfig
+from .fitting.fit import FitResult, fit_material, with_posterior
+from .fitting.posterior import laplace_widths
+from .fitting.data import material_data, material_variance
 from .imageio import atomic_path, check_output, deferred_interrupt
 from .lighting import lighting_error
 from .lobe import (directional_albedo, intrinsic_fits, lobe_residual, lobe_slices, observed_ranges, phong_lobe_from_params,
@@ -51,7 +53,7 @@ from .scene import SPOT_FALLOFFS, PhongParams, Scene, file_digest, load_scene, r
 from .shading import Basis, compute_basis
 from .spp_figure import spp_context
 from .textures import TextureEvaluator, texture_evaluator
-from .transport_fit import TransportFitOptions, caster_comparison, distance_sentence, transport_fit
+from .fitting.transport import TransportFitOptions, caster_comparison, distance_sentence, transport_fit
 
 __all__ = ["SceneOptions", "ReferenceOptions", "CasterOptions", "FitOptions", "ReportOptions", "ValidateConfig",
            "FitRun", "ValidationResult", "Progress", "load", "reference_for", "fit", "fit_document", "validate",
@@ -182,7 +184,7 @@ class FitOptions:
 class ReportOptions:
     """split : also render the fitted Phong in Mitsuba (the phongval_phong plugin) and split each material's
     departure exactly into the Phong lobe's error and the caster's transport error; transport_fit : also fit each
-    material's K_D, K_S and n with Mitsuba's path tracer in the loop (phongval.transport_fit; costly), at
+    material's K_D, K_S and n with Mitsuba's path tracer in the loop (phongval.fitting.transport; costly), at
     transport_spp samples per pixel per render; force : redo a folder that holds the results of the same inputs."""
     split: bool = False
     force: bool = False
@@ -321,7 +323,7 @@ def _basis(scene: Scene, ref: Reference, options: CasterOptions, texture: Textur
 
 
 def _family(scene: Scene, name: str, data, result: FitResult, fit_config, theta_o: np.ndarray) -> None:
-    """The model family of one material (phongval.family) into result.extra["family"], its time into timings."""
+    """The model family of one material (phongval.fitting.family) into result.extra["family"], its time into timings."""
     t = time.perf_counter()
     f0, source = fresnel_f0(scene.materials[scene.material_index(name)])
     result.extra["family"] = fit_family(data, result, fit_config, f0, theta_o[data.pixels], source)

@@ -581,6 +581,6 @@ def check_correspondence(scene: Scene, caster=None, variant: str | None = None, 
 def mitsuba_scene_and_sensor(mi, scene: Scene, spp: int):
     """(Mitsuba scene, sensor) of `scene` as its references render it: the scene loaded as render_reference loads
     it, and the sensor built from phongval's camera (box filter, independent sampler at `spp`). For renderers
-    that render the same scene many times (phongval.transport_fit)."""
+    that render the same scene many times (phongval.fitting.transport)."""
     return _load_mitsuba_scene(mi, scene), mi.load_dict(_sensor_dict(mi, scene, {"type": "independent",
                                                                                  "sample_count": int(spp)}))

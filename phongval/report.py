@@ -17,7 +17,7 @@ import warnings
 
 import numpy as np
 
-from .family import GRAZING_DEG, MEMBERS, family_sentences
+from .fitting.family import GRAZING_DEG, MEMBERS, family_sentences
 from .imageio import atomic_path, srgb_encode, write_text
 from .viewer import VIEWER_SCRIPT, VIEWER_STYLE, comparison_html, png_bytes
 
@@ -217,12 +217,12 @@ def _g(x, fmt: str = ".4g") -> str:
 
 
 def _family_table(fit) -> dict | None:
-    """The fit's model-family table (fit.extra["family"], phongval.family), None when it has none."""
+    """The fit's model-family table (fit.extra["family"], phongval.fitting.family), None when it has none."""
     return (getattr(fit, "extra", None) or {}).get("family")
 
 
 def family_rows(table: dict) -> list[list[str]]:
-    """The family table's rows (phongval.family): per member its chosen model, K_S and n (green) with Laplace
+    """The family table's rows (phongval.fitting.family): per member its chosen model, K_S and n (green) with Laplace
     68% widths, BIC against classic, the noise-only reduced chi-square and the residual overall and at grazing view."""
     rows = []
     for m in MEMBERS:
@@ -305,7 +305,7 @@ def _g(v, fmt: str = ".4g") -> str:
 
 
 def transport_fit_table(tf: dict) -> tuple[str, list[str], list[list[str]]]:
-    """The transport-aware fit beside the caster's (phongval.transport_fit): per parameter the caster's optimum and
+    """The transport-aware fit beside the caster's (phongval.fitting.transport): per parameter the caster's optimum and
     68% width, the transport-aware optimum and standard error, and their distance in the caster's widths."""
     rows = [[p, _g(c["caster"]), _g(c["caster_width68"]), _g(c["transport"]), _g(c["transport_stderr"]),
              _g(c["distance_widths"], ".3g")] for p, c in tf["caster_comparison"]["parameters"].items()]

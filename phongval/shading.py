@@ -154,7 +154,7 @@ def _light_kernel(kind, pos, dirn, inten, att, cutoff, beam, model, sd, p, N, V,
             lit[i] = False
             ndl[i] = 0.0
             h[i] = np.inf
-        if half:  # the model family's lobes (phongval.family): N.H for Blinn-Phong, V.H for Schlick's Fresnel
+        if half:  # the model family's lobes (phongval.fitting.family): N.H for Blinn-Phong, V.H for Schlick's Fresnel
             if lit[i]:
                 hb[i], vh[i] = _half_terms(L[i, 0], L[i, 1], L[i, 2], V[i, 0], V[i, 1], V[i, 2], N[i, 0], N[i, 1],
                                            N[i, 2])
@@ -192,7 +192,7 @@ class SampleTerms:
     diffuse (N, 3) = sum_i (N.L_i) I_i v_i; spec_h (N, n_l) = 1 - V.R_i (inf where light i does not contribute);
     spec_w (N, n_l, 3) = I_i v_i where light i contributes (N.L_i > 0), else 0; background (N, 3) the radiance a
     sample that hits nothing shows (the constant emitter's and the environment map's, envmap.miss_radiance), 0 on
-    hits (None: the constant emitter's alone). For the model family (phongval.family), float32 (N, n_l):
+    hits (None: the constant emitter's alone). For the model family (phongval.fitting.family), float32 (N, n_l):
     spec_hb = 1 - N.H_i (inf where light i does not contribute) and spec_vh = V.H_i (0 there), H_i the half
     vector of V and L_i; None when not computed (sample_terms(half=False))."""
     pixel: np.ndarray
@@ -704,7 +704,7 @@ def compute_basis(scene: Scene, supersample: int = 1, shadows: bool = True, cast
     GBuffer -> (N, 3) T(x) per sample (phongval.textures.TextureEvaluator), multiplying each sample's diffuse term
     before it is accumulated; None: T = 1. texture(g) is called before the tile's Phong terms are computed and its
     result read (np.asarray) after them, so an evaluator may work meanwhile (TextureEvaluator's Mitsuba kernel does).
-    half: also store each specular sample's 1 - N.H and V.H (float32) for the model family (phongval.family)."""
+    half: also store each specular sample's 1 - N.H and V.H (float32) for the model family (phongval.fitting.family)."""
     caster = caster or RayCaster(scene)
     acc = BasisAccumulator(scene)
     w = 1.0 / supersample ** 2

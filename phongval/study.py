@@ -19,7 +19,9 @@ import time
 import numpy as np
 
 from .errors import PhongvalError
-from .fitting import FitConfig, fit_material, material_data
+from .fitting.config import FitConfig
+from .fitting.fit import fit_material
+from .fitting.data import material_data
 from .raycast import RayCaster
 from .reference import render_reference
 from .report import pyplot, save_figure

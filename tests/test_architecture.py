@@ -27,8 +27,16 @@ LAYERS = [
     {"scene", "mitsuba_phong"},
     {"raycast"},
     {"shading", "reference"},
-    {"adaptive", "fitting", "lobe", "textures"},
-    {"analysis", "regress", "lighting", "transport_fit", "family"},
+    {"fitting.model", "fitting.config", "fitting.nnls"},
+    {"fitting.data"},
+    {"fitting.statistics"},
+    {"fitting.optimum"},
+    {"fitting.selection"},
+    {"fitting.invariants", "fitting.summary", "fitting.posterior"},
+    {"fitting.weights"},
+    {"fitting.fit"},
+    {"fitting", "adaptive", "lobe", "textures"},
+    {"analysis", "regress", "lighting", "fitting.transport", "fitting.family"},
     {"report"},
     {"spp_figure"},
     {"pipeline", "sweeps"},
@@ -40,32 +48,52 @@ LAYERS = [
 RANK = {m: i for i, layer in enumerate(LAYERS) for m in layer}
 
 
-def modules() -> dict[str, ast.Module]:
+def _dotted(path: str) -> str:
+    """phongval/fitting/fit.py -> 'fitting.fit'; phongval/fitting/__init__.py -> 'fitting' (the package's facade)."""
+    rel = os.path.relpath(path, PACKAGE)[:-3].replace(os.sep, ".")
+    return rel[:-len(".__init__")] if rel.endswith(".__init__") else rel
+
+
+def modules() -> dict[str, tuple[ast.Module, bool]]:
+    """{dotted name: (parsed module, is a package's __init__)} of every module of the package but its own
+    __init__."""
     out = {}
-    for f in sorted(os.listdir(PACKAGE)):
-        if f.endswith(".py") and f != "__init__.py":
-            with open(os.path.join(PACKAGE, f)) as fh:
-                out[f[:-3]] = ast.parse(fh.read(), filename=f)
+    for d, _, fs in os.walk(PACKAGE):
+        for f in sorted(fs):
+            path = os.path.join(d, f)
+            if f.endswith(".py") and path != os.path.join(PACKAGE, "__init__.py"):
+                with open(path) as fh:
+                    out[_dotted(path)] = (ast.parse(fh.read(), filename=f), f == "__init__.py")
     return out
 
 
-def package_imports(tree: ast.Module) -> list[tuple[str, list[str], int]]:
-    """(module imported, names taken from it, line) for every import of a phongval module, anywhere in the file."""
+def _resolve(name: str, is_package: bool, node: ast.ImportFrom) -> str:
+    """The dotted module (relative to phongval) a relative `from` import in module `name` refers to."""
+    base = name.split(".") if is_package else name.split(".")[:-1]
+    base = base[:len(base) - (node.level - 1)] if node.level > 1 else base
+    return ".".join(base + ([node.module] if node.module else []))
+
+
+def package_imports(tree: ast.Module, name: str = "", is_package: bool = False) -> list[tuple[str, list[str], int]]:
+    """(module imported, names taken from it, line) for every import of a phongval module, anywhere in the file;
+    `from . import a` imports module a of the package."""
     found = []
     for node in ast.walk(tree):
-        if isinstance(node, ast.ImportFrom) and node.level == 1:
+        if isinstance(node, ast.ImportFrom) and node.level >= 1:
+            target = _resolve(name, is_package, node)
             if node.module is None:  # from . import a, b
                 for a in node.names:
-                    found.append((a.name, [], node.lineno))
+                    found.append((f"{target}.{a.name}" if target else a.name, [], node.lineno))
             else:
-                found.append((node.module.split(".")[0], [a.name for a in node.names], node.lineno))
-        elif isinstance(node, ast.ImportFrom) and node.module and node.module.startswith("phongval"):
+                found.append((target or "__init__", [a.name for a in node.names], node.lineno))
+        elif isinstance(node, ast.ImportFrom) and node.module and node.module.split(".")[0] == "phongval":
             parts = node.module.split(".")
-            found.append((parts[1] if len(parts) > 1 else "__init__", [a.name for a in node.names], node.lineno))
+            found.append((".".join(parts[1:]) if len(parts) > 1 else "__init__", [a.name for a in node.names],
+                          node.lineno))
         elif isinstance(node, ast.Import):
             for a in node.names:
                 if a.name.startswith("phongval."):
-                    found.append((a.name.split(".")[1], [], node.lineno))
+                    found.append((a.name.split(".", 1)[1], [], node.lineno))
     return found
 
 
@@ -74,21 +102,38 @@ def _private(name: str) -> bool:
 
 
 MODULES = modules()
+FACADES = {m for m, (_, pkg) in MODULES.items() if pkg}
+
+
+def imports_of(name: str) -> list[tuple[str, list[str], int]]:
+    tree, pkg = MODULES[name]
+    return package_imports(tree, name, pkg)
 
 
 def test_every_module_has_a_layer():
     assert sorted(set(MODULES) - set(RANK)) == [], "add new modules to LAYERS"
+    assert sorted(set(RANK) - set(MODULES)) == [], "LAYERS names modules that do not exist"
 
 
 @pytest.mark.parametrize("name", sorted(MODULES))
 def test_imports_go_down_the_layers(name):
-    wrong = [(target, line) for target, _, line in package_imports(MODULES[name])
+    wrong = [(target, line) for target, _, line in imports_of(name)
              if target in RANK and RANK[target] >= RANK[name]]
     assert wrong == [], f"{name} (layer {RANK[name]}) imports modules of its own or a higher layer: {wrong}"
 
 
+@pytest.mark.parametrize("name", sorted(MODULES))
+def test_modules_import_the_module_that_defines_a_name(name):
+    """Inside the package a module imports from the module that defines a name, not from a subpackage's facade
+    (its __init__, which re-exports the public names for users): the layers then say exactly what needs what."""
+    if name in FACADES:
+        return
+    via = [(target, line) for target, _, line in imports_of(name) if target in FACADES]
+    assert via == [], f"{name} imports through a package facade: {via}"
+
+
 def test_no_import_cycle():
-    graph = {m: {t for t, _, _ in package_imports(tree) if t in MODULES} for m, tree in MODULES.items()}
+    graph = {m: {t for t, _, _ in imports_of(m) if t in MODULES} for m in MODULES}
     state: dict[str, int] = {}
 
     def visit(m, path):
@@ -107,8 +152,8 @@ def test_no_import_cycle():
 
 @pytest.mark.parametrize("name", sorted(MODULES))
 def test_no_private_name_taken_from_another_module(name):
-    tree = MODULES[name]
-    bad = [(t, n, line) for t, names, line in package_imports(tree) for n in names if _private(n)]
+    tree = MODULES[name][0]
+    bad = [(t, n, line) for t, names, line in imports_of(name) for n in names if _private(n)]
     # attribute access to a private name of anything but the module's own objects (self, cls)
     for node in ast.walk(tree):
         if isinstance(node, ast.Attribute) and _private(node.attr):
@@ -121,7 +166,7 @@ def test_no_private_name_taken_from_another_module(name):
 
 @pytest.mark.parametrize("name", sorted(set(MODULES) - {"cli", "cli_args"}))
 def test_argparse_only_in_the_cli(name):
-    used = [node.lineno for node in ast.walk(MODULES[name])
+    used = [node.lineno for node in ast.walk(MODULES[name][0])
             if isinstance(node, (ast.Import, ast.ImportFrom))
             and any(a.name == "argparse" for a in node.names) | (getattr(node, "module", None) == "argparse")]
     assert used == [], f"{name} imports argparse at lines {used}"
@@ -130,6 +175,6 @@ def test_argparse_only_in_the_cli(name):
 def test_the_checks_see_a_violation():
     """The rules catch what they are for, on a made-up module (so an empty walk cannot pass them)."""
     tree = ast.parse("from .cli import _label\nimport argparse\nx = caster._embree\n")
-    imports = package_imports(tree)
+    imports = package_imports(tree, "report")
     assert imports == [("cli", ["_label"], 1)] and _private("_label") and not _private("__all__")
     assert any(isinstance(n, ast.Attribute) and _private(n.attr) for n in ast.walk(tree))

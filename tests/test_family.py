@@ -1,4 +1,4 @@
-"""The model family (phongval.family): the basis' half-vector terms at a hand-computed pixel, Schlick's weight by
+"""The model family (phongval.fitting.family): the basis' half-vector terms at a hand-computed pixel, Schlick's weight by
 hand, the normalised member's reparametrisation, the classic fit unchanged by the family, the verdict's words, the
 catalogue table's bad input, and a Blinn-Phong material rendered by Mitsuba (phongval's plugin, direct integrator,
 point light) recovered by the blinn member while classic Phong does worse by BIC."""
@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from helpers import cast, material, scene, square_plane
-from phongval import family as FAM
+from phongval.fitting import family as FAM
 from phongval import fitting as F
 from phongval import mitsuba_phong as mp
 from phongval.reference import Reference, ReferenceCache, render_reference

@@ -9,6 +9,9 @@ import numpy as np
 import pytest
 
 from phongval import fitting as F
+from phongval.fitting import fit as fit_module
+from phongval.fitting import optimum as optimum_module
+from phongval.fitting.posterior import chain_correlations
 from phongval.reference import Reference
 from phongval.scene import PhongParams, load_scene
 from phongval.shading import compute_basis
@@ -164,7 +167,7 @@ def test_a_wrong_statistic_is_flagged_and_logged(monkeypatch, caplog):
         fixed[..., 5] *= 1 + 1e-6
         return dataclasses.replace(st, fixed=fixed)
 
-    monkeypatch.setattr(F, "sufficient_stats", off_by_1e_6)
+    monkeypatch.setattr(fit_module, "sufficient_stats", off_by_1e_6)  # as fit_material calls it
     with caplog.at_level("WARNING", logger="phongval.fitting"):
         r = F.fit_material(data, F.FitConfig(posterior=False))
     assert "chi2_statistics_vs_pixels" in r.diagnostics["flags"]
@@ -200,7 +203,7 @@ def test_a_failed_optimizer_stage_and_a_bad_optimum_are_flagged(monkeypatch, cap
     # an optimiser that cannot move (one global evaluation, polishes of 1 evaluation) stops at n = 10^2.5 against
     # the truth 21.7: -log L there is worse than at the starting values (the truth)
     monkeypatch.setattr(F.ProfileLikelihood, "neg_loglike", real)
-    monkeypatch.setattr(F, "POLISH_EVALS", 1)
+    monkeypatch.setattr(optimum_module, "POLISH_EVALS", 1)
     caplog.clear()
     with caplog.at_level("WARNING", logger="phongval.fitting"):
         r = F.fit_material(data, F.FitConfig(posterior=False, global_evals=1, starts=1))
@@ -234,7 +237,7 @@ def test_steps_cap_is_honoured_exactly_and_the_diagnosis_is_real():
 def test_an_undefined_correlation_is_null_and_flagged():
     flat = np.random.default_rng(0).standard_normal((500, 3))
     flat[:, 1] = 0.25  # a parameter the walkers do not move
-    corr, flags = F._correlations(flat, ["a", "b", "c"], 10.0)
+    corr, flags = chain_correlations(flat, ["a", "b", "c"], 10.0)
     assert corr["matrix"][0][1] is None and corr["matrix"][1][1] is None and corr["matrix"][0][2] is not None
     assert "correlations_undefined" in flags and "b" in flags["correlations_undefined"]
 

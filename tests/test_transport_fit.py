@@ -1,4 +1,4 @@
-"""The transport-aware fit (phongval.transport_fit) on a scene whose answer is known.
+"""The transport-aware fit (phongval.fitting.transport) on a scene whose answer is known.
 
 A small closed room (diffuse walls of albedo 0.7, which light the ball a second time) around a ball whose material
 IS the classic phongval_phong plugin with known K_D, K_S and n, path traced. The transport-aware fit, with Mitsuba's
@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from phongval import pipeline
-from phongval.transport_fit import PARAMS, TransportFitOptions, transport_fit
+from phongval.fitting.transport import PARAMS, TransportFitOptions, transport_fit
 
 ROOM = """<?xml version="1.0" encoding="utf-8"?>
 <scene version="3.0.0">

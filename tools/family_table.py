@@ -1,4 +1,4 @@
-"""The catalogue-wide table of the model family (phongval.family): one row per fitted material of every fit.json
+"""The catalogue-wide table of the model family (phongval.fitting.family): one row per fitted material of every fit.json
 under REPORTS_DIR (searched recursively), with each member's BIC against classic Phong, the noise-only reduced
 chi-square, the residual at grazing view, the member BIC prefers, and whether Ngan et al. 2005's ranking (a
 half-vector lobe beats a mirror lobe: Blinn-Phong's BIC below classic's) holds there. Then the materials where it
@@ -14,8 +14,8 @@ import json
 import os
 import sys
 
-MEMBERS = ("classic", "normalized", "blinn", "schlick")  # phongval.family.MEMBERS (this tool reads JSON only)
-BIC_MARGIN = 10.0  # phongval.family.BIC_MARGIN: a BIC difference above this counts ("very strong", Kass & Raftery)
+MEMBERS = ("classic", "normalized", "blinn", "schlick")  # phongval.fitting.family.MEMBERS (this tool reads JSON only)
+BIC_MARGIN = 10.0  # phongval.fitting.family.BIC_MARGIN: a BIC difference above this counts ("very strong", Kass & Raftery)
 
 
 def fmt(v, spec=".4g") -> str:

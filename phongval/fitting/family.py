@@ -27,9 +27,13 @@ import math
 
 import numpy as np
 
-from .errors import PhongvalError
-from .fitting import FitConfig, FitResult, MaterialData, fit_material, laplace_widths, quantize_variance
-from .shading import orient
+from ..errors import PhongvalError
+from ..shading import orient
+from .config import FitConfig
+from .data import MaterialData
+from .fit import FitResult, fit_material
+from .posterior import laplace_widths
+from .statistics import quantize_variance
 
 __all__ = ["MEMBERS", "LABELS", "GRAZING_DEG", "SCHLICK_F0_DEFAULT", "BIC_MARGIN", "GRAZING_CUT", "schlick_weight",
            "fresnel_f0", "member_data", "member_model", "grazing_residual", "view_angles", "fit_family",

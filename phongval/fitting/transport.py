@@ -48,12 +48,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .errors import InputError, PhongvalError
-from .fitting import FitResult
-from .mitsuba_phong import PLUGIN_NAME, export_fitted_xml, lobe_weights, register
-from .noise import noise_variance
-from .reference import DEFAULT_MAX_DEPTH, Reference, mitsuba_scene_and_sensor
-from .scene import PhongParams, load_scene
+from ..errors import InputError, PhongvalError
+from ..mitsuba_phong import PLUGIN_NAME, export_fitted_xml, lobe_weights, register
+from ..noise import noise_variance
+from ..reference import DEFAULT_MAX_DEPTH, Reference, mitsuba_scene_and_sensor
+from ..scene import PhongParams, load_scene
+from .fit import FitResult
 
 __all__ = ["TransportFitOptions", "MaterialTransportFit", "TransportFit", "FixedSeedRenderer", "transport_fit",
            "PARAMS", "caster_comparison", "distance_sentence"]
@@ -142,7 +142,7 @@ class FixedSeedRenderer:
 
     def __init__(self, scene_path: str, start: dict, resolution: tuple[int, int], spp: int, max_depth: int,
                  variant: str, hide_emitters: bool = False):
-        from ._mitsuba import mitsuba
+        from .._mitsuba import mitsuba
 
         self.variant = variant
         self.spp = int(spp)
@@ -168,7 +168,7 @@ class FixedSeedRenderer:
 
     def _mi(self):
         """Mitsuba with this renderer's variant set (other stages may have set theirs in between)."""
-        from ._mitsuba import mitsuba
+        from .._mitsuba import mitsuba
 
         return mitsuba(self.variant)
 
@@ -407,7 +407,7 @@ def transport_fit(scene_path: str, ref: Reference, fits: dict, integrator: str,
     """Fit K_D, K_S and n of every material in `fits` ({name: FitResult}, the caster's fits, which give the
     start and the pixels) to reference `ref` with Mitsuba's path tracer in the loop (see the module's notes).
     resolution : the (width, height) the reference was rendered at; max_depth : the reference's."""
-    from ._mitsuba import choose_variant
+    from .._mitsuba import choose_variant
 
     t0 = time.perf_counter()
     if integrator != "path":

@@ -1,0 +1,112 @@
+"""One material's fit: optimum, model choice, invariants and posterior, as a FitResult."""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass, field, replace
+
+from ..errors import PhongvalError
+from .config import FitConfig
+from .data import MaterialData
+from .invariants import check_invariants
+from .posterior import sample_posterior
+from .selection import available_terms, choose_model, fit_models, sigma_bounds
+from .statistics import sufficient_stats
+from .summary import fit_notes, optimum_summary
+from .weights import model_weighted
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class FitResult:
+    """The fit of one material (see fit.json in README.md for every key)."""
+    material: str
+    model: str
+    reason: str
+    left_out: dict
+    models: dict
+    optimum: dict
+    posterior: dict
+    correlations: dict
+    chi2: dict
+    diagnostics: dict
+    n_pixels: int
+    timings: dict
+    ambient_kind: str
+    extra: dict = field(default_factory=dict)
+    profile: object = field(default=None, repr=False, compare=False)  # the chosen model's ProfileLikelihood (not JSON)
+    point: tuple | None = field(default=None, repr=False, compare=False)  # (thetas, u, v) of the optimum, exact
+
+    def to_dict(self) -> dict:
+        return {"material": self.material, "model": self.model, "model_reason": self.reason,
+                "left_out": self.left_out, "models": self.models, "optimum": self.optimum,
+                "posterior": self.posterior, "correlations": self.correlations, "chi2": self.chi2,
+                "diagnostics": self.diagnostics, "pixels": self.n_pixels, "timings": self.timings,
+                "ambient_basis": self.ambient_kind, **self.extra}
+
+
+def fit_material(data: MaterialData, config: FitConfig = FitConfig(), progress=None) -> FitResult:
+    """Optimum, model choice and posterior of the Phong parameters of one material (config.weights "model": with
+    the variances `model_weighted` predicts)."""
+    t0 = time.perf_counter()
+    weights = {"variance": "measured"}
+    if config.weights == "model":
+        data, weights = model_weighted(data, config)
+    stats = sufficient_stats(data)
+    t_stats = time.perf_counter() - t0
+    s_bounds = sigma_bounds(data)
+    available, left_out = available_terms(data, stats, s_bounds)
+    t1 = time.perf_counter()
+    models = fit_models(data, stats, available, s_bounds, config)
+    choice, reason, left_out = choose_model(models, available, left_out)
+    best = models[choice]
+    t_opt = time.perf_counter() - t1
+    optimum, figures, at_bound, pixels = optimum_summary(data, best, best["problem"].v_hi)
+    best["chi2"] = figures["chi2"]
+    t2 = time.perf_counter()
+    invariants, flags = check_invariants(data, models, choice, pixels)
+    t_inv = time.perf_counter() - t2
+    posterior, correlations, diagnostics = {}, {}, {"posterior": "not run"}
+    t3 = time.perf_counter()
+    if config.posterior:
+        posterior, correlations, diagnostics = sample_posterior(best["problem"], best["thetas"], best["u"],
+                                                                 best["v"], config, progress)
+        flags.update(diagnostics.pop("flags"))
+    t_post = time.perf_counter() - t3
+    diagnostics.update(fit_notes(data, best, at_bound, pixels))
+    diagnostics["invariants"] = invariants
+    diagnostics["weights"] = weights
+    diagnostics["flags"] = flags
+    for name, msg in flags.items():  # loudly: every broken invariant is a warning as well as a flag
+        log.warning("material %r: %s: %s", data.material, name, msg)
+    return FitResult(
+        material=data.material, model=choice, reason=reason, left_out=left_out,
+        models={m: {k: models[m][k] for k in ("k", "bic", "aic", "neg_loglike", "chi2", "evals")} for m in models},
+        optimum=optimum, posterior=posterior, correlations=correlations, chi2=figures, diagnostics=diagnostics,
+        n_pixels=data.n_pixels, ambient_kind=data.ambient_kind, profile=best["problem"],
+        point=(best["thetas"], best["u"], best["v"]),
+        timings={"statistics_s": t_stats, "optimum_s": t_opt, "invariants_s": t_inv, "posterior_s": t_post,
+                 "evaluations": sum(models[m]["evals"] for m in models)})
+
+
+def with_posterior(result: FitResult, config: FitConfig, progress=None) -> FitResult:
+    """`result` (a fit made with config.posterior False) with the posterior its own fit_material would have added:
+    emcee from the same optimum on the same profile likelihood, so that a fit already made (--spp auto's last
+    doubling) needs no second statistics and optimum. The flags of both are kept."""
+    if result.profile is None or result.point is None:
+        raise PhongvalError(f"material {result.material!r}: the fit holds no profile likelihood (made elsewhere)")
+    if not config.posterior:
+        return result
+    t = time.perf_counter()
+    thetas, u, v = result.point
+    posterior, correlations, diagnostics = sample_posterior(result.profile, thetas, u, v, config, progress)
+    flags = {**result.diagnostics.get("flags", {}), **diagnostics.pop("flags")}
+    for name, msg in flags.items():
+        if name not in result.diagnostics.get("flags", {}):
+            log.warning("material %r: %s: %s", result.material, name, msg)
+    rest = {k: val for k, val in result.diagnostics.items() if k not in ("posterior", "flags")}
+    timings = {**result.timings, "posterior_s": time.perf_counter() - t}
+    return replace(result, posterior=posterior, correlations=correlations,
+                   diagnostics={**diagnostics, **rest, "flags": flags}, timings=timings)
