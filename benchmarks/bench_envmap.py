@@ -124,7 +124,7 @@ def _fmt(ts: np.ndarray, unit: float = 1e3) -> str:
 
 
 def curve(folder: str, spp: int, repeat: int) -> None:
-    from phongval.envmap import QUADRATURE_WEIGHTINGS
+    from phongval.scene.envmap import QUADRATURE_WEIGHTINGS
     from phongval.lighting import lighting_error, white_params
     from phongval.raycast import RayCaster
     from phongval.reference import ReferenceCache
@@ -154,14 +154,14 @@ def curve(folder: str, spp: int, repeat: int) -> None:
 
 
 def scene_weighting() -> str:
-    from phongval.envmap import DEFAULT_WEIGHTING
+    from phongval.scene.envmap import DEFAULT_WEIGHTING
 
     return DEFAULT_WEIGHTING
 
 
 def _reweighted(scene, xml: str, n: int, weighting: str):
     """The scene with its environment lights rebuilt with another weighting (load_scene uses the default)."""
-    from phongval.envmap import median_cut
+    from phongval.scene.envmap import median_cut
     from phongval.scene import DirectionalLight
 
     env = scene.environment

@@ -27,7 +27,7 @@ ROOT = os.path.dirname(HERE)
 sys.path.insert(0, ROOT)
 
 from phongval import lobe as L  # noqa: E402
-from phongval.scene import load_scene  # noqa: E402
+from phongval.scene import load_scene
 
 MATERIALS = (  # (scene, material)
     ("plastic_and_clay_room.xml", "clay"),

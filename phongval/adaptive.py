@@ -24,7 +24,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from .raycast import RayCaster, camera_rays, pixel_samples_of
-from .scene import PhongParams, Scene
+from .scene.model import PhongParams, Scene
 from .shading import Basis, BasisAccumulator, DEFAULT_TILE_SAMPLES, sample_terms, shade_samples, specular_power
 
 __all__ = ["AdaptiveStats", "adaptive_basis", "LEVELS"]

@@ -44,7 +44,7 @@ from .errors import InputError, PhongvalError
 from .imageio import atomic_path, check_output, write_text
 from .pipeline import CasterOptions, FitOptions, ReferenceOptions, ReportOptions, SceneOptions, ValidateConfig
 from .reference import INTEGRATORS, default_cache_dir, default_integrator
-from .scene import file_digest, referenced_files
+from .scene.files import file_digest, referenced_files
 from .sweeps import write_sweep_plots
 
 log = logging.getLogger("phongval")

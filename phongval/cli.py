@@ -21,7 +21,8 @@ from .batch import run_batch
 from .pipeline import ReferenceOptions, ValidationResult
 from .cli_args import DEFAULT_SCENE, build_parser, reference_options, scene_options, validate_config
 from .reference import check_correspondence, default_integrator, save_reference
-from .scene import PhongParams, load_scene
+from .scene.model import PhongParams
+from .scene.reader import load_scene
 from .shading import render
 from .study import plot_study, study_markdown, study_time
 

@@ -11,7 +11,7 @@ from .errors import InputError
 from .pipeline import (AUTO_START_SPP, CasterOptions, FitOptions, ReferenceOptions, ReportOptions, SceneOptions,
                        ValidateConfig)
 from .reference import INTEGRATORS
-from .scene import SPOT_FALLOFFS
+from .scene.model import SPOT_FALLOFFS
 from .shading import RENDER_MODES
 
 __all__ = ["build_parser", "scene_options", "reference_options", "validate_config", "DEFAULT_SCENE"]

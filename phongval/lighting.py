@@ -1,7 +1,7 @@
 """The lighting error of the caster's light model, measured rather than assumed: Mitsuba's direct lighting of the
 scene with every BSDF replaced by a white Lambertian (one cheap extra render) against the caster's diffuse image of
 the same pixels (K_D = K_A = 1/pi). For environment maps this is the error of the N-direction quadrature
-(phongval.envmap); for area lights, of the point patches. The report shows it beside the fit, so a reader can tell
+(phongval.scene.envmap); for area lights, of the point patches. The report shows it beside the fit, so a reader can tell
 how much of a residual is the light model and how much is Phong."""
 
 from __future__ import annotations
@@ -18,8 +18,8 @@ import numpy as np
 from .errors import InputError, SceneError
 from .raycast import RayCaster
 from .reference import render_reference
-from .scene import PhongParams
-from .scene_xml import expand_scene_xml
+from .scene.model import PhongParams
+from .scene.xml import expand_scene_xml
 from .shading import compute_basis, render
 
 __all__ = ["LightingError", "white_lambertian_xml", "white_scene", "white_params", "compare_lighting",

@@ -46,7 +46,8 @@ import numpy as np
 
 from ._mitsuba import choose_variant, clean_mitsuba_message
 from .errors import InputError, SceneError
-from .scene import PhongParams, group_shapes
+from .scene.model import PhongParams
+from .scene.instances import group_shapes
 
 log = logging.getLogger("phongval")
 

@@ -58,7 +58,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from .errors import InputError, SceneError
-from .scene_xml import expand_scene_xml, resolve, shape_elements, substitute
+from .scene.resolver import resolve
+from .scene.xml import expand_scene_xml, shape_elements, substitute
 
 __all__ = ["PLUGIN_NAME", "PHONG_VARIANTS", "DEFAULT_VARIANTS", "register", "registered_variants", "lobe_weights",
            "phong_params_of", "AlbedoResult", "directional_albedo", "normalized_albedo", "export_fitted_xml"]
@@ -461,7 +462,7 @@ def export_fitted_xml(scene_xml_path: str, params_by_material: dict, out_path: s
     diffuse, an emitting shape) the name in `shape_materials` (a sequence: the material name of shape i of
     Mitsuba's Scene.shapes(), from `Scene.shape_materials()`); without it such a shape is named by its id.
     Materials not listed keep their BSDFs. The scene is written as one file: its `<include>`s are inlined
-    (phongval.scene_xml) and its search folders given as `<path>`s, so the materials of included files are
+    (phongval.scene.xml) and its search folders given as `<path>`s, so the materials of included files are
     replaced too; relative file names are rewritten relative to out_path's folder (or to `relative_to`, for a file
     written into a staging folder and moved there later). parameters : the load-time `$name` values, written as the
     file's `<default>`s. Written atomically. Returns out_path.

@@ -32,7 +32,7 @@ import numpy as np
 from .adaptive import LEVELS as AUTO_LEVELS
 from .adaptive import adaptive_basis
 from .analysis import exact_split, flip_map, local_pairs, material_departure, pixel_angles
-from .envmap import DEFAULT_ENV_LIGHTS
+from .scene.envmap import DEFAULT_ENV_LIGHTS
 from .errors import InputError, OutputError, PhongvalError, SceneError
 from .fitting.family import fit_family, fresnel_f0, view_angles
 from .fitting.config import FitConfig
@@ -49,7 +49,9 @@ from .raycast import RayCaster
 from .reference import (INTEGRATORS, Correspondence, Reference, ReferenceCache, check_correspondence,
                         combine_references, default_integrator, load_reference, render_reference)
 from .report import anomalies, write_index, write_material_report, write_mtl
-from .scene import SPOT_FALLOFFS, PhongParams, Scene, file_digest, load_scene, referenced_files
+from .scene.model import SPOT_FALLOFFS, PhongParams, Scene
+from .scene.files import file_digest, referenced_files
+from .scene.reader import load_scene
 from .shading import Basis, compute_basis
 from .spp_figure import spp_context
 from .textures import TextureEvaluator, texture_evaluator
@@ -94,7 +96,7 @@ class SceneOptions:
     resolution: tuple[int, int] | None = None
     area_samples: int = 16
     spot_falloff: str = "mitsuba"
-    env_lights: int = DEFAULT_ENV_LIGHTS  # directional lights per envmap emitter (median cut, phongval.envmap)
+    env_lights: int = DEFAULT_ENV_LIGHTS  # directional lights per envmap emitter (median cut, phongval.scene.envmap)
     parameters: tuple[tuple[str, str], ...] = ()  # the scene's $name values (-D NAME=VALUE), sorted pairs
 
     def __post_init__(self):

@@ -16,7 +16,7 @@ import numba as nb
 import numpy as np
 
 from ._embree import EmbreeTriangles, trace_first, trace_occluded
-from .scene import Camera, Scene
+from .scene.model import Camera, Scene
 
 __all__ = ["GBuffer", "RayCaster", "CasterArrays", "camera_rays", "tile_rays", "pixel_samples", "pixel_samples_of",
            "camera_frame", "camera_dir", "nearest_hit", "hit_normals", "quadric_t", "OFFSET_RELATIVE"]

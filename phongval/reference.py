@@ -26,7 +26,9 @@ import numpy as np
 
 from ._mitsuba import choose_variant, clean_mitsuba_message, isolated_file_resolver, mitsuba
 from .errors import InputError, PhongvalError
-from .scene import Scene, file_digest, group_shapes
+from .scene.model import Scene
+from .scene.files import file_digest
+from .scene.instances import group_shapes
 
 __all__ = ["Reference", "ReferenceCache", "render_reference", "combine_references", "render_aov", "Correspondence",
            "check_correspondence",

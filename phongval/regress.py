@@ -27,7 +27,7 @@ from .errors import InputError
 from .imageio import write_image
 from .noise import F32_FLOOR
 from .reference import render_reference
-from .scene import load_scene
+from .scene.reader import load_scene
 from .shading import render
 
 __all__ = ["ZTest", "z_test", "regress_scene", "golden_check", "write_golden", "PHONG_EXACT_SCENES",

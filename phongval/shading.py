@@ -25,11 +25,11 @@ import numpy as np
 
 from ._embree import (INTERSECT16, OCCLUDED16, PACKET, call_packet, packet_buffers, packet_occluded, packet_prim,
                       set_ray)
-from .envmap import env_lookup, miss_radiance
+from .scene.envmap import env_lookup, miss_radiance
 from .errors import InputError
 from .raycast import (OFFSET_RELATIVE, GBuffer, RayCaster, camera_dir, camera_frame, hit_normals, nearest_hit,
                       quadric_t)
-from .scene import DirectionalLight, PhongParams, Scene, SpotLight
+from .scene.model import DirectionalLight, PhongParams, Scene, SpotLight
 
 __all__ = ["specular_power", "SampleTerms", "sample_terms", "shade_samples", "orient", "light_geometry", "LightSample",
            "render", "Basis", "compute_basis", "RENDER_MODES", "DEFAULT_TILE_SAMPLES"]
@@ -427,7 +427,7 @@ def _lit_rows(fn_isect, fn_occl, tris, args, has_tris, R, tx, ty, full_w, full_h
                     if best == np.inf:
                         for ch in range(3):
                             acc[j, ch] = background[ch]
-                        if env_data.shape[0] > 0:  # an environment map (phongval.envmap): Mitsuba's lookup
+                        if env_data.shape[0] > 0:  # an environment map (phongval.scene.envmap): Mitsuba's lookup
                             er, eg, eb = env_lookup(env_data, env_inv, dx, dy, dz)
                             acc[j, 0] += er
                             acc[j, 1] += eg

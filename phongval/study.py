@@ -25,7 +25,7 @@ from .fitting.data import material_data
 from .raycast import RayCaster
 from .reference import render_reference
 from .report import pyplot, save_figure
-from .scene import PhongParams
+from .scene.model import PhongParams
 from .shading import compute_basis, render
 
 __all__ = ["study_time", "plot_study", "study_markdown", "SPPS", "SUPERSAMPLES"]

@@ -35,7 +35,8 @@ from ._mitsuba import choose_variant, clean_mitsuba_message, mitsuba
 from .errors import SceneError
 from .raycast import GBuffer
 from .reference import POSITION_TOLERANCE
-from .scene import Scene, referenced_files
+from .scene.model import Scene
+from .scene.files import referenced_files
 
 __all__ = ["TextureInfo", "TextureStats", "TextureEvaluator", "PendingTexture", "find_textures", "texture_evaluator",
            "DIFFUSE_PARAMETERS", "TEXTURE_PLUGINS", "UV_TEXTURES",

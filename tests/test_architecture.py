@@ -21,27 +21,18 @@ PACKAGE = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__)
 
 # Lower layers first. A module may import modules of strictly lower layers only.
 LAYERS = [
-    {"errors", "noise", "_embree"},
-    {"viewer"},
-    {"imageio", "_mitsuba", "envmap", "scene_xml"},
-    {"scene", "mitsuba_phong"},
-    {"raycast"},
-    {"shading", "reference"},
-    {"fitting.model", "fitting.config", "fitting.nnls"},
-    {"fitting.data"},
-    {"fitting.statistics"},
-    {"fitting.optimum"},
-    {"fitting.selection"},
-    {"fitting.invariants", "fitting.summary", "fitting.posterior"},
-    {"fitting.weights"},
-    {"fitting.fit"},
-    {"fitting", "adaptive", "lobe", "textures"},
-    {"analysis", "regress", "lighting", "fitting.transport", "fitting.family"},
+    {"_embree", "errors", "fitting.config", "fitting.model", "fitting.nnls", "noise", "scene.resolver", "viewer"},
+    {"_mitsuba", "fitting.data", "imageio", "scene.envmap", "scene.xml"},
+    {"fitting.statistics", "mitsuba_phong", "scene.files", "scene.model"},
+    {"fitting.invariants", "fitting.optimum", "fitting.summary", "raycast", "scene.area_lights", "scene.traverse"},
+    {"fitting.posterior", "fitting.selection", "scene.bsdf_reading", "scene.emitters", "scene.instances", "shading"},
+    {"adaptive", "analysis", "fitting.weights", "lobe", "reference", "scene.shapes"},
+    {"fitting.fit", "lighting", "scene.reader", "textures"},
+    {"fitting", "fitting.family", "fitting.transport", "regress", "scene"},
     {"report"},
-    {"spp_figure"},
-    {"pipeline", "sweeps"},
-    {"study", "batch"},
-    {"cli_args"},
+    {"spp_figure", "study", "sweeps"},
+    {"pipeline"},
+    {"batch", "cli_args"},
     {"cli"},
     {"__main__"},
 ]
@@ -130,6 +121,33 @@ def test_modules_import_the_module_that_defines_a_name(name):
         return
     via = [(target, line) for target, _, line in imports_of(name) if target in FACADES]
     assert via == [], f"{name} imports through a package facade: {via}"
+
+
+def needed_layers() -> list[set[str]]:
+    """The layering the imports need: each module one layer above the highest module it imports (layer 0 for a
+    module that imports none), i.e. its longest chain of imports. Assumes no cycle (test_no_import_cycle)."""
+    deps = {m: {t for t, _, _ in imports_of(m) if t in MODULES and t != m} for m in MODULES}
+    depth: dict[str, int] = {}
+
+    def level(m, seen=()):
+        if m not in depth:
+            if m in seen:
+                raise AssertionError(f"import cycle through {m}")
+            depth[m] = 1 + max((level(t, seen + (m,)) for t in deps[m]), default=-1)
+        return depth[m]
+
+    for m in MODULES:
+        level(m)
+    return [{m for m, d in depth.items() if d == i} for i in range(max(depth.values()) + 1)]
+
+
+def test_the_layer_list_is_what_the_modules_need():
+    """LAYERS documents the architecture: it must be exactly the layering the imports need (no module placed
+    higher than its imports require, so the list cannot drift from the code). To update it, print
+    needed_layers()."""
+    need = needed_layers()
+    assert [sorted(layer) for layer in LAYERS] == [sorted(layer) for layer in need], (
+        "LAYERS differs from the imports; they need:\n" + "\n".join(f"    {sorted(layer)}," for layer in need))
 
 
 def test_no_import_cycle():

@@ -1,4 +1,4 @@
-"""Environment emitters (phongval.envmap): Mitsuba's lookup, the median-cut quadrature against closed forms, and
+"""Environment emitters (phongval.scene.envmap): Mitsuba's lookup, the median-cut quadrature against closed forms, and
 the caster against Mitsuba under an envmap."""
 
 from __future__ import annotations
@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from benchmarks.bench_envmap import env_scene_xml, map_directions, sky_map, write_map
-from phongval.envmap import DEFAULT_ENV_LIGHTS, EnvironmentMap, cell_power, median_cut
+from phongval.scene.envmap import DEFAULT_ENV_LIGHTS, EnvironmentMap, cell_power, median_cut
 from phongval.lighting import lighting_error, white_lambertian_xml
 from phongval.errors import InputError, SceneError
 from phongval.reference import render_reference

@@ -1,6 +1,6 @@
 """Public Mitsuba 3 scenes (reference_scenes/public/, see its README for sources, licence and changes), validated end to
 end at a small size: no traceback, every material fitted or carrying a reason, and K_D = rho/pi where Phong is exact.
-The envmap-lit scene validates too (phongval.envmap: median-cut directional lights)."""
+The envmap-lit scene validates too (phongval.scene.envmap: median-cut directional lights)."""
 
 from __future__ import annotations
 
@@ -77,7 +77,7 @@ def test_public_scene_validates(tmp_path, monkeypatch, capsys, name):
 
 
 def test_envmap_scene_validates(tmp_path, monkeypatch, capsys):
-    # lit by an environment map alone (phongval.envmap: median-cut directional lights), the scene validates end to
+    # lit by an environment map alone (phongval.scene.envmap: median-cut directional lights), the scene validates end to
     # end: every material fitted or carrying a reason; only the floor's edge ties disagree (see ENVMAP_EDGE_TIES)
     monkeypatch.setenv("PHONGVAL_CACHE", str(tmp_path / "cache"))
     path = os.path.join(PUBLIC, "cornell_box_envmap.xml")

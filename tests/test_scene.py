@@ -337,16 +337,16 @@ def test_textured_spot_light_is_named_and_its_mean_used(tmp_path):
 
 
 def test_one_material_mitsuba_cannot_read_never_stops_the_scene(tmp_path, monkeypatch):
-    import phongval.scene as scene_module
+    import phongval.scene.bsdf_reading as bsdf_reading  # where read_material calls read_bsdf
 
-    real = scene_module.read_bsdf
+    real = bsdf_reading.read_bsdf
 
     def failing(mi, bsdf, where="bsdf"):
         if where == "odd":
             raise RuntimeError("[bsdf.cpp:1] traversal failed")  # what Mitsuba raises
         return real(mi, bsdf, where)
 
-    monkeypatch.setattr(scene_module, "read_bsdf", failing)
+    monkeypatch.setattr(bsdf_reading, "read_bsdf", failing)
     s, msgs = load(tmp_path, '<shape type="sphere" id="odd"><bsdf type="diffuse"/></shape>'
                              '<shape type="sphere" id="fine"><transform name="to_world"><translate x="3"/>'
                              '</transform><bsdf type="diffuse"/></shape>')

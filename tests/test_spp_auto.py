@@ -100,7 +100,7 @@ def test_combined_references_are_the_pooled_estimate():
 def _fit(kd: float, width: float, share: float):
     """A FitResult carrying only what the settle rule reads: the optimum (K_D green), the 68% interval of K_D
     (width about the optimum) and the noise's share of the fit's information on K_D."""
-    from phongval.fitting.fit import FitResult
+    from phongval.fitting import FitResult
 
     post = {"k_d.g": {"ci68": [kd - width / 2, kd + width / 2]}}
     return FitResult(material="m", model="A+D", reason="", left_out={}, models={},

@@ -52,7 +52,8 @@ from ..errors import InputError, PhongvalError
 from ..mitsuba_phong import PLUGIN_NAME, export_fitted_xml, lobe_weights, register
 from ..noise import noise_variance
 from ..reference import DEFAULT_MAX_DEPTH, Reference, mitsuba_scene_and_sensor
-from ..scene import PhongParams, load_scene
+from ..scene.model import PhongParams
+from ..scene.reader import load_scene
 from .fit import FitResult
 
 __all__ = ["TransportFitOptions", "MaterialTransportFit", "TransportFit", "FixedSeedRenderer", "transport_fit",

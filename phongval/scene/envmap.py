@@ -41,7 +41,7 @@ from dataclasses import dataclass
 import numba as nb
 import numpy as np
 
-from .errors import InputError, SceneError
+from ..errors import InputError, SceneError
 
 __all__ = [
     "EnvironmentMap", "EnvQuadrature", "read_envmap", "median_cut", "cell_power", "env_lookup",

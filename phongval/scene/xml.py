@@ -14,9 +14,10 @@ import re
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 
-from .errors import SceneError
+from ..errors import SceneError
+from .resolver import resolve
 
-__all__ = ["ExpandedScene", "expand_scene_xml", "substitute", "resolve", "shape_elements"]
+__all__ = ["ExpandedScene", "expand_scene_xml", "substitute", "shape_elements", "spectrum_files", "check_sizes"]
 
 MAX_INCLUDE_DEPTH = 16
 
@@ -34,17 +35,6 @@ class ExpandedScene:
 def substitute(text: str, values: dict[str, str]) -> str:
     """`text` with each `$name` replaced by its value (unknown names are left as they are, as Mitsuba reports)."""
     return re.sub(r"\$(\w+)", lambda m: values.get(m.group(1), m.group(0)), text)
-
-
-def resolve(name: str, search_dirs: list[str]) -> str | None:
-    """The absolute path of file `name` as Mitsuba's resolver finds it in `search_dirs`, or None."""
-    if os.path.isabs(name):
-        return name if os.path.exists(name) else None
-    for d in search_dirs:
-        cand = os.path.normpath(os.path.join(d, name))
-        if os.path.exists(cand):
-            return cand
-    return None
 
 
 def _parse(path: str) -> ET.Element:
@@ -109,3 +99,46 @@ def shape_elements(root: ET.Element) -> list[ET.Element]:
 
     walk(root)
     return out
+
+
+def spectrum_files(xmls: list[str], parameters: tuple[tuple[str, str], ...]) -> list[str]:
+    """`<spectrum filename="..."/>` files: Mitsuba's parser reads them into values, so its state no longer names
+    them; they are taken from the XML files, with `$name` replaced by the load-time value or the `<default>`."""
+    trees = []
+    for f in xmls:
+        try:
+            trees.append(ET.parse(f).getroot())
+        except (ET.ParseError, OSError):  # Mitsuba parsed these files; nothing is lost if ElementTree cannot
+            continue
+    values = {el.get("name"): el.get("value", "") for root in trees for el in root.iter("default")}
+    values.update(dict(parameters))
+    out = []
+    for root in trees:
+        for el in root.iter("spectrum"):
+            name = el.get("filename")
+            if name:
+                out.append(re.sub(r"\$(\w+)", lambda m: values.get(m.group(1), m.group(0)), name))
+    return out
+
+
+_POSITIVE = {"film": ("width", "height", "crop_width", "crop_height"), "sampler": ("sample_count",)}
+
+
+def check_sizes(path: str) -> None:
+    """Film sizes and sample counts must be positive. Mitsuba accepts 0 and then fails on something else (a width
+    of 0 is reported as a field of view out of range), so they are checked here first, naming the field."""
+    try:
+        root = ET.parse(path).getroot()
+    except ET.ParseError:
+        return  # Mitsuba reports the syntax error, with its line and column
+    for tag, names in _POSITIVE.items():
+        for el in root.iter(tag):
+            for child in el.findall("integer"):
+                name, value = child.get("name"), child.get("value", "")
+                try:
+                    v = int(value)
+                except ValueError:
+                    continue  # a $parameter, or something Mitsuba will report
+                if name in names and v < 1:
+                    raise SceneError(f"{path}: {tag} {el.get('type', '')} {name} is {v}; expected a positive "
+                                     f"integer")
