@@ -1,7 +1,7 @@
 """Adaptive supersampling benchmark: rays cast against uniform k x k at equal error.
 
 For each scene, the Phong image (the materials' own parameters) is computed with uniform k x k supersampling
-(k = 1, 3, 9, 27) and adaptively (`phongval.adaptive`, tolerance 1, cap 27), and compared with the uniform k = 81
+(k = 1, 3, 9, 27) and adaptively (`phongval.caster.adaptive`, tolerance 1, cap 27), and compared with the uniform k = 81
 image (6561 samples per pixel: the converged integral). The error of each pixel is in units of the Mitsuba
 reference's sigma at that pixel (a 256-spp direct reference in 16 batches, with the fit's float32 floors). Printed per
 method: camera rays, shadow rays, wall time (median of --repeat), the largest error / sigma, its 99.9th percentile,
@@ -34,12 +34,12 @@ def main(argv=None) -> int:
     ap.add_argument("--repeat", type=int, default=3)
     args = ap.parse_args(argv)
     w, h = (int(v) for v in args.resolution.split("x"))
-    from phongval.adaptive import adaptive_basis
-    from phongval.noise import noise_variance
-    from phongval.raycast import RayCaster
+    from phongval.caster import adaptive_basis
+    from phongval.reference.noise import noise_variance
+    from phongval.caster import RayCaster
     from phongval.reference import render_reference
     from phongval.scene import load_scene
-    from phongval.shading import compute_basis
+    from phongval.caster import compute_basis
 
     for name in SCENES:
         scene = load_scene(os.path.join(ROOT, "reference_scenes", name), resolution=(w, h))
@@ -62,7 +62,7 @@ def main(argv=None) -> int:
             t = median_time(lambda: compute_basis(scene, k, caster=caster), args.repeat)
             b = compute_basis(scene, k, caster=caster)
             # shadow rays of the uniform run: one per sample and light that faces it (counted as adaptive counts)
-            from phongval.shading import sample_terms
+            from phongval.caster import sample_terms
             g = caster.primary(k)
             sh = int(np.isfinite(sample_terms(caster, g, False).spec_h).sum())
             rows[f"uniform {k}"] = (w * h * k * k, sh, t, *score(b.radiance(params)))

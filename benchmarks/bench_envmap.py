@@ -126,10 +126,10 @@ def _fmt(ts: np.ndarray, unit: float = 1e3) -> str:
 def curve(folder: str, spp: int, repeat: int) -> None:
     from phongval.scene.envmap import QUADRATURE_WEIGHTINGS
     from phongval.lighting import lighting_error, white_params
-    from phongval.raycast import RayCaster
+    from phongval.caster import RayCaster
     from phongval.reference import ReferenceCache
     from phongval.scene import load_scene
-    from phongval.shading import render
+    from phongval.caster import render
 
     xml = env_scene_xml(folder, write_map(os.path.join(folder, "sky.exr"), sky_map()))
     cache = ReferenceCache(os.path.join(folder, "cache"))
@@ -173,9 +173,9 @@ def _reweighted(scene, xml: str, n: int, weighting: str):
 
 
 def frame(folder: str, size: int, repeat: int) -> None:
-    from phongval.raycast import RayCaster
+    from phongval.caster import RayCaster
     from phongval.scene import load_scene
-    from phongval.shading import render
+    from phongval.caster import render
 
     xml = sphere_on_plane(os.path.join(folder, "frame"), size=size)
     with open(xml) as f:

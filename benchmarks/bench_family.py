@@ -44,7 +44,7 @@ def peak_bytes(fn) -> int:
 
 def float32_error(scene, caster, k: int) -> dict:
     """max |(N.H)^n from float32 1 - N.H / from float64 - 1| over samples where the float64 lobe > 1e-6."""
-    from phongval import shading
+    from phongval import caster as shading
 
     g = caster.primary(k)
     N, reflect, _ = shading.orient(scene, g)
@@ -69,9 +69,9 @@ def main() -> int:
     ap.add_argument("--k", type=int, default=2)
     ap.add_argument("--repeat", type=int, default=7)
     a = ap.parse_args()
-    from phongval.raycast import RayCaster
+    from phongval.caster import RayCaster
     from phongval.scene import load_scene
-    from phongval.shading import compute_basis
+    from phongval.caster import compute_basis
 
     w, h = (int(x) for x in a.size.split("x"))
     scene = load_scene(a.scene, resolution=(w, h))

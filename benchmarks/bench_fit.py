@@ -40,9 +40,10 @@ def main(argv=None) -> int:
     import nlopt
 
     from phongval import fitting as F
-    from phongval.reference import ReferenceCache, render_reference
+    from phongval.reference import ReferenceCache
+    from phongval.reference import render_reference
     from phongval.scene import load_scene
-    from phongval.shading import compute_basis
+    from phongval.caster import compute_basis
 
     scene = load_scene(os.path.join(os.path.dirname(HERE), "reference_scenes", "roughplastic_sphere_spot.xml"),
                        resolution=(args.size, args.size))
@@ -105,9 +106,9 @@ def main(argv=None) -> int:
 
     # (i-a) the literal baseline: a plain nlopt fit that renders the Phong image with phongval's renderer at every
     # evaluation (what a user without the basis would do); fewer repeats, it is slow
-    from phongval.raycast import RayCaster
+    from phongval.caster import RayCaster
     from phongval.scene import PhongParams
-    from phongval.shading import render
+    from phongval.caster import render
 
     caster = RayCaster(scene)
     pix = data.pixels

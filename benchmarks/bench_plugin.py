@@ -79,7 +79,7 @@ def main(argv=None) -> int:
     import drjit as dr
     import mitsuba as mi
 
-    from phongval import mitsuba_phong as mp
+    from phongval.reference import phong_bsdf as mp
     from phongval.reference import render_aov
     from phongval.scene import load_scene
 

@@ -37,7 +37,7 @@ def peak_memory_child(xml: str, supersample: int) -> dict:
     code = (
         "import resource, sys, json\n"
         "from phongval.scene import load_scene\n"
-        "from phongval.shading import render\n"
+        "from phongval.caster import render\n"
         f"s = load_scene({xml!r})\n"
         "base = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss\n"
         f"img = render(s, supersample={supersample})\n"
@@ -55,9 +55,10 @@ def main(argv=None) -> int:
     ap.add_argument("--no-mitsuba", action="store_true")
     args = ap.parse_args(argv)
 
-    from phongval.raycast import RayCaster, tile_rays
+    from phongval.caster import RayCaster
+    from phongval.caster import tile_rays
     from phongval.scene import load_scene
-    from phongval.shading import render
+    from phongval.caster import render
 
     folder = tempfile.mkdtemp(prefix="phongval-bench-")
     xml = sphere_on_plane(folder, size=args.size)
@@ -79,7 +80,7 @@ def main(argv=None) -> int:
 
     # the frame's shadow rays, as the lit path builds them
     g = caster.primary(1, rows)
-    import phongval.shading as sh
+    import phongval.caster.shading as sh
 
     N, reflect, _ = sh.orient(scene, g)
     first = next(sh.light_geometry(caster, g, N, reflect))

@@ -32,7 +32,8 @@ def main(argv=None) -> int:
     ap.add_argument("--scalar-spp", type=int, default=8, help="fewer samples for the slow scalar variant")
     args = ap.parse_args(argv)
 
-    from phongval.reference import ReferenceCache, render_reference
+    from phongval.reference import ReferenceCache
+    from phongval.reference import render_reference
     from phongval.scene import load_scene
 
     scene = load_scene(args.scene)

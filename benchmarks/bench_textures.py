@@ -60,10 +60,10 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     w, h = (int(v) for v in args.resolution.split("x"))
     k = args.supersample
-    from phongval.raycast import RayCaster
+    from phongval.caster import RayCaster
     from phongval.scene import load_scene
-    from phongval.shading import compute_basis
-    from phongval.textures import texture_evaluator
+    from phongval.caster import compute_basis
+    from phongval.reference.textures import texture_evaluator
 
     with tempfile.TemporaryDirectory() as folder:
         scene = load_scene(textured_scene(folder), resolution=(w, h))

@@ -38,7 +38,7 @@ def _ad_gradient(scene_xml: str, tf, run, spp: int) -> tuple[float, float]:
     import drjit as dr
     import mitsuba as mi
 
-    from phongval.mitsuba_phong import export_fitted_xml, register
+    from phongval.reference.phong_bsdf import export_fitted_xml, register
     from phongval.reference import mitsuba_scene_and_sensor
     from phongval.scene import PhongParams
     from phongval.scene import load_scene

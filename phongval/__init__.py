@@ -12,10 +12,10 @@ if "NUMBA_THREADING_LAYER" not in _os.environ:
 
     _numba.config.THREADING_LAYER = "workqueue"
 
-from . import mitsuba_phong as _mitsuba_phong  # noqa: E402
+from .reference import phong_bsdf as _phong_bsdf  # noqa: E402
 
 # <bsdf type="phongval_phong"> loads in Mitsuba (scalar_rgb, llvm_ad_rgb) once phongval is imported
-_mitsuba_phong.register()
+_phong_bsdf.register()
 
 __version__ = "0.1.0"
 __all__ = ["__version__"]

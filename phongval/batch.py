@@ -43,7 +43,8 @@ from ._mitsuba import choose_variant
 from .errors import InputError, PhongvalError
 from .imageio import atomic_path, check_output, write_text
 from .pipeline import CasterOptions, FitOptions, ReferenceOptions, ReportOptions, SceneOptions, ValidateConfig
-from .reference import INTEGRATORS, default_cache_dir, default_integrator
+from .reference.image import INTEGRATORS, default_integrator
+from .reference.cache import default_cache_dir
 from .scene.files import file_digest, referenced_files
 from .sweeps import write_sweep_plots
 

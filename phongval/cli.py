@@ -20,10 +20,12 @@ from .imageio import atomic_path, check_output, write_image
 from .batch import run_batch
 from .pipeline import ReferenceOptions, ValidationResult
 from .cli_args import DEFAULT_SCENE, build_parser, reference_options, scene_options, validate_config
-from .reference import check_correspondence, default_integrator, save_reference
+from .reference.correspondence import check_correspondence
+from .reference.image import default_integrator
+from .reference.cache import save_reference
 from .scene.model import PhongParams
 from .scene.reader import load_scene
-from .shading import render
+from .caster.render import render
 from .study import plot_study, study_markdown, study_time
 
 __all__ = ["main", "build_parser", "load_params", "validate_config", "fit_table", "validation_summary"]

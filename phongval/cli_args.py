@@ -10,9 +10,9 @@ import os
 from .errors import InputError
 from .pipeline import (AUTO_START_SPP, CasterOptions, FitOptions, ReferenceOptions, ReportOptions, SceneOptions,
                        ValidateConfig)
-from .reference import INTEGRATORS
+from .reference.image import INTEGRATORS
 from .scene.model import SPOT_FALLOFFS
-from .shading import RENDER_MODES
+from .caster.shading import RENDER_MODES
 
 __all__ = ["build_parser", "scene_options", "reference_options", "validate_config", "DEFAULT_SCENE"]
 

@@ -16,11 +16,12 @@ from dataclasses import dataclass
 import numpy as np
 
 from .errors import InputError, SceneError
-from .raycast import RayCaster
-from .reference import render_reference
+from .caster.raycast import RayCaster
+from .reference.render import render_reference
 from .scene.model import PhongParams
 from .scene.xml import expand_scene_xml
-from .shading import compute_basis, render
+from .caster.basis import compute_basis
+from .caster.render import render
 
 __all__ = ["LightingError", "white_lambertian_xml", "white_scene", "white_params", "compare_lighting",
            "lighting_error"]
@@ -110,7 +111,7 @@ def white_scene(scene, folder: str):
 
 def compare_lighting(scene, caster_image: np.ndarray, coverage, reference) -> LightingError:
     """LightingError of the caster's white-Lambertian image of `scene` against a Mitsuba reference of its
-    white-Lambertian version. caster_image : (H, W, 3) float64; coverage : a phongval.shading.Basis of the scene
+    white-Lambertian version. caster_image : (H, W, 3) float64; coverage : a phongval.caster.shading.Basis of the scene
     (its coverage and purity say which pixels are compared; its lights do not matter)."""
     emissive = np.array([np.any(mat.phong.k_e > 0) for mat in scene.materials], bool)
     full = (coverage.pure & (coverage.coverage >= 1.0 - 1e-12) & ~emissive[:, None, None]).any(axis=0)

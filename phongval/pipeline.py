@@ -29,8 +29,8 @@ from typing import Callable, Sequence
 
 import numpy as np
 
-from .adaptive import LEVELS as AUTO_LEVELS
-from .adaptive import adaptive_basis
+from .caster.adaptive import LEVELS as AUTO_LEVELS
+from .caster.adaptive import adaptive_basis
 from .analysis import exact_split, flip_map, local_pairs, material_departure, pixel_angles
 from .scene.envmap import DEFAULT_ENV_LIGHTS
 from .errors import InputError, OutputError, PhongvalError, SceneError
@@ -43,18 +43,20 @@ from .imageio import atomic_path, check_output, deferred_interrupt
 from .lighting import lighting_error
 from .lobe import (directional_albedo, intrinsic_fits, lobe_residual, lobe_slices, observed_ranges, phong_lobe_from_params,
                    physical_bsdfs, plot_albedo, plot_halfdiff_residual, plot_lobe_slices, tabulate, halfdiff_residual)
-from .mitsuba_phong import export_fitted_xml
-from .noise import noise_variance
-from .raycast import RayCaster
-from .reference import (INTEGRATORS, Correspondence, Reference, ReferenceCache, check_correspondence,
-                        combine_references, default_integrator, load_reference, render_reference)
+from .reference.phong_bsdf import export_fitted_xml
+from .reference.noise import noise_variance
+from .caster.raycast import RayCaster
+from .reference.image import INTEGRATORS, Reference, combine_references, default_integrator
+from .reference.correspondence import Correspondence, check_correspondence
+from .reference.cache import ReferenceCache, load_reference
+from .reference.render import render_reference
 from .report import anomalies, write_index, write_material_report, write_mtl
 from .scene.model import SPOT_FALLOFFS, PhongParams, Scene
 from .scene.files import file_digest, referenced_files
 from .scene.reader import load_scene
-from .shading import Basis, compute_basis
+from .caster.basis import Basis, compute_basis
 from .spp_figure import spp_context
-from .textures import TextureEvaluator, texture_evaluator
+from .reference.textures import TextureEvaluator, texture_evaluator
 from .fitting.transport import TransportFitOptions, caster_comparison, distance_sentence, transport_fit
 
 __all__ = ["SceneOptions", "ReferenceOptions", "CasterOptions", "FitOptions", "ReportOptions", "ValidateConfig",

@@ -25,10 +25,10 @@ import numpy as np
 
 from .errors import InputError
 from .imageio import write_image
-from .noise import F32_FLOOR
-from .reference import render_reference
+from .reference.noise import F32_FLOOR
+from .reference.render import render_reference
 from .scene.reader import load_scene
-from .shading import render
+from .caster.render import render
 
 __all__ = ["ZTest", "z_test", "regress_scene", "golden_check", "write_golden", "PHONG_EXACT_SCENES",
            "GOLDEN_SCENES", "GOLDEN_RTOL"]

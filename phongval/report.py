@@ -562,7 +562,7 @@ def write_index(folder: str, entries: list[dict]) -> tuple[str, str]:
 
 def write_mtl(path: str, fits: dict) -> str:
     """The fitted materials as Wavefront MTL (Ka, Kd, Ks = pi x phongval's K; Ns = n; see the module docstring).
-    A material whose K_D scales a bitmap texture (fit.extra["k_d_texture"], phongval.textures) gets
+    A material whose K_D scales a bitmap texture (fit.extra["k_d_texture"], phongval.reference.textures) gets
     `map_Kd <file>` (the bitmap's absolute path) beside Kd = pi k_d, which MTL multiplies by the map."""
     lines = ["# phongval fit: Kd = pi K_D (albedo), Ka = pi K_A, Ks = pi K_S, Ns = n", ""]
     for name, fit in fits.items():

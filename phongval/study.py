@@ -22,11 +22,12 @@ from .errors import PhongvalError
 from .fitting.config import FitConfig
 from .fitting.fit import fit_material
 from .fitting.data import material_data
-from .raycast import RayCaster
-from .reference import render_reference
+from .caster.raycast import RayCaster
+from .reference.render import render_reference
 from .report import pyplot, save_figure
 from .scene.model import PhongParams
-from .shading import compute_basis, render
+from .caster.basis import compute_basis
+from .caster.render import render
 
 __all__ = ["study_time", "plot_study", "study_markdown", "SPPS", "SUPERSAMPLES"]
 

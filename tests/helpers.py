@@ -6,9 +6,8 @@ import math
 
 import numpy as np
 
-from phongval.raycast import RayCaster
+from phongval.caster import RayCaster, sample_terms, shade_samples
 from phongval.scene import Camera, Material, PhongParams, Quadric, Scene, TriangleMesh
-from phongval.shading import sample_terms, shade_samples
 
 
 def unit(v) -> np.ndarray:

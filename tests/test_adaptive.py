@@ -5,9 +5,8 @@ import os
 
 import numpy as np
 
-from phongval.adaptive import adaptive_basis
+from phongval.caster import adaptive_basis, compute_basis
 from phongval.scene import load_scene
-from phongval.shading import compute_basis
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SIGMA = 1e-3  # a uniform target noise (radiance units): the scenes' radiance is O(0.1-1)

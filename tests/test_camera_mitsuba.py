@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from phongval._mitsuba import mitsuba
-from phongval.raycast import camera_rays
+from phongval.caster import camera_rays
 from phongval.scene import load_scene, x_fov_from
 
 RAY_TOL = 2e-6  # float32 rounding of Mitsuba's ray directions and near-plane origins, with margin

@@ -10,7 +10,7 @@ import pytest
 
 from phongval.imageio import read_exr, srgb_encode
 from phongval.scene import load_scene
-from phongval.shading import render
+from phongval.caster import render
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SCENE = os.path.join(ROOT, "reference_scenes", "diffuse_sphere_point.xml")
@@ -52,7 +52,7 @@ def test_params_file_changes_the_material(tmp_path):
     scene = load_scene(SCENE, resolution=(40, 30))
     base = render(scene)
     ball = scene.material_index("clay")
-    from phongval.raycast import RayCaster
+    from phongval.caster import RayCaster
     g = RayCaster(scene).primary(1)
     on_ball = (g.material == ball).reshape(30, 40)
     assert on_ball.any()

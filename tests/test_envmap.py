@@ -16,7 +16,7 @@ from phongval.lighting import lighting_error, white_lambertian_xml
 from phongval.errors import InputError, SceneError
 from phongval.reference import render_reference
 from phongval.scene import load_scene
-from phongval.shading import compute_basis, render
+from phongval.caster import compute_basis, render
 
 # Mitsuba evaluates the map in float32: texels, the direction transform and the bilinear weights each round to
 # ~6e-8; 1e-5 of the largest value bounds what that gives over the directions tested.

@@ -18,9 +18,8 @@ import numpy as np
 import pytest
 
 from phongval import cli
-from phongval.raycast import RayCaster
+from phongval.caster import RayCaster, render, specular_power
 from phongval.scene import load_scene
-from phongval.shading import render, specular_power
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 EXTREME = os.path.join(ROOT, "reference_scenes", "extreme")
@@ -133,7 +132,7 @@ def test_far_bright_light_is_exact():
     """A light 1e6 away with I = 1e12 gives irradiance I / d^2 = 1 at the top of the sphere (closed form)."""
     scene = load_scene(os.path.join(EXTREME, "far_light.xml"))
     caster = RayCaster(scene)
-    from phongval.shading import sample_terms
+    from phongval.caster import sample_terms
 
     o = np.array([[0.0, 3.0, 0.0]])
     g = caster.intersect(o, np.array([[0.0, -1.0, 0.0]]), np.array([0.0]), np.array([10.0]))
@@ -149,7 +148,7 @@ def test_narrow_spot_sd_1e4_and_a_tenth_of_a_degree():
     spot = dataclasses.replace(scene.lights[0], sd=1e4, cutoff=math.radians(0.1))
     scene = dataclasses.replace(scene, lights=(spot,))
     caster = RayCaster(scene)
-    from phongval.shading import sample_terms
+    from phongval.caster import sample_terms
 
     thetas = np.radians([0.0, 0.03, 0.06, 0.0999, 0.1001, 0.5])
     p = np.stack([np.tan(thetas), np.zeros_like(thetas), np.zeros_like(thetas)], 1)  # on the plane y = 0

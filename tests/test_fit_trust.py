@@ -14,7 +14,7 @@ from phongval.fitting import optimum as optimum_module
 from phongval.fitting.posterior import chain_correlations
 from phongval.reference import Reference
 from phongval.scene import PhongParams, load_scene
-from phongval.shading import compute_basis
+from phongval.caster import compute_basis
 
 from pixel_sums import numpy_chi2_at_optimum, numpy_profile, numpy_specular
 
@@ -246,7 +246,7 @@ def test_an_undefined_correlation_is_null_and_flagged():
 def test_footprint_variance_of_a_pixel_one_sixteenth_shadowed():
     # 16 caster samples, one shadowed (d = 0), 15 lit (d = L): the integrand's spread over the pixel is the
     # Bernoulli variance p (1 - p) L^2 with p = 1/16 (independent of the code: the textbook formula)
-    from phongval.noise import footprint_variance
+    from phongval.reference.noise import footprint_variance
 
     L, p, k_d, spp = 2.5, 1 / 16, np.array([0.1, 0.2, 0.3]), 64
     d = np.array([[(1 - p) * L] * 3, [L] * 3])
@@ -259,7 +259,7 @@ def test_footprint_variance_of_a_pixel_one_sixteenth_shadowed():
     assert not footprint_variance(k_d, d, d_sq, np.array([16, 16]), np.array([True, True]), None)[1].any()
     # the floor lifts a measured variance below it (batches that all missed the shadow) and leaves a larger one;
     # the caster's share adds to either (float32 rounding aside: a mean of 0 and an rms of 1 give 1e-12)
-    from phongval.noise import noise_variance
+    from phongval.reference.noise import noise_variance
 
     measured = np.array([[0.0] * 3, [1.0] * 3])
     got = noise_variance(np.zeros((2, 3)), measured, (caster[[0, 0]], floor[[0, 0]]))

@@ -14,7 +14,7 @@ from phongval import fitting as F
 from phongval.errors import PhongvalError
 from phongval.reference import Reference, ReferenceCache, render_reference
 from phongval.scene import PhongParams, load_scene
-from phongval.shading import compute_basis
+from phongval.caster import compute_basis
 
 from pixel_sums import numpy_neg_loglike, numpy_specular, numpy_weights
 

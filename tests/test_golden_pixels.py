@@ -22,7 +22,7 @@ import numpy as np
 import pytest
 
 from phongval.scene import PhongParams, load_scene
-from phongval.shading import render
+from phongval.caster import render
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SCENES = os.path.join(ROOT, "reference_scenes")

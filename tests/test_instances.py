@@ -22,10 +22,9 @@ import warnings
 import numpy as np
 import pytest
 
-from phongval.raycast import RayCaster
+from phongval.caster import RayCaster, render
 from phongval.reference import NORMAL_TOLERANCE, POSITION_TOLERANCE, check_correspondence, render_aov
 from phongval.scene import load_scene
-from phongval.shading import render
 
 ROT = np.array([[np.cos(0.5), -np.sin(0.5), 0, 0], [np.sin(0.5), np.cos(0.5), 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]])
 INSTANCES = {  # the instances' to_world
@@ -256,7 +255,7 @@ def test_textured_diffuse_on_an_instance_is_not_fitted_with_a_reason(tmp_path):
 def test_unnamed_bsdfs_of_a_group_are_exported_in_place(smooth, tmp_path):
     """fitted.xml for a group whose shapes have unnamed BSDFs (phongval names them after the shape): each is
     replaced inside the group, found by its shape's number among the groups' shapes."""
-    from phongval.mitsuba_phong import PLUGIN_NAME, export_fitted_xml
+    from phongval.reference.phong_bsdf import PLUGIN_NAME, export_fitted_xml
     from phongval.scene import PhongParams
 
     src = tmp_path / "unnamed.xml"

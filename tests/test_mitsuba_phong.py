@@ -1,4 +1,4 @@
-"""The seed's Phong as a Mitsuba BSDF (phongval.mitsuba_phong): eval against the closed forms, Mitsuba's chi-square
+"""The seed's Phong as a Mitsuba BSDF (phongval.reference.phong_bsdf): eval against the closed forms, Mitsuba's chi-square
 sampling test, the directional albedo and a white-furnace check of the normalised variant, the export of fitted
 materials, and Mitsuba with the plugin against the caster under delta lights."""
 
@@ -13,12 +13,14 @@ import numpy as np
 import pytest
 from mitsuba.chi2 import BSDFAdapter, ChiSquareTest
 
-from phongval import mitsuba_phong as mp
+from phongval.reference import phong_bsdf as mp
+
+from phongval.reference import phong_albedo as pa
 from phongval.errors import InputError
 from phongval.reference import ReferenceCache, render_reference
 from phongval.regress import PHONG_EXACT_SCENES, z_test
 from phongval.scene import PhongParams, load_scene
-from phongval.shading import render
+from phongval.caster import render
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SCENES = os.path.join(ROOT, "reference_scenes")
@@ -230,9 +232,9 @@ def _quadrature_albedo(k_d, k_s, n, theta_i, rows=600, cols=1200):
 @pytest.mark.parametrize("n", [1.0, 10.0, 100.0])
 def test_normalized_albedo_closed_form_against_quadrature(n):
     for theta in (0.0, 25.0, 60.0, 85.0):
-        closed = mp.normalized_albedo(0.3, 0.7, n, theta)[0]
+        closed = pa.normalized_albedo(0.3, 0.7, n, theta)[0]
         assert closed == pytest.approx(_quadrature_albedo(0.3, 0.7, n, theta), abs=QUAD_TOL), theta
-    assert mp.normalized_albedo(0.3, 0.7, n, 0.0)[0] == pytest.approx(1.0, abs=1e-12)  # k_d + k_s at theta = 0
+    assert pa.normalized_albedo(0.3, 0.7, n, 0.0)[0] == pytest.approx(1.0, abs=1e-12)  # k_d + k_s at theta = 0
 
 
 @pytest.mark.parametrize("n", [1.0, 10.0, 1e3])
@@ -240,8 +242,8 @@ def test_white_furnace_of_the_normalized_variant(n):
     # k_d + k_s = 1: under uniform unit radiance the surface returns its directional albedo, which must stay <= 1 and
     # equal the closed form (normalized_albedo) at every angle, measured with the plugin's own sampling in Mitsuba
     for theta in (0.0, 25.0, 60.0, 85.0):
-        r = mp.directional_albedo(0.4, 0.6, n, "normalized", theta)
-        want = mp.normalized_albedo(0.4, 0.6, n, theta)
+        r = pa.sampled_albedo(0.4, 0.6, n, "normalized", theta)
+        want = pa.normalized_albedo(0.4, 0.6, n, theta)
         assert np.all(np.abs(r.albedo - want) <= ALBEDO_Z * r.stderr + ALBEDO_F32 * want), (theta, r, want)
         assert not r.exceeds_one and np.all(r.albedo <= 1 + ALBEDO_Z * r.stderr)
 
@@ -249,10 +251,10 @@ def test_white_furnace_of_the_normalized_variant(n):
 def test_classic_albedo_is_flagged_above_one():
     # classic with K_D = 1/pi reflects all the light diffusely (albedo 1, the diffuse BSDF's rho = 1); any lobe
     # on top adds K_S int cos^n > 0, so the albedo exceeds 1: at normal incidence 1 + K_S 2 pi / (n + 1) exactly
-    r = mp.directional_albedo(1 / math.pi, 0.5, 1.0, "classic", 0.0)
+    r = pa.sampled_albedo(1 / math.pi, 0.5, 1.0, "classic", 0.0)
     assert r.exceeds_one
     np.testing.assert_allclose(r.albedo, 1 + 0.5 * math.pi, atol=ALBEDO_Z * r.stderr[0] + 1e-5)
-    dim = mp.directional_albedo(0.1 / math.pi, 0.1, 10.0, "classic", 60.0)
+    dim = pa.sampled_albedo(0.1 / math.pi, 0.1, 10.0, "classic", 60.0)
     assert not dim.exceeds_one and np.all(dim.albedo < 1)
 
 
@@ -293,7 +295,7 @@ def test_path_traced_white_furnace_matches_the_closed_form():
     p = np.array([0.0, 0.0, dist])[:, None, None] + t * d
     theta = np.degrees(np.arccos(np.clip(np.einsum("ijk,ijk->jk", p, -d), -1, 1)))
     grid = np.linspace(0, 89.95, 1800)
-    albedo = np.interp(theta, grid, [mp.normalized_albedo(k_d, k_s, n, g)[0] for g in grid])
+    albedo = np.interp(theta, grid, [pa.normalized_albedo(k_d, k_s, n, g)[0] for g in grid])
     inside = (disc > 0).reshape(H, k, W, k).all(axis=(1, 3))
     want = albedo.reshape(H, k, W, k).mean(axis=(1, 3))[inside]
     got, v = mean[inside], var[inside]

@@ -111,7 +111,7 @@ def test_exact_split_of_a_phong_material_has_no_material_error(tmp_path):
     """The answer is known: when the 'physical' BSDF is the seed's Phong itself (the phongval_phong plugin, direct
     light), Mitsuba rendering the fitted Phong reproduces the reference, so the material part of the split is
     noise alone, and the caster (Phong-exact here) leaves little for transport either."""
-    from phongval.mitsuba_phong import export_fitted_xml
+    from phongval.reference.phong_bsdf import export_fitted_xml
     from phongval.scene import PhongParams
 
     scene = tmp_path / "phong_clay.xml"

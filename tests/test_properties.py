@@ -19,9 +19,8 @@ from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
 from helpers import camera, material, scene, sphere, square_plane, unit
-from phongval.raycast import RayCaster, tile_rays
+from phongval.caster import RayCaster, render, sample_terms, shade_samples, specular_power, tile_rays
 from phongval.scene import DirectionalLight, PhongParams, PointLight, SpotLight
-from phongval.shading import render, sample_terms, shade_samples, specular_power
 
 PROFILE = dict(derandomize=True, database=None, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 

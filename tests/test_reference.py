@@ -14,10 +14,9 @@ import phongval._mitsuba as pm
 from phongval import regress
 from phongval.errors import InputError, PhongvalError
 from phongval.imageio import write_image
-from phongval.reference import (ReferenceCache, check_correspondence, load_reference, render_reference,
-                                save_reference)
+from phongval.reference import ReferenceCache, check_correspondence, load_reference, render_reference, save_reference
 from phongval.scene import PhongParams, load_scene
-from phongval.shading import render
+from phongval.caster import render
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SCENES = os.path.join(ROOT, "reference_scenes")
@@ -77,7 +76,7 @@ def test_correspondence_with_analytic_shapes_and_crop(tmp_path):
 
 def flipped_normals(scene, material):
     """The caster's pixel-centre G-buffer with the shading normals of one material's samples reversed."""
-    from phongval.raycast import RayCaster
+    from phongval.caster import RayCaster
 
     caster = RayCaster(scene)
     g = caster.primary(1)
@@ -155,7 +154,7 @@ def test_a_one_pixel_silhouette_bug_fails_every_pixel_but_passed_the_old_allowan
     # where the ball's edge pixels should be): 100 pixels changed, of which 51 fail the z-test (measured with this
     # test's own z_test; thin-coverage edge pixels stay within the noise); 51 of 19200 is 0.27%, inside the old
     # 0.5% allowance, while the whole outline (200 pixels, 126 failing) would have failed either rule
-    from phongval.raycast import RayCaster
+    from phongval.caster import RayCaster
 
     scene, ref, img = sphere_reference
     H, W = img.shape[:2]
@@ -217,10 +216,11 @@ def test_referenced_files_change_the_key(tmp_path):
     for f in ("diffuse_mesh_two_lights.xml", "meshes/icosphere3.ply"):
         os.makedirs(tmp_path / os.path.dirname(f), exist_ok=True)
         shutil.copy(scene_path(f), tmp_path / f)
-    from phongval.reference import _request, request_key
+    from phongval.reference import request_key
+    from phongval.reference.render import reference_request
 
-    key = lambda: request_key(_request(load_scene(str(tmp_path / "diffuse_mesh_two_lights.xml")), "direct", 8, 2,  # noqa: E731
-                                       0, 8, "llvm_ad_rgb"))
+    key = lambda: request_key(reference_request(load_scene(str(tmp_path / "diffuse_mesh_two_lights.xml")),  # noqa: E731
+                                                "direct", 8, 2, 0, 8, "llvm_ad_rgb"))
     k0 = key()
     from benchmarks.scenes import icosphere, write_ply
 
@@ -415,7 +415,7 @@ def test_bump_mapped_normals_are_counted_not_compared(tmp_path):
     # they failed the whole scene's correspondence. They are not compared but counted: the pixels whose caster
     # material is the bump-mapped one (counted here from the caster's own G-buffer), the plain sphere's normals are
     # still compared at the usual tolerance.
-    from phongval.raycast import RayCaster
+    from phongval.caster import RayCaster
 
     path = tmp_path / "bumped.xml"
     path.write_text(BUMPED_SCENE)

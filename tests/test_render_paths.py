@@ -7,9 +7,8 @@ import os
 import numpy as np
 import pytest
 
-from phongval.raycast import RayCaster
+from phongval.caster import RayCaster, render, sample_terms, shade_samples
 from phongval.scene import load_scene
-from phongval.shading import render, sample_terms, shade_samples
 
 PATH_TOL = 1e-12  # relative to the image maximum: summation order only
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -75,7 +74,7 @@ def test_basis_reshades_to_the_lit_render(tmp_path):
     # The per-term basis (coverage, emission, diffuse, specular(n)) recombined with any Phong parameters equals
     # the lit render with those parameters: the model is linear in K_E, K_A, K_D, K_S for fixed n.
     from phongval.scene import PhongParams
-    from phongval.shading import compute_basis
+    from phongval.caster import compute_basis
 
     path = tmp_path / "mixed.xml"
     path.write_text(MIXED)

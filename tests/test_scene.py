@@ -10,7 +10,7 @@ import pytest
 from benchmarks.scenes import icosphere, write_ply
 from phongval._mitsuba import isolated_file_resolver
 from phongval.errors import SceneError
-from phongval.raycast import camera_rays, pixel_samples
+from phongval.caster import camera_rays, pixel_samples
 from phongval.scene import DirectionalLight, PointLight, SpotLight, file_digest, load_scene, referenced_files
 
 F32 = 1e-6  # Mitsuba stores scene values in float32
@@ -277,7 +277,7 @@ def test_textured_reflectance_is_named_and_warned(tmp_path):
     np.testing.assert_allclose(photo.phong.k_d, texels.reshape(-1, 3).mean(axis=0) / math.pi, rtol=F32)
     assert "checkerboard texture 'checks'" in board.texture_notes[0] and "mean" in board.texture_notes[0]
     assert "bitmap texture" in photo.texture_notes[0]
-    # a diffuse reflectance keeps its pattern in the fit (phongval.textures); the mean is its starting value
+    # a diffuse reflectance keeps its pattern in the fit (phongval.reference.textures); the mean is its starting value
     assert sum("is the starting value; the fit keeps the texture's pattern" in msg for msg in msgs) == 2
     assert str(tmp_path / "t.exr") in s.source_files
 

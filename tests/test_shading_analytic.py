@@ -1,4 +1,4 @@
-"""Analytic checks of phongval's Phong shading (phongval.shading) on the ray caster (phongval.raycast).
+"""Analytic checks of phongval's Phong shading (phongval.caster.shading) on the ray caster (phongval.caster.raycast).
 
 Every expected number is a closed form of the seed lecture's model
 
@@ -19,9 +19,8 @@ import pytest
 
 from helpers import (camera, cast, material, radiance, scene, spherical, sphere, square_plane, tangent_frame,
                      unit)
-from phongval.raycast import RayCaster
+from phongval.caster import RayCaster, render, sample_terms
 from phongval.scene import DirectionalLight, PointLight, SpotLight
-from phongval.shading import render, sample_terms
 
 # ------------------------------------------------------------------------------------------------------ tolerances
 # Relative, for closed forms evaluated in float64 that do not depend on where a ray hit (ambient, emission, sums of

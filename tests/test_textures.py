@@ -1,4 +1,4 @@
-"""Textured reflectances: Mitsuba's texture values at the caster's own hits (phongval.textures) in the Phong basis.
+"""Textured reflectances: Mitsuba's texture values at the caster's own hits (phongval.reference.textures) in the Phong basis.
 
 The truth is Mitsuba's own render. A diffuse plane of reflectance rho(x) under a directional light of irradiance E
 along its normal has radiance L = rho(x) E / pi (mitsuba-facts.md, BSDFs and lights), so the caster's diffuse basis
@@ -18,12 +18,11 @@ import OpenImageIO as oiio
 import pytest
 
 from phongval import pipeline
-from phongval.raycast import RayCaster
+from phongval.caster import RayCaster, compute_basis
 from phongval.reference import Reference, render_reference
 from phongval.regress import z_test
 from phongval.scene import load_scene
-from phongval.shading import compute_basis
-from phongval.textures import TextureEvaluator, find_textures, texture_evaluator
+from phongval.reference.textures import TextureEvaluator, find_textures, texture_evaluator
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SCENES = os.path.join(ROOT, "reference_scenes")

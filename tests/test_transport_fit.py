@@ -105,7 +105,7 @@ def test_frozen_sampling_draws_the_same_directions_whatever_the_parameters():
     import drjit as dr
     import mitsuba as mi
 
-    from phongval import mitsuba_phong as mp
+    from phongval.reference import phong_bsdf as mp
 
     mi.set_variant("llvm_ad_rgb")
     mp.register("llvm_ad_rgb")

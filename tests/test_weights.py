@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from phongval import fitting as F
-from phongval.noise import model_variance
+from phongval.reference.noise import model_variance
 
 K_TRUE = np.array([0.30, 0.45, 0.20])  # the diffuse K_D of the synthetic pixels
 P, BATCHES, PER_BATCH = 3000, 8, 8  # pixels, batches per pixel, samples per batch (64 spp, as --spp auto starts)

@@ -15,7 +15,7 @@ import warnings
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
-from phongval.reference import check_correspondence  # noqa: E402
+from phongval.reference import check_correspondence
 from phongval.scene import load_scene
 
 

@@ -25,7 +25,7 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
 
 from phongval import pipeline  # noqa: E402
-from phongval.reference import Reference, combine_references  # noqa: E402
+from phongval.reference import Reference, combine_references
 
 
 def parts(scene, config, max_spp: int) -> tuple[list[Reference], str]:

@@ -9,7 +9,7 @@ import numba as nb
 import numpy as np
 
 from ..errors import InputError, PhongvalError
-from ..noise import footprint_variance, noise_variance
+from ..reference.noise import footprint_variance, noise_variance
 from .model import FULL_MODEL_PARAMETERS, MIN_PIXELS
 
 

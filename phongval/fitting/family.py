@@ -1,7 +1,7 @@
 """What would fix the departure: the model family fitted to the scene's pixels with the classic fit's machinery.
 
 Every member keeps the seed's form  y ~ K_A A + K_D D + K_S S(n)  and changes only the lobe inside S(n), the mean
-over a pixel's samples of sum_i lobe_i I_i v_i (phongval.shading's basis holds what each lobe needs per sample and
+over a pixel's samples of sum_i lobe_i I_i v_i (phongval.caster.shading's basis holds what each lobe needs per sample and
 light: h = 1 - V.R, h_half = 1 - N.H and v_dot_h = V.H). So each member is a MaterialData with h or w replaced,
 fitted by fitting.fit_material exactly as the classic fit is (sufficient statistics tabulated in n, variable
 projection, nested models by BIC, the invariants), without the posterior; its widths are the Laplace
@@ -28,7 +28,7 @@ import math
 import numpy as np
 
 from ..errors import PhongvalError
-from ..shading import orient
+from ..caster.shading import orient
 from .config import FitConfig
 from .data import MaterialData
 from .fit import FitResult, fit_material

@@ -20,7 +20,7 @@ Method: Levenberg-Marquardt on fixed-seed renders, with finite-difference Jacobi
   are accepted on the cross cost sum w (y - R_A)(y - R_B), whose mean has no render variance in it.
 - Objective: over every fitted material's pixels (the caster fit's pixels) and channels, with weights
   1 / (sigma_ref^2 + sigma_render^2 + sigma_model^2), one per material and channel. sigma_ref^2 is the reference's
-  noise (phongval.noise) averaged over the material's pixels (weights estimated pixel by pixel from a few batches
+  noise (phongval.reference.noise) averaged over the material's pixels (weights estimated pixel by pixel from a few batches
   follow the reference's own noise and bias the fit low); sigma_render^2 = sigma_ref^2 spp_ref / spp (the same
   scene has about the same variance per sample); sigma_model^2 is the method-of-moments misfit beyond the noise,
   as the caster's fit has a sigma_model, updated before every step.
@@ -49,9 +49,10 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..errors import InputError, PhongvalError
-from ..mitsuba_phong import PLUGIN_NAME, export_fitted_xml, lobe_weights, register
-from ..noise import noise_variance
-from ..reference import DEFAULT_MAX_DEPTH, Reference, mitsuba_scene_and_sensor
+from ..reference.phong_bsdf import PLUGIN_NAME, export_fitted_xml, lobe_weights, register
+from ..reference.noise import noise_variance
+from ..reference.image import DEFAULT_MAX_DEPTH, Reference
+from ..reference.mitsuba_scene import mitsuba_scene_and_sensor
 from ..scene.model import PhongParams
 from ..scene.reader import load_scene
 from .fit import FitResult

@@ -6,7 +6,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from ..noise import OWN_REALISATION_CORR, model_variance, own_realisation_correlation
+from ..reference.noise import OWN_REALISATION_CORR, model_variance, own_realisation_correlation
 from .config import FitConfig
 from .data import MaterialData, model_image
 from .selection import available_terms, choose_model, fit_models, sigma_bounds

@@ -132,7 +132,7 @@ def phong_from_bsdf(mi, bsdf, where: str = "bsdf") -> BSDFReading:
     The starting values are a documented heuristic, not a fit: diffuse rho -> K_D = K_A = rho/pi; rough BSDFs ->
     K_S and n from the microfacet peak (`_phong_lobe`); smooth plastic's delta lobe is invisible under delta lights
     (K_S = 0). A BSDF without a Phong analogue is a reading with fittable False and the reason."""
-    read = getattr(bsdf, "phong_params", None)  # phongval's own plugin (phongval.mitsuba_phong)
+    read = getattr(bsdf, "phong_params", None)  # phongval's own plugin (phongval.reference.phong_bsdf)
     if callable(read):  # its classic variant is the caster's Phong: K_D, K_S and n read back exactly
         variant, k_d, k_s, n = read()
         info = {"variant": variant, "k_d": k_d.tolist(), "k_s": k_s.tolist(), "n": n}

@@ -56,7 +56,7 @@ _TEXTURES = {"BitmapTexture": "bitmap", "Checkerboard": "checkerboard", "MeshAtt
 
 
 # what becomes of a textured value beyond its starting value: a diffuse reflectance keeps its pattern in the fit
-# (phongval.textures evaluates it at each caster sample, K_D(x) = k_d T(x)); anything else is its mean throughout
+# (phongval.reference.textures evaluates it at each caster sample, K_D(x) = k_d T(x)); anything else is its mean throughout
 _DIFFUSE_TEXTURE = "; the fit keeps the texture's pattern (K_D(x) = k_d T(x), evaluated by Mitsuba at each hit)"
 
 

@@ -142,3 +142,141 @@ def check_sizes(path: str) -> None:
                 if name in names and v < 1:
                     raise SceneError(f"{path}: {tag} {el.get('type', '')} {name} is {v}; expected a positive "
                                      f"integer")
+
+
+# ------------------------------------------------------------------------------------- BSDFs replaced in a scene
+@dataclass(frozen=True)
+class BsdfElement:
+    """A BSDF to write into a scene file: its plugin type and its properties as (tag, name, value) triples, each
+    written as `<tag name="name" value="value"/>` in order (e.g. ("rgb", "k_d", "0.1, 0.2, 0.3"))."""
+    plugin: str
+    properties: tuple[tuple[str, str, str], ...] = ()
+
+    def element(self, bsdf_id: str | None = None) -> ET.Element:
+        el = ET.Element("bsdf", {"type": self.plugin})
+        if bsdf_id is not None:
+            el.set("id", bsdf_id)
+        for tag, name, value in self.properties:
+            ET.SubElement(el, tag, {"name": name, "value": value})
+        return el
+
+
+def _replace_bsdf(old: ET.Element, name: str | None, new: BsdfElement) -> ET.Element:
+    """The replacement of BSDF element `old`: `new`, inside `old`'s twosided wrapper when it has one (the caster's
+    two-sided materials flip N towards the viewer, as twosided does)."""
+    if old.get("type") == "twosided":
+        wrapper = ET.Element("bsdf", {k: v for k, v in old.attrib.items()})
+        wrapper.append(new.element(None))
+        wrapper.tail = old.tail
+        return wrapper
+    el = new.element(name if old.get("id") is not None else None)
+    el.tail = old.tail
+    return el
+
+
+def _find_bsdf(root: ET.Element, bsdf_id: str | None) -> ET.Element | None:
+    if bsdf_id is None:
+        return None
+    for el in root.iter("bsdf"):
+        if el.get("id") == bsdf_id:
+            return el
+    return None
+
+
+def _replace_shape_bsdf(root: ET.Element, shape: ET.Element, new: BsdfElement) -> None:
+    """Give `shape` alone the BSDF `new`: its nested BSDF replaced, a shared one by reference or Mitsuba's default
+    diffuse replaced by a BSDF of its own (inside the shared BSDF's twosided wrapper when it has one)."""
+    inner = [j for j, c in enumerate(shape) if c.tag in ("bsdf", "ref")]
+    old = shape[inner[0]] if inner else None
+    if old is not None and old.tag == "bsdf":
+        shape[inner[0]] = _replace_bsdf(old, None, new)
+        return
+    el = new.element(None)
+    if old is None:
+        shape.append(el)
+        return
+    ref = _find_bsdf(root, old.get("id"))
+    if ref is not None and ref.get("type") == "twosided":
+        el = _replace_bsdf(ref, None, new)
+    el.tail = old.tail
+    shape[inner[0]] = el
+
+
+def _replace_materials(root: ET.Element, todo: dict[str, BsdfElement], shape_materials,
+                       group_members=None) -> set[str]:
+    """Replace, in place, each BSDF declared with an id in `todo`, each shape group's unnamed BSDF named in
+    `group_members` (see `rewrite_bsdfs`), and each shape whose own material is in `todo`. The tree has its
+    includes inlined, so the groups' numbering is the whole scene's. Returns the names replaced."""
+    done: set[str] = set()
+    by_member = {k: name for name, k in (group_members or {}).items() if name in todo}
+    members = [c for g in root.iter("shape") if g.get("type") == "shapegroup" for c in g if c.tag == "shape"]
+    for k, name in by_member.items():
+        inner = [j for j, c in enumerate(members[k]) if c.tag == "bsdf" and c.get("id") is None
+                 ] if k < len(members) else []  # a named BSDF is found by its id below
+        if inner:
+            members[k][inner[0]] = _replace_bsdf(members[k][inner[0]], None, todo[name])
+            done.add(name)
+    declared = {el.get("id") for el in root.iter("bsdf") if el.get("id")}
+
+    def walk(parent):
+        for i, child in enumerate(list(parent)):
+            if child.tag == "bsdf" and child.get("id") in todo and child.get("id") not in done:
+                name = child.get("id")
+                parent[i] = _replace_bsdf(child, name, todo[name])
+                done.add(name)
+                continue
+            walk(child)
+
+    walk(root)
+    for k, shape in enumerate(shape_elements(root)):
+        key = shape.get("id") if shape_materials is None else (
+            shape_materials[k] if k < len(shape_materials) else None)
+        if key in todo and key not in done and key not in declared:
+            _replace_shape_bsdf(root, shape, todo[key])
+            done.add(key)
+    return done
+
+
+def _relocate(root: ET.Element, expanded: ExpandedScene, out_dir: str) -> None:
+    """Make the tree read the same files from `out_dir`: relative file names resolved as Mitsuba resolves them
+    and rewritten relative to out_dir, the search folders given as <path>s (in Mitsuba's order: each <path> is
+    prepended, so the first to search comes last), and the load-time values as <default>s."""
+    for el in root.iter():
+        attr = "value" if el.tag == "string" and el.get("name") == "filename" else (
+            "filename" if el.tag == "spectrum" and el.get("filename") else None)
+        value = el.get(attr) if attr else None
+        if value and not os.path.isabs(value):
+            found = resolve(substitute(value, expanded.values), expanded.search_dirs)
+            if found is not None and "$" not in value:
+                el.set(attr, os.path.relpath(found, out_dir))
+    for d in reversed(expanded.search_dirs):
+        path_el = ET.Element("path", {"value": os.path.relpath(d, out_dir)})
+        root.insert(0, path_el)
+    defaults = {el.get("name"): el for el in root.iter("default")}
+    for name, value in expanded.values.items():
+        if name in defaults:
+            defaults[name].set("value", value)
+        else:
+            root.insert(0, ET.Element("default", {"name": name, "value": value}))
+
+
+def rewrite_bsdfs(scene_xml_path: str, bsdfs: dict[str, BsdfElement], out_dir: str, shape_materials=None,
+                  parameters=(), group_members: dict[str, int] | None = None) -> tuple[str, set[str]]:
+    """(XML text, names replaced): the scene file `scene_xml_path` as one file with the BSDF of every material in
+    `bsdfs` replaced, reading the same files from folder `out_dir`.
+
+    Material names are phongval's (phongval.scene): a BSDF's id, or for a shape with a material of its own (an
+    unnamed BSDF, Mitsuba's default diffuse, an emitting shape) the name in `shape_materials` (a sequence: the
+    material name of shape i of Mitsuba's Scene.shapes(), from `Scene.shape_materials()`); without it such a shape
+    is named by its id. The scene's `<include>`s are inlined and its search folders given as `<path>`s, so the
+    materials of included files are replaced too; relative file names are rewritten relative to out_dir.
+    parameters : the load-time `$name` values, written as the file's `<default>`s. group_members: {material name:
+    k} for a material that is the unnamed BSDF of a shape inside a `shapegroup`, k the shape's number among the
+    file's shape groups' shapes in the file's order (`TriangleMesh.member`); such a BSDF is replaced where it is,
+    so every instance of the group shows the new material."""
+    expanded = expand_scene_xml(scene_xml_path, parameters)
+    root = expanded.root
+    done = _replace_materials(root, dict(bsdfs), shape_materials, group_members)
+    _relocate(root, expanded, os.path.abspath(out_dir))
+    ET.indent(root, space="    ")  # the replaced elements come in unindented; the bundled scenes use 4 spaces
+    return ET.tostring(root, encoding="unicode"), done

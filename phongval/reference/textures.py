@@ -31,12 +31,12 @@ from typing import Callable
 
 import numpy as np
 
-from ._mitsuba import choose_variant, clean_mitsuba_message, mitsuba
-from .errors import SceneError
-from .raycast import GBuffer
-from .reference import POSITION_TOLERANCE
-from .scene.model import Scene
-from .scene.files import referenced_files
+from .._mitsuba import choose_variant, clean_mitsuba_message, mitsuba
+from ..caster.raycast import GBuffer
+from ..errors import SceneError
+from ..scene.files import referenced_files
+from ..scene.model import Scene
+from .correspondence import POSITION_TOLERANCE
 
 __all__ = ["TextureInfo", "TextureStats", "TextureEvaluator", "PendingTexture", "find_textures", "texture_evaluator",
            "DIFFUSE_PARAMETERS", "TEXTURE_PLUGINS", "UV_TEXTURES",

@@ -23,9 +23,12 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from .raycast import RayCaster, camera_rays, pixel_samples_of
-from .scene.model import PhongParams, Scene
-from .shading import Basis, BasisAccumulator, DEFAULT_TILE_SAMPLES, sample_terms, shade_samples, specular_power
+from ..scene.model import PhongParams, Scene
+from .basis import Basis, BasisAccumulator
+from .camera import camera_rays, pixel_samples_of
+from .lights import specular_power
+from .raycast import RayCaster
+from .shading import DEFAULT_TILE_SAMPLES, sample_terms, shade_samples
 
 __all__ = ["AdaptiveStats", "adaptive_basis", "LEVELS"]
 

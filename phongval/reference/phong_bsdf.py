@@ -1,6 +1,6 @@
 """The seed lecture's Phong model as a Mitsuba 3 BSDF plugin, ``phongval_phong``, and what goes with it.
 
-The plugin evaluates exactly the function the ray caster evaluates (phongval/shading.py). Mitsuba's
+The plugin evaluates exactly the function the ray caster evaluates (phongval/caster/shading.py). Mitsuba's
 ``BSDF.eval(ctx, si, wo)`` returns f(wi, wo) cos(theta_o), with wi towards the viewer (V) and wo towards the light
 (L), both in the shading frame (N = +z). Under a delta light of irradiance E = I / d^2 (measured perpendicular to
 the light's direction, Mitsuba's emitter sample weight) a path tracer gives the radiance eval(wi, wo) E, and the
@@ -52,22 +52,20 @@ from __future__ import annotations
 import importlib
 import math
 import os
-import xml.etree.ElementTree as ET
-from dataclasses import dataclass
 
 import numpy as np
 
-from .errors import InputError, SceneError
-from .scene.resolver import resolve
-from .scene.xml import expand_scene_xml, shape_elements, substitute
-
-__all__ = ["PLUGIN_NAME", "PHONG_VARIANTS", "DEFAULT_VARIANTS", "register", "registered_variants", "lobe_weights",
-           "phong_params_of", "AlbedoResult", "directional_albedo", "normalized_albedo", "export_fitted_xml"]
+from ..errors import InputError, SceneError
+from ..scene.xml import BsdfElement, rewrite_bsdfs
 
 PLUGIN_NAME = "phongval_phong"
+
+
 PHONG_VARIANTS = ("classic", "normalized", "blinn")
+
+
 DEFAULT_VARIANTS = ("scalar_rgb", "llvm_ad_rgb")  # the Mitsuba variants phongval renders and loads scenes with
-ALBEDO_SIGNIFICANCE = 3.0  # standard errors above 1 before a directional albedo is flagged as exceeding 1
+
 
 _REGISTERED: dict[str, type] = {}
 
@@ -128,7 +126,7 @@ def _plugin_class(m):  # a class factory: its length is the plugin class's metho
         return 0.5 * (dr.square(H.x) + dr.square(H.y) + dr.square(H.z - 1.0))
 
     class PhongvalPhong(m.BSDF):
-        """The seed's Phong as a Mitsuba BSDF (see phongval.mitsuba_phong)."""
+        """The seed's Phong as a Mitsuba BSDF (see phongval.reference.phong_bsdf)."""
 
         plugin_name = PLUGIN_NAME
 
@@ -328,93 +326,7 @@ def _texture_rgb(traverse, texture) -> np.ndarray:
     return np.repeat(v, 3) if v.size == 1 else v
 
 
-# ------------------------------------------------------------------------------------------ directional albedo
-@dataclass(frozen=True)
-class AlbedoResult:
-    """The plugin's directional albedo at incidence theta_i, measured by Mitsuba (its own `sample`):
-    albedo (3,) float64, the mean of the sample weights eval / pdf over `samples` draws; stderr (3,) its standard
-    error; exceeds_one: some channel is above 1 by more than ALBEDO_SIGNIFICANCE standard errors (the surface
-    reflects more than it receives at this angle, which classic Phong can)."""
-    variant: str
-    theta_i: float  # degrees
-    albedo: np.ndarray
-    stderr: np.ndarray
-    samples: int
-    exceeds_one: bool
-
-
-def directional_albedo(k_d, k_s, n: float, variant: str = "classic", theta_i: float = 0.0,
-                       samples: int = 1 << 20, seed: int = 0, mitsuba_variant: str | None = None) -> AlbedoResult:
-    """The directional albedo int f cos(theta_o) dwo of the plugin with these parameters, at incidence theta_i
-    (degrees), estimated with the plugin's own importance sampling in Mitsuba (a JIT variant; `mitsuba_variant`
-    None chooses as phongval's references do). k_d, k_s: a number or RGB."""
-    from ._mitsuba import choose_variant, mitsuba
-
-    if variant not in PHONG_VARIANTS:
-        raise InputError(f"directional_albedo: variant: expected one of {', '.join(PHONG_VARIANTS)}, got {variant!r}")
-    if not 0.0 <= theta_i < 90.0:
-        raise InputError(f"directional_albedo: theta_i: expected degrees in [0, 90), got {theta_i!r}")
-    if samples < 2:
-        raise InputError(f"directional_albedo: samples: expected at least 2, got {samples}")
-    v = choose_variant(mitsuba_variant)
-    if v.startswith("scalar"):
-        raise InputError(f"directional_albedo: Mitsuba variant {v!r} is scalar; expected a JIT variant "
-                         f"(llvm_ad_rgb)")
-    mi = mitsuba(v)
-    register(v)
-    import drjit as dr  # Mitsuba's array library, with the variant just set
-
-    bsdf = mi.load_dict({"type": PLUGIN_NAME, "k_d": _rgb_dict(k_d), "k_s": _rgb_dict(k_s), "n": float(n),
-                         "variant": variant})
-    t = math.radians(theta_i)
-    si = dr.zeros(mi.SurfaceInteraction3f, samples)
-    si.wi = mi.Vector3f(math.sin(t), 0.0, math.cos(t))
-    rng = mi.PCG32(size=samples, initstate=seed)
-    s1 = rng.next_float32()
-    s2 = mi.Point2f(rng.next_float32(), rng.next_float32())
-    _, weight = bsdf.sample(mi.BSDFContext(), si, s1, s2)
-    w = np.stack([np.array(weight[c], dtype=np.float64) for c in range(3)])  # (3, samples)
-    mean = w.mean(axis=1)
-    err = w.std(axis=1, ddof=1) / math.sqrt(samples)
-    return AlbedoResult(variant=variant, theta_i=float(theta_i), albedo=mean, stderr=err, samples=int(samples),
-                        exceeds_one=bool(np.any(mean - ALBEDO_SIGNIFICANCE * err > 1.0)))
-
-
-def normalized_albedo(k_d, k_s, n: float, theta_i: float) -> np.ndarray:
-    """Closed form of the ``normalized`` variant's directional albedo at incidence theta_i (degrees), (3,) float64.
-
-    A(theta_i) = k_d + k_s (n + 2) / (2 pi) int_{H+} cos^n(alpha) cos(theta_o) dwo, alpha from the mirror direction
-    R of wi (|R.N| = cos theta_i). In polar coordinates (alpha, phi) about R, cos(theta_o) = a + b cos(phi) with
-    a = cos(alpha) cos(theta_i), b = sin(alpha) sin(theta_i), and int_0^{2 pi} max(0, a + b cos phi) dphi =
-    2 pi a where a >= b, else 2 (a phi0 + b sin phi0) with phi0 = arccos(-a / b). The ring is whole for
-    alpha <= pi/2 - theta_i, which gives 2 pi cos(theta_i) (1 - sin^(n+2) theta_i) / (n + 2); the rest,
-    alpha in (pi/2 - theta_i, pi/2), is a 1-D integral done with scipy's adaptive quadrature. At theta_i = 0 this is
-    k_d + k_s exactly."""
-    from scipy import integrate
-
-    t = math.radians(theta_i)
-    ct, st = math.cos(t), math.sin(t)
-    full = 2 * math.pi * ct * (1 - st ** (n + 2)) / (n + 2)
-
-    def ring(alpha):
-        a, b = math.cos(alpha) * ct, math.sin(alpha) * st
-        if a >= b:
-            return 2 * math.pi * a
-        if a <= -b:
-            return 0.0
-        phi0 = math.acos(-a / b)
-        return 2 * (a * phi0 + b * math.sin(phi0))
-
-    lo = math.pi / 2 - t
-    part = 0.0
-    if t > 0:
-        part, _ = integrate.quad(lambda al: math.cos(al) ** n * math.sin(al) * ring(al), lo, math.pi / 2,
-                                 epsabs=1e-13, epsrel=1e-11, limit=200)
-    lobe = (n + 2) / (2 * math.pi) * (full + part)
-    return np.asarray(k_d, dtype=np.float64) * np.ones(3) + np.asarray(k_s, dtype=np.float64) * np.ones(3) * lobe
-
-
-def _rgb_dict(v) -> dict:
+def rgb_dict(v) -> dict:
     arr = np.asarray(v, dtype=np.float64).reshape(-1)
     if arr.size == 1:
         arr = np.repeat(arr, 3)
@@ -428,28 +340,11 @@ def _fmt(x: float) -> str:
     return repr(float(x))
 
 
-def _plugin_element(name: str | None, params, variant: str) -> ET.Element:
-    el = ET.Element("bsdf", {"type": PLUGIN_NAME})
-    if name is not None:
-        el.set("id", name)
-    for key, val in (("k_d", params.k_d), ("k_s", params.k_s)):
-        ET.SubElement(el, "rgb", {"name": key, "value": ", ".join(_fmt(x) for x in np.asarray(val).reshape(-1))})
-    ET.SubElement(el, "float", {"name": "n", "value": _fmt(params.shininess)})
-    ET.SubElement(el, "string", {"name": "variant", "value": variant})
-    return el
-
-
-def _replace_bsdf(old: ET.Element, name: str | None, params, variant: str) -> ET.Element:
-    """The replacement of BSDF element `old`: the plugin, inside `old`'s twosided wrapper when it has one (the
-    caster's two-sided materials flip N towards the viewer, as twosided does)."""
-    if old.get("type") == "twosided":
-        wrapper = ET.Element("bsdf", {k: v for k, v in old.attrib.items()})
-        wrapper.append(_plugin_element(None, params, variant))
-        wrapper.tail = old.tail
-        return wrapper
-    new = _plugin_element(name if old.get("id") is not None else None, params, variant)
-    new.tail = old.tail
-    return new
+def plugin_element(params, variant: str = "classic") -> BsdfElement:
+    """The ``phongval_phong`` BSDF of PhongParams `params` (its K_D, K_S and n) for a scene file."""
+    rgb = [("rgb", key, ", ".join(_fmt(x) for x in np.asarray(val).reshape(-1)))
+           for key, val in (("k_d", params.k_d), ("k_s", params.k_s))]
+    return BsdfElement(PLUGIN_NAME, (*rgb, ("float", "n", _fmt(params.shininess)), ("string", "variant", variant)))
 
 
 def export_fitted_xml(scene_xml_path: str, params_by_material: dict, out_path: str, variant: str = "classic",
@@ -457,20 +352,12 @@ def export_fitted_xml(scene_xml_path: str, params_by_material: dict, out_path: s
                       group_members: dict[str, int] | None = None) -> str:
     """Write `scene_xml_path` to `out_path` with every material in `params_by_material` ({material name:
     PhongParams}) replaced by ``phongval_phong`` with its K_D, K_S and n (K_A and K_E are left out: the path tracer
-    does the interreflection, and emission stays with the scene's emitters). Material names are phongval's
-    (phongval.scene): a BSDF's id, or for a shape with a material of its own (an unnamed BSDF, Mitsuba's default
-    diffuse, an emitting shape) the name in `shape_materials` (a sequence: the material name of shape i of
-    Mitsuba's Scene.shapes(), from `Scene.shape_materials()`); without it such a shape is named by its id.
-    Materials not listed keep their BSDFs. The scene is written as one file: its `<include>`s are inlined
-    (phongval.scene.xml) and its search folders given as `<path>`s, so the materials of included files are
-    replaced too; relative file names are rewritten relative to out_path's folder (or to `relative_to`, for a file
-    written into a staging folder and moved there later). parameters : the load-time `$name` values, written as the
-    file's `<default>`s. Written atomically. Returns out_path.
-
-    group_members: {material name: k} for a material that is the unnamed BSDF of a shape inside a `shapegroup`,
-    k the shape's number among the file's shape groups' shapes in the file's order (`TriangleMesh.member`); such a
-    BSDF is replaced where it is, so every instance of the group shows the fitted material."""
-    from .imageio import write_text
+    does the interreflection, and emission stays with the scene's emitters). Materials not listed keep their BSDFs.
+    The scene is written as one file (phongval.scene.xml.rewrite_bsdfs: includes inlined, search folders as
+    `<path>`s, load-time `parameters` as `<default>`s, shape_materials and group_members as there), its relative
+    file names rewritten relative to out_path's folder (or to `relative_to`, for a file written into a staging
+    folder and moved there later). Written atomically. Returns out_path."""
+    from ..imageio import write_text
 
     if variant not in PHONG_VARIANTS:
         raise InputError(f"export_fitted_xml: variant: expected one of {', '.join(PHONG_VARIANTS)}, got {variant!r}")
@@ -481,106 +368,17 @@ def export_fitted_xml(scene_xml_path: str, params_by_material: dict, out_path: s
             if not hasattr(p, key):
                 raise InputError(f"export_fitted_xml: material {name!r}: expected PhongParams, got "
                                  f"{type(p).__name__}")
+    out_dir = os.path.abspath(relative_to) if relative_to else os.path.dirname(os.path.abspath(out_path))
     try:
-        expanded = expand_scene_xml(scene_xml_path, parameters)
+        text, done = rewrite_bsdfs(scene_xml_path, {k: plugin_element(p, variant) for k, p in params_by_material.items()},
+                                   out_dir, shape_materials, parameters, group_members)
     except SceneError as exc:
         raise InputError(str(exc)) from None
-    root = expanded.root
-    done = _replace_materials(root, dict(params_by_material), variant, shape_materials, group_members)
     missing = [k for k in params_by_material if k not in done]
     if missing:
         raise InputError(f"{scene_xml_path}: material {missing[0]!r}: no such BSDF id or shape with a material of "
                          f"its own in the scene; expected one of the scene's materials")
-    out_dir = os.path.abspath(relative_to) if relative_to else os.path.dirname(os.path.abspath(out_path))
-    _relocate(root, expanded, out_dir)
-    ET.indent(root, space="    ")  # the replaced elements come in unindented; the bundled scenes use 4 spaces
-    text = ET.tostring(root, encoding="unicode")
     write_text(out_path, '<?xml version="1.0" encoding="utf-8"?>\n'
                f"<!-- {os.path.basename(scene_xml_path)} with fitted materials replaced by {PLUGIN_NAME} "
                f"({variant}): {', '.join(sorted(done))} -->\n" + text + "\n")
     return out_path
-
-
-def _replace_materials(root: ET.Element, todo: dict, variant: str, shape_materials, group_members=None) -> set[str]:
-    """Replace, in place, each BSDF declared with an id in `todo`, each shape group's unnamed BSDF named in
-    `group_members` (see export_fitted_xml), and each shape whose own material is in `todo`. The tree has its
-    includes inlined, so the groups' numbering is the whole scene's. Returns the names replaced."""
-    done: set[str] = set()
-    by_member = {k: name for name, k in (group_members or {}).items() if name in todo}
-    members = [c for g in root.iter("shape") if g.get("type") == "shapegroup" for c in g if c.tag == "shape"]
-    for k, name in by_member.items():
-        inner = [j for j, c in enumerate(members[k]) if c.tag == "bsdf" and c.get("id") is None
-                 ] if k < len(members) else []  # a named BSDF is found by its id below
-        if inner:
-            members[k][inner[0]] = _replace_bsdf(members[k][inner[0]], None, todo[name], variant)
-            done.add(name)
-    declared = {el.get("id") for el in root.iter("bsdf") if el.get("id")}
-
-    def walk(parent):
-        for i, child in enumerate(list(parent)):
-            if child.tag == "bsdf" and child.get("id") in todo and child.get("id") not in done:
-                name = child.get("id")
-                parent[i] = _replace_bsdf(child, name, todo[name], variant)
-                done.add(name)
-                continue
-            walk(child)
-
-    walk(root)
-    for k, shape in enumerate(shape_elements(root)):
-        key = shape.get("id") if shape_materials is None else (
-            shape_materials[k] if k < len(shape_materials) else None)
-        if key in todo and key not in done and key not in declared:
-            _replace_shape_bsdf(root, shape, todo[key], variant)
-            done.add(key)
-    return done
-
-
-def _replace_shape_bsdf(root: ET.Element, shape: ET.Element, params, variant: str) -> None:
-    """Give `shape` alone the plugin: its nested BSDF replaced, a shared one by reference or Mitsuba's default
-    diffuse replaced by a BSDF of its own (inside the shared BSDF's twosided wrapper when it has one)."""
-    inner = [j for j, c in enumerate(shape) if c.tag in ("bsdf", "ref")]
-    old = shape[inner[0]] if inner else None
-    if old is not None and old.tag == "bsdf":
-        shape[inner[0]] = _replace_bsdf(old, None, params, variant)
-        return
-    new = _plugin_element(None, params, variant)
-    if old is None:
-        shape.append(new)
-        return
-    ref = _find_bsdf(root, old.get("id"))
-    if ref is not None and ref.get("type") == "twosided":
-        new = _replace_bsdf(ref, None, params, variant)
-    new.tail = old.tail
-    shape[inner[0]] = new
-
-
-def _relocate(root: ET.Element, expanded, out_dir: str) -> None:
-    """Make the tree read the same files from `out_dir`: relative file names resolved as Mitsuba resolves them
-    and rewritten relative to out_dir, the search folders given as <path>s (in Mitsuba's order: each <path> is
-    prepended, so the first to search comes last), and the load-time values as <default>s."""
-    for el in root.iter():
-        attr = "value" if el.tag == "string" and el.get("name") == "filename" else (
-            "filename" if el.tag == "spectrum" and el.get("filename") else None)
-        value = el.get(attr) if attr else None
-        if value and not os.path.isabs(value):
-            found = resolve(substitute(value, expanded.values), expanded.search_dirs)
-            if found is not None and "$" not in value:
-                el.set(attr, os.path.relpath(found, out_dir))
-    for d in reversed(expanded.search_dirs):
-        path_el = ET.Element("path", {"value": os.path.relpath(d, out_dir)})
-        root.insert(0, path_el)
-    defaults = {el.get("name"): el for el in root.iter("default")}
-    for name, value in expanded.values.items():
-        if name in defaults:
-            defaults[name].set("value", value)
-        else:
-            root.insert(0, ET.Element("default", {"name": name, "value": value}))
-
-
-def _find_bsdf(root: ET.Element, bsdf_id: str | None) -> ET.Element | None:
-    if bsdf_id is None:
-        return None
-    for el in root.iter("bsdf"):
-        if el.get("id") == bsdf_id:
-            return el
-    return None
