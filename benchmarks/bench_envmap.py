@@ -125,7 +125,7 @@ def _fmt(ts: np.ndarray, unit: float = 1e3) -> str:
 
 def curve(folder: str, spp: int, repeat: int) -> None:
     from phongval.scene.envmap import QUADRATURE_WEIGHTINGS
-    from phongval.lighting import lighting_error, white_params
+    from phongval.analysis.lighting import lighting_error, white_params
     from phongval.caster import RayCaster
     from phongval.reference import ReferenceCache
     from phongval.scene import load_scene

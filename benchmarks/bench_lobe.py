@@ -26,7 +26,10 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(HERE)
 sys.path.insert(0, ROOT)
 
-from phongval import lobe as L  # noqa: E402
+from phongval import bsdf as L  # noqa: E402
+from phongval.plots import albedo as plots_albedo  # noqa: E402
+from phongval.plots import halfdiff as plots_halfdiff  # noqa: E402
+from phongval.plots import lobes as plots_lobes  # noqa: E402
 from phongval.scene import load_scene
 
 MATERIALS = (  # (scene, material)
@@ -139,12 +142,12 @@ def write_figures(out: str) -> None:
         bsdf = L.physical_bsdf(os.path.join(ROOT, "reference_scenes", scene_name), mat)
         fit = L.intrinsic_fit(bsdf, "phong")
         sl = L.lobe_slices(bsdf, fit.lobe, ambient=0.0)
-        L.plot_lobe_slices(sl, os.path.join(out, f"{mat}_lobes.png"),
+        plots_lobes.plot_lobe_slices(sl, os.path.join(out, f"{mat}_lobes.png"),
                            title=f"{mat} ({bsdf.plugin}) and its intrinsic classic Phong")
-        L.plot_albedo([L.directional_albedo(bsdf, name=bsdf.plugin),
+        plots_albedo.plot_albedo([L.directional_albedo(bsdf, name=bsdf.plugin),
                        L.directional_albedo(fit.lobe, name="intrinsic phong")],
                       os.path.join(out, f"{mat}_albedo.png"), title=f"{mat}: white furnace")
-        L.plot_halfdiff_residual(L.halfdiff_residual(bsdf, fit.lobe), os.path.join(out, f"{mat}_halfdiff.png"),
+        plots_halfdiff.plot_halfdiff_residual(L.halfdiff_residual(bsdf, fit.lobe), os.path.join(out, f"{mat}_halfdiff.png"),
                                  title=f"{mat}: intrinsic phong - {bsdf.plugin}")
         print(f"{mat}: n = {fit.shininess:.4g}, rel RMS {fit.relative_rms:.3f}; figures in {out}")
 

@@ -46,7 +46,7 @@ from .pipeline import CasterOptions, FitOptions, ReferenceOptions, ReportOptions
 from .reference.image import INTEGRATORS, default_integrator
 from .reference.cache import default_cache_dir
 from .scene.files import file_digest, referenced_files
-from .sweeps import write_sweep_plots
+from .plots.sweeps import write_sweep_plots
 
 log = logging.getLogger("phongval")
 

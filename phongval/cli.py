@@ -26,7 +26,8 @@ from .reference.cache import save_reference
 from .scene.model import PhongParams
 from .scene.reader import load_scene
 from .caster.render import render
-from .study import plot_study, study_markdown, study_time
+from .plots.study import plot_study
+from .analysis.study import study_markdown, study_time
 
 __all__ = ["main", "build_parser", "load_params", "validate_config", "fit_table", "validation_summary"]
 

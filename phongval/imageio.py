@@ -11,7 +11,7 @@ import numpy as np
 
 from .errors import InputError, OutputError
 
-__all__ = ["write_image", "read_exr", "srgb_encode", "atomic_path", "check_output", "deferred_interrupt"]
+__all__ = ["write_image", "read_exr", "srgb_encode", "tonemap", "atomic_path", "check_output", "deferred_interrupt"]
 
 
 def srgb_encode(linear: np.ndarray) -> np.ndarray:
@@ -165,3 +165,8 @@ def write_text(path: str, text: str) -> None:
     with atomic_path(path) as tmp:
         with open(tmp, "w") as fh:
             fh.write(text)
+
+
+def tonemap(img: np.ndarray, scale: float) -> np.ndarray:
+    """sRGB-encoded img / scale (NaN and infinities as 0): the display form of a linear radiance image."""
+    return srgb_encode(np.nan_to_num(img) / scale)

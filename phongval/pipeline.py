@@ -31,7 +31,7 @@ import numpy as np
 
 from .caster.adaptive import LEVELS as AUTO_LEVELS
 from .caster.adaptive import adaptive_basis
-from .analysis import exact_split, flip_map, local_pairs, material_departure, pixel_angles
+from .analysis.departure import exact_split, flip_map, local_pairs, material_departure, pixel_angles
 from .scene.envmap import DEFAULT_ENV_LIGHTS
 from .errors import InputError, OutputError, PhongvalError, SceneError
 from .fitting.family import fit_family, fresnel_f0, view_angles
@@ -40,9 +40,15 @@ from .fitting.fit import FitResult, fit_material, with_posterior
 from .fitting.posterior import laplace_widths
 from .fitting.data import material_data, material_variance
 from .imageio import atomic_path, check_output, deferred_interrupt
-from .lighting import lighting_error
-from .lobe import (directional_albedo, intrinsic_fits, lobe_residual, lobe_slices, observed_ranges, phong_lobe_from_params,
-                   physical_bsdfs, plot_albedo, plot_halfdiff_residual, plot_lobe_slices, tabulate, halfdiff_residual)
+from .analysis.lighting import lighting_error
+from .bsdf.views import directional_albedo, lobe_slices, observed_ranges, halfdiff_residual
+from .bsdf.intrinsic import intrinsic_fits, lobe_residual
+from .bsdf.lobes import phong_lobe_from_params
+from .bsdf.physical import physical_bsdfs
+from .plots.albedo import plot_albedo
+from .plots.halfdiff import plot_halfdiff_residual
+from .plots.lobes import plot_lobe_slices
+from .bsdf.quadrature import tabulate
 from .reference.phong_bsdf import export_fitted_xml
 from .reference.noise import noise_variance
 from .caster.raycast import RayCaster
@@ -50,12 +56,15 @@ from .reference.image import INTEGRATORS, Reference, combine_references, default
 from .reference.correspondence import Correspondence, check_correspondence
 from .reference.cache import ReferenceCache, load_reference
 from .reference.render import render_reference
-from .report import anomalies, write_index, write_material_report, write_mtl
+from .report.verdict import anomalies
+from .report.index import write_index
+from .report.page import write_material_report
+from .report.mtl import write_mtl
 from .scene.model import SPOT_FALLOFFS, PhongParams, Scene
 from .scene.files import file_digest, referenced_files
 from .scene.reader import load_scene
 from .caster.basis import Basis, compute_basis
-from .spp_figure import spp_context
+from .report.spp import spp_context
 from .reference.textures import TextureEvaluator, texture_evaluator
 from .fitting.transport import TransportFitOptions, caster_comparison, distance_sentence, transport_fit
 
@@ -815,7 +824,7 @@ LIGHTING_ERROR_SPP = 256  # the white-Lambertian direct render: cheap, and its n
 
 def _lighting_error(scene: Scene, config: ValidateConfig, caster: RayCaster) -> dict | None:
     """For a scene lit by an environment map (where the caster's N directions stand in for an integral), the
-    caster's lighting against Mitsuba's on a white Lambertian copy of the scene (phongval.lighting): how much of a
+    caster's lighting against Mitsuba's on a white Lambertian copy of the scene (phongval.analysis.lighting): how much of a
     residual is the light model rather than Phong. None for scenes of delta lights only (exact by construction)."""
     if getattr(scene, "environment", None) is None:
         return None
@@ -837,7 +846,7 @@ def _write_reports(stage: str, label: str, run: FitRun, caster: RayCaster, centr
                    ) -> tuple[dict, list[dict], dict, dict, dict]:
     """Departures, exact splits (with fitted_ref, Mitsuba's render of the fitted Phong) and report pages of every
     fitted material, the scene's index and MTL, into `stage`; the last of the returned dicts is each material's
-    equal-error crossover (phongval.spp_figure, from spp_auto's doublings or the fixed reference)."""
+    equal-error crossover (phongval.analysis.spp, from spp_auto's doublings or the fixed reference)."""
     scene, ref, fits, basis = run.scene, run.reference, run.fits, run.basis
     params = _fitted_params(scene, fits)
     amb = np.ones(3) if {f.ambient_kind for f in fits.values()} == {"unit"} else None

@@ -255,7 +255,7 @@ def test_interrupted_render_keeps_the_existing_output(tmp_path, monkeypatch, cap
 
 
 class _FullDisk:
-    """`open` for phongval.report: the `fail_at`-th file opened for writing takes half of what is written to it,
+    """`open` for the report writers (REPORT_WRITERS): the `fail_at`-th file opened for writing takes half of what is written to it,
     then raises ENOSPC, as a full disk does."""
 
     def __init__(self, fail_at):
@@ -287,15 +287,25 @@ class _HalfWritten:
         return False
 
 
-def test_full_disk_during_a_report_write(tmp_path, monkeypatch, capsys, cache_dir):
-    import phongval.report
+REPORT_WRITERS = ("phongval.plots.figure", "phongval.report.page", "phongval.report.mtl")  # the modules whose
+# `open` writes a report's figures, pages and MTL
 
+
+def patch_report_open(monkeypatch, opener) -> None:
+    """Every report file opened for writing goes through `opener` (one object, so its count runs across them)."""
+    import importlib
+
+    for name in REPORT_WRITERS:
+        monkeypatch.setattr(importlib.import_module(name), "open", opener, raising=False)
+
+
+def test_full_disk_during_a_report_write(tmp_path, monkeypatch, capsys, cache_dir):
     monkeypatch.setenv("PHONGVAL_CACHE", cache_dir)
     rep = tmp_path / "rep"
     args = ["validate", SCENE, *QUICK, "--out", str(rep)]
     # (a) into a new folder: the disk fills on the 4th report file written (the first material's Markdown page,
     # after its two figures and its HTML page)
-    monkeypatch.setattr(phongval.report, "open", _FullDisk(4), raising=False)
+    patch_report_open(monkeypatch, _FullDisk(4))
     assert cli.main(args) == 2
     line = error_line(capsys.readouterr().err)
     assert line.startswith(f"phongval: error: {rep}{os.sep}") and "no space left on device; nothing was written" \
@@ -304,18 +314,18 @@ def test_full_disk_during_a_report_write(tmp_path, monkeypatch, capsys, cache_di
     assert [f for _, _, fs in os.walk(rep) for f in fs] == [] and os.listdir(rep) == []  # no file, no staging left
     assert_cache_intact(cache_dir)
     # (b) a complete report, then --force with the disk filling on the 7th file: the old report stays as it was
-    monkeypatch.setattr(phongval.report, "open", open, raising=False)
+    patch_report_open(monkeypatch, open)
     assert cli.main(args) == 0
     capsys.readouterr()
     before = listing(rep)
     assert "fit.json" in before and "clay.html" in before
-    monkeypatch.setattr(phongval.report, "open", _FullDisk(7), raising=False)
+    patch_report_open(monkeypatch, _FullDisk(7))
     assert cli.main([*args, "--force"]) == 2
     assert "no space left on device" in error_line(capsys.readouterr().err)
     assert listing(rep) == before
     assert_cache_intact(cache_dir)
     # (c) a fit.json lacking a key the reuse needs is not trusted: the work is redone, not an empty summary printed
-    monkeypatch.setattr(phongval.report, "open", open, raising=False)
+    patch_report_open(monkeypatch, open)
     assert cli.main(args) == 0
     assert "up to date" in capsys.readouterr().out
     doc = json.loads((rep / "fit.json").read_text())

@@ -194,7 +194,7 @@ def _row(alpha, material, n=None, lo=None, hi=None, flip=0.1, spp=16, status="ok
 
 
 def test_sweep_series_groups_by_everything_but_the_swept_value():
-    from phongval.sweeps import sweep_series
+    from phongval.analysis import sweep_series
 
     rows = [_row(0.3, "plastic", 4.0, 3.5, 4.4, 0.2), _row(0.1, "plastic", 49.0, 47.0, 51.0, 0.3),
             _row(0.1, "floor", flip=0.01), _row(0.3, "floor", flip=0.02),
@@ -215,7 +215,8 @@ def test_sweep_series_groups_by_everything_but_the_swept_value():
 
 
 def test_sweep_plot_draws_the_intervals_and_walters_curve():
-    from phongval.sweeps import plot_sweep, sweep_series
+    from phongval.plots.sweeps import plot_sweep
+    from phongval.analysis import sweep_series
 
     rows = [_row(a, "plastic", n, n - 1, n + 2) for a, n in ((0.05, 180.0), (0.1, 48.0), (0.3, 4.5))]
     fig = plot_sweep("plastic.alpha", sweep_series(rows, ["plastic.alpha"])["plastic.alpha"])

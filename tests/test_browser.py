@@ -17,7 +17,7 @@ import pytest
 from PIL import Image
 from playwright.sync_api import sync_playwright
 
-from phongval.report import MAX_FIGURE_WIDTH
+from phongval.plots.figure import MAX_FIGURE_WIDTH
 
 ROOT = Path(__file__).resolve().parent.parent
 CHROMIUM = "/usr/bin/chromium"  # Debian's package (tools/env.sh installs it); Playwright downloads nothing
@@ -198,7 +198,7 @@ def _embedded_linear(page, alt: str) -> np.ndarray:
     """The viewer's source image, decoded in NumPy from the page's own data URI (an independent decoder)."""
     import io
 
-    from phongval.viewer import rgbe_decode, rgbe_unstack
+    from phongval.report.viewer import rgbe_decode, rgbe_unstack
 
     src = page.get_attribute(f"img[alt='{alt}']", "src")
     stacked = np.asarray(Image.open(io.BytesIO(base64.b64decode(src.split(",", 1)[1]))).convert("RGB"))

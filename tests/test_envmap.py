@@ -12,7 +12,8 @@ import pytest
 
 from benchmarks.bench_envmap import env_scene_xml, map_directions, sky_map, write_map
 from phongval.scene.envmap import DEFAULT_ENV_LIGHTS, EnvironmentMap, cell_power, median_cut
-from phongval.lighting import lighting_error, white_lambertian_xml
+from phongval.analysis import lighting_error
+from phongval.scene.xml import white_lambertian_xml
 from phongval.errors import InputError, SceneError
 from phongval.reference import render_reference
 from phongval.scene import load_scene

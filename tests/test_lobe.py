@@ -1,4 +1,4 @@
-"""The BSDF-space view (phongval/lobe.py) against analytic truths: Lambertian units, lobe formulas written out by
+"""The BSDF-space view (phongval/bsdf/) against analytic truths: Lambertian units, lobe formulas written out by
 hand, closed-form albedos, the circle of a diffuse slice, exact recovery of a closed-form Phong, and Walter's
 Beckmann / Blinn-Phong relation where it should hold. Mitsuba's BSDFs are evaluated by Mitsuba itself."""
 
@@ -11,7 +11,10 @@ import os
 import numpy as np
 import pytest
 
-from phongval import lobe as L
+from phongval import bsdf as L
+from phongval.plots import albedo as plots_albedo
+from phongval.plots import halfdiff as plots_halfdiff
+from phongval.plots import lobes as plots_lobes
 from phongval.errors import InputError
 
 HERE = os.path.dirname(os.path.abspath(__file__))
@@ -217,7 +220,7 @@ def test_diffuse_slices_are_circles(clay, tmp_path):
         np.testing.assert_allclose(sl.ambient[k], 0.05 * 2.0)  # K_A I_AL in every direction
         j = int(np.argmin(np.abs(sl.theta_o - math.radians(ti))))  # the mirror direction: (V.R)^n = 1
         np.testing.assert_allclose(sl.specular[k, j], 0.4, rtol=FORMULA_REL)
-    png = L.plot_lobe_slices(sl, str(tmp_path / "slices.png"), observed=[(-20.0, 40.0), None, (-30.0, 30.0)])
+    png = plots_lobes.plot_lobe_slices(sl, str(tmp_path / "slices.png"), observed=[(-20.0, 40.0), None, (-30.0, 30.0)])
     assert open(png, "rb").read(8) == b"\x89PNG\r\n\x1a\n"
 
 
@@ -271,8 +274,8 @@ def test_halfdiff_residual_of_a_lambertian(clay, tmp_path):
     np.testing.assert_allclose(none.relative[ok], 1.0)  # a zero lobe misses all of it
     # the observed pairs land in the cells of their angles: (0, 32) and (22, 22) degrees, 5-degree bins
     assert none.counts.sum() == 2 and none.counts[0, 6] == 1 and none.counts[4, 4] == 1
-    L.plot_halfdiff_residual(none, str(tmp_path / "hd.png"))
-    L.plot_albedo([L.directional_albedo(clay, theta_deg=[0.0, 45.0], name="clay")], str(tmp_path / "a.png"))
+    plots_halfdiff.plot_halfdiff_residual(none, str(tmp_path / "hd.png"))
+    plots_albedo.plot_albedo([L.directional_albedo(clay, theta_deg=[0.0, 45.0], name="clay")], str(tmp_path / "a.png"))
 
 
 # --------------------------------------------------------------------------------------------- conversions
@@ -335,7 +338,7 @@ def test_bsdf_space_view_leaves_out_a_bsdf_that_reads_a_mesh_attribute(tmp_path)
 
     (tmp_path / "tri.ply").write_text(_ATTRIBUTE_PLY)
     (tmp_path / "s.xml").write_text(_ATTRIBUTE_SCENE)
-    code = ("from phongval.lobe import physical_bsdfs, tabulate\n"
+    code = ("from phongval.bsdf import physical_bsdfs, tabulate\n"
             f"got = physical_bsdfs({str(tmp_path / 's.xml')!r}, 'scalar_rgb')\n"
             "[tabulate(b) for b in got.values()]\n"
             "print(sorted(got))\n")

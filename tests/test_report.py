@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from phongval.report import NOISE_VERDICT, anomalies, verdict, write_index
-from phongval.viewer import comparison_html, rgbe_decode, rgbe_encode, rgbe_stack, rgbe_unstack
+from phongval.report.viewer import comparison_html, rgbe_decode, rgbe_encode, rgbe_stack, rgbe_unstack
 
 # Ward's RGBE keeps 8 mantissa bits of the largest channel, which lies in [128, 256) x 2^(e-136): the decoded value
 # (m + 0.5) 2^(e-136) is within half a step, i.e. within 2^-8 of the largest channel (Graphics Gems II, "Real

@@ -1,4 +1,4 @@
-"""Error against run time (phongval.spp_figure): the history of a material from a hand-made `--spp auto` record and
+"""Error against run time (phongval.analysis.spp): the history of a material from a hand-made `--spp auto` record and
 from a fixed run, the equal-error crossover spp_x = spp noise_rms^2 / sigma_model^2 (derived by hand below), the
 figure's PNG and the sentence on the material page. No Mitsuba render: the records and the fit are made here."""
 
@@ -12,9 +12,11 @@ import pytest
 
 from phongval import fitting as F
 from phongval.analysis import Departure, angle_bins
-from phongval.report import MAX_FIGURE_WIDTH, SPP_CAPTION, pyplot, write_material_report
-from phongval.spp_figure import (EXACT_SHARE, RULE_CHARS, _draw_panel, crossover_sentence, figure_spp, short_rule,
-                                 spp_context, spp_history)
+from phongval.plots.figure import MAX_FIGURE_WIDTH, pyplot
+from phongval.report import SPP_CAPTION, write_material_report
+from phongval.analysis.spp import EXACT_SHARE, RULE_CHARS, crossover_sentence, short_rule, spp_history
+from phongval.plots.spp import _draw_panel, figure_spp
+from phongval.report.spp import spp_context
 
 REL = 1e-12  # every expected number below is a few float operations on exact inputs
 

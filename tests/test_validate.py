@@ -89,7 +89,7 @@ def test_validate_end_to_end(tmp_path):
     # PNG figures at most MAX_FIGURE_WIDTH wide
     import OpenImageIO as oiio
 
-    from phongval.report import MAX_FIGURE_WIDTH
+    from phongval.plots.figure import MAX_FIGURE_WIDTH
     for png in (out / "blue_plastic_files").iterdir():
         assert oiio.ImageInput.open(str(png)).spec().width <= MAX_FIGURE_WIDTH
     # MTL: Kd = pi K_D (albedo convention), Ns = n

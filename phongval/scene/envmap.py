@@ -1,6 +1,6 @@
 """Environment emitters (Mitsuba's `envmap`): the map as Mitsuba holds it, its lookup for rays that miss, a
 deterministic quadrature of N directional lights for the seed's sum over lights (the measured lighting error of
-that quadrature is phongval.lighting).
+that quadrature is phongval.analysis.lighting).
 
 Mitsuba 3.9.1's envmap (src/emitters/envmap.cpp, checked against `emitter.eval` to float32 rounding in
 tests/test_envmap.py) keeps the lat-long RGB bitmap in `mi.traverse(emitter)['data']`, shape (H, W + 2, 3): the W

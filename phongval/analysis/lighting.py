@@ -10,64 +10,17 @@ import dataclasses
 import math
 import os
 import tempfile
-import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 
 import numpy as np
 
-from .errors import InputError, SceneError
-from .caster.raycast import RayCaster
-from .reference.render import render_reference
-from .scene.model import PhongParams
-from .scene.xml import expand_scene_xml
-from .caster.basis import compute_basis
-from .caster.render import render
-
-__all__ = ["LightingError", "white_lambertian_xml", "white_scene", "white_params", "compare_lighting",
-           "lighting_error"]
-
-_WHITE = "1, 1, 1"
-
-
-def _white_bsdf(el: ET.Element, twosided: bool) -> None:
-    """Turn element `el` into a white Lambertian BSDF in place (its id kept), two-sided if it was."""
-    keep = {k: v for k, v in el.attrib.items() if k in ("id", "name")}
-    el.clear()
-    el.attrib.update(keep)
-    if twosided:
-        el.set("type", "twosided")
-        inner = ET.SubElement(el, "bsdf", {"type": "diffuse"})
-    else:
-        el.set("type", "diffuse")
-        inner = el
-    ET.SubElement(inner, "rgb", {"name": "reflectance", "value": _WHITE})
-
-
-def white_lambertian_xml(path: str, parameters=()) -> str:
-    """The scene file `path` with every BSDF replaced by a white Lambertian (reflectance 1; `twosided` kept
-    two-sided), as XML text that loads from any folder: includes are inlined, and the scene's own folder, its
-    <path> folders and those of included files are given as absolute <path> entries first. Shapes without a BSDF
-    (Mitsuba's default diffuse 0.5) get a white one too. Emitters, sensor, integrator and geometry are kept."""
-    expanded = expand_scene_xml(path, parameters)
-    root = expanded.root
-    parent = {c: p for p in root.iter() for c in p}
-    bsdf_ids = set()
-    for el in list(root.iter("bsdf")):
-        top = parent.get(el) is root or parent.get(el).tag == "shape"
-        if not top:
-            continue
-        if el.get("id"):
-            bsdf_ids.add(el.get("id"))
-        _white_bsdf(el, el.get("type") == "twosided")
-    for shape in root.iter("shape"):
-        if shape.get("type") in ("shapegroup", "instance"):
-            continue
-        has = any(c.tag == "bsdf" or (c.tag == "ref" and c.get("id") in bsdf_ids) for c in shape)
-        if not has:
-            _white_bsdf(ET.SubElement(shape, "bsdf"), False)
-    for d in reversed(expanded.search_dirs):  # Mitsuba prepends each <path>: the first to search comes last
-        root.insert(0, ET.Element("path", {"value": d}))
-    return ET.tostring(root, encoding="unicode")
+from ..caster.basis import compute_basis
+from ..caster.raycast import RayCaster
+from ..caster.render import render
+from ..errors import InputError
+from ..reference.render import render_reference
+from ..scene.model import PhongParams
+from ..scene.xml import white_lambertian_xml
 
 
 @dataclass(frozen=True)

@@ -13,8 +13,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .reference.noise import noise_variance
-from .caster.shading import light_geometry, orient
+from ..caster.shading import light_geometry, orient
+from ..reference.noise import noise_variance
 
 __all__ = ["image_metrics", "flip_map", "pixel_angles", "angle_bins", "Departure", "material_departure", "exact_split",
            "local_pairs",

@@ -1,0 +1,60 @@
+"""The posterior's corner plot, drawn by the `corner` package."""
+
+from __future__ import annotations
+
+import math
+import warnings
+
+import numpy as np
+
+from .figure import pyplot, save_figure
+
+
+def figure_corner(fit, path: str) -> bytes | None:
+    """The posterior's corner plot (the `corner` package): the lower triangle of the green channel's K_A, K_D, K_S,
+    log10 n and log10 sigma_model, the fitted optimum marked, the 68% and 95% levels (contours enclosing that share
+    of the samples in 2-D, dashed interval bounds in 1-D). Written as PNG to `path`; returns its bytes, or None when
+    the fit holds fewer than 10 posterior samples."""
+    samples = np.array(fit.correlations.get("samples_thinned") or [])
+    names = fit.correlations.get("names") or []
+    if samples.ndim != 2 or len(samples) < 10:
+        return None
+    want = [n for n in ("k_a.g", "k_d.g", "k_s.g", "log10_n", "log10_sigma_model") if n in names]
+    if not want:
+        return None
+    data = samples[:, [names.index(n) for n in want]]
+    opt = fit.optimum
+
+    def optimum_of(name: str) -> float | None:
+        if name.startswith("log10_"):
+            value = opt.get(name[len("log10_"):])
+            return math.log10(value) if value else None
+        return float(opt[name.split(".")[0]][1])  # the green channel
+
+    truths = [optimum_of(n) for n in want]
+    # every panel spans its samples and the optimum; a parameter the walkers did not move (pinned at a bound) gets a
+    # small span of its own, since corner refuses an empty range
+    span = []
+    for col, t in zip(data.T, truths):
+        lo, hi = float(col.min()), float(col.max())
+        if t is not None and math.isfinite(t):
+            lo, hi = min(lo, t), max(hi, t)
+        pad = 0.02 * (hi - lo) if hi > lo else 1e-6 * max(abs(lo), 1e-12)
+        span.append((lo - pad, hi + pad))
+    plt = pyplot()
+    # imported here, after pyplot() chose the Agg backend: corner imports matplotlib, which this module loads lazily.
+    # corner imports arviz when it is installed, and arviz 0.23 warns at import about its own 1.x refactor
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", category=FutureWarning, module="arviz")
+        import corner
+
+    k = len(want)
+    fig, _ = plt.subplots(k, k, figsize=(5.12, 5.12))
+    corner.corner(data, fig=fig, bins=30, range=span, labels=want, label_kwargs={"fontsize": 6},
+                  truths=truths, truth_color="#cc3311", color="#4477aa", levels=(0.68, 0.95),
+                  quantiles=(0.025, 0.16, 0.84, 0.975), plot_datapoints=True, quiet=True, max_n_ticks=3,
+                  data_kwargs={"alpha": 0.15, "ms": 1.0}, hist_kwargs={"linewidth": 0.8})
+    for ax in fig.axes:
+        ax.tick_params(labelsize=5)
+    fig.subplots_adjust(left=0.12, right=0.98, bottom=0.12, top=0.98, wspace=0.06, hspace=0.06)
+    return save_figure(fig, path)

@@ -1,0 +1,33 @@
+"""The fitted materials as Wavefront MTL.
+
+MTL convention: MTL's Kd is an albedo, so phongval writes Kd = pi K_D (a diffuse BSDF's rho), and likewise
+Ka = pi K_A and Ks = pi K_S, with Ns = n. A renderer that computes (Kd/pi)(N.L) E reproduces phongval's radiance;
+one that uses Kd (N.L) E directly (legacy OpenGL) must divide the three colours by pi."""
+
+from __future__ import annotations
+
+import math
+
+from ..imageio import atomic_path
+
+
+def write_mtl(path: str, fits: dict) -> str:
+    """The fitted materials as Wavefront MTL (Ka, Kd, Ks = pi x phongval's K; Ns = n; see the module docstring).
+    A material whose K_D scales a bitmap texture (fit.extra["k_d_texture"], phongval.reference.textures) gets
+    `map_Kd <file>` (the bitmap's absolute path) beside Kd = pi k_d, which MTL multiplies by the map."""
+    lines = ["# phongval fit: Kd = pi K_D (albedo), Ka = pi K_A, Ks = pi K_S, Ns = n", ""]
+    for name, fit in fits.items():
+        o = fit.optimum
+        lines.append(f"newmtl {name}")
+        for key, mtl in (("k_a", "Ka"), ("k_d", "Kd"), ("k_s", "Ks")):
+            lines.append(f"{mtl} " + " ".join(f"{math.pi * v:.6g}" for v in o[key]))
+        tex = fit.extra.get("k_d_texture") or {}
+        if tex.get("plugin") == "bitmap" and tex.get("file"):
+            lines.append(f"map_Kd {tex['file']}")
+        lines.append(f"Ns {o['n'] if o.get('n') is not None else 0:.6g}")
+        lines.append("illum 2")
+        lines.append("")
+    with atomic_path(path) as tmp:
+        with open(tmp, "w") as f:
+            f.write("\n".join(lines))
+    return path

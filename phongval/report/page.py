@@ -1,0 +1,108 @@
+"""Reports: per material a self-contained HTML page (images embedded) and a Markdown page with PNG figures, an index
+page, and the fitted materials as Wavefront MTL.
+
+MTL convention: MTL's Kd is an albedo, so phongval writes Kd = pi K_D (a diffuse BSDF's rho), and likewise
+Ka = pi K_A and Ks = pi K_S, with Ns = n. A renderer that computes (Kd/pi)(N.L) E reproduces phongval's radiance;
+one that uses Kd (N.L) E directly (legacy OpenGL) must divide the three colours by pi.
+"""
+
+from __future__ import annotations
+
+import base64
+import html
+import math
+import os
+
+import numpy as np
+
+from ..imageio import atomic_path, tonemap
+from ..plots.angles import figure_angles
+from ..plots.corner import figure_corner
+from ..plots.maps import figure_split, figure_strip
+from .tables import report_sections
+from .verdict import verdict
+from .viewer import VIEWER_SCRIPT, VIEWER_STYLE, comparison_html, png_bytes
+
+THUMB_WIDTH = 160  # pixels, reference | Phong side by side
+
+
+SPP_CAPTION = "Error against run time: posterior widths and the reference's noise against spp and seconds"
+
+
+def thumbnail_png(reference: np.ndarray, phong: np.ndarray, mask: np.ndarray, width: int = THUMB_WIDTH) -> bytes:
+    """A small sRGB PNG: the reference and the Phong fit side by side, cropped to the material's bounding box."""
+    ys, xs = np.nonzero(mask)
+    if len(ys):
+        sl = (slice(ys.min(), ys.max() + 1), slice(xs.min(), xs.max() + 1))
+        reference, phong, mask = reference[sl], phong[sl], mask[sl]
+    scale = float(np.percentile(reference[mask], 99.5)) if mask.any() else 1.0
+    pair = np.concatenate([reference, phong], axis=1)
+    step = max(1, int(np.ceil(pair.shape[1] / width)))
+    small = pair[::step, ::step]
+    return png_bytes((np.clip(tonemap(small, scale or 1.0), 0, 1) * 255).astype(np.uint8))
+
+
+def write_material_report(folder: str, scene_label: str, fit, dep, reference_mean: np.ndarray, context: dict
+                          ) -> tuple[str, str]:
+    """Write <material>.html (self-contained) and <material>.md with PNGs in <material>_files/."""
+    os.makedirs(folder, exist_ok=True)
+    base = fit.material.replace(os.sep, "_")
+    files = os.path.join(folder, f"{base}_files")
+    os.makedirs(files, exist_ok=True)
+    figs = [("Reference, Phong fit and residuals", "strip.png",
+             figure_strip(reference_mean, dep.phong, dep, os.path.join(files, "strip.png"))),
+            ("Residuals by angle, per light", "angles.png", figure_angles(dep, os.path.join(files, "angles.png")))]
+    figs += list(context.get("extra_figures", []))  # written by the caller into <material>_files/ (BSDF space)
+    if context.get("split"):
+        figs.append(("Departure split: material, transport, total", "split.png",
+                     figure_split(context["split"], os.path.join(files, "split.png"))))
+    corner = figure_corner(fit, os.path.join(files, "corner.png"))
+    if corner:
+        figs.append(("Posterior (corner plot)", "corner.png", corner))
+    if context.get("spp_figure"):  # written by the caller into <material>_files/ (phongval.analysis.spp)
+        figs.append((SPP_CAPTION, "spp.png", context["spp_figure"]))
+    sections = report_sections(fit, dep, context)
+    title = f"{scene_label}: {fit.material}"
+    words = verdict(fit, dep, context)
+    scale = float(np.percentile(reference_mean[dep.mask], 99.5)) if dep.mask.any() else 1.0
+    ev = -math.log2(scale) if scale > 0 and math.isfinite(scale) else 0.0
+    # HTML: the verdict, the large interactive comparison, the figures, then the numbers
+    h = [f"<!doctype html><html><head><meta charset='utf-8'><title>{html.escape(title)}</title>",
+         "<style>body{font-family:sans-serif;max-width:1100px;margin:1em auto}table{border-collapse:collapse;"
+         "margin:.5em 0}td,th{border:1px solid #ccc;padding:2px 6px;font-size:13px}img{max-width:100%}"
+         ".verdict{font-size:17px;line-height:1.4}" + VIEWER_STYLE + "</style>",
+         f"</head><body><h1>{html.escape(title)}</h1><p><a href='index.html'>index</a></p>"]
+    h += [f"<p class='verdict'>{html.escape(w)}</p>" for w in words]
+    h.append("<h2>Reference, Phong and residual</h2>")
+    h.append(comparison_html(f"viewer-{base}", reference_mean, dep.phong, dep.mask, exposure=ev))
+    for cap, _, data in figs:
+        h.append(f"<h2>{html.escape(cap)}</h2><img alt='{html.escape(cap)}' "
+                 f"src='data:image/png;base64,{base64.b64encode(data).decode()}'>")
+    for name, header, rows in sections:
+        h.append(f"<h2>{html.escape(name)}</h2><table><tr>" + "".join(f"<th>{html.escape(x)}</th>" for x in header)
+                 + "</tr>" + "".join("<tr>" + "".join(f"<td>{html.escape(str(x))}</td>" for x in r) + "</tr>"
+                                     for r in rows) + "</table>")
+    # records how many images decoded, for a browser check (tests/test_browser.py) or a reader's devtools
+    h.append("<script>window.addEventListener('load',function(){var i=Array.prototype.slice.call(document.images);"
+             "document.body.setAttribute('data-images-loaded',i.filter(function(x){return x.complete&&"
+             "x.naturalWidth>0}).length+'/'+i.length)})</script>")
+    h.append(VIEWER_SCRIPT)
+    h.append("</body></html>")
+    html_path = os.path.join(folder, f"{base}.html")
+    md_path = os.path.join(folder, f"{base}.md")
+    with atomic_path(html_path) as tmp:
+        with open(tmp, "w") as f:
+            f.write("\n".join(h))
+    m = [f"# {title}", "", "[index](index.md)", ""] + [w + "\n" for w in words]
+    for cap, fname, _ in figs:
+        m += [f"## {cap}", "", f"![{cap}]({base}_files/{fname})", ""]
+    for name, header, rows in sections:
+        m += [f"## {name}", "", "| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+        m += ["| " + " | ".join(str(x).replace("|", "\\|") for x in r) + " |" for r in rows] + [""]
+    with atomic_path(md_path) as tmp:
+        with open(tmp, "w") as f:
+            f.write("\n".join(m))
+    with atomic_path(os.path.join(files, "thumb.png")) as tmp:
+        with open(tmp, "wb") as f:
+            f.write(thumbnail_png(reference_mean, dep.phong, dep.mask))
+    return html_path, md_path

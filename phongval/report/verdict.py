@@ -1,0 +1,113 @@
+"""A material page's verdict in words: does Phong reproduce the material within the noise, where does it depart,
+and what a reader should check before trusting the numbers."""
+
+from __future__ import annotations
+
+import math
+
+from ..fitting.family import family_sentences
+from .tables import family_table
+
+NOISE_VERDICT = 2.0  # noise-only reduced chi-square up to which Phong "reproduces the material within the noise"
+
+
+MIN_BIN_FRACTION = 0.02  # an angle bin speaks for the verdict when it holds at least this share of the pixels
+
+
+def anomalies(fit, context: dict | None = None) -> list[str]:
+    """What in a fit a reader should check before trusting its numbers, in words (empty when nothing)."""
+    d, o = fit.diagnostics, fit.optimum
+    out = []
+    if d.get("at_bound"):
+        out.append("a parameter at the edge of its prior range")
+    if d.get("converged") is False:
+        out.append("posterior not converged")
+    if d.get("not_identifiable"):
+        out.append("not identifiable: " + str(d["not_identifiable"]))
+    k_d = max(o["k_d"])
+    if k_d > 1.02 / math.pi:  # a diffuse albedo pi K_D above 1 (2% for noise): more light out than in
+        out.append(f"K_D = {k_d:.4g} above 1/pi: a diffuse albedo above 1")
+    if o.get("n") is not None and max(o["k_s"]) > 0:
+        # the lobe's albedo at normal incidence, K_S int (V.R)^n / cos(theta_i) cos(theta_o) dw ~ K_S 2 pi / (n + 1)
+        spec = max(o["k_s"]) * 2 * math.pi / (o["n"] + 1)
+        if spec > 1.02:
+            out.append(f"specular lobe albedo K_S 2pi/(n+1) = {spec:.3g} above 1: K_S is not a reflectance here")
+    left = (context or {}).get("correspondence", {}).get("mismatched_pixels", 0)
+    if left:
+        out.append(f"{left} pixels left out where Mitsuba and the caster disagree")
+    return out
+
+
+def _worst_bin(dep, n_pixels: int):
+    """(relative RMS, angle, lo, hi, light) of the theta_o or theta_i bin (the view and incidence angles a reader
+    thinks in) with the largest relative RMS residual among bins holding at least MIN_BIN_FRACTION of the pixels;
+    None when no bin qualifies."""
+    best = None
+    for light, per in dep.angles.items():
+        for key in ("theta_o", "theta_i"):
+            b = per[key]
+            for j, (count, rel) in enumerate(zip(b["count"], b["rel_rms"])):
+                if rel is None or count < max(1, MIN_BIN_FRACTION * n_pixels):
+                    continue
+                if best is None or rel > best[0]:
+                    best = (rel, key, b["edges_deg"][j], b["edges_deg"][j + 1], light)
+    return best
+
+
+def split_sentence(split: dict) -> str:
+    """The exact split's headline: how much of the departure is the Phong lobe and how much the caster's transport."""
+    m, t, total = split["material"], split["transport"], split["total"]
+    if not (0 <= m["share"] <= 1 and 0 <= t["share"] <= 1):
+        # the parts are each larger than the whole and cancel: the fit put transport into the parameters
+        return (f"Mitsuba rendering the fitted Phong is far from the reference (RMS {m['rms']:.3g}, against the "
+                f"caster's total residual {total['rms']:.3g}): the caster's fit has absorbed light transport into "
+                f"its parameters (K_D and K_A stand in for interreflection), which Mitsuba's full transport then "
+                f"adds again. The parts ({100 * m['share']:.0f}% lobe, {100 * t['share']:.0f}% transport) cancel "
+                f"and do not apportion this departure.")
+    noise = " (the material part is within its noise)" if m["rms"] <= 1.5 * m["noise_rms"] else ""
+    return (f"Of this material's departure (RMS {total['rms']:.3g}), {100 * m['share']:.0f}% is the Phong "
+            f"lobe (Mitsuba rendering the fitted Phong against the reference, RMS {m['rms']:.3g}){noise} and "
+            f"{100 * t['share']:.0f}% is the caster's light transport (RMS {t['rms']:.3g}).")
+
+
+def verdict(fit, dep, context: dict | None = None) -> list[str]:
+    """The page's opening sentences: does Phong reproduce the material within the noise, and if not, where does it
+    depart most and by how much; the exact split when it was rendered; the equal-error crossover against Mitsuba
+    (context["spp_sentence"], phongval.analysis.spp); then anything that needs checking."""
+    chi = fit.chi2["reduced_chi2_noise_only"]
+    out = []
+    if chi <= NOISE_VERDICT:
+        out.append(f"Phong ({fit.model}) reproduces this material within the reference noise: the noise-only reduced "
+                   f"chi-square is {chi:.3g} (1 is noise alone).")
+    else:
+        worst = _worst_bin(dep, fit.n_pixels)
+        text = (f"Phong ({fit.model}) departs from this material beyond the reference noise: the noise-only reduced "
+                f"chi-square is {chi:.4g}, and the residual is {100 * dep.metrics['smape'] / 2:.2g}% of the signal "
+                f"(SMAPE / 2) over its {fit.n_pixels} pixels.")
+        if worst is not None:
+            rel, key, lo, hi, light = worst
+            text += (f" It departs most at {key} {lo:.0f}-{hi:.0f} degrees (light {light}): {100 * rel:.3g}% RMS of "
+                     f"the signal there.")
+        out.append(text)
+    bad = dep.metrics.get("nonfinite_pixels", 0)
+    if bad:
+        out.append(f"{bad} of the material's pixels are NaN or infinite in the reference or the Phong image: they "
+                   f"are left out of every metric.")
+    le = (context or {}).get("lighting_error")
+    if le:
+        out.append(f"The caster's light model ({le['env_lights']} environment directions) departs from Mitsuba's "
+                   f"lighting by {100 * le['excess']:.2g}% RMS beyond the noise ({100 * le['rms']:.2g}% measured, "
+                   f"{100 * le['noise']:.2g}% noise), on a white Lambertian copy of the scene: residuals of that "
+                   f"size are the light model's, not Phong's.")
+    out += family_sentences(family_table(fit))
+    out += list((context or {}).get("lobe_sentences", []))
+    if (context or {}).get("split"):
+        out.append(split_sentence(context["split"]))
+    if (context or {}).get("transport_fit"):
+        out.append(context["transport_fit"]["sentence"])
+    if (context or {}).get("spp_sentence"):
+        out.append(context["spp_sentence"])
+    found = anomalies(fit, context)
+    if found:
+        out.append("Check before trusting the numbers: " + "; ".join(found) + ".")
+    return out
