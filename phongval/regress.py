@@ -12,7 +12,7 @@
     alpha of the references; issue 12 removed the 0.5% of pixels that could be arbitrarily wrong on top of it,
     which let a silhouette or shadow-edge bug of ~100 pixels at 160x120 pass). On failure the reference, the caster
     image and the |t| map are written for inspection.
-(b) Against golden arrays of the caster itself (tests/golden/*.npz, small, in the repo): any change in the caster's
+(b) Against golden arrays of the caster itself (phongval/data/golden/*.npz, small, shipped with the package): any change in the caster's
     output beyond GOLDEN_RTOL shows without Mitsuba.
 """
 
@@ -23,19 +23,17 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .caster.render import render
+from .data import GOLDEN_DIR, SCENES_DIR
 from .errors import InputError
 from .imageio import write_image
 from .reference.noise import F32_FLOOR
 from .reference.render import render_reference
 from .scene.reader import load_scene
-from .caster.render import render
 
 __all__ = ["ZTest", "z_test", "regress_scene", "golden_check", "write_golden", "PHONG_EXACT_SCENES",
            "GOLDEN_SCENES", "GOLDEN_RTOL"]
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-SCENES_DIR = os.path.join(ROOT, "reference_scenes")
-GOLDEN_DIR = os.path.join(ROOT, "tests", "golden")
 PHONG_EXACT_SCENES = ("diffuse_sphere_point.xml", "diffuse_spot.xml", "diffuse_directional.xml",
                       "diffuse_mesh_two_lights.xml")
 GOLDEN_SCENES = ("diffuse_sphere_point.xml", "roughplastic_sphere_spot.xml", "roughconductor_directional.xml",

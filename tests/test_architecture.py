@@ -6,7 +6,7 @@ Rules (README "Architecture"):
 - no module takes another module's `_private` name (`from .x import _y`, `x._y`, or a private field of another
   module's object such as `caster._embree`); what is shared is public and documented. Modules whose own name starts
   with `_` (`_embree`, `_mitsuba`) are private to the package, not to themselves: their public names may be used;
-- argparse lives in the command line alone (cli.py and its parser, cli_args.py): everything below takes typed
+- argparse lives in the command line alone (phongval.cli: its parser, cli.args): everything below takes typed
   options.
 """
 
@@ -21,21 +21,24 @@ PACKAGE = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__)
 
 # Lower layers first. A module may import modules of strictly lower layers only.
 LAYERS = [
-    {"analysis.spp", "analysis.sweeps", "caster._embree", "errors", "fitting.config", "fitting.model", "fitting.nnls", "plots", "reference.direct", "reference.noise", "report.viewer", "scene.resolver"},
+    {"analysis.spp", "analysis.sweeps", "caster._embree", "data", "errors", "fitting.config", "fitting.model", "fitting.nnls", "pipeline.provenance", "plots", "reference.direct", "reference.noise", "report.viewer", "scene.resolver"},
     {"_mitsuba", "fitting.data", "imageio", "reference.image", "scene.envmap", "scene.xml"},
-    {"fitting.statistics", "plots.figure", "reference.cache", "reference.phong_bsdf", "report.index", "report.mtl", "scene.files", "scene.model"},
-    {"bsdf.lobes", "caster.camera", "caster.lights", "fitting.invariants", "fitting.optimum", "fitting.summary", "plots.angles", "plots.corner", "plots.maps", "plots.spp", "plots.study", "reference.mitsuba_scene", "reference.phong_albedo", "scene.area_lights", "scene.traverse"},
+    {"fitting.statistics", "pipeline.publish", "plots.figure", "reference.cache", "reference.phong_bsdf", "report.index", "report.mtl", "scene.files", "scene.model"},
+    {"bsdf.lobes", "caster.camera", "caster.lights", "fitting.invariants", "fitting.optimum", "fitting.params", "fitting.summary", "plots.angles", "plots.corner", "plots.maps", "plots.spp", "plots.study", "reference.mitsuba_scene", "reference.phong_albedo", "scene.area_lights", "scene.traverse"},
     {"bsdf.quadrature", "caster.raycast", "fitting.posterior", "fitting.selection", "plots.albedo", "reference.render", "report.spp", "scene.bsdf_reading", "scene.emitters", "scene.instances"},
     {"bsdf.intrinsic", "bsdf.physical", "bsdf.views", "caster.shading", "fitting.weights", "reference.correspondence", "scene.shapes"},
     {"analysis.departure", "bsdf.conversion", "caster.render", "fitting.fit", "plots.halfdiff", "plots.lobes", "reference", "reference.textures", "scene.reader"},
-    {"bsdf", "caster.basis", "fitting", "fitting.family", "fitting.transport", "plots.sweeps", "regress", "scene"},
-    {"analysis.lighting", "analysis.study", "caster.adaptive", "report.tables"},
-    {"analysis", "caster", "report.verdict"},
-    {"report.page"},
-    {"pipeline", "report"},
-    {"batch", "cli_args"},
-    {"cli"},
-    {"__main__"},
+    {"bsdf", "caster.basis", "fitting", "fitting.family", "fitting.transport", "pipeline.bsdf_view", "plots.sweeps", "regress", "scene"},
+    {"analysis.lighting", "analysis.study", "caster.adaptive", "pipeline.results", "report.tables"},
+    {"analysis", "caster", "pipeline.options", "report.verdict"},
+    {"batch.manifest", "cli.args", "pipeline.reuse", "pipeline.stages", "report.page"},
+    {"batch.tables", "pipeline.export", "pipeline.spp_auto", "report"},
+    {"pipeline.pages"},
+    {"pipeline.validate"},
+    {"batch.jobs", "pipeline"},
+    {"batch.drivers"},
+    {"batch", "cli.commands"},
+    {"__main__", "cli"},
 ]
 RANK = {m: i for i, layer in enumerate(LAYERS) for m in layer}
 
@@ -94,7 +97,19 @@ def _private(name: str) -> bool:
 
 
 MODULES = modules()
-FACADES = {m for m, (_, pkg) in MODULES.items() if pkg}
+
+
+def _facades() -> set[str]:
+    """Subpackages whose __init__ re-exports names of their own submodules (a user's entry point, not a place
+    where anything is defined)."""
+    out = set()
+    for m, (tree, pkg) in MODULES.items():
+        if pkg and any(t.startswith(m + ".") for t, _, _ in package_imports(tree, m, True)):
+            out.add(m)
+    return out
+
+
+FACADES = _facades()
 
 
 def imports_of(name: str) -> list[tuple[str, list[str], int]]:
@@ -183,7 +198,7 @@ def test_no_private_name_taken_from_another_module(name):
     assert bad == [], f"{name} takes private names of other modules: {bad}"
 
 
-@pytest.mark.parametrize("name", sorted(set(MODULES) - {"cli", "cli_args"}))
+@pytest.mark.parametrize("name", sorted(m for m in MODULES if m != "cli" and not m.startswith("cli.")))
 def test_argparse_only_in_the_cli(name):
     used = [node.lineno for node in ast.walk(MODULES[name][0])
             if isinstance(node, (ast.Import, ast.ImportFrom))

@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 
 from phongval import cli, pipeline
+from phongval.cli import commands as cli_main  # the module whose names the command line calls
 from phongval.reference import Reference, ReferenceCache, load_reference, render_reference, save_reference
 from phongval.scene import load_scene
 
@@ -199,7 +200,7 @@ def test_params_from_a_fit_json_with_missing_keys(tmp_path, env, drop, expect):
 def test_params_from_a_complete_fit_json(tmp_path):
     (tmp_path / "fit.json").write_text(json.dumps(FIT))
     scene = load_scene(SCENE, resolution=(32, 24))
-    p = cli.load_params(str(tmp_path / "fit.json"), scene)
+    p = cli_main.load_params(str(tmp_path / "fit.json"), scene)
     np.testing.assert_array_equal(p["clay"].k_d, [0.1, 0.1, 0.1])
     base = scene.materials[scene.material_index("clay")].phong
     assert p["clay"].shininess == base.shininess  # n null (left out by the fit): the starting value stays
@@ -245,7 +246,7 @@ def test_interrupted_render_keeps_the_existing_output(tmp_path, monkeypatch, cap
     def interrupted(*a, **k):
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(cli, "render", interrupted)  # the caster's render, as the command line calls it
+    monkeypatch.setattr(cli_main, "render", interrupted)  # the caster's render, as the command line calls it
     before = listing(tmp_path)
     assert cli.main(["render", SCENE, *SMALL, "--out", str(out)]) == 130
     err = capsys.readouterr().err
@@ -415,6 +416,6 @@ def test_any_os_error_is_one_line(monkeypatch, capsys):
     def unreadable(args):
         raise PermissionError(errno.EACCES, os.strerror(errno.EACCES), "meshes/ball.ply")
 
-    monkeypatch.setattr(cli, "cmd_render", unreadable)
+    monkeypatch.setattr(cli_main, "cmd_render", unreadable)
     assert cli.main(["render", SCENE, "--out", "o.png"]) == 2
     assert capsys.readouterr().err == "phongval: error: meshes/ball.ply: permission denied\n"

@@ -129,7 +129,8 @@ def test_define_sets_a_scene_parameter_without_a_default(tmp_path):
     # `$rho` has no <default>: Mitsuba's own CLI takes it as -D rho=...; so must every phongval subcommand that
     # reads a scene. At the centre pixel the sphere faces both the camera and the light (N.L = 1): a diffuse BSDF of
     # reflectance rho under irradiance E = 2 has radiance rho E / pi (phongval.scene's units).
-    from phongval.pipeline import SceneOptions, ValidateConfig, run_key
+    from phongval.pipeline.options import SceneOptions, ValidateConfig
+    from phongval.pipeline.reuse import run_key
 
     path = tmp_path / "s.xml"
     path.write_text(DEFINE_SCENE)

@@ -288,7 +288,7 @@ def test_a_reference_that_missed_a_small_shadow_does_not_blow_up_the_floor(tmp_p
     # 45,000 sigma off and the Phong-exact floor's noise-only reduced chi-square read 2.2e5; with it, the floor reads
     # like the noise (FLOOR_CHI2_MAX) and K_D = rho/pi within the Phong-exact tests' 0.5%.
     from phongval import pipeline
-    from phongval.pipeline import FitOptions, ReferenceOptions, ValidateConfig
+    from phongval.pipeline.options import FitOptions, ReferenceOptions, ValidateConfig
 
     FLOOR_CHI2_MAX = 3.0
     cfg = ValidateConfig(reference=ReferenceOptions(spp=64, batches=8, cache_dir=str(tmp_path / "cache")),

@@ -28,7 +28,7 @@ SMALL = pipeline.ValidateConfig(scene=pipeline.SceneOptions(resolution=(48, 36))
 
 def test_defaults_are_the_command_lines():
     """The CLI takes its defaults from the option dataclasses, so a user of either gets the same run."""
-    from phongval.cli import build_parser, validate_config
+    from phongval.cli.args import build_parser, validate_config
 
     args = build_parser().parse_args(["validate", "x.xml"])
     assert validate_config(args) == pipeline.ValidateConfig(
@@ -40,7 +40,7 @@ def test_validate_returns_data_and_prints_nothing(tmp_path, capsys):
     scene = os.path.join(SCENES, "diffuse_sphere_point.xml")
     r = pipeline.validate(scene, str(tmp_path / "rep"), cfg)
     printed = capsys.readouterr()
-    assert printed.out == "" and printed.err == ""  # the library returns; only cli.py prints
+    assert printed.out == "" and printed.err == ""  # the library returns; only the command line (phongval.cli) prints
     assert not r.reused and r.correspondence_passed and set(r.fits) == set(RHO)
     for name, rho in RHO.items():
         k_d = np.array(r.document["materials"][name]["optimum"]["k_d"])

@@ -11,6 +11,8 @@ import pytest
 
 from phongval import pipeline
 
+from phongval.pipeline import spp_auto
+
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SCENES = os.path.join(ROOT, "reference_scenes")
 SMALL = pipeline.ValidateConfig(scene=pipeline.SceneOptions(resolution=(64, 48)),
@@ -115,15 +117,15 @@ def test_settle_rule_waits_while_the_optimum_drifts():
     -> 0.350 between doublings with widths ~0.003 (issue 16), i.e. ~1-1.7 widths per doubling, and must not stop."""
     before = _fit(0.342, 0.0030, 0.5)
     earlier = _fit(0.3418, 0.0031, 0.5)
-    assert pipeline._settled(_fit(0.3425, 0.0029, 0.5), [earlier, before]).startswith("68% widths moved 3.3%")
-    assert pipeline._settled(_fit(0.342 + 1.5 * 0.0029, 0.0029, 0.5), [earlier, before]) is None
+    assert spp_auto.settled(_fit(0.3425, 0.0029, 0.5), [earlier, before]).startswith("68% widths moved 3.3%")
+    assert spp_auto.settled(_fit(0.342 + 1.5 * 0.0029, 0.0029, 0.5), [earlier, before]) is None
     # the width rule needs AUTO_DRIFT_WINDOW = 2 doublings behind it: one small move may be chance
-    assert pipeline._settled(_fit(0.3425, 0.0029, 0.5), [before]) is None
+    assert spp_auto.settled(_fit(0.3425, 0.0029, 0.5), [before]) is None
     # the noise-share rule (noise 5% of the information on K_D) is guarded the same way after the first doubling
-    assert pipeline._settled(_fit(0.342, 0.0030, 0.05)).startswith("noise K_D 5%")
-    assert pipeline._settled(_fit(0.3425, 0.0020, 0.05), [before]).startswith("noise K_D 5%")
-    assert pipeline._settled(_fit(0.342 + 1.5 * 0.0020, 0.0020, 0.05), [before]) is None
-    assert pipeline._settled(_fit(0.342, 0.0030, 0.11)) is None  # over AUTO_NOISE_SHARE
+    assert spp_auto.settled(_fit(0.342, 0.0030, 0.05)).startswith("noise K_D 5%")
+    assert spp_auto.settled(_fit(0.3425, 0.0020, 0.05), [before]).startswith("noise K_D 5%")
+    assert spp_auto.settled(_fit(0.342 + 1.5 * 0.0020, 0.0020, 0.05), [before]) is None
+    assert spp_auto.settled(_fit(0.342, 0.0030, 0.11)) is None  # over AUTO_NOISE_SHARE
 
 
 def test_drift_guard_looks_at_the_last_two_doublings():
@@ -133,14 +135,14 @@ def test_drift_guard_looks_at_the_last_two_doublings():
     256 spp with n 61.27 where the fixed 2048-spp run reads 63.51 (the optimum moved 1.36 and 0.59 over the next two
     doublings). The move before, 1.15 / 0.3949 = 2.9 widths, is over AUTO_DRIFT: with the window of two it is not
     settled; with two small moves it is."""
-    assert pipeline.AUTO_DRIFT_WINDOW == 2 and pipeline.AUTO_DRIFT == 1.0
+    assert spp_auto.AUTO_DRIFT_WINDOW == 2 and spp_auto.AUTO_DRIFT == 1.0
     seq = [_fit(60.176, 0.3925, 0.3882), _fit(61.326, 0.3949, 0.2735)]
     last = _fit(61.265, 0.3973, 0.1169)
-    assert pipeline._drift(last, seq[-1]) == pytest.approx(0.061 / 0.3973, rel=1e-9)
-    assert pipeline._drift(seq[1], seq[0]) == pytest.approx(1.15 / 0.3949, rel=1e-9)
-    assert pipeline._settled(last, seq) is None
+    assert spp_auto.optimum_drift(last, seq[-1]) == pytest.approx(0.061 / 0.3973, rel=1e-9)
+    assert spp_auto.optimum_drift(seq[1], seq[0]) == pytest.approx(1.15 / 0.3949, rel=1e-9)
+    assert spp_auto.settled(last, seq) is None
     calm = [_fit(61.2, 0.3925, 0.3882), _fit(61.326, 0.3949, 0.2735)]  # moves of 0.32 and 0.15 widths
-    assert pipeline._settled(last, calm) == ("68% widths moved 0.6% over the last doubling and the optimum at most"
+    assert spp_auto.settled(last, calm) == ("68% widths moved 0.6% over the last doubling and the optimum at most"
                                             " 0.32 widths over each of the last 2")
 
 
@@ -148,16 +150,16 @@ def test_precision_rule_settles_a_material_known_to_a_fraction_of_its_value():
     """AUTO_PRECISION = 0.3%: a 68% width of 0.0009 on K_D 0.342 (0.26%) settles even at the first doubling with
     the noise dominating (91% of the information); 0.0011 (0.32%) does not; and the drift guard holds it too after
     a doubling (moved 2 widths)."""
-    assert pipeline.AUTO_PRECISION == 0.003
-    assert pipeline._settled(_fit(0.342, 0.0009, 0.91)).endswith("under 0.3%")
-    assert pipeline._settled(_fit(0.342, 0.0011, 0.91)) is None
-    assert pipeline._settled(_fit(0.342 + 2 * 0.0009, 0.0009, 0.91), [_fit(0.342, 0.0009, 0.91)]) is None
+    assert spp_auto.AUTO_PRECISION == 0.003
+    assert spp_auto.settled(_fit(0.342, 0.0009, 0.91)).endswith("under 0.3%")
+    assert spp_auto.settled(_fit(0.342, 0.0011, 0.91)) is None
+    assert spp_auto.settled(_fit(0.342 + 2 * 0.0009, 0.0009, 0.91), [_fit(0.342, 0.0009, 0.91)]) is None
     # diffuse_spot's floor (reports/diffuse_spot/fit.json, spp_auto.stages): K_D 0.15915707 at 64 spp, 0.15915348 at
     # 128 with a 68% width of 1.79e-6, i.e. two widths but 7.5e-3 of AUTO_PRECISION * K_D (4.77e-4): the drift is
     # measured against the larger of the two, so a move far below the asked precision does not hold the run
     floor = _fit(0.15915348, 1.7927e-6, 0.9995)
-    assert pipeline._drift(floor, _fit(0.15915707, 2.3237e-6, 0.9992)) == pytest.approx(3.59e-6 / (0.003 * 0.15915348))
-    assert pipeline._settled(floor, [_fit(0.15915707, 2.3237e-6, 0.9992)]).endswith("under 0.3%")
+    assert spp_auto.optimum_drift(floor, _fit(0.15915707, 2.3237e-6, 0.9992)) == pytest.approx(3.59e-6 / (0.003 * 0.15915348))
+    assert spp_auto.settled(floor, [_fit(0.15915707, 2.3237e-6, 0.9992)]).endswith("under 0.3%")
 
 
 def test_noise_share_counts_the_pixels_that_fix_each_parameter():

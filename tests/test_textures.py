@@ -224,7 +224,8 @@ def test_validate_fits_k_d_one_over_pi_on_a_textured_plane(tmp_path, monkeypatch
     kd = next(line for line in mtl if line.startswith("Kd ")).split()[1:]
     np.testing.assert_allclose([float(v) for v in kd], 1.0, rtol=KD_RTOL)  # Kd = pi k_d
     # today's code, the texture replaced by its mean: neither k_d = 1/pi nor model D
-    monkeypatch.setattr(pipeline, "texture_evaluator", lambda *a, **k: None)
+    for stage in (pipeline.stages, pipeline.spp_auto):  # where the fits look for the scene's textures
+        monkeypatch.setattr(stage, "texture_evaluator", lambda *a, **k: None)
     flat = pipeline.fit(path, cfg).fits["textured"]
     off = np.abs(np.asarray(flat.optimum["k_d"]) * math.pi - 1)
     assert np.all(off > 10 * KD_RTOL) or flat.model != "D"

@@ -146,7 +146,7 @@ def test_validate_transport_fit_goes_into_fit_json_and_the_page(tmp_path):
     # the flag through the command line's parser to the pipeline: fit.json's transport_fit holds each material's
     # optimum with its standard errors, renders and seconds, beside the caster's fit; the page has the table and
     # the sentence; without the flag there is no transport_fit (it is costly, off by default)
-    from phongval.cli_args import build_parser, validate_config
+    from phongval.cli.args import build_parser, validate_config
 
     path = str(tmp_path / "room.xml")
     with open(path, "w") as fh:

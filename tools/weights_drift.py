@@ -25,6 +25,8 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
 
 from phongval import pipeline  # noqa: E402
+
+from phongval.pipeline import spp_auto
 from phongval.reference import Reference, combine_references
 
 
@@ -34,8 +36,8 @@ def parts(scene, config, max_spp: int) -> tuple[list[Reference], str]:
     out, integrator = [], None
     while not out or sum(int(r.meta["spp"]) for r in out) < max_spp:
         spp = pipeline.AUTO_START_SPP if not out else sum(int(r.meta["spp"]) for r in out)
-        opts = dataclasses.replace(config.reference, spp=spp, batches=pipeline.AUTO_BATCHES,
-                                   seed=config.reference.seed + pipeline.AUTO_BATCHES * len(out))
+        opts = dataclasses.replace(config.reference, spp=spp, batches=spp_auto.AUTO_BATCHES,
+                                   seed=config.reference.seed + spp_auto.AUTO_BATCHES * len(out))
         ref, integrator = pipeline.reference_for(scene, opts)
         out.append(ref)
     return out, integrator

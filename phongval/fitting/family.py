@@ -27,8 +27,8 @@ import math
 
 import numpy as np
 
-from ..errors import PhongvalError
 from ..caster.shading import orient
+from ..errors import PhongvalError
 from .config import FitConfig
 from .data import MaterialData
 from .fit import FitResult, fit_material

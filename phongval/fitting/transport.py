@@ -49,10 +49,10 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..errors import InputError, PhongvalError
-from ..reference.phong_bsdf import PLUGIN_NAME, export_fitted_xml, lobe_weights, register
-from ..reference.noise import noise_variance
 from ..reference.image import DEFAULT_MAX_DEPTH, Reference
 from ..reference.mitsuba_scene import mitsuba_scene_and_sensor
+from ..reference.noise import noise_variance
+from ..reference.phong_bsdf import PLUGIN_NAME, export_fitted_xml, lobe_weights, register
 from ..scene.model import PhongParams
 from ..scene.reader import load_scene
 from .fit import FitResult

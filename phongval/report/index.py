@@ -6,6 +6,7 @@ from __future__ import annotations
 import base64
 import html
 import os
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -35,44 +36,81 @@ def _rank_value(e: dict) -> float:
         return float("nan")
 
 
+@dataclass(frozen=True)
+class IndexRow:
+    """One row of an index table: cells (as shown, one per column); values, what each cell sorts by (the cells
+    when None); link, (column, HTML page, Markdown page) to link that column's cell to; thumb, an <img> shown in a
+    first column of the HTML table; flagged, the columns marked as needing a reader's attention."""
+    cells: tuple[str, ...]
+    values: tuple[str, ...] | None = None
+    link: tuple[int, str, str | None] | None = None
+    thumb: str | None = None
+    flagged: tuple[int, ...] = ()
+
+
+def _embedded_png(data: bytes, alt: str, style: str = "") -> str:
+    return (f"<img alt='{html.escape(alt)}'{style} src='data:image/png;base64,{base64.b64encode(data).decode()}'>")
+
+
+def write_index_pages(folder: str, title: str, intro: tuple[str, str], header: list[str], rows: list[IndexRow],
+                      figures: list[tuple[str, str, bytes]] = (), width: int = 1200) -> tuple[str, str]:
+    """index.html and index.md of `folder`: the heading `title`, the intro ((HTML-escaped text, Markdown text)),
+    the figures ((caption, file name beside index.md, PNG bytes); embedded in the HTML), and one table whose HTML
+    form sorts by any column when its header is clicked (the first column holds the thumbnails when any row has
+    one). The one index writer of phongval: validate's report folders and batch runs write theirs through it."""
+    thumbs = any(r.thumb is not None for r in rows)
+    h = [f"<!doctype html><html><head><meta charset='utf-8'><title>{html.escape(title.split(':')[0])}</title><style>"
+         f"body{{font-family:sans-serif;max-width:{width}px;margin:1em auto}}td,th{{border:1px solid #ccc;padding:2px "
+         "6px;font-size:13px}table{border-collapse:collapse}td.pv-bad{color:#a00}th[data-dir=asc]:after{content:' "
+         "\\25B2'}th[data-dir=desc]:after{content:' \\25BC'}</style></head><body>"
+         f"<h1>{html.escape(title)}</h1><p>{intro[0]}</p>"]
+    m = [f"# {title}", "", intro[1], ""]
+    for cap, name, png in figures:
+        h.append(f"<h2>{html.escape(cap)}</h2>" + _embedded_png(png, cap, " style='max-width:100%'"))
+        m += [f"## {cap}", "", f"![{cap}]({name})", ""]
+    h.append("<table class='pv-index'><thead><tr>" + ("<th>thumbnail</th>" if thumbs else "")
+             + "".join(f"<th>{html.escape(c)}</th>" for c in header) + "</tr></thead><tbody>")
+    m += ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    for r in rows:
+        values = r.values if r.values is not None else r.cells
+        cells = [f"<td data-v=''>{r.thumb or ''}</td>"] if thumbs else []
+        md = [c.replace("|", "\\|") for c in r.cells]
+        for j, (c, v) in enumerate(zip(r.cells, values)):
+            shown = html.escape(c)
+            if r.link is not None and r.link[0] == j and r.link[1]:
+                shown = f"<a href='{html.escape(r.link[1])}'>{shown}</a>"
+                if r.link[2]:
+                    md[j] = f"[{md[j]}]({r.link[2]})"
+            bad = " class='pv-bad'" if j in r.flagged else ""
+            cells.append(f"<td data-v='{html.escape(v)}'{bad}>{shown}</td>")
+        h.append("<tr>" + "".join(cells) + "</tr>")
+        m.append("| " + " | ".join(md) + " |")
+    h.append("</tbody></table>" + _SORT_SCRIPT + "</body></html>")
+    paths = (os.path.join(folder, "index.html"), os.path.join(folder, "index.md"))
+    for p, text in zip(paths, ("\n".join(h), "\n".join(m) + "\n")):
+        write_text(p, text)
+    return paths
+
+
 def write_index(folder: str, entries: list[dict]) -> tuple[str, str]:
     """index.html and index.md linking every material report, ranked by the noise-only reduced chi-square (how
     far beyond the noise Phong is), worst first, with anomalies marked; materials not fitted come last. The HTML
     table sorts by any column (click its header) and shows a thumbnail (reference | Phong) per material. Entries
     have scene, material, model, page, md, thumb (paths relative to folder) and the headline figures."""
     ranked = sorted(entries, key=lambda e: (not np.isfinite(_rank_value(e)), -np.nan_to_num(_rank_value(e))))
-    h = ["<!doctype html><html><head><meta charset='utf-8'><title>phongval reports</title><style>body{font-family:"
-         "sans-serif;max-width:1200px;margin:1em auto}td,th{border:1px solid #ccc;padding:2px 6px;font-size:13px}"
-         "table{border-collapse:collapse}td.pv-bad{color:#a00}th[data-dir=asc]:after{content:' \\25B2'}"
-         "th[data-dir=desc]:after{content:' \\25BC'}</style></head><body><h1>phongval reports</h1>"
-         "<p>Ranked by the noise-only reduced chi-square (1 is the reference noise alone; larger is further beyond "
-         "it), worst first. Click a column header to sort by it. The thumbnail shows the reference and the Phong fit "
-         "side by side.</p><table class='pv-index'><thead><tr><th>thumbnail</th>"
-         + "".join(f"<th>{html.escape(label)}</th>" for _, label in INDEX_COLUMNS) + "</tr></thead><tbody>"]
+    keys = [k for k, _ in INDEX_COLUMNS]
+    rows = []
     for e in ranked:
         thumb = ""
         if e.get("thumb") and os.path.isfile(os.path.join(folder, e["thumb"])):
             with open(os.path.join(folder, e["thumb"]), "rb") as fh:
-                thumb = (f"<img alt='{html.escape(e['material'])}' src='data:image/png;base64,"
-                         f"{base64.b64encode(fh.read()).decode()}'>")
-        cells = [f"<td data-v=''>{thumb}</td>"]
-        for key, _ in INDEX_COLUMNS:
-            v = str(e.get(key, "-"))
-            shown = html.escape(v)
-            if key == "material" and e.get("page"):
-                shown = f"<a href='{html.escape(e['page'])}'>{html.escape(e['material'])}</a>"
-            bad = " class='pv-bad'" if key == "anomalies" and v not in ("", "-") else ""
-            cells.append(f"<td data-v='{html.escape(v)}'{bad}>{shown}</td>")
-        h.append("<tr>" + "".join(cells) + "</tr>")
-    h.append("</tbody></table>" + _SORT_SCRIPT + "</body></html>")
-    m = ["# phongval reports", "", "Ranked by the noise-only reduced chi-square, worst first.", "",
-         "| " + " | ".join(label for _, label in INDEX_COLUMNS) + " |", "|" + "---|" * len(INDEX_COLUMNS)]
-    for e in ranked:
-        cells = [str(e.get(key, "-")).replace("|", "\\|") for key, _ in INDEX_COLUMNS]
-        if e.get("md"):
-            cells[1] = f"[{e['material']}]({e['md']})"
-        m.append("| " + " | ".join(cells) + " |")
-    paths = (os.path.join(folder, "index.html"), os.path.join(folder, "index.md"))
-    for p, text in zip(paths, ("\n".join(h), "\n".join(m) + "\n")):
-        write_text(p, text)
-    return paths
+                thumb = _embedded_png(fh.read(), e["material"])
+        cells = tuple(str(e.get(k, "-")) for k in keys)
+        bad = tuple(j for j, k in enumerate(keys) if k == "anomalies" and cells[j] not in ("", "-"))
+        rows.append(IndexRow(cells=cells, link=(keys.index("material"), e.get("page"), e.get("md")), thumb=thumb,
+                             flagged=bad))
+    intro = ("Ranked by the noise-only reduced chi-square (1 is the reference noise alone; larger is further beyond "
+             "it), worst first. Click a column header to sort by it. The thumbnail shows the reference and the Phong "
+             "fit side by side.")
+    return write_index_pages(folder, "phongval reports", (html.escape(intro), intro), [c for _, c in INDEX_COLUMNS],
+                             rows)

@@ -42,8 +42,13 @@ def strong_correlations(fit, threshold=0.1) -> list[tuple[str, str, float]]:
     return sorted(out, key=lambda t: -abs(t[2]))
 
 
-def format_or_dash(x, fmt: str = ".4g") -> str:
-    return "-" if x is None else format(x, fmt)
+def format_or_dash(v, fmt: str = ".4g") -> str:
+    """A table cell: a number in `fmt`, "-" for a missing value (None or ""), anything else as text."""
+    if v is None or (isinstance(v, str) and v == ""):
+        return "-"
+    if isinstance(v, (int, float)) and not isinstance(v, bool):
+        return format(v, fmt)
+    return str(v)
 
 
 def family_table(fit) -> dict | None:

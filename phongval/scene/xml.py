@@ -325,3 +325,59 @@ def white_lambertian_xml(path: str, parameters=()) -> str:
     for d in reversed(expanded.search_dirs):  # Mitsuba prepends each <path>: the first to search comes last
         root.insert(0, ET.Element("path", {"value": d}))
     return ET.tostring(root, encoding="unicode")
+
+
+# ------------------------------------------------------------------------------------- batch sweeps' variants
+def parse_xml_bytes(data: bytes) -> ET.Element:
+    """The root element of a scene file's bytes; a SceneError with the parser's message when they are not XML."""
+    try:
+        return ET.fromstring(data)
+    except ET.ParseError as exc:
+        raise SceneError(str(exc)) from None
+
+
+def bsdf_ids(root: ET.Element) -> list[str]:
+    """The ids of the scene's BSDF elements, in document order."""
+    return [b.get("id") for b in root.iter("bsdf") if b.get("id")]
+
+
+def bsdf_parameter(root: ET.Element, bsdf: str, param: str):
+    """(the BSDF element with id `bsdf`, its descendant named `param` or None); the BSDF is None when absent."""
+    for el in root.iter("bsdf"):
+        if el.get("id") == bsdf:
+            for child in el.iter():
+                if child is not el and child.get("name") == param and child.tag != "bsdf":
+                    return el, child
+            return el, None
+    return None, None
+
+
+def scene_variant(source: str, root_text: bytes, params: tuple, comment: str) -> bytes:
+    """The bytes of scene file `source` (its text `root_text`) with each (`bsdf.param`, value) of `params` set: an
+    existing property's value replaced, a missing one added (float or string). Relative file names (meshes,
+    textures) are made absolute so the variant loads from any folder; `comment` heads the file."""
+    root = ET.fromstring(root_text)
+    base = os.path.dirname(os.path.abspath(source))
+    for el in root.iter():
+        if el.get("name") == "filename" and el.get("value") and not os.path.isabs(el.get("value")):
+            el.set("value", os.path.join(base, el.get("value")))
+    for name, value in params:
+        bsdf, param = name.split(".", 1)
+        el, child = bsdf_parameter(root, bsdf, param)
+        text = repr(value) if isinstance(value, float) else str(value)
+        if child is None:
+            ET.SubElement(el, "float" if isinstance(value, float) else "string", {"name": param, "value": text})
+        else:
+            child.set("value", text)
+    return f"<?xml version=\"1.0\" encoding=\"utf-8\"?>\n<!-- {comment} -->\n".encode() + ET.tostring(root) + b"\n"
+
+
+def declared_integrator(path: str) -> str | None:
+    """The plugin type of the scene file's top-level `<integrator>` as written (None when there is none or the file
+    does not parse: Mitsuba's own default then applies)."""
+    try:
+        root = ET.parse(path).getroot()
+    except (ET.ParseError, OSError):
+        return None
+    el = root.find("integrator")
+    return el.get("type") if el is not None else None

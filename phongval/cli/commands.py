@@ -14,20 +14,23 @@ import warnings
 import numpy as np
 from tqdm import tqdm
 
-from . import pipeline, regress
-from .errors import InputError, PhongvalError
-from .imageio import atomic_path, check_output, write_image
-from .batch import run_batch
-from .pipeline import ReferenceOptions, ValidationResult
-from .cli_args import DEFAULT_SCENE, build_parser, reference_options, scene_options, validate_config
-from .reference.correspondence import check_correspondence
-from .reference.image import default_integrator
-from .reference.cache import save_reference
-from .scene.model import PhongParams
-from .scene.reader import load_scene
-from .caster.render import render
-from .plots.study import plot_study
-from .analysis.study import study_markdown, study_time
+from .. import regress
+from ..analysis.study import study_markdown, study_time
+from ..batch.drivers import run_batch
+from ..caster.render import render
+from ..errors import InputError, PhongvalError
+from ..imageio import atomic_path, check_output, write_image
+from ..pipeline.options import ReferenceOptions
+from ..pipeline.results import ValidationResult
+from ..pipeline.stages import fit_document, load, reference_for, scene_label
+from ..pipeline.validate import fit, validate, validate_many
+from ..plots.study import plot_study
+from ..reference.cache import save_reference
+from ..reference.correspondence import check_correspondence
+from ..reference.image import default_integrator
+from ..scene.model import PhongParams
+from ..scene.reader import load_scene
+from .args import DEFAULT_SCENE, build_parser, reference_options, scene_options, validate_config
 
 __all__ = ["main", "build_parser", "load_params", "validate_config", "fit_table", "validation_summary"]
 
@@ -106,7 +109,7 @@ def cmd_render(args) -> int:
         raise InputError(f"--out {args.out}: expected a file ending in .exr (linear) or .png (sRGB)")
     if os.path.isdir(args.out):
         raise InputError(f"--out {args.out}: is a folder; expected an image file name")
-    scene = pipeline.load(args.scene, scene_options(args))
+    scene = load(args.scene, scene_options(args))
     params = load_params(args.params, scene) if args.params else None
     check_output(args.out)  # before the long work; creates a missing output folder
     t0 = time.perf_counter()
@@ -124,10 +127,10 @@ def cmd_render(args) -> int:
 def cmd_reference(args) -> int:
     if not args.out.lower().endswith(".exr"):
         raise InputError(f"--out {args.out}: expected a file ending in .exr (mean and variance channels)")
-    scene = pipeline.load(args.scene, scene_options(args))
+    scene = load(args.scene, scene_options(args))
     opts = reference_options(args)
     check_output(args.out)
-    ref, integrator = pipeline.reference_for(scene, opts, progress=_progress, check_finite=False)
+    ref, integrator = reference_for(scene, opts, progress=_progress, check_finite=False)
     save_reference(args.out, ref)
     m = ref.meta
     how = "cache hit" if m.get("cache") == "hit" else f"rendered in {m['render_seconds']:.2f} s"
@@ -243,10 +246,10 @@ def cmd_validate(args) -> int:
     config = validate_config(args)
     scenes = args.scene or [DEFAULT_SCENE]
     if len(scenes) == 1:
-        results = [pipeline.validate(scenes[0], args.out, config, progress=_progress, command=args.command_line)]
+        results = [validate(scenes[0], args.out, config, progress=_progress, command=args.command_line)]
         index = None
     else:
-        results, index = pipeline.validate_many(scenes, args.out or "reports", config, progress=_progress,
+        results, index = validate_many(scenes, args.out or "reports", config, progress=_progress,
                                                 command=args.command_line)
     for r in results:
         print("\n".join(validation_summary(r)))
@@ -261,18 +264,18 @@ def cmd_validate(args) -> int:
 
 
 def cmd_study_time(args) -> int:
-    scene = pipeline.load(args.scene, scene_options(args))
-    out = args.out or os.path.join("reports", pipeline.scene_label(args.scene), "study")
+    scene = load(args.scene, scene_options(args))
+    out = args.out or os.path.join("reports", scene_label(args.scene), "study")
     check_output(os.path.join(out, "study.json"))
     opts = reference_options(args)
     integrator = opts.integrator or default_integrator(scene.integrator)
     st = study_time(scene, integrator, converged_spp=args.converged_spp, variant=opts.variant, cache=opts.cache(),
-                    progress=_progress(f"study {pipeline.scene_label(args.scene)}"))
+                    progress=_progress(f"study {scene_label(args.scene)}"))
     with atomic_path(os.path.join(out, "study.json")) as tmp:
         with open(tmp, "w") as fh:
             json.dump(st, fh, indent=1, default=float)
     plot_study(st, os.path.join(out, "study.png"))
-    lines = study_markdown(st, pipeline.scene_label(args.scene))
+    lines = study_markdown(st, scene_label(args.scene))
     with atomic_path(os.path.join(out, "study.md")) as tmp:
         with open(tmp, "w") as fh:
             fh.write("\n".join(lines) + "\n")
@@ -286,8 +289,8 @@ def cmd_fit(args) -> int:
         raise InputError(f"--out {args.out}: expected a file ending in .json")
     config = validate_config(args)
     check_output(args.out)
-    run = pipeline.fit(args.scene, config, progress=_progress)
-    doc = pipeline.fit_document(run, config)
+    run = fit(args.scene, config, progress=_progress)
+    doc = fit_document(run, config)
     with atomic_path(args.out) as tmp:
         with open(tmp, "w") as fh:
             json.dump(doc, fh, indent=1, default=float)

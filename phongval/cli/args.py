@@ -5,19 +5,24 @@ from __future__ import annotations
 
 import argparse
 import re
-import os
 
-from .errors import InputError
-from .pipeline import (AUTO_START_SPP, CasterOptions, FitOptions, ReferenceOptions, ReportOptions, SceneOptions,
-                       ValidateConfig)
-from .reference.image import INTEGRATORS
-from .scene.model import SPOT_FALLOFFS
-from .caster.shading import RENDER_MODES
+from ..caster.shading import RENDER_MODES
+from ..data import DEFAULT_SCENE
+from ..errors import InputError
+from ..pipeline.options import (
+    AUTO_START_SPP,
+    CasterOptions,
+    FitOptions,
+    ReferenceOptions,
+    ReportOptions,
+    SceneOptions,
+    ValidateConfig,
+)
+from ..reference.image import INTEGRATORS
+from ..scene.model import SPOT_FALLOFFS
 
 __all__ = ["build_parser", "scene_options", "reference_options", "validate_config", "DEFAULT_SCENE"]
 
-DEFAULT_SCENE = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "reference_scenes",
-                             "plastic_and_clay_room.xml")
 
 
 class _Parser(argparse.ArgumentParser):

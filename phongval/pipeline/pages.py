@@ -1,0 +1,130 @@
+"""The report folder's contents: every material's departure and pages, the index, the MTL and fit.json's document."""
+
+from __future__ import annotations
+
+import logging
+import os
+import time
+
+import numpy as np
+
+from ..analysis.departure import exact_split, flip_map, local_pairs, material_departure, pixel_angles
+from ..analysis.lighting import lighting_error
+from ..caster.raycast import RayCaster
+from ..errors import PhongvalError
+from ..fitting.data import material_variance
+from ..fitting.fit import FitResult
+from ..reference.correspondence import Correspondence
+from ..reference.image import Reference
+from ..report.index import write_index
+from ..report.mtl import write_mtl
+from ..report.page import write_material_report
+from ..report.spp import spp_context
+from ..report.verdict import anomalies
+from ..scene.model import Scene
+from .bsdf_view import lobe_sentences, lobe_view, scene_bsdfs
+from .export import fitted_params
+from .options import ValidateConfig
+from .results import FitRun
+from .stages import fit_json
+
+log = logging.getLogger("phongval")
+
+
+def index_entry(label: str, f: FitResult, dep, page: str, md: str, context: dict) -> dict:
+    o = f.optimum
+    base = os.path.splitext(os.path.basename(page))[0]
+    return {"scene": label, "material": f.material, "model": f.model, "page": os.path.basename(page),
+            "md": os.path.basename(md), "thumb": f"{base}_files/thumb.png", "k_d": f"{o['k_d'][1]:.4g}",
+            "k_s": f"{o['k_s'][1]:.4g}", "n": f"{o['n']:.4g}" if o["n"] is not None else "-",
+            "reduced_chi2": f"{f.chi2['reduced_chi2']:.4g}",
+            "chi2_noise": f"{f.chi2['reduced_chi2_noise_only']:.4g}", "flip": f"{dep.metrics['flip']:.4g}",
+            "anomalies": "; ".join(anomalies(f, context)) or "-"}
+
+
+LIGHTING_ERROR_SPP = 256  # the white-Lambertian direct render: cheap, and its noise is reported beside the error
+
+
+def scene_lighting_error(scene: Scene, config: ValidateConfig, caster: RayCaster) -> dict | None:
+    """For a scene lit by an environment map (where the caster's N directions stand in for an integral), the
+    caster's lighting against Mitsuba's on a white Lambertian copy of the scene (phongval.analysis.lighting): how much of a
+    residual is the light model rather than Phong. None for scenes of delta lights only (exact by construction)."""
+    if getattr(scene, "environment", None) is None:
+        return None
+    log.info("lighting error of %d environment directions (white Lambertian render)", len(scene.lights))
+    t = time.perf_counter()
+    k = config.caster.supersample if isinstance(config.caster.supersample, int) else 4
+    try:
+        err = lighting_error(scene, supersample=k, spp=LIGHTING_ERROR_SPP, batches=8, seed=config.reference.seed,
+                             variant=config.reference.variant, cache=config.reference.cache(), caster=caster)
+    except PhongvalError as exc:
+        log.warning("lighting error not measured: %s", exc)
+        return None
+    return {**err.to_dict(), "env_lights": config.scene.env_lights, "seconds": time.perf_counter() - t}
+
+
+def write_reports(stage: str, label: str, run: FitRun, caster: RayCaster, centres, corr: Correspondence,
+                   timings: dict, fitted_ref: Reference | None, made_by: dict, config_variant: str | None,
+                   light_err: dict | None = None, transport: dict | None = None, spp_auto: dict | None = None
+                   ) -> tuple[dict, list[dict], dict, dict, dict]:
+    """Departures, exact splits (with fitted_ref, Mitsuba's render of the fitted Phong) and report pages of every
+    fitted material, the scene's index and MTL, into `stage`; the last of the returned dicts is each material's
+    equal-error crossover (phongval.analysis.spp, from spp_auto's doublings or the fixed reference)."""
+    scene, ref, fits, basis = run.scene, run.reference, run.fits, run.basis
+    params = fitted_params(scene, fits)
+    amb = np.ones(3) if {f.ambient_kind for f in fits.values()} == {"unit"} else None
+    phong = basis.radiance(params, ambient=amb)
+    angles = pixel_angles(scene, caster, gbuffer=centres)
+    H, W = basis.shape
+    context = {"overrides": ref.meta.get("overrides", []), "correspondence": corr.to_dict(), "timings": timings,
+               "provenance": made_by, "lighting_error": light_err}
+    flip_error = flip_map(ref.mean, phong) if fits else None  # one FLIP map; each material averages its pixels
+    departures, entries, splits, lobes, crossovers = {}, [], {}, {}, {}
+    physical = scene_bsdfs(scene, config_variant) if fits else {}
+    for name, f in fits.items():
+        mask = np.zeros(H * W, bool)
+        mask[f.extra["pixel_index"]] = True
+        mask = mask.reshape(H, W)
+        m = scene.material_index(name)
+        var = material_variance(basis, ref, m, scene.materials[m].phong.k_d, f.extra["pixel_index"])
+        dep = material_departure(scene, name, phong, ref, mask, angles, flip_error, variance=var)
+        departures[name] = dep
+        ctx = dict(context)
+        if transport and name in transport.get("materials", {}):
+            ctx["transport_fit"] = {**transport["materials"][name], "renders": transport["renders"],
+                                    "seconds": transport["seconds"]}
+        if fitted_ref is not None:
+            ctx["split"] = exact_split(ref, fitted_ref, phong, mask, angles, [li.name for li in scene.lights])
+            splits[name] = {k: v for k, v in ctx["split"].items() if k != "maps"}
+        if name in physical:
+            v, lv = local_pairs(angles, mask)
+            lobes[name], ctx["extra_figures"] = lobe_view(physical[name], f, v, lv,
+                                                           os.path.join(stage, f"{name.replace(os.sep, '_')}_files"))
+            ctx["lobe_sentences"] = lobe_sentences(lobes[name])
+        ctx.update(spp_context(spp_auto, f, ref.meta, os.path.join(stage, f"{name.replace(os.sep, '_')}_files")))
+        crossovers[name] = ctx["spp_history"]["crossover"]
+        page, md = write_material_report(stage, label, f, dep, ref.mean, ctx)
+        entries.append(index_entry(label, f, dep, page, md, ctx))
+    for name, why in run.skipped.items():
+        entries.append({"scene": label, "material": name, "model": f"not fitted: {why}", "k_d": "-", "k_s": "-",
+                        "n": "-", "reduced_chi2": "-", "chi2_noise": "-", "flip": "-", "anomalies": "-"})
+    write_index(stage, entries)
+    write_mtl(os.path.join(stage, "materials.mtl"), fits)
+    return departures, entries, splits, lobes, crossovers
+
+
+def validation_document(run: FitRun, key: str, config: ValidateConfig, corr: Correspondence, timings: dict,
+                         departures: dict, splits: dict, entries: list[dict], files: list[str], made_by: dict,
+                         fitted_xml_error: str | None) -> dict:
+    doc = {"scene": run.scene.path, "run_key": key, "provenance": made_by, "integrator": run.integrator,
+           "supersample": config.caster.supersample,
+           "reference": {k: v for k, v in run.reference.meta.items() if k != "scene"},
+           "correspondence": corr.to_dict(), "timings": timings,
+           "materials": {n: {**fit_json(f), "departure": departures[n].to_dict()} for n, f in run.fits.items()},
+           "not_fitted": run.skipped, "index_entries": entries, "files": files,
+           "fitted_xml": "fitted.xml" if "fitted.xml" in files else None}
+    if fitted_xml_error:
+        doc["fitted_xml_error"] = fitted_xml_error
+    for n, sp in splits.items():
+        doc["materials"][n]["split"] = sp
+    return doc
