@@ -127,7 +127,7 @@ def main(argv=None) -> int:
     _, nll_render, evals_render = plain_render()
 
     # (ii) lmfit least squares on the weighted residuals, sigma_model fixed at phongval's optimum
-    w = 1 / np.sqrt(varq + r.optimum["sigma_model"] ** 2)
+    w = 1 / np.sqrt(varq + r.params.sigma_model ** 2)
     params = lmfit.Parameters()
     for i, c in enumerate("rgb"):
         params.add(f"kd_{c}", value=0.1, min=0)
@@ -147,8 +147,8 @@ def main(argv=None) -> int:
     t_post = rp.timings["posterior_s"]
     d = rp.diagnostics
     lp = F.LogPosterior(F.ProfileLikelihood(stats, ("D", "S"), bounds))
-    o = rp.optimum
-    x0 = np.concatenate([o["k_d"], o["k_s"], [np.log10(o["n"] or 1.0), np.log10(o["sigma_model"])]])
+    p = rp.params
+    x0 = np.concatenate([p.k_d, p.k_s, [np.log10(p.n or 1.0), np.log10(p.sigma_model)]])
     walkers = x0 * (1 + 1e-3 * np.random.default_rng(0).standard_normal((16, len(x0))))
     assert np.all(np.isfinite(lp(walkers))), "the timed walkers must lie inside the prior box"
     t_lp = median_time(lambda: lp(walkers), max(20, args.repeat))

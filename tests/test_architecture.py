@@ -22,7 +22,7 @@ PACKAGE = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__)
 # Lower layers first. A module may import modules of strictly lower layers only.
 LAYERS = [
     {"analysis.spp", "analysis.sweeps", "caster._embree", "data", "errors", "fitting.config", "fitting.model", "fitting.nnls", "pipeline.provenance", "plots", "reference.direct", "reference.noise", "report.viewer", "scene.resolver"},
-    {"_mitsuba", "fitting.data", "imageio", "reference.image", "scene.envmap", "scene.xml"},
+    {"_mitsuba", "fitting.data", "imageio", "pipeline.fit_json", "reference.image", "scene.envmap", "scene.xml"},
     {"fitting.statistics", "pipeline.publish", "plots.figure", "reference.cache", "reference.phong_bsdf", "report.index", "report.mtl", "scene.files", "scene.model"},
     {"bsdf.lobes", "caster.camera", "caster.lights", "fitting.invariants", "fitting.optimum", "fitting.params", "fitting.summary", "plots.angles", "plots.corner", "plots.maps", "plots.spp", "plots.study", "reference.mitsuba_scene", "reference.phong_albedo", "scene.area_lights", "scene.traverse"},
     {"bsdf.quadrature", "caster.raycast", "fitting.posterior", "fitting.selection", "plots.albedo", "reference.render", "report.spp", "scene.bsdf_reading", "scene.emitters", "scene.instances"},

@@ -14,6 +14,8 @@ import numpy as np
 import pytest
 
 from phongval import cli, pipeline
+from phongval.errors import InputError
+from phongval.pipeline.fit_json import FIT_JSON_SCHEMA
 from phongval.cli import commands as cli_main  # the module whose names the command line calls
 from phongval.reference import Reference, ReferenceCache, load_reference, render_reference, save_reference
 from phongval.scene import load_scene
@@ -203,14 +205,26 @@ def test_params_from_a_complete_fit_json(tmp_path):
     p = cli_main.load_params(str(tmp_path / "fit.json"), scene)
     np.testing.assert_array_equal(p["clay"].k_d, [0.1, 0.1, 0.1])
     base = scene.materials[scene.material_index("clay")].phong
-    assert p["clay"].shininess == base.shininess  # n null (left out by the fit): the starting value stays
+    np.testing.assert_array_equal(p["clay"].k_e, base.k_e)  # emission is the scene's, not the fit's
+    # n null (the fit left the specular term out): K_S is 0, so the shininess (FittedPhong's 1) shows nowhere
+    np.testing.assert_array_equal(p["clay"].k_s, 0.0)
+    assert p["clay"].shininess == 1.0
 
 
-@pytest.mark.parametrize("drop", ["files", "index_entries", "materials", "correspondence", "not_fitted", "run_key"])
+def test_a_fit_json_of_a_newer_schema_is_refused(tmp_path):
+    (tmp_path / "fit.json").write_text(json.dumps({**FIT, "schema": FIT_JSON_SCHEMA + 1}))
+    scene = load_scene(SCENE, resolution=(32, 24))
+    with pytest.raises(InputError, match=rf"fit.json: fit.json schema {FIT_JSON_SCHEMA + 1} was written by a newer "
+                                         rf"phongval; this one reads schemas 1 to {FIT_JSON_SCHEMA}"):
+        cli_main.load_params(str(tmp_path / "fit.json"), scene)
+
+
+@pytest.mark.parametrize("drop", ["files", "index_entries", "materials", "correspondence", "not_fitted", "run_key",
+                                  "schema"])
 def test_up_to_date_needs_every_key(tmp_path, drop):
     (tmp_path / "index.html").write_text("x")
-    doc = {"run_key": "k", "files": ["index.html"], "index_entries": [], "materials": {}, "correspondence": {},
-           "not_fitted": {}}
+    doc = {"schema": FIT_JSON_SCHEMA, "run_key": "k", "files": ["index.html"], "index_entries": [], "materials": {},
+           "correspondence": {}, "not_fitted": {}}
     (tmp_path / "fit.json").write_text(json.dumps(doc))
     assert pipeline.up_to_date(str(tmp_path), "k") == doc
     del doc[drop]

@@ -100,7 +100,7 @@ def assert_invariants_hold(r, data, allow=()):
     inv = r.diagnostics["invariants"]
     assert set(r.diagnostics["flags"]) <= set(allow), r.diagnostics["flags"]
     assert inv["gram_relative_error"] <= GRAM_TOL, inv
-    independent = numpy_chi2_at_optimum(data, r.optimum)
+    independent = numpy_chi2_at_optimum(data, r.params.to_dict())
     for pixels in (inv["chi2_pixels"], independent):
         assert abs(inv["chi2_statistics"] - pixels) <= CHI2_TOL * max(pixels, 1.0) + inv["chi2_precision"], (
             pixels, inv)
@@ -121,12 +121,12 @@ def test_noiseless_fit_at_prior_and_segment_edges(n_truth):
         # (V.R)^1e6 is 1/e at V.R = 1 - 1e-6: no caster sample of this sphere comes that close, so the highlight is
         # invisible and the fit must say so rather than invent K_S and n
         assert r.model == "D" and "k_s, n" in r.left_out, (r.model, r.left_out)
-        np.testing.assert_allclose(r.optimum["k_d"], truth.k_d, rtol=RECOVER_RTOL)
+        np.testing.assert_allclose(r.params.k_d, truth.k_d, rtol=RECOVER_RTOL)
         return
     assert r.model == "D+S", (r.model, r.reason)
     for key in ("k_d", "k_s"):
-        np.testing.assert_allclose(r.optimum[key], getattr(truth, key), rtol=RECOVER_RTOL)
-    assert r.optimum["n"] == pytest.approx(n_truth, rel=RECOVER_RTOL)
+        np.testing.assert_allclose(getattr(r.params, key), getattr(truth, key), rtol=RECOVER_RTOL)
+    assert r.params.n == pytest.approx(n_truth, rel=RECOVER_RTOL)
     assert ("n" in r.diagnostics["at_bound"]) == (n_truth == F.N_MIN)  # the prior's lower edge is reported
 
 
@@ -153,7 +153,7 @@ def test_specular_fit_invariants_hold_for_reference_sigmas_from_1e_12_to_1(sigma
     if sigma <= 1e-4:
         # independent truth: each K_D within 10 sigma(K_D) of the truth; sigma(K_D) < sigma / sqrt(sum w D^2 /
         # w) = sigma / |D| < sigma here (|D| > 1 over the sphere's pixels), and sigma_model >= 1e-6 of the rms
-        np.testing.assert_allclose(r.optimum["k_d"], truth.k_d, atol=10 * max(sigma, 1e-6), rtol=0)
+        np.testing.assert_allclose(r.params.k_d, truth.k_d, atol=10 * max(sigma, 1e-6), rtol=0)
         assert r.model == "D+S"
 
 
@@ -208,7 +208,7 @@ def test_a_failed_optimizer_stage_and_a_bad_optimum_are_flagged(monkeypatch, cap
     with caplog.at_level("WARNING", logger="phongval.fitting"):
         r = F.fit_material(data, F.FitConfig(posterior=False, global_evals=1, starts=1))
     flags = r.diagnostics["flags"]
-    assert "worse_than_start" in flags, (flags, r.diagnostics["invariants"], r.optimum)
+    assert "worse_than_start" in flags, (flags, r.diagnostics["invariants"], r.params)
     assert any("worse_than_start" in rec.getMessage() for rec in caplog.records)
 
 

@@ -76,8 +76,8 @@ def test_noiseless_data_recover_the_parameters():
     r = F.fit_material(data, F.FitConfig(posterior=False))
     assert r.model == "A+D+S"
     for key in ("k_a", "k_d", "k_s"):
-        np.testing.assert_allclose(r.optimum[key], getattr(GOLD, key), rtol=RECOVER_TOL)
-    assert r.optimum["n"] == pytest.approx(GOLD.shininess, rel=RECOVER_TOL)
+        np.testing.assert_allclose(getattr(r.params, key), getattr(GOLD, key), rtol=RECOVER_TOL)
+    assert r.params.n == pytest.approx(GOLD.shininess, rel=RECOVER_TOL)
 
 
 def test_variable_projection_reaches_the_plain_all_parameter_optimum():
@@ -106,9 +106,9 @@ def test_variable_projection_reaches_the_plain_all_parameter_optimum():
     plain = opt.last_optimum_value()
     varpro = r.chi2["neg_loglike"]
     assert varpro <= plain + 1e-6 * abs(plain)  # never worse than the plain fit
-    np.testing.assert_allclose(r.optimum["k_d"], x[:3], rtol=1e-4)
-    np.testing.assert_allclose(r.optimum["k_s"], x[3:6], rtol=1e-4)
-    assert math.log10(r.optimum["n"]) == pytest.approx(x[6], abs=1e-4)
+    np.testing.assert_allclose(r.params.k_d, x[:3], rtol=1e-4)
+    np.testing.assert_allclose(r.params.k_s, x[3:6], rtol=1e-4)
+    assert math.log10(r.params.n) == pytest.approx(x[6], abs=1e-4)
 
 
 def _one_thread():
@@ -188,7 +188,7 @@ def test_rough_conductor_exponent_follows_roughness(cache):
     r = F.fit_material(data, F.FitConfig(posterior=False))
     alpha = scene.materials[scene.material_index("gold")].bsdf_params["alpha"]
     assert "S" in r.model
-    assert 0.5 <= r.optimum["n"] / ((2 / alpha ** 2 - 2) / 4) <= 2.0
+    assert 0.5 <= r.params.n / ((2 / alpha ** 2 - 2) / 4) <= 2.0
 
 
 def test_ks_and_n_are_correlated_in_the_posterior():

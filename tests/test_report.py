@@ -7,6 +7,7 @@ import types
 import numpy as np
 import pytest
 
+from phongval.fitting import MODELS, FittedPhong
 from phongval.report import NOISE_VERDICT, anomalies, verdict, write_index
 from phongval.report.viewer import comparison_html, rgbe_decode, rgbe_encode, rgbe_stack, rgbe_unstack
 
@@ -41,7 +42,8 @@ def test_comparison_html_is_self_contained():
 def _fit(chi_noise=1.1, model="D", k_d=0.15, k_s=0.0, n=None, **diag):
     return types.SimpleNamespace(
         chi2={"reduced_chi2_noise_only": chi_noise}, model=model, n_pixels=1000,
-        optimum={"k_d": [k_d] * 3, "k_s": [k_s] * 3, "n": n}, diagnostics={"converged": True, **diag})
+        params=FittedPhong(model=model if model in MODELS else "D", k_a=0.0, k_d=k_d, k_s=k_s, n=n, sigma_model=0.0),
+        diagnostics={"converged": True, **diag})
 
 
 def _dep(rel_by_theta_o):

@@ -102,11 +102,11 @@ def test_combined_references_are_the_pooled_estimate():
 def _fit(kd: float, width: float, share: float):
     """A FitResult carrying only what the settle rule reads: the optimum (K_D green), the 68% interval of K_D
     (width about the optimum) and the noise's share of the fit's information on K_D."""
-    from phongval.fitting import FitResult
+    from phongval.fitting import FitResult, FittedPhong
 
     post = {"k_d.g": {"ci68": [kd - width / 2, kd + width / 2]}}
     return FitResult(material="m", model="A+D", reason="", left_out={}, models={},
-                     optimum={"k_a": [0.1] * 3, "k_d": [kd] * 3, "k_s": [0.0] * 3, "n": None, "sigma_model": 0.01},
+                     params=FittedPhong(model="A+D", k_a=0.1, k_d=kd, k_s=0.0, n=None, sigma_model=0.01),
                      posterior=post, correlations={}, chi2={"noise_share": {"k_d.g": share}}, diagnostics={},
                      n_pixels=100, timings={}, ambient_kind="unit")
 
@@ -198,7 +198,7 @@ def test_the_last_doublings_fits_get_the_posterior_a_new_fit_would(tmp_path):
     fresh = pipeline.fit_scene(scene, ref, integrator, cfg)
     a, b = run.fits["plastic"], fresh.fits["plastic"]
     assert a.posterior, "the final fits carry a posterior"
-    assert a.optimum == b.optimum and a.model == b.model
+    assert a.params == b.params and a.model == b.model
     for key in ("k_d.g", "k_s.g", "n", "log10_sigma_model"):
         assert a.posterior[key] == b.posterior[key], key
     assert a.correlations == b.correlations

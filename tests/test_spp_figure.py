@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from phongval import fitting as F
+from phongval.fitting import FittedPhong
 from phongval.analysis import Departure, angle_bins
 from phongval.plots.figure import MAX_FIGURE_WIDTH, pyplot
 from phongval.report import SPP_CAPTION, write_material_report
@@ -50,7 +51,8 @@ def _record():
 def _fit(noise_rms=NOISE_512, sigma_model=SIGMA_MODEL, posterior=True):
     post = {"k_d.g": {"ci68": [0.0985, 0.1015]}, "k_s.g": {"ci68": [0.049, 0.0515]}, "n": {"ci68": [19.0, 21.0]}}
     return types.SimpleNamespace(material="clay", chi2={"noise_rms": noise_rms, "signal_rms": SIGNAL},
-                                 optimum={"k_d": [0.1] * 3, "k_s": [0.05] * 3, "n": 20.0, "sigma_model": sigma_model},
+                                 params=FittedPhong(model="D+S", k_a=0.0, k_d=0.1, k_s=0.05, n=20.0,
+                                                    sigma_model=sigma_model),
                                  posterior=post if posterior else {})
 
 

@@ -227,7 +227,7 @@ def test_validate_fits_k_d_one_over_pi_on_a_textured_plane(tmp_path, monkeypatch
     for stage in (pipeline.stages, pipeline.spp_auto):  # where the fits look for the scene's textures
         monkeypatch.setattr(stage, "texture_evaluator", lambda *a, **k: None)
     flat = pipeline.fit(path, cfg).fits["textured"]
-    off = np.abs(np.asarray(flat.optimum["k_d"]) * math.pi - 1)
+    off = np.abs(np.asarray(flat.params.k_d) * math.pi - 1)
     assert np.all(off > 10 * KD_RTOL) or flat.model != "D"
     assert flat.chi2["reduced_chi2_noise_only"] > 100 * m["chi2"]["reduced_chi2_noise_only"]
 

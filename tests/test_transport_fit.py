@@ -91,11 +91,11 @@ def test_transport_fit_recovers_the_plugin_parameters(room):
 def test_caster_fit_is_biased_where_the_transport_fit_is_not(room):
     run, tf = room
     m = tf.materials["ball_paint"]
-    caster_kd = run.fits["ball_paint"].optimum["k_d"][0]
+    caster_kd = run.fits["ball_paint"].params.k_d[0]
     truth = TRUTH["ball_paint"]["k_d.r"]
     assert caster_kd - truth > CASTER_BIAS_SE * m.stderr["k_d.r"], (caster_kd, m.stderr["k_d.r"])
     assert caster_kd > (1 + CASTER_BIAS_REL) * truth, caster_kd
-    assert run.fits["ball_paint"].optimum["k_a"][0] > 0  # the caster's stand-in for the walls' light
+    assert run.fits["ball_paint"].params.k_a[0] > 0  # the caster's stand-in for the walls' light
 
 
 def test_frozen_sampling_draws_the_same_directions_whatever_the_parameters():

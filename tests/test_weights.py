@@ -59,8 +59,8 @@ def test_measured_weights_bias_k_low_and_model_weights_do_not():
         assert measured.model == model.model == "D"
         assert model.diagnostics["weights"]["variance"] == "model", model.diagnostics["weights"]
         se = standard_error(data, model_variance(K_TRUE * data.D, data.var), var_true)
-        z_measured.append((np.array(measured.optimum["k_d"]) - K_TRUE) / se)
-        z_model.append((np.array(model.optimum["k_d"]) - K_TRUE) / se)
+        z_measured.append((np.array(measured.params.k_d) - K_TRUE) / se)
+        z_model.append((np.array(model.params.k_d) - K_TRUE) / se)
         chi2.append(model.chi2["reduced_chi2_noise_only"])
     z_measured, z_model = np.array(z_measured), np.array(z_model)
     assert np.all(z_measured < -Z_BIASED), z_measured
@@ -85,7 +85,7 @@ def test_variances_independent_of_the_realisation_are_kept():
     assert kept.diagnostics["weights"]["variance"] == "measured", kept.diagnostics["weights"]
     assert abs(kept.diagnostics["weights"]["own_realisation_correlation"]) < 0.1
     plain = F.fit_material(data, F.FitConfig(posterior=False))
-    assert kept.optimum["k_d"] == plain.optimum["k_d"]
+    assert np.array_equal(kept.params.k_d, plain.params.k_d)
 
 
 def test_model_variance_is_the_regression_of_the_measured_on_the_model():

@@ -43,9 +43,9 @@ def config(resolution, cache: str, spp, posterior: bool, max_spp: int) -> pipeli
         fit=pipeline.FitOptions(posterior=posterior, walkers=16, steps=2000))
 
 
-def value(optimum: dict, key: str):
-    v = optimum[key]
-    return v[1] if isinstance(v, list) else v
+def value(params, key: str):
+    """A fit's K (green) or n by its name in PARAMS (None for n without a specular term)."""
+    return params.n if key == "n" else params.value(f"{key}.g")
 
 
 def inside(auto_fit, fixed_fit, auto_widths: dict) -> list[str]:
@@ -57,7 +57,7 @@ def inside(auto_fit, fixed_fit, auto_widths: dict) -> list[str]:
     where either fit has no such parameter."""
     out = []
     for key, post in PARAMS:
-        a, f = value(auto_fit.optimum, key), value(fixed_fit.optimum, key)
+        a, f = value(auto_fit.params, key), value(fixed_fit.params, key)
         p = fixed_fit.posterior.get(post)
         if a is None or f is None or p is None:
             out.append("-")
@@ -99,7 +99,7 @@ def scene_rows(path: str, args, tmp: str) -> list[list[str]]:
             continue
         kd = "-"
         if name in exact:
-            rel = value(a.optimum, "k_d") / (exact[name][1] / math.pi) - 1
+            rel = value(a.params, "k_d") / (exact[name][1] / math.pi) - 1
             kd = f"{100 * rel:+.2f}% ({'ok' if abs(rel) <= KD_RTOL else 'OUT'})"
         widths = record["stages"][-1]["materials"][name]["widths_68"]
         rows.append([label, name, str(spp), rule, model(a), model(f), *inside(a, f, widths), kd,

@@ -68,9 +68,9 @@ def main(argv=None) -> int:
     for case, ref in cases.items():
         run = pipeline.fit_scene(scene, ref, integrator, config, family=False)
         for name, f in run.fits.items():
-            o = f.optimum
-            n = "-" if o["n"] is None else f"{o['n']:.4g}"
-            print(f"| {case} | {name} | {o['k_d'][1]:.4f} | {o['k_s'][1]:.4f} | {n} | {o['sigma_model']:.4f} | "
+            p = f.params
+            n = "-" if p.n is None else f"{p.n:.4g}"
+            print(f"| {case} | {name} | {p.k_d[1]:.4f} | {p.k_s[1]:.4f} | {n} | {p.sigma_model:.4f} | "
                   f"{f.diagnostics['weights']['variance']} |", flush=True)
     return 0
 

@@ -49,14 +49,16 @@ def relative_widths(widths: dict, optimum: dict) -> dict:
             if widths.get(k) is not None and optimum.get(k)}
 
 
-def optimum_values(fit) -> dict:
-    o = fit.optimum
-    return {"k_d.g": o["k_d"][1], "k_s.g": o["k_s"][1], "n": o.get("n")}
+def optimum_values(fit) -> dict[str, float]:
+    """The optimum's K_D, K_S (green) and n, keyed by WIDTH_PARAMS (n absent without a specular term)."""
+    values = {k: fit.params.value(k) for k in WIDTH_PARAMS}
+    return {k: float(v) for k, v in values.items() if v is not None}
 
 
-def posterior_widths(fit) -> dict:
+def posterior_widths(fit) -> dict[str, float]:
+    """The posterior's 68% widths of WIDTH_PARAMS ({} without a posterior)."""
     post = fit.posterior or {}
-    return {k: post[k]["ci68"][1] - post[k]["ci68"][0] for k in WIDTH_PARAMS if k in post}
+    return {k: float(post[k]["ci68"][1] - post[k]["ci68"][0]) for k in WIDTH_PARAMS if k in post}
 
 
 def _point(spp, seconds, render_seconds, widths: dict, noise_rms, signal_rms, sigma_model) -> dict:
@@ -113,7 +115,7 @@ def spp_history(spp_auto: dict | None, fit, meta: dict) -> dict:
     else:
         spp = int(meta["spp"])
         render = float(meta.get("render_seconds") or 0.0) or None
-        points = [_point(spp, render, render, post, c["noise_rms"], c["signal_rms"], fit.optimum["sigma_model"])]
+        points = [_point(spp, render, render, post, c["noise_rms"], c["signal_rms"], fit.params.sigma_model)]
         stop, max_spp = {"spp": spp, "rule": f"fixed --spp {spp}"}, spp
     end = points[-1]
     rate = end["render_seconds"] / end["spp"] if end["render_seconds"] else None

@@ -25,7 +25,6 @@ from ..fitting.config import FitConfig
 from ..fitting.data import material_data
 from ..fitting.fit import fit_material
 from ..reference.render import render_reference
-from ..scene.model import PhongParams
 
 SPPS = (4, 8, 16, 32, 64, 128, 256)
 
@@ -53,9 +52,7 @@ def _fit_all(scene, basis, conv, integrator: str) -> tuple[dict, dict, dict, np.
         t0 = time.perf_counter()
         f = fit_material(data, FitConfig(posterior=False))
         fits[m.name] = (f, time.perf_counter() - t0, data)
-        o = f.optimum
-        params[m.name] = PhongParams(k_e=m.phong.k_e, k_a=o["k_a"], k_d=o["k_d"], k_s=o["k_s"],
-                                     shininess=o["n"] if o["n"] is not None else 1.0)
+        params[m.name] = f.params.to_phong_params(k_e=m.phong.k_e)
         flat = np.zeros(basis.shape[0] * basis.shape[1], bool)
         flat[data.pixels] = True
         mask |= flat.reshape(basis.shape)

@@ -12,6 +12,7 @@ import traceback
 import warnings
 
 from ..errors import PhongvalError
+from ..fitting.params import FittedPhong
 from ..imageio import atomic_path
 from ..pipeline.reuse import run_key
 from ..pipeline.stages import load, reference_for
@@ -129,11 +130,11 @@ def job_summary(doc: dict) -> dict:
     """What the table needs from a validate fit.json."""
     mats = {}
     for name, f in doc["materials"].items():
-        o, post, c = f["optimum"], f.get("posterior") or {}, f["chi2"]
-        n_post = post.get("n") or {}
-        mats[name] = {"model": f["model"], "k_a": o["k_a"], "k_d": o["k_d"], "k_s": o["k_s"], "n": o["n"],
-                      "sigma_model": o["sigma_model"], "n_median": n_post.get("median"),
-                      "n_ci68": n_post.get("ci68"), "reduced_chi2": c["reduced_chi2"],
+        post, c = f.get("posterior") or {}, f["chi2"]
+        p = FittedPhong.from_dict(f["optimum"], f["model"], post, where=f"materials.{name}.optimum")
+        n = p.intervals.get("n")
+        mats[name] = {"model": p.model, **p.to_dict(), "n_median": n.median if n else None,
+                      "n_ci68": list(n.ci68) if n else None, "reduced_chi2": c["reduced_chi2"],
                       "reduced_chi2_noise_only": c["reduced_chi2_noise_only"], "pixels": f["pixels"],
                       "converged": f["diagnostics"].get("converged"), "ess": f["diagnostics"].get("ess"),
                       "metrics": f["departure"]["metrics"], "page": f"{name.replace(os.sep, '_')}.html",

@@ -19,7 +19,9 @@ from ..analysis.study import study_markdown, study_time
 from ..batch.drivers import run_batch
 from ..caster.render import render
 from ..errors import InputError, PhongvalError
+from ..fitting.params import FittedPhong
 from ..imageio import atomic_path, check_output, write_image
+from ..pipeline.fit_json import check_schema
 from ..pipeline.options import ReferenceOptions
 from ..pipeline.results import ValidationResult
 from ..pipeline.stages import fit_document, load, reference_for, scene_label
@@ -61,7 +63,6 @@ def _progress(label: str) -> _Progress:
 
 
 _FIT_JSON_MARKS = ("reference", "integrator", "supersample", "not_fitted")  # top-level keys only a fit.json has
-_FIT_OPTIMUM_KEYS = ("k_a", "k_d", "k_s", "n")  # what every fit.json optimum holds (n is null when left out)
 
 
 def load_params(path: str, scene) -> dict:
@@ -83,6 +84,8 @@ def load_params(path: str, scene) -> dict:
     # a fit.json (written by `phongval fit` or `validate`) is recognised by its top-level keys; each of its
     # materials must then hold an optimum with every fitted key, or the file is not what it claims to be
     is_fit = mats is not data and any(k in data for k in _FIT_JSON_MARKS)
+    if is_fit:
+        check_schema(data, path)
     out = {}
     for name, vals in mats.items():
         if name not in names:
@@ -94,11 +97,9 @@ def load_params(path: str, scene) -> dict:
             if not isinstance(opt, dict):
                 raise InputError(f"{path}: materials.{name}: missing key 'optimum'; expected a fit.json written by "
                                  f"phongval fit (or a parameter file of k_e, k_a, k_d, k_s, n)")
-            lacking = [k for k in _FIT_OPTIMUM_KEYS if k not in opt]
-            if lacking:
-                raise InputError(f"{path}: materials.{name}.optimum: missing key {lacking[0]!r}; expected "
-                                 f"{', '.join(_FIT_OPTIMUM_KEYS)}")
-            vals = {k: v for k, v in opt.items() if k in _FIT_OPTIMUM_KEYS and v is not None}
+            fitted = FittedPhong.from_dict(opt, vals.get("model"), where=f"{path}: materials.{name}.optimum")
+            out[name] = fitted.to_phong_params(k_e=names[name].phong.k_e)
+            continue
         out[name] = PhongParams.from_dict(vals, where=f"{path}: materials.{name}", base=names[name].phong)
     return out
 

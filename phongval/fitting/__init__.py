@@ -12,6 +12,7 @@ One concept per module, in the order the data flow through them:
 - `posterior`: emcee, ArviZ's diagnostics, the Laplace approximation;
 - `weights`: model-predicted pixel variances where the measured ones follow each pixel's realisation;
 - `summary`: the chi-square figures, the noise's share of the information, the diagnoses;
+- `params`: `FittedPhong`, the fitted parameters as one typed value (to PhongParams, to the plugin, to JSON);
 - `fit`: `fit_material` and `FitResult`, which compose the above;
 - `family` and `transport`: the model family on the scene's pixels, and Phong's fit under Mitsuba's transport.
 
@@ -24,6 +25,7 @@ from .fit import FitResult, fit_material, with_posterior
 from .invariants import CHI2_INVARIANT_TOL, GRAM_TOL
 from .model import K_MAX, MIN_PIXELS, MODELS, N_MAX, N_MIN
 from .optimum import ProfileLikelihood, ProfileOptimum, profile_optimum
+from .params import FittedPhong, Interval
 from .posterior import CHUNK, RHAT_MAX, LogPosterior, laplace_widths
 from .selection import SIGMA_MODEL_FLOOR, outside_prior
 from .statistics import VARIANCE_BIN, SufficientStats, quantize_variance, sufficient_stats
@@ -34,4 +36,4 @@ __all__ = ["MaterialData", "material_data", "material_variance", "SufficientStat
            "quantize_variance", "FitConfig", "FitResult", "fit_material", "ProfileLikelihood", "ProfileOptimum",
            "LogPosterior", "profile_optimum", "N_MIN", "N_MAX", "K_MAX", "outside_prior", "VARIANCE_BIN", "MODELS",
            "MIN_PIXELS", "CHUNK", "RHAT_MAX", "CHI2_INVARIANT_TOL", "GRAM_TOL", "laplace_widths", "with_posterior",
-           "SIGMA_MODEL_FLOOR", "noise_shares", "model_weighted"]
+           "SIGMA_MODEL_FLOOR", "noise_shares", "model_weighted", "FittedPhong", "Interval"]

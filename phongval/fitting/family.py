@@ -32,6 +32,7 @@ from ..errors import PhongvalError
 from .config import FitConfig
 from .data import MaterialData
 from .fit import FitResult, fit_material
+from .params import FittedPhong
 from .posterior import laplace_widths
 from .statistics import quantize_variance
 
@@ -94,11 +95,11 @@ def member_data(data: MaterialData, member: str, f0=None) -> MaterialData:
     raise PhongvalError(f"model family: expected one of {', '.join(MEMBERS)}, got {member!r}")
 
 
-def member_model(data: MaterialData, optimum: dict) -> np.ndarray:
-    """K_A A + K_D D + K_S S(n) at a fit's optimum, (P, 3) float64, with the member's data."""
-    out = np.asarray(optimum["k_a"]) * data.A + np.asarray(optimum["k_d"]) * data.D
-    if optimum.get("n") is not None:
-        out = out + np.asarray(optimum["k_s"]) * data.specular(optimum["n"])
+def member_model(data: MaterialData, params: FittedPhong) -> np.ndarray:
+    """K_A A + K_D D + K_S S(n) of fitted parameters, (P, 3) float64, with the member's data."""
+    out = params.k_a * data.A + params.k_d * data.D
+    if params.n is not None:
+        out = out + params.k_s * data.specular(params.n)
     return out
 
 
@@ -139,19 +140,19 @@ def _widths(result: FitResult) -> dict:
     sd = dict(zip(lap["names"], lap["sd"]))
     out = {k: [sd.get(f"{k}.{c}") for c in "rgb"] for k in ("k_d", "k_s") if f"{k}.r" in sd}
     if "log10_n" in sd:
-        u = math.log10(result.optimum["n"])
+        u = math.log10(result.params.n)
         out["log10_n"] = sd["log10_n"]
         out["n_ci68"] = [10 ** (u - sd["log10_n"]), 10 ** (u + sd["log10_n"])]
     return {"laplace": out, "_lap": lap}
 
 
 def _record(member: str, data: MaterialData, result: FitResult, theta_o: np.ndarray) -> dict:
-    o = result.optimum
-    rec = {"label": LABELS[member], "model": result.model, "k_a": o["k_a"], "k_d": o["k_d"], "k_s": o["k_s"],
-           "n": o["n"], "sigma_model": o["sigma_model"], "bic": result.chi2["bic"],
+    p = result.params
+    rec = {"label": LABELS[member], "model": result.model, **{k: v for k, v in p.to_dict().items()},
+           "bic": result.chi2["bic"],
            "neg_loglike": result.chi2["neg_loglike"], "reduced_chi2": result.chi2["reduced_chi2"],
            "reduced_chi2_noise_only": result.chi2["reduced_chi2_noise_only"],
-           "residual": grazing_residual(data, member_model(data, o), theta_o),
+           "residual": grazing_residual(data, member_model(data, p), theta_o),
            "flags": sorted(result.diagnostics.get("flags", {}))}
     rec.update(_widths(result))
     return rec

@@ -10,6 +10,7 @@ from ..errors import PhongvalError
 from .config import FitConfig
 from .data import MaterialData
 from .invariants import check_invariants
+from .params import FittedPhong
 from .posterior import sample_posterior
 from .selection import available_terms, choose_model, fit_models, sigma_bounds
 from .statistics import sufficient_stats
@@ -27,7 +28,7 @@ class FitResult:
     reason: str
     left_out: dict
     models: dict
-    optimum: dict
+    params: FittedPhong
     posterior: dict
     correlations: dict
     chi2: dict
@@ -41,7 +42,7 @@ class FitResult:
 
     def to_dict(self) -> dict:
         return {"material": self.material, "model": self.model, "model_reason": self.reason,
-                "left_out": self.left_out, "models": self.models, "optimum": self.optimum,
+                "left_out": self.left_out, "models": self.models, "optimum": self.params.to_dict(),
                 "posterior": self.posterior, "correlations": self.correlations, "chi2": self.chi2,
                 "diagnostics": self.diagnostics, "pixels": self.n_pixels, "timings": self.timings,
                 "ambient_basis": self.ambient_kind, **self.extra}
@@ -84,7 +85,8 @@ def fit_material(data: MaterialData, config: FitConfig = FitConfig(), progress=N
     return FitResult(
         material=data.material, model=choice, reason=reason, left_out=left_out,
         models={m: {k: models[m][k] for k in ("k", "bic", "aic", "neg_loglike", "chi2", "evals")} for m in models},
-        optimum=optimum, posterior=posterior, correlations=correlations, chi2=figures, diagnostics=diagnostics,
+        params=FittedPhong.of_fit(choice, optimum, posterior), posterior=posterior, correlations=correlations,
+        chi2=figures, diagnostics=diagnostics,
         n_pixels=data.n_pixels, ambient_kind=data.ambient_kind, profile=best["problem"],
         point=(best["thetas"], best["u"], best["v"]),
         timings={"statistics_s": t_stats, "optimum_s": t_opt, "invariants_s": t_inv, "posterior_s": t_post,
@@ -108,5 +110,6 @@ def with_posterior(result: FitResult, config: FitConfig, progress=None) -> FitRe
             log.warning("material %r: %s: %s", result.material, name, msg)
     rest = {k: val for k, val in result.diagnostics.items() if k not in ("posterior", "flags")}
     timings = {**result.timings, "posterior_s": time.perf_counter() - t}
-    return replace(result, posterior=posterior, correlations=correlations,
+    return replace(result, params=result.params.with_intervals(posterior), posterior=posterior,
+                   correlations=correlations,
                    diagnostics={**diagnostics, **rest, "flags": flags}, timings=timings)

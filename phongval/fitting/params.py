@@ -12,7 +12,7 @@ Units are the seed's (README, "Conventions and units"): K_D of a Lambertian BRDF
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -23,7 +23,7 @@ from .model import MODELS
 __all__ = ["FittedPhong", "Interval", "CHANNELS"]
 
 CHANNELS = "rgb"
-OPTIMUM_KEYS = ("k_a", "k_d", "k_s", "n", "sigma_model")  # fit.json's materials.<name>.optimum
+OPTIMUM_KEYS = ("k_a", "k_d", "k_s", "n")  # what every fit.json optimum holds (n is null when left out)
 
 
 def _rgb(v, where: str) -> np.ndarray:
@@ -33,8 +33,8 @@ def _rgb(v, where: str) -> np.ndarray:
         raise InputError(f"{where}: expected [r, g, b], got {v!r}") from None
     if a.size == 1:
         a = np.repeat(a, 3)
-    if a.size != 3 or not np.all(np.isfinite(a)):
-        raise InputError(f"{where}: expected three finite numbers [r, g, b], got {v!r}")
+    if a.size != 3 or not np.all(np.isfinite(a)) or np.any(a < 0):
+        raise InputError(f"{where}: expected a finite non-negative number or [r, g, b], got {v!r}")
     a.setflags(write=False)
     return a
 
@@ -47,7 +47,17 @@ class Interval:
     ci95: tuple[float, float]
 
 
-@dataclass(frozen=True)
+def _intervals(posterior: dict | None) -> dict[str, Interval]:
+    """{parameter name: Interval} of a posterior summary (fit.json's "posterior")."""
+    out = {}
+    for name, p in (posterior or {}).items():
+        if isinstance(p, dict) and {"median", "ci68", "ci95"} <= set(p):
+            out[name] = Interval(float(p["median"]), (float(p["ci68"][0]), float(p["ci68"][1])),
+                                 (float(p["ci95"][0]), float(p["ci95"][1])))
+    return out
+
+
+@dataclass(frozen=True, eq=False)
 class FittedPhong:
     """The fitted Phong parameters of one material.
 
@@ -65,10 +75,19 @@ class FittedPhong:
 
     def __post_init__(self):
         for name in ("k_a", "k_d", "k_s"):
-            object.__setattr__(self, name, _rgb(getattr(self, name), name))
+            a = np.array(getattr(self, name), dtype=np.float64).reshape(-1)
+            a = np.repeat(a, 3) if a.size == 1 else a
+            a.setflags(write=False)
+            object.__setattr__(self, name, a)
         if self.n is not None:
             object.__setattr__(self, "n", float(self.n))
         object.__setattr__(self, "sigma_model", float(self.sigma_model))
+
+    def __eq__(self, other) -> bool:
+        """Equal model and values (to_dict); the intervals are a summary of the posterior, not the fit's values."""
+        return isinstance(other, FittedPhong) and self.model == other.model and self.to_dict() == other.to_dict()
+
+    __hash__ = None
 
     @property
     def has_specular(self) -> bool:
@@ -98,33 +117,45 @@ class FittedPhong:
                            k_s=self.k_s if self.n is not None else 0.0,
                            shininess=self.n if self.n is not None else 1.0)
 
+    @classmethod
+    def of_fit(cls, model: str, optimum: dict, posterior: dict | None = None) -> "FittedPhong":
+        """The fit's own result (phongval.fitting.fit): the optimum's values as they are (a model outside the prior
+        box, never chosen, may hold any number), with the posterior's intervals."""
+        return cls(model=model, k_a=optimum["k_a"], k_d=optimum["k_d"], k_s=optimum["k_s"], n=optimum["n"],
+                   sigma_model=optimum["sigma_model"], intervals=_intervals(posterior))
+
+    def with_intervals(self, posterior: dict | None) -> "FittedPhong":
+        """The same parameters with the intervals of `posterior` (a fit's posterior summary)."""
+        return replace(self, intervals=_intervals(posterior))
+
     def to_dict(self) -> dict:
         """fit.json's "optimum": {k_a, k_d, k_s: [r, g, b], n: number or null, sigma_model}."""
         return {"k_a": self.k_a.tolist(), "k_d": self.k_d.tolist(), "k_s": self.k_s.tolist(), "n": self.n,
                 "sigma_model": self.sigma_model}
 
     @classmethod
-    def from_dict(cls, optimum: dict, model: str, posterior: dict | None = None,
+    def from_dict(cls, optimum: dict, model: str | None = None, posterior: dict | None = None,
                   where: str = "optimum") -> "FittedPhong":
         """Read fit.json's "optimum" (and the material's "posterior", for the intervals) back; a one-line
-        InputError naming `where` and the key when one is missing or malformed."""
+        InputError naming `where` and the key when one is missing or malformed. model None: the terms the optimum
+        holds (K_A, K_D non-zero; S where n is not null)."""
         if not isinstance(optimum, dict):
             raise InputError(f"{where}: expected an object with keys {', '.join(OPTIMUM_KEYS)}")
         lacking = [k for k in OPTIMUM_KEYS if k not in optimum]
         if lacking:
             raise InputError(f"{where}: missing key {lacking[0]!r}; expected {', '.join(OPTIMUM_KEYS)}")
+        n = optimum["n"]
+        if n is not None and (isinstance(n, bool) or not isinstance(n, (int, float)) or not math.isfinite(n)
+                              or n < 0):
+            raise InputError(f"{where}.n: expected a finite number >= 0 or null, got {n!r}")
+        s = optimum.get("sigma_model", 0.0)
+        if isinstance(s, bool) or not isinstance(s, (int, float)) or not math.isfinite(s):
+            raise InputError(f"{where}.sigma_model: expected a finite number, got {s!r}")
+        k = {key: _rgb(optimum[key], f"{where}.{key}") for key in ("k_a", "k_d", "k_s")}
+        if model is None:
+            model = "+".join(t for t, on in (("A", np.any(k["k_a"] > 0)), ("D", np.any(k["k_d"] > 0)),
+                                             ("S", n is not None)) if on) or "D"
         if model not in MODELS:
             raise InputError(f"{where}: model {model!r}; expected one of {', '.join(MODELS)}")
-        n = optimum["n"]
-        if n is not None and not (isinstance(n, (int, float)) and math.isfinite(n) and n >= 0):
-            raise InputError(f"{where}.n: expected a finite number >= 0 or null, got {n!r}")
-        s = optimum["sigma_model"]
-        if not (isinstance(s, (int, float)) and math.isfinite(s)):
-            raise InputError(f"{where}.sigma_model: expected a finite number, got {s!r}")
-        intervals = {}
-        for name, p in (posterior or {}).items():
-            if isinstance(p, dict) and {"median", "ci68", "ci95"} <= set(p):
-                intervals[name] = Interval(float(p["median"]), tuple(map(float, p["ci68"])),
-                                           tuple(map(float, p["ci95"])))
-        return cls(model=model, k_a=_rgb(optimum["k_a"], f"{where}.k_a"), k_d=_rgb(optimum["k_d"], f"{where}.k_d"),
-                   k_s=_rgb(optimum["k_s"], f"{where}.k_s"), n=n, sigma_model=s, intervals=intervals)
+        intervals = _intervals(posterior)
+        return cls(model=model, **k, n=n, sigma_model=s, intervals=intervals)

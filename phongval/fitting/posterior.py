@@ -303,10 +303,10 @@ def laplace_widths(result) -> dict:
     prob = result.profile
     if prob is None:
         raise PhongvalError(f"material {result.material!r}: the fit holds no profile likelihood (made elsewhere)")
-    o = result.optimum
-    x0 = np.concatenate([np.asarray(o[PARAM_NAMES[t]], float) for t in prob.terms]
-                        + ([np.array([math.log10(o["n"])])] if prob.has_S else [])
-                        + [np.array([math.log10(o["sigma_model"])])])
+    p = result.params
+    x0 = np.concatenate([np.asarray(getattr(p, PARAM_NAMES[t]), float) for t in prob.terms]
+                        + ([np.array([math.log10(p.n)])] if prob.has_S else [])
+                        + [np.array([math.log10(p.sigma_model)])])
     cov = _laplace_covariance(LogPosterior(prob), x0, prob)
     out = {"names": _parameter_names(prob), "optimum": x0.tolist()}
     if cov is None:

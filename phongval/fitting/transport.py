@@ -257,11 +257,10 @@ class _Problem:
 
 
 def _theta0(f: FitResult) -> np.ndarray:
-    o = f.optimum
-    has_s = o.get("n") is not None
-    ks = float(np.mean(o["k_s"])) if has_s else 0.0
-    n = float(o["n"]) if has_s else 1.0
-    return np.array([*(float(x) for x in o["k_d"]), ks, float(np.clip(math.log10(max(n, 1e-12)), *LOG10_N_BOUNDS))])
+    p = f.params
+    ks = float(np.mean(p.k_s)) if p.has_specular else 0.0
+    n = p.n if p.has_specular else 1.0
+    return np.array([*(float(x) for x in p.k_d), ks, float(np.clip(math.log10(max(n, 1e-12)), *LOG10_N_BOUNDS))])
 
 
 def _params(theta: np.ndarray) -> PhongParams:
@@ -457,11 +456,11 @@ def caster_comparison(f: FitResult, m: MaterialTransportFit) -> dict:
     out = {}
     post = f.posterior or {}
     for p, (key, ch, pkey) in _CASTER_KEYS.items():
-        v = f.optimum.get(key)
         if key == "n":
+            v = f.params.n
             caster = math.log10(v) if v is not None and v > 0 else None
         else:
-            caster = float(v[ch]) if v is not None else None
+            caster = float(getattr(f.params, key)[ch])
         ci = post.get(pkey, {}).get("ci68") if isinstance(post.get(pkey), dict) else None
         width = float(ci[1] - ci[0]) if ci is not None and ci[1] > ci[0] else None
         t = m.values[p]

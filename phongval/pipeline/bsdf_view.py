@@ -19,7 +19,6 @@ from ..fitting.fit import FitResult
 from ..plots.albedo import plot_albedo
 from ..plots.halfdiff import plot_halfdiff_residual
 from ..plots.lobes import plot_lobe_slices
-from ..scene.model import PhongParams
 
 log = logging.getLogger("phongval")
 
@@ -49,10 +48,7 @@ def lobe_view(physical, f: FitResult, v: np.ndarray, l: np.ndarray, files: str) 
     the (theta_h, theta_d) residual where the scene has pixels, and the intrinsic best fit of each model of the
     family over the whole hemisphere (Ngan et al. 2005's metric), with the scene fit measured the same way.
     Returns (the JSON record, [(caption, file name, PNG bytes)])."""
-    o = f.optimum
-    scene_fit = PhongParams(k_a=o["k_a"], k_d=o["k_d"], k_s=o["k_s"] if o["n"] is not None else 0.0,
-                            shininess=o["n"] if o["n"] is not None else 1.0)
-    lobe = phong_lobe_from_params(scene_fit)
+    lobe = phong_lobe_from_params(f.params.to_phong_params())
     table = tabulate(physical)
     fits = intrinsic_fits(table)
     here = lobe_residual(lobe, table)

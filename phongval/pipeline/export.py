@@ -26,22 +26,14 @@ def fitted_params(scene: Scene, fits: dict[str, FitResult]) -> list[PhongParams]
     params = [m.phong for m in scene.materials]
     for name, f in fits.items():
         i = scene.material_index(name)
-        o = f.optimum
-        params[i] = PhongParams(k_e=scene.materials[i].phong.k_e, k_a=o["k_a"], k_d=o["k_d"], k_s=o["k_s"],
-                                shininess=o["n"] if o["n"] is not None else 1.0)
+        params[i] = f.params.to_phong_params(k_e=scene.materials[i].phong.k_e)
     return params
 
 
 def plugin_params(fits: dict[str, FitResult]) -> dict[str, PhongParams]:
-    """The fitted K_D, K_S and n of every fitted material for the phongval_phong plugin (no K_A: a path tracer does
-    the interreflection K_A stands for). A material of model A (lit by the ambient alone: a constant sky, which
-    Mitsuba lights the scene with as a light source) gets K_D = K_A, the Lambertian K_A I_AL is under that sky."""
-    out = {}
-    for name, f in fits.items():
-        o = f.optimum
-        out[name] = PhongParams(k_d=o["k_a"] if f.model == "A" else o["k_d"], k_s=o["k_s"] if o["n"] is not None else 0.0,
-                                shininess=o["n"] if o["n"] is not None else 1.0)
-    return out
+    """The fitted K_D, K_S and n of every fitted material for the phongval_phong plugin
+    (FittedPhong.to_plugin_params)."""
+    return {name: f.params.to_plugin_params() for name, f in fits.items()}
 
 
 def _group_members(scene: Scene, names) -> dict[str, int]:

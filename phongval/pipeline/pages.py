@@ -24,6 +24,7 @@ from ..report.verdict import anomalies
 from ..scene.model import Scene
 from .bsdf_view import lobe_sentences, lobe_view, scene_bsdfs
 from .export import fitted_params
+from .fit_json import FIT_JSON_SCHEMA
 from .options import ValidateConfig
 from .results import FitRun
 from .stages import fit_json
@@ -32,11 +33,11 @@ log = logging.getLogger("phongval")
 
 
 def index_entry(label: str, f: FitResult, dep, page: str, md: str, context: dict) -> dict:
-    o = f.optimum
+    p = f.params
     base = os.path.splitext(os.path.basename(page))[0]
     return {"scene": label, "material": f.material, "model": f.model, "page": os.path.basename(page),
-            "md": os.path.basename(md), "thumb": f"{base}_files/thumb.png", "k_d": f"{o['k_d'][1]:.4g}",
-            "k_s": f"{o['k_s'][1]:.4g}", "n": f"{o['n']:.4g}" if o["n"] is not None else "-",
+            "md": os.path.basename(md), "thumb": f"{base}_files/thumb.png", "k_d": f"{p.value('k_d.g'):.4g}",
+            "k_s": f"{p.value('k_s.g'):.4g}", "n": f"{p.n:.4g}" if p.n is not None else "-",
             "reduced_chi2": f"{f.chi2['reduced_chi2']:.4g}",
             "chi2_noise": f"{f.chi2['reduced_chi2_noise_only']:.4g}", "flip": f"{dep.metrics['flip']:.4g}",
             "anomalies": "; ".join(anomalies(f, context)) or "-"}
@@ -116,7 +117,7 @@ def write_reports(stage: str, label: str, run: FitRun, caster: RayCaster, centre
 def validation_document(run: FitRun, key: str, config: ValidateConfig, corr: Correspondence, timings: dict,
                          departures: dict, splits: dict, entries: list[dict], files: list[str], made_by: dict,
                          fitted_xml_error: str | None) -> dict:
-    doc = {"scene": run.scene.path, "run_key": key, "provenance": made_by, "integrator": run.integrator,
+    doc = {"schema": FIT_JSON_SCHEMA, "scene": run.scene.path, "run_key": key, "provenance": made_by, "integrator": run.integrator,
            "supersample": config.caster.supersample,
            "reference": {k: v for k, v in run.reference.meta.items() if k != "scene"},
            "correspondence": corr.to_dict(), "timings": timings,

@@ -8,6 +8,7 @@ import os
 
 from ..errors import SceneError
 from ..scene.files import file_digest, referenced_files
+from .fit_json import FIT_JSON_SCHEMA, schema_of
 from .options import ValidateConfig
 from .provenance import source_digest
 
@@ -34,7 +35,7 @@ def up_to_date(out: str, key: str) -> dict | None:
             doc = json.load(fh)
     except (OSError, ValueError):
         return None
-    if not isinstance(doc, dict) or doc.get("run_key") != key:
+    if not isinstance(doc, dict) or doc.get("run_key") != key or schema_of(doc) != FIT_JSON_SCHEMA:
         return None
     # a fit.json lacking any key the reuse needs (or listing no files) is not trusted: the work is redone
     if not all(isinstance(doc.get(k), t) for k, t in _REUSE_KEYS.items()):

@@ -10,6 +10,7 @@ from typing import Sequence
 
 import numpy as np
 
+from ..analysis.spp import WIDTH_PARAMS, optimum_values, posterior_widths
 from ..caster.raycast import RayCaster
 from ..errors import PhongvalError
 from ..fitting.fit import FitResult
@@ -44,16 +45,14 @@ AUTO_PRECISION = 0.003  # ... or when every 68% width is under this fraction of 
 
 
 # at over 3 sd: a noise-limited material known to that precision cannot change its answer by more samples)
-AUTO_WIDTH_PARAMS = ("k_d.g", "k_s.g", "n")
 
 
 def fit_widths(f: FitResult) -> dict[str, float]:
     """The 68% widths of K_D, K_S (green) and n where the fit has them: the posterior's, else the Laplace
     approximation's at the optimum (2 sd; n's through its log10, 2 sd n ln 10), which --spp auto's intermediate
     doublings use instead of a posterior of their own."""
-    post = f.posterior or {}
-    if post:
-        return {k: float(post[k]["ci68"][1] - post[k]["ci68"][0]) for k in AUTO_WIDTH_PARAMS if k in post}
+    if f.posterior:
+        return posterior_widths(f)
     try:
         lap = laplace_widths(f)
     except PhongvalError:
@@ -61,24 +60,17 @@ def fit_widths(f: FitResult) -> dict[str, float]:
     if lap.get("sd") is None:
         return {}
     sd = dict(zip(lap["names"], lap["sd"]))
-    out = {k: 2.0 * sd[k] for k in AUTO_WIDTH_PARAMS if k in sd}
-    if "log10_n" in sd and f.optimum.get("n"):
-        out["n"] = 2.0 * sd["log10_n"] * f.optimum["n"] * math.log(10.0)
+    out = {k: 2.0 * sd[k] for k in WIDTH_PARAMS if k in sd}
+    if "log10_n" in sd and f.params.n:
+        out["n"] = 2.0 * sd["log10_n"] * f.params.n * math.log(10.0)
     return out
-
-
-def _optimum_values(f: FitResult) -> dict[str, float]:
-    """The optimum's K_D, K_S (green) and n, keyed like AUTO_WIDTH_PARAMS (n absent without a specular term)."""
-    o = f.optimum
-    vals = {"k_d.g": o["k_d"][1], "k_s.g": o["k_s"][1], "n": o.get("n")}
-    return {k: float(v) for k, v in vals.items() if v is not None}
 
 
 def optimum_drift(f: FitResult, before: FitResult) -> float:
     """The largest move of the optimum's K_D, K_S and n over the last doubling, in units of its 68% width now, or
     of AUTO_PRECISION of its value where that is larger: a move far below the precision the precision rule asks
     (a Phong-exact floor's K_D moving 2e-5 of its value, twice its 1e-5-wide interval) cannot change the answer."""
-    now, then, widths = _optimum_values(f), _optimum_values(before), fit_widths(f)
+    now, then, widths = optimum_values(f), optimum_values(before), fit_widths(f)
     scale = {k: max(w, AUTO_PRECISION * abs(now.get(k, 0.0))) for k, w in widths.items()}
     moves = [abs(now[k] - then[k]) / scale[k] if scale[k] > 0 else float("inf")
              for k in widths if k in now and k in then]
@@ -100,7 +92,7 @@ def settled(f: FitResult, history: Sequence[FitResult] = ()) -> str | None:
     drift = max((optimum_drift(b, a) for a, b in zip(chain, chain[1:])), default=0.0)
     if drift >= AUTO_DRIFT:
         return None
-    now, values = fit_widths(f), _optimum_values(f)
+    now, values = fit_widths(f), optimum_values(f)
     shares = {k: v for k, v in (f.chi2.get("noise_share") or {}).items() if k in now}
     if shares and max(shares.values()) < AUTO_NOISE_SHARE:
         return ("noise " + ", ".join(f"{k.split('.')[0].upper()} {100 * v:.2g}%" for k, v in shares.items())
@@ -158,8 +150,8 @@ def auto_reference(scene: Scene, config: ValidateConfig, exclude: np.ndarray | N
                        "materials": {n: {"reduced_chi2_noise_only": f.chi2["reduced_chi2_noise_only"],
                                          "noise_share": f.chi2["noise_share"], "noise_rms": f.chi2["noise_rms"],
                                          "signal_rms": f.chi2["signal_rms"],
-                                         "sigma_model": f.optimum["sigma_model"],
-                                         "widths_68": fit_widths(f), "optimum": _optimum_values(f),
+                                         "sigma_model": f.params.sigma_model,
+                                         "widths_68": fit_widths(f), "optimum": optimum_values(f),
                                          "settled": why[n]} for n, f in run.fits.items()}})
         log.info("spp auto: %d spp, %s", spp, "; ".join(f"{n}: {w or 'not settled'}" for n, w in why.items()))
         if all(why.values()):

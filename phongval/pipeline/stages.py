@@ -23,6 +23,7 @@ from ..reference.render import render_reference
 from ..reference.textures import TextureEvaluator, texture_evaluator
 from ..scene.model import Scene
 from ..scene.reader import load_scene
+from .fit_json import FIT_JSON_SCHEMA
 from .options import CasterOptions, Progress, ReferenceOptions, SceneOptions, ValidateConfig
 from .results import FitRun
 
@@ -165,6 +166,6 @@ def fit_json(result: FitResult) -> dict:
 
 def fit_document(run: FitRun, config: ValidateConfig) -> dict:
     """The fit.json of `phongval fit`."""
-    return {"scene": run.scene.path, "integrator": run.integrator, "supersample": config.caster.supersample,
-            "reference": {k: v for k, v in run.reference.meta.items() if k != "scene"},
+    return {"schema": FIT_JSON_SCHEMA, "scene": run.scene.path, "integrator": run.integrator,
+            "supersample": config.caster.supersample, "reference": {k: v for k, v in run.reference.meta.items() if k != "scene"},
             "materials": {n: fit_json(f) for n, f in run.fits.items()}, "not_fitted": run.skipped}

@@ -23,13 +23,11 @@ def figure_corner(fit, path: str) -> bytes | None:
     if not want:
         return None
     data = samples[:, [names.index(n) for n in want]]
-    opt = fit.optimum
-
     def optimum_of(name: str) -> float | None:
         if name.startswith("log10_"):
-            value = opt.get(name[len("log10_"):])
+            value = fit.params.value(name[len("log10_"):])
             return math.log10(value) if value else None
-        return float(opt[name.split(".")[0]][1])  # the green channel
+        return fit.params.value(name)
 
     truths = [optimum_of(n) for n in want]
     # every panel spans its samples and the optimum; a parameter the walkers did not move (pinned at a bound) gets a

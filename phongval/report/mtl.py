@@ -17,14 +17,14 @@ def write_mtl(path: str, fits: dict) -> str:
     `map_Kd <file>` (the bitmap's absolute path) beside Kd = pi k_d, which MTL multiplies by the map."""
     lines = ["# phongval fit: Kd = pi K_D (albedo), Ka = pi K_A, Ks = pi K_S, Ns = n", ""]
     for name, fit in fits.items():
-        o = fit.optimum
+        p = fit.params
         lines.append(f"newmtl {name}")
-        for key, mtl in (("k_a", "Ka"), ("k_d", "Kd"), ("k_s", "Ks")):
-            lines.append(f"{mtl} " + " ".join(f"{math.pi * v:.6g}" for v in o[key]))
+        for k, mtl in ((p.k_a, "Ka"), (p.k_d, "Kd"), (p.k_s, "Ks")):
+            lines.append(f"{mtl} " + " ".join(f"{math.pi * float(v):.6g}" for v in k))
         tex = fit.extra.get("k_d_texture") or {}
         if tex.get("plugin") == "bitmap" and tex.get("file"):
             lines.append(f"map_Kd {tex['file']}")
-        lines.append(f"Ns {o['n'] if o.get('n') is not None else 0:.6g}")
+        lines.append(f"Ns {p.n if p.n is not None else 0:.6g}")
         lines.append("illum 2")
         lines.append("")
     with atomic_path(path) as tmp:

@@ -11,11 +11,10 @@ from ..fitting.family import GRAZING_DEG, MEMBERS
 def param_rows(fit) -> list[tuple[str, str, str, str, str]]:
     rows = []
     post = fit.posterior or {}
-    opt = fit.optimum
     for key in ("k_a", "k_d", "k_s"):
-        for c, ch in enumerate("rgb"):
+        for ch in "rgb":
             name = f"{key}.{ch}"
-            o = opt[key][c]
+            o = fit.params.value(name)
             p = post.get(name)
             if p is None and o == 0:
                 continue
@@ -23,9 +22,9 @@ def param_rows(fit) -> list[tuple[str, str, str, str, str]]:
                          f"[{p['ci68'][0]:.5g}, {p['ci68'][1]:.5g}]" if p else "-",
                          f"[{p['ci95'][0]:.5g}, {p['ci95'][1]:.5g}]" if p else "-"))
     for key, col in (("n", "n"), ("sigma_model", "sigma_model")):
-        if opt.get(key) is not None:
+        if fit.params.value(key) is not None:
             p = post.get(col)
-            rows.append((key, f"{opt[key]:.6g}", f"{p['median']:.6g}" if p else "-",
+            rows.append((key, f"{fit.params.value(key):.6g}", f"{p['median']:.6g}" if p else "-",
                          f"[{p['ci68'][0]:.5g}, {p['ci68'][1]:.5g}]" if p else "-",
                          f"[{p['ci95'][0]:.5g}, {p['ci95'][1]:.5g}]" if p else "-"))
     return rows

@@ -16,7 +16,7 @@ MIN_BIN_FRACTION = 0.02  # an angle bin speaks for the verdict when it holds at 
 
 def anomalies(fit, context: dict | None = None) -> list[str]:
     """What in a fit a reader should check before trusting its numbers, in words (empty when nothing)."""
-    d, o = fit.diagnostics, fit.optimum
+    d, p = fit.diagnostics, fit.params
     out = []
     if d.get("at_bound"):
         out.append("a parameter at the edge of its prior range")
@@ -24,12 +24,12 @@ def anomalies(fit, context: dict | None = None) -> list[str]:
         out.append("posterior not converged")
     if d.get("not_identifiable"):
         out.append("not identifiable: " + str(d["not_identifiable"]))
-    k_d = max(o["k_d"])
+    k_d = float(max(p.k_d))
     if k_d > 1.02 / math.pi:  # a diffuse albedo pi K_D above 1 (2% for noise): more light out than in
         out.append(f"K_D = {k_d:.4g} above 1/pi: a diffuse albedo above 1")
-    if o.get("n") is not None and max(o["k_s"]) > 0:
+    if p.n is not None and max(p.k_s) > 0:
         # the lobe's albedo at normal incidence, K_S int (V.R)^n / cos(theta_i) cos(theta_o) dw ~ K_S 2 pi / (n + 1)
-        spec = max(o["k_s"]) * 2 * math.pi / (o["n"] + 1)
+        spec = float(max(p.k_s)) * 2 * math.pi / (p.n + 1)
         if spec > 1.02:
             out.append(f"specular lobe albedo K_S 2pi/(n+1) = {spec:.3g} above 1: K_S is not a reflectance here")
     left = (context or {}).get("correspondence", {}).get("mismatched_pixels", 0)
