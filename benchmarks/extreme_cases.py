@@ -17,9 +17,14 @@ import tempfile
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(HERE)
-sys.path.insert(0, os.path.join(ROOT, "tests"))
+sys.path.insert(0, ROOT)
 
-from test_extreme import EXACT, EXTREME, SCENES, _diagnosed  # noqa: E402  (the test's expectations, one copy)
+from phongval.data import scene_path  # noqa: E402
+from phongval.testing import EXTREME_EXACT as EXACT  # noqa: E402  (the known answers, one copy)
+from phongval.testing import diagnoses  # noqa: E402
+
+EXTREME = scene_path("extreme")
+SCENES = sorted(f for f in os.listdir(EXTREME) if f.endswith(".xml"))
 
 
 def main() -> int:
@@ -38,7 +43,7 @@ def main() -> int:
             kd = m["optimum"]["k_d"][1]
             rho = EXACT.get(name, {}).get(mat)
             how = (f"K_D relative error {abs(kd - rho / math.pi) / (rho / math.pi):.2e}" if rho is not None
-                   else "diagnosis: " + "; ".join(_diagnosed(m)))
+                   else "diagnosis: " + "; ".join(diagnoses(m)))
             print(f"{name:22s} {mat:14s} {m['model']:6s} K_D {kd:.5g}  {how}")
         for mat, why in doc["not_fitted"].items():
             print(f"{name:22s} {mat:14s} not fitted: {why}")

@@ -38,6 +38,7 @@ PHONG_EXACT_SCENES = ("diffuse_sphere_point.xml", "diffuse_spot.xml", "diffuse_d
                       "diffuse_mesh_two_lights.xml")
 GOLDEN_SCENES = ("diffuse_sphere_point.xml", "roughplastic_sphere_spot.xml", "roughconductor_directional.xml",
                  "diffuse_mesh_two_lights.xml")
+REGRESS_SPP, REGRESS_BATCHES, REGRESS_SUPERSAMPLE = 256, 16, 8  # the reference and the caster of (a)
 GOLDEN_SIZE = (40, 30)
 GOLDEN_SUPERSAMPLE = 2
 ALPHA = 0.01
@@ -86,7 +87,7 @@ def z_test(mean: np.ndarray, variance: np.ndarray, image: np.ndarray, batches: i
     return ZTest(t=t, passed=np.all(ok, axis=-1), threshold=threshold, dof=dof)
 
 
-def regress_scene(path: str, spp: int = 256, batches: int = 16, supersample: int = 8, variant: str | None = None,
+def regress_scene(path: str, spp: int = REGRESS_SPP, batches: int = REGRESS_BATCHES, supersample: int = REGRESS_SUPERSAMPLE, variant: str | None = None,
                   cache=None, out_dir: str | None = None) -> tuple[ZTest, dict]:
     """Check the caster against a Mitsuba `direct` reference on one Phong-exact scene."""
 

@@ -23,7 +23,7 @@ PACKAGE = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__)
 LAYERS = [
     {"analysis.spp", "analysis.sweeps", "caster._embree", "data", "errors", "fitting.config", "fitting.model", "fitting.nnls", "pipeline.provenance", "plots", "reference.direct", "reference.noise", "report.viewer", "scene.resolver"},
     {"_mitsuba", "fitting.data", "imageio", "pipeline.fit_json", "reference.image", "scene.envmap", "scene.xml"},
-    {"fitting.statistics", "pipeline.publish", "plots.figure", "reference.cache", "reference.phong_bsdf", "report.index", "report.mtl", "scene.files", "scene.model"},
+    {"batch.survey", "fitting.statistics", "pipeline.publish", "plots.figure", "reference.cache", "reference.phong_bsdf", "report.index", "report.mtl", "scene.files", "scene.model", "testing"},
     {"bsdf.lobes", "caster.camera", "caster.lights", "fitting.invariants", "fitting.optimum", "fitting.params", "fitting.summary", "plots.angles", "plots.corner", "plots.maps", "plots.spp", "plots.study", "reference.mitsuba_scene", "reference.phong_albedo", "scene.area_lights", "scene.traverse"},
     {"bsdf.quadrature", "caster.raycast", "fitting.posterior", "fitting.selection", "plots.albedo", "reference.render", "report.spp", "scene.bsdf_reading", "scene.emitters", "scene.instances"},
     {"bsdf.intrinsic", "bsdf.physical", "bsdf.views", "caster.shading", "fitting.weights", "reference.correspondence", "scene.shapes"},
@@ -212,3 +212,106 @@ def test_the_checks_see_a_violation():
     imports = package_imports(tree, "report")
     assert imports == [("cli", ["_label"], 1)] and _private("_label") and not _private("__all__")
     assert any(isinstance(n, ast.Attribute) and _private(n.attr) for n in ast.walk(tree))
+
+
+# ------------------------------------------------------------------------------------ one concept per module
+MAX_LINES = 500  # issue 21: a module over this holds more than one concept
+# numba kernel modules, where each kernel is written loop by loop, may go to KERNEL_MAX_LINES, each for a reason
+KERNEL_MAX_LINES = 800
+KERNEL_MODULES = {}  # {module: why it needs more than MAX_LINES}; none does today
+
+
+def _path(name: str) -> str:
+    rel = name.replace(".", os.sep)
+    pkg = os.path.join(PACKAGE, rel, "__init__.py")
+    return pkg if os.path.isfile(pkg) else os.path.join(PACKAGE, rel + ".py")
+
+
+@pytest.mark.parametrize("name", sorted(MODULES))
+def test_module_size(name):
+    with open(_path(name)) as fh:
+        n = sum(1 for _ in fh)
+    cap = KERNEL_MAX_LINES if name in KERNEL_MODULES else MAX_LINES
+    assert n <= cap, f"{name} has {n} lines, over {cap}: split it by concept"
+
+
+def _imported_top_level(tree: ast.Module) -> list[tuple[str, int]]:
+    """(top-level package, line) of every absolute import in a file."""
+    out = []
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            out += [(a.name.split(".")[0], node.lineno) for a in node.names]
+        elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+            out.append((node.module.split(".")[0], node.lineno))
+    return out
+
+
+PLOTTING = {"matplotlib", "corner"}  # corner draws with matplotlib
+
+
+@pytest.mark.parametrize("name", sorted(MODULES))
+def test_only_the_plotting_layer_imports_matplotlib(name):
+    """colour-science's rule: the plots (phongval.plots) import the computing modules, never the other way; so no
+    module outside plots/ imports matplotlib (or corner), and Agg is set up in one place (plots.figure)."""
+    if name == "plots" or name.startswith("plots."):
+        return
+    bad = [(m, line) for m, line in _imported_top_level(MODULES[name][0]) if m in PLOTTING]
+    assert bad == [], f"{name} imports a plotting library outside phongval.plots: {bad}"
+
+
+@pytest.mark.parametrize("name", sorted(MODULES))
+def test_elementtree_only_in_the_xml_module(name):
+    """Every read or edit of a scene's XML text goes through phongval.scene.xml (issue 21)."""
+    if name == "scene.xml":
+        return
+    tree = MODULES[name][0]
+    bad = [line for m, line in _imported_top_level(tree) if m == "xml"]
+    assert bad == [], f"{name} imports xml (ElementTree) at lines {bad}; edit scene XML through phongval.scene.xml"
+
+
+def _string_constants(tree: ast.Module) -> list[tuple[str, int]]:
+    """String constants that are not docstrings."""
+    docs = set()
+    for node in ast.walk(tree):
+        if isinstance(node, (ast.Module, ast.FunctionDef, ast.ClassDef, ast.AsyncFunctionDef)) and node.body:
+            first = node.body[0]
+            if isinstance(first, ast.Expr) and isinstance(first.value, ast.Constant):
+                docs.add(id(first.value))
+    return [(n.value, n.lineno) for n in ast.walk(tree)
+            if isinstance(n, ast.Constant) and isinstance(n.value, str) and id(n) not in docs]
+
+
+@pytest.mark.parametrize("name", sorted(MODULES))
+def test_the_package_does_not_read_the_checkout(name):
+    """An installed phongval has no tests/, tools/ or benchmarks/ (its data are phongval/data): no path into them."""
+    bad = [(s, line) for s, line in _string_constants(MODULES[name][0])
+           if s in ("tests", "tools", "benchmarks", "reference_scenes") or s.startswith(("tests/", "tools/"))]
+    assert bad == [], f"{name} names a folder of the checkout: {bad}"
+
+
+ROOT = os.path.dirname(PACKAGE)
+
+
+@pytest.mark.parametrize("folder", ["tools", "benchmarks"])
+def test_tools_and_benchmarks_import_nothing_from_tests(folder):
+    """Helpers that tests and tools both need live in the package (phongval.testing), so neither side reaches into
+    the other: no `import tests...`, no test module, no tests/ folder put on sys.path."""
+    bad = []
+    for f in sorted(os.listdir(os.path.join(ROOT, folder))):
+        if not f.endswith(".py"):
+            continue
+        with open(os.path.join(ROOT, folder, f)) as fh:
+            tree = ast.parse(fh.read(), filename=f)
+        bad += [f"{f}:{line} imports {m}" for m, line in _imported_top_level(tree)
+                if m == "tests" or m.startswith("test_") or m in ("helpers", "pixel_sums")]
+        bad += [f"{f}:{line} names {s!r}" for s, line in _string_constants(tree) if s == "tests"]
+    assert bad == []
+
+
+def test_the_new_checks_see_violations():
+    """The checks above fail where they should, on made-up code (so an empty walk cannot pass them)."""
+    tree = ast.parse("import matplotlib.pyplot as plt\nfrom corner import corner\nimport xml.etree.ElementTree as ET\n"
+                     "p = os.path.join(root, 'tests', 'golden')\n")
+    assert [m for m, _ in _imported_top_level(tree)] == ["matplotlib", "corner", "xml"]
+    assert ("tests", 4) in _string_constants(tree)
+    assert _string_constants(ast.parse('"""a docstring naming tests"""\n')) == []

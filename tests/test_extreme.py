@@ -20,6 +20,7 @@ import pytest
 from phongval import cli
 from phongval.caster import RayCaster, render, specular_power
 from phongval.scene import load_scene
+from phongval.testing import EXTREME_EXACT, diagnoses
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 EXTREME = os.path.join(ROOT, "reference_scenes", "extreme")
@@ -28,16 +29,7 @@ SCENES = sorted(f for f in os.listdir(EXTREME) if f.endswith(".xml"))
 # Phong-exact materials (diffuse under delta lights, direct integrator): the fit must give K_D = rho / pi. The
 # tolerance covers the reference noise of 64 spp in 8 batches at 48x36 and the caster's k = 4 pixel integral.
 RECOVER_RTOL = 2e-2
-# Not here, because Mitsuba's float32 reference is what departs (measured, see README "Stiff and extreme cases"):
-# scale_tiny.xml's ground (Mitsuba renders the 1e-4 scene 2.2% darker than the 1e4 one; the caster's two images
-# agree to 1e-7) and narrow_spot.xml (Mitsuba's falloff ramp from a float32 cos of a 0.1 degree cone is off by a few
-# percent); and sharp_conductor.xml's mirror. Their fits must carry a diagnosis other than "not converged" instead.
-EXACT = {"grazing.xml": {"ground": 0.5}, "light_touching.xml": {"ground": 0.5},
-         "far_light.xml": {"ground": 0.5, "clay": 0.6}, "scale_tiny.xml": {"clay": 0.7},
-         "scale_huge.xml": {"ground": 0.5, "clay": 0.7}, "black_white.xml": {"ground": 0.5, "white": 1.0, "black": 0.0},
-         "dynamic_range.xml": {"clay": 0.6}, "degenerate_mesh.xml": {"clay": 0.5},
-         "sharp_conductor.xml": {"floor_grey": 0.5}}
-DEPARTS = 2.0  # reduced chi-square (noise only) above which a fit reports that the model departs from the data
+EXACT = EXTREME_EXACT  # phongval.testing: {scene: {material: rho}}, and why the others are not there
 
 
 def _numbers(obj, path=""):
@@ -50,21 +42,6 @@ def _numbers(obj, path=""):
             yield from _numbers(v, f"{path}[{i}]")
     elif isinstance(obj, (int, float)) and not isinstance(obj, bool):
         yield path, obj
-
-
-def _diagnosed(m: dict) -> list[str]:
-    d = m["diagnostics"]
-    out = []
-    if d.get("at_bound"):
-        out.append(f"at bound: {d['at_bound']}")
-    if not d.get("converged", True):
-        out.append("not converged")
-    if d.get("not_identifiable"):
-        out.append("not identifiable")
-    if m["chi2"]["reduced_chi2_noise_only"] > DEPARTS:
-        out.append(f"departs: reduced chi2 (noise only) {m['chi2']['reduced_chi2_noise_only']:.3g}, sigma_model "
-                   f"{m['optimum']['sigma_model']:.3g}")
-    return out
 
 
 @pytest.mark.slow
@@ -100,12 +77,12 @@ def test_validate_stays_finite_and_recovers_or_diagnoses(tmp_path, monkeypatch, 
             assert d["converged"] or rho == 0, (mat, d["reason"])
         else:
             # not Phong-exact: the numbers must come with a real diagnosis, not only an unfinished chain
-            assert [x for x in _diagnosed(m) if x != "not converged"], (mat, m["diagnostics"], m["chi2"])
+            assert [x for x in diagnoses(m) if x != "not converged"], (mat, m["diagnostics"], m["chi2"])
     for mat, why in doc["not_fitted"].items():
         assert why and "\n" not in why
 
 
-def test_sharp_conductor_is_diagnosed(tmp_path, monkeypatch):
+def test_sharp_conductor_isdiagnoses(tmp_path, monkeypatch):
     """alpha = 0.002 (n ~ 5e5): the optimum is finite; its n is large or the fit says why it is not trusted."""
     monkeypatch.setenv("PHONGVAL_CACHE", str(tmp_path / "cache"))
     out = tmp_path / "rep"

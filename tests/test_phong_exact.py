@@ -8,43 +8,17 @@ from __future__ import annotations
 import json
 import math
 import os
-import xml.etree.ElementTree as ET
 
 import pytest
 
 from phongval import cli
+from phongval.testing import KD_RTOL, phong_exact_materials  # K_D = rho / pi within 0.5%; rho from the XML
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SCENES = os.path.join(ROOT, "reference_scenes")
-KD_RTOL = 5e-3  # issue 12 item 3: K_D = rho / pi within 0.5%
 TINY_SPECULAR = 1e-3  # issue 12 item 3: a specular term kept by BIC must stay below 1e-3 of the diffuse one
-DELTA_EMITTERS = {"point", "spot", "directional"}
 ISSUE_12_SCENE = "diffuse_mesh_two_lights.xml"  # its floor fitted K_D = 0, K_S = 1e16 (issue 12)
 K_S_MAX_EXACT = 1.0  # where Phong is exact the true K_S is 0; a bias-absorbing term is far below 1 (issue 12)
-
-
-def phong_exact_materials(path: str) -> dict[str, list[float]]:
-    """{material id: rho} of the diffuse BSDFs of a scene whose every emitter is a delta light and whose
-    integrator computes direct lighting only; {} for any other scene. Read from the XML alone (the scene's own
-    statement of its BSDFs, lights and integrator), independently of phongval's scene loader."""
-    root = ET.parse(path).getroot()
-    integ = root.find("integrator")
-    kind = integ.get("type") if integ is not None else "path"
-    depth = {e.get("name"): e.get("value") for e in (integ if integ is not None else [])}.get("max_depth")
-    if not (kind == "direct" or (kind == "path" and depth == "2")):
-        return {}
-    emitters = [e.get("type") for e in root.iter("emitter")]
-    if not emitters or any(t not in DELTA_EMITTERS for t in emitters):
-        return {}
-    out = {}
-    for b in root.findall("bsdf"):
-        if b.get("type") != "diffuse":
-            continue
-        refl = {e.get("name"): e.get("value") for e in b if e.tag == "rgb"}.get("reflectance")
-        rho = [float(x) for x in refl.split(",")]
-        if max(rho) > 0:
-            out[b.get("id")] = rho
-    return out
 
 
 CASES = [(name, mat, rho) for name in sorted(os.listdir(SCENES)) if name.endswith(".xml")

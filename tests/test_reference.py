@@ -15,12 +15,12 @@ from phongval import regress
 from phongval.errors import InputError, PhongvalError
 from phongval.imageio import write_image
 from phongval.reference import ReferenceCache, check_correspondence, load_reference, render_reference, save_reference
-from phongval.scene import PhongParams, load_scene
+from phongval.scene import load_scene
 from phongval.caster import render
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SCENES = os.path.join(ROOT, "reference_scenes")
-# The worst correspondence of each bundled scene at its own resolution, as `python tools/correspondence_figures.py`
+# The worst correspondence of each bundled scene at its own resolution, as `python tests/correspondence_figures.py`
 # printed it (Mitsuba 3 llvm_ad_rgb; scene: (hit position error relative to the scene size, sign-aware normal error
 # 1 - n.n')); no scene has a mask, shape or edge-tie mismatch nor a flipped normal. The test allows CORR_MARGIN
 # times each: float32 rounding in Mitsuba moves with its version and JIT back-end, not by orders of magnitude.

@@ -5,7 +5,6 @@ import math
 import types
 
 import numpy as np
-import pytest
 
 from phongval.fitting import MODELS, FittedPhong
 from phongval.report import NOISE_VERDICT, anomalies, verdict, write_index

@@ -4,7 +4,6 @@ grow with its batch mean: weights from the measured variances fit K many standar
 model's predicted variance (noise.model_variance, FitConfig(weights="model")) recover it."""
 
 import numpy as np
-import pytest
 
 from phongval import fitting as F
 from phongval.reference.noise import model_variance

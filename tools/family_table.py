@@ -14,8 +14,11 @@ import json
 import os
 import sys
 
-MEMBERS = ("classic", "normalized", "blinn", "schlick")  # phongval.fitting.family.MEMBERS (this tool reads JSON only)
-BIC_MARGIN = 10.0  # phongval.fitting.family.BIC_MARGIN: a BIC difference above this counts ("very strong", Kass & Raftery)
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+
+from phongval.fitting.family import BIC_MARGIN, MEMBERS  # noqa: E402  (the family's own members and margin)
+from phongval.errors import InputError  # noqa: E402
+from phongval.pipeline.fit_json import check_schema  # noqa: E402
 
 
 def fmt(v, spec=".4g") -> str:
@@ -59,9 +62,12 @@ def load(path: str) -> dict:
     try:
         with open(path) as fh:
             doc = json.load(fh)
+        check_schema(doc, path)
         return doc["materials"]
     except (OSError, ValueError) as exc:
         raise SystemExit(f"{path}: cannot read fit.json ({exc})") from None
+    except InputError as exc:
+        raise SystemExit(str(exc)) from None
     except (KeyError, TypeError):
         raise SystemExit(f"{path}: no 'materials' table; expected a phongval fit.json") from None
 

@@ -12,6 +12,10 @@ import os
 import sys
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+sys.path.insert(0, ROOT)
+
+from phongval.fitting import FittedPhong  # noqa: E402
+from phongval.pipeline.fit_json import check_schema  # noqa: E402
 
 
 def fmt(v, spec=".4g") -> str:
@@ -23,17 +27,21 @@ def rows(folder: str) -> list[str]:
     for path in sorted(glob.glob(os.path.join(folder, "*", "fit.json"))):
         with open(path) as fh:
             doc = json.load(fh)
+        check_schema(doc, path)
         scene = os.path.basename(os.path.dirname(path))
         spp = doc["reference"].get("spp")
         for name, m in doc["materials"].items():
-            n = m["optimum"]["n"]
+            p = FittedPhong.from_dict(m["optimum"], m["model"], m.get("posterior"), where=f"{path}: {name}")
+            n = p.n
             ci = (m.get("posterior") or {}).get("n", {}).get("ci68")
             n_text = "-" if n is None else (f"{n:.4g} [{ci[0]:.4g}, {ci[1]:.4g}]" if ci else f"{n:.4g}")
             d = m["diagnostics"]
             conv = "yes" if d.get("converged") else "no"
+            # the anomalies as the report's own index shows them (phongval.report.verdict.anomalies, fit.json's
+            # index_entries)
             entry = next((e for e in doc.get("index_entries", []) if e.get("material") == name), {})
             check = entry.get("anomalies", "-")
-            out.append(f"| {scene} | {name} | {m['model']} | {m['optimum']['k_d'][1]:.4g} | {m['optimum']['k_s'][1]:.4g} "
+            out.append(f"| {scene} | {name} | {m['model']} | {p.value('k_d.g'):.4g} | {p.value('k_s.g'):.4g} "
                        f"| {n_text} | {fmt(m['chi2']['reduced_chi2_noise_only'], '.3g')} "
                        f"| {fmt(m['departure']['metrics']['flip'], '.3f')} | {spp} | {conv} | {check} |")
         for name, why in doc.get("not_fitted", {}).items():

@@ -26,6 +26,7 @@ from ..fitting.data import material_data
 from ..fitting.fit import fit_material
 from ..reference.render import render_reference
 
+CONVERGED_SPP = 4096  # the converged reference Mitsuba's error is measured against
 SPPS = (4, 8, 16, 32, 64, 128, 256)
 
 
@@ -117,7 +118,7 @@ def _budget_rows(f0, data) -> tuple[list, list]:
     return opt_rows, post_rows
 
 
-def study_time(scene, integrator: str, converged_spp: int = 4096, spps=SPPS, supersamples=SUPERSAMPLES,
+def study_time(scene, integrator: str, converged_spp: int = CONVERGED_SPP, spps=SPPS, supersamples=SUPERSAMPLES,
                variant: str | None = None, cache=None, progress=None) -> dict:
     """Run the study on a loaded scene; returns a JSON-ready dict (see the module docstring)."""
     conv = render_reference(scene, integrator, spp=converged_spp, batches=16, seed=10_000, variant=variant,

@@ -11,7 +11,15 @@ import tomllib
 
 from ..errors import InputError, SceneError
 from ..imageio import atomic_path
-from ..pipeline.options import CasterOptions, FitOptions, ReferenceOptions, ReportOptions, SceneOptions, ValidateConfig
+from ..pipeline.options import (
+    FIT_SPP,
+    CasterOptions,
+    FitOptions,
+    ReferenceOptions,
+    ReportOptions,
+    SceneOptions,
+    ValidateConfig,
+)
 from ..reference.image import INTEGRATORS, default_integrator
 from ..scene.xml import bsdf_ids, bsdf_parameter, declared_integrator, parse_xml_bytes, scene_variant
 
@@ -32,9 +40,11 @@ _SETTINGS = {
 }
 
 
-_DEFAULTS = {"spp": [256], "batches": 16, "seed": 0, "max_depth": None, "resolution": None, "area_samples": 16,
-             "spot_falloff": "mitsuba", "supersample": 4, "walkers": 32, "steps": 10000, "posterior": True,
-             "integrators": None}
+# a job's settings where the manifest gives none: the library's own defaults (phongval.pipeline.options)
+_DEFAULTS = {"spp": [FIT_SPP], "batches": ReferenceOptions.batches, "seed": ReferenceOptions.seed, "max_depth": None,
+             "resolution": None, "area_samples": SceneOptions.area_samples, "spot_falloff": SceneOptions.spot_falloff,
+             "supersample": CasterOptions.supersample, "walkers": FitOptions.walkers, "steps": FitOptions.steps,
+             "posterior": FitOptions.posterior, "integrators": None}
 
 
 _TOP_KEYS = {"defaults", "scene", "variant"}

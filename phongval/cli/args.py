@@ -6,11 +6,15 @@ from __future__ import annotations
 import argparse
 import re
 
+from ..analysis.study import CONVERGED_SPP
+from ..batch.survey import SurveyOptions
 from ..caster.shading import RENDER_MODES
 from ..data import DEFAULT_SCENE
 from ..errors import InputError
 from ..pipeline.options import (
     AUTO_START_SPP,
+    QUICK_BATCHES,
+    QUICK_SPP,
     CasterOptions,
     FitOptions,
     ReferenceOptions,
@@ -19,6 +23,7 @@ from ..pipeline.options import (
     ValidateConfig,
 )
 from ..reference.image import INTEGRATORS
+from ..regress import REGRESS_BATCHES, REGRESS_SPP, REGRESS_SUPERSAMPLE
 from ..scene.model import SPOT_FALLOFFS
 
 __all__ = ["build_parser", "scene_options", "reference_options", "validate_config", "DEFAULT_SCENE"]
@@ -90,16 +95,12 @@ def _add_scene_options(p: argparse.ArgumentParser):
                    help=f"directional lights per envmap emitter (median cut; default {SceneOptions.env_lights})")
 
 
-# `phongval reference` and `study-time` default to a quick reference; fit and validate to ReferenceOptions'
-QUICK_SPP, QUICK_BATCHES = 64, 8
-
-
 def _add_reference_options(p: argparse.ArgumentParser, spp: int = QUICK_SPP, batches: int = QUICK_BATCHES,
                            scene_spp: bool = False):
     p.add_argument("--integrator", choices=INTEGRATORS, default=None,
                    help="Mitsuba integrator (default: the scene's own when it is path or direct, else path)")
     if scene_spp:
-        p.add_argument("--spp", type=_int_or_auto, default="auto", metavar="N|auto",
+        p.add_argument("--spp", type=_int_or_auto, default=ReferenceOptions.spp, metavar="N|auto",
                        help=f"samples per pixel, or auto (the default): from {AUTO_START_SPP} spp, double the "
                             f"batches until another doubling would not change any material's fit")
         p.add_argument("--max-spp", type=_positive_int, default=ReferenceOptions.max_spp, metavar="N",
@@ -213,16 +214,16 @@ def _add_study(sub) -> None:
     st = sub.add_parser("study-time", help="error against run time: Mitsuba spp, caster k, crossover, fit budget")
     st.add_argument("scene", nargs="?", default=DEFAULT_SCENE)
     st.add_argument("--out", default=None, metavar="DIR", help="default reports/<scene>/study")
-    st.add_argument("--converged-spp", type=_positive_int, default=4096, metavar="N")
+    st.add_argument("--converged-spp", type=_positive_int, default=CONVERGED_SPP, metavar="N")
     _add_reference_options(st)
     _add_scene_options(st)
 
 
 def _add_regress(sub) -> None:
     g = sub.add_parser("regress", help="regression check of the ray caster (Mitsuba Z-tests and golden arrays)")
-    g.add_argument("--spp", type=_positive_int, default=256, metavar="N")
-    g.add_argument("--batches", type=_batches, default=16, metavar="B")
-    g.add_argument("--supersample", type=_positive_int, default=8, metavar="K")
+    g.add_argument("--spp", type=_positive_int, default=REGRESS_SPP, metavar="N")
+    g.add_argument("--batches", type=_batches, default=REGRESS_BATCHES, metavar="B")
+    g.add_argument("--supersample", type=_positive_int, default=REGRESS_SUPERSAMPLE, metavar="K")
     g.add_argument("--variant", default=None)
     g.add_argument("--out", default="regress-failures", metavar="DIR", help="where difference images go on failure")
     g.add_argument("--cache-dir", default=None, metavar="DIR")
@@ -246,10 +247,27 @@ def _add_batch(sub) -> None:
     b.add_argument("--force", action="store_true", help="redo every job, even those done by an earlier run")
 
 
+def _add_survey(sub) -> None:
+    s = sub.add_parser("survey", help="validate every Mitsuba scene under a folder, each in its own process, and "
+                                      "say which validate, which are refused and why, and which crash")
+    s.add_argument("folder", metavar="FOLDER", help="searched recursively for scenes (an *.xml no other file "
+                                                    "<include>s, rooted at <scene>, reaching a <sensor>)")
+    s.add_argument("--resolution", type=_resolution, default=SurveyOptions.resolution, metavar="WxH",
+                   help="film size of each validation (default %(default)s)")
+    s.add_argument("--spp", type=_positive_int, default=SurveyOptions.spp, metavar="N",
+                   help="samples per pixel of each reference (default %(default)s)")
+    s.add_argument("--timeout", type=float, default=SurveyOptions.timeout, metavar="S",
+                   help="seconds before a scene is stopped and counted as a timeout (default %(default)s)")
+    s.add_argument("--variant", default=None, help="Mitsuba variant of each validation")
+    s.add_argument("--jobs", type=_positive_int, default=SurveyOptions.jobs, metavar="N",
+                   help="scenes validated at once (default %(default)s)")
+    s.add_argument("--out", default=None, metavar="DIR", help="keep the reports here (default: removed afterwards)")
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = _Parser(prog="phongval", description="How far is Phong from physically based light "
                                  "transport? Mitsuba 3 references against the seed's Phong model.")
     sub = ap.add_subparsers(dest="command", required=True)
-    for add in (_add_render, _add_reference, _add_fit, _add_validate, _add_study, _add_regress, _add_batch):
+    for add in (_add_render, _add_reference, _add_fit, _add_validate, _add_study, _add_regress, _add_batch, _add_survey):
         add(sub)
     return ap

@@ -17,6 +17,7 @@ from tqdm import tqdm
 from .. import regress
 from ..analysis.study import study_markdown, study_time
 from ..batch.drivers import run_batch
+from ..batch.survey import CATEGORIES, SurveyOptions, survey
 from ..caster.render import render
 from ..errors import InputError, PhongvalError
 from ..fitting.params import FittedPhong
@@ -308,9 +309,30 @@ def cmd_batch(args) -> int:
     return 0 if res["stats"]["failed"] == 0 else 1
 
 
+def cmd_survey(args) -> int:
+    if not os.path.isdir(args.folder):
+        raise InputError(f"{args.folder}: not a folder; expected a folder of Mitsuba 3 scenes")
+    options = SurveyOptions(resolution=args.resolution, spp=args.spp, timeout=args.timeout, variant=args.variant,
+                            jobs=args.jobs, out=args.out)
+    bar = tqdm(desc="scenes", unit="scene", file=sys.stderr, disable=not sys.stderr.isatty())
+
+    def report(o):
+        bar.update(1)
+        tqdm.write(f"{o.category:14s} {os.path.relpath(o.scene, args.folder)}" + (f": {o.detail}" if o.detail else ""))
+
+    result = survey(args.folder, options, report)
+    bar.close()
+    for path, why in result.skipped.items():
+        print(f"skipped        {os.path.relpath(path, args.folder)}: {why}")
+    counts = result.counts()
+    print(f"totals: {len(result.outcomes)} scenes, " + ", ".join(f"{counts[c]} {c}" for c in CATEGORIES)
+          + f"; {len(result.skipped)} files skipped")
+    return 1 if counts["crash"] else 0
+
+
 # subcommand -> the name of its function, looked up when it runs (so a test or a caller may replace one)
 _RUN = {"render": "cmd_render", "reference": "cmd_reference", "fit": "cmd_fit", "validate": "cmd_validate",
-        "study-time": "cmd_study_time", "regress": "cmd_regress", "batch": "cmd_batch"}
+        "study-time": "cmd_study_time", "regress": "cmd_regress", "batch": "cmd_batch", "survey": "cmd_survey"}
 
 
 class _LogFormat(logging.Formatter):

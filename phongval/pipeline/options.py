@@ -14,6 +14,10 @@ from ..reference.image import INTEGRATORS
 from ..scene.envmap import DEFAULT_ENV_LIGHTS
 from ..scene.model import SPOT_FALLOFFS, Scene
 
+# The defaults of the reference's samples, each defined once: the command line, the batch manifest and the library
+# all take these (and each dataclass field's default below is the default of its option).
+FIT_SPP = 256  # `phongval fit`'s fixed reference, and the floor of a scene's own sample_count (ReferenceOptions.min_spp)
+QUICK_SPP, QUICK_BATCHES = 64, 8  # `phongval reference` and `study-time`: a quick reference
 AUTO_START_SPP = 64  # --spp auto's first reference
 
 
@@ -59,7 +63,7 @@ class ReferenceOptions:
     cache_dir None: $PHONGVAL_CACHE or ~/.cache/phongval; use_cache False: neither read nor write it."""
     integrator: str | None = None
     spp: int | str | None = "auto"
-    min_spp: int = 256
+    min_spp: int = FIT_SPP
     max_spp: int = 2048
     batches: int = 16
     seed: int = 0

@@ -37,7 +37,8 @@ def substitute(text: str, values: dict[str, str]) -> str:
     return re.sub(r"\$(\w+)", lambda m: values.get(m.group(1), m.group(0)), text)
 
 
-def _parse(path: str) -> ET.Element:
+def parse_xml_file(path: str) -> ET.Element:
+    """The root element of an XML file; a SceneError naming the file when it does not parse or cannot be read."""
     try:
         return ET.parse(path).getroot()
     except ET.ParseError as exc:
@@ -66,7 +67,7 @@ def _expand(root: ET.Element, path: str, state: ExpandedScene, depth: int) -> No
                 if found is None or not os.path.isfile(found):
                     raise SceneError(f"{path}: <include filename={name!r}>: file not found; expected it beside "
                                      f"the scene or in one of its <path> folders")
-                sub = _parse(found)
+                sub = parse_xml_file(found)
                 _expand(sub, found, state, depth + 1)
                 idx = list(parent).index(child)
                 parent.remove(child)
@@ -78,7 +79,7 @@ def expand_scene_xml(path: str, parameters=()) -> ExpandedScene:
     """The scene file `path` as one tree (see the module docstring). parameters : (name, value) pairs or a dict of
     load-time `$name` values, which take precedence over the file's <default>s."""
     items = parameters.items() if isinstance(parameters, dict) else parameters
-    state = ExpandedScene(root=_parse(path), search_dirs=[os.path.dirname(os.path.abspath(path))],
+    state = ExpandedScene(root=parse_xml_file(path), search_dirs=[os.path.dirname(os.path.abspath(path))],
                           values={str(k): str(v) for k, v in items})
     _expand(state.root, path, state, 0)
     return state
@@ -381,3 +382,74 @@ def declared_integrator(path: str) -> str | None:
         return None
     el = root.find("integrator")
     return el.get("type") if el is not None else None
+
+
+# ------------------------------------------------------------------------- the scenes of a folder (survey)
+def _parse_or_none(path: str):
+    """The root element of `path`, or None when it is not well-formed XML."""
+    try:
+        return ET.parse(path).getroot()
+    except (ET.ParseError, OSError):
+        return None
+
+
+def _includes(path: str, root) -> list[str]:
+    """The files `root` (parsed from `path`) <include>s, found as Mitsuba finds them: beside `path`, then in each
+    <path> folder (relative to `path`'s folder). Names with $parameters, or not found, are left out."""
+    here = os.path.dirname(os.path.abspath(path))
+    folders = [here] + [os.path.join(here, p.get("value", "")) for p in root.iter("path")]
+    found = []
+    for inc in root.iter("include"):
+        name = inc.get("filename", "")
+        if "$" in name:
+            continue
+        for folder in folders:
+            cand = os.path.normpath(os.path.join(folder, name))
+            if os.path.isfile(cand):
+                found.append(cand)
+                break
+    return found
+
+
+def _has_sensor(path: str, root, depth: int = 0) -> bool:
+    """Whether `root` has a <sensor>, directly or in a file it <include>s."""
+    if root.find("sensor") is not None:
+        return True
+    return depth < 8 and any(sub is not None and _has_sensor(inc, sub, depth + 1)
+                             for inc in _includes(path, root) for sub in [_parse_or_none(inc)])
+
+
+def _scene_or_reason(path: str, included_by: dict[str, str]) -> str | None:
+    """None when `path` is a scene to validate, else why it is skipped: it is <include>d by another file, its root
+    is not <scene>, or no <sensor> is reachable from it (a fragment)."""
+    root = _parse_or_none(path)
+    if root is None:
+        return "not well-formed XML"
+    if os.path.abspath(path) in included_by:
+        return f"<include>d by {included_by[os.path.abspath(path)]}"
+    if root.tag != "scene":
+        return f"root element is <{root.tag}>, not <scene>"
+    if not _has_sensor(path, root):
+        return "a <scene> without a <sensor>, directly or through its <include>s (a fragment)"
+    return None
+
+
+def find_scene_files(folder: str) -> tuple[list[str], dict[str, str]]:
+    """The scene files under `folder` (sorted) and the skipped *.xml files with why."""
+    paths = []
+    for base, dirs, files in os.walk(folder):
+        dirs.sort()
+        paths += [os.path.join(base, n) for n in sorted(files) if n.endswith(".xml")]
+    included_by = {}
+    for path in paths:
+        root = _parse_or_none(path)
+        for inc in (_includes(path, root) if root is not None else []):
+            included_by.setdefault(os.path.abspath(inc), os.path.relpath(path, folder))
+    scenes, skipped = [], {}
+    for path in paths:
+        why = _scene_or_reason(path, included_by)
+        if why is None:
+            scenes.append(path)
+        else:
+            skipped[path] = why
+    return scenes, skipped

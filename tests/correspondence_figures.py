@@ -3,7 +3,7 @@ hit-position error relative to the scene size, the worst sign-aware normal error
 1 - |n.n'| on two-sided ones), the flipped normals counted on two-sided materials, and the mask, shape and edge-tie
 counts. tests/test_reference.py's tolerances are these worst cases times a stated margin.
 
-    python tools/correspondence_figures.py
+    python tests/correspondence_figures.py
 """
 
 from __future__ import annotations

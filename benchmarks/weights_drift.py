@@ -11,7 +11,7 @@ and a high-spp one H (all of them); each material is fitted (no posterior, no fa
 If c lands on a and e on b, the move from a to b is the weights' (1 / (var_p + sigma_model^2) shifts from the
 noise to the model's misfit as the noise falls), and the low-spp data already hold the high-spp answer.
 
-    python tools/weights_drift.py [SCENE.xml] [--max-spp 2048] [--resolution WxH] [--cache-dir DIR]
+    python benchmarks/weights_drift.py [SCENE.xml] [--max-spp 2048] [--resolution WxH] [--cache-dir DIR]
 """
 
 from __future__ import annotations

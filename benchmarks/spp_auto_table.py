@@ -6,7 +6,7 @@ optimum's K_D, K_S (green) and n lie inside the fixed run's 68% intervals (and b
 when not), and for the Phong-exact materials (diffuse under delta lights, direct lighting only: the selector of
 tests/test_phong_exact.py, read from the XML alone) the auto K_D against rho / pi.
 
-    python tools/spp_auto_table.py [--resolution 80x60] [--fixed-spp 2048] [--max-spp 2048] [--out DIR]
+    python benchmarks/spp_auto_table.py [--resolution 80x60] [--fixed-spp 2048] [--max-spp 2048] [--out DIR]
                                    [--scene A.xml ...]
 
 Prints a Markdown table, then the totals. The time is the wall time of each fit in this process (the Mitsuba
@@ -16,7 +16,6 @@ references included, the correspondence check and the reports not: `pipeline.fit
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import glob
 import math
 import os
@@ -28,7 +27,7 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
 
 from phongval import pipeline  # noqa: E402
-from tests.test_phong_exact import KD_RTOL, phong_exact_materials  # noqa: E402
+from phongval.testing import KD_RTOL, phong_exact_materials  # noqa: E402
 
 PARAMS = (("k_d", "k_d.g"), ("k_s", "k_s.g"), ("n", "n"))
 # differences below this relative size are Mitsuba's float32 film accumulation, which grows with the samples per

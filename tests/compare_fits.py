@@ -1,12 +1,14 @@
-"""Behaviour check for refactors: validate every bundled scene with small, fixed settings, then compare two such
-runs' fit.json files, equal apart from timings, run keys and file lists.
+"""Behaviour check for refactors: validate every bundled scene with small, fixed settings (and three with --spp auto),
+then compare two such runs' fit.json files, equal apart from timings, run keys, file lists and the schema version.
 
-    python tools/compare_fits.py run OUT [--cache DIR]      # validate reference_scenes/*.xml and extreme/*.xml
-    python tools/compare_fits.py diff BEFORE AFTER          # exit 1 on any difference, listing each
+    python tests/compare_fits.py run OUT [--cache DIR]      # validate reference_scenes/ (extreme/, public/ too)
+    python tests/compare_fits.py diff BEFORE AFTER          # exit 1 on any difference, listing each
 
 The run uses `python -m phongval` of whatever phongval PYTHONPATH selects, so the same script measures the tree
-before a change (a git worktree of the old commit) and after it. Give both runs the same --cache: the references
-are then the same bytes, and everything downstream is deterministic (fixed seeds).
+before a change (a git worktree of the old commit) and after it. Give both runs the same --cache, and run the
+"before" side twice, comparing the second: a reference read from the cache is float32 EXR, while a freshly
+rendered one is not yet rounded, so only two cache-hit runs see the same bytes. Everything downstream is
+deterministic (fixed seeds).
 """
 
 from __future__ import annotations
@@ -22,22 +24,28 @@ import sys
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SETTINGS = ["--resolution", "48x36", "--spp", "32", "--batches", "8", "--walkers", "16", "--steps", "1000"]
 IGNORED = {"timings", "run_key", "files", "summary", "seconds", "render_seconds", "cache", "batches_cached",
-           "basis_s", "provenance", "log"}
+           "basis_s", "provenance", "log", "schema", "cache_path", "reference_seconds", "final_seconds"}
+AUTO_SCENES = ("plastic_and_clay_room.xml", "conductor_copper_directional.xml", "diffuse_spot.xml")
+AUTO_SETTINGS = ["--resolution", "48x36", "--spp", "auto", "--max-spp", "256", "--walkers", "16", "--steps", "1000"]
 REL_TOL = 1e-9  # floating-point values equal to this relative tolerance (the same operations, possibly reordered)
 
 
-def scenes() -> list[str]:
-    return sorted(glob.glob(os.path.join(ROOT, "reference_scenes", "*.xml"))
-                  + glob.glob(os.path.join(ROOT, "reference_scenes", "extreme", "*.xml")))
+def scenes() -> list[tuple[str, str, list[str]]]:
+    """(label, scene path, settings) of every run."""
+    here = os.path.join(ROOT, "reference_scenes")
+    paths = sorted(glob.glob(os.path.join(here, "*.xml")) + glob.glob(os.path.join(here, "extreme", "*.xml"))
+                   + glob.glob(os.path.join(here, "public", "*.xml"))
+                   + [os.path.join(here, "public", "cornell_box_forms", "scene.xml")])
+    runs = [(os.path.relpath(p, here)[:-4].replace(os.sep, "_"), p, SETTINGS) for p in paths]
+    return runs + [(f"auto_{s[:-4]}", os.path.join(here, s), AUTO_SETTINGS) for s in AUTO_SCENES]
 
 
 def run(out: str, cache: str) -> int:
     failed = 0
-    for path in scenes():
-        label = os.path.splitext(os.path.basename(path))[0]
+    for label, path, settings in scenes():
         dest = os.path.join(out, label)
         cmd = [sys.executable, "-m", "phongval", "validate", path, "--out", dest, "--cache-dir", cache, "--force",
-               *SETTINGS]
+               *settings]
         r = subprocess.run(cmd, capture_output=True, text=True)
         status = "ok" if r.returncode == 0 else f"exit {r.returncode}"
         failed += r.returncode not in (0, 1)
@@ -72,8 +80,7 @@ def _diff(a, b, where: str, out: list[str]) -> None:
 
 def diff(before: str, after: str) -> int:
     problems = []
-    for path in scenes():
-        label = os.path.splitext(os.path.basename(path))[0]
+    for label, _, _ in scenes():
         docs = []
         for d in (before, after):
             try:
