@@ -38,7 +38,7 @@ if [[ ! -x "$venv/bin/python" || "$(cat "$venv/.phongval-stamp" 2>/dev/null)" !=
   pins=("-c" "$root/constraints.txt")
   "$venv/bin/python" -m pip install -q "${pins[@]}" --upgrade pip setuptools wheel >&2
   # --build-constraint pins the isolated build of phongval itself (setuptools, wheel) as well
-  "$venv/bin/python" -m pip install -q "${pins[@]}" --build-constraint "$root/constraints.txt" -e "$root[test,bench]" >&2
+  "$venv/bin/python" -m pip install -q "${pins[@]}" --build-constraint "$root/constraints.txt" -e "$root[test,bench,docs]" >&2
   # the installed set must be exactly the pinned one: anything missing from constraints.txt was resolved freely
   "$venv/bin/python" - "$root/constraints.txt" >&2 <<'PY'
 import subprocess, sys
