@@ -87,7 +87,8 @@ def z_test(mean: np.ndarray, variance: np.ndarray, image: np.ndarray, batches: i
     return ZTest(t=t, passed=np.all(ok, axis=-1), threshold=threshold, dof=dof)
 
 
-def regress_scene(path: str, spp: int = REGRESS_SPP, batches: int = REGRESS_BATCHES, supersample: int = REGRESS_SUPERSAMPLE, variant: str | None = None,
+def regress_scene(path: str, spp: int = REGRESS_SPP, batches: int = REGRESS_BATCHES,
+                  supersample: int = REGRESS_SUPERSAMPLE, variant: str | None = None,
                   cache=None, out_dir: str | None = None) -> tuple[ZTest, dict]:
     """Check the caster against a Mitsuba `direct` reference on one Phong-exact scene."""
 

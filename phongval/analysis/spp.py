@@ -80,8 +80,8 @@ def _auto_points(spp_auto: dict, material: str) -> list[dict]:
         rec = st["materials"].get(material)
         if rec is None:
             continue
-        points.append(_point(st["spp"], total, render, relative_widths(rec.get("widths_68", {}), rec.get("optimum", {})),
-                             rec["noise_rms"], rec["signal_rms"], rec["sigma_model"]))
+        widths = relative_widths(rec.get("widths_68", {}), rec.get("optimum", {}))
+        points.append(_point(st["spp"], total, render, widths, rec["noise_rms"], rec["signal_rms"], rec["sigma_model"]))
     return points
 
 

@@ -242,13 +242,13 @@ def _sweep_axes(m: str, where: str, s: dict, src: str) -> tuple[list, bytes | No
                 manifest_error(m, f"{sw_where}.{k}", f"one of {', '.join(sorted(_SWEEP_KEYS))}", None)
         for k in ("bsdf", "param"):
             if not isinstance(sw.get(k), str) or not sw[k]:
-                manifest_error(m, f"{sw_where}.{k}", "a name (string)" + (": the id of a BSDF in the scene" if k == "bsdf"
-                                                                   else ": a parameter of that BSDF"), sw.get(k))
+                what = ": the id of a BSDF in the scene" if k == "bsdf" else ": a parameter of that BSDF"
+                manifest_error(m, f"{sw_where}.{k}", "a name (string)" + what, sw.get(k))
         el, _ = bsdf_parameter(root, sw["bsdf"], sw["param"])
         if el is None:
             ids = bsdf_ids(root)
-            manifest_error(m, f"{sw_where}.bsdf", f"the id of a BSDF in {s['path']} ({', '.join(ids) or 'it has none'})",
-                           sw["bsdf"])
+            manifest_error(m, f"{sw_where}.bsdf",
+                           f"the id of a BSDF in {s['path']} ({', '.join(ids) or 'it has none'})", sw["bsdf"])
         name = f"{sw['bsdf']}.{sw['param']}"
         if any(a[0] == name for a in axes):
             manifest_error(m, f"{sw_where}.param", f"each parameter swept once per scene ({name} is repeated)", None)

@@ -1,4 +1,5 @@
-"""Intersection: Embree (embreex's library) for triangles, exact float64 intersection for analytic shapes, into a GBuffer.
+"""Intersection: Embree (embreex's library) for triangles, exact float64 intersection for analytic shapes, into a
+GBuffer.
 
 Embree works in float32; every triangle hit it reports is refined in float64 against the same triangle (plane
 distance and barycentrics), so positions agree with Mitsuba's to ~1e-7 of the scene's size. Misses are a boolean

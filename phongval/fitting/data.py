@@ -126,7 +126,8 @@ def material_data(scene, basis, reference, material: str, integrator: str, exclu
     start = np.stack([mat.phong.k_a, mat.phong.k_d, mat.phong.k_s], 1).astype(np.float64)
     return MaterialData(n_bsdf=float(mat.phong.shininess) if glossy else None, samples=nsamp, start=start,
                         n_start=float(mat.phong.shininess),
-                        material=material, pixels=flat, y=y, var=var, footprint=footprint, A=A, D=D, spix=lut[pix][keep],
+                        material=material, pixels=flat, y=y, var=var, footprint=footprint, A=A, D=D,
+                        spix=lut[pix][keep],
                         h=np.ascontiguousarray(h[keep]),
                         w=np.ascontiguousarray(w[keep]), ambient_kind=kind,
                         h_half=None if h_half is None else np.ascontiguousarray(h_half[keep]),

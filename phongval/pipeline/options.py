@@ -16,7 +16,7 @@ from ..scene.model import SPOT_FALLOFFS, Scene
 
 # The defaults of the reference's samples, each defined once: the command line, the batch manifest and the library
 # all take these (and each dataclass field's default below is the default of its option).
-FIT_SPP = 256  # `phongval fit`'s fixed reference, and the floor of a scene's own sample_count (ReferenceOptions.min_spp)
+FIT_SPP = 256  # `phongval fit`'s fixed reference; the floor of a scene's own sample_count (ReferenceOptions.min_spp)
 QUICK_SPP, QUICK_BATCHES = 64, 8  # `phongval reference` and `study-time`: a quick reference
 AUTO_START_SPP = 64  # --spp auto's first reference
 

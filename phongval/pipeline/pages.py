@@ -117,7 +117,8 @@ def write_reports(stage: str, label: str, run: FitRun, caster: RayCaster, centre
 def validation_document(run: FitRun, key: str, config: ValidateConfig, corr: Correspondence, timings: dict,
                          departures: dict, splits: dict, entries: list[dict], files: list[str], made_by: dict,
                          fitted_xml_error: str | None) -> dict:
-    doc = {"schema": FIT_JSON_SCHEMA, "scene": run.scene.path, "run_key": key, "provenance": made_by, "integrator": run.integrator,
+    doc = {"schema": FIT_JSON_SCHEMA, "scene": run.scene.path, "run_key": key, "provenance": made_by,
+           "integrator": run.integrator,
            "supersample": config.caster.supersample,
            "reference": {k: v for k, v in run.reference.meta.items() if k != "scene"},
            "correspondence": corr.to_dict(), "timings": timings,

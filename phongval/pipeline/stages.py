@@ -167,5 +167,6 @@ def fit_json(result: FitResult) -> dict:
 def fit_document(run: FitRun, config: ValidateConfig) -> dict:
     """The fit.json of `phongval fit`."""
     return {"schema": FIT_JSON_SCHEMA, "scene": run.scene.path, "integrator": run.integrator,
-            "supersample": config.caster.supersample, "reference": {k: v for k, v in run.reference.meta.items() if k != "scene"},
+            "supersample": config.caster.supersample,
+            "reference": {k: v for k, v in run.reference.meta.items() if k != "scene"},
             "materials": {n: fit_json(f) for n, f in run.fits.items()}, "not_fitted": run.skipped}

@@ -87,7 +87,8 @@ def _draw_panel(ax, h: dict, axis: str) -> None:
         if to_x is not None:
             xc = float(to_x(c["spp"]))
             ax.axvline(xc, color=CROSS_COLOUR, lw=1, ls=":", label="equal-error crossover")
-            label = f" {format_spp(c['spp'])} spp " + (f"({format_seconds(c['seconds'])}) " if axis == "seconds" else "")
+            when = f"({format_seconds(c['seconds'])}) " if axis == "seconds" else ""
+            label = f" {format_spp(c['spp'])} spp " + when
             # along the line, on its side towards the data
             ax.text(xc, 0.5, label, transform=ax.get_xaxis_transform(), rotation=90, va="center", fontsize=7,
                     ha="left" if c["spp"] < end["spp"] else "right", color=CROSS_COLOUR)

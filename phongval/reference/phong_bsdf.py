@@ -370,8 +370,8 @@ def export_fitted_xml(scene_xml_path: str, params_by_material: dict, out_path: s
                                  f"{type(p).__name__}")
     out_dir = os.path.abspath(relative_to) if relative_to else os.path.dirname(os.path.abspath(out_path))
     try:
-        text, done = rewrite_bsdfs(scene_xml_path, {k: plugin_element(p, variant) for k, p in params_by_material.items()},
-                                   out_dir, shape_materials, parameters, group_members)
+        bsdfs = {k: plugin_element(p, variant) for k, p in params_by_material.items()}
+        text, done = rewrite_bsdfs(scene_xml_path, bsdfs, out_dir, shape_materials, parameters, group_members)
     except SceneError as exc:
         raise InputError(str(exc)) from None
     missing = [k for k in params_by_material if k not in done]

@@ -137,9 +137,10 @@ def report_sections(fit, dep, context) -> list[tuple[str, list[str], list[list[s
 def transport_fit_table(tf: dict) -> tuple[str, list[str], list[list[str]]]:
     """The transport-aware fit beside the caster's (phongval.fitting.transport): per parameter the caster's optimum and
     68% width, the transport-aware optimum and standard error, and their distance in the caster's widths."""
-    rows = [[p, format_or_dash(c["caster"]), format_or_dash(c["caster_width68"]), format_or_dash(c["transport"]), format_or_dash(c["transport_stderr"]),
+    g = format_or_dash
+    rows = [[p, g(c["caster"]), g(c["caster_width68"]), g(c["transport"]), g(c["transport_stderr"]),
              format_or_dash(c["distance_widths"], ".3g")] for p, c in tf["caster_comparison"]["parameters"].items()]
-    rows.append(["renders, seconds (the whole scene)", str(tf.get("renders", "-")), "-", format_or_dash(tf.get("seconds")), "-",
+    rows.append(["renders, seconds (the whole scene)", str(tf.get("renders", "-")), "-", g(tf.get("seconds")), "-",
                  "-"])
     return ("Transport-aware fit: Mitsuba's path tracer in the loop, beside the caster's fit",
             ["parameter", "caster", "caster 68% width", "transport-aware", "standard error",
