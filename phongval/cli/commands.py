@@ -236,8 +236,11 @@ def validation_summary(result: ValidationResult) -> list[str]:
                     if mm else ")")
                  + (f"; {c['perturbed_normals']} pixels of bump- or normal-mapped materials, whose normals Mitsuba "
                     f"perturbs, not compared" if c.get("perturbed_normals") else ""))
+    t = doc["timings"]
     lines.append(f"report: {os.path.join(result.out, 'index.html')} (timings: "
-                 + ", ".join(f"{k} {v:.2f}" for k, v in doc["timings"].items()) + ")")
+                 + ", ".join(f"{k} {v:.2f}" for k, v in t.items() if isinstance(v, (int, float))) + ")")
+    if t.get("stages"):
+        lines.append("phongval's own work, s: " + ", ".join(f"{k} {v:.2f}" for k, v in t["stages"].items()))
     if result.reused:
         lines.append(f"up to date: {result.out} holds the results of these inputs (scene files, settings, "
                      f"phongval's source unchanged); --force redoes the work")

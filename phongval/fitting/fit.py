@@ -6,6 +6,7 @@ import logging
 import time
 from dataclasses import dataclass, field, replace
 
+from .. import clock
 from ..errors import PhongvalError
 from .config import FitConfig
 from .data import MaterialData
@@ -55,13 +56,17 @@ def fit_material(data: MaterialData, config: FitConfig = FitConfig(), progress=N
     weights = {"variance": "measured"}
     if config.weights == "model":
         data, weights = model_weighted(data, config)
-    stats = sufficient_stats(data)
+    with clock.stage("statistics"):
+        stats = sufficient_stats(data)
     t_stats = time.perf_counter() - t0
     s_bounds = sigma_bounds(data)
-    available, left_out = available_terms(data, stats, s_bounds)
+    with clock.stage("model choice"):
+        available, left_out = available_terms(data, stats, s_bounds)
     t1 = time.perf_counter()
-    models = fit_models(data, stats, available, s_bounds, config)
-    choice, reason, left_out = choose_model(models, available, left_out)
+    with clock.stage("optimum"):
+        models = fit_models(data, stats, available, s_bounds, config)
+    with clock.stage("model choice"):
+        choice, reason, left_out = choose_model(models, available, left_out)
     best = models[choice]
     t_opt = time.perf_counter() - t1
     optimum, figures, at_bound, pixels = optimum_summary(data, best, best["problem"].v_hi)
@@ -72,8 +77,9 @@ def fit_material(data: MaterialData, config: FitConfig = FitConfig(), progress=N
     posterior, correlations, diagnostics = {}, {}, {"posterior": "not run"}
     t3 = time.perf_counter()
     if config.posterior:
-        posterior, correlations, diagnostics = sample_posterior(best["problem"], best["thetas"], best["u"],
-                                                                 best["v"], config, progress)
+        with clock.stage("posterior"):
+            posterior, correlations, diagnostics = sample_posterior(best["problem"], best["thetas"], best["u"],
+                                                                     best["v"], config, progress)
         flags.update(diagnostics.pop("flags"))
     t_post = time.perf_counter() - t3
     diagnostics.update(fit_notes(data, best, at_bound, pixels))
@@ -103,7 +109,8 @@ def with_posterior(result: FitResult, config: FitConfig, progress=None) -> FitRe
         return result
     t = time.perf_counter()
     thetas, u, v = result.point
-    posterior, correlations, diagnostics = sample_posterior(result.profile, thetas, u, v, config, progress)
+    with clock.stage("posterior"):
+        posterior, correlations, diagnostics = sample_posterior(result.profile, thetas, u, v, config, progress)
     flags = {**result.diagnostics.get("flags", {}), **diagnostics.pop("flags")}
     for name, msg in flags.items():
         if name not in result.diagnostics.get("flags", {}):

@@ -129,29 +129,65 @@ def _pixel_log_max(spix, logc, w, npix):
     return out
 
 
+UNDERFLOW = -746.0  # exp(x) is exactly 0.0 in float64 below this: such a term adds nothing to a sum
+
+
+def _specular_entries(spix, logc, w, lmax) -> tuple:
+    """The specular samples' (sample, light) entries that can contribute, in the samples' order: (pixel (E,),
+    log V.R (E,), w (E, 3), dmax (E,)) with dmax = max over the channels with w > 0 of log V.R - lmax_p (<= 0), the
+    largest exponent the entry needs. At a given n an entry with n dmax < UNDERFLOW adds exactly 0 to its pixel's
+    sums, so `_node_logs` skips its exponentials (at n = 1e6 only samples within 7e-4 of their pixel's peak of
+    log V.R remain); the order is kept, so every sum is the same to the last bit."""
+    s_idx, l_idx = np.nonzero(np.isfinite(logc))
+    lc = logc[s_idx, l_idx]
+    p = spix[s_idx]
+    ww = w[s_idx, l_idx]  # (E, 3)
+    with np.errstate(invalid="ignore"):
+        d = np.where(ww > 0, lc[:, None] - lmax[p], -np.inf)
+    dmax = d.max(axis=1)
+    keep = np.isfinite(dmax)
+    return (np.ascontiguousarray(p[keep]), np.ascontiguousarray(lc[keep]), np.ascontiguousarray(ww[keep]),
+            np.ascontiguousarray(dmax[keep]))
+
+
+@nb.njit(cache=True)
+def _log_positive(x):
+    """log x where x > 0, else -inf (math.log, as the node kernel took it term by term)."""
+    out = np.full(x.shape, -np.inf)
+    flat_x, flat_o = x.reshape(-1), out.reshape(-1)
+    for i in range(flat_x.shape[0]):
+        if flat_x[i] > 0.0:
+            flat_o[i] = math.log(flat_x[i])
+    return out
+
+
 @nb.njit(cache=True, parallel=True)
-def _node_logs(ns, spix, logc, w, lmax, idx, fac, power, env, out):
+def _node_logs(ns, ent_p, ent_lc, ent_w, ent_dmax, lmax, idx, logfac, power, env, out):
     """For every n in ns: F_k = log V_k(n) - env_k n per (bin, channel, kind) into out (N, B, 3, 5), summed in the
     log domain. Per pixel, S_p(n) = exp(n lmax_p) r_p with r_p = sum w exp(n (log V.R - lmax_p)) >= the largest
     sample's w > 0, so no pixel underflows; a pixel's term relative to its entry's envelope is
-    log f + j log r_p + n (j lmax_p - env), at most log f + j log r_p, and a log-sum-exp adds the terms."""
+    log f + j log r_p + n (j lmax_p - env), at most log f + j log r_p, and a log-sum-exp adds the terms.
+
+    An entry whose largest exponent n dmax is below UNDERFLOW (`_specular_entries`), and a term more than UNDERFLOW
+    below its entry's largest, are not exponentiated: both would add exactly 0.0."""
     npix = lmax.shape[0]
     nbins = env.shape[0]
     for jj in nb.prange(ns.shape[0]):
         j = np.int64(jj)
         n = ns[j]
+        cut = UNDERFLOW / n
         r = np.zeros((npix, 3))
-        for s in range(spix.shape[0]):
-            p = spix[s]
-            for li in range(logc.shape[1]):
-                lc = logc[s, li]
-                if lc > -np.inf:
-                    e0 = math.exp(n * (lc - lmax[p, 0]))
-                    same = lmax[p, 1] == lmax[p, 0] and lmax[p, 2] == lmax[p, 0]
-                    for c in range(3):
-                        wv = w[s, li, c]
-                        if wv > 0.0:
-                            r[p, c] += wv * (e0 if same else math.exp(n * (lc - lmax[p, c])))
+        for e in range(ent_p.shape[0]):
+            if ent_dmax[e] < cut:
+                continue
+            p = ent_p[e]
+            lc = ent_lc[e]
+            e0 = math.exp(n * (lc - lmax[p, 0]))
+            same = lmax[p, 1] == lmax[p, 0] and lmax[p, 2] == lmax[p, 0]
+            for c in range(3):
+                wv = ent_w[e, c]
+                if wv > 0.0:
+                    r[p, c] += wv * (e0 if same else math.exp(n * (lc - lmax[p, c])))
         tmax = np.full((nbins, 3, N_KINDS), -np.inf)
         terms = np.full((npix, 3, N_KINDS), -np.inf)
         for p in range(npix):
@@ -161,9 +197,9 @@ def _node_logs(ns, spix, logc, w, lmax, idx, fac, power, env, out):
                 lr = math.log(r[p, c])
                 b = idx[p, c]
                 for k in range(N_KINDS):
-                    f = fac[p, c, k]
-                    if f > 0.0:
-                        t = math.log(f) + power[k] * lr + n * (power[k] * lmax[p, c] - env[b, c, k])
+                    lf = logfac[p, c, k]
+                    if lf > -np.inf:
+                        t = lf + power[k] * lr + n * (power[k] * lmax[p, c] - env[b, c, k])
                         terms[p, c, k] = t
                         if t > tmax[b, c, k]:
                             tmax[b, c, k] = t
@@ -172,8 +208,9 @@ def _node_logs(ns, spix, logc, w, lmax, idx, fac, power, env, out):
             for c in range(3):
                 b = idx[p, c]
                 for k in range(N_KINDS):
-                    if terms[p, c, k] > -np.inf:
-                        acc[b, c, k] += math.exp(terms[p, c, k] - tmax[b, c, k])
+                    t = terms[p, c, k] - tmax[b, c, k]
+                    if t >= UNDERFLOW:
+                        acc[b, c, k] += math.exp(t)
         for b in range(nbins):
             for c in range(3):
                 for k in range(N_KINDS):
@@ -239,8 +276,8 @@ def sufficient_stats(data: MaterialData) -> SufficientStats:
         nodes = np.concatenate([_cheb_nodes(u_lo + s * width, u_lo + (s + 1) * width, CHEB_NODES)
                                 for s in range(nseg)])
         vals = np.zeros((len(nodes), nbins, 3, N_KINDS))
-        _node_logs(10.0 ** nodes, data.spix, logc, data.w, lmax, np.ascontiguousarray(idx), fac, KIND_POWER,
-                   np.where(np.isfinite(env), env, 0.0), vals)
+        _node_logs(10.0 ** nodes, *_specular_entries(data.spix, logc, data.w, lmax), lmax, np.ascontiguousarray(idx),
+                   _log_positive(fac), KIND_POWER, np.where(np.isfinite(env), env, 0.0), vals)
         for s in range(nseg):
             # nodes run from the segment's top to its bottom (cos), matching _cheb_coefficients' x_k
             cheb[s] = _cheb_coefficients(vals[s * CHEB_NODES:(s + 1) * CHEB_NODES])

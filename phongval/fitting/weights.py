@@ -6,6 +6,7 @@ from dataclasses import replace
 
 import numpy as np
 
+from .. import clock
 from ..reference.noise import OWN_REALISATION_CORR, model_variance, own_realisation_correlation
 from .config import FitConfig
 from .data import MaterialData, model_image
@@ -17,7 +18,8 @@ def model_weighted(data: MaterialData, config: FitConfig) -> tuple[MaterialData,
     """(data, record): data with var replaced by noise.model_variance of the optimum fitted with the measured
     variances, when those follow the pixels' own realisation (noise.own_realisation_correlation above
     OWN_REALISATION_CORR: weights 1 / var_p then bias K low; noise.py, tests/test_weights.py), else data itself."""
-    stats = sufficient_stats(data)
+    with clock.stage("statistics"):
+        stats = sufficient_stats(data)
     s_bounds = sigma_bounds(data)
     available, left_out = available_terms(data, stats, s_bounds)
     models = fit_models(data, stats, available, s_bounds, config)

@@ -8,6 +8,7 @@ import time
 
 import numpy as np
 
+from .. import clock
 from ..analysis.departure import exact_split, flip_map, local_pairs, material_departure, pixel_angles
 from ..analysis.lighting import lighting_error
 from ..caster.raycast import RayCaster
@@ -75,20 +76,24 @@ def write_reports(stage: str, label: str, run: FitRun, caster: RayCaster, centre
     params = fitted_params(scene, fits)
     amb = np.ones(3) if {f.ambient_kind for f in fits.values()} == {"unit"} else None
     phong = basis.radiance(params, ambient=amb)
-    angles = pixel_angles(scene, caster, gbuffer=centres)
+    with clock.stage("analysis"):
+        angles = pixel_angles(scene, caster, gbuffer=centres)
     H, W = basis.shape
     context = {"overrides": ref.meta.get("overrides", []), "correspondence": corr.to_dict(), "timings": timings,
                "provenance": made_by, "lighting_error": light_err}
-    flip_error = flip_map(ref.mean, phong) if fits else None  # one FLIP map; each material averages its pixels
+    with clock.stage("analysis"):
+        flip_error = flip_map(ref.mean, phong) if fits else None  # one FLIP map; each material averages its pixels
     departures, entries, splits, lobes, crossovers = {}, [], {}, {}, {}
-    physical = scene_bsdfs(scene, config_variant) if fits else {}
+    with clock.stage("lobe view"):
+        physical = scene_bsdfs(scene, config_variant) if fits else {}
     for name, f in fits.items():
         mask = np.zeros(H * W, bool)
         mask[f.extra["pixel_index"]] = True
         mask = mask.reshape(H, W)
         m = scene.material_index(name)
-        var = material_variance(basis, ref, m, scene.materials[m].phong.k_d, f.extra["pixel_index"])
-        dep = material_departure(scene, name, phong, ref, mask, angles, flip_error, variance=var)
+        with clock.stage("analysis"):
+            var = material_variance(basis, ref, m, scene.materials[m].phong.k_d, f.extra["pixel_index"])
+            dep = material_departure(scene, name, phong, ref, mask, angles, flip_error, variance=var)
         departures[name] = dep
         ctx = dict(context)
         if transport and name in transport.get("materials", {}):
@@ -98,9 +103,10 @@ def write_reports(stage: str, label: str, run: FitRun, caster: RayCaster, centre
             ctx["split"] = exact_split(ref, fitted_ref, phong, mask, angles, [li.name for li in scene.lights])
             splits[name] = {k: v for k, v in ctx["split"].items() if k != "maps"}
         if name in physical:
-            v, lv = local_pairs(angles, mask)
-            lobes[name], ctx["extra_figures"] = lobe_view(physical[name], f, v, lv,
-                                                           os.path.join(stage, f"{name.replace(os.sep, '_')}_files"))
+            with clock.stage("lobe view"):
+                v, lv = local_pairs(angles, mask)
+                lobes[name], ctx["extra_figures"] = lobe_view(physical[name], f, v, lv,
+                                                               os.path.join(stage, f"{name.replace(os.sep, '_')}_files"))
             ctx["lobe_sentences"] = lobe_sentences(lobes[name])
         ctx.update(spp_context(spp_auto, f, ref.meta, os.path.join(stage, f"{name.replace(os.sep, '_')}_files")))
         crossovers[name] = ctx["spp_history"]["crossover"]

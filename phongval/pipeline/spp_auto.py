@@ -10,6 +10,7 @@ from typing import Sequence
 
 import numpy as np
 
+from .. import clock
 from ..analysis.spp import WIDTH_PARAMS, optimum_values, posterior_widths
 from ..caster.raycast import RayCaster
 from ..errors import PhongvalError
@@ -125,7 +126,8 @@ def auto_reference(scene: Scene, config: ValidateConfig, exclude: np.ndarray | N
     combined reference, its integrator, its fits and the record of every doubling for fit.json."""
     opts = config.reference
     texture = texture_evaluator(scene, opts.variant)
-    basis = None if config.caster.supersample == "auto" else caster_basis(scene, None, config.caster, texture)
+    with clock.stage("cast"):
+        basis = None if config.caster.supersample == "auto" else caster_basis(scene, None, config.caster, texture)
     parts, stages, history, rule = [], [], [], None
     # the doublings decide with the optimum and Laplace widths; the posterior runs once, on the final reference
     stage_config = dataclasses.replace(config, fit=dataclasses.replace(config.fit, posterior=False))
@@ -138,7 +140,8 @@ def auto_reference(scene: Scene, config: ValidateConfig, exclude: np.ndarray | N
         parts.append(part)
         ref = combine_references(parts)
         t_ref = time.perf_counter() - t0
-        centres = centres if centres is not None else RayCaster(scene).primary(1)
+        with clock.stage("cast"):
+            centres = centres if centres is not None else RayCaster(scene).primary(1)
         run = fit_scene(scene, ref, integrator, stage_config, exclude, progress, basis=basis, texture=texture,
                         centres=centres, family=False)
         basis = (run.basis, run.adaptive) if config.caster.supersample != "auto" else None

@@ -9,6 +9,7 @@ import time
 
 import numpy as np
 
+from .. import clock
 from ..caster.adaptive import adaptive_basis
 from ..caster.basis import Basis, compute_basis
 from ..caster.raycast import RayCaster
@@ -89,7 +90,8 @@ def _family(scene: Scene, name: str, data, result: FitResult, fit_config, theta_
     """The model family of one material (phongval.fitting.family) into result.extra["family"], its time into timings."""
     t = time.perf_counter()
     f0, source = fresnel_f0(scene.materials[scene.material_index(name)])
-    result.extra["family"] = fit_family(data, result, fit_config, f0, theta_o[data.pixels], source)
+    with clock.stage("family"):
+        result.extra["family"] = fit_family(data, result, fit_config, f0, theta_o[data.pixels], source)
     result.timings["family_s"] = time.perf_counter() - t
 
 
@@ -111,12 +113,14 @@ def fit_scene(scene: Scene, ref: Reference, integrator: str, config: ValidateCon
     t0 = time.perf_counter()
     if basis is None:
         texture = texture if texture is not None else texture_evaluator(scene, config.reference.variant)
-        basis, adaptive = caster_basis(scene, ref, config.caster, texture)
+        with clock.stage("cast"):
+            basis, adaptive = caster_basis(scene, ref, config.caster, texture)
     else:
         basis, adaptive = basis  # made by the caller, with `texture` when the scene has textures
     t_basis = time.perf_counter() - t0
     fit_config = config.fit.config(config.reference.seed)
-    theta_o = view_angles(scene, centres if centres is not None else RayCaster(scene).primary(1)) if family else None
+    with clock.stage("cast"):
+        theta_o = view_angles(scene, centres if centres is not None else RayCaster(scene).primary(1)) if family else None
     fits, skipped = {}, {}
     for name in names:
         mat = scene.materials[scene.material_index(name)]

@@ -19,6 +19,7 @@ import os
 import time
 from dataclasses import dataclass
 
+from .. import clock
 from ..caster.raycast import RayCaster
 from ..imageio import atomic_path, check_output
 from ..reference.correspondence import Correspondence, check_correspondence
@@ -59,8 +60,9 @@ def _measure(scene: Scene, config: ValidateConfig, label: str, timings: dict,
     t = time.perf_counter()
     log.info("correspondence check")
     caster = RayCaster(scene)
-    centres = caster.primary(1)  # the pixel-centre G-buffer, shared by the correspondence check and the angles
-    corr = check_correspondence(scene, caster=caster, variant=config.reference.variant, gbuffer=centres)
+    with clock.stage("correspondence"):
+        centres = caster.primary(1)  # the pixel-centre G-buffer, shared by the correspondence check and the angles
+        corr = check_correspondence(scene, caster=caster, variant=config.reference.variant, gbuffer=centres)
     timings["correspondence_s"] = time.perf_counter() - t
     t = time.perf_counter()
     spp_auto = None
@@ -92,15 +94,18 @@ def _write_folder(stage: str, out: str, scene_path: str, label: str, key: str, c
         t_tf = time.perf_counter()
         transport = run_transport_fit(scene_path, run, config, progress)
         timings["transport_fit_s"] = time.perf_counter() - t_tf
-    light_err = scene_lighting_error(run.scene, config, m.caster)
+    with clock.stage("lighting error"):
+        light_err = scene_lighting_error(run.scene, config, m.caster)
     if light_err:
         timings["lighting_error_s"] = light_err.pop("seconds")
-    departures, entries, splits, lobes, crossovers = write_reports(
-        stage, label, run, m.caster, m.centres, m.corr, timings, fitted_ref, made_by, config.reference.variant,
-        light_err, transport, m.spp_auto)
-    fitted_xml_error = export_fitted(run.scene, run.fits, stage, out)
+    with clock.stage("pages"):
+        departures, entries, splits, lobes, crossovers = write_reports(
+            stage, label, run, m.caster, m.centres, m.corr, timings, fitted_ref, made_by, config.reference.variant,
+            light_err, transport, m.spp_auto)
+        fitted_xml_error = export_fitted(run.scene, run.fits, stage, out)
     timings["analysis_and_report_s"] = time.perf_counter() - t
     timings["total_s"] = time.perf_counter() - t_all
+    timings["stages"] = clock.seconds()  # phongval's own work per stage (phongval.clock), Mitsuba's not in it
     files = sorted(os.path.relpath(os.path.join(d, f), stage) for d, _, fs in os.walk(stage) for f in fs
                    if f != "fit.json" and not f.startswith(".phongval-"))
     doc = validation_document(run, key, config, m.corr, timings, departures, splits, entries, files, made_by,
@@ -143,6 +148,7 @@ def validate(scene_path: str, out: str | None = None, config: ValidateConfig = V
     if done is not None:
         return ValidationResult(scene_path=scene_path, label=label, out=out, document=done, reused=True)
     t_all = time.perf_counter()
+    clock.reset()
     scene = load(scene_path, config.scene)
     check_output(os.path.join(out, "fit.json"))
     timings = {}

@@ -5,9 +5,10 @@ from __future__ import annotations
 import numpy as np
 
 from ..bsdf.lobes import luminance
-from .figure import finish, pyplot
+from .figure import finish, pyplot, timed
 
 
+@timed
 def plot_albedo(curves, path: str, title: str = "", dpi: int = 100) -> str:
     """Write albedo against theta (luminance, and the white-furnace bound 1) for a sequence of AlbedoCurves."""
     plt = pyplot()

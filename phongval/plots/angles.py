@@ -4,9 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from .figure import pyplot, save_figure
+from .figure import pyplot, save_figure, timed
 
 
+@timed
 def figure_angles(dep, path: str) -> bytes:
     from matplotlib.ticker import NullLocator
 

@@ -7,9 +7,10 @@ import warnings
 
 import numpy as np
 
-from .figure import pyplot, save_figure
+from .figure import pyplot, save_figure, timed
 
 
+@timed
 def figure_corner(fit, path: str) -> bytes | None:
     """The posterior's corner plot (the `corner` package): the lower triangle of the green channel's K_A, K_D, K_S,
     log10 n and log10 sigma_model, the fitted optimum marked, the 68% and 95% levels (contours enclosing that share

@@ -5,13 +5,24 @@ tests/test_architecture.py). matplotlib is imported on first use (it takes ~0.5 
 
 from __future__ import annotations
 
+import functools
 import io
 
+from .. import clock
 from ..imageio import atomic_path
 
-__all__ = ["MAX_FIGURE_WIDTH", "pyplot", "save_figure", "finish"]
+__all__ = ["MAX_FIGURE_WIDTH", "pyplot", "save_figure", "finish", "timed"]
 
 MAX_FIGURE_WIDTH = 1024  # pixels: a figure strip of four images, each about 250 px wide
+
+
+def timed(draw):
+    """A figure function, its wall time counted as the run's "figures" stage (phongval.clock)."""
+    @functools.wraps(draw)
+    def run(*args, **kwargs):
+        with clock.stage("figures"):
+            return draw(*args, **kwargs)
+    return run
 
 
 def pyplot():

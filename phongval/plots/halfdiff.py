@@ -5,9 +5,10 @@ from __future__ import annotations
 import numpy as np
 
 from ..bsdf.views import HalfDiffResidual
-from .figure import finish, pyplot
+from .figure import finish, pyplot, timed
 
 
+@timed
 def plot_halfdiff_residual(res: HalfDiffResidual, path: str, title: str = "", dpi: int = 100) -> str:
     """Write the relative residual map over (theta_d, theta_h) as a PNG, unobserved cells hatched when counts are
     known."""

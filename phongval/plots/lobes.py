@@ -9,9 +9,10 @@ import numpy as np
 from ..bsdf.lobes import luminance
 from ..bsdf.views import LobeSlices
 from ..errors import InputError
-from .figure import pyplot
+from .figure import pyplot, timed
 
 
+@timed
 def plot_lobe_slices(slices: LobeSlices, path: str, observed=None, title: str = "", dpi: int = 100) -> str:
     """Write the seed's table as a PNG: one row per incidence, columns ambient, diffuse, specular, total; each
     panel a polar slice (radius = luminance of the lobe, normal up) with the physical lobe dashed beside it, the

@@ -5,9 +5,10 @@ from __future__ import annotations
 import numpy as np
 
 from ..imageio import tonemap
-from .figure import pyplot, save_figure
+from .figure import pyplot, save_figure, timed
 
 
+@timed
 def figure_strip(ref_mean, phong, dep, path: str) -> bytes:
     plt = pyplot()
     scale = float(np.percentile(ref_mean[dep.mask], 99.5)) if dep.mask.any() else 1.0
@@ -33,6 +34,7 @@ def figure_strip(ref_mean, phong, dep, path: str) -> bytes:
     return save_figure(fig, path)
 
 
+@timed
 def figure_split(split: dict, path: str) -> bytes:
     """The exact split's three maps (RGB mean), on one symmetric colour scale: material = reference - Mitsuba(fitted
     Phong), transport = Mitsuba(fitted Phong) - caster, total = reference - caster."""

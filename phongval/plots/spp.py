@@ -7,7 +7,7 @@ import math
 import numpy as np
 
 from ..analysis.spp import WIDTH_PARAMS, format_seconds, format_spp
-from .figure import pyplot, save_figure
+from .figure import pyplot, save_figure, timed
 
 WIDTH_LABELS = {"k_d.g": "K_D (g)", "k_s.g": "K_S (g)", "n": "n"}
 
@@ -119,6 +119,7 @@ def _axes_style(axes) -> None:
         ax.grid(True, which="major", lw=0.3, alpha=0.5)
 
 
+@timed
 def figure_spp(h: dict, path: str) -> bytes:
     """spp.png: the history (spp_history) against spp (log2 axis) and against cumulative seconds (log axis: the
     widths at the run's wall time, the noise and the crossover at Mitsuba's render time), in

@@ -4,9 +4,10 @@ from __future__ import annotations
 
 import math
 
-from .figure import pyplot, save_figure
+from .figure import pyplot, save_figure, timed
 
 
+@timed
 def plot_study(study: dict, path: str) -> bytes:
     """Error against time, log-log: the reference as spp grows, with its fit, and the caster at each k."""
     plt = pyplot()

@@ -8,7 +8,7 @@ import numpy as np
 
 from ..analysis.sweeps import LOG_SPAN, SweepSeries, sweep_series
 from ..bsdf.conversion import mirror_phong_exponent
-from .figure import pyplot, save_figure
+from .figure import pyplot, save_figure, timed
 
 
 def _log_axis(values) -> bool:
@@ -25,6 +25,7 @@ def _errorbars(s: SweepSeries):
     return x, n, np.vstack([np.maximum(n - lo, 0), np.maximum(hi - n, 0)])
 
 
+@timed
 def plot_sweep(param: str, series: list[SweepSeries]):
     """The figure of one swept parameter: n [68%] against it (with Walter's curve for a roughness), FLIP beside."""
     plt = pyplot()
@@ -66,6 +67,7 @@ def plot_sweep(param: str, series: list[SweepSeries]):
     return fig
 
 
+@timed
 def write_sweep_plots(out: str, rows: list[dict], param_columns) -> list[tuple[str, str, bytes]]:
     """Write sweep_<param>.png into `out` for every swept parameter with a series; [(param, file name, png)]."""
     written = []

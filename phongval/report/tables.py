@@ -81,6 +81,17 @@ def family_rows(table: dict) -> list[list[str]]:
     return rows
 
 
+def _timing_rows(timings: dict) -> list[list[str]]:
+    """One row per timing; a nested table (the run's stages, phongval.clock) one row per entry."""
+    rows = []
+    for k, v in timings.items():
+        if isinstance(v, dict):
+            rows += [[f"{k}: {sk}", f"{sv:.4g}"] for sk, sv in v.items()]
+        else:
+            rows.append([k, f"{v:.4g}" if isinstance(v, float) else str(v)])
+    return rows
+
+
 def report_sections(fit, dep, context) -> list[tuple[str, list[str], list[list[str]]]]:
     """(title, header, rows) tables shared by the HTML and Markdown pages."""
     c = fit.chi2
@@ -107,9 +118,7 @@ def report_sections(fit, dep, context) -> list[tuple[str, list[str], list[list[s
         ("Metrics (material pixels)", ["metric", "value"], [[k, f"{v:.5g}"] for k, v in dep.metrics.items()]),
         ("Angular coverage (degrees)", ["angle", "min", "max"],
          [[k, f"{v[0]:.1f}", f"{v[1]:.1f}"] for k, v in dep.coverage.items()]),
-        ("Timings (s)", ["stage", "seconds"],
-         [[k, f"{v:.4g}" if isinstance(v, float) else str(v)] for k, v in {**fit.timings,
-                                                                          **context.get("timings", {})}.items()]),
+        ("Timings (s)", ["stage", "seconds"], _timing_rows({**fit.timings, **context.get("timings", {})})),
         ("Overrides made to the scene", ["override"], [[o] for o in context.get("overrides", [])] or [["none"]]),
         ("Correspondence with Mitsuba", ["quantity", "value"],
          [[k, str(v)] for k, v in (context.get("correspondence") or {}).items()]),
