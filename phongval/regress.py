@@ -5,7 +5,9 @@
     reference pixel by pixel. Each pixel's statistic t = (reference - caster) / sqrt(variance of the reference
     mean) follows Student's t with B - 1 degrees of freedom when the two agree (B batches; the variance is
     estimated from them; a floor of F32_FLOOR |mean| stands for the float32 rounding of Mitsuba's film where a pixel's
-    radiance is constant). A pixel passes when |t| stays below the two-sided Bonferroni threshold at family-wise
+    radiance is constant, and the spread of the integrand over the pixel divided by the spp, from the caster's own
+    k x k samples, a floor where an edge crosses a pixel: with delta lights that spread over the pixel is the
+    reference's whole noise, and 256 samples that all missed a sliver the caster's strata hit measure ~0). A pixel passes when |t| stays below the two-sided Bonferroni threshold at family-wise
     level alpha over all pixels and channels; pixels with no measured noise pass when the difference is below
     ABS_TOL of the image maximum. The scene passes when every pixel passes (the Bonferroni threshold already allows
     for the number of pixels: at family-wise level alpha, a correct caster fails one pixel or more in a fraction
@@ -18,11 +20,14 @@
 
 from __future__ import annotations
 
+import math
 import os
 from dataclasses import dataclass
 
 import numpy as np
 
+from .caster.basis import compute_basis
+from .caster.raycast import RayCaster
 from .caster.render import render
 from .data import GOLDEN_DIR, SCENES_DIR
 from .errors import InputError
@@ -68,8 +73,27 @@ class ZTest:
         return bool(self.passed.all())
 
 
-def z_test(mean: np.ndarray, variance: np.ndarray, image: np.ndarray, batches: int, alpha: float = ALPHA) -> ZTest:
-    """Student-t test of `image` against a reference (mean, variance of the mean from `batches` batches)."""
+def pixel_spread(scene, basis) -> np.ndarray:
+    """(H, W, 3) the variance of the direct-lit Phong integrand over each pixel's caster samples, for scenes of
+    diffuse materials without ambient or emission (Phong-exact): a sample sees one material m, so the integrand's
+    second moment is sum_m K_D,m^2 E[D_m^2] (no cross terms) and its mean sum_m K_D,m E[D_m]."""
+    k_d = np.stack([m.phong.k_d for m in scene.materials])[:, None, None, :]  # (M, 1, 1, 3)
+    first = np.sum(k_d * basis.diffuse, axis=0)
+    second = np.sum(k_d ** 2 * basis.diffuse_sq, axis=0)
+    return np.maximum(second - first ** 2, 0.0)
+
+
+def z_test(mean: np.ndarray, variance: np.ndarray, image: np.ndarray, batches: int, alpha: float = ALPHA,
+           floor: np.ndarray | None = None, spp: int | None = None) -> ZTest:
+    """Student-t test of `image` against a reference (mean, variance of the mean from `batches` batches); floor:
+    None, or a lower bound on the variance of the mean known independently of the batches (pixel_spread / spp).
+
+    A pixel whose every reference sample was black (mean and variance 0) passes when the image is within ABS_TOL
+    of the maximum there, or, given the reference's spp, when its value could be a part of the pixel no sample
+    hit: a part c of the pixel escapes spp uniform samples with probability (1 - c)^spp, above alpha / values
+    for c < ln(values / alpha) / spp, and its radiance is at most the brightest of the image's 3x3 neighbourhood
+    (diffuse_sphere_point.xml as the plugin, 256 spp: one floor pixel beside the sphere's silhouette read 0 in
+    Mitsuba and 0.0018 in the caster, one of its 64 strata lit)."""
     from scipy import stats
 
     dof = batches - 1
@@ -78,12 +102,19 @@ def z_test(mean: np.ndarray, variance: np.ndarray, image: np.ndarray, batches: i
     diff = mean - image
     # where the radiance is constant over a pixel the batches agree to float32 rounding and the measured variance
     # is ~0; the rounding of Mitsuba's float32 accumulation is then the noise to compare against
-    sd = np.sqrt(variance + (F32_FLOOR * np.abs(mean)) ** 2)
+    measured = variance if floor is None else np.maximum(variance, floor)
+    sd = np.sqrt(measured + (F32_FLOOR * np.abs(mean)) ** 2)
     with np.errstate(divide="ignore", invalid="ignore"):
         t = np.where(sd > 0, diff / sd, 0.0)
     quiet = sd <= 0
     scale = max(float(np.abs(mean).max()), 1e-300)
-    ok = np.where(quiet, np.abs(diff) <= ABS_TOL * scale, np.abs(t) <= threshold)
+    allowed = np.full(mean.shape, ABS_TOL * scale)
+    if spp:
+        from scipy import ndimage
+
+        brightest = ndimage.maximum_filter(np.abs(image), size=(3, 3, 1), mode="nearest")
+        allowed = np.maximum(allowed, brightest * math.log(n / alpha) / spp)
+    ok = np.where(quiet, np.abs(diff) <= allowed, np.abs(t) <= threshold)
     return ZTest(t=t, passed=np.all(ok, axis=-1), threshold=threshold, dof=dof)
 
 
@@ -95,8 +126,11 @@ def regress_scene(path: str, spp: int = REGRESS_SPP, batches: int = REGRESS_BATC
     scene = load_scene(path)
     ref = render_reference(scene, "direct", spp=spp, batches=batches, variant=variant, cache=cache)
     ref.check_finite(path)
-    img = render(scene, "lit", supersample=supersample)
-    zt = z_test(ref.mean, ref.variance, img, batches)
+    caster = RayCaster(scene)
+    img = render(scene, "lit", supersample=supersample, caster=caster)
+    spread = pixel_spread(scene, compute_basis(scene, supersample, caster=caster, half=False))
+    n_spp = int(ref.meta.get("spp") or spp)
+    zt = z_test(ref.mean, ref.variance, img, batches, floor=spread / n_spp, spp=n_spp)
     info = {"scene": path, "pass_fraction": zt.pass_fraction, "failed_pixels": zt.failed_pixels,
             "pixels": int(zt.passed.size), "threshold": zt.threshold, "dof": zt.dof,
             "max_abs_t": float(np.abs(zt.t).max()), "variant": ref.meta.get("variant"), "ok": zt.ok}

@@ -9,15 +9,16 @@ import xml.etree.ElementTree as ET
 
 import numpy as np
 import pytest
+from scipy import stats
 
 from benchmarks.bench_envmap import env_scene_xml, map_directions, sky_map, write_map
-from phongval.scene.envmap import DEFAULT_ENV_LIGHTS, EnvironmentMap, cell_power, median_cut
 from phongval.analysis import lighting_error
-from phongval.scene.xml import white_lambertian_xml
+from phongval.caster import compute_basis, render
 from phongval.errors import InputError, SceneError
 from phongval.reference import render_reference
 from phongval.scene import load_scene
-from phongval.caster import compute_basis, render
+from phongval.scene.envmap import DEFAULT_ENV_LIGHTS, EnvironmentMap, cell_power, median_cut
+from phongval.scene.xml import white_lambertian_xml
 
 # Mitsuba evaluates the map in float32: texels, the direction transform and the bilinear weights each round to
 # ~6e-8; 1e-5 of the largest value bounds what that gives over the directions tested.
@@ -26,9 +27,11 @@ FLOAT32_RTOL = 1e-5
 EXACT_RTOL = 1e-12
 # the geometry comes from Mitsuba in float32 (the rectangle's vertices, hence its normal): ~1e-7 relative
 GEOMETRY_RTOL = 1e-6
-# sum (a - b)^2 / sum (var_a + var_b) for two estimates that differ by noise alone: 1 +- sqrt(2 / values) plus the
-# spread of the batch variances (7 degrees of freedom); 0.8 .. 1.25 is more than 5 sigma for ~2000 values
-NOISE_RATIO = (0.8, 1.25)
+# two estimates that differ by the reference's noise alone: each pixel's (a - b)^2 / var_b, var_b from B batches,
+# follows F(1, B - 1); its median over N independent pixels is F's median +- 1 / (2 f(median) sqrt(N)) (the sample
+# median's standard error), and the test allows NOISE_SIGMAS of them. A sum over pixels is no test here: on a sky
+# 1% of the pixels carry 60-70% of the squared difference, and that ratio ranged 0.65-1.17 over eight seeds.
+NOISE_SIGMAS = 5.0
 # the lighting error (noise removed) of the default N = 64 on the benchmark's sky: 0.0095 at 160x120, k = 4
 # (benchmarks/bench_envmap.py (a), 4096 spp); 0.0188 at this test's 48x36, k = 2, where shadow-edge pixels weigh
 # more (measured once, 512 spp). The bound is 1.6x the latter; N = 16 gives 0.088 here, N = 4 0.137.
@@ -119,14 +122,17 @@ def test_miss_rays_match_a_mitsuba_render(folder):
     # caster (k = 8 strata) against Mitsuba's render (64 spp, pixel jitter is its only noise) differ by noise alone
     sky = sky_map(64, 33, sun=False) * (1 + 0.5 * map_directions(64, 33)[..., :1])
     path = write_map(os.path.join(folder, "sky_nosun.exr"), sky)
-    xml = env_scene_xml(folder, path, shapes="none", width=32, height=24, rotate_y=25, name="empty.xml",
+    xml = env_scene_xml(folder, path, shapes="none", width=64, height=48, rotate_y=25, name="empty.xml",
                         origin=(0, 1, 0), target=(1, 1.4, -1))
     with pytest.warns(RuntimeWarning, match="no shapes"):
         scene = load_scene(xml)
-    ref = render_reference(scene, "direct", spp=64, batches=8)
+    batches = 8
+    ref = render_reference(scene, "direct", spp=64, batches=batches)
     img = render(scene, supersample=8)
-    ratio = np.sum((img - ref.mean) ** 2) / np.sum(ref.variance)
-    assert NOISE_RATIO[0] <= ratio <= NOISE_RATIO[1]
+    q = ((img - ref.mean) ** 2 / ref.variance)[..., 1].ravel()  # one channel: the three share each pixel's jitter
+    want = stats.f.median(1, batches - 1)
+    se = 1.0 / (2.0 * stats.f.pdf(want, 1, batches - 1) * math.sqrt(q.size))
+    assert abs(np.median(q) - want) <= NOISE_SIGMAS * se, (np.median(q), want, se)
 
 
 @pytest.mark.parametrize("n", [8, 64])

@@ -13,14 +13,13 @@ import numpy as np
 import pytest
 from mitsuba.chi2 import BSDFAdapter, ChiSquareTest
 
-from phongval.reference import phong_bsdf as mp
-
-from phongval.reference import phong_albedo as pa
+from phongval.caster import render
 from phongval.errors import InputError
 from phongval.reference import ReferenceCache, render_reference
+from phongval.reference import phong_albedo as pa
+from phongval.reference import phong_bsdf as mp
 from phongval.regress import PHONG_EXACT_SCENES, z_test
 from phongval.scene import PhongParams, load_scene
-from phongval.caster import render
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SCENES = os.path.join(ROOT, "reference_scenes")
@@ -461,7 +460,7 @@ def test_plugin_in_mitsuba_equals_the_caster_at_every_pixel(tmp_path, name):
     # the two-sided Bonferroni threshold of Student's t with B - 1 degrees of freedom (phongval.regress.z_test)
     scene, ref = _plugin_scene(tmp_path, name)
     img = render(scene, supersample=CASTER_SUPERSAMPLE)
-    zt = z_test(ref.mean, ref.variance, img, REF_BATCHES)
+    zt = z_test(ref.mean, ref.variance, img, REF_BATCHES, spp=REF_SPP)
     assert zt.pass_fraction == 1.0, (float(np.abs(zt.t).max()), zt.threshold)
     assert all(m.bsdf == mp.PLUGIN_NAME and m.phong.k_s[0] > 0 for m in scene.materials)
 

@@ -12,11 +12,11 @@ import pytest
 
 import phongval._mitsuba as pm
 from phongval import regress
+from phongval.caster import render
 from phongval.errors import InputError, PhongvalError
 from phongval.imageio import write_image
 from phongval.reference import ReferenceCache, check_correspondence, load_reference, render_reference, save_reference
 from phongval.scene import load_scene
-from phongval.caster import render
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SCENES = os.path.join(ROOT, "reference_scenes")
@@ -168,6 +168,30 @@ def test_a_one_pixel_silhouette_bug_fails_every_pixel_but_passed_the_old_allowan
     assert 10 <= zt.failed_pixels < (1 - OLD_PASS_FRACTION) * H * W, zt.failed_pixels  # some tens of pixels
     assert zt.pass_fraction >= OLD_PASS_FRACTION  # the old rule would have passed it
     assert not zt.ok  # every pixel must pass now
+    # regress's floor (the integrand's spread over each pixel / spp, from a correct caster) leaves the bug failing
+    from phongval.caster import compute_basis
+
+    floor = regress.pixel_spread(scene, compute_basis(scene, 8)) / 256
+    zt = regress.z_test(ref.mean, ref.variance, bug, 16, floor=floor)
+    assert 10 <= zt.failed_pixels and not zt.ok, zt.failed_pixels
+    assert regress.z_test(ref.mean, ref.variance, img, 16, floor=floor).ok
+
+
+# with delta lights and the direct integrator the only noise of a pixel is where its camera samples land, so its
+# variance of the mean is the integrand's spread over the pixel / spp: Mitsuba's batch variances estimate it (15 dof
+# each: the ratio's median is chi2_15's median / 15 = 0.956 for an exact spread; measured 0.94 over 630 edge pixels,
+# the caster's 64 strata per pixel estimating the spread); SPREAD_RATIO allows for both estimates' noise
+SPREAD_RATIO = (0.75, 1.25)
+
+
+def test_pixel_spread_predicts_mitsubas_variance_at_edges(sphere_reference):
+    from phongval.caster import compute_basis
+
+    scene, ref, _ = sphere_reference
+    spread = regress.pixel_spread(scene, compute_basis(scene, 8))
+    edge = spread[..., 1] > 1e-3 * spread[..., 1].max()
+    ratio = ref.variance[..., 1][edge] * 256 / spread[..., 1][edge]
+    assert edge.sum() >= 300 and SPREAD_RATIO[0] <= np.median(ratio) <= SPREAD_RATIO[1], (edge.sum(), np.median(ratio))
 
 
 def test_noise_estimate_is_honest():
@@ -472,3 +496,24 @@ def test_a_flat_shaded_meshs_ridge_through_pixel_centres_is_an_edge_tie(tmp_path
     ys, xs = np.nonzero(c.mismatch)
     assert 1 <= c.edge_ties <= 21 and len(ys) == c.edge_ties
     assert set(xs.tolist()) == {16} and ys.min() >= 2 and ys.max() <= 22
+
+
+def test_a_black_reference_pixel_allows_only_an_unsampled_part(sphere_reference):
+    # a pixel all 256 of whose samples were black: the caster may show a part c < ln(values / alpha) / 256 of the
+    # pixel lit at most as brightly as its neighbourhood (the binomial chance of missing it stays above alpha /
+    # values), and no more
+    import math
+
+    scene, ref, img = sphere_reference
+    quiet = np.all((ref.mean == 0) & (ref.variance == 0), axis=-1)
+    from scipy import ndimage
+
+    near = quiet & (ndimage.maximum_filter(img[..., 1], size=3) > 0.05 * img[..., 1].max())
+    y, x = np.argwhere(near)[0]
+    bright = ndimage.maximum_filter(img, size=(3, 3, 1), mode="nearest")[y, x]
+    c = math.log(ref.mean.size / regress.ALPHA) / 256
+    for share, ok in ((0.5, True), (2.0, False)):
+        test = img.copy()
+        test[y, x] = share * c * bright
+        assert regress.z_test(ref.mean, ref.variance, test, 16, spp=256).ok == ok, share
+        assert not regress.z_test(ref.mean, ref.variance, test, 16).ok  # without spp: ABS_TOL alone

@@ -1,13 +1,15 @@
 """Rendering a reference in Mitsuba 3, in batches, made to correspond with the ray caster pixel for pixel.
 
 The integrator is `path` (max_depth configurable) or phongval's own `direct` (phongval.reference.direct); the
-sampler is `independent` at the requested spp, one seed per batch. Each finished batch is cached, so an interrupted
+sampler is `independent` at the requested spp, one seed per batch (`batch_seed`: a hash of the reference's seed and
+the batch, so that references of different seeds share no batch). Each finished batch is cached, so an interrupted
 render resumes where it stopped."""
 
 from __future__ import annotations
 
 import math
 import time
+import zlib
 
 import numpy as np
 
@@ -20,7 +22,14 @@ from .direct import register_direct
 from .image import DEFAULT_MAX_DEPTH, INTEGRATORS, Reference, request_key
 from .mitsuba_scene import load_mitsuba_scene, scene_overrides, sensor_dict
 
-REFERENCE_FORMAT = 1  # bump when the stored layout or the rendering recipe changes
+REFERENCE_FORMAT = 2  # bump when the stored layout or the rendering recipe changes (2: batch_seed)
+
+
+def batch_seed(seed: int, batch: int) -> int:
+    """Mitsuba's seed for batch `batch` of a reference rendered with `seed`: CRC-32 of both, a 32-bit value. With
+    seed + batch (format 1) the batches of --seed 1 were those of --seed 0 shifted by one, and --spp auto's parts
+    (seeds 8 apart) those of other seeds: references meant to be independent shared most of their samples."""
+    return zlib.crc32(f"{int(seed)}:{int(batch)}".encode())
 
 
 def _versions() -> dict:
@@ -57,11 +66,11 @@ def _render_batches(mi, ms, sensor, integ, per_batch: int, batches: int, seed: i
     for b in range(batches):
         img = cache.get_batch(batch_keys[b]) if cache is not None else None
         if img is None:
-            img = np.array(mi.render(ms, sensor=sensor, integrator=integ, spp=per_batch, seed=seed + b),
+            img = np.array(mi.render(ms, sensor=sensor, integrator=integ, spp=per_batch, seed=batch_seed(seed, b)),
                            dtype=np.float64)[..., :3]
             if cache is not None:
                 cache.put_batch(batch_keys[b], img, {"key": batch_keys[b], "reference": key, "batch": b,
-                                                     "seed": seed + b, "spp": per_batch})
+                                                     "seed": batch_seed(seed, b), "spp": per_batch})
         else:
             cached += 1
         total = img if total is None else total + img
@@ -75,7 +84,7 @@ def render_reference(scene: Scene, integrator: str = "direct", spp: int = 64, ba
                      max_depth: int | None = None, variant: str | None = None, cache: "ReferenceCache | None" = None,
                      progress=None) -> Reference:
     """Render (or take from `cache`) the Mitsuba reference of `scene`: `batches` independent renders of
-    ceil(spp / batches) samples per pixel each, seeds seed, seed+1, ...; mean and variance of the mean.
+    ceil(spp / batches) samples per pixel each, seeded by `batch_seed`; mean and variance of the mean.
     Each finished batch is cached until the combined reference is stored, so an interrupted render resumes."""
     if integrator not in INTEGRATORS:
         raise InputError(f"--integrator: expected one of {', '.join(INTEGRATORS)}, got {integrator!r}")
