@@ -20,10 +20,22 @@ def numpy_specular(data, n):
     return out
 
 
-def numpy_weights(data, s2):
+def numpy_weights(data, s2, weights="measured"):
     """1 / (quantized variance + s2): the variance rounded to the nearest multiple of 0.1 in natural log (the
-    likelihood's definition, README 'Likelihood'), written out here independently of fitting.py."""
-    level = np.floor(np.log(data.var) / 0.1 + 0.5)
+    likelihood's definition, README 'Likelihood'), written out here independently of fitting.py. weights: the
+    variance itself ("measured": data.var) or, as fitting.weights' "unlimited" defines it (docs/fitting.md), the
+    bound on the caster's error at every pixel (caster_bound) plus one level for every pixel and channel: the mean
+    of var less the caster's footprint error (caster_var), rounded up to the same grid, over the channels whose noise
+    is at most 100 times the median; the others keep their own."""
+    var = data.var
+    if weights == "unlimited":
+        caster = data.caster_var if data.caster_var is not None else 0.0
+        bound = data.caster_bound if data.caster_bound is not None else caster
+        mc = np.maximum(data.var - caster, 0.0)
+        outlier = mc > 100.0 * np.median(mc)  # a channel with 100x the median noise keeps its own
+        mean = float(np.mean(mc[~outlier]))
+        var = bound + np.where(outlier, mc, np.exp(0.1 * np.ceil(np.log(mean) / 0.1)))
+    level = np.floor(np.log(var) / 0.1 + 0.5)
     return 1.0 / (np.exp(level * 0.1) + s2)
 
 
@@ -52,13 +64,14 @@ def numpy_neg_loglike(data, theta, n, s2):
     return 0.5 * float(np.sum((data.y - model) ** 2 / var + np.log(var)))
 
 
-def numpy_chi2_at_optimum(data, optimum):
+def numpy_chi2_at_optimum(data, optimum, weights="measured"):
     """sum w (y - model)^2 over the material's pixels at a fit's reported optimum (fit.json's `optimum`: k_a, k_d,
     k_s per channel, n or None, sigma_model), in plain NumPy: the pixel sum the statistics' chi-square must equal,
-    formed without fitting.py's specular evaluation, variance quantization or model image."""
+    formed without fitting.py's specular evaluation, variance quantization or model image; weights as in
+    numpy_weights (the fit's diagnostics["weights"]["variance"])."""
     theta = np.stack([np.asarray(optimum[k], float) for k in ("k_a", "k_d", "k_s")], axis=1)
     n = optimum["n"]
     S = numpy_specular(data, n) if n is not None else np.zeros_like(data.y)
     model = theta[:, 0] * data.A + theta[:, 1] * data.D + theta[:, 2] * S
-    w = numpy_weights(data, float(optimum["sigma_model"]) ** 2)
+    w = numpy_weights(data, float(optimum["sigma_model"]) ** 2, weights)
     return float(np.sum(w * (data.y - model) ** 2))

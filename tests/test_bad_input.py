@@ -14,9 +14,9 @@ import numpy as np
 import pytest
 
 from phongval import cli, pipeline
+from phongval.cli import commands as cli_main  # the module whose names the command line calls
 from phongval.errors import InputError
 from phongval.pipeline.fit_json import FIT_JSON_SCHEMA
-from phongval.cli import commands as cli_main  # the module whose names the command line calls
 from phongval.reference import Reference, ReferenceCache, load_reference, render_reference, save_reference
 from phongval.scene import load_scene
 

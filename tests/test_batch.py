@@ -215,8 +215,8 @@ def test_sweep_series_groups_by_everything_but_the_swept_value():
 
 
 def test_sweep_plot_draws_the_intervals_and_walters_curve():
-    from phongval.plots.sweeps import plot_sweep
     from phongval.analysis import sweep_series
+    from phongval.plots.sweeps import plot_sweep
 
     rows = [_row(a, "plastic", n, n - 1, n + 2) for a, n in ((0.05, 180.0), (0.1, 48.0), (0.3, 4.5))]
     fig = plot_sweep("plastic.alpha", sweep_series(rows, ["plastic.alpha"])["plastic.alpha"])

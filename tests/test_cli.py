@@ -8,9 +8,9 @@ import sys
 import numpy as np
 import pytest
 
+from phongval.caster import render
 from phongval.imageio import read_exr, srgb_encode
 from phongval.scene import load_scene
-from phongval.caster import render
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SCENE = os.path.join(ROOT, "reference_scenes", "diffuse_sphere_point.xml")

@@ -13,14 +13,14 @@ import sys
 
 import numpy as np
 import pytest
-
 from helpers import cast, material, scene, square_plane
-from phongval.fitting import family as FAM
+
 from phongval import fitting as F
-from phongval.reference import phong_bsdf as mp
-from phongval.reference import Reference, ReferenceCache, render_reference
-from phongval.scene import PhongParams, PointLight, load_scene
 from phongval.caster import compute_basis, sample_terms
+from phongval.fitting import family as FAM
+from phongval.reference import Reference, ReferenceCache, render_reference
+from phongval.reference import phong_bsdf as mp
+from phongval.scene import PhongParams, PointLight, load_scene
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SCENES = os.path.join(ROOT, "reference_scenes")

@@ -7,16 +7,15 @@ import os
 
 import numpy as np
 import pytest
+from pixel_sums import numpy_chi2_at_optimum, numpy_profile, numpy_specular
 
 from phongval import fitting as F
+from phongval.caster import compute_basis
 from phongval.fitting import fit as fit_module
 from phongval.fitting import optimum as optimum_module
 from phongval.fitting.posterior import chain_correlations
 from phongval.reference import Reference
 from phongval.scene import PhongParams, load_scene
-from phongval.caster import compute_basis
-
-from pixel_sums import numpy_chi2_at_optimum, numpy_profile, numpy_specular
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SCENES = os.path.join(ROOT, "reference_scenes")
@@ -100,7 +99,7 @@ def assert_invariants_hold(r, data, allow=()):
     inv = r.diagnostics["invariants"]
     assert set(r.diagnostics["flags"]) <= set(allow), r.diagnostics["flags"]
     assert inv["gram_relative_error"] <= GRAM_TOL, inv
-    independent = numpy_chi2_at_optimum(data, r.params.to_dict())
+    independent = numpy_chi2_at_optimum(data, r.params.to_dict(), r.diagnostics["weights"]["variance"])
     for pixels in (inv["chi2_pixels"], independent):
         assert abs(inv["chi2_statistics"] - pixels) <= CHI2_TOL * max(pixels, 1.0) + inv["chi2_precision"], (
             pixels, inv)
@@ -159,15 +158,19 @@ def test_specular_fit_invariants_hold_for_reference_sigmas_from_1e_12_to_1(sigma
 
 def test_a_wrong_statistic_is_flagged_and_logged(monkeypatch, caplog):
     data, _ = plastic_data(30.0, 1e-3, seed=1)
-    real = F.sufficient_stats
+    real = fit_module.statistics_table
 
-    def off_by_1e_6(d):  # sum w r^2 one part in a million too large: the chi-square no longer matches the pixels
-        st = real(d)
-        fixed = st.fixed.copy()
-        fixed[..., 5] *= 1 + 1e-6
-        return dataclasses.replace(st, fixed=fixed)
+    class OffBy1e6:  # sum w r^2 one part in a million too large: the chi-square no longer matches the pixels
+        def __init__(self, table):
+            self.table = table
 
-    monkeypatch.setattr(fit_module, "sufficient_stats", off_by_1e_6)  # as fit_material calls it
+        def stats(self, name):
+            st = self.table.stats(name)
+            fixed = st.fixed.copy()
+            fixed[..., 5] *= 1 + 1e-6
+            return dataclasses.replace(st, fixed=fixed)
+
+    monkeypatch.setattr(fit_module, "statistics_table", lambda d, v: OffBy1e6(real(d, v)))  # as fit_material calls it
     with caplog.at_level("WARNING", logger="phongval.fitting"):
         r = F.fit_material(data, F.FitConfig(posterior=False))
     assert "chi2_statistics_vs_pixels" in r.diagnostics["flags"]

@@ -9,19 +9,19 @@ import sys
 
 import numpy as np
 import pytest
+from pixel_sums import numpy_neg_loglike, numpy_specular, numpy_weights
 
 from phongval import fitting as F
+from phongval.caster import compute_basis
 from phongval.errors import PhongvalError
 from phongval.reference import Reference, ReferenceCache, render_reference
 from phongval.scene import PhongParams, load_scene
-from phongval.caster import compute_basis
-
-from pixel_sums import numpy_neg_loglike, numpy_specular, numpy_weights
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SCENES = os.path.join(ROOT, "reference_scenes")
 STATS_TOL = 1e-9  # issue 4: the tabulated statistics equal the direct pixel sum to 1e-9 relative
 RECOVER_TOL = 1e-6  # issue 4: noiseless synthetic data recover the parameters to 1e-6 relative
+MITSUBA_F32 = 1e-4  # Mitsuba's float32 direct lighting on diffuse_sphere_point.xml: 4e-5..9e-5 below the closed form
 
 
 def synthetic(name, material, truth, sigma, seed=None, res=(48, 36), k=2, integrator="direct"):
@@ -71,6 +71,37 @@ def test_statistics_equal_the_direct_pixel_sum():
         np.testing.assert_allclose(th[c], ref, rtol=1e-8, atol=1e-12)
 
 
+def test_one_table_serves_every_weighting_at_the_direct_pixel_sum():
+    """fitting.table: the per-pixel sums taken once over fine bins, then merged per weighting (the Gram sums added,
+    the n-dependent ones added node by node in the log domain). Pixels of three noise levels and a footprint term
+    on a tenth of them: the measured weighting keeps ~3 levels, the unlimited one (footprint + one pooled level)
+    merges them; each weighting's -log L equals the pixel sum in plain NumPy (tests/pixel_sums.py, with that
+    weighting's variances) to STATS_TOL at n across the range."""
+    import dataclasses
+
+    from phongval.fitting.table import statistics_table
+
+    data = synthetic("roughconductor_directional.xml", "gold", GOLD, 1e-3, seed=1)
+    rng = np.random.default_rng(4)
+    var = data.var * rng.choice([1.0, 4.0, 16.0], size=data.var.shape)
+    caster = np.where(rng.random(data.var.shape[:1])[:, None] < 0.1, 3e-6, 0.0) * np.ones(3)
+    data = dataclasses.replace(data, var=var + caster, caster_var=caster)
+    unlimited = caster + np.exp(0.1 * np.ceil(np.log(np.mean(var)) / 0.1))
+    table = statistics_table(data, {"measured": data.var, "unlimited": unlimited})
+    assert len(table.levels) > len(np.unique(table.levels[:, 1]))  # the unlimited weighting merges fine bins
+    for name, lik in (("measured", data.var), ("unlimited", unlimited)):
+        prob = F.ProfileLikelihood(table.stats(name), ("A", "D", "S"), (1e-5, 1.0))
+        lp = F.LogPosterior(prob)
+        as_var = dataclasses.replace(data, var=lik)
+        for n in (0.3, 4.0, 25.0, 311.0, 7.7e3, 2e5):
+            theta = np.abs(rng.normal(0.5, 0.3, (3, 3)))
+            s2 = 10 ** rng.uniform(-8, -4)
+            x = np.concatenate([theta[:, 0], theta[:, 1], theta[:, 2], [math.log10(n), 0.5 * math.log10(s2)]])
+            tab = -lp(x[None])[0]
+            ref = direct_neg_loglike(as_var, theta, n, s2)
+            assert abs(tab - ref) <= STATS_TOL * abs(ref), (name, n, tab, ref)
+
+
 def test_noiseless_data_recover_the_parameters():
     data = synthetic("roughconductor_directional.xml", "gold", GOLD, 1e-6)
     r = F.fit_material(data, F.FitConfig(posterior=False))
@@ -84,7 +115,8 @@ def test_variable_projection_reaches_the_plain_all_parameter_optimum():
     import nlopt
 
     data = synthetic("roughplastic_sphere_spot.xml", "blue_plastic", PLASTIC, 2e-3, seed=5)
-    r = F.fit_material(data, F.FitConfig(posterior=False))
+    # measured weights: the likelihood's variance is data.var, the one direct_neg_loglike sums with
+    r = F.fit_material(data, F.FitConfig(posterior=False, weights="measured"))
     assert r.model == "D+S"
     # a plain nlopt fit of all 8 parameters (K_D, K_S per channel, log10 n, log10 sigma_model) on the pixel sums,
     # started from the BSDF-derived values, with no knowledge of the structure
@@ -163,8 +195,9 @@ def cache(tmp_path_factory):
 
 def test_diffuse_mitsuba_reference_gives_rho_over_pi(cache):
     # phongval fit's default reference (256 spp, 16 batches). Mitsuba's float32 direct lighting sits 4e-5..9e-5
-    # below the closed form on this sphere (more at grazing incidence): a systematic far below 0.5%, and below
-    # 3 sigma at this noise level (sigma(K_D) ~ 1e-6)
+    # below the closed form on this sphere (more at grazing incidence): a systematic far below 0.5%, but not below
+    # 3 sigma: with the default weights (every pixel alike, sigma(K_D) ~ 5e-6) the grazing pixels count as much
+    # as the others and K_D reads ~9e-5 low, so the 3-sigma check allows MITSUBA_F32 of the value besides
     scene = load_scene(os.path.join(SCENES, "diffuse_sphere_point.xml"))
     ref = render_reference(scene, "direct", spp=256, batches=16, cache=cache)
     data = F.material_data(scene, compute_basis(scene, supersample=4), ref, "clay", "direct")
@@ -174,7 +207,8 @@ def test_diffuse_mitsuba_reference_gives_rho_over_pi(cache):
     for c, ch in enumerate("rgb"):
         post = r.posterior[f"k_d.{ch}"]
         assert abs(post["median"] / (rho[c] / math.pi) - 1) < 0.005  # within 0.5%
-        assert abs(post["median"] - rho[c] / math.pi) < 3 * post["std"] + 1e-12  # and within 3 sigma
+        # and within 3 sigma of it, beyond Mitsuba's own float32 systematic
+        assert abs(post["median"] - rho[c] / math.pi) < 3 * post["std"] + MITSUBA_F32 * rho[c] / math.pi
     assert r.diagnostics["converged"] and r.diagnostics["ess"] >= 1000
 
 

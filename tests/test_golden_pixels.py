@@ -21,8 +21,8 @@ import xml.etree.ElementTree as ET
 import numpy as np
 import pytest
 
-from phongval.scene import PhongParams, load_scene
 from phongval.caster import render
+from phongval.scene import PhongParams, load_scene
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SCENES = os.path.join(ROOT, "reference_scenes")

@@ -12,10 +12,10 @@ import numpy as np
 import pytest
 
 from phongval import bsdf as L
+from phongval.errors import InputError
 from phongval.plots import albedo as plots_albedo
 from phongval.plots import halfdiff as plots_halfdiff
 from phongval.plots import lobes as plots_lobes
-from phongval.errors import InputError
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 ROOM = os.path.join(os.path.dirname(HERE), "reference_scenes", "plastic_and_clay_room.xml")

@@ -15,10 +15,10 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from helpers import camera, material, scene, sphere, square_plane, unit
 from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
-from helpers import camera, material, scene, sphere, square_plane, unit
 from phongval.caster import RayCaster, render, sample_terms, shade_samples, specular_power, tile_rays
 from phongval.scene import DirectionalLight, PhongParams, PointLight, SpotLight
 

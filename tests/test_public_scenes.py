@@ -27,9 +27,12 @@ SMALL = ["--resolution", "48x36", "--spp", "16", "--steps", "300"]
 # cornell_box_point.xml with direct lighting: K_D = rho / pi
 RHO = {"white": (0.885809, 0.698859, 0.666422), "green": (0.105421, 0.37798, 0.076425),
        "red": (0.570068, 0.0430135, 0.0443706)}
-# K_D tolerance: the reference's pixel jitter at 16 spp (direct lighting of delta lights is otherwise noiseless)
-# and the caster's 2 x 2 box integral; measured errors are below 1e-3 relative
+# K_D tolerance: the reference's pixel jitter at POINT_SPP (direct lighting of delta lights is otherwise noiseless)
+# and the caster's box integral. The default weights (phongval.fitting.weights, "unlimited") weigh the pixels
+# equally, not by 1 / their noise, so the brightest pixels, on the ceiling beside the light, carry the estimate:
+# measured errors 0.4-0.5% at 16 spp, at most 0.27% at 64 spp
 K_D_RTOL = 5e-3
+POINT_SPP = "64"
 CORNELL_VERTEX_TOL = 1e-6  # float32 rounding of the transforms, XML text against Python floats
 
 
@@ -61,7 +64,8 @@ def test_public_scene_validates(tmp_path, monkeypatch, capsys, name):
     path = os.path.join(PUBLIC, name)
     scene = _load(path)
     out = tmp_path / "rep"
-    rc = cli.main(["validate", path, *SMALL, "--out", str(out)])
+    small = SMALL if name != "cornell_box_point.xml" else [*SMALL[:3], POINT_SPP, *SMALL[4:]]
+    rc = cli.main(["validate", path, *small, "--out", str(out)])
     assert rc == 0, capsys.readouterr().err
     doc = json.loads((out / "fit.json").read_text())
     for m in scene.materials:  # every material is fitted, or carries the reason it is not

@@ -73,8 +73,8 @@ def test_tiling_does_not_change_the_image():
 def test_basis_reshades_to_the_lit_render(tmp_path):
     # The per-term basis (coverage, emission, diffuse, specular(n)) recombined with any Phong parameters equals
     # the lit render with those parameters: the model is linear in K_E, K_A, K_D, K_S for fixed n.
-    from phongval.scene import PhongParams
     from phongval.caster import compute_basis
+    from phongval.scene import PhongParams
 
     path = tmp_path / "mixed.xml"
     path.write_text(MIXED)

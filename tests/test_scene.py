@@ -9,8 +9,8 @@ import pytest
 
 from benchmarks.scenes import icosphere, write_ply
 from phongval._mitsuba import isolated_file_resolver
-from phongval.errors import SceneError
 from phongval.caster import camera_rays, pixel_samples
+from phongval.errors import SceneError
 from phongval.scene import DirectionalLight, PointLight, SpotLight, file_digest, load_scene, referenced_files
 
 F32 = 1e-6  # Mitsuba stores scene values in float32

@@ -16,9 +16,8 @@ import math
 
 import numpy as np
 import pytest
+from helpers import camera, cast, material, radiance, scene, sphere, spherical, square_plane, tangent_frame, unit
 
-from helpers import (camera, cast, material, radiance, scene, spherical, sphere, square_plane, tangent_frame,
-                     unit)
 from phongval.caster import RayCaster, render, sample_terms
 from phongval.scene import DirectionalLight, PointLight, SpotLight
 

@@ -10,7 +10,6 @@ import numpy as np
 import pytest
 
 from phongval import pipeline
-
 from phongval.pipeline import spp_auto
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -99,91 +98,79 @@ def test_combined_references_are_the_pooled_estimate():
     assert c.meta["spp"] == 192 and c.meta["batches"] == 16 and [p["key"] for p in c.meta["parts"]] == ["a", "b"]
 
 
-def _fit(kd: float, width: float, share: float):
+def _fit(kd: float, width: float, share: float, later=()):
     """A FitResult carrying only what the settle rule reads: the optimum (K_D green), the 68% interval of K_D
-    (width about the optimum) and the noise's share of the fit's information on K_D."""
+    (width about the optimum), the noise's share of K_D's variance and its predicted shares after 1, 2, ... more
+    doublings (`later`)."""
     from phongval.fitting import FitResult, FittedPhong
 
     post = {"k_d.g": {"ci68": [kd - width / 2, kd + width / 2]}}
     return FitResult(material="m", model="A+D", reason="", left_out={}, models={},
                      params=FittedPhong(model="A+D", k_a=0.1, k_d=kd, k_s=0.0, n=None, sigma_model=0.01),
-                     posterior=post, correlations={}, chi2={"noise_share": {"k_d.g": share}}, diagnostics={},
-                     n_pixels=100, timings={}, ambient_kind="unit")
+                     posterior=post, correlations={},
+                     chi2={"noise_share": {"k_d.g": share},
+                           "noise_share_by_doubling": [{"k_d.g": x} for x in later]},
+                     diagnostics={}, n_pixels=100, timings={}, ambient_kind="unit")
 
 
-def test_settle_rule_waits_while_the_optimum_drifts():
-    """Widths that no longer change (0.0030 -> 0.0029, a 3% move, under AUTO_WIDTH_CHANGE) settle a material only
-    when its optimum stayed within AUTO_DRIFT of its 68% width: the default scene's walls moved K_D 0.342 -> 0.345
-    -> 0.350 between doublings with widths ~0.003 (issue 16), i.e. ~1-1.7 widths per doubling, and must not stop."""
-    before = _fit(0.342, 0.0030, 0.5)
-    earlier = _fit(0.3418, 0.0031, 0.5)
-    assert spp_auto.settled(_fit(0.3425, 0.0029, 0.5), [earlier, before]).startswith("68% widths moved 3.3%")
-    assert spp_auto.settled(_fit(0.342 + 1.5 * 0.0029, 0.0029, 0.5), [earlier, before]) is None
-    # the width rule needs AUTO_DRIFT_WINDOW = 2 doublings behind it: one small move may be chance
-    assert spp_auto.settled(_fit(0.3425, 0.0029, 0.5), [before]) is None
-    # the noise-share rule (noise 5% of the information on K_D) is guarded the same way after the first doubling
-    assert spp_auto.settled(_fit(0.342, 0.0030, 0.05)).startswith("noise K_D 5%")
-    assert spp_auto.settled(_fit(0.3425, 0.0020, 0.05), [before]).startswith("noise K_D 5%")
-    assert spp_auto.settled(_fit(0.342 + 1.5 * 0.0020, 0.0020, 0.05), [before]) is None
-    assert spp_auto.settled(_fit(0.342, 0.0030, 0.11)) is None  # over AUTO_NOISE_SHARE
+def test_settle_rule_is_the_move_one_more_doubling_can_make():
+    """One more doubling renders as many new samples as all before: the optimum moves by half the difference of two
+    independent noise parts, a normal move of sd sqrt(share / 2) standard deviations and mean size sqrt(share / pi).
+    Settled when that mean is under AUTO_MOVE = 0.5 of the 68% half-width, i.e. share < pi 0.5^2 = 0.785: a share
+    of 0.78 moves it 0.498 (settled), 0.79 0.501 (not)."""
+    assert spp_auto.AUTO_MOVE == 0.5 and spp_auto.AUTO_NOISE_SHARE == pytest.approx(0.7853981634)
+    assert spp_auto.settled(_fit(0.342, 0.0100, 0.78)) == ("one more doubling moves K_D 0.5 of its 68% half-width"
+                                                           " on average (under 0.5)")
+    assert spp_auto.settled(_fit(0.342, 0.0100, 0.79)) is None
+    assert spp_auto.settled(_fit(0.342, 0.0100, 0.08)).startswith("one more doubling moves K_D 0.16 ")
 
 
-def test_drift_guard_looks_at_the_last_two_doublings():
-    """conductor_copper_directional at 320x240 (its fit.json's spp_auto.stages, when the guard looked at one
-    doubling): n 60.176, 61.326, 61.265 at 64, 128 and 256 spp with 68% widths 0.3925, 0.3949, 0.3973 and K_S's
-    noise share 11.7%. The last move is 0.061 / 0.3973 = 0.15 widths and the widths moved 0.6%, which settled it at
-    256 spp with n 61.27 where the fixed 2048-spp run reads 63.51 (the optimum moved 1.36 and 0.59 over the next two
-    doublings). The move before, 1.15 / 0.3949 = 2.9 widths, is over AUTO_DRIFT: with the window of two it is not
-    settled; with two small moves it is."""
-    assert spp_auto.AUTO_DRIFT_WINDOW == 2 and spp_auto.AUTO_DRIFT == 1.0
-    seq = [_fit(60.176, 0.3925, 0.3882), _fit(61.326, 0.3949, 0.2735)]
-    last = _fit(61.265, 0.3973, 0.1169)
-    assert spp_auto.optimum_drift(last, seq[-1]) == pytest.approx(0.061 / 0.3973, rel=1e-9)
-    assert spp_auto.optimum_drift(seq[1], seq[0]) == pytest.approx(1.15 / 0.3949, rel=1e-9)
-    assert spp_auto.settled(last, seq) is None
-    calm = [_fit(61.2, 0.3925, 0.3882), _fit(61.326, 0.3949, 0.2735)]  # moves of 0.32 and 0.15 widths
-    assert spp_auto.settled(last, calm) == ("68% widths moved 0.6% over the last doubling and the optimum at most"
-                                            " 0.32 widths over each of the last 2")
+def test_predicted_doublings_are_the_first_that_settle():
+    """A fit's own prediction of its shares after d more doublings (fitting.summary.noise_shares at 0.5 ** d):
+    the first d whose share is under AUTO_NOISE_SHARE, or whose 68% width, its noise part falling as 2^-d/2, is
+    under AUTO_PRECISION of the value; None when none of the PREDICTED_DOUBLINGS does."""
+    f = _fit(0.342, 0.0100, 0.95, later=[0.91, 0.83, 0.71, 0.55, 0.38, 0.23])
+    assert spp_auto.predicted_doublings(f) == 3
+    assert spp_auto.settled(f, 2) is None and spp_auto.settled(f, 3).startswith("one more doubling moves K_D 0.48")
+    assert spp_auto.predicted_doublings(_fit(0.342, 0.0100, 0.99, later=[0.99] * 6)) is None
+    # Phong-exact (share 1 throughout): the width falls as 2^-d/2 from 0.0016 / 0.342 = 0.47%; under 0.3% after
+    # d = 2 (0.23%; 0.33% after one)
+    assert spp_auto.predicted_doublings(_fit(0.342, 0.0016, 1.0, later=[1.0] * 6)) == 2
 
 
 def test_precision_rule_settles_a_material_known_to_a_fraction_of_its_value():
     """AUTO_PRECISION = 0.3%: a 68% width of 0.0009 on K_D 0.342 (0.26%) settles even at the first doubling with
-    the noise dominating (91% of the information); 0.0011 (0.32%) does not; and the drift guard holds it too after
-    a doubling (moved 2 widths)."""
+    the noise dominating (91% of the variance); 0.0011 (0.32%) does not."""
     assert spp_auto.AUTO_PRECISION == 0.003
     assert spp_auto.settled(_fit(0.342, 0.0009, 0.91)).endswith("under 0.3%")
     assert spp_auto.settled(_fit(0.342, 0.0011, 0.91)) is None
-    assert spp_auto.settled(_fit(0.342 + 2 * 0.0009, 0.0009, 0.91), [_fit(0.342, 0.0009, 0.91)]) is None
-    # diffuse_spot's floor (reports/diffuse_spot/fit.json, spp_auto.stages): K_D 0.15915707 at 64 spp, 0.15915348 at
-    # 128 with a 68% width of 1.79e-6, i.e. two widths but 7.5e-3 of AUTO_PRECISION * K_D (4.77e-4): the drift is
-    # measured against the larger of the two, so a move far below the asked precision does not hold the run
-    floor = _fit(0.15915348, 1.7927e-6, 0.9995)
-    assert spp_auto.optimum_drift(floor, _fit(0.15915707, 2.3237e-6, 0.9992)) == pytest.approx(3.59e-6 / (0.003 * 0.15915348))
-    assert spp_auto.settled(floor, [_fit(0.15915707, 2.3237e-6, 0.9992)]).endswith("under 0.3%")
 
 
 def test_noise_share_counts_the_pixels_that_fix_each_parameter():
-    """Four pixels, D = 1 on all, one specular sample (V.R = 0.9) on pixels 2 and 3 only; their variances v1 (0, 1)
-    and v2 (2, 3), sigma_model^2 = s2, both v's on the likelihood's variance bins (exp of a multiple of 0.1, so the
-    quantisation keeps them). By hand, with w = 1 / (v + s2): the share on K_D is sum w^2 v / sum w over all four
-    pixels, 0.5687 for these numbers; on K_S and n only pixels 2 and 3 inform, so it is v2 / (v2 + s2) = 0.9012,
-    where the pixel average would say 0.70. (conductor_copper_directional at 80x60: a small pixel-average
+    """Four pixels: D = 1 on pixels 0 and 1 only, one specular sample on pixels 2 and 3 only (1 - V.R = 0.1 and 0.2,
+    so that K_S and n are told apart); their variances v1 (0, 1) and v2 (2, 3), measured weights, sigma_model^2 =
+    s2, both v's on the likelihood's variance bins (exp of a multiple of 0.1, kept by the quantisation). The
+    sandwich is then block-diagonal and, within each block, the weights are uniform, so by hand: K_D's share is
+    v1 / (v1 + s2) = 0.5025, K_S's and n's v2 / (v2 + s2) = 0.9012 whatever their correlation, where the pixel
+    average over all four would say 0.70 for each. (conductor_copper_directional at 80x60: a small pixel-average
     share hid a noise-limited K_S and n, whose optimum at 64 spp lay 20 sd from the fixed 2048-spp one.)"""
     from phongval import fitting as F
 
     v1, v2, s2 = math.exp(-9.2), math.exp(-7.0), 1e-4
     data = F.MaterialData(material="m", pixels=np.arange(4), y=np.full((4, 3), 0.3),
-                          var=np.array([[v1] * 3, [v1] * 3, [v2] * 3, [v2] * 3]), A=np.zeros(3), D=np.ones((4, 3)),
-                          spix=np.array([2, 3]), h=np.full((2, 1), 0.1), w=np.ones((2, 1, 3)), ambient_kind="none")
+                          var=np.array([[v1] * 3, [v1] * 3, [v2] * 3, [v2] * 3]), A=np.zeros(3),
+                          D=np.array([[1.0] * 3, [1.0] * 3, [0.0] * 3, [0.0] * 3]),
+                          spix=np.array([2, 3]), h=np.array([[0.1], [0.2]]), w=np.ones((2, 1, 3)), ambient_kind="none")
     thetas = np.array([[0.0, 0.3, 0.5]] * 3)
     n = 10.0
-    shares = F.noise_shares(data, thetas, math.log10(n), s2, data.specular(n))
-    w1, w2 = 1 / (v1 + s2), 1 / (v2 + s2)
-    expected_kd = (2 * w1 ** 2 * v1 + 2 * w2 ** 2 * v2) / (2 * w1 + 2 * w2)
-    assert abs(expected_kd - 0.5687) < 1e-4 and abs(v2 / (v2 + s2) - 0.9012) < 1e-4  # the docstring's figures
-    assert shares["k_d.g"] == pytest.approx(expected_kd, rel=1e-9)
+    shares = F.noise_shares(data, thetas, math.log10(n), s2, data.specular(n), ["D", "S"])[0]
+    assert abs(v1 / (v1 + s2) - 0.5025) < 1e-4 and abs(v2 / (v2 + s2) - 0.9012) < 1e-4  # the docstring's figures
+    assert shares["k_d.g"] == pytest.approx(v1 / (v1 + s2), rel=1e-9)
     assert shares["k_s.g"] == pytest.approx(v2 / (v2 + s2), rel=1e-9)
-    assert shares["n"] == pytest.approx(v2 / (v2 + s2), rel=1e-6)  # n's derivative by a relative step
+    assert shares["n"] == pytest.approx(v2 / (v2 + s2), rel=1e-9)
+    # with the noise halved (one more doubling) in v and in the likelihood's variances alike
+    half = F.noise_shares(data, thetas, math.log10(n), s2, data.specular(n), ["D", "S"], scales=(0.5,))[0]
+    assert half["k_d.g"] == pytest.approx(v1 / 2 / (v1 / 2 + s2), rel=1e-9)  # uniform weights in a block cancel
 
 
 @pytest.mark.slow

@@ -11,12 +11,12 @@ import numpy as np
 import pytest
 
 from phongval import fitting as F
-from phongval.fitting import FittedPhong
 from phongval.analysis import Departure, angle_bins
-from phongval.plots.figure import MAX_FIGURE_WIDTH, pyplot
-from phongval.report import SPP_CAPTION, write_material_report
 from phongval.analysis.spp import EXACT_SHARE, RULE_CHARS, crossover_sentence, short_rule, spp_history
+from phongval.fitting import FittedPhong
+from phongval.plots.figure import MAX_FIGURE_WIDTH, pyplot
 from phongval.plots.spp import _draw_panel, figure_spp
+from phongval.report import SPP_CAPTION, write_material_report
 from phongval.report.spp import spp_context
 
 REL = 1e-12  # every expected number below is a few float operations on exact inputs

@@ -6,9 +6,9 @@ import os
 import subprocess
 import sys
 
+from phongval.analysis import study_time
 from phongval.reference import ReferenceCache
 from phongval.scene import load_scene
-from phongval.analysis import study_time
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SLOPE_TOL = 0.3  # the MSE of unbiased Monte Carlo falls as 1/spp: slope -1, up to the scatter of 6 short renders

@@ -20,9 +20,9 @@ import pytest
 from phongval import pipeline
 from phongval.caster import RayCaster, compute_basis
 from phongval.reference import Reference, render_reference
+from phongval.reference.textures import TextureEvaluator, find_textures, texture_evaluator
 from phongval.regress import z_test
 from phongval.scene import load_scene
-from phongval.reference.textures import TextureEvaluator, find_textures, texture_evaluator
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SCENES = os.path.join(ROOT, "reference_scenes")

@@ -11,6 +11,7 @@ from ..batch.survey import SurveyOptions
 from ..caster.shading import RENDER_MODES
 from ..data import DEFAULT_SCENE
 from ..errors import InputError
+from ..fitting.weights import WEIGHTS
 from ..pipeline.options import (
     AUTO_START_SPP,
     QUICK_BATCHES,
@@ -138,10 +139,11 @@ def validate_config(args) -> ValidateConfig:
         scene=scene_options(args), reference=reference_options(args),
         caster=CasterOptions(supersample=args.supersample, max_supersample=args.max_supersample),
         fit=FitOptions(walkers=args.walkers, steps=args.steps, posterior=not args.no_posterior,
-                       material=args.material),
+                       material=args.material, weights=args.weights),
         report=ReportOptions(split=getattr(args, "split", False), force=getattr(args, "force", False),
                              transport_fit=getattr(args, "transport_fit", False),
-                             transport_spp=getattr(args, "transport_spp", ReportOptions.transport_spp)))
+                             transport_spp=getattr(args, "transport_spp", ReportOptions.transport_spp),
+                             full=getattr(args, "full", False)))
 
 
 def _add_fit_options(p: argparse.ArgumentParser) -> None:
@@ -157,6 +159,10 @@ def _add_fit_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--max-supersample", type=int, choices=(3, 9, 27, 81), default=CasterOptions.max_supersample,
                    metavar="K", help=f"cap of --supersample auto (default {CasterOptions.max_supersample})")
     p.add_argument("--no-posterior", action="store_true", help="optimum and model choice only")
+    p.add_argument("--weights", choices=WEIGHTS, default=FitOptions.weights,
+                   help=f"what the fit weights each pixel by (default {FitOptions.weights}: the variance at unlimited "
+                        "samples, which does not move with spp; measured: each pixel's own measured variance; model: "
+                        "the measured ones regressed on a first fit)")
 
 
 def _add_render(sub) -> None:
@@ -204,6 +210,10 @@ def _add_validate(sub) -> None:
                    help="samples per pixel of each render of --transport-fit (default %(default)s)")
     v.add_argument("--force", action="store_true",
                    help="redo the work even when the report folder holds the results of the same inputs")
+    v.add_argument("--full", action="store_true",
+                   help="every analysis and figure for every material (by default a material Phong reproduces "
+                        "within the noise gets the short page, without the model family, the BSDF-space view, the "
+                        "residuals by angle, the corner plot and error against run time)")
     _add_fit_options(v)
     _add_reference_options(v, spp=ReferenceOptions.min_spp, batches=ReferenceOptions.batches, scene_spp=True)
     _add_scene_options(v)

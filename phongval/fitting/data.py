@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numba as nb
 import numpy as np
@@ -16,8 +16,15 @@ from .model import FULL_MODEL_PARAMETERS, MIN_PIXELS
 # ---------------------------------------------------------------------------------------------------- data
 @dataclass(frozen=True)
 class MaterialData:
-    """The fit's data for one material. y, var (P, 3); A (3,) ambient basis per channel; D (P, 3); the specular
-    samples: spix (S,) index into the P pixels, h (S, n_l) = 1 - V.R, w (S, n_l, 3) = I_L v / (samples of the pixel)."""
+    """The fit's data for one material. y (P, 3); var (P, 3) the noise of each pixel: the reference's as its
+    batches measure it, with its floors and the caster's footprint error (material_variance); A (3,) ambient
+    basis per channel; D (P, 3); the specular samples: spix (S,) index into the P pixels, h (S, n_l) = 1 - V.R,
+    w (S, n_l, 3) = I_L v / (samples of the pixel). caster_var (P, 3): the caster's footprint error alone (the part
+    of var that does not fall with the reference's samples; None: 0). caster_bound (P, 3): a bound on the caster's
+    quadrature error at every pixel, not only where an edge crosses it: the integrand's spread over the pixel / its
+    caster samples (noise.footprint_variance without its edge gate; None: caster_var). weight_var (P, 3): the likelihood's variance
+    of each pixel before sigma_model, where FitConfig.weights makes it other than var (phongval.fitting.weights;
+    None: var); `lik_var` is the one the likelihood uses."""
     material: str
     pixels: np.ndarray
     y: np.ndarray
@@ -32,13 +39,47 @@ class MaterialData:
     samples: np.ndarray | None = None  # (P,) camera samples per pixel
     start: np.ndarray | None = None  # (3, 3) float64 [channel, K_A K_D K_S]: the BSDF-derived starting values
     n_start: float = 1.0  # the BSDF-derived starting shininess
-    footprint: np.ndarray | None = None  # (P, 3) the part of var that shadow edges inside pixels add (material_variance)
+    footprint: np.ndarray | None = None  # (P, 3) the part of var shadow edges inside pixels add (material_variance)
+    caster_var: np.ndarray | None = None  # (P, 3); None: 0
+    caster_bound: np.ndarray | None = None  # (P, 3); None: caster_var
+    weight_var: np.ndarray | None = None  # (P, 3); None: var
     h_half: np.ndarray | None = None  # (S, n_l) float32 1 - N.H of the specular samples (the model family's Blinn)
     v_dot_h: np.ndarray | None = None  # (S, n_l) float32 V.H (the model family's Schlick); None without half vectors
+
+    def __post_init__(self):
+        if self.caster_var is None:
+            object.__setattr__(self, "caster_var", np.zeros_like(self.var))
+        if self.caster_bound is None:
+            object.__setattr__(self, "caster_bound", self.caster_var)
+
+    def every(self, step: int) -> "MaterialData":
+        """The same material on every `step`-th of its pixels (in their order) and their specular samples: what
+        --spp auto's checkpoints fit (phongval.pipeline.spp_auto). step 1: self."""
+        if step <= 1:
+            return self
+        keep = np.arange(0, self.n_pixels, step)
+        lut = np.full(self.n_pixels, -1, np.int64)
+        lut[keep] = np.arange(len(keep))
+        s = lut[self.spix] >= 0
+        per_pixel = {k: getattr(self, k)[keep] for k in ("pixels", "y", "var", "D", "samples", "footprint",
+                                                        "caster_var", "caster_bound", "weight_var") if getattr(self, k) is not None}
+        per_sample = {k: np.ascontiguousarray(getattr(self, k)[s]) for k in ("h", "w", "h_half", "v_dot_h")
+                      if getattr(self, k) is not None}
+        return replace(self, spix=lut[self.spix][s], **per_pixel, **per_sample)
 
     @property
     def n_pixels(self) -> int:
         return len(self.pixels)
+
+    @property
+    def lik_var(self) -> np.ndarray:
+        """(P, 3) the likelihood's variance of each pixel before sigma_model: weight_var, else var."""
+        return self.var if self.weight_var is None else self.weight_var
+
+    @property
+    def mc_var(self) -> np.ndarray:
+        """(P, 3) the reference's Monte Carlo noise per pixel (var less the caster's footprint error)."""
+        return np.maximum(self.var - self.caster_var, 0.0)
 
     @property
     def log_cos(self) -> np.ndarray:
@@ -66,17 +107,23 @@ def _accumulate_specular(spix, logc, w, n, out):
                     out[p, c] += f * w[s, li, c]
 
 
+def _footprint(basis, reference, m: int, k_d, flat: np.ndarray, every_pixel: bool = False):
+    """(caster, floor) of noise.footprint_variance at pixels `flat` of material index m, or None without the
+    basis terms it needs; every_pixel: without the edge gate (light_set_varies taken True everywhere)."""
+    if basis.diffuse_sq is None or basis.light_set_varies is None:
+        return None
+    varies = basis.light_set_varies.reshape(-1)[flat]
+    return footprint_variance(k_d, basis.diffuse[m].reshape(-1, 3)[flat], basis.diffuse_sq[m].reshape(-1, 3)[flat],
+                              basis.samples.reshape(-1)[flat], np.ones_like(varies) if every_pixel else varies,
+                              reference.meta.get("spp"))
+
+
 def material_variance(basis, reference, m: int, k_d, flat: np.ndarray) -> np.ndarray:
-    """(P, 3) the variance the fit assumes at pixels `flat` (flattened indices) of material index m: the
-    reference's noise (noise.noise_variance) with the footprint terms of shadow and terminator edges inside a pixel
+    """(P, 3) the reference's noise at pixels `flat` (flattened indices) of material index m: as its batches
+    measure it (noise.noise_variance) with the footprint terms of shadow and terminator edges inside a pixel
     (noise.footprint_variance), weighted by k_d (the BSDF-derived K_D)."""
     mean = reference.mean.reshape(-1, 3)[flat]
-    footprint = None
-    if basis.diffuse_sq is not None and basis.light_set_varies is not None:
-        footprint = footprint_variance(k_d, basis.diffuse[m].reshape(-1, 3)[flat],
-                                       basis.diffuse_sq[m].reshape(-1, 3)[flat], basis.samples.reshape(-1)[flat],
-                                       basis.light_set_varies.reshape(-1)[flat], reference.meta.get("spp"))
-    return noise_variance(mean, reference.variance.reshape(-1, 3)[flat], footprint)
+    return noise_variance(mean, reference.variance.reshape(-1, 3)[flat], _footprint(basis, reference, m, k_d, flat))
 
 
 def material_data(scene, basis, reference, material: str, integrator: str, exclude: np.ndarray | None = None
@@ -108,8 +155,13 @@ def material_data(scene, basis, reference, material: str, integrator: str, exclu
                             f"expected at least {MIN_PIXELS} pixels, more values than the {FULL_MODEL_PARAMETERS} "
                             f"parameters of the full model A+D+S; render it larger (--resolution)")
     y = reference.mean.reshape(-1, 3)[flat] - mat.phong.k_e * basis.emission[m].reshape(-1)[flat, None]
-    var = material_variance(basis, reference, m, mat.phong.k_d, flat)
-    footprint = var - noise_variance(reference.mean.reshape(-1, 3)[flat], reference.variance.reshape(-1, 3)[flat])
+    mean, measured = reference.mean.reshape(-1, 3)[flat], reference.variance.reshape(-1, 3)[flat]
+    fp = _footprint(basis, reference, m, mat.phong.k_d, flat)
+    var = noise_variance(mean, measured, fp)  # = material_variance
+    footprint = var - noise_variance(mean, measured)
+    caster_var = fp[0] if fp is not None else np.zeros_like(var)
+    bound = _footprint(basis, reference, m, mat.phong.k_d, flat, every_pixel=True)
+    caster_bound = np.maximum(bound[0], caster_var) if bound is not None else caster_var
     if np.any(basis.ambient > 0):
         A, kind = np.asarray(basis.ambient, float), "I_AL"
     elif integrator == "path":
@@ -126,7 +178,9 @@ def material_data(scene, basis, reference, material: str, integrator: str, exclu
     start = np.stack([mat.phong.k_a, mat.phong.k_d, mat.phong.k_s], 1).astype(np.float64)
     return MaterialData(n_bsdf=float(mat.phong.shininess) if glossy else None, samples=nsamp, start=start,
                         n_start=float(mat.phong.shininess),
-                        material=material, pixels=flat, y=y, var=var, footprint=footprint, A=A, D=D,
+                        material=material, pixels=flat, y=y, var=var, footprint=footprint, caster_var=caster_var,
+                        caster_bound=caster_bound,
+                        A=A, D=D,
                         spix=lut[pix][keep],
                         h=np.ascontiguousarray(h[keep]),
                         w=np.ascontiguousarray(w[keep]), ambient_kind=kind,

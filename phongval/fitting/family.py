@@ -107,7 +107,7 @@ def grazing_residual(data: MaterialData, model: np.ndarray, theta_o: np.ndarray)
     """The residual y - model over all the fitted pixels and over those with theta_o > GRAZING_DEG (theta_o (P,)
     degrees): relative RMS sqrt(sum r^2 / sum y^2), RMS in noise sigma, pixel count (None where no pixel)."""
     r = data.y - model
-    sig2 = quantize_variance(data.var)
+    sig2 = quantize_variance(data.var)  # in the reference's noise, whatever the fit's weights
 
     def summary(sel):
         n = int(np.count_nonzero(sel))

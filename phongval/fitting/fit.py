@@ -6,17 +6,20 @@ import logging
 import time
 from dataclasses import dataclass, field, replace
 
+import numpy as np
+
 from .. import clock
 from ..errors import PhongvalError
 from .config import FitConfig
-from .data import MaterialData
+from .data import MaterialData, model_image
 from .invariants import check_invariants
 from .params import FittedPhong
 from .posterior import sample_posterior
 from .selection import available_terms, choose_model, fit_models, sigma_bounds
-from .statistics import sufficient_stats
+from .statistics import quantize_variance
 from .summary import fit_notes, optimum_summary
-from .weights import model_weighted
+from .table import statistics_table
+from .weights import weighted
 
 log = logging.getLogger(__name__)
 
@@ -50,36 +53,55 @@ class FitResult:
 
 
 def fit_material(data: MaterialData, config: FitConfig = FitConfig(), progress=None) -> FitResult:
-    """Optimum, model choice and posterior of the Phong parameters of one material (config.weights "model": with
-    the variances `model_weighted` predicts)."""
+    """Optimum, model choice and posterior of the Phong parameters of one material.
+
+    The pixels are weighted as config.weights says (phongval.fitting.weights: by default with the variance at
+    unlimited samples, an estimand that does not move with spp) and the intervals scaled to the spread the pixels'
+    own noise gives the estimate (fitting.sandwich). Which terms the data support (model choice, by BIC) and
+    whether the chosen model reproduces the pixels within their noise at all (reduced_chi2_noise_only) are decided
+    with every pixel weighted by its own measured noise, the likelihood the noise really has: weights that pool it
+    treat a Phong-exact material's few noisy pixels like its exact ones, and a Mitsuba rounding pattern 5e-5 of the
+    signal or a sphere's noisy rim then reads as a departure (`_selection`). One table of statistics serves both
+    (fitting.table): the per-pixel sums are taken once."""
     t0 = time.perf_counter()
-    weights = {"variance": "measured"}
-    if config.weights == "model":
-        data, weights = model_weighted(data, config)
+    data, weights = weighted(data, config)
+    select = "measured" if config.weights != "model" else "model"
+    variances = {config.weights: data.lik_var, select: data.var}
     with clock.stage("statistics"):
-        stats = sufficient_stats(data)
+        table = statistics_table(data, variances)
+        stats = table.stats(config.weights)
     t_stats = time.perf_counter() - t0
     s_bounds = sigma_bounds(data)
-    with clock.stage("model choice"):
-        available, left_out = available_terms(data, stats, s_bounds)
     t1 = time.perf_counter()
+    sel_data = data if select == config.weights else replace(data, weight_var=None)
+    sel_stats = table.stats(select)
+    with clock.stage("model choice"):
+        available, left_out = available_terms(sel_data, sel_stats, s_bounds)
     with clock.stage("optimum"):
-        models = fit_models(data, stats, available, s_bounds, config)
+        models = fit_models(sel_data, sel_stats, available, s_bounds, config)
     with clock.stage("model choice"):
         choice, reason, left_out = choose_model(models, available, left_out)
-    best = models[choice]
+    if select == config.weights:
+        best = models[choice]
+    else:
+        reason += " (the pixels weighted by their measured noise)"
+        with clock.stage("optimum"):
+            best = fit_models(data, stats, available, s_bounds, config, only=choice)[choice]
     t_opt = time.perf_counter() - t1
     optimum, figures, at_bound, pixels = optimum_summary(data, best, best["problem"].v_hi)
     best["chi2"] = figures["chi2"]
+    if select != config.weights:
+        figures.update(_selection(sel_data, models[choice], figures["dof"]))
     t2 = time.perf_counter()
-    invariants, flags = check_invariants(data, models, choice, pixels)
+    invariants, flags = check_invariants(data, {**models, choice: best}, choice, pixels)
     t_inv = time.perf_counter() - t2
     posterior, correlations, diagnostics = {}, {}, {"posterior": "not run"}
     t3 = time.perf_counter()
     if config.posterior:
         with clock.stage("posterior"):
             posterior, correlations, diagnostics = sample_posterior(best["problem"], best["thetas"], best["u"],
-                                                                     best["v"], config, progress)
+                                                                     best["v"], config, progress,
+                                                                     figures.get("interval_factor"))
         flags.update(diagnostics.pop("flags"))
     t_post = time.perf_counter() - t3
     diagnostics.update(fit_notes(data, best, at_bound, pixels))
@@ -96,7 +118,23 @@ def fit_material(data: MaterialData, config: FitConfig = FitConfig(), progress=N
         n_pixels=data.n_pixels, ambient_kind=data.ambient_kind, profile=best["problem"],
         point=(best["thetas"], best["u"], best["v"]),
         timings={"statistics_s": t_stats, "optimum_s": t_opt, "invariants_s": t_inv, "posterior_s": t_post,
-                 "evaluations": sum(models[m]["evals"] for m in models)})
+                 "evaluations": sum(models[m]["evals"] for m in models) + (best["evals"] if best is not models[choice]
+                                                                           else 0)})
+
+
+def _selection(data: MaterialData, model: dict, dof: int) -> dict:
+    """The chosen model with every pixel weighted by its own measured noise (data: var is the likelihood's):
+    its noise-only chi-square, which is the material's reduced_chi2_noise_only (can Phong reproduce the pixels
+    within their noise at all?), and its optimum. The fit's own optimum, with the pooled weights, leaves residuals
+    far above an exact pixel's noise where the noise is very uneven, which say nothing about Phong:
+    conductor_copper_directional's Phong-exact floor (a few noisy pixels among exact ones) read 1765 there, 0.008
+    here; it is kept as reduced_chi2_noise_only_at_optimum."""
+    _, _, image = model_image(data, model["thetas"], 10.0 ** model["u"] if "S" in model["terms"] else None)
+    chi2 = float(np.sum((data.y - image) ** 2 / quantize_variance(data.var)))
+    return {"reduced_chi2_noise_only": chi2 / dof, "chi2_noise_only": chi2,
+            "selection": {"weights": "measured", "n": 10.0 ** model["u"] if "S" in model["terms"] else None,
+                          "k_d": model["thetas"][:, 1].tolist(), "sigma_model": 10.0 ** model["v"],
+                          "bic": model["bic"]}}
 
 
 def with_posterior(result: FitResult, config: FitConfig, progress=None) -> FitResult:
@@ -110,7 +148,8 @@ def with_posterior(result: FitResult, config: FitConfig, progress=None) -> FitRe
     t = time.perf_counter()
     thetas, u, v = result.point
     with clock.stage("posterior"):
-        posterior, correlations, diagnostics = sample_posterior(result.profile, thetas, u, v, config, progress)
+        posterior, correlations, diagnostics = sample_posterior(result.profile, thetas, u, v, config, progress,
+                                                                 result.chi2.get("interval_factor"))
     flags = {**result.diagnostics.get("flags", {}), **diagnostics.pop("flags")}
     for name, msg in flags.items():
         if name not in result.diagnostics.get("flags", {}):

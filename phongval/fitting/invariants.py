@@ -53,7 +53,7 @@ def _gram_check(data: MaterialData, best: dict, S: np.ndarray | None) -> tuple[f
     assemble_gram(float(u), s2, *st.kernel_args(), S is not None, spec, G, g, yy, lsc)
     if S is None:
         return 0.0, 0.0, float(yy.sum())
-    w = 1.0 / (quantize_variance(data.var) + s2)
+    w = 1.0 / (quantize_variance(data.lik_var) + s2)
     A = np.broadcast_to(data.A, data.y.shape)
     r0 = data.y - st.theta0[:, 0] * A - st.theta0[:, 1] * data.D
     Ss = S * np.exp(-lsc)  # the statistics' scaled S column

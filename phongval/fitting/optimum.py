@@ -158,6 +158,20 @@ def profile_optimum(problem: ProfileLikelihood, config: FitConfig, u_fixed: floa
         stages.append(_run_stage(loc, x0, f"polish {i + 1} LN_BOBYQA", (1, 2, 3, 4)))
         if len(seen) > first and min(seen[first:], key=lambda t: t[0])[0] < best[0]:
             best, best_stage = min(seen[first:], key=lambda t: t[0]), len(stages) - 1
+    if stages[best_stage]["result"] == "MAXEVAL_REACHED" and best_stage > 0:
+        # the polish that gave the optimum ran to its cap: BOBYQA's quadratic model can stall in a valley many
+        # decades steeper in n than in sigma_model (a noiseless image); one fresh polish from its best point
+        # restarts the model, and the optimum is that polish's when it converges
+        loc = box(nlopt.opt(nlopt.LN_BOBYQA, dims))
+        loc.set_xtol_abs(1e-10)
+        loc.set_ftol_abs(1e-12)
+        loc.set_maxeval(POLISH_EVALS)
+        first = len(seen)
+        stages.append(_run_stage(loc, list(best[1]), "restart LN_BOBYQA", (1, 2, 3, 4)))
+        if stages[-1]["ok"]:
+            if len(seen) > first and min(seen[first:], key=lambda t: t[0])[0] <= best[0]:
+                best = min(seen[first:], key=lambda t: t[0])
+            best_stage = len(stages) - 1
     # an nlopt failure anywhere is a flag; a polish stopped at its cap only when the optimum is its point (another
     # polish that converged to a better point makes it harmless), and the global stage only if it failed
     failures += [f"{s['stage']}: {s['result']}" for i, s in enumerate(stages)

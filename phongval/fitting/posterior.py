@@ -87,16 +87,96 @@ def _parameter_names(prob: ProfileLikelihood) -> list[str]:
     return names + (["log10_n"] if prob.has_S else []) + ["log10_sigma_model"]
 
 
+PROPOSAL_DOF = 5  # degrees of freedom of the independence proposal's Student t (heavier tails than the posterior)
+PROPOSAL_SCALE = 1.2  # ... and its scale over the Laplace approximation's
+
+
+class LaplaceProposal:
+    """An independence proposal for emcee's MHMove: a multivariate Student t (PROPOSAL_DOF) centred on the optimum,
+    its scale PROPOSAL_SCALE times the Laplace approximation's covariance. Where the posterior is close to that
+    Gaussian (the usual case: many pixels, a few parameters) a walker's proposals are nearly independent draws of
+    it, accepted at a high rate, so its autocorrelation time is a few steps where the differential-evolution move's
+    is ~ 4 ndim; the t's heavier tails keep the ratio of target over proposal bounded where the posterior is wider.
+    Metropolis-Hastings with the ratio ln g(x) - ln g(x') keeps the posterior exact whatever g is.
+
+    block: the coordinates it draws (None: all); the others keep their values, a Metropolis-within-Gibbs update
+    of the block with the t's marginal over it (exact for the same reason). sample_posterior leaves sigma_model out
+    where its optimum lies at the prior floor: there its posterior is one-sided, far from the Gaussian, and drawing
+    it too had most proposals rejected (a Phong-exact synthetic plastic: tau 55-109 steps against 26-66 with the
+    differential-evolution move alone)."""
+
+    def __init__(self, mean: np.ndarray, cov: np.ndarray, block: np.ndarray | None = None):
+        mean, cov = np.asarray(mean, float), np.asarray(cov, float)
+        self.block = np.arange(len(mean)) if block is None else np.asarray(block, np.int64)
+        self.mean = mean[self.block]
+        self.L = np.linalg.cholesky(PROPOSAL_SCALE ** 2 * cov[np.ix_(self.block, self.block)])
+
+    def log_density(self, x: np.ndarray) -> np.ndarray:
+        """ln g(x) up to a constant, for rows x (K, ndim) (of the block's coordinates)."""
+        y = np.linalg.solve(self.L, (x[:, self.block] - self.mean).T)
+        return -0.5 * (PROPOSAL_DOF + len(self.mean)) * np.log1p(np.sum(y * y, axis=0) / PROPOSAL_DOF)
+
+    def __call__(self, coords: np.ndarray, random) -> tuple[np.ndarray, np.ndarray]:
+        k, d = coords.shape[0], len(self.block)
+        z = random.randn(k, d) @ self.L.T
+        g = random.chisquare(PROPOSAL_DOF, k)
+        x = coords.copy()
+        x[:, self.block] = self.mean + z * np.sqrt(PROPOSAL_DOF / g)[:, None]
+        return x, self.log_density(coords) - self.log_density(x)
+
+
+FLOOR_SDS = 2.0  # sigma_model's optimum within this many Laplace sd of its prior floor: left out of the proposal
+
+
+def _proposal_block(x0: np.ndarray, cov: np.ndarray, prob: ProfileLikelihood) -> np.ndarray | None:
+    """The coordinates LaplaceProposal draws: all, or all but log10 sigma_model (the last) at its prior floor."""
+    if x0[-1] - prob.v_lo < FLOOR_SDS * math.sqrt(max(float(cov[-1, -1]), 0.0)):
+        return np.arange(len(x0) - 1)
+    return None
+
+
+FLOOR_WALK_SD = 0.5  # decades: at its floor (selection.SIGMA_MODEL_FLOOR, 1e-2 of the noise) sigma_model's posterior
+# is nearly flat up to ~the noise, two decades, where the Laplace curvature says little
+
+
+class FloorWalk:
+    """A random-walk proposal for emcee's MHMove on log10 sigma_model alone (the last coordinate), of the Laplace
+    approximation's sd or FLOOR_WALK_SD if larger: where sigma_model's optimum lies at its prior floor the block LaplaceProposal leaves it to
+    this move and to differential evolution. Symmetric: the Metropolis ratio needs no correction."""
+
+    def __init__(self, sd: float):
+        self.sd = sd
+
+    def __call__(self, coords: np.ndarray, random) -> tuple[np.ndarray, np.ndarray]:
+        x = coords.copy()
+        x[:, -1] += self.sd * random.randn(len(x))
+        return x, np.zeros(len(x))
+
+
+def _laplace_moves(emcee, x0: np.ndarray, cov: np.ndarray | None, prob: ProfileLikelihood) -> list:
+    """emcee's moves of FitConfig.moves "de+laplace": half differential evolution, half LaplaceProposal; with
+    sigma_model at its floor a quarter each of the block proposal and FloorWalk. DE alone where the Laplace
+    approximation is not defined."""
+    if not _ball_usable(cov, x0):
+        return [(emcee.moves.DEMove(), 1.0)]
+    block = _proposal_block(x0, cov, prob)
+    if block is None:
+        return [(emcee.moves.DEMove(), 0.5), (emcee.moves.MHMove(LaplaceProposal(x0, cov)), 0.5)]
+    sd = max(math.sqrt(max(float(cov[-1, -1]), 0.0)), FLOOR_WALK_SD)
+    return [(emcee.moves.DEMove(), 0.5), (emcee.moves.MHMove(LaplaceProposal(x0, cov, block)), 0.25),
+            (emcee.moves.MHMove(FloorWalk(sd)), 0.25)]
+
+
 def _walker_start(lp: LogPosterior, x0: np.ndarray, prob: ProfileLikelihood, nw: int,
-                  rng: np.random.Generator) -> np.ndarray:
-    """(nw, ndim) starting walkers: the Laplace ball around the optimum x0, unless some direction is nearly flat (a
-    huge variance): then a diagonal ball with each spread capped at half the parameter's size, so no walker starts
-    far out where proposals could overflow; reflected into the prior box."""
+                  rng: np.random.Generator, cov: np.ndarray | None) -> np.ndarray:
+    """(nw, ndim) starting walkers: the Laplace ball (covariance cov, None where it is not defined) around the
+    optimum x0, unless some direction is nearly flat (a huge variance): then a diagonal ball with each spread capped
+    at half the parameter's size, so no walker starts far out where proposals could overflow; reflected into the
+    prior box."""
     ndim = len(x0)
-    cov = _laplace_covariance(lp, x0, prob)
     cap = 0.5 * (np.abs(x0) + 1e-6)
     sd = np.sqrt(np.diag(cov)) if cov is not None else np.full(ndim, np.inf)
-    if cov is not None and np.all(np.isfinite(sd)) and np.all(sd <= cap):
+    if _ball_usable(cov, x0):
         start = rng.multivariate_normal(x0, cov, size=nw)
     else:
         sd = np.where(np.isfinite(sd), np.minimum(sd, cap), 1e-3 * cap)
@@ -113,6 +193,14 @@ def _walker_start(lp: LogPosterior, x0: np.ndarray, prob: ProfileLikelihood, nw:
     if np.any(tiny):
         start[:, tiny] = np.abs(x0[tiny] + 1e-6 * (np.abs(x0[tiny]) + 1e-9) * rng.standard_normal((nw, tiny.sum())))
     return start
+
+
+def _ball_usable(cov: np.ndarray | None, x0: np.ndarray) -> bool:
+    """The Laplace covariance is defined and no spread exceeds half its parameter's size (no nearly flat direction)."""
+    if cov is None:
+        return False
+    sd = np.sqrt(np.diag(cov))
+    return bool(np.all(np.isfinite(sd)) and np.all(sd <= 0.5 * (np.abs(x0) + 1e-6)))
 
 
 RHAT_MAX = 1.01  # the usual bar on rank-normalised split R-hat (Vehtari et al. 2021)
@@ -170,20 +258,27 @@ def _run_chain(sampler, start: np.ndarray, config: FitConfig, progress) -> tuple
     return steps, converged, tau
 
 
-def _arviz_diagnostics(chain: np.ndarray, names: list[str], thin: int, ess: bool = True) -> dict:
-    """Rank-normalised split R-hat (max of bulk and folded) and bulk and tail ESS from ArviZ, per parameter, of the
-    chain (draws, walkers, ndim) thinned by `thin` (a fraction of tau: ArviZ's cost is per draw; the ESS of a
-    chain thinned below tau is that of the whole chain). The walkers are ArviZ's chains."""
-    import arviz as az  # ArviZ pulls in xarray and pandas (seconds to import): only the posterior needs it
+ESS_TAIL_PROB = (0.05, 0.95)  # the quantiles of ArviZ's tail ESS (its default)
 
-    x = np.ascontiguousarray(np.transpose(chain[::thin], (1, 0, 2)))  # (chain, draw, ndim)
-    out = {}
+
+def _arviz_diagnostics(chain: np.ndarray, names: list[str], thin: int, ess: bool = True) -> dict:
+    """Rank-normalised split R-hat (max of bulk and folded) and bulk and tail ESS from ArviZ (arviz-stats, the
+    array-level statistics of ArviZ 1.x), per parameter, of the chain (draws, walkers, ndim) thinned by `thin` (a
+    fraction of tau: the cost is per draw; the ESS of a chain thinned below tau is that of the whole chain). The
+    walkers are ArviZ's chains."""
+    from arviz_stats.base import array_stats  # imported where used, like emcee (0.07 s)
+
+    x = np.ascontiguousarray(np.transpose(chain[::thin], (2, 1, 0)))  # (ndim, chain, draw)
     with np.errstate(invalid="ignore", divide="ignore"):
-        for i, name in enumerate(names):
-            xi = x[:, :, i]
-            out[name] = {"rhat": float(az.rhat(xi, method="rank"))}
-            if ess:
-                out[name].update(ess_bulk=float(az.ess(xi, method="bulk")), ess_tail=float(az.ess(xi, method="tail")))
+        rhat = np.atleast_1d(array_stats.rhat(x, chain_axis=-2, draw_axis=-1, method="rank"))
+        if ess:
+            bulk = np.atleast_1d(array_stats.ess(x, chain_axis=-2, draw_axis=-1, method="bulk"))
+            tail = np.atleast_1d(array_stats.ess(x, chain_axis=-2, draw_axis=-1, method="tail", prob=ESS_TAIL_PROB))
+    out = {}
+    for i, name in enumerate(names):
+        out[name] = {"rhat": float(rhat[i])}
+        if ess:
+            out[name].update(ess_bulk=float(bulk[i]), ess_tail=float(tail[i]))
     return out
 
 
@@ -213,7 +308,7 @@ def _chain_diagnostics(sampler, steps: int, converged: bool, tau: np.ndarray, na
                    "rhat_max": finite_or_none(rhat), "rhat_below_1.01": bool(rhat < RHAT_MAX),
                    "per_parameter": {n_: {k: finite_or_none(v) for k, v in p.items()} for n_, p in per.items()},
                    "estimators": "tau: emcee get_autocorr_time; R-hat (rank, split, bulk and folded) and ESS (bulk, "
-                                 "tail; minimum over the parameters): ArviZ " + _arviz_version(),
+                                 "tail; minimum over the parameters): ArviZ, " + _arviz_version(),
                    "criterion": f"chain longer than 50 autocorrelation times (emcee get_autocorr_time(tol=50)) and "
                                 f"every R-hat below {RHAT_MAX} (ArviZ)",
                    "reason": "" if converged else (f"cap of {config.max_steps} steps reached before 50 tau "
@@ -223,9 +318,9 @@ def _chain_diagnostics(sampler, steps: int, converged: bool, tau: np.ndarray, na
 
 
 def _arviz_version() -> str:
-    import arviz as az  # see _arviz_diagnostics
+    from importlib.metadata import version
 
-    return az.__version__
+    return "arviz-stats " + version("arviz-stats")
 
 
 def _posterior_summary(flat: np.ndarray, names: list[str]) -> dict:
@@ -268,8 +363,24 @@ def chain_correlations(flat: np.ndarray, names: list[str], tmax: float | None) -
             "samples_thinned": [[float(f"{v:.6g}") for v in row] for row in kept]}, flags
 
 
-def sample_posterior(prob: ProfileLikelihood, thetas: np.ndarray, u: float, v: float, config: FitConfig, progress):
-    """(posterior summary, correlations, diagnostics with their 'flags') from emcee started around the optimum."""
+def widen(flat: np.ndarray, names: list[str], factors: dict | None) -> np.ndarray:
+    """The draws flat (draws, ndim) with each parameter's spread about its median scaled by sqrt(factor), its
+    interval factor (fitting.sandwich: the estimate's variance over the one the likelihood states; sigma_model has
+    none and is kept)."""
+    if not factors:
+        return flat
+    scale = np.array([math.sqrt(factors.get(n, 1.0)) for n in names])
+    if np.all(scale == 1.0):
+        return flat
+    med = np.median(flat, axis=0)
+    return med + (flat - med) * scale
+
+
+def sample_posterior(prob: ProfileLikelihood, thetas: np.ndarray, u: float, v: float, config: FitConfig, progress,
+                     factors: dict | None = None):
+    """(posterior summary, correlations, diagnostics with their 'flags') from emcee started around the optimum;
+    factors: the interval factors the draws are scaled by (`widen`), their square roots recorded in the
+    diagnostics."""
     import emcee  # see _run_chain
 
     lp = LogPosterior(prob)
@@ -278,17 +389,21 @@ def sample_posterior(prob: ProfileLikelihood, thetas: np.ndarray, u: float, v: f
                         + [np.array([v])])
     ndim = len(x0)
     nw = max(config.walkers, 2 * ndim + 2)
-    start = _walker_start(lp, x0, prob, nw, np.random.default_rng(config.seed))
+    cov = _laplace_covariance(lp, x0, prob)
+    start = _walker_start(lp, x0, prob, nw, np.random.default_rng(config.seed), cov)
     # differential-evolution moves: on an 8-parameter rough-plastic posterior they cut the autocorrelation time from
     # 161 to 50 steps against emcee's default stretch move; adding the snooker variant at 20% gave no smaller tau
-    # and 1.27x the median time on 3 materials x 2 seeds (benchmarks/bench_moves.py), so DE alone is the default
+    # and 1.27x the median time on 3 materials x 2 seeds (benchmarks/bench_moves.py). Half the steps drawing from
+    # the Laplace approximation (LaplaceProposal) where it is defined cut tau to a few steps (bench_moves.py).
     moves = {"de": [(emcee.moves.DEMove(), 1.0)],
-             "de+snooker": [(emcee.moves.DEMove(), 0.8), (emcee.moves.DESnookerMove(), 0.2)]}[config.moves]
+             "de+snooker": [(emcee.moves.DEMove(), 0.8), (emcee.moves.DESnookerMove(), 0.2)],
+             "de+laplace": _laplace_moves(emcee, x0, cov, prob)}[config.moves]
     sampler = emcee.EnsembleSampler(nw, ndim, lp, vectorize=True, moves=moves)
     sampler.random_state = np.random.RandomState(config.seed).get_state()  # emcee's own generator, seeded
     steps, converged, tau = _run_chain(sampler, start, config, progress)
     chain, diagnostics, flags = _chain_diagnostics(sampler, steps, converged, tau, names, config, nw)
-    flat = chain.reshape(-1, ndim)
+    flat = widen(chain.reshape(-1, ndim), names, factors)
+    diagnostics["interval_scale"] = {n: math.sqrt(factors[n]) for n in names if factors and n in factors}
     correlations, cflags = chain_correlations(flat, names, diagnostics["tau_max"])
     flags.update(cflags)
     diagnostics["flags"] = flags
@@ -312,6 +427,9 @@ def laplace_widths(result) -> dict:
     if cov is None:
         return {**out, "sd": None, "cov": None, "reason": "the Hessian of -log p at the optimum is not positive "
                                                            "definite (a parameter at a bound of its prior?)"}
+    factors = (result.chi2 or {}).get("interval_factor") or {}
+    scale = np.array([math.sqrt(factors.get(n, 1.0)) for n in out["names"]])
+    cov = cov * np.outer(scale, scale)  # scaled as the posterior's draws are (`widen`)
     return {**out, "sd": np.sqrt(np.diag(cov)).tolist(), "cov": cov.tolist()}
 
 

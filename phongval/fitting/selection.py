@@ -73,14 +73,17 @@ def available_terms(data: MaterialData, stats: SufficientStats, s_bounds) -> tup
     return available, left_out
 
 
-def fit_models(data: MaterialData, stats: SufficientStats, available: list[str], s_bounds, config: FitConfig
-                ) -> dict:
-    """The optimum of every nested model the available terms allow, with its BIC, AIC and nlopt stages."""
+def fit_models(data: MaterialData, stats: SufficientStats, available: list[str], s_bounds, config: FitConfig,
+               only: str | None = None) -> dict:
+    """The optimum of every nested model the available terms allow (only: of that one model alone), with its
+    BIC, AIC and nlopt stages."""
     models = {}
     N = 3 * data.n_pixels
     for name in MODELS:
         terms = tuple(name.split("+"))
-        if any(t not in available for t in terms) or (name == "A" and "D" in available):
+        if only is not None and name != only:
+            continue
+        if any(t not in available for t in terms) or (name == "A" and "D" in available and only is None):
             continue
         prob = ProfileLikelihood(stats, terms, s_bounds)
         opt = profile_optimum(prob, config)

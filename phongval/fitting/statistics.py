@@ -132,22 +132,64 @@ def _pixel_log_max(spix, logc, w, npix):
 UNDERFLOW = -746.0  # exp(x) is exactly 0.0 in float64 below this: such a term adds nothing to a sum
 
 
-def _specular_entries(spix, logc, w, lmax) -> tuple:
-    """The specular samples' (sample, light) entries that can contribute, in the samples' order: (pixel (E,),
-    log V.R (E,), w (E, 3), dmax (E,)) with dmax = max over the channels with w > 0 of log V.R - lmax_p (<= 0), the
-    largest exponent the entry needs. At a given n an entry with n dmax < UNDERFLOW adds exactly 0 to its pixel's
-    sums, so `_node_logs` skips its exponentials (at n = 1e6 only samples within 7e-4 of their pixel's peak of
-    log V.R remain); the order is kept, so every sum is the same to the last bit."""
+REACH_OCTAVES = 60  # the entries' octaves of reach run from 2^-60 (and 0) to 2^60
+SKIP_MARGIN = 200.0  # e-folds: a sample further below its channel's largest S than UNDERFLOW + this is not summed
+
+
+def _envelope_pixels(lmax: np.ndarray, idx: np.ndarray, fac: np.ndarray) -> np.ndarray:
+    """(P,) bool: the pixels that carry some (bin, channel, kind)'s envelope, the largest lmax among the bin's
+    pixels that contribute to that kind (f > 0)."""
+    keep = np.zeros(lmax.shape[0], bool)
+    for c in range(3):
+        for k in range(N_KINDS):
+            ok = np.nonzero((fac[:, c, k] > 0) & np.isfinite(lmax[:, c]))[0]
+            if len(ok) == 0:
+                continue
+            order = np.lexsort((lmax[ok, c], idx[ok, c]))  # by bin, then lmax ascending: each bin's last is its top
+            b = idx[ok[order], c]
+            last = np.r_[b[1:] != b[:-1], True]
+            keep[ok[order][last]] = True
+    return keep
+
+
+def _specular_entries(spix, logc, w, lmax, idx, fac) -> tuple:
+    """The specular samples' (sample, light) entries that can contribute, from the farthest-reaching down:
+    (pixel (E,), log V.R (E,), w (E, 3), reach (E,)). At a given n an entry with n reach < UNDERFLOW adds nothing
+    the likelihood can see, and `_node_logs` stops at the first such entry:
+
+    - reach <= dmax = max over the channels with w > 0 of log V.R - lmax_p (<= 0): below it the entry adds exactly
+      0 to its pixel's sum;
+    - for a pixel that carries no envelope (`_envelope_pixels`), reach <= the entry's log V.R less its channel's
+      largest lmax, stretched by UNDERFLOW / (UNDERFLOW - SKIP_MARGIN): the entry is then more than 946 e-folds
+      below the channel's largest S, which scales every n-dependent Gram entry (assemble_gram), and whatever its
+      weight and factor (e^200 of room) it would add exactly 0 there. Each bin keeps its envelope pixels, so every
+      sum that has a term keeps its largest one and stays continuous in n.
+    At n = 1e6 only samples within 1e-3 of their channel's peak of log V.R remain."""
     s_idx, l_idx = np.nonzero(np.isfinite(logc))
     lc = logc[s_idx, l_idx]
     p = spix[s_idx]
     ww = w[s_idx, l_idx]  # (E, 3)
     with np.errstate(invalid="ignore"):
         d = np.where(ww > 0, lc[:, None] - lmax[p], -np.inf)
+        top = np.array([np.max(lmax[np.isfinite(lmax[:, c]), c], initial=-np.inf) for c in range(3)])
+        dc = np.where(ww > 0, lc[:, None] - top, -np.inf)
     dmax = d.max(axis=1)
-    keep = np.isfinite(dmax)
-    return (np.ascontiguousarray(p[keep]), np.ascontiguousarray(lc[keep]), np.ascontiguousarray(ww[keep]),
-            np.ascontiguousarray(dmax[keep]))
+    far = dc.max(axis=1) * (UNDERFLOW / (UNDERFLOW - SKIP_MARGIN))
+    kept = _envelope_pixels(lmax, idx, fac)[p]
+    reach = np.where(kept, dmax, np.minimum(dmax, far))
+    ok = np.nonzero(np.isfinite(reach))[0]
+    # in octaves of -reach, nearest first, and by pixel within each (the sums' memory order): a node stops at the
+    # first octave wholly beyond its cut
+    with np.errstate(divide="ignore"):
+        octave = np.clip(np.floor(np.log2(-reach[ok])) + 1, -REACH_OCTAVES, REACH_OCTAVES).astype(np.int64)
+    order = ok[np.lexsort((p[ok], octave))]
+    octave = np.clip(np.floor(np.log2(np.maximum(-reach[order], 1e-300))) + 1, -REACH_OCTAVES,
+                     REACH_OCTAVES).astype(np.int64)
+    # no octave where no specular sample reaches a sum (no light, or every entry underflows)
+    starts = np.r_[0, np.nonzero(np.diff(octave))[0] + 1, len(order)].astype(np.int64)[:None if len(order) else 1]
+    lows = np.where(octave[starts[:-1]] > -REACH_OCTAVES, 2.0 ** (octave[starts[:-1]] - 1), 0.0)
+    return (np.ascontiguousarray(p[order]), np.ascontiguousarray(lc[order]), np.ascontiguousarray(ww[order]),
+            np.ascontiguousarray(reach[order]), starts, np.ascontiguousarray(lows))
 
 
 @nb.njit(cache=True)
@@ -161,15 +203,24 @@ def _log_positive(x):
     return out
 
 
-@nb.njit(cache=True, parallel=True)
-def _node_logs(ns, ent_p, ent_lc, ent_w, ent_dmax, lmax, idx, logfac, power, env, out):
-    """For every n in ns: F_k = log V_k(n) - env_k n per (bin, channel, kind) into out (N, B, 3, 5), summed in the
-    log domain. Per pixel, S_p(n) = exp(n lmax_p) r_p with r_p = sum w exp(n (log V.R - lmax_p)) >= the largest
-    sample's w > 0, so no pixel underflows; a pixel's term relative to its entry's envelope is
-    log f + j log r_p + n (j lmax_p - env), at most log f + j log r_p, and a log-sum-exp adds the terms.
+LINEAR_LOG = -700.0  # a term whose log is above this is a normal float64 (the smallest is e^-708): summed as is
+LINEAR_GAP = 30.0  # ... where its kind's envelope lies within this many e-folds below the bin's (else in logs)
 
-    An entry whose largest exponent n dmax is below UNDERFLOW (`_specular_entries`), and a term more than UNDERFLOW
-    below its entry's largest, are not exponentiated: both would add exactly 0.0."""
+
+@nb.njit(cache=True, parallel=True)
+def _node_logs(ns, ent_p, ent_lc, ent_w, ent_dmax, oct_starts, oct_lows, lmax, idx, fac, logfac, power, env, out):
+    """For every n in ns: F_k = log V_k(n) - env_k n per (bin, channel, kind) into out (N, B, 3, 5).
+
+    Per pixel, S_p(n) = exp(n lmax_p) r_p with r_p = sum w exp(n (log V.R - lmax_p)) >= the largest sample's w > 0,
+    so no pixel underflows. Relative to its bin's envelope e = env_SS / 2 (the largest lmax among the bin's pixels),
+    q_p = log r_p + n (lmax_p - e), slopes differenced first so that the envelope's own pixel is exact at any n, and
+    a term is f S_p^j e^(-n env_k) = f exp(j q_p) exp(n (j e - env_k)). Where that is a normal float64 (its log
+    above LINEAR_LOG) and its kind's envelope lies within LINEAR_GAP e-folds of the bin's (the last factor is then a
+    number up to e^30, 1 for the kinds of every pixel: S A, S D, S S), it is summed as is: one exponential per pixel
+    and channel, at the small n where the highlight is broad and every term counts. The others are summed in the
+    log domain relative to their entry's largest (a log-sum-exp; a term more than UNDERFLOW below it adds exactly
+    0.0 and is not exponentiated), and the two sums are added in the log domain. An entry whose largest exponent
+    n dmax is below UNDERFLOW (`_specular_entries`) is not exponentiated either: it would add exactly 0.0."""
     npix = lmax.shape[0]
     nbins = env.shape[0]
     for jj in nb.prange(ns.shape[0]):
@@ -177,60 +228,90 @@ def _node_logs(ns, ent_p, ent_lc, ent_w, ent_dmax, lmax, idx, logfac, power, env
         n = ns[j]
         cut = UNDERFLOW / n
         r = np.zeros((npix, 3))
-        for e in range(ent_p.shape[0]):
-            if ent_dmax[e] < cut:
-                continue
-            p = ent_p[e]
-            lc = ent_lc[e]
-            e0 = math.exp(n * (lc - lmax[p, 0]))
-            same = lmax[p, 1] == lmax[p, 0] and lmax[p, 2] == lmax[p, 0]
+        seen = np.zeros(npix, np.bool_)
+        touched = np.empty(npix, np.int64)
+        nt = 0
+        for o in range(oct_starts.shape[0] - 1):
+            if -oct_lows[o] < cut:
+                break  # the octaves run from the nearest out (`_specular_entries`): the rest are beyond the cut
+            for e in range(oct_starts[o], oct_starts[o + 1]):
+                if ent_dmax[e] < cut:
+                    continue
+                p = ent_p[e]
+                if not seen[p]:
+                    seen[p] = True
+                    touched[nt] = p
+                    nt += 1
+                lc = ent_lc[e]
+                e0 = math.exp(n * (lc - lmax[p, 0]))
+                same = lmax[p, 1] == lmax[p, 0] and lmax[p, 2] == lmax[p, 0]
+                for c in range(3):
+                    wv = ent_w[e, c]
+                    if wv > 0.0:
+                        r[p, c] += wv * (e0 if same else math.exp(n * (lc - lmax[p, c])))
+        gap = np.zeros((nbins, 3, N_KINDS))  # n (j e - env_k), >= 0
+        for b in range(nbins):
             for c in range(3):
-                wv = ent_w[e, c]
-                if wv > 0.0:
-                    r[p, c] += wv * (e0 if same else math.exp(n * (lc - lmax[p, c])))
+                for k in range(N_KINDS):
+                    gap[b, c, k] = n * (0.5 * power[k] * env[b, c, 2] - env[b, c, k])
+        scale = np.exp(np.minimum(gap, LINEAR_GAP))
+        lin = np.zeros((nbins, 3, N_KINDS))
         tmax = np.full((nbins, 3, N_KINDS), -np.inf)
-        terms = np.full((npix, 3, N_KINDS), -np.inf)
-        for p in range(npix):
+        term_at = np.empty(nt * 3 * N_KINDS, np.int64)  # the log-domain terms: flat (bin, channel, kind) and value
+        term_val = np.empty(nt * 3 * N_KINDS)
+        nterm = 0
+        for i in range(nt):
+            p = touched[i]
             for c in range(3):
                 if r[p, c] <= 0.0:
                     continue
                 lr = math.log(r[p, c])
                 b = idx[p, c]
+                q = lr + n * (lmax[p, c] - 0.5 * env[b, c, 2])
+                eq = math.exp(q) if q > 0.5 * LINEAR_LOG else 0.0
                 for k in range(N_KINDS):
                     lf = logfac[p, c, k]
                     if lf > -np.inf:
-                        t = lf + power[k] * lr + n * (power[k] * lmax[p, c] - env[b, c, k])
-                        terms[p, c, k] = t
-                        if t > tmax[b, c, k]:
-                            tmax[b, c, k] = t
+                        if eq > 0.0 and gap[b, c, k] <= LINEAR_GAP and lf + power[k] * q > LINEAR_LOG:
+                            lin[b, c, k] += fac[p, c, k] * (eq if power[k] == 1 else eq * eq) * scale[b, c, k]
+                        else:
+                            # the slopes differenced first: the envelope's own pixel is exact at any n
+                            t = lf + power[k] * lr + n * (power[k] * lmax[p, c] - env[b, c, k])
+                            term_at[nterm] = (b * 3 + c) * N_KINDS + k
+                            term_val[nterm] = t
+                            nterm += 1
+                            if t > tmax[b, c, k]:
+                                tmax[b, c, k] = t
         acc = np.zeros((nbins, 3, N_KINDS))
-        for p in range(npix):
-            for c in range(3):
-                b = idx[p, c]
-                for k in range(N_KINDS):
-                    t = terms[p, c, k] - tmax[b, c, k]
-                    if t >= UNDERFLOW:
-                        acc[b, c, k] += math.exp(t)
+        flat_acc, flat_tmax = acc.reshape(-1), tmax.reshape(-1)
+        for m in range(nterm):
+            t = term_val[m] - flat_tmax[term_at[m]]
+            if t >= UNDERFLOW:
+                flat_acc[term_at[m]] += math.exp(t)
         for b in range(nbins):
             for c in range(3):
                 for k in range(N_KINDS):
-                    out[j, b, c, k] = tmax[b, c, k] + math.log(acc[b, c, k]) if acc[b, c, k] > 0.0 else 0.0
+                    a = tmax[b, c, k] + math.log(acc[b, c, k]) if acc[b, c, k] > 0.0 else -np.inf
+                    li = math.log(lin[b, c, k]) if lin[b, c, k] > 0.0 else -np.inf
+                    hi, lo = (a, li) if a >= li else (li, a)
+                    out[j, b, c, k] = hi + math.log1p(math.exp(lo - hi)) if hi > -np.inf else 0.0
 
 
-def _variance_levels(var: np.ndarray) -> np.ndarray:
+def variance_levels(var: np.ndarray) -> np.ndarray:
+    """Each variance's level: log variance in units of VARIANCE_BIN, rounded to the nearest integer."""
     return np.floor(np.log(np.maximum(var, 1e-300)) / VARIANCE_BIN + 0.5).astype(np.int64)
 
 
 def quantize_variance(var: np.ndarray) -> np.ndarray:
     """The variances the likelihood uses: exp of log variance rounded to the nearest multiple of VARIANCE_BIN."""
-    return np.exp(_variance_levels(var) * VARIANCE_BIN)
+    return np.exp(variance_levels(var) * VARIANCE_BIN)
 
 
-def _first_solution(data: MaterialData, A: np.ndarray) -> np.ndarray:
-    """theta0 (3, 3): per channel the weighted least-squares (K_A, K_D) without S and without bounds, the centre of
-    the statistics (any value is exact; a close one keeps the sums small)."""
+def _first_solution(data: MaterialData, A: np.ndarray, var: np.ndarray) -> np.ndarray:
+    """theta0 (3, 3): per channel the weighted least-squares (K_A, K_D) without S and without bounds (weights
+    1 / var), the centre of the statistics (any value is exact; a close one keeps the sums small)."""
     th = np.zeros((3, 3))
-    w = 1.0 / np.sqrt(quantize_variance(data.var))
+    w = 1.0 / np.sqrt(quantize_variance(var))
     for c in range(3):
         cols = [k for k, col in ((0, A[:, c]), (1, data.D[:, c])) if np.any(col != 0)]
         if not cols:
@@ -251,39 +332,79 @@ def _envelopes(lmax: np.ndarray, idx: np.ndarray, fac: np.ndarray, nbins: int) -
     return env
 
 
-def sufficient_stats(data: MaterialData) -> SufficientStats:
-    level = _variance_levels(data.var)  # the quantized log variance
-    levels, idx = np.unique(level, return_inverse=True)  # only occupied bins are kept
-    idx = idx.reshape(level.shape)
-    nbins = len(levels)
-    count = _bin_sums(idx, nbins, np.ones(data.var.shape + (1,)))[..., 0]
-    var_b = np.where(count > 0, np.exp(levels * VARIANCE_BIN)[:, None], 1.0)
-    A = np.ascontiguousarray(np.broadcast_to(data.A, data.y.shape))
-    theta0 = _first_solution(data, A)
-    r = data.y - theta0[:, 0] * A - theta0[:, 1] * data.D
-    fixed = _bin_sums(idx, nbins, np.stack([A * A, A * data.D, data.D * data.D, A * r, data.D * r, r * r], -1))
-    has_S = len(data.spix) > 0
+def segments() -> tuple[float, float, int]:
+    """(u_lo, segment width, segments) of the piecewise Chebyshev tables in u = log10 n."""
     u_lo, u_hi = math.log10(N_MIN), math.log10(N_MAX)
     nseg = int(round((u_hi - u_lo) * CHEB_SEGMENTS))
-    width = (u_hi - u_lo) / nseg
-    cheb = np.zeros((nseg, CHEB_NODES, nbins, 3, N_KINDS))
+    return u_lo, (u_hi - u_lo) / nseg, nseg
+
+
+def node_us() -> np.ndarray:
+    """The u = log10 n of every Chebyshev node, segment by segment (each from its top to its bottom)."""
+    u_lo, width, nseg = segments()
+    return np.concatenate([_cheb_nodes(u_lo + s * width, u_lo + (s + 1) * width, CHEB_NODES) for s in range(nseg)])
+
+
+@dataclass(frozen=True)
+class BinSums:
+    """The per-pixel sums of a material, summed per bin: any partition of its (pixel, channel) values that every
+    weighting respects (fitting.table). count (B, 3); theta0 (3, 3) the centre (SufficientStats); fixed (B, 3, 6);
+    env (B, 3, 5) the envelopes of the n-dependent sums; logs (N, B, 3, 5) F_k = log V_k(n) - env_k n at the
+    Chebyshev nodes (`node_us`), 0 where a sum is 0 for every n; has_S: any specular sample reaches the material."""
+    count: np.ndarray
+    theta0: np.ndarray
+    fixed: np.ndarray
+    env: np.ndarray
+    logs: np.ndarray
+    has_S: bool
+
+
+def bin_sums(data: MaterialData, idx: np.ndarray, nbins: int, centre_var: np.ndarray) -> BinSums:
+    """BinSums of `data` over the bins idx (P, 3) int (0 .. nbins - 1), centred on the first linear solution with
+    weights 1 / centre_var. The expensive part, the n-dependent sums at every node (`_node_logs`), is here."""
+    idx = np.ascontiguousarray(idx, dtype=np.int64)
+    count = _bin_sums(idx, nbins, np.ones(data.y.shape + (1,)))[..., 0]
+    A = np.ascontiguousarray(np.broadcast_to(data.A, data.y.shape))
+    theta0 = _first_solution(data, A, centre_var)
+    r = data.y - theta0[:, 0] * A - theta0[:, 1] * data.D
+    fixed = _bin_sums(idx, nbins, np.stack([A * A, A * data.D, data.D * data.D, A * r, data.D * r, r * r], -1))
+    nodes = node_us()
+    logs = np.zeros((len(nodes), nbins, 3, N_KINDS))
     env = np.full((nbins, 3, N_KINDS), -np.inf)
+    has_S = len(data.spix) > 0
     if has_S:
         logc = data.log_cos
         lmax = _pixel_log_max(data.spix, logc, data.w, data.n_pixels)
         fac = np.ascontiguousarray(np.stack([A, data.D, np.ones_like(r), np.maximum(r, 0), np.maximum(-r, 0)], -1))
         env = _envelopes(lmax, idx, fac, nbins)
-        nodes = np.concatenate([_cheb_nodes(u_lo + s * width, u_lo + (s + 1) * width, CHEB_NODES)
-                                for s in range(nseg)])
-        vals = np.zeros((len(nodes), nbins, 3, N_KINDS))
-        _node_logs(10.0 ** nodes, *_specular_entries(data.spix, logc, data.w, lmax), lmax, np.ascontiguousarray(idx),
-                   _log_positive(fac), KIND_POWER, np.where(np.isfinite(env), env, 0.0), vals)
+        _node_logs(10.0 ** nodes, *_specular_entries(data.spix, logc, data.w, lmax, idx, fac), lmax, idx,
+                   fac, _log_positive(fac), KIND_POWER, np.where(np.isfinite(env), env, 0.0), logs)
+        has_S = bool(np.any(np.isfinite(env[:, :, 2])))
+    return BinSums(count=count, theta0=theta0, fixed=fixed, env=env, logs=logs, has_S=has_S)
+
+
+def stats_from_sums(sums: BinSums, var_b: np.ndarray) -> SufficientStats:
+    """The SufficientStats of BinSums whose bin b has the likelihood's variance var_b[b] (B,), every pixel of it
+    alike: the Chebyshev coefficients of each segment from its nodes' logs."""
+    u_lo, width, nseg = segments()
+    nbins = sums.count.shape[0]
+    cheb = np.zeros((nseg, CHEB_NODES, nbins, 3, N_KINDS))
+    if sums.has_S:
         for s in range(nseg):
             # nodes run from the segment's top to its bottom (cos), matching _cheb_coefficients' x_k
-            cheb[s] = _cheb_coefficients(vals[s * CHEB_NODES:(s + 1) * CHEB_NODES])
-        has_S = bool(np.any(np.isfinite(env[:, :, 2])))
-    return SufficientStats(var_b=var_b, count=count, theta0=theta0, fixed=fixed, env=env, cheb=cheb, u_lo=u_lo,
-                           seg_width=width, has_S=has_S)
+            cheb[s] = _cheb_coefficients(sums.logs[s * CHEB_NODES:(s + 1) * CHEB_NODES])
+    var = np.where(sums.count > 0, np.asarray(var_b, float)[:, None], 1.0)
+    return SufficientStats(var_b=var, count=sums.count, theta0=sums.theta0, fixed=sums.fixed, env=sums.env,
+                           cheb=cheb, u_lo=u_lo, seg_width=width, has_S=sums.has_S)
+
+
+def sufficient_stats(data: MaterialData) -> SufficientStats:
+    """The statistics of `data` with the likelihood's variances data.lik_var (fitting.table builds them once for
+    several weightings)."""
+    level = variance_levels(data.lik_var)  # the quantized log variance
+    levels, idx = np.unique(level, return_inverse=True)  # only occupied bins are kept
+    sums = bin_sums(data, idx.reshape(level.shape), len(levels), data.lik_var)
+    return stats_from_sums(sums, np.exp(levels * VARIANCE_BIN))
 
 
 @nb.njit(cache=True)

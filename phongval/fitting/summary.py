@@ -8,9 +8,14 @@ import numpy as np
 
 from .data import MaterialData, model_image
 from .model import N_MAX, N_MIN, PARAM_NAMES, TERMS, finite_or_none
+from .sandwich import sandwich
 from .statistics import quantize_variance
 
-TINY_SPECULAR = 1e-3  # a specular term below this fraction of the diffuse signal absorbs a bias, not a highlight
+PREDICTED_DOUBLINGS = 6  # noise shares predicted for up to this many more doublings (64x the samples)
+NOISE_VERDICT = 2.0  # noise-only reduced chi-square up to which Phong "reproduces the material within the noise"
+# a specular term below this fraction of the diffuse signal absorbs a bias, not a highlight (1e-3 under the measured
+# weights; with the pixels weighted equally the bright ones carry more of it: 3.1e-3 on a Phong-exact clay sphere)
+TINY_SPECULAR = 5e-3
 
 
 def optimum_summary(data: MaterialData, best: dict, v_hi: float) -> tuple[dict, dict, list[str], dict]:
@@ -20,9 +25,9 @@ def optimum_summary(data: MaterialData, best: dict, v_hi: float) -> tuple[dict, 
     has_S = "S" in best["terms"]
     S, spec, model = model_image(data, thetas, 10.0 ** u if has_S else None)
     resid = data.y - model
-    varq = quantize_variance(data.var)
-    var = varq + 10.0 ** (2 * v)
-    chi2_noise = float(np.sum(resid ** 2 / varq))
+    var = quantize_variance(data.lik_var) + 10.0 ** (2 * v)  # the likelihood's, as the statistics hold it
+    # beyond the reference's noise as its batches measure it, pixel by pixel, whatever the fit's weights
+    chi2_noise = float(np.sum(resid ** 2 / quantize_variance(data.var)))
     chi2 = float(np.sum(resid ** 2 / var))
     N = 3 * data.n_pixels
     dof = max(N - best["k"], 1)
@@ -31,14 +36,23 @@ def optimum_summary(data: MaterialData, best: dict, v_hi: float) -> tuple[dict, 
     optimum["n"] = 10.0 ** u if has_S else None
     optimum["sigma_model"] = 10.0 ** v
     figures = {"chi2": chi2, "dof": dof, "reduced_chi2": chi2 / dof, "chi2_noise_only": chi2_noise,
-               "reduced_chi2_noise_only": chi2_noise / dof, "aic": best["aic"], "bic": best["bic"],
+               "reduced_chi2_noise_only": chi2_noise / dof, "reduced_chi2_noise_only_at_optimum": chi2_noise / dof,
+               "aic": best["aic"], "bic": best["bic"],
                "neg_loglike": best["neg_loglike"],
                # the reference's Monte Carlo noise and signal levels (RMS over pixels and channels of its sigma_p,
                # without the footprint terms, which do not fall with spp, and of y): with sigma_model, where
                # Mitsuba's error per pixel, falling as 1/sqrt(spp), meets Phong's misfit
                "noise_rms": float(np.sqrt(np.mean(data.var - (0.0 if data.footprint is None else data.footprint)))),
-               "signal_rms": float(np.sqrt(np.mean(data.y ** 2))),
-               "noise_share": noise_shares(data, thetas, u if has_S else None, 10.0 ** (2 * v), S)}
+               "signal_rms": float(np.sqrt(np.mean(data.y ** 2)))}
+    # the shares now, and what further doublings of the reference's samples would make of them (the noise halving
+    # each time, sigma_model kept): --spp auto renders straight to the doubling its rule predicts
+    sws = sandwich(data, thetas, u if has_S else None, 10.0 ** (2 * v), S, best["terms"],
+                   [0.5 ** d for d in range(PREDICTED_DOUBLINGS + 1)])
+    shares = [{k: sw.shares()[p] for k, p in SHARE_PARAMS.items() if p in sw.names} for sw in sws]
+    figures["noise_share"], figures["noise_share_by_doubling"] = shares[0], shares[1:]
+    # the variance of each estimate over the one the likelihood states (fitting.sandwich): the posterior's and the
+    # Laplace intervals are scaled by its square root
+    figures["interval_factor"] = sws[0].factors()
     at_bound = []
     if has_S and min(abs(u - math.log10(N_MIN)), abs(u - math.log10(N_MAX))) < 1e-3:
         at_bound.append("n")
@@ -50,25 +64,27 @@ def optimum_summary(data: MaterialData, best: dict, v_hi: float) -> tuple[dict, 
     return optimum, figures, at_bound, pixels
 
 
-def noise_shares(data: MaterialData, thetas: np.ndarray, u: float | None, s2: float, S: np.ndarray | None
-                 ) -> dict[str, float]:
-    """The reference noise's share of the fit's information on K_D, K_S (green) and n: with weights w_p = 1 /
-    (var_p + sigma_model^2) and J_p the model's derivative in the parameter at pixel p, sum w_p^2 var_p J_p^2 /
-    sum w_p J_p^2, the mean over the pixels of var_p / (var_p + sigma_model^2) weighted by how much each pixel tells
-    of that parameter (w_p J_p^2). The pixel average (1 / the noise-only reduced chi-square) can be small while the
-    pixels that fix K_S and n (a highlight Mitsuba samples noisily) are still noise-limited, and there the fit's
-    answer still moves with spp; n's derivative is taken by a relative step of 1e-4 in S(n)."""
-    var = quantize_variance(data.var)
-    w = 1.0 / (var + s2)
-    cols = {"k_d.g": np.where(np.arange(3) == 1, data.D, 0.0)}
-    if u is not None and S is not None:
-        n = 10.0 ** u
-        cols["k_s.g"] = np.where(np.arange(3) == 1, S, 0.0)
-        cols["n"] = thetas[:, 2] * (data.specular(n * (1 + 1e-4)) - S) / (1e-4 * n)
-    out = {}
-    for k, J in cols.items():
-        info = float(np.sum(w * J ** 2))
-        out[k] = float(np.sum(w ** 2 * var * J ** 2)) / info if info > 0 else 1.0
+def within_noise(fit) -> bool:
+    """Phong reproduces the material within the reference's noise: the noise-only reduced chi-square of its fit is
+    at most NOISE_VERDICT (the departure, if any, is not resolved by these pixels)."""
+    return float(fit.chi2["reduced_chi2_noise_only"]) <= NOISE_VERDICT
+
+
+SHARE_PARAMS = {"k_d.g": "k_d.g", "k_s.g": "k_s.g", "n": "log10_n"}  # the shares reported: K_D, K_S (green), n
+
+
+def noise_shares(data: MaterialData, thetas: np.ndarray, u: float | None, s2: float, S: np.ndarray | None, terms,
+                 scales=(1.0,)) -> list[dict[str, float]]:
+    """The reference noise's share of the variance of K_D, K_S (green) and n, in [0, 1], of the fit at (thetas, u,
+    s2 = sigma_model^2) of a model with these terms (fitting.sandwich), at each of `scales` (the reference's noise
+    scaled by it: 0.5 ** d, d more doublings). One more doubling halves the noise, which moves a parameter by
+    sqrt(share / 2) of its standard deviation (--spp auto's rule). Under the measured weights and with one
+    parameter, it is the mean over the pixels of v_p / (var_p + sigma_model^2) weighted by how much each pixel
+    tells of the parameter: a small pixel-average share can hide a noise-limited K_S and n."""
+    out = []
+    for sw in sandwich(data, thetas, u, s2, S, terms, scales):
+        shares = sw.shares()
+        out.append({k: shares[p] for k, p in SHARE_PARAMS.items() if p in shares})
     return out
 
 

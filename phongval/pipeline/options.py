@@ -9,6 +9,7 @@ from typing import Callable
 from ..caster.adaptive import LEVELS as AUTO_LEVELS
 from ..errors import InputError
 from ..fitting.config import FitConfig
+from ..fitting.weights import WEIGHTS
 from ..reference.cache import ReferenceCache
 from ..reference.image import INTEGRATORS
 from ..scene.envmap import DEFAULT_ENV_LIGHTS
@@ -117,13 +118,13 @@ class FitOptions:
     steps: int = 10000
     posterior: bool = True
     material: str | None = None
-    weights: str = "model"  # the likelihood's pixel variances: "model" (predicted from a first fit) or "measured"
+    weights: str = "unlimited"  # the likelihood's pixel variances (phongval.fitting.weights.WEIGHTS)
 
     def __post_init__(self):
         positive_option(self, "walkers")
         positive_option(self, "steps")
-        if self.weights not in ("model", "measured"):
-            bad_option(self, "weights", "'model' or 'measured'", self.weights)
+        if self.weights not in WEIGHTS:
+            bad_option(self, "weights", f"one of {', '.join(WEIGHTS)}", self.weights)
 
     def config(self, seed: int) -> FitConfig:
         return FitConfig(walkers=self.walkers, max_steps=self.steps, seed=seed, posterior=self.posterior,
@@ -135,11 +136,14 @@ class ReportOptions:
     """split : also render the fitted Phong in Mitsuba (the phongval_phong plugin) and split each material's
     departure exactly into the Phong lobe's error and the caster's transport error; transport_fit : also fit each
     material's K_D, K_S and n with Mitsuba's path tracer in the loop (phongval.fitting.transport; costly), at
-    transport_spp samples per pixel per render; force : redo a folder that holds the results of the same inputs."""
+    transport_spp samples per pixel per render; force : redo a folder that holds the results of the same inputs;
+    full : every analysis and figure for every material, where by default a material Phong reproduces within the
+    noise gets the short page (phongval.pipeline.needs)."""
     split: bool = False
     force: bool = False
     transport_fit: bool = False
     transport_spp: int = 16
+    full: bool = False
 
     def __post_init__(self):
         positive_option(self, "transport_spp")

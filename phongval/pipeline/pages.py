@@ -84,8 +84,9 @@ def write_reports(stage: str, label: str, run: FitRun, caster: RayCaster, centre
     with clock.stage("analysis"):
         flip_error = flip_map(ref.mean, phong) if fits else None  # one FLIP map; each material averages its pixels
     departures, entries, splits, lobes, crossovers = {}, [], {}, {}, {}
+    kind = {name: (f.extra.get("report") or {}).get("page", "full") for name, f in fits.items()}
     with clock.stage("lobe view"):
-        physical = scene_bsdfs(scene, config_variant) if fits else {}
+        physical = scene_bsdfs(scene, config_variant) if "full" in kind.values() else {}
     for name, f in fits.items():
         mask = np.zeros(H * W, bool)
         mask[f.extra["pixel_index"]] = True
@@ -102,13 +103,16 @@ def write_reports(stage: str, label: str, run: FitRun, caster: RayCaster, centre
         if fitted_ref is not None:
             ctx["split"] = exact_split(ref, fitted_ref, phong, mask, angles, [li.name for li in scene.lights])
             splits[name] = {k: v for k, v in ctx["split"].items() if k != "maps"}
-        if name in physical:
+        ctx["short_page"] = None if kind[name] != "short" else f.extra["report"]["reason"]
+        ctx["left_out"] = None if kind[name] == "full" else f.extra["report"]["reason"]
+        if name in physical and kind[name] == "full":
             with clock.stage("lobe view"):
                 v, lv = local_pairs(angles, mask)
                 lobes[name], ctx["extra_figures"] = lobe_view(physical[name], f, v, lv,
                                                                os.path.join(stage, f"{name.replace(os.sep, '_')}_files"))
             ctx["lobe_sentences"] = lobe_sentences(lobes[name])
-        ctx.update(spp_context(spp_auto, f, ref.meta, os.path.join(stage, f"{name.replace(os.sep, '_')}_files")))
+        ctx.update(spp_context(spp_auto, f, ref.meta, os.path.join(stage, f"{name.replace(os.sep, '_')}_files"),
+                               figure=kind[name] != "short"))
         crossovers[name] = ctx["spp_history"]["crossover"]
         page, md = write_material_report(stage, label, f, dep, ref.mean, ctx)
         entries.append(index_entry(label, f, dep, page, md, ctx))

@@ -25,6 +25,7 @@ from ..reference.textures import TextureEvaluator, texture_evaluator
 from ..scene.model import Scene
 from ..scene.reader import load_scene
 from .fit_json import FIT_JSON_SCHEMA
+from .needs import needs
 from .options import CasterOptions, Progress, ReferenceOptions, SceneOptions, ValidateConfig
 from .results import FitRun
 
@@ -95,18 +96,30 @@ def _family(scene: Scene, name: str, data, result: FitResult, fit_config, theta_
     result.timings["family_s"] = time.perf_counter() - t
 
 
+CHECKPOINT_STEP = 4  # a checkpoint fit of --spp auto uses every k-th pixel, k up to this ...
+CHECKPOINT_PIXELS = 4000  # ... keeping at least this many (the noise shares it reads are per-pixel averages)
+
+
+def checkpoint_step(n_pixels: int) -> int:
+    """Every how many pixels a checkpoint fit of a material with n_pixels pixels keeps (1: all)."""
+    return max(1, min(CHECKPOINT_STEP, n_pixels // CHECKPOINT_PIXELS))
+
+
 def fit_scene(scene: Scene, ref: Reference, integrator: str, config: ValidateConfig,
               exclude: np.ndarray | None = None, progress: Progress | None = None,
               basis: tuple[Basis, dict | None] | None = None, texture: TextureEvaluator | None = None,
-              centres=None, family: bool = True, previous: "FitRun | None" = None) -> FitRun:
+              centres=None, family: bool = True, previous: "FitRun | None" = None,
+              checkpoint: bool = False) -> FitRun:
     """Fit every fittable material (or config.fit.material). A material that cannot be fitted (not fittable, no
     usable pixels, no light) is recorded in `skipped` with its reason; the others are still fitted. basis: the
     (Basis, adaptive record) to reuse, else computed here. texture: the scene's TextureEvaluator (the one that
     made `basis`, when given); None: found here when the basis is computed here. centres: the pixel-centre
     G-buffer (for the family's view angles), cast here when not given. family: fit the model family too (--spp
     auto's doublings leave it to the last). previous: fits of these materials already made on this very `ref`
-    without a posterior (--spp auto's last doubling): each gets its posterior (fitting.with_posterior) instead of
-    a new fit; previous skips are kept."""
+    without a posterior (--spp auto's last doubling): each made on all its pixels gets its posterior
+    (fitting.with_posterior) instead of a new fit; previous skips are kept. checkpoint: a fit --spp auto only reads the settle rule from, on every
+    `checkpoint_step`-th pixel (the noise shares and the predicted doublings are per-pixel averages, which a
+    subsample estimates as well at a fraction of the statistics' cost; result.extra["pixel_step"] says which)."""
     names = [config.fit.material] if config.fit.material else [m.name for m in scene.materials]
     if config.fit.material:
         scene.material_index(config.fit.material)  # a clear error for an unknown name
@@ -132,12 +145,18 @@ def fit_scene(scene: Scene, ref: Reference, integrator: str, config: ValidateCon
             continue
         try:
             data = material_data(scene, basis, ref, name, integrator, exclude=exclude)
-            if previous is not None:
+            step = checkpoint_step(data.n_pixels) if checkpoint else 1
+            data = data.every(step)
+            if previous is not None and "pixel_step" not in previous.fits[name].extra:
                 result = with_posterior(previous.fits[name], fit_config, notify(progress, f"posterior {name}"))
                 result = dataclasses.replace(result, extra=dict(result.extra))
-            else:
+            else:  # (a checkpoint on part of the pixels is refitted on all of them)
                 result = fit_material(data, fit_config, progress=notify(progress, f"posterior {name}"))
-            if family:
+            need = needs(result, mat.bsdf == "diffuse", config.report.full)
+            result.extra["report"] = need.to_dict()
+            if step > 1:
+                result.extra["pixel_step"] = step
+            if family and need.lobes:
                 _family(scene, name, data, result, fit_config, theta_o)
         except PhongvalError as exc:
             skipped[name] = str(exc)

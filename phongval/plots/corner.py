@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-import warnings
 
 import numpy as np
 
@@ -41,11 +40,8 @@ def figure_corner(fit, path: str) -> bytes | None:
         pad = 0.02 * (hi - lo) if hi > lo else 1e-6 * max(abs(lo), 1e-12)
         span.append((lo - pad, hi + pad))
     plt = pyplot()
-    # imported here, after pyplot() chose the Agg backend: corner imports matplotlib, which this module loads lazily.
-    # corner imports arviz when it is installed, and arviz 0.23 warns at import about its own 1.x refactor
-    with warnings.catch_warnings():
-        warnings.filterwarnings("ignore", category=FutureWarning, module="arviz")
-        import corner
+    # imported here, after pyplot() chose the Agg backend: corner imports matplotlib, which this module loads lazily
+    import corner
 
     k = len(want)
     fig, _ = plt.subplots(k, k, figsize=(5.12, 5.12))

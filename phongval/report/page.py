@@ -49,21 +49,25 @@ def write_material_report(folder: str, scene_label: str, fit, dep, reference_mea
     base = fit.material.replace(os.sep, "_")
     files = os.path.join(folder, f"{base}_files")
     os.makedirs(files, exist_ok=True)
+    short = context.get("short_page")  # why the page is the short one (phongval.pipeline.needs), or None
     figs = [("Reference, Phong fit and residuals", "strip.png",
-             figure_strip(reference_mean, dep.phong, dep, os.path.join(files, "strip.png"))),
-            ("Residuals by angle, per light", "angles.png", figure_angles(dep, os.path.join(files, "angles.png")))]
+             figure_strip(reference_mean, dep.phong, dep, os.path.join(files, "strip.png")))]
+    if not short:
+        figs.append(("Residuals by angle, per light", "angles.png",
+                     figure_angles(dep, os.path.join(files, "angles.png"))))
     figs += list(context.get("extra_figures", []))  # written by the caller into <material>_files/ (BSDF space)
     if context.get("split"):
         figs.append(("Departure split: material, transport, total", "split.png",
                      figure_split(context["split"], os.path.join(files, "split.png"))))
-    corner = figure_corner(fit, os.path.join(files, "corner.png"))
+    corner = None if short else figure_corner(fit, os.path.join(files, "corner.png"))
     if corner:
         figs.append(("Posterior (corner plot)", "corner.png", corner))
     if context.get("spp_figure"):  # written by the caller into <material>_files/ (phongval.analysis.spp)
         figs.append((SPP_CAPTION, "spp.png", context["spp_figure"]))
     sections = report_sections(fit, dep, context)
     title = f"{scene_label}: {fit.material}"
-    words = verdict(fit, dep, context)
+    left = context.get("left_out")  # why analyses are left out (phongval.pipeline.needs), or None
+    words = verdict(fit, dep, context) + ([f"{'This is the short page: ' if short else ''}{left}."] if left else [])
     scale = float(np.percentile(reference_mean[dep.mask], 99.5)) if dep.mask.any() else 1.0
     ev = -math.log2(scale) if scale > 0 and math.isfinite(scale) else 0.0
     # HTML: the verdict, the large interactive comparison, the figures, then the numbers

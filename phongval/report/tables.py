@@ -114,7 +114,10 @@ def report_sections(fit, dep, context) -> list[tuple[str, list[str], list[list[s
          + [[f"tau {k}", f"{v:.3g}" if v is not None else "-"] for k, v in (d.get("tau") or {}).items()]),
         ("What would fix the departure: the model family on these pixels (Laplace 68% widths)",
          ["member", "model", "K_S (g)", "n [68%]", "BIC (minus classic)", "noise-only red. chi2", "residual RMS",
-          f"residual RMS, theta_o > {GRAZING_DEG:.0f} deg"], family_rows(family_table(fit) or {})),
+          f"residual RMS, theta_o > {GRAZING_DEG:.0f} deg"],
+         family_rows(family_table(fit) or {}) or [["not fitted", "-" if not context.get("short_page") else
+                                                   "Phong reproduces this material within the noise (--full fits "
+                                                   "the family)"] + ["-"] * 6]),
         ("Metrics (material pixels)", ["metric", "value"], [[k, f"{v:.5g}"] for k, v in dep.metrics.items()]),
         ("Angular coverage (degrees)", ["angle", "min", "max"],
          [[k, f"{v[0]:.1f}", f"{v[1]:.1f}"] for k, v in dep.coverage.items()]),

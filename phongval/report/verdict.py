@@ -6,10 +6,8 @@ from __future__ import annotations
 import math
 
 from ..fitting.family import family_sentences
+from ..fitting.summary import NOISE_VERDICT
 from .tables import family_table
-
-NOISE_VERDICT = 2.0  # noise-only reduced chi-square up to which Phong "reproduces the material within the noise"
-
 
 MIN_BIN_FRACTION = 0.02  # an angle bin speaks for the verdict when it holds at least this share of the pixels
 
