@@ -39,6 +39,7 @@ nav:
   - Scenes: scenes.md
   - What the reports show: reports.md
   - Just enough samples: spp_auto.md
+  - phongval's own cost: performance.md
   - Phong inside Mitsuba: mitsuba.md
   - Batch validation: batch.md
   - Measured figures: figures.md
