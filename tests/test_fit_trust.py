@@ -175,6 +175,9 @@ def test_a_wrong_statistic_is_flagged_and_logged(monkeypatch, caplog):
         r = F.fit_material(data, F.FitConfig(posterior=False))
     assert "chi2_statistics_vs_pixels" in r.diagnostics["flags"]
     assert any("chi2_statistics_vs_pixels" in rec.getMessage() for rec in caplog.records)
+    # the noise level stays a number: this data's variance (sigma^2 everywhere) is below the footprint terms the
+    # basis gives its edge pixels, and their difference is clipped at 0, not square-rooted negative (issue 23)
+    assert 0.0 < r.chi2["noise_rms"] <= 1e-3, r.chi2["noise_rms"]
 
 
 def test_a_failed_optimizer_stage_and_a_bad_optimum_are_flagged(monkeypatch, caplog):
@@ -230,7 +233,7 @@ def test_steps_cap_is_honoured_exactly_and_the_diagnosis_is_real():
     summary = {k: d[k] for k in ("rhat_max", "ess", "tau_max", "steps")}
     assert d["converged"] and d["steps"] < 20000 and d["steps"] >= 50 * d["tau_max"], summary
     assert d["steps"] % F.CHUNK == 0  # stopped at a check
-    assert d["rhat_max"] < 1.01 and d["ess"] >= 1000, summary  # ArviZ's split R-hat and bulk ESS  # ArviZ: split R-hat and bulk ESS of a converged chain
+    assert d["rhat_max"] < 1.01 and d["ess"] >= 1000, summary  # ArviZ: split R-hat and bulk ESS of a converged chain
     # the short chain's spread of K_D agrees with the long one's only roughly; the long one's median is within 3
     # sigma of the truth rho / pi (an independent value)
     post = long.posterior["k_d.g"]
@@ -286,10 +289,11 @@ def test_a_shadow_edge_inside_a_pixel_is_seen_by_the_basis():
 
 
 def test_a_reference_that_missed_a_small_shadow_does_not_blow_up_the_floor(tmp_path):
-    # The same floor at 64 spp (direct, 8 batches, seed 0: --spp auto's first stage): all 64 samples of pixel (95, 91) are lit, so its batches
-    # agree (variance ~0) while 5.5% of the pixel is in shadow. Without the footprint floor the pixel alone sits
-    # 45,000 sigma off and the Phong-exact floor's noise-only reduced chi-square read 2.2e5; with it, the floor reads
-    # like the noise (FLOOR_CHI2_MAX) and K_D = rho/pi within the Phong-exact tests' 0.5%.
+    # The same floor at 64 spp (direct, 8 batches, seed 0: --spp auto's first stage; with the batch seeds before
+    # reference format 2): all 64 samples of pixel (95, 91) are lit, so its batches agree (variance ~0) while 5.5%
+    # of the pixel is in shadow. Without the footprint floor the pixel alone sits 45,000 sigma off and the
+    # Phong-exact floor's noise-only reduced chi-square read 2.2e5; with it, the floor reads like the noise
+    # (FLOOR_CHI2_MAX) and K_D = rho/pi within the Phong-exact tests' 0.5%.
     from phongval import pipeline
     from phongval.pipeline.options import FitOptions, ReferenceOptions, ValidateConfig
 

@@ -42,7 +42,8 @@ def optimum_summary(data: MaterialData, best: dict, v_hi: float) -> tuple[dict, 
                # the reference's Monte Carlo noise and signal levels (RMS over pixels and channels of its sigma_p,
                # without the footprint terms, which do not fall with spp, and of y): with sigma_model, where
                # Mitsuba's error per pixel, falling as 1/sqrt(spp), meets Phong's misfit
-               "noise_rms": float(np.sqrt(np.mean(data.var - (0.0 if data.footprint is None else data.footprint)))),
+               "noise_rms": float(np.sqrt(np.mean(np.maximum(data.var - (0.0 if data.footprint is None
+                                                                         else data.footprint), 0.0)))),
                "signal_rms": float(np.sqrt(np.mean(data.y ** 2)))}
     # the shares now, and what further doublings of the reference's samples would make of them (the noise halving
     # each time, sigma_model kept): --spp auto renders straight to the doubling its rule predicts
