@@ -182,9 +182,8 @@ def _specular_entries(spix, logc, w, lmax, idx, fac) -> tuple:
     # first octave wholly beyond its cut
     with np.errstate(divide="ignore"):
         octave = np.clip(np.floor(np.log2(-reach[ok])) + 1, -REACH_OCTAVES, REACH_OCTAVES).astype(np.int64)
-    order = ok[np.lexsort((p[ok], octave))]
-    octave = np.clip(np.floor(np.log2(np.maximum(-reach[order], 1e-300))) + 1, -REACH_OCTAVES,
-                     REACH_OCTAVES).astype(np.int64)
+    perm = np.lexsort((p[ok], octave))
+    order, octave = ok[perm], octave[perm]
     # no octave where no specular sample reaches a sum (no light, or every entry underflows)
     starts = np.r_[0, np.nonzero(np.diff(octave))[0] + 1, len(order)].astype(np.int64)[:None if len(order) else 1]
     lows = np.where(octave[starts[:-1]] > -REACH_OCTAVES, 2.0 ** (octave[starts[:-1]] - 1), 0.0)
