@@ -21,10 +21,11 @@ PACKAGE = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__)
 
 # Lower layers first. A module may import modules of strictly lower layers only.
 LAYERS = [
-    {"analysis.spp", "analysis.sweeps", "caster._embree", "clock", "data", "errors", "fitting.config",
-     "fitting.model", "fitting.nnls", "pipeline.provenance", "plots", "reference.direct", "reference.noise",
-     "report.viewer", "scene.resolver"},
-    {"_mitsuba", "fitting.data", "imageio", "pipeline.fit_json", "reference.image", "scene.envmap", "scene.xml"},
+    {"analysis.spp", "analysis.sweeps", "clock", "data", "errors", "fitting.config", "fitting.model", "fitting.nnls",
+     "pipeline.provenance", "plots", "reference.direct", "reference.noise", "report.viewer", "scene.resolver",
+     "threads"},
+    {"_mitsuba", "caster._embree", "fitting.data", "imageio", "pipeline.fit_json", "reference.image", "scene.envmap",
+     "scene.xml"},
     {"batch.survey", "fitting.statistics", "pipeline.publish", "plots.figure", "reference.cache",
      "reference.phong_bsdf", "report.index", "report.mtl", "scene.files", "scene.model", "testing"},
     {"bsdf.lobes", "caster.camera", "caster.lights", "fitting.invariants", "fitting.optimum", "fitting.params",

@@ -22,10 +22,13 @@ from llvmlite import ir
 from numba import types
 from numba.extending import intrinsic
 
+from ..threads import over_range
+
 __all__ = ["EmbreeTriangles", "trace_first", "trace_occluded", "PACKET", "packet_buffers", "set_ray", "packet_prim",
            "packet_occluded", "call_packet", "INTERSECT16", "OCCLUDED16"]
 
 PACKET = 16
+TRACE_CHUNK = 2048  # rays below which a range is not split over threads (phongval.threads.over_range)
 _INVALID = np.uint32(0xFFFFFFFF)
 _RTC_GEOMETRY_TYPE_TRIANGLE = 0
 _RTC_BUFFER_TYPE_INDEX = 0
@@ -132,10 +135,6 @@ class EmbreeTriangles:
             pass
 
 
-def _chunks(n: int) -> int:
-    return max(1, min(4 * nb.get_num_threads(), (n + 4095) // 4096))
-
-
 @nb.njit(inline="always")
 def packet_buffers():
     raw = np.zeros(1024 + 16, np.float32)
@@ -182,17 +181,14 @@ def _fill_ray(rb, rbi, j, o, d, i, tnear, tfar):
     set_ray(rb, rbi, j, o[oi, 0], o[oi, 1], o[oi, 2], d[i, 0], d[i, 1], d[i, 2], tnear, tfar)
 
 
-@nb.njit(parallel=True, nogil=True, cache=True)
-def _trace(fn, occluded, scene, args, o, d, tnear, tfar, mask, result, chunks):
-    """Trace the rays where `mask` holds in 16-ray packets with the Embree function at `fn`: result[i] = the primID
-    hit or -1 (rtcIntersect16), or 1 / 0 for blocked / free (rtcOccluded16). Other entries are left as they are."""
-    n = d.shape[0]
-    per = (n + chunks - 1) // chunks
-    for c in nb.prange(chunks):
+@nb.njit(nogil=True, cache=True)
+def _trace(fn, occluded, scene, args, o, d, tnear, tfar, mask, result, a, b):
+    """Trace the rays a .. b - 1 where `mask` holds in 16-ray packets with the Embree function at `fn`: result[i] =
+    the primID hit or -1 (rtcIntersect16), or 1 / 0 for blocked / free (rtcOccluded16). Other entries are left as
+    they are. Embree's traversal is thread-safe: phongval.threads.over_range runs ranges side by side."""
+    if a < b:
         rb, valid = packet_buffers()
         rbi = rb.view(np.uint32)
-        a = c * per
-        b = min(n, a + per)
         for s in range(a, b, PACKET):
             m = min(PACKET, b - s)
             active = 0
@@ -218,8 +214,8 @@ def trace_first(tris: EmbreeTriangles, o: np.ndarray, d: np.ndarray, tnear: np.n
     """Nearest triangle (primID, -1 if none) for rays o (N,3) or (1,3), d (N,3) float64, in [tnear, tfar]."""
     prim = np.full(len(d), -1, np.int64)
     if len(d):
-        _trace(INTERSECT16, False, tris.handle, tris.args, o, d, tnear, tfar, np.ones(len(d), np.bool_), prim,
-               _chunks(len(d)))
+        over_range(_trace, len(d), INTERSECT16, False, tris.handle, tris.args, o, d, tnear, tfar,
+                   np.ones(len(d), np.bool_), prim, min_chunk=TRACE_CHUNK)
     return prim
 
 
@@ -230,5 +226,6 @@ def trace_occluded(tris: EmbreeTriangles, o: np.ndarray, d: np.ndarray, tmax: np
     blocked = np.zeros(len(d), np.int64)
     if len(d):
         m = np.ones(len(d), np.bool_) if mask is None else np.ascontiguousarray(mask, dtype=np.bool_)
-        _trace(OCCLUDED16, True, tris.handle, tris.args, o, d, np.zeros(len(d)), tmax, m, blocked, _chunks(len(d)))
+        over_range(_trace, len(d), OCCLUDED16, True, tris.handle, tris.args, o, d, np.zeros(len(d)), tmax, m, blocked,
+                   min_chunk=TRACE_CHUNK)
     return blocked > 0

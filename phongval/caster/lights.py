@@ -13,6 +13,7 @@ import numba as nb
 import numpy as np
 
 from ..scene.model import DirectionalLight, SpotLight
+from ..threads import over_range
 
 POINT, SPOT, DIRECTIONAL = 0, 1, 2
 
@@ -117,10 +118,10 @@ def half_terms(lx, ly, lz, Vx, Vy, Vz, Nx, Ny, Nz):
     return 0.5 * (dx * dx + dy * dy + dz * dz), 0.5 * s
 
 
-@nb.njit(parallel=True, cache=True)
-def light_kernel(kind, pos, dirn, inten, att, cutoff, beam, model, sd, p, N, V, ng, active, extent, offset_rel,
-                  L, dist, I, ndl, h, origin, tmax, lit, half, hb, vh):
-    for ii in nb.prange(p.shape[0]):
+@nb.njit(nogil=True, cache=True)
+def _light_rows(kind, pos, dirn, inten, att, cutoff, beam, model, sd, p, N, V, ng, active, extent, offset_rel,
+                L, dist, I, ndl, h, origin, tmax, lit, half, hb, vh, lo, hi):
+    for ii in range(lo, hi):
         i = np.int64(ii)
         (L[i, 0], L[i, 1], L[i, 2], dist[i], I[i, 0], I[i, 1], I[i, 2], ndl[i], h[i], origin[i, 0], origin[i, 1],
          origin[i, 2], tmax[i], lit[i]) = light_sample(
@@ -138,9 +139,16 @@ def light_kernel(kind, pos, dirn, inten, att, cutoff, beam, model, sd, p, N, V, 
                 hb[i], vh[i] = np.inf, 0.0
 
 
-@nb.njit(parallel=True, cache=True)
+def light_kernel(kind, pos, dirn, inten, att, cutoff, beam, model, sd, p, N, V, ng, active, extent, offset_rel,
+                 *out):
+    """One light at every sample p (N, 3) into the buffers `out` (light_buffers), both cores."""
+    over_range(_light_rows, p.shape[0], kind, pos, dirn, inten, att, cutoff, beam, model, sd, p, N, V, ng, active,
+               extent, offset_rel, *out)
+
+
+@nb.njit(cache=True)
 def accumulate_light(li, ndl, I, h, lit, occ, diffuse, spec_h, spec_w, half, hb, vh, spec_hb, spec_vh):
-    for ii in nb.prange(ndl.shape[0]):
+    for ii in range(ndl.shape[0]):
         i = np.int64(ii)
         if lit[i] and not occ[i]:
             for c in range(3):

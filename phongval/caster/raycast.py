@@ -17,6 +17,7 @@ import numba as nb
 import numpy as np
 
 from ..scene.model import Scene
+from ..threads import over_range
 from ._embree import EmbreeTriangles, trace_first, trace_occluded
 from .camera import row_range, tile_rays
 
@@ -158,14 +159,13 @@ def hit_normals(tri, qhit, px, py, pz, v0, e1, e2, ng, F, VN, has_vn, q_kind, q_
     return gx, gy, gz, gx, gy, gz, b1, b2
 
 
-@nb.njit(parallel=True, cache=True)
+@nb.njit(nogil=True, cache=True)
 def _surface(o, d, tnear, tfar, prim, v0, e1, e2, ng, area2, F, VN, has_vn, tri_mat, tri_shape, tri_local,
              q_kind, q_from, q_mat, q_flip, q_scale, n_meshes, want_edges, t, p, n_geo, n_sh, shape, material,
-             prim_out, bary, edge):
-    n = d.shape[0]
+             prim_out, bary, edge, lo, hi):
     step = math.radians(15.0)
     ostep = np.int64(1) if o.shape[0] > 1 else np.int64(0)
-    for ii in nb.prange(n):
+    for ii in range(lo, hi):  # rays lo .. hi - 1 (phongval.threads.over_range)
         i = np.int64(ii)
         oi = i * ostep
         ox, oy, oz = o[oi, 0], o[oi, 1], o[oi, 2]
@@ -221,10 +221,10 @@ def _surface(o, d, tnear, tfar, prim, v0, e1, e2, ng, area2, F, VN, has_vn, tri_
                 edge[i] = da * q_scale[qhit]
 
 
-@nb.njit(parallel=True, cache=True)
-def _quadrics_occluded(o, d, tmax, q_kind, q_from, occ):
+@nb.njit(nogil=True, cache=True)
+def _quadrics_occluded(o, d, tmax, q_kind, q_from, occ, lo, hi):
     ostep = np.int64(1) if o.shape[0] > 1 else np.int64(0)
-    for ii in nb.prange(d.shape[0]):
+    for ii in range(lo, hi):
         i = np.int64(ii)
         if occ[i]:
             continue
@@ -398,8 +398,8 @@ class RayCaster:
         prim_out = np.empty(n, np.int64)
         bary = np.empty((n, 2))
         edge = np.empty(n)
-        _surface(o, d, tnear, tfar, prim, self._v0, self._e1, self._e2, self._ng, self._area2, self._F, self._VN,
-                 self._has_vn, self._tri_mat, self._tri_shape, self._tri_local, self._q_kind, self._q_from,
+        over_range(_surface, n, o, d, tnear, tfar, prim, self._v0, self._e1, self._e2, self._ng, self._area2, self._F,
+                 self._VN, self._has_vn, self._tri_mat, self._tri_shape, self._tri_local, self._q_kind, self._q_from,
                  self._q_mat, self._q_flip, self._q_scale, self.n_meshes, want_edges, t, p, n_geo, n_sh, shape,
                  material, prim_out, bary, edge)
         return GBuffer(pixel=np.arange(n) if pixel is None else pixel, hit=np.isfinite(t), t=t, p=p, n_geo=n_geo,
@@ -418,7 +418,7 @@ class RayCaster:
             occ = np.zeros(len(d), np.bool_)
         if len(self._q_kind):
             skip = occ.copy() if mask is None else occ | ~np.asarray(mask, np.bool_)
-            _quadrics_occluded(o, d, tmax, self._q_kind, self._q_from, skip)
+            over_range(_quadrics_occluded, len(d), o, d, tmax, self._q_kind, self._q_from, skip)
             occ |= skip if mask is None else (skip & np.asarray(mask, np.bool_))
         return occ
 

@@ -30,15 +30,12 @@ from functools import cached_property
 import numba as nb
 import numpy as np
 
+from ..threads import over_range
 from .data import MaterialData
 from .model import N_MAX, N_MIN
 
 VARIANCE_BIN = 0.1  # width of the variance bins in natural log (10%)
-
-
 CHEB_SEGMENTS = 2  # per decade of n, 16 nodes each, interpolating log V - envelope (see "statistics" below)
-
-
 CHEB_NODES = 16
 
 
@@ -48,8 +45,6 @@ CHEB_NODES = 16
 # non-negative terms). Each such sum is V(n) = sum_p f_p S_p(n)^j (j = 2 for S S); S_p(n) = sum over samples of
 # w (V.R)^n falls like exp(n max log V.R), by hundreds of decades over n where the highlight misses the material.
 KIND_POWER = np.array([1, 1, 2, 1, 1], np.int64)  # j per kind: S A, S D, S S, S r+, S r-
-
-
 N_KINDS = 5
 
 
@@ -206,23 +201,26 @@ LINEAR_LOG = -700.0  # a term whose log is above this is a normal float64 (the s
 LINEAR_GAP = 30.0  # ... where its kind's envelope lies within this many e-folds below the bin's (else in logs)
 
 
-@nb.njit(cache=True, parallel=True)
-def _node_logs(ns, ent_p, ent_lc, ent_w, ent_dmax, oct_starts, oct_lows, lmax, idx, fac, logfac, power, env, out):
-    """For every n in ns: F_k = log V_k(n) - env_k n per (bin, channel, kind) into out (N, B, 3, 5).
+@nb.njit(cache=True, nogil=True)
+def _node_logs(ns, ent_p, ent_lc, ent_w, ent_dmax, oct_starts, oct_lows, lmax, idx, fac, logfac, power, env, out, lo,
+               hi):
+    """For the nodes lo .. hi - 1 of ns (phongval.threads.over_range): F_k = log V_k(n) - env_k n per (bin,
+    channel, kind) into out (N, B, 3, 5).
 
     Per pixel, S_p(n) = exp(n lmax_p) r_p with r_p = sum w exp(n (log V.R - lmax_p)) >= the largest sample's w > 0,
     so no pixel underflows. Relative to its bin's envelope e = env_SS / 2 (the largest lmax among the bin's pixels),
     q_p = log r_p + n (lmax_p - e), slopes differenced first so that the envelope's own pixel is exact at any n, and
     a term is f S_p^j e^(-n env_k) = f exp(j q_p) exp(n (j e - env_k)). Where that is a normal float64 (its log
     above LINEAR_LOG) and its kind's envelope lies within LINEAR_GAP e-folds of the bin's (the last factor is then a
-    number up to e^30, 1 for the kinds of every pixel: S A, S D, S S), it is summed as is: one exponential per pixel
-    and channel, at the small n where the highlight is broad and every term counts. The others are summed in the
+    number up to e^30, 1 for the kinds of every pixel: S A, S D, S S, and common to the bin's terms: its log is added
+    after the sum), f exp(j q_p) is summed as is: one exponential per pixel and channel, at the small n where the
+    highlight is broad and every term counts. The others are summed in the
     log domain relative to their entry's largest (a log-sum-exp; a term more than UNDERFLOW below it adds exactly
     0.0 and is not exponentiated), and the two sums are added in the log domain. An entry whose largest exponent
     n dmax is below UNDERFLOW (`_specular_entries`) is not exponentiated either: it would add exactly 0.0."""
     npix = lmax.shape[0]
     nbins = env.shape[0]
-    for jj in nb.prange(ns.shape[0]):
+    for jj in range(lo, hi):
         j = np.int64(jj)
         n = ns[j]
         cut = UNDERFLOW / n
@@ -253,7 +251,6 @@ def _node_logs(ns, ent_p, ent_lc, ent_w, ent_dmax, oct_starts, oct_lows, lmax, i
             for c in range(3):
                 for k in range(N_KINDS):
                     gap[b, c, k] = n * (0.5 * power[k] * env[b, c, 2] - env[b, c, k])
-        scale = np.exp(np.minimum(gap, LINEAR_GAP))
         lin = np.zeros((nbins, 3, N_KINDS))
         tmax = np.full((nbins, 3, N_KINDS), -np.inf)
         term_at = np.empty(nt * 3 * N_KINDS, np.int64)  # the log-domain terms: flat (bin, channel, kind) and value
@@ -272,7 +269,7 @@ def _node_logs(ns, ent_p, ent_lc, ent_w, ent_dmax, oct_starts, oct_lows, lmax, i
                     lf = logfac[p, c, k]
                     if lf > -np.inf:
                         if eq > 0.0 and gap[b, c, k] <= LINEAR_GAP and lf + power[k] * q > LINEAR_LOG:
-                            lin[b, c, k] += fac[p, c, k] * (eq if power[k] == 1 else eq * eq) * scale[b, c, k]
+                            lin[b, c, k] += fac[p, c, k] * (eq if power[k] == 1 else eq * eq)  # times e^gap below
                         else:
                             # the slopes differenced first: the envelope's own pixel is exact at any n
                             t = lf + power[k] * lr + n * (power[k] * lmax[p, c] - env[b, c, k])
@@ -291,7 +288,7 @@ def _node_logs(ns, ent_p, ent_lc, ent_w, ent_dmax, oct_starts, oct_lows, lmax, i
             for c in range(3):
                 for k in range(N_KINDS):
                     a = tmax[b, c, k] + math.log(acc[b, c, k]) if acc[b, c, k] > 0.0 else -np.inf
-                    li = math.log(lin[b, c, k]) if lin[b, c, k] > 0.0 else -np.inf
+                    li = math.log(lin[b, c, k]) + gap[b, c, k] if lin[b, c, k] > 0.0 else -np.inf
                     hi, lo = (a, li) if a >= li else (li, a)
                     out[j, b, c, k] = hi + math.log1p(math.exp(lo - hi)) if hi > -np.inf else 0.0
 
@@ -376,8 +373,9 @@ def bin_sums(data: MaterialData, idx: np.ndarray, nbins: int, centre_var: np.nda
         lmax = _pixel_log_max(data.spix, logc, data.w, data.n_pixels)
         fac = np.ascontiguousarray(np.stack([A, data.D, np.ones_like(r), np.maximum(r, 0), np.maximum(-r, 0)], -1))
         env = _envelopes(lmax, idx, fac, nbins)
-        _node_logs(10.0 ** nodes, *_specular_entries(data.spix, logc, data.w, lmax, idx, fac), lmax, idx,
-                   fac, _log_positive(fac), KIND_POWER, np.where(np.isfinite(env), env, 0.0), logs)
+        ent = _specular_entries(data.spix, logc, data.w, lmax, idx, fac)
+        over_range(_node_logs, len(nodes), 10.0 ** nodes, *ent, lmax, idx, fac, _log_positive(fac), KIND_POWER,
+                   np.where(np.isfinite(env), env, 0.0), logs, min_chunk=1)
         has_S = bool(np.any(np.isfinite(env[:, :, 2])))
     return BinSums(count=count, theta0=theta0, fixed=fixed, env=env, logs=logs, has_S=has_S)
 

@@ -11,12 +11,24 @@ rebuilds a per-pixel sum; the weights enter after the sums, as the likelihood's 
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
+import numba as nb
 import numpy as np
 
+from ..threads import over_range
 from .data import MaterialData
-from .statistics import VARIANCE_BIN, BinSums, SufficientStats, bin_sums, node_us, stats_from_sums, variance_levels
+from .statistics import (
+    UNDERFLOW,
+    VARIANCE_BIN,
+    BinSums,
+    SufficientStats,
+    bin_sums,
+    node_us,
+    stats_from_sums,
+    variance_levels,
+)
 
 __all__ = ["StatisticsTable", "statistics_table"]
 
@@ -46,28 +58,54 @@ def _merged(sums: BinSums, level: np.ndarray) -> SufficientStats:
         s = sums
         return stats_from_sums(BinSums(count=s.count[order], theta0=s.theta0, fixed=s.fixed[order], env=s.env[order],
                                        logs=s.logs[:, order], has_S=s.has_S), var_g)
-    G = len(groups)
-    count = np.zeros((G, 3))
-    np.add.at(count, inv, sums.count)
-    fixed = np.zeros((G,) + sums.fixed.shape[1:])
-    np.add.at(fixed, inv, sums.fixed)
-    env = np.full((G,) + sums.env.shape[1:], -np.inf)
-    np.maximum.at(env, inv, sums.env)
-    logs = np.zeros((sums.logs.shape[0], G) + sums.logs.shape[2:])
+    # the fine bins sorted by group, each group one run: sums by reduceat (ufunc.at is ~20x slower here)
+    order = np.argsort(inv, kind="stable")
+    g_of = inv[order]
+    starts = np.searchsorted(g_of, np.arange(len(groups)))
+    count = np.add.reduceat(sums.count[order], starts, axis=0)
+    fixed = np.add.reduceat(sums.fixed[order], starts, axis=0)
+    env = np.maximum.reduceat(sums.env[order], starts, axis=0)
+    logs = np.zeros((sums.logs.shape[0], len(groups)) + sums.logs.shape[2:])
     if sums.has_S:
-        n = (10.0 ** node_us())[:, None, None, None]
-        with np.errstate(invalid="ignore"):
-            # each fine bin's sum relative to its group's envelope, slopes differenced first: log V_b - env_g n
-            x = np.where(np.isfinite(sums.env), (sums.env - env[inv]) * n + sums.logs, -np.inf)
-        top = np.full_like(logs, -np.inf)
-        np.maximum.at(top, (slice(None), inv), x)
-        safe = np.where(np.isfinite(top), top, 0.0)
-        acc = np.zeros_like(logs)
-        np.add.at(acc, (slice(None), inv), np.exp(x - safe[:, inv]))
-        with np.errstate(divide="ignore"):
-            logs = np.where(acc > 0, safe + np.log(acc), 0.0)
+        over_range(_merge_logs, sums.logs.shape[0], 10.0 ** node_us(), np.ascontiguousarray(sums.logs), sums.env,
+                   env, inv.astype(np.int64), logs, min_chunk=8)
     merged = BinSums(count=count, theta0=sums.theta0, fixed=fixed, env=env, logs=logs, has_S=sums.has_S)
     return stats_from_sums(merged, var_g)
+
+
+@nb.njit(cache=True, nogil=True)
+def _merge_logs(ns, logs, env, genv, inv, out, lo, hi):
+    """out[j, g] = log sum over the fine bins b of group inv[b] of exp((env_b - env_g) n_j + logs[j, b]), per
+    (channel, kind): each fine bin's sum relative to its group's envelope (slopes differenced first), added in the
+    log domain relative to the largest term (0 where no bin has a term: env_b = -inf). logs (N, B, 3, K), env
+    (B, 3, K), genv (G, 3, K), out (N, G, 3, K)."""
+    nb_, nc, nk = env.shape
+    ng = genv.shape[0]
+    for jj in range(lo, hi):  # nodes lo .. hi - 1 (phongval.threads.over_range)
+        j = np.int64(jj)
+        n = ns[j]
+        top = np.full((ng, nc, nk), -np.inf)
+        acc = np.zeros((ng, nc, nk))
+        for b in range(nb_):
+            g = inv[b]
+            for c in range(nc):
+                for k in range(nk):
+                    if env[b, c, k] > -np.inf:
+                        x = (env[b, c, k] - genv[g, c, k]) * n + logs[j, b, c, k]
+                        if x > top[g, c, k]:
+                            top[g, c, k] = x
+        for b in range(nb_):
+            g = inv[b]
+            for c in range(nc):
+                for k in range(nk):
+                    if env[b, c, k] > -np.inf:
+                        t = (env[b, c, k] - genv[g, c, k]) * n + logs[j, b, c, k] - top[g, c, k]
+                        if t >= UNDERFLOW:
+                            acc[g, c, k] += math.exp(t)
+        for g in range(ng):
+            for c in range(nc):
+                for k in range(nk):
+                    out[j, g, c, k] = top[g, c, k] + math.log(acc[g, c, k]) if acc[g, c, k] > 0.0 else 0.0
 
 
 def statistics_table(data: MaterialData, variances: dict[str, np.ndarray]) -> StatisticsTable:
