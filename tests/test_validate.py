@@ -100,20 +100,26 @@ def test_validate_end_to_end(tmp_path):
     assert float(re.search(r"Ns (\S+)", block).group(1)) == pytest.approx(mat["optimum"]["n"], rel=1e-5)
 
 
-def test_validate_reuses_results_of_unchanged_inputs(tmp_path):
+def test_validate_reuses_results_of_unchanged_inputs(tmp_path, monkeypatch, capsys):
+    # in this process (phongval.cli.main, the command line's own entry point): what is tested is the run key, not
+    # the process boundary
     import shutil
+
+    from phongval import cli
 
     scene = tmp_path / "s.xml"
     shutil.copy(os.path.join(SCENES, "diffuse_spot.xml"), scene)
     out = tmp_path / "rep"
-    env = {**os.environ, "PHONGVAL_CACHE": str(tmp_path / "cache")}
-    base = [sys.executable, "-m", "phongval", "validate", str(scene), "--resolution", "40x30", "--spp", "16",
-            "--batches", "4", "--steps", "500", "--out", str(out)]
+    monkeypatch.setenv("PHONGVAL_CACHE", str(tmp_path / "cache"))
+    base = ["validate", str(scene), "--resolution", "40x30", "--spp", "16", "--batches", "4", "--steps", "500",
+            "--out", str(out)]
 
     def run(*extra):
-        r = subprocess.run(base + list(extra), capture_output=True, text=True, env=env, timeout=600)
-        assert r.returncode == 0, r.stderr
-        return r.stdout
+        capsys.readouterr()
+        code = cli.main(base + list(extra))
+        captured = capsys.readouterr()
+        assert code == 0, captured.err
+        return captured.out
 
     first = run()
     stamp = (out / "fit.json").stat().st_mtime_ns
