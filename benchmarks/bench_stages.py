@@ -17,6 +17,7 @@ reflectance a checkerboard, written next to the original so its relative paths h
 
     bash tools/env.sh python benchmarks/bench_stages.py [--before COMMIT] [--repeat 3] [--only NAME ...]
     bash tools/env.sh python benchmarks/bench_stages.py --sweep     # every bundled scene once at 96x72 64 spp
+    bash tools/env.sh python benchmarks/bench_stages.py --only default --cold-numba   # numba's first compile
 
 Targets: default scene (bundled) total <= 40 s and own <= 12 s; at 96x72 64 spp own <= 8 s; at the bundled size
 own <= Mitsuba.
@@ -77,11 +78,15 @@ def before_tree(commit: str) -> tuple[str, str]:
     return base, py
 
 
-def run_once(tree: str, python: str, scene: str, extra: list[str]) -> dict:
-    """One validate in a fresh process with empty caches; its wall, Mitsuba, import, own and stage seconds."""
+def run_once(tree: str, python: str, scene: str, extra: list[str], cold_numba: bool = False) -> dict:
+    """One validate in a fresh process with empty caches; its wall, Mitsuba, import, own and stage seconds.
+    cold_numba: with an empty numba cache as well (NUMBA_CACHE_DIR a new folder), as a fresh clone's first run
+    compiles every kernel it calls."""
     tmp = tempfile.mkdtemp(prefix="phongval-bench-stages-")
     out = os.path.join(tmp, "report")
     env = {**os.environ, "PHONGVAL_CACHE": os.path.join(tmp, "cache")}
+    if cold_numba:
+        env["NUMBA_CACHE_DIR"] = os.path.join(tmp, "numba")
     cmd = [python, "-m", "phongval", "validate", os.path.join(tree, scene), "--out", out,
            "--cache-dir", os.path.join(tmp, "cache"), *extra]
     t = time.perf_counter()
@@ -139,6 +144,8 @@ def main(argv=None) -> int:
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--only", nargs="*", default=None, help=f"configurations, of {list(SCENES)} x bundled/small")
     ap.add_argument("--sweep", action="store_true", help="every scene in reference_scenes/ once at 96x72 64 spp")
+    ap.add_argument("--cold-numba", action="store_true",
+                    help="also run each configuration with an empty numba cache (a fresh clone's first run)")
     args = ap.parse_args(argv)
     if args.sweep:
         scenes = sorted(glob.glob(os.path.join(ROOT, "reference_scenes", "*.xml"))
@@ -172,6 +179,13 @@ def main(argv=None) -> int:
                     print(f"  {name} {size} {k} run {i + 1}: wall {r['wall']:.1f} s, Mitsuba {r['mitsuba']:.1f} s, "
                           f"own {r['own']:.1f} s", file=sys.stderr, flush=True)
             report(f"{name}, {size}", runs)
+            if args.cold_numba:
+                for k, (tree, py) in trees.items():
+                    cold = [run_once(tree, py, SCENES[name], SMALL if size != "bundled" else [], True)
+                            for _ in range(args.repeat)]
+                    m, lo, hi = summary(cold, "own")
+                    print(f"{k}: empty numba cache (a fresh clone's first run): own {m:.2f} [{lo:.2f}, {hi:.2f}] s, "
+                          f"compiling adds {m - summary(runs[k], 'own')[0]:.2f} s to the warm median")
             sys.stdout.flush()
     finally:
         for tree, _ in trees.values():

@@ -180,6 +180,47 @@ def test_a_wrong_statistic_is_flagged_and_logged(monkeypatch, caplog):
     assert 0.0 < r.chi2["noise_rms"] <= 1e-3, r.chi2["noise_rms"]
 
 
+CHI2_FLAGGED, CHI2_UNFLAGGED = 1e-7, 1e-11  # issue 23: relative shifts of the statistics' chi-square either side
+# of the invariant's tolerance (CHI2_INVARIANT_TOL, 1e-9): the first must be flagged, the second not
+
+
+def test_the_chi2_invariant_flags_a_shift_of_1e7_and_not_of_1e11(monkeypatch):
+    """One (bin, channel) entry's sum r^2 shifted so that the statistics' chi-square at the optimum moves by
+    CHI2_FLAGGED relative (flagged) and by CHI2_UNFLAGGED (not flagged, a shift far below the tolerance and near
+    the rounding the check allows, 1e-14 of sum w r^2 ~ 1e-10 of the chi-square here). The tolerance multiplied by
+    1e6 (the surviving mutant of issue 23) lets the first through and fails this test. The shift delta is exact in
+    the chi-square: the entry's sum r^2 enters it as delta / (var_b + sigma_model^2), whatever K and n (the optimum
+    does not move for it)."""
+    data, _ = plastic_data(30.0, 1e-3, seed=1)
+    r0 = F.fit_material(data, F.FitConfig(posterior=False))
+    assert "chi2_statistics_vs_pixels" not in r0.diagnostics["flags"]
+    chi2 = r0.diagnostics["invariants"]["chi2_pixels"]
+    assert r0.diagnostics["invariants"]["chi2_precision"] < 0.1 * CHI2_FLAGGED * chi2  # rounding cannot hide it
+    s2 = r0.params.sigma_model ** 2
+    real = fit_module.statistics_table
+
+    def shifted(rel):
+        class Shifted:
+            def __init__(self, table):
+                self.table = table
+
+            def stats(self, name):
+                st = self.table.stats(name)
+                b, c = np.argwhere(st.count > 0)[0]
+                fixed = st.fixed.copy()
+                fixed[b, c, 5] += rel * chi2 * (st.var_b[b, c] + s2)
+                return dataclasses.replace(st, fixed=fixed)
+
+        monkeypatch.setattr(fit_module, "statistics_table", lambda d, v: Shifted(real(d, v)))
+        return F.fit_material(data, F.FitConfig(posterior=False))
+
+    big = shifted(CHI2_FLAGGED)
+    assert "chi2_statistics_vs_pixels" in big.diagnostics["flags"]
+    assert big.diagnostics["invariants"]["chi2_relative_difference"] == pytest.approx(CHI2_FLAGGED, rel=0.2)
+    small = shifted(CHI2_UNFLAGGED)
+    assert "chi2_statistics_vs_pixels" not in small.diagnostics["flags"], small.diagnostics["flags"]
+
+
 def test_a_failed_optimizer_stage_and_a_bad_optimum_are_flagged(monkeypatch, caplog):
     # truth = the scene's own BSDF-derived starting values, so -log L there is the noise minimum
     scene = load_scene(os.path.join(SCENES, "roughplastic_sphere_spot.xml"), resolution=(48, 36))

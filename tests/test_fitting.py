@@ -149,8 +149,58 @@ def _one_thread():
     numba.set_num_threads(1)  # two worker processes on two cores: no oversubscription
 
 
-COVERAGE_SEEDS = 400
-COVER68_TOL, COVER95_TOL = 0.03, 0.02  # issue 12 item 4: 68% +- 3 and 95% +- 2 percentage points
+COVERAGE_SEEDS = 1000
+COVERAGE_FALSE_ALARM = 1e-3  # issue 23 item 2: the chance that a calibrated posterior fails any of the checks
+COVERAGE_CHECKS = 6  # the 68% and 95% intervals of k_d.g, k_s.g and log10_n
+
+
+def coverage_band(n: int, level: float, checks: int = COVERAGE_CHECKS, false_alarm: float = COVERAGE_FALSE_ALARM
+                  ) -> tuple[int, int]:
+    """[lo, hi]: the counts of n independent draws covering the truth that a calibrated `level` interval passes.
+    Each check is an exact two-sided binomial test at the Sidak level 1 - (1 - false_alarm)^(1/checks), split
+    evenly between the tails, so all `checks` together fail a calibrated posterior with probability at most
+    false_alarm (the binomial is discrete: a little less)."""
+    from scipy.stats import binom
+
+    tail = (1 - (1 - false_alarm) ** (1 / checks)) / 2
+    lo = int(binom.ppf(tail, n, level))
+    while lo > 0 and binom.cdf(lo - 1, n, level) > tail:
+        lo -= 1
+    while binom.cdf(lo, n, level) <= tail:
+        lo += 1
+    hi = int(binom.isf(tail, n, level))
+    while binom.sf(hi, n, level) > tail:
+        hi += 1
+    while hi > 0 and binom.sf(hi - 1, n, level) <= tail:
+        hi -= 1
+    return lo, hi
+
+
+def coverage_power(n: int, level: float, true: float) -> float:
+    """The probability that coverage_band(n, level) rejects an interval whose true coverage is `true`."""
+    from scipy.stats import binom
+
+    lo, hi = coverage_band(n, level)
+    return float(binom.cdf(lo - 1, n, true) + binom.sf(hi, n, true))
+
+
+def test_coverage_band_false_alarm_and_power():
+    """The coverage test's operating figures, from scipy's binomial (an exact sum, not the normal approximation):
+    at COVERAGE_SEEDS = 1000 the band of the 68% interval is [624, 735] draws and of the 95% interval [922, 974]; a
+    calibrated posterior fails one of the six checks with probability at most 1e-3 (each tail at most 8.3e-5); a
+    68% interval whose true coverage is 63% or 73% is caught with probability 0.33 and 0.35 (0.8 needs 2000 draws:
+    0.83 and 0.86 there, about 13 minutes of this machine at 0.8 s a replicate on two cores)."""
+    from scipy.stats import binom
+
+    lo, hi = coverage_band(COVERAGE_SEEDS, 0.68)
+    assert (lo, hi) == (624, 735)
+    assert coverage_band(COVERAGE_SEEDS, 0.95) == (922, 974)
+    each = [binom.cdf(lo - 1, COVERAGE_SEEDS, p) + binom.sf(h, COVERAGE_SEEDS, p)
+            for p, (lo, h) in ((0.68, (lo, hi)), (0.95, coverage_band(COVERAGE_SEEDS, 0.95)))]
+    assert 1 - np.prod([(1 - e) ** 3 for e in each]) <= COVERAGE_FALSE_ALARM  # the six checks together
+    assert coverage_power(COVERAGE_SEEDS, 0.68, 0.63) == pytest.approx(0.334, abs=5e-3)
+    assert coverage_power(COVERAGE_SEEDS, 0.68, 0.73) == pytest.approx(0.349, abs=5e-3)
+    assert coverage_power(2000, 0.68, 0.63) >= 0.8 and coverage_power(2000, 0.68, 0.73) >= 0.8
 
 
 def _coverage_one(seed):
@@ -169,23 +219,26 @@ def _coverage_one(seed):
 
 @pytest.mark.slow
 def test_posterior_intervals_cover_the_truth():
-    # COVERAGE_SEEDS independent noise draws, each chain run to convergence; the 68% and 95% credible intervals must
-    # cover the truth within 3 and 2 percentage points of nominal (issue 12). The seeds are fixed, so the outcome is
-    # deterministic; the binomial spread of a coverage over 400 draws is 2.3 points at 68% and 1.1 at 95%, so the
-    # bands are 1.3 and 1.8 of those: a true coverage of 64% would be caught about 2 times in 3. Both cores.
+    """COVERAGE_SEEDS independent noise draws, each chain run to convergence (the intervals the default fit
+    reports): the number of draws whose 68% and 95% credible intervals cover the truth must lie in the exact
+    binomial band of a calibrated interval (coverage_band: Sidak over the six checks, so a calibrated posterior
+    fails this test with probability at most 1e-3 on any machine, whatever its seeds give; the power against a
+    68% interval covering 63% or 73% is 0.33 and 0.35 at 1000 draws, test_coverage_band_false_alarm_and_power).
+    Both cores."""
     from concurrent.futures import ProcessPoolExecutor
 
     with ProcessPoolExecutor(2, initializer=_one_thread) as pool:
         results = list(pool.map(_coverage_one, range(COVERAGE_SEEDS), chunksize=10))
     assert all(model == "D+S" for model, _, _ in results)
     assert np.mean([conv for _, _, conv in results]) >= 0.99
+    bands = {level: coverage_band(COVERAGE_SEEDS, level) for level in (0.68, 0.95)}
     for key in ("k_d.g", "k_s.g", "log10_n"):
-        c68 = np.mean([out[key][0] for _, out, _ in results])
-        c95 = np.mean([out[key][1] for _, out, _ in results])
-        print(f"coverage {key}: 68% interval {100 * c68:.1f}%, 95% interval {100 * c95:.1f}% over "
-              f"{COVERAGE_SEEDS} seeds")
-        assert abs(c68 - 0.68) <= COVER68_TOL, (key, c68)
-        assert abs(c95 - 0.95) <= COVER95_TOL, (key, c95)
+        for j, level in enumerate((0.68, 0.95)):
+            k = sum(out[key][j] for _, out, _ in results)
+            lo, hi = bands[level]
+            print(f"coverage {key}: {100 * level:.0f}% interval covers the truth in {k} of {COVERAGE_SEEDS} draws "
+                  f"({100 * k / COVERAGE_SEEDS:.1f}%; a calibrated interval passes {lo}..{hi})")
+            assert lo <= k <= hi, (key, level, k, (lo, hi))
 
 
 @pytest.fixture(scope="module")
