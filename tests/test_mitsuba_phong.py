@@ -1,6 +1,7 @@
-"""The seed's Phong as a Mitsuba BSDF (phongval.reference.phong_bsdf): eval against the closed forms, Mitsuba's chi-square
-sampling test, the directional albedo and a white-furnace check of the normalised variant, the export of fitted
-materials, and Mitsuba with the plugin against the caster under delta lights."""
+"""The seed's Phong as a Mitsuba BSDF (phongval.reference.phong_bsdf): eval against the closed forms, sample against
+eval and pdf and the sampled lobe's moment, Mitsuba's chi-square sampling test, the directional albedo and a
+white-furnace check of the normalised variant, the export of fitted materials, and Mitsuba with the plugin against
+the caster under delta lights."""
 
 import math
 import os
@@ -211,6 +212,73 @@ def test_chi2_rejects_a_wrong_pdf(variant, n):
     # test must reject both, or it could not see such errors in the plugin itself
     assert not _chi2(variant, n, 30.0, pdf_scale=1.1)[0]
     assert not _chi2(variant, n, 30.0, pdf_n=1.25 * n)[0]
+
+
+WEIGHT_RTOL = 1e-6  # sample's weight against eval / pdf at the same direction: both float32 from one expression
+MOMENT_Z = 5.0  # standard errors allowed between the sampled lobe's mean 1 - cos(alpha) and its closed form
+MOMENT_SAMPLES = 1_000_000
+
+
+def _sampled(variant, n, theta, count, seed, sample1=None):
+    """(weight (N, 3), eval (N, 3), pdf (N,), bs.pdf (N,), wo (N, 3), wi) of `count` draws of the plugin's sample
+    in llvm_ad_rgb (k_d 0.3, k_s balanced so each lobe gets half the draws; sample1 fixed: one lobe only)."""
+    mi.set_variant("llvm_ad_rgb")
+    k_d = 0.3
+    bsdf = mi.load_dict({"type": mp.PLUGIN_NAME, "k_d": k_d, "k_s": _balanced_k_s(variant, n, k_d), "n": n,
+                         "variant": variant})
+    t = math.radians(theta)
+    wi = np.array([math.sin(t), 0.0, math.cos(t)])
+    si = dr.zeros(mi.SurfaceInteraction3f)
+    si.wi = mi.Vector3f(wi)
+    ctx = mi.BSDFContext()
+    rng = np.random.default_rng(seed)
+    s1 = mi.Float(rng.random(count) if sample1 is None else np.full(count, sample1))
+    s2 = mi.Point2f(rng.random(count), rng.random(count))
+    bs, weight = bsdf.sample(ctx, si, s1, s2)
+    ev, pdf = bsdf.eval(ctx, si, bs.wo), bsdf.pdf(ctx, si, bs.wo)
+    as_np = lambda v, k: np.array(v, dtype=np.float64).reshape(k, -1).T  # noqa: E731 (drjit arrays: (k, N))
+    return (as_np(weight, 3), as_np(ev, 3), as_np(pdf, 1)[:, 0], as_np(bs.pdf, 1)[:, 0], as_np(bs.wo, 3), wi)
+
+
+@pytest.mark.parametrize("variant", mp.PHONG_VARIANTS)
+@pytest.mark.parametrize("n", [1.0, 10.0, 100.0, 1e4])
+@pytest.mark.parametrize("theta", [0.0, 70.0])
+def test_sample_weight_is_eval_over_pdf(variant, n, theta):
+    """Mitsuba's contract for BSDF.sample: the weight is eval / pdf at the direction it returns (eval holding the
+    cosine), bs.pdf is pdf there, and a direction it cannot return (below the surface, pdf 0) has weight 0. Checked
+    against the plugin's own eval and pdf called on the returned directions, 4096 draws of both lobes."""
+    w, ev, pdf, bs_pdf, _, _ = _sampled(variant, n, theta, 4096, seed=7)
+    ok = bs_pdf > 0
+    assert ok.mean() > 0.5  # most draws are usable (at 70 degrees some of the lobe falls below the surface)
+    np.testing.assert_allclose(bs_pdf[ok], pdf[ok], rtol=WEIGHT_RTOL)
+    np.testing.assert_allclose(w[ok], ev[ok] / pdf[ok, None], rtol=WEIGHT_RTOL)
+    assert np.all(w[~ok] == 0)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("variant", mp.PHONG_VARIANTS)
+@pytest.mark.parametrize("n", [1.0, 10.0, 100.0, 1e4])
+def test_sampled_lobe_has_the_exponent_of_its_pdf(variant, n):
+    """The lobe's draws (sample1 = 0), wi along the normal: the angle alpha of the lobe's axis (the mirror
+    direction's, or the half vector's from the normal for Blinn-Phong) has density (n + 1) / (2 pi) cos^n(alpha)
+    on the hemisphere about that axis, which the plugin's pdf states, so E[1 - cos alpha] = 1 / (n + 2) exactly.
+    The sample mean over MOMENT_SAMPLES draws must lie within MOMENT_Z standard errors of it. A sampler drawing
+    cos^(n+1) against the pdf of cos^n (issue 23) reads 1 / (n + 3): 1/(n+2) relative off, about 10 standard errors
+    at n = 100 (mutant killed, measured), a hundredth of one at n = 1e4, where no test at this sample count can see
+    it (it would need ~1e10 draws; Mitsuba's chi-square test compares the same density over cells, with less
+    power). The moment test still checks the exponent's scale at 1e4."""
+    _, _, _, bs_pdf, wo, wi = _sampled(variant, n, 0.0, MOMENT_SAMPLES, seed=11, sample1=0.0)
+    # every draw counts, the ones sample refuses too: a Blinn-Phong half vector beyond 45 degrees reflects wi below
+    # the surface (half the draws at n = 1), but its returned direction still holds that half vector
+    assert variant == "blinn" or (bs_pdf > 0).mean() > 0.999
+    if variant == "blinn":
+        h = wo + wi
+        c = h[:, 2] / np.linalg.norm(h, axis=1)
+    else:
+        c = wo @ np.array([-wi[0], -wi[1], wi[2]])
+    x = 1.0 - c
+    z = (x.mean() - 1.0 / (n + 2.0)) / (x.std() / math.sqrt(len(x)))
+    assert abs(z) <= MOMENT_Z, (variant, n, x.mean(), 1.0 / (n + 2.0), z)
 
 
 # -------------------------------------------------------------------------------------- albedo, white furnace
