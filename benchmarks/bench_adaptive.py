@@ -34,12 +34,10 @@ def main(argv=None) -> int:
     ap.add_argument("--repeat", type=int, default=3)
     args = ap.parse_args(argv)
     w, h = (int(v) for v in args.resolution.split("x"))
-    from phongval.caster import adaptive_basis
-    from phongval.reference.noise import noise_variance
-    from phongval.caster import RayCaster
+    from phongval.caster import RayCaster, adaptive_basis, compute_basis
     from phongval.reference import render_reference
+    from phongval.reference.noise import noise_variance
     from phongval.scene import load_scene
-    from phongval.caster import compute_basis
 
     for name in SCENES:
         scene = load_scene(os.path.join(ROOT, "reference_scenes", name), resolution=(w, h))

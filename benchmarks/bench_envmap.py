@@ -124,12 +124,11 @@ def _fmt(ts: np.ndarray, unit: float = 1e3) -> str:
 
 
 def curve(folder: str, spp: int, repeat: int) -> None:
-    from phongval.scene.envmap import QUADRATURE_WEIGHTINGS
     from phongval.analysis.lighting import lighting_error, white_params
-    from phongval.caster import RayCaster
+    from phongval.caster import RayCaster, render
     from phongval.reference import ReferenceCache
     from phongval.scene import load_scene
-    from phongval.caster import render
+    from phongval.scene.envmap import QUADRATURE_WEIGHTINGS
 
     xml = env_scene_xml(folder, write_map(os.path.join(folder, "sky.exr"), sky_map()))
     cache = ReferenceCache(os.path.join(folder, "cache"))
@@ -161,8 +160,8 @@ def scene_weighting() -> str:
 
 def _reweighted(scene, xml: str, n: int, weighting: str):
     """The scene with its environment lights rebuilt with another weighting (load_scene uses the default)."""
-    from phongval.scene.envmap import median_cut
     from phongval.scene import DirectionalLight
+    from phongval.scene.envmap import median_cut
 
     env = scene.environment
     quad = median_cut(env, n, weighting)
@@ -173,9 +172,8 @@ def _reweighted(scene, xml: str, n: int, weighting: str):
 
 
 def frame(folder: str, size: int, repeat: int) -> None:
-    from phongval.caster import RayCaster
+    from phongval.caster import RayCaster, render
     from phongval.scene import load_scene
-    from phongval.caster import render
 
     xml = sphere_on_plane(os.path.join(folder, "frame"), size=size)
     with open(xml) as f:

@@ -69,9 +69,8 @@ def main() -> int:
     ap.add_argument("--k", type=int, default=2)
     ap.add_argument("--repeat", type=int, default=7)
     a = ap.parse_args()
-    from phongval.caster import RayCaster
+    from phongval.caster import RayCaster, compute_basis
     from phongval.scene import load_scene
-    from phongval.caster import compute_basis
 
     w, h = (int(x) for x in a.size.split("x"))
     scene = load_scene(a.scene, resolution=(w, h))

@@ -40,10 +40,9 @@ def main(argv=None) -> int:
     import nlopt
 
     from phongval import fitting as F
-    from phongval.reference import ReferenceCache
-    from phongval.reference import render_reference
-    from phongval.scene import load_scene
     from phongval.caster import compute_basis
+    from phongval.reference import ReferenceCache, render_reference
+    from phongval.scene import load_scene
 
     scene = load_scene(os.path.join(os.path.dirname(HERE), "reference_scenes", "roughplastic_sphere_spot.xml"),
                        resolution=(args.size, args.size))
@@ -106,9 +105,8 @@ def main(argv=None) -> int:
 
     # (i-a) the literal baseline: a plain nlopt fit that renders the Phong image with phongval's renderer at every
     # evaluation (what a user without the basis would do); fewer repeats, it is slow
-    from phongval.caster import RayCaster
+    from phongval.caster import RayCaster, render
     from phongval.scene import PhongParams
-    from phongval.caster import render
 
     caster = RayCaster(scene)
     pix = data.pixels

@@ -64,10 +64,8 @@ def main(argv=None) -> int:
     ap.add_argument("--repeat", type=int, default=5)
     ap.add_argument("--size", type=int, default=512)
     args = ap.parse_args(argv)
-    from phongval.caster import RayCaster
+    from phongval.caster import RayCaster, compute_basis, render
     from phongval.scene import load_scene
-    from phongval.caster import compute_basis
-    from phongval.caster import render
 
     folder = tempfile.mkdtemp(prefix="phongval-bench-meshes-")
     paths = write_scenes(folder, args.size)

@@ -20,10 +20,9 @@ CASES = (("diffuse_sphere_point.xml", "clay"), ("roughplastic_sphere_spot.xml", 
 
 def main() -> int:
     from phongval import fitting as F
-    from phongval.reference import ReferenceCache
-    from phongval.reference import render_reference
-    from phongval.scene import load_scene
     from phongval.caster import compute_basis
+    from phongval.reference import ReferenceCache, render_reference
+    from phongval.scene import load_scene
 
     data = []
     for scene_name, mat in CASES:

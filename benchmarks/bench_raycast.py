@@ -25,11 +25,8 @@ import numpy as np
 HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.dirname(HERE))
 
-from benchmarks.timing import median_time  # noqa: E402
-
 from benchmarks.scenes import sphere_on_plane  # noqa: E402
-
-
+from benchmarks.timing import median_time  # noqa: E402
 
 
 def peak_memory_child(xml: str, supersample: int) -> dict:
@@ -55,10 +52,8 @@ def main(argv=None) -> int:
     ap.add_argument("--no-mitsuba", action="store_true")
     args = ap.parse_args(argv)
 
-    from phongval.caster import RayCaster
-    from phongval.caster import tile_rays
+    from phongval.caster import RayCaster, render, tile_rays
     from phongval.scene import load_scene
-    from phongval.caster import render
 
     folder = tempfile.mkdtemp(prefix="phongval-bench-")
     xml = sphere_on_plane(folder, size=args.size)

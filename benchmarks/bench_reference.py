@@ -14,13 +14,10 @@ import os
 import sys
 import tempfile
 
-
 HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.dirname(HERE))
 
 from benchmarks.timing import median_time  # noqa: E402
-
-
 
 
 def main(argv=None) -> int:
@@ -32,8 +29,7 @@ def main(argv=None) -> int:
     ap.add_argument("--scalar-spp", type=int, default=8, help="fewer samples for the slow scalar variant")
     args = ap.parse_args(argv)
 
-    from phongval.reference import ReferenceCache
-    from phongval.reference import render_reference
+    from phongval.reference import ReferenceCache, render_reference
     from phongval.scene import load_scene
 
     scene = load_scene(args.scene)

@@ -60,10 +60,9 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     w, h = (int(v) for v in args.resolution.split("x"))
     k = args.supersample
-    from phongval.caster import RayCaster
-    from phongval.scene import load_scene
-    from phongval.caster import compute_basis
+    from phongval.caster import RayCaster, compute_basis
     from phongval.reference.textures import texture_evaluator
+    from phongval.scene import load_scene
 
     with tempfile.TemporaryDirectory() as folder:
         scene = load_scene(textured_scene(folder), resolution=(w, h))

@@ -38,10 +38,9 @@ def _ad_gradient(scene_xml: str, tf, run, spp: int) -> tuple[float, float]:
     import drjit as dr
     import mitsuba as mi
 
-    from phongval.reference.phong_bsdf import export_fitted_xml, register
     from phongval.reference import mitsuba_scene_and_sensor
-    from phongval.scene import PhongParams
-    from phongval.scene import load_scene
+    from phongval.reference.phong_bsdf import export_fitted_xml, register
+    from phongval.scene import PhongParams, load_scene
 
     with tempfile.TemporaryDirectory() as d:
         params = {n: PhongParams(k_d=m.to_dict()["optimum"]["k_d"], k_s=m.values["k_s"], shininess=m.values["n"])

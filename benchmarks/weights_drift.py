@@ -25,7 +25,6 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
 
 from phongval import pipeline  # noqa: E402
-
 from phongval.pipeline import spp_auto
 from phongval.reference import Reference, combine_references
 

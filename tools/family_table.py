@@ -16,8 +16,8 @@ import sys
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
-from phongval.fitting.family import BIC_MARGIN, MEMBERS  # noqa: E402  (the family's own members and margin)
 from phongval.errors import InputError  # noqa: E402
+from phongval.fitting.family import BIC_MARGIN, MEMBERS  # noqa: E402  (the family's own members and margin)
 from phongval.pipeline.fit_json import check_schema  # noqa: E402
 
 
