@@ -12,6 +12,7 @@ import time
 
 import numpy as np
 import pytest
+from cli_here import run_here
 
 from phongval import cli, pipeline
 from phongval.cli import commands as cli_main  # the module whose names the command line calls
@@ -48,32 +49,6 @@ def run(args, cwd, env, timeout=300):
     """`python -m phongval ARGS` as a process: where the process boundary is what a test checks."""
     return subprocess.run([sys.executable, "-m", "phongval", *args], capture_output=True, text=True, cwd=cwd,
                           env=env, timeout=timeout)
-
-
-def run_here(args, cwd, env) -> subprocess.CompletedProcess:
-    """phongval.cli.main(ARGS) in this process, in folder `cwd` with the environment `env`: the command line's own
-    entry point, its exit code (argparse's SystemExit included) and everything it writes to stdout and stderr
-    (its log and Python's warnings go there through the handler main installs), without starting a Python that
-    imports Mitsuba, drjit and numba again (~1.5 s a case)."""
-    import contextlib
-    import io
-
-    out, err = io.StringIO(), io.StringIO()
-    old_cwd, old_env = os.getcwd(), dict(os.environ)
-    os.chdir(cwd)
-    os.environ.clear()
-    os.environ.update(env)
-    try:
-        with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
-            try:
-                code = cli.main(list(args))
-            except SystemExit as exc:  # argparse's usage errors
-                code = exc.code if isinstance(exc.code, int) else 1
-    finally:
-        os.chdir(old_cwd)
-        os.environ.clear()
-        os.environ.update(old_env)
-    return subprocess.CompletedProcess(args, code, out.getvalue(), err.getvalue())
 
 
 def listing(folder) -> dict:

@@ -7,6 +7,7 @@ import sys
 
 import numpy as np
 import pytest
+from cli_here import run_here
 
 from phongval.caster import render
 from phongval.imageio import read_exr, srgb_encode
@@ -17,9 +18,16 @@ SCENE = os.path.join(ROOT, "reference_scenes", "diffuse_sphere_point.xml")
 EXR_TOL = 1e-6  # EXR stores float32: relative rounding of float64 radiance
 
 
-def run(*args, cwd=None):
+def run_process(*args, cwd=None):
+    """`python -m phongval ARGS` as a user starts it (the render modes: the whole path from the shell)."""
     return subprocess.run([sys.executable, "-m", "phongval", *args], capture_output=True, text=True, cwd=cwd,
                           timeout=300)
+
+
+def run(*args, cwd=None):
+    """phongval.cli.main(ARGS) in this process (cli_here.run_here): exit code, stdout and stderr, without a new
+    Python importing Mitsuba, drjit and numba for each case."""
+    return run_here(list(args), cwd or os.getcwd(), dict(os.environ))
 
 
 @pytest.mark.parametrize("mode", ["lit", "unlit", "wireframe"])
@@ -27,7 +35,8 @@ def test_render_modes_write_png_and_exr(tmp_path, mode):
     exr = tmp_path / f"{mode}.exr"
     png = tmp_path / "sub" / f"{mode}.png"  # a missing output folder is created
     for out in (exr, png):
-        r = run("render", SCENE, "--mode", mode, "--supersample", "2", "--resolution", "40x30", "--out", str(out))
+        r = run_process("render", SCENE, "--mode", mode, "--supersample", "2", "--resolution", "40x30", "--out",
+                        str(out))
         assert r.returncode == 0, r.stderr
         assert out.is_file()
     img, channels, meta = read_exr(str(exr))

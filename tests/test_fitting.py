@@ -4,8 +4,6 @@ against a plain all-parameter fit, interval coverage, and fits of Mitsuba refere
 import json
 import math
 import os
-import subprocess
-import sys
 
 import numpy as np
 import pytest
@@ -288,12 +286,14 @@ def test_ks_and_n_are_correlated_in_the_posterior():
 
 
 def test_fit_cli_writes_json_usable_as_params(tmp_path):
+    # the command line's entry point in this process (cli_here): what is tested is what fit writes and render reads
+    from cli_here import run_here
+
     out = tmp_path / "fit.json"
     env = {**os.environ, "PHONGVAL_CACHE": str(tmp_path / "cache")}
     scene = os.path.join(SCENES, "roughplastic_sphere_spot.xml")
-    r = subprocess.run([sys.executable, "-m", "phongval", "fit", scene, "--resolution", "64x48", "--spp", "64",
-                        "--batches", "8", "--material", "blue_plastic", "--out", str(out)],
-                       capture_output=True, text=True, env=env)
+    r = run_here(["fit", scene, "--resolution", "64x48", "--spp", "64", "--batches", "8", "--material",
+                  "blue_plastic", "--out", str(out)], tmp_path, env)
     assert r.returncode == 0, r.stderr
     doc = json.loads(out.read_text())
     m = doc["materials"]["blue_plastic"]
@@ -302,11 +302,9 @@ def test_fit_cli_writes_json_usable_as_params(tmp_path):
         assert key in m
     assert doc["reference"]["spp"] == 64 and "blue_plastic" in r.stdout
     png = tmp_path / "fit.png"
-    r2 = subprocess.run([sys.executable, "-m", "phongval", "render", scene, "--params", str(out), "--resolution",
-                         "64x48", "--out", str(png)], capture_output=True, text=True)
+    r2 = run_here(["render", scene, "--params", str(out), "--resolution", "64x48", "--out", str(png)], tmp_path, env)
     assert r2.returncode == 0 and png.exists(), r2.stderr
-    bad = subprocess.run([sys.executable, "-m", "phongval", "fit", scene, "--material", "nosuch", "--out",
-                          str(tmp_path / "x.json")], capture_output=True, text=True, env=env)
+    bad = run_here(["fit", scene, "--material", "nosuch", "--out", str(tmp_path / "x.json")], tmp_path, env)
     assert bad.returncode == 2 and "nosuch" in bad.stderr and not (tmp_path / "x.json").exists()
 
 

@@ -4,7 +4,6 @@ check of the caster (which must pass on Phong-exact scenes and must fail when th
 import dataclasses
 import os
 import subprocess
-import sys
 import warnings
 
 import numpy as np
@@ -310,24 +309,28 @@ def test_golden_arrays_match():
 
 
 def test_cli_reference(tmp_path):
+    # the command line's entry point in this process (cli_here): its output, cache hits and one-line errors
+    from cli_here import run_here
+
     out = tmp_path / "ref.exr"
     env = {**os.environ, "PHONGVAL_CACHE": str(tmp_path / "cache")}
-    cmd = [sys.executable, "-m", "phongval", "reference", scene_path("diffuse_spot.xml"), "--integrator", "direct",
-           "--spp", "16", "--batches", "4", "--resolution", "40x30", "--out", str(out)]
-    r1 = subprocess.run(cmd, capture_output=True, text=True, env=env)
+    cmd = ["reference", scene_path("diffuse_spot.xml"), "--integrator", "direct", "--spp", "16", "--batches", "4",
+           "--resolution", "40x30", "--out", str(out)]
+    r1 = run_here(cmd, tmp_path, env)
     assert r1.returncode == 0, r1.stderr
     assert "rendered in" in r1.stdout and "override: sample count 64 replaced by 16" in r1.stdout
-    r2 = subprocess.run(cmd, capture_output=True, text=True, env=env)
+    r2 = run_here(cmd, tmp_path, env)
     assert r2.returncode == 0 and "cache hit" in r2.stdout
     ref = load_reference(str(out), expect_shape=(30, 40))
     assert ref.meta["integrator"] == "direct" and ref.meta["spp"] == 16 and ref.meta["batches"] == 4
-    bad = subprocess.run([sys.executable, "-m", "phongval", "reference", str(tmp_path / "none.xml"), "--out",
-                          str(tmp_path / "x.exr")], capture_output=True, text=True, env=env)
+    bad = run_here(["reference", str(tmp_path / "none.xml"), "--out", str(tmp_path / "x.exr")], tmp_path, env)
     assert bad.returncode == 2 and bad.stderr.count("\n") == 1 and "none.xml" in bad.stderr
 
 
-def test_cli_regress_passes():
-    r = subprocess.run([sys.executable, "-m", "phongval", "regress", "--no-cache"], capture_output=True, text=True)
+def test_cli_regress_passes(tmp_path):
+    from cli_here import run_here
+
+    r = run_here(["regress", "--no-cache"], tmp_path, dict(os.environ))
     assert r.returncode == 0, r.stdout + r.stderr
     assert r.stdout.count("PASS") == len(regress.PHONG_EXACT_SCENES) + len(regress.GOLDEN_SCENES)
 
