@@ -16,6 +16,7 @@ from phongval.scene import load_scene
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SCENE = os.path.join(ROOT, "reference_scenes", "diffuse_sphere_point.xml")
 EXR_TOL = 1e-6  # EXR stores float32: relative rounding of float64 radiance
+KD_DEFINE_RTOL = 5e-3  # K_D = rho / pi where Phong is exact: the 0.5% of issue 12's Phong-exact checks
 
 
 def run_process(*args, cwd=None):
@@ -155,3 +156,22 @@ def test_define_sets_a_scene_parameter_without_a_default(tmp_path):
     # the values enter validate's run key, so a report made with another value is not reused
     keys = {run_key(str(path), ValidateConfig(scene=SceneOptions(parameters=(("rho", v),)))) for v in ("0.2", "0.3")}
     assert len(keys) == 2
+
+
+def test_define_reaches_every_scene_load_of_validate(tmp_path):
+    # issue 25: with `-D` the reference rendered, then the fits' texture lookup loaded the scene again without the
+    # user's values and failed on `$rho`. The same sphere, its reflectance only on the command line: validate must
+    # fit it, and Phong is exact there (a Lambertian BSDF under a directional light, direct integrator), so K_D is
+    # rho / pi to within the 16-spp reference's noise (KD_DEFINE_RTOL)
+    import json
+
+    path = tmp_path / "s.xml"
+    path.write_text(DEFINE_SCENE.replace('value="9"', 'value="24"').replace(
+        "<sensor", '<integrator type="direct"/>\n    <sensor', 1))
+    out = tmp_path / "rep"
+    env = {**os.environ, "PHONGVAL_CACHE": str(tmp_path / "cache")}
+    r = run_here(["validate", str(path), "-D", "rho=0.5", "--spp", "16", "--batches", "4", "--no-posterior",
+                  "--out", str(out)], tmp_path, env)
+    assert r.returncode in (0, 1), r.stderr
+    (mat,) = json.loads((out / "fit.json").read_text())["materials"].values()
+    np.testing.assert_allclose(mat["optimum"]["k_d"], 0.5 / np.pi, rtol=KD_DEFINE_RTOL)

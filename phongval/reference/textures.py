@@ -31,12 +31,13 @@ from typing import Callable
 
 import numpy as np
 
-from .._mitsuba import choose_variant, clean_mitsuba_message, mitsuba
+from .._mitsuba import choose_variant, mitsuba
 from ..caster.raycast import GBuffer
-from ..errors import SceneError
+from ..errors import InputError, SceneError
 from ..scene.files import referenced_files
 from ..scene.model import Scene
 from .correspondence import POSITION_TOLERANCE
+from .mitsuba_scene import load_mitsuba_scene
 
 __all__ = ["TextureInfo", "TextureStats", "TextureEvaluator", "PendingTexture", "find_textures", "texture_evaluator",
            "DIFFUSE_PARAMETERS", "TEXTURE_PLUGINS", "UV_TEXTURES",
@@ -187,9 +188,11 @@ def _load(scene: Scene, variant: str | None):
     variant = variant if variant and not variant.startswith("scalar") else choose_variant(None)
     mi = mitsuba(variant)
     try:
-        ms = mi.load_file(scene.path, optimize=False)  # optimize=False keeps shapes() in phongval's order
-    except Exception as exc:  # noqa: BLE001 - Mitsuba raises RuntimeError for every load failure
-        raise SceneError(f"{scene.path}: {clean_mitsuba_message(exc)}") from None
+        # as the reference loads it: the user's -D values, its <path>s kept out of the resolver, optimize=False
+        # (shapes() in phongval's order)
+        ms = load_mitsuba_scene(mi, scene)
+    except InputError as exc:
+        raise SceneError(str(exc)) from None
     return mi, variant, ms
 
 
