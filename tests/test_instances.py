@@ -15,8 +15,6 @@ from __future__ import annotations
 
 import json
 import os
-import subprocess
-import sys
 import warnings
 
 import numpy as np
@@ -219,9 +217,10 @@ def test_instances_match_mitsubas_aovs_with_signed_normals(request, which, varia
 def test_validate_fits_rho_over_pi_on_instanced_materials(smooth, tmp_path):
     out = tmp_path / "rep"
     env = {**os.environ, "PHONGVAL_CACHE": str(tmp_path / "cache")}
-    r = subprocess.run([sys.executable, "-m", "phongval", "validate", str(smooth / "instanced.xml"),
-                        "--resolution", "48x36", "--spp", "32", "--no-posterior", "--out", str(out)],
-                       capture_output=True, text=True, env=env, timeout=900)
+    from cli_here import run_here  # the command line's entry point in this process
+
+    r = run_here(["validate", str(smooth / "instanced.xml"), "--resolution", "48x36", "--spp", "32",
+                  "--no-posterior", "--out", str(out)], tmp_path, env)
     assert r.returncode == 0, r.stderr
     doc = json.loads((out / "fit.json").read_text())
     assert doc["correspondence"]["passed"] and not doc["not_fitted"]

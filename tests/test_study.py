@@ -3,8 +3,6 @@
 import json
 import math
 import os
-import subprocess
-import sys
 
 from phongval.analysis import study_time
 from phongval.reference import ReferenceCache
@@ -31,10 +29,10 @@ def test_study_time_laws(tmp_path):
 def test_study_cli_writes_files(tmp_path):
     env = {**os.environ, "PHONGVAL_CACHE": str(tmp_path / "cache")}
     out = tmp_path / "study"
-    r = subprocess.run([sys.executable, "-m", "phongval", "study-time",
-                        os.path.join(ROOT, "reference_scenes", "diffuse_sphere_point.xml"), "--resolution", "40x30",
-                        "--converged-spp", "256", "--out", str(out)], capture_output=True, text=True, env=env,
-                       timeout=600)
+    from cli_here import run_here  # the command line's entry point in this process
+
+    r = run_here(["study-time", os.path.join(ROOT, "reference_scenes", "diffuse_sphere_point.xml"), "--resolution",
+                  "40x30", "--converged-spp", "256", "--out", str(out)], tmp_path, env)
     assert r.returncode == 0, r.stderr
     assert "Equal-error crossover" in r.stdout
     for f in ("study.json", "study.png", "study.md"):
