@@ -43,22 +43,28 @@ def direct_neg_loglike(data, theta, n, s2):
     return numpy_neg_loglike(data, theta, n, s2)
 
 
-def test_statistics_equal_the_direct_pixel_sum():
-    data = synthetic("roughconductor_directional.xml", "gold", GOLD, 1e-3, seed=1)
-    stats = F.sufficient_stats(data)
-    prob = F.ProfileLikelihood(stats, ("A", "D", "S"), (1e-5, 1.0))
-    lp = F.LogPosterior(prob)
-    rng = np.random.default_rng(0)
+def assert_statistics_equal_pixel_sum(stats, data, rng, label=""):
+    """-log L of A+D+S from `stats` (LogPosterior) equals the NumPy pixel sum over `data` (its var the likelihood's)
+    to STATS_TOL, at random K and sigma_model and at n across the range."""
+    lp = F.LogPosterior(F.ProfileLikelihood(stats, ("A", "D", "S"), (1e-5, 1.0)))
     for n in (0.3, 4.0, 25.0, 311.0, 7.7e3, 2e5):
         theta = np.abs(rng.normal(0.5, 0.3, (3, 3)))
         s2 = 10 ** rng.uniform(-8, -4)
         x = np.concatenate([theta[:, 0], theta[:, 1], theta[:, 2], [math.log10(n), 0.5 * math.log10(s2)]])
         tab = -lp(x[None])[0]
         ref = direct_neg_loglike(data, theta, n, s2)
-        assert abs(tab - ref) <= STATS_TOL * abs(ref), (n, tab, ref)
+        assert abs(tab - ref) <= STATS_TOL * abs(ref), (label, n, tab, ref)
+
+
+def test_statistics_equal_the_direct_pixel_sum():
+    data = synthetic("roughconductor_directional.xml", "gold", GOLD, 1e-3, seed=1)
+    stats = F.sufficient_stats(data)
+    rng = np.random.default_rng(0)
+    assert_statistics_equal_pixel_sum(stats, data, rng)
     # the profile's linear solution equals scipy's NNLS on the weighted design matrix
     from scipy.optimize import nnls
 
+    prob = F.ProfileLikelihood(stats, ("A", "D", "S"), (1e-5, 1.0))
     n, s2 = 25.0, 1e-7
     th, _, _ = prob.linear(math.log10(n), 0.5 * math.log10(s2))
     w = np.sqrt(numpy_weights(data, s2))
@@ -88,16 +94,7 @@ def test_one_table_serves_every_weighting_at_the_direct_pixel_sum():
     table = statistics_table(data, {"measured": data.var, "unlimited": unlimited})
     assert len(table.levels) > len(np.unique(table.levels[:, 1]))  # the unlimited weighting merges fine bins
     for name, lik in (("measured", data.var), ("unlimited", unlimited)):
-        prob = F.ProfileLikelihood(table.stats(name), ("A", "D", "S"), (1e-5, 1.0))
-        lp = F.LogPosterior(prob)
-        as_var = dataclasses.replace(data, var=lik)
-        for n in (0.3, 4.0, 25.0, 311.0, 7.7e3, 2e5):
-            theta = np.abs(rng.normal(0.5, 0.3, (3, 3)))
-            s2 = 10 ** rng.uniform(-8, -4)
-            x = np.concatenate([theta[:, 0], theta[:, 1], theta[:, 2], [math.log10(n), 0.5 * math.log10(s2)]])
-            tab = -lp(x[None])[0]
-            ref = direct_neg_loglike(as_var, theta, n, s2)
-            assert abs(tab - ref) <= STATS_TOL * abs(ref), (name, n, tab, ref)
+        assert_statistics_equal_pixel_sum(table.stats(name), dataclasses.replace(data, var=lik), rng, name)
 
 
 def test_noiseless_data_recover_the_parameters():

@@ -32,13 +32,11 @@ def test_burn_in_discards_a_far_start(monkeypatch):
 
     def far(lp, x0, prob, nw, rng, cov):
         start = real(lp, x0, prob, nw, rng, cov)
-        sd = np.sqrt(np.diag(cov))
-        lo = np.full(len(x0), -np.inf)
-        hi = np.full(len(x0), np.inf)
+        hi = np.full(len(x0), np.inf)  # inside the prior box: log10 n and log10 sigma_model have upper bounds
         if prob.has_S:
             hi[3 * len(prob.terms)] = math.log10(N_MAX)
         hi[-1] = prob.v_hi
-        return np.clip(start + FAR_SD * sd, lo, hi)
+        return np.minimum(start + FAR_SD * np.sqrt(np.diag(cov)), hi)
 
     monkeypatch.setattr(posterior_module, "_walker_start", far)
     moved = F.fit_material(data, F.FitConfig(seed=2, moves="de"))
