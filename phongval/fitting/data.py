@@ -22,9 +22,9 @@ class MaterialData:
     w (S, n_l, 3) = I_L v / (samples of the pixel). caster_var (P, 3): the caster's footprint error alone (the part
     of var that does not fall with the reference's samples; None: 0). caster_bound (P, 3): a bound on the caster's
     quadrature error at every pixel, not only where an edge crosses it: the integrand's spread over the pixel / its
-    caster samples (noise.footprint_variance without its edge gate; None: caster_var). weight_var (P, 3): the likelihood's variance
-    of each pixel before sigma_model, where FitConfig.weights makes it other than var (phongval.fitting.weights;
-    None: var); `lik_var` is the one the likelihood uses."""
+    caster samples (noise.footprint_variance without its edge gate; None: caster_var). weight_var (P, 3): the
+    likelihood's variance of each pixel before sigma_model, where FitConfig.weights makes it other than var
+    (phongval.fitting.weights; None: var); `lik_var` is the one the likelihood uses."""
     material: str
     pixels: np.ndarray
     y: np.ndarray
@@ -62,7 +62,8 @@ class MaterialData:
         lut[keep] = np.arange(len(keep))
         s = lut[self.spix] >= 0
         per_pixel = {k: getattr(self, k)[keep] for k in ("pixels", "y", "var", "D", "samples", "footprint",
-                                                        "caster_var", "caster_bound", "weight_var") if getattr(self, k) is not None}
+                                                        "caster_var", "caster_bound", "weight_var")
+                     if getattr(self, k) is not None}
         per_sample = {k: np.ascontiguousarray(getattr(self, k)[s]) for k in ("h", "w", "h_half", "v_dot_h")
                       if getattr(self, k) is not None}
         return replace(self, spix=lut[self.spix][s], **per_pixel, **per_sample)
@@ -118,6 +119,15 @@ def _footprint(basis, reference, m: int, k_d, flat: np.ndarray, every_pixel: boo
                               reference.meta.get("spp"))
 
 
+def _gated(ungated, basis, flat: np.ndarray):
+    """_footprint's (caster, floor) with the edge gate, from the ungated pair: zero where the pixel's samples all
+    see the same lights (footprint_variance's `varies`), the same values elsewhere."""
+    if ungated is None:
+        return None
+    varies = basis.light_set_varies.reshape(-1)[flat, None]
+    return tuple(np.where(varies, v, 0.0) for v in ungated)
+
+
 def material_variance(basis, reference, m: int, k_d, flat: np.ndarray) -> np.ndarray:
     """(P, 3) the reference's noise at pixels `flat` (flattened indices) of material index m: as its batches
     measure it (noise.noise_variance) with the footprint terms of shadow and terminator edges inside a pixel
@@ -156,12 +166,12 @@ def material_data(scene, basis, reference, material: str, integrator: str, exclu
                             f"parameters of the full model A+D+S; render it larger (--resolution)")
     y = reference.mean.reshape(-1, 3)[flat] - mat.phong.k_e * basis.emission[m].reshape(-1)[flat, None]
     mean, measured = reference.mean.reshape(-1, 3)[flat], reference.variance.reshape(-1, 3)[flat]
-    fp = _footprint(basis, reference, m, mat.phong.k_d, flat)
+    bound = _footprint(basis, reference, m, mat.phong.k_d, flat, every_pixel=True)  # the spread, computed once
+    fp = _gated(bound, basis, flat)
     var = noise_variance(mean, measured, fp)  # = material_variance
     footprint = var - noise_variance(mean, measured)
     caster_var = fp[0] if fp is not None else np.zeros_like(var)
-    bound = _footprint(basis, reference, m, mat.phong.k_d, flat, every_pixel=True)
-    caster_bound = np.maximum(bound[0], caster_var) if bound is not None else caster_var
+    caster_bound = bound[0] if bound is not None else caster_var  # >= caster_var: the gate only zeroes
     if np.any(basis.ambient > 0):
         A, kind = np.asarray(basis.ambient, float), "I_AL"
     elif integrator == "path":
