@@ -203,6 +203,7 @@ def _ball_usable(cov: np.ndarray | None, x0: np.ndarray) -> bool:
     return bool(np.all(np.isfinite(sd)) and np.all(sd <= 0.5 * (np.abs(x0) + 1e-6)))
 
 
+AUTOCORR_TOL = 50  # the chain must be this many autocorrelation times long (emcee's own default tol)
 RHAT_MAX = 1.01  # the usual bar on rank-normalised split R-hat (Vehtari et al. 2021)
 
 
@@ -231,8 +232,6 @@ def _run_chain(sampler, start: np.ndarray, config: FitConfig, progress) -> tuple
     """Run emcee in chunks of CHUNK steps until the chain is converged -- 50 autocorrelation times long (emcee's
     criterion) and every R-hat below RHAT_MAX (ArviZ), checked from min(min_steps, max_steps) on -- or exactly
     max_steps is reached: (steps, converged, tau (ndim,))."""
-    import emcee  # emcee stays inside the fitting functions (README: heavy dependencies where used)
-
     first_check = min(config.min_steps, config.max_steps)
     state, steps = start, 0
     tau = np.full(start.shape[1], np.nan)
@@ -245,10 +244,11 @@ def _run_chain(sampler, start: np.ndarray, config: FitConfig, progress) -> tuple
             progress(steps, config.max_steps)
         if steps < first_check:
             continue
-        try:
-            tau = sampler.get_autocorr_time(tol=50)
-        except emcee.autocorr.AutocorrError:
-            tau = sampler.get_autocorr_time(tol=0)
+        # emcee's criterion, get_autocorr_time(tol=50), raises AutocorrError when any 50 tau exceed the steps; the
+        # estimate is taken once (tol=0) and the same test applied to it, where a raise would have needed a second
+        # estimate for the tau to report (each costs an FFT per walker and parameter over the whole chain)
+        tau = sampler.get_autocorr_time(tol=0)
+        if np.any(AUTOCORR_TOL * tau > steps):  # emcee's test exactly (a NaN tau does not raise there either)
             continue
         if _max_rhat(sampler, tau, steps) < RHAT_MAX:
             converged = True
@@ -309,7 +309,7 @@ def _chain_diagnostics(sampler, steps: int, converged: bool, tau: np.ndarray, na
                    "per_parameter": {n_: {k: finite_or_none(v) for k, v in p.items()} for n_, p in per.items()},
                    "estimators": "tau: emcee get_autocorr_time; R-hat (rank, split, bulk and folded) and ESS (bulk, "
                                  "tail; minimum over the parameters): ArviZ, " + _arviz_version(),
-                   "criterion": f"chain longer than 50 autocorrelation times (emcee get_autocorr_time(tol=50)) and "
+                   "criterion": f"chain longer than {AUTOCORR_TOL} autocorrelation times (emcee get_autocorr_time(tol={AUTOCORR_TOL})) and "
                                 f"every R-hat below {RHAT_MAX} (ArviZ)",
                    "reason": "" if converged else (f"cap of {config.max_steps} steps reached before 50 tau "
                                                    f"({50 * tmax:.0f} steps) with R-hat below {RHAT_MAX} (max "
@@ -381,7 +381,7 @@ def sample_posterior(prob: ProfileLikelihood, thetas: np.ndarray, u: float, v: f
     """(posterior summary, correlations, diagnostics with their 'flags') from emcee started around the optimum;
     factors: the interval factors the draws are scaled by (`widen`), their square roots recorded in the
     diagnostics."""
-    import emcee  # see _run_chain
+    import emcee  # emcee stays inside the fitting functions (README: heavy dependencies where used)
 
     lp = LogPosterior(prob)
     names = _parameter_names(prob)
