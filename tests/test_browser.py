@@ -7,6 +7,7 @@ $PHONGVAL_TEST_ARTIFACTS when it names a folder, else in the test's tmp_path."""
 import base64
 import os
 import re
+import shutil
 import subprocess
 import sys
 from dataclasses import dataclass
@@ -65,7 +66,7 @@ class PageCheck:
 DECODE_ALL = """async () => Promise.all(Array.from(document.images, async (img) => {
   try {
     await img.decode();
-    const bitmap = await createImageBitmap(await (await fetch(img.src)).blob());
+    const bitmap = await createImageBitmap(img);  // decoded again from the element (a file: page may not fetch)
     const same = bitmap.width === img.naturalWidth && bitmap.height === img.naturalHeight;
     return [img.alt, same && img.naturalWidth > 0, img.naturalWidth, img.naturalHeight];
   } catch (e) { return [img.alt, false, img.naturalWidth, img.naturalHeight]; }
@@ -174,6 +175,7 @@ def test_broken_page_is_caught(report_dir, browser, tmp_path):
     html = html.replace("</body>", "<script>phongval_no_such_function()</script></body>")
     page = tmp_path / "broken.html"
     page.write_text(html)
+    shutil.copytree(report_dir / "blue_plastic_files", tmp_path / "blue_plastic_files")  # the linked figures
     check = inspect_page(browser, page.as_uri(), artifacts_dir(tmp_path) / "broken_screenshot.png")
     failed = [alt for alt, ok, _, _ in check.images if not ok]
     assert failed == [check.images[0][0], check.images[1][0]], check.images

@@ -83,9 +83,26 @@ def test_validate_end_to_end(tmp_path):
     assert set(mat["departure"]["metrics"]) == {"rmse", "rel_mse", "smape", "flip", "ciede2000", "nonfinite_pixels"}
     assert mat["departure"]["metrics"]["nonfinite_pixels"] == 0
     assert doc["correspondence"]["passed"] and doc["timings"]["total_s"] > 0
-    # the HTML page is self-contained: its images are data URIs, nothing is fetched
+    # each figure is stored once: the HTML page links the PNGs of blue_plastic_files/ that the Markdown page shows
+    # (every one of them but the index's thumbnail), and nothing outside the folder; only the viewer's source
+    # images are inside the page
     page = (out / "blue_plastic.html").read_text()
-    assert "data:image/png;base64," in page and not re.search(r"src=['\"](?!data:)", page)
+    linked = re.findall(r"src='(?!data:)([^']*)'", page)
+    figures = sorted(p.name for p in (out / "blue_plastic_files").iterdir() if p.name != "thumb.png")
+    assert sorted(linked) == sorted(f"blue_plastic_files/{f}" for f in figures), (linked, figures)
+    md = (out / "blue_plastic.md").read_text()
+    assert all(f"]({f})" in md for f in linked) and "http" not in page
+    assert page.count("src='data:image/png;base64,") == 3  # the viewer's reference, Phong and mask
+    # posterior samples: in the binary file beside fit.json, not in it (float32, the columns are correlations.names)
+    from phongval.pipeline.fit_json import read_samples
+    assert "samples_thinned" not in mat["correlations"] and "posterior_samples.npz" in doc["files"]
+    draws = read_samples(str(out / "fit.json"), doc)["blue_plastic"]
+    assert draws.dtype == np.float32 and draws.shape == (mat["correlations"]["samples"]["rows"],
+                                                          len(mat["correlations"]["names"]))
+    lo, hi = mat["posterior"]["k_d.g"]["ci95"]
+    inside = np.mean((draws[:, mat["correlations"]["names"].index("k_d.g")] >= lo)
+                     & (draws[:, mat["correlations"]["names"].index("k_d.g")] <= hi))
+    assert inside > 0.9  # the samples are the posterior's: ~95% inside its own 95% interval
     # PNG figures at most MAX_FIGURE_WIDTH wide
     import OpenImageIO as oiio
 

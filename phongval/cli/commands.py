@@ -22,7 +22,7 @@ from ..caster.render import render
 from ..errors import InputError, PhongvalError
 from ..fitting.params import FittedPhong
 from ..imageio import atomic_path, check_output, write_image
-from ..pipeline.fit_json import check_schema
+from ..pipeline.fit_json import check_schema, move_samples, samples_file_for, write_samples
 from ..pipeline.options import ReferenceOptions
 from ..pipeline.results import ValidationResult
 from ..pipeline.stages import fit_document, load, reference_for, scene_label
@@ -296,11 +296,15 @@ def cmd_fit(args) -> int:
     check_output(args.out)
     run = fit(args.scene, config, progress=_progress)
     doc = fit_document(run, config)
+    samples_path = samples_file_for(args.out)
+    samples = move_samples(doc["materials"], samples_path)
+    if samples:
+        write_samples(samples_path, samples)
     with atomic_path(args.out) as tmp:
         with open(tmp, "w") as fh:
             json.dump(doc, fh, indent=1, default=float)
     print("\n".join(fit_table(doc["materials"], doc["not_fitted"])))
-    print(f"wrote {args.out}")
+    print(f"wrote {args.out}" + (f" and {samples_path}" if samples else ""))
     return 0
 
 

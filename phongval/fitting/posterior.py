@@ -340,7 +340,7 @@ def _posterior_summary(flat: np.ndarray, names: list[str]) -> dict:
     return post
 
 
-THINNED_KEEP = 2000  # posterior samples kept in fit.json for the corner plot
+THINNED_KEEP = 2000  # thinned posterior samples kept (the corner plot; the samples file beside fit.json)
 
 
 def chain_correlations(flat: np.ndarray, names: list[str], tmax: float | None) -> tuple[dict, dict]:
@@ -356,11 +356,10 @@ def chain_correlations(flat: np.ndarray, names: list[str], tmax: float | None) -
         flags["correlations_undefined"] = f"correlations of {', '.join(which)} are undefined (no variation): null"
     matrix = [[finite_or_none(c) for c in row] for row in corr]
     step = max(1, int(tmax // 2)) if tmax else 1
-    # kept for the corner plot only: THINNED_KEEP samples at 6 significant digits (far below the chain's own Monte
-    # Carlo error) keep fit.json small; the 17-digit 4000-sample list was ~0.9 MB per material
-    kept = flat[::step][:THINNED_KEEP]
-    return {"names": names, "matrix": matrix,
-            "samples_thinned": [[float(f"{v:.6g}") for v in row] for row in kept]}, flags
+    # kept for the corner plot and for readers of the report: THINNED_KEEP samples as float32 (7 significant digits,
+    # far below the chain's own Monte Carlo error), written beside fit.json in binary (phongval.pipeline.fit_json)
+    kept = np.ascontiguousarray(flat[::step][:THINNED_KEEP], dtype=np.float32)
+    return {"names": names, "matrix": matrix, "samples_thinned": kept}, flags
 
 
 def widen(flat: np.ndarray, names: list[str], factors: dict | None) -> np.ndarray:

@@ -26,6 +26,7 @@ from ..reference.correspondence import Correspondence, check_correspondence
 from ..report.index import write_index
 from ..scene.model import Scene
 from .export import export_fitted, render_fitted, run_transport_fit
+from .fit_json import move_samples, write_samples
 from .options import Progress, ValidateConfig
 from .pages import scene_lighting_error, validation_document, write_reports
 from .provenance import provenance
@@ -120,6 +121,10 @@ def _write_folder(stage: str, out: str, scene_path: str, label: str, key: str, c
         doc["lighting_error"] = light_err
     if transport is not None:
         doc["transport_fit"] = transport
+    samples = move_samples(doc["materials"], "posterior_samples.npz")  # binary, beside fit.json (fit_json.py)
+    if samples:
+        write_samples(os.path.join(stage, "posterior_samples.npz"), samples)
+        doc["files"] = sorted(doc["files"] + ["posterior_samples.npz"])
     with atomic_path(os.path.join(stage, "fit.json")) as tmp:
         with open(tmp, "w") as fh:
             json.dump(doc, fh, indent=1, default=float)

@@ -15,7 +15,8 @@ def figure_corner(fit, path: str) -> bytes | None:
     log10 n and log10 sigma_model, the fitted optimum marked, the 68% and 95% levels (contours enclosing that share
     of the samples in 2-D, dashed interval bounds in 1-D). Written as PNG to `path`; returns its bytes, or None when
     the fit holds fewer than 10 posterior samples."""
-    samples = np.array(fit.correlations.get("samples_thinned") or [])
+    samples = fit.correlations.get("samples_thinned")
+    samples = np.asarray(samples if samples is not None else [], dtype=float)
     names = fit.correlations.get("names") or []
     if samples.ndim != 2 or len(samples) < 10:
         return None

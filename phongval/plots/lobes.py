@@ -9,7 +9,7 @@ import numpy as np
 from ..bsdf.lobes import luminance
 from ..bsdf.views import LobeSlices
 from ..errors import InputError
-from .figure import pyplot, timed
+from .figure import figure_png, pyplot, timed, write_png
 
 
 @timed
@@ -60,6 +60,5 @@ def plot_lobe_slices(slices: LobeSlices, path: str, observed=None, title: str = 
     axes[0, 3].legend(loc="upper left", fontsize=6, bbox_to_anchor=(0.92, 1.1))
     if title:
         fig.suptitle(title, fontsize=10)
-    fig.savefig(path, dpi=dpi)
-    plt.close(fig)
+    write_png(figure_png(fig, dpi, palette=True), path)
     return path

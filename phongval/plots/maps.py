@@ -23,15 +23,15 @@ def figure_strip(ref_mean, phong, dep, path: str) -> bytes:
               (z, "residual / sigma", ("RdBu_r", -5, 5))]
     for ax, (img, title, cmap) in zip(axes, panels):
         if cmap:
-            im = ax.imshow(img, cmap=cmap[0], vmin=cmap[1], vmax=cmap[2])
+            im = ax.imshow(img, cmap=cmap[0], vmin=cmap[1], vmax=cmap[2], interpolation="nearest")
             fig.colorbar(im, ax=ax, fraction=0.046, pad=0.02)
         else:
-            ax.imshow(np.clip(img, 0, 1))
+            ax.imshow(np.clip(img, 0, 1), interpolation="nearest")
         ax.set_title(title, fontsize=9)
         ax.axis("off")
     # fixed margins: tight_layout would draw the figure once more to measure it (a third of the report's time)
     fig.subplots_adjust(left=0.01, right=0.97, bottom=0.02, top=0.88, wspace=0.12)
-    return save_figure(fig, path)
+    return save_figure(fig, path, palette=False)  # images: RGB
 
 
 @timed
@@ -44,9 +44,9 @@ def figure_split(split: dict, path: str) -> bytes:
     lim = float(np.percentile(np.abs(finite), 99)) if finite.size else 1.0
     fig, axes = plt.subplots(1, 3, figsize=(10.24, 3.0))
     for ax, (k, v) in zip(axes, maps.items()):
-        im = ax.imshow(v, cmap="RdBu_r", vmin=-(lim or 1), vmax=lim or 1)
+        im = ax.imshow(v, cmap="RdBu_r", vmin=-(lim or 1), vmax=lim or 1, interpolation="nearest")
         ax.set_title(f"{k} (RMS {split[k]['rms']:.3g})", fontsize=9)
         ax.axis("off")
     fig.colorbar(im, ax=axes, fraction=0.02, pad=0.01)
     fig.subplots_adjust(left=0.01, right=0.92, bottom=0.02, top=0.9, wspace=0.05)
-    return save_figure(fig, path)
+    return save_figure(fig, path, palette=False)  # images: RGB

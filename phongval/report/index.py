@@ -3,10 +3,10 @@ validate's folders and batch's."""
 
 from __future__ import annotations
 
-import base64
 import html
 import os
 from dataclasses import dataclass
+from urllib.parse import quote
 
 import numpy as np
 
@@ -48,8 +48,9 @@ class IndexRow:
     flagged: tuple[int, ...] = ()
 
 
-def _embedded_png(data: bytes, alt: str, style: str = "") -> str:
-    return (f"<img alt='{html.escape(alt)}'{style} src='data:image/png;base64,{base64.b64encode(data).decode()}'>")
+def _linked_png(src: str, alt: str, style: str = "") -> str:
+    """An <img> of the PNG at `src`, a path relative to the page (each image stored once, beside the page)."""
+    return f"<img alt='{html.escape(alt)}'{style} src='{html.escape(quote(src))}'>"
 
 
 def write_index_pages(folder: str, title: str, intro: tuple[str, str], header: list[str], rows: list[IndexRow],
@@ -66,7 +67,7 @@ def write_index_pages(folder: str, title: str, intro: tuple[str, str], header: l
          f"<h1>{html.escape(title)}</h1><p>{intro[0]}</p>"]
     m = [f"# {title}", "", intro[1], ""]
     for cap, name, png in figures:
-        h.append(f"<h2>{html.escape(cap)}</h2>" + _embedded_png(png, cap, " style='max-width:100%'"))
+        h.append(f"<h2>{html.escape(cap)}</h2>" + _linked_png(name, cap, " style='max-width:100%'"))
         m += [f"## {cap}", "", f"![{cap}]({name})", ""]
     h.append("<table class='pv-index'><thead><tr>" + ("<th>thumbnail</th>" if thumbs else "")
              + "".join(f"<th>{html.escape(c)}</th>" for c in header) + "</tr></thead><tbody>")
@@ -103,8 +104,7 @@ def write_index(folder: str, entries: list[dict]) -> tuple[str, str]:
     for e in ranked:
         thumb = ""
         if e.get("thumb") and os.path.isfile(os.path.join(folder, e["thumb"])):
-            with open(os.path.join(folder, e["thumb"]), "rb") as fh:
-                thumb = _embedded_png(fh.read(), e["material"])
+            thumb = _linked_png(e["thumb"], e["material"])
         cells = tuple(str(e.get(k, "-")) for k in keys)
         bad = tuple(j for j, k in enumerate(keys) if k == "anomalies" and cells[j] not in ("", "-"))
         rows.append(IndexRow(cells=cells, link=(keys.index("material"), e.get("page"), e.get("md")), thumb=thumb,

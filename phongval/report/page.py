@@ -1,5 +1,6 @@
-"""Reports: per material a self-contained HTML page (images embedded) and a Markdown page with PNG figures, an index
-page, and the fitted materials as Wavefront MTL.
+"""Reports: per material an HTML page and a Markdown page that show the same PNG figures (each stored once, in
+<material>_files/; the HTML's interactive viewer carries its images inside the page), an index page, and the fitted
+materials as Wavefront MTL.
 
 MTL convention: MTL's Kd is an albedo, so phongval writes Kd = pi K_D (a diffuse BSDF's rho), and likewise
 Ka = pi K_A and Ks = pi K_S, with Ns = n. A renderer that computes (Kd/pi)(N.L) E reproduces phongval's radiance;
@@ -8,10 +9,10 @@ one that uses Kd (N.L) E directly (legacy OpenGL) must divide the three colours 
 
 from __future__ import annotations
 
-import base64
 import html
 import math
 import os
+from urllib.parse import quote
 
 import numpy as np
 
@@ -44,7 +45,7 @@ def thumbnail_png(reference: np.ndarray, phong: np.ndarray, mask: np.ndarray, wi
 
 def write_material_report(folder: str, scene_label: str, fit, dep, reference_mean: np.ndarray, context: dict
                           ) -> tuple[str, str]:
-    """Write <material>.html (self-contained) and <material>.md with PNGs in <material>_files/."""
+    """Write <material>.html and <material>.md, both showing the PNGs of <material>_files/."""
     os.makedirs(folder, exist_ok=True)
     base = fit.material.replace(os.sep, "_")
     files = os.path.join(folder, f"{base}_files")
@@ -79,9 +80,9 @@ def write_material_report(folder: str, scene_label: str, fit, dep, reference_mea
     h += [f"<p class='verdict'>{html.escape(w)}</p>" for w in words]
     h.append("<h2>Reference, Phong and residual</h2>")
     h.append(comparison_html(f"viewer-{base}", reference_mean, dep.phong, dep.mask, exposure=ev))
-    for cap, _, data in figs:
+    for cap, fname, _ in figs:  # each figure stored once, in <material>_files/, which the Markdown page shows too
         h.append(f"<h2>{html.escape(cap)}</h2><img alt='{html.escape(cap)}' "
-                 f"src='data:image/png;base64,{base64.b64encode(data).decode()}'>")
+                 f"src='{html.escape(quote(f'{base}_files/{fname}'))}'>")
     for name, header, rows in sections:
         h.append(f"<h2>{html.escape(name)}</h2><table><tr>" + "".join(f"<th>{html.escape(x)}</th>" for x in header)
                  + "</tr>" + "".join("<tr>" + "".join(f"<td>{html.escape(str(x))}</td>" for x in r) + "</tr>"
