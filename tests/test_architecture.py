@@ -21,9 +21,9 @@ PACKAGE = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__)
 
 # Lower layers first. A module may import modules of strictly lower layers only.
 LAYERS = [
-    {"analysis.spp", "analysis.sweeps", "clock", "data", "errors", "fitting.config", "fitting.model", "fitting.nnls",
-     "pipeline.provenance", "plots", "reference.direct", "reference.noise", "report.viewer", "scene.resolver",
-     "threads"},
+    {"analysis.culprit", "analysis.spp", "analysis.sweeps", "clock", "data", "errors", "fitting.config",
+     "fitting.model", "fitting.nnls", "pipeline.provenance", "plots", "reference.direct", "reference.noise",
+     "report.viewer", "scene.resolver", "threads"},
     {"_mitsuba", "caster._embree", "fitting.data", "imageio", "reference.image", "scene.envmap", "scene.xml"},
     {"batch.survey", "fitting.statistics", "pipeline.fit_json", "pipeline.publish", "plots.figure", "reference.cache",
      "reference.phong_bsdf", "report.index", "report.mtl", "scene.files", "scene.model", "testing"},

@@ -77,12 +77,14 @@ def test_anomalies():
     assert anomalies(_fit(), ctx) == ["12 pixels left out where Mitsuba and the caster disagree"]
 
 
-def test_index_ranks_by_noise_only_chi2_worst_first(tmp_path):
-    rows = [{"scene": "s", "material": m, "model": "D", "chi2_noise": c, "reduced_chi2": "1", "k_d": "0",
-             "k_s": "0", "n": "-", "flip": "0", "anomalies": "-"} for m, c in
-            (("ok", "1.02"), ("bad", "3400"), ("skipped", "-"), ("mid", "7.5"))]
+def test_index_ranks_by_sigma_model_over_signal_worst_first(tmp_path):
+    # the noise-only chi-square (which grows with spp) is the reverse order here: it must not decide
+    rows = [{"scene": "s", "material": m, "model": "D", "chi2_noise": c, "departure": "-" if v is None else str(v),
+             "departure_value": v, "verdict": "material", "k_d": "0", "k_s": "0", "n": "-", "flip": "0",
+             "anomalies": "-"} for m, c, v in
+            (("ok", "3400", 0.001), ("bad", "1.5", 0.2), ("skipped", "-", None), ("mid", "7.5", 0.05))]
     html_path, md_path = write_index(str(tmp_path), rows)
     md = open(md_path).read()
     order = [line.split("|")[2].strip() for line in md.splitlines() if line.startswith("| s |")]
     assert order == ["bad", "mid", "ok", "skipped"]
-    assert "data-v='3400'" in open(html_path).read()
+    assert "data-v='0.2'" in open(html_path).read() and "who departs" in md

@@ -191,3 +191,47 @@ def test_a_material_lit_by_a_constant_sky_alone_is_fitted_as_the_ambient_term(tm
     assert mat["optimum"]["k_d"] == [0.0, 0.0, 0.0]
     # fitted.xml: Mitsuba lights the scene with the sky, so the plugin carries K_A as its K_D
     assert f'name="k_d" value="{mat["optimum"]["k_a"][0]!r}' in (out / "fitted.xml").read_text()
+
+
+# the walls and the clay of the bundled room are Lambertian (reference_scenes/plastic_and_clay_room.xml: reflectance
+# 0.6 grey and (0.7, 0.5, 0.3)); the caster's one bounce misses the room's interreflection, which their scene fits
+# absorb into K_A, K_D and a lobe
+ROOM_RHO = {"walls": [0.6, 0.6, 0.6], "clay": [0.7, 0.5, 0.3]}
+
+
+def test_a_lambertian_in_a_room_blames_the_transport_and_gives_rho_over_pi(tmp_path):
+    from cli_here import run_here
+
+    out = tmp_path / "rep"
+    env = {**os.environ, "PHONGVAL_CACHE": str(tmp_path / "cache")}
+    r = run_here(["validate", os.path.join(SCENES, "plastic_and_clay_room.xml"), "--resolution", "64x48", "--spp",
+                  "32", "--steps", "500", "--out", str(out)], tmp_path, env)
+    assert r.returncode == 0, r.stderr
+    doc = json.loads((out / "fit.json").read_text())
+    index = (out / "index.md").read_text()
+    for name, rho in ROOM_RHO.items():
+        v = doc["materials"][name]["verdict"]
+        assert (v["culprit"], v["decided_by"]) == ("transport", "lambertian"), v["sentence"]
+        np.testing.assert_allclose(v["take"]["k_d"], np.array(rho) / math.pi, rtol=1e-6)  # float32 scene values
+        assert doc["materials"][name]["optimum"]["k_d"][1] > 1.05 * rho[1] / math.pi  # the scene fit absorbed it
+        page = (out / f"{name}.html").read_text()
+        # the warnings box comes first, then the verdict, whose first sentence is the culprit's
+        box, first = page.find("class='pv-warnings'"), page.find("<p class='verdict'>")
+        assert 0 < box < first, (box, first)
+        assert page[first:].startswith("<p class='verdict'>Phong is exact for this material (a Lambertian BSDF")
+        row = next(line for line in index.splitlines() if f"[{name}]" in line)
+        assert row.split("|")[3].strip() == "transport"
+
+    # validations in a user's CI: the same folder again (reused, nothing redone) with exit conditions
+    def again(*extra):
+        return run_here(["validate", os.path.join(SCENES, "plastic_and_clay_room.xml"), "--resolution", "64x48",
+                         "--spp", "32", "--steps", "500", "--out", str(out), *extra], tmp_path, env)
+    r = again("--fail-on", "transport")
+    assert r.returncode == 3 and "walls (transport)" in r.stderr, r.stderr
+    assert again("--fail-on", "material").returncode == (3 if any(
+        m["verdict"]["culprit"] in ("material", "both", "undetermined") for m in doc["materials"].values()) else 0)
+    worst = max(e["departure_value"] for e in doc["index_entries"] if e.get("departure_value") is not None)
+    assert again("--fail-above", f"{worst * 1.01:.6g}").returncode == 0
+    assert again("--fail-above", f"{worst * 0.99:.6g}").returncode == 3
+    r = again("--fail-above", "-1")
+    assert r.returncode != 0 and "--fail-above -1.0: expected a fraction >= 0" in r.stderr

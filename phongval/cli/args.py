@@ -38,6 +38,11 @@ class _Parser(argparse.ArgumentParser):
         raise InputError(f"{message} (see {self.prog} --help)")
 
 
+# --fail-on: which culprits (phongval.analysis.culprit) fail a validation
+FAIL_ON = {"departs": ("material", "transport", "both", "undetermined"),
+           "material": ("material", "both", "undetermined"), "transport": ("transport", "both")}
+
+
 def _resolution(text: str):
     try:
         w, h = (int(v) for v in text.lower().split("x"))
@@ -210,6 +215,13 @@ def _add_validate(sub) -> None:
                    help="samples per pixel of each render of --transport-fit (default %(default)s)")
     v.add_argument("--force", action="store_true",
                    help="redo the work even when the report folder holds the results of the same inputs")
+    v.add_argument("--fail-on", choices=FAIL_ON, default=None,
+                   help="exit with status 3 when a material departs: 'departs' for any culprit but none, 'material' "
+                        "when the material departs (material, both or undetermined), 'transport' when the caster's "
+                        "light transport does (transport or both); for validations in your own CI")
+    v.add_argument("--fail-above", type=float, default=None, metavar="FRACTION",
+                   help="exit with status 3 when a material's sigma_model / signal (the index's ranking) exceeds "
+                        "FRACTION")
     v.add_argument("--full", action="store_true",
                    help="every analysis and figure for every material (by default a material Phong reproduces "
                         "within the noise gets the short page, without the model family, the BSDF-space view, the "

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import logging
+import math
 import os
 import shlex
 import sys
@@ -33,7 +34,7 @@ from ..reference.correspondence import check_correspondence
 from ..reference.image import default_integrator
 from ..scene.model import PhongParams
 from ..scene.reader import load_scene
-from .args import DEFAULT_SCENE, build_parser, reference_options, scene_options, validate_config
+from .args import DEFAULT_SCENE, FAIL_ON, build_parser, reference_options, scene_options, validate_config
 
 __all__ = ["main", "build_parser", "load_params", "validate_config", "fit_table", "validation_summary"]
 
@@ -248,6 +249,8 @@ def validation_summary(result: ValidationResult) -> list[str]:
 
 
 def cmd_validate(args) -> int:
+    if args.fail_above is not None and not (math.isfinite(args.fail_above) and args.fail_above >= 0):
+        raise InputError(f"--fail-above {args.fail_above}: expected a fraction >= 0 (sigma_model / signal)")
     config = validate_config(args)
     scenes = args.scene or [DEFAULT_SCENE]
     if len(scenes) == 1:
@@ -265,6 +268,18 @@ def cmd_validate(args) -> int:
         log.error("correspondence check failed for %s: Mitsuba and the caster disagree on the scene (see the "
                   "report's correspondence section)", ", ".join(failed))
         return 1
+    bad = []
+    for r in results:
+        if args.fail_on:
+            bad += [f"{r.label}/{n} ({c})" for n, c in r.culprits().items() if c in FAIL_ON[args.fail_on]]
+        if args.fail_above is not None:
+            bad += [f"{r.label}/{n} (sigma_model / signal {v:.3g} > {args.fail_above:g})"
+                    for n, v in r.departures_above(args.fail_above).items()]
+    if bad:
+        log.error("Phong departs (%s): %s", " and ".join(x for x in (
+            args.fail_on and f"--fail-on {args.fail_on}",
+            args.fail_above is not None and f"--fail-above {args.fail_above:g}") if x), "; ".join(sorted(set(bad))))
+        return 3
     return 0
 
 

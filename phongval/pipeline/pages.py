@@ -9,12 +9,14 @@ import time
 import numpy as np
 
 from .. import clock
+from ..analysis.culprit import culprit_of
 from ..analysis.departure import exact_split, flip_map, local_pairs, material_departure, pixel_angles
 from ..analysis.lighting import lighting_error
 from ..caster.raycast import RayCaster
 from ..errors import PhongvalError
 from ..fitting.data import material_variance
 from ..fitting.fit import FitResult
+from ..fitting.summary import within_noise
 from ..reference.correspondence import Correspondence
 from ..reference.image import Reference
 from ..report.index import write_index
@@ -36,12 +38,36 @@ log = logging.getLogger("phongval")
 def index_entry(label: str, f: FitResult, dep, page: str, md: str, context: dict) -> dict:
     p = f.params
     base = os.path.splitext(os.path.basename(page))[0]
+    post = f.posterior or {}
+
+    def shown(name: str, value) -> str:
+        # not converged: the posterior median, since the optimum may lie outside the chain's own intervals
+        if not f.diagnostics.get("converged", True) and (post.get(name) or {}).get("median") is not None:
+            return f"{post[name]['median']:.4g} (median)"
+        return f"{value:.4g}" if value is not None else "-"
+
     return {"scene": label, "material": f.material, "model": f.model, "page": os.path.basename(page),
-            "md": os.path.basename(md), "thumb": f"{base}_files/thumb.png", "k_d": f"{p.value('k_d.g'):.4g}",
-            "k_s": f"{p.value('k_s.g'):.4g}", "n": f"{p.n:.4g}" if p.n is not None else "-",
+            "md": os.path.basename(md), "thumb": f"{base}_files/thumb.png", "k_d": shown("k_d.g", p.value("k_d.g")),
+            "k_s": shown("k_s.g", p.value("k_s.g")), "n": shown("n", p.n),
             "reduced_chi2": f"{f.chi2['reduced_chi2']:.4g}",
             "chi2_noise": f"{f.chi2['reduced_chi2_noise_only']:.4g}", "flip": f"{dep.metrics['flip']:.4g}",
-            "anomalies": "; ".join(anomalies(f, context)) or "-"}
+            "anomalies": "; ".join(anomalies(f, context)) or "-",
+            "verdict": context["culprit"].culprit if context.get("culprit") else "-", **_departure_cells(f)}
+
+
+def _departure_cells(f: FitResult) -> dict:
+    """The index's ranking (phongval.report.index.RANK_KEY): sigma_model / signal, the optimum and its posterior 68%
+    interval (the posterior median where the chain did not converge: its optimum may lie outside its own interval)."""
+    signal = float(f.chi2.get("signal_rms") or 0.0)
+    post = (f.posterior or {}).get("sigma_model") or {}
+    value = f.params.sigma_model if f.diagnostics.get("converged", True) else post.get("median", f.params.sigma_model)
+    if not signal > 0 or value is None:
+        return {"departure": "-", "departure_value": None}
+    lo, hi = post.get("ci68") or (None, None)
+    if lo is not None and value < lo:  # at its prior floor: an upper limit only (95%)
+        return {"departure": f"< {(post.get('ci95') or (lo, hi))[1] / signal:.3g}", "departure_value": value / signal}
+    shown = f"{value / signal:.3g}" + (f" [{lo / signal:.3g}, {hi / signal:.3g}]" if lo is not None else "")
+    return {"departure": shown, "departure_value": value / signal}
 
 
 LIGHTING_ERROR_SPP = 256  # the white-Lambertian direct render: cheap, and its noise is reported beside the error
@@ -111,6 +137,14 @@ def write_reports(stage: str, label: str, run: FitRun, caster: RayCaster, centre
                 lobes[name], ctx["extra_figures"] = lobe_view(physical[name], f, v, lv,
                                                                os.path.join(stage, f"{name.replace(os.sep, '_')}_files"))
             ctx["lobe_sentences"] = lobe_sentences(lobes[name])
+        mat = scene.materials[m]
+        ctx["bsdf"] = mat.bsdf
+        ctx["exact_k_d"] = (1 / np.pi) if "k_d_texture" in f.extra else np.asarray(mat.phong.k_d, float)
+        ctx["culprit"] = culprit_of(f, dep, within_noise=within_noise(f), lambertian=mat.bsdf == "diffuse",
+                                    exact_k_d=ctx["exact_k_d"],
+                                    textured="k_d_texture" in f.extra, lobe=lobes.get(name),
+                                    split=splits.get(name), lighting_error=light_err)
+        f.extra["verdict"] = ctx["culprit"].to_dict()  # fit.json's materials.<name>.verdict
         ctx.update(spp_context(spp_auto, f, ref.meta, os.path.join(stage, f"{name.replace(os.sep, '_')}_files"),
                                figure=kind[name] != "short"))
         crossovers[name] = ctx["spp_history"]["crossover"]
@@ -118,7 +152,8 @@ def write_reports(stage: str, label: str, run: FitRun, caster: RayCaster, centre
         entries.append(index_entry(label, f, dep, page, md, ctx))
     for name, why in run.skipped.items():
         entries.append({"scene": label, "material": name, "model": f"not fitted: {why}", "k_d": "-", "k_s": "-",
-                        "n": "-", "reduced_chi2": "-", "chi2_noise": "-", "flip": "-", "anomalies": "-"})
+                        "n": "-", "reduced_chi2": "-", "chi2_noise": "-", "flip": "-", "anomalies": "-",
+                        "verdict": "-", "departure": "-", "departure_value": None})
     write_index(stage, entries)
     write_mtl(os.path.join(stage, "materials.mtl"), fits)
     return departures, entries, splits, lobes, crossovers

@@ -43,6 +43,20 @@ class ValidationResult:
     def index_entries(self) -> list[dict]:
         return self.document["index_entries"]
 
+    def culprits(self) -> dict[str, str]:
+        """Each fitted material's culprit (fit.json's materials.<name>.verdict.culprit, phongval.analysis.culprit):
+        none, material, transport, both or undetermined; "-" for a fit.json written before verdicts were."""
+        return {n: (m.get("verdict") or {}).get("culprit", "-") for n, m in self.document["materials"].items()}
+
+    def departures_above(self, fraction: float) -> dict[str, float]:
+        """The materials whose sigma_model / signal (the index's ranking) exceeds `fraction`, with that value."""
+        out = {}
+        for e in self.index_entries:
+            v = e.get("departure_value")
+            if v is not None and v > fraction:
+                out[e["material"]] = v
+        return out
+
     @property
     def correspondence_passed(self) -> bool:
         return bool(self.document["correspondence"].get("passed", True))

@@ -12,9 +12,13 @@ import numpy as np
 
 from ..imageio import write_text
 
-INDEX_COLUMNS = [("scene", "scene"), ("material", "material"), ("model", "model"),
-                 ("chi2_noise", "noise-only red. chi2"), ("reduced_chi2", "red. chi2"), ("k_d", "K_D (g)"),
-                 ("k_s", "K_S (g)"), ("n", "n"), ("flip", "FLIP"), ("anomalies", "check")]
+INDEX_COLUMNS = [("scene", "scene"), ("material", "material"), ("verdict", "who departs"), ("model", "model"),
+                 ("departure", "sigma_model / signal [68%]"), ("chi2_noise", "noise-only red. chi2"),
+                 ("k_d", "K_D (g)"), ("k_s", "K_S (g)"), ("n", "n"), ("flip", "FLIP"), ("anomalies", "check")]
+# the ranking: sigma_model / signal, Phong's own misfit as a fraction of the material's signal (the model error the
+# likelihood adds to the noise). It estimates a property of Phong and the scene, not of the samples: the noise-only
+# chi-square grows with spp for the same misfit, so it ranks a 2048-spp material above a worse 64-spp one
+RANK_KEY = "departure_value"
 
 
 _SORT_SCRIPT = """<script>
@@ -23,6 +27,7 @@ document.querySelectorAll('table.pv-index th').forEach(function(th,col){th.style
   var dir=th.getAttribute('data-dir')==='asc'?-1:1;t.querySelectorAll('th').forEach(function(x){
    x.removeAttribute('data-dir');});th.setAttribute('data-dir',dir===1?'asc':'desc');
   rows.sort(function(a,b){var x=a.cells[col].getAttribute('data-v'),y=b.cells[col].getAttribute('data-v');
+   var ex=(x===null||x===''||x==='-'),ey=(y===null||y===''||y==='-');if(ex||ey)return ex===ey?0:(ex?1:-1);
    var fx=parseFloat(x),fy=parseFloat(y);if(!isNaN(fx)&&!isNaN(fy))return dir*(fx-fy);
    return dir*String(x).localeCompare(String(y));});rows.forEach(function(r){t.tBodies[0].appendChild(r);});
   t.setAttribute('data-sorted',th.textContent+' '+th.getAttribute('data-dir'));});});
@@ -31,8 +36,8 @@ document.querySelectorAll('table.pv-index th').forEach(function(th,col){th.style
 
 def _rank_value(e: dict) -> float:
     try:
-        return float(e.get("chi2_noise", "nan"))
-    except ValueError:
+        return float(e.get(RANK_KEY, "nan"))
+    except (TypeError, ValueError):
         return float("nan")
 
 
@@ -69,7 +74,7 @@ def write_index_pages(folder: str, title: str, intro: tuple[str, str], header: l
     for cap, name, png in figures:
         h.append(f"<h2>{html.escape(cap)}</h2>" + _linked_png(name, cap, " style='max-width:100%'"))
         m += [f"## {cap}", "", f"![{cap}]({name})", ""]
-    h.append("<table class='pv-index'><thead><tr>" + ("<th>thumbnail</th>" if thumbs else "")
+    h.append("<table class='pv-index'><thead><tr>" + ("<th>reference | Phong</th>" if thumbs else "")
              + "".join(f"<th>{html.escape(c)}</th>" for c in header) + "</tr></thead><tbody>")
     m += ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     for r in rows:
@@ -94,8 +99,8 @@ def write_index_pages(folder: str, title: str, intro: tuple[str, str], header: l
 
 
 def write_index(folder: str, entries: list[dict]) -> tuple[str, str]:
-    """index.html and index.md linking every material report, ranked by the noise-only reduced chi-square (how
-    far beyond the noise Phong is), worst first, with anomalies marked; materials not fitted come last. The HTML
+    """index.html and index.md linking every material report, ranked by sigma_model / signal (RANK_KEY), worst
+    first, with the culprit and anomalies marked; materials not fitted come last. The HTML
     table sorts by any column (click its header) and shows a thumbnail (reference | Phong) per material. Entries
     have scene, material, model, page, md, thumb (paths relative to folder) and the headline figures."""
     ranked = sorted(entries, key=lambda e: (not np.isfinite(_rank_value(e)), -np.nan_to_num(_rank_value(e))))
@@ -106,11 +111,15 @@ def write_index(folder: str, entries: list[dict]) -> tuple[str, str]:
         if e.get("thumb") and os.path.isfile(os.path.join(folder, e["thumb"])):
             thumb = _linked_png(e["thumb"], e["material"])
         cells = tuple(str(e.get(k, "-")) for k in keys)
+        rank = _rank_value(e)
+        values = tuple(f"{rank:.6g}" if k == "departure" and np.isfinite(rank) else c for k, c in zip(keys, cells))
         bad = tuple(j for j, k in enumerate(keys) if k == "anomalies" and cells[j] not in ("", "-"))
-        rows.append(IndexRow(cells=cells, link=(keys.index("material"), e.get("page"), e.get("md")), thumb=thumb,
-                             flagged=bad))
-    intro = ("Ranked by the noise-only reduced chi-square (1 is the reference noise alone; larger is further beyond "
-             "it), worst first. Click a column header to sort by it. The thumbnail shows the reference and the Phong "
-             "fit side by side.")
+        rows.append(IndexRow(cells=cells, values=values, link=(keys.index("material"), e.get("page"), e.get("md")),
+                             thumb=thumb, flagged=bad))
+    intro = ("Ranked by sigma_model / signal, worst first: the model error Phong needs beside the reference noise, "
+             "as a fraction of the material's RMS signal (with its 68% interval). Unlike a chi-square it does not "
+             "grow with the samples. 'who departs' names the culprit (the material, the caster's light transport, "
+             "both, or none beyond the noise; each page says why). Click a column header to sort by it; empty cells "
+             "stay last. The thumbnail shows the reference (left) and the Phong fit (right).")
     return write_index_pages(folder, "phongval reports", (html.escape(intro), intro), [c for _, c in INDEX_COLUMNS],
                              rows)

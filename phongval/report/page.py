@@ -21,10 +21,11 @@ from ..plots.angles import figure_angles
 from ..plots.corner import figure_corner
 from ..plots.maps import figure_split, figure_strip
 from .tables import report_sections
-from .verdict import verdict
+from .verdict import anomalies, verdict
 from .viewer import VIEWER_SCRIPT, VIEWER_STYLE, comparison_html, png_bytes
 
 THUMB_WIDTH = 160  # pixels, reference | Phong side by side
+WARNINGS_TITLE = "Check before trusting the numbers"  # the box above the verdict
 
 
 SPP_CAPTION = "Error against run time: posterior widths and the reference's noise against spp and seconds"
@@ -68,6 +69,7 @@ def write_material_report(folder: str, scene_label: str, fit, dep, reference_mea
     sections = report_sections(fit, dep, context)
     title = f"{scene_label}: {fit.material}"
     left = context.get("left_out")  # why analyses are left out (phongval.pipeline.needs), or None
+    warnings = anomalies(fit, context)
     words = verdict(fit, dep, context) + ([f"{'This is the short page: ' if short else ''}{left}."] if left else [])
     scale = float(np.percentile(reference_mean[dep.mask], 99.5)) if dep.mask.any() else 1.0
     ev = -math.log2(scale) if scale > 0 and math.isfinite(scale) else 0.0
@@ -75,8 +77,12 @@ def write_material_report(folder: str, scene_label: str, fit, dep, reference_mea
     h = [f"<!doctype html><html><head><meta charset='utf-8'><title>{html.escape(title)}</title>",
          "<style>body{font-family:sans-serif;max-width:1100px;margin:1em auto}table{border-collapse:collapse;"
          "margin:.5em 0}td,th{border:1px solid #ccc;padding:2px 6px;font-size:13px}img{max-width:100%}"
-         ".verdict{font-size:17px;line-height:1.4}" + VIEWER_STYLE + "</style>",
+         ".verdict{font-size:17px;line-height:1.4}.pv-warnings{border:2px solid #c60;background:#fff4e5;padding:.3em "
+         ".8em;margin:.5em 0}.pv-warnings ul{margin:.2em 0}" + VIEWER_STYLE + "</style>",
          f"</head><body><h1>{html.escape(title)}</h1><p><a href='index.html'>index</a></p>"]
+    if warnings:  # first, above the verdict: what to check before trusting any number below
+        h.append(f"<div class='pv-warnings' role='alert'><b>{WARNINGS_TITLE}</b><ul>"
+                 + "".join(f"<li>{html.escape(w)}</li>" for w in warnings) + "</ul></div>")
     h += [f"<p class='verdict'>{html.escape(w)}</p>" for w in words]
     h.append("<h2>Reference, Phong and residual</h2>")
     h.append(comparison_html(f"viewer-{base}", reference_mean, dep.phong, dep.mask, exposure=ev))
@@ -98,7 +104,10 @@ def write_material_report(folder: str, scene_label: str, fit, dep, reference_mea
     with atomic_path(html_path) as tmp:
         with open(tmp, "w") as f:
             f.write("\n".join(h))
-    m = [f"# {title}", "", "[index](index.md)", ""] + [w + "\n" for w in words]
+    m = [f"# {title}", "", "[index](index.md)", ""]
+    if warnings:
+        m += [f"> **{WARNINGS_TITLE}**", ">"] + [f"> - {w}" for w in warnings] + [""]
+    m += [w + "\n" for w in words]
     for cap, fname, _ in figs:
         m += [f"## {cap}", "", f"![{cap}]({base}_files/{fname})", ""]
     for name, header, rows in sections:

@@ -5,11 +5,16 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
+
 from ..fitting.family import family_sentences
 from ..fitting.summary import NOISE_VERDICT
 from .tables import family_table
 
 MIN_BIN_FRACTION = 0.02  # an angle bin speaks for the verdict when it holds at least this share of the pixels
+LOW_CHI2 = 0.5  # a noise-only reduced chi-square below this says the stated noise is too large (1 is exact)
+CONDUCTORS = ("conductor", "roughconductor")
+CONDUCTOR_K_D = 1e-3  # a diffuse term above this on a conductor is flagged
 
 
 def anomalies(fit, context: dict | None = None) -> list[str]:
@@ -30,7 +35,30 @@ def anomalies(fit, context: dict | None = None) -> list[str]:
         spec = float(max(p.k_s)) * 2 * math.pi / (p.n + 1)
         if spec > 1.02:
             out.append(f"specular lobe albedo K_S 2pi/(n+1) = {spec:.3g} above 1: K_S is not a reflectance here")
-    left = (context or {}).get("correspondence", {}).get("mismatched_pixels", 0)
+    if p.n is not None and p.n < 1 and max(p.k_s) > 0:
+        out.append(f"n = {p.n:.3g} below 1: a lobe broader than the cosine, which stands in for something else "
+                   f"(often light the caster does not transport)")
+    chi = (fit.chi2 or {}).get("reduced_chi2_noise_only")
+    if chi is not None and chi < LOW_CHI2:
+        out.append(f"noise-only reduced chi-square {chi:.3g}, far below 1: the reference's noise is overestimated "
+                   f"here, so the intervals are too wide and \"within the noise\" says little")
+    sm = (getattr(fit, "posterior", None) or {}).get("sigma_model") or {}
+    if sm.get("ci68") and p.sigma_model < sm["ci68"][0]:
+        hi = (sm.get("ci95") or sm["ci68"])[1]
+        out.append(f"sigma_model at its prior floor ({p.sigma_model:.3g}, below its own 68% interval): only an upper "
+                   f"limit, sigma_model < {hi:.3g} (95%)")
+    ctx = context or {}
+    if ctx.get("bsdf") in CONDUCTORS and float(max(p.k_d)) > CONDUCTOR_K_D:
+        out.append(f"K_D = {float(max(p.k_d)):.3g} on a conductor, which has no diffuse term: it stands in for "
+                   f"what the lobe misses")
+    exact = ctx.get("exact_k_d")
+    if exact is not None and ctx.get("bsdf") == "diffuse":
+        e = np.broadcast_to(np.atleast_1d(np.asarray(exact, float)), (3,))
+        ratio = float(np.asarray(p.k_d, float)[1] / e[1]) if e[1] > 0 else 0.0
+        if ratio > 1.02:
+            out.append(f"the fitted K_D (green) is {ratio:.3g}x the BSDF's own rho/pi: a diffuse albedo above the "
+                       f"material's, light the caster does not transport")
+    left = ctx.get("correspondence", {}).get("mismatched_pixels", 0)
     if left:
         out.append(f"{left} pixels left out where Mitsuba and the caster disagree")
     return out
@@ -69,12 +97,21 @@ def split_sentence(split: dict) -> str:
 
 
 def verdict(fit, dep, context: dict | None = None) -> list[str]:
-    """The page's opening sentences: does Phong reproduce the material within the noise, and if not, where does it
-    depart most and by how much; the exact split when it was rendered; the equal-error crossover against Mitsuba
-    (context["spp_sentence"], phongval.analysis.spp); then anything that needs checking."""
+    """The page's opening sentences: who departs (context["culprit"], phongval.analysis.culprit: the material, the
+    light transport, both, or nothing beyond the noise), where the scene fit departs most and by how much; the exact
+    split when it was rendered; the equal-error crossover against Mitsuba (context["spp_sentence"],
+    phongval.analysis.spp). What needs checking (`anomalies`) is not here: the page shows it first, above."""
     chi = fit.chi2["reduced_chi2_noise_only"]
     out = []
-    if chi <= NOISE_VERDICT:
+    culprit = (context or {}).get("culprit")  # phongval.analysis.culprit: who departs, the first claim
+    if culprit is not None:
+        out.append(culprit.sentence)
+        worst = None if culprit.culprit == "none" else _worst_bin(dep, fit.n_pixels)
+        if worst is not None:
+            rel, key, lo, hi, light = worst
+            out.append(f"The scene fit ({fit.model}) departs most at {key} {lo:.0f}-{hi:.0f} degrees (light {light}): "
+                       f"{100 * rel:.3g}% RMS of the signal there, over its {fit.n_pixels} pixels.")
+    elif chi <= NOISE_VERDICT:
         out.append(f"Phong ({fit.model}) reproduces this material within the reference noise: the noise-only reduced "
                    f"chi-square is {chi:.3g} (1 is noise alone).")
     else:
@@ -105,7 +142,4 @@ def verdict(fit, dep, context: dict | None = None) -> list[str]:
         out.append(context["transport_fit"]["sentence"])
     if (context or {}).get("spp_sentence"):
         out.append(context["spp_sentence"])
-    found = anomalies(fit, context)
-    if found:
-        out.append("Check before trusting the numbers: " + "; ".join(found) + ".")
     return out
