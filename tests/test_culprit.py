@@ -96,3 +96,14 @@ def test_without_a_measure_the_culprit_is_undetermined_and_says_what_would_tell(
     c = culprit_of(_fit(n=40.0, k_s=0.3), DEP, within_noise=False, lambertian=False)
     assert c.culprit == "undetermined" and "--split" in c.sentence
     assert set(c.to_dict()) == {"culprit", "decided_by", "sentence", "numbers", "take"}
+
+
+def test_a_lambertian_fitted_as_the_ambient_term_alone_is_judged_by_its_k_a():
+    # under a constant unoccluded sky A and D predict the same image; model A with K_A = rho/pi is the exact answer
+    fit = _fit(k_d=(0.0, 0.0, 0.0), chi=1.0)
+    fit.model = "A"
+    fit.params = FittedPhong(model="A", k_a=list(RHO_OVER_PI), k_d=0.0, k_s=0.0, n=None, sigma_model=0.0)
+    c = culprit_of(fit, DEP, within_noise=True, lambertian=True, exact_k_d=RHO_OVER_PI)
+    assert c.culprit == "none"
+    fit.params = FittedPhong(model="A", k_a=list(1.5 * RHO_OVER_PI), k_d=0.0, k_s=0.0, n=None, sigma_model=0.0)
+    assert culprit_of(fit, DEP, within_noise=True, lambertian=True, exact_k_d=RHO_OVER_PI).culprit == "transport"

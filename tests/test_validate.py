@@ -221,6 +221,11 @@ def test_a_lambertian_in_a_room_blames_the_transport_and_gives_rho_over_pi(tmp_p
         assert page[first:].startswith("<p class='verdict'>Phong is exact for this material (a Lambertian BSDF")
         row = next(line for line in index.splitlines() if f"[{name}]" in line)
         assert row.split("|")[3].strip() == "transport"
+        # materials.mtl exports the material's own Phong (MTL's Kd is the albedo rho), the scene fit as a comment
+        block = (out / "materials.mtl").read_text().split(f"newmtl {name}\n")[1].split("newmtl")[0]
+        kd = [float(x) for x in re.search(r"^Kd (\S+) (\S+) (\S+)$", block, re.M).groups()]
+        np.testing.assert_allclose(kd, rho, rtol=1e-5)
+        assert "# the material's own Phong (exact for a Lambertian BSDF); the scene fit" in block
 
     # validations in a user's CI: the same folder again (reused, nothing redone) with exit conditions
     def again(*extra):

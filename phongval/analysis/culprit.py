@@ -63,11 +63,14 @@ K_D_OFF = 0.02  # a Lambertian's fitted K_D this far (relative) from rho/pi, and
 
 
 def _k_d_off(fit, exact_k_d) -> bool:
-    """The fitted K_D (green) differs from the exact one by more than K_D_OFF and two posterior sd."""
+    """The fitted K_D (green) differs from the exact one by more than K_D_OFF and two posterior sd. A model without
+    the diffuse term (A: under a constant unoccluded sky the two terms predict the same image) is judged by its
+    K_A, which the units table sets equal to K_D for a diffuse material."""
     exact = np.atleast_1d(np.asarray(exact_k_d, float))
     e = float(exact[min(1, len(exact) - 1)])
-    k = float(np.asarray(fit.params.k_d, float)[1])
-    sd = float(((fit.posterior or {}).get("k_d.g") or {}).get("std") or 0.0)
+    term = "k_d" if "D" in fit.model else "k_a"
+    k = float(np.asarray(getattr(fit.params, term), float)[1])
+    sd = float(((fit.posterior or {}).get(f"{term}.g") or {}).get("std") or 0.0)
     return e > 0 and abs(k - e) > max(K_D_OFF * e, 2 * sd)
 
 

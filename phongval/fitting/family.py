@@ -234,13 +234,25 @@ def family_sentences(table: dict | None) -> list[str]:
         if g1["relative_rms"] <= GRAZING_CUT * g0["relative_rms"]:
             return [f"Phong departs at grazing view (theta_o > {GRAZING_DEG:.0f} degrees, {g0['pixels']} pixels: "
                     f"{100 * g0['relative_rms']:.3g}% RMS); {name.lower()[0] + name[1:]} would cut it to "
-                    f"{100 * g1['relative_rms']:.3g}% (BIC lower by {dbic:.1f})."]
-        return [f"{LABELS[m]} fits these pixels better by BIC (lower by {dbic:.1f}) but leaves the grazing residual "
-                f"(theta_o > {GRAZING_DEG:.0f} degrees) at {100 * g1['relative_rms']:.3g}% against classic's "
-                f"{100 * g0['relative_rms']:.3g}%."]
+                    f"{100 * g1['relative_rms']:.3g}% (BIC lower by {dbic:.1f}; {_chi_words(rec, cl)}; the model "
+                    f"family table, fitted to these pixels)."]
+        return [f"{LABELS[m]} fits these pixels better by BIC (lower by {dbic:.1f}; {_chi_words(rec, cl)}) but "
+                f"leaves the grazing residual (theta_o > {GRAZING_DEG:.0f} degrees) at {100 * g1['relative_rms']:.3g}% "
+                f"against classic's {100 * g0['relative_rms']:.3g}% (the model family table)."]
     a0, a1 = cl["residual"]["all"]["relative_rms"], rec["residual"]["all"]["relative_rms"]
     return [f"{LABELS[m]} fits these pixels better by BIC (lower by {dbic:.1f}; residual {_pct(a1)} RMS "
-            f"against classic's {_pct(a0)}); the scene has no pixel beyond {GRAZING_DEG:.0f} degrees of view."]
+            f"against classic's {_pct(a0)}; {_chi_words(rec, cl)}); the scene has no pixel beyond "
+            f"{GRAZING_DEG:.0f} degrees of view (the model family table)."]
+
+
+def _chi_words(rec: dict, cl: dict) -> str:
+    """The noise-only reduced chi-squares of a member and of classic, as the family table shows them: BIC weighs
+    sigma_model's likelihood, so the two can disagree, and the sentence says so rather than hiding it."""
+    a, b = rec.get("reduced_chi2_noise_only"), cl.get("reduced_chi2_noise_only")
+    if a is None or b is None:
+        return "noise-only chi-square not compared"
+    worse = " (worse: BIC counts sigma_model's likelihood, the chi-square the noise alone)" if a > b else ""
+    return f"noise-only reduced chi-square {a:.4g} against classic's {b:.4g}{worse}"
 
 
 def _pct(x) -> str:

@@ -31,6 +31,24 @@ LOBE_MODEL_LABELS = {"phong": "classic Phong (the seed's)", "normalized": "norma
                      "blinn": "Blinn-Phong", "phong_schlick": "Phong with Schlick's Fresnel on K_S"}
 
 
+INTRINSIC_TABLE = "Intrinsic fits in BSDF space (Ngan et al. 2005's metric)"
+
+
+def intrinsic_table(record: dict) -> tuple[str, list[str], list[list[str]]]:
+    """The page's table of every intrinsic fit of the BSDF-space view (the rows `lobe_sentences` quotes)."""
+    def pct(x):
+        return "-" if x is None else f"{100 * x:.3g}%"
+
+    rows = [[LOBE_MODEL_LABELS.get(m, m), " ".join(f"{v:.4g}" for v in f["k_d"]), " ".join(f"{v:.4g}" for v in f["k_s"]),
+             f"{f['n']:.4g}", pct(f["relative_rms"]), pct(f["nongrazing_relative_rms"]), pct(f["grazing_relative_rms"])]
+            for m, f in record["intrinsic"].items()]
+    here = record["scene_fit"]
+    rows.append(["this scene's fit (for comparison)", "-", "-", "-", pct(here.get("relative_rms")),
+                 pct(here.get("nongrazing_relative_rms")), pct(here.get("grazing_relative_rms"))])
+    return (INTRINSIC_TABLE, ["model", "K_D (r g b)", "K_S (r g b)", "n", "relative RMS, hemisphere",
+                              "within 70 deg", "grazing"], rows)
+
+
 def scene_bsdfs(scene, variant: str | None) -> dict:
     """The scene's BSDFs as Mitsuba builds them, for the BSDF-space view; empty (with a warning) when Mitsuba cannot
     give them, since the view is an addition to the report, not a condition of it."""
@@ -90,6 +108,8 @@ def lobe_sentences(record: dict) -> list[str]:
     ranked = sorted(intr.items(), key=lambda kv: kv[1]["nongrazing_relative_rms"])
     m, fit = ranked[0]
     if m != "phong" and fit["nongrazing_relative_rms"] < 0.9 * best["nongrazing_relative_rms"]:
-        out.append(f"{LOBE_MODEL_LABELS[m]} would cut the residual within 70 degrees of the normal from "
-                   f"{100 * best['nongrazing_relative_rms']:.0f}% to {100 * fit['nongrazing_relative_rms']:.0f}%.")
+        out.append(f"Fitted to the BSDF itself (the intrinsic fits, table \"{INTRINSIC_TABLE}\"; not the scene's "
+                   f"pixels, which the model family table fits), {LOBE_MODEL_LABELS[m]} would cut the residual "
+                   f"within 70 degrees of the normal from {100 * best['nongrazing_relative_rms']:.0f}% to "
+                   f"{100 * fit['nongrazing_relative_rms']:.0f}%.")
     return out

@@ -9,6 +9,7 @@ import os
 
 from ..errors import PhongvalError
 from ..fitting.fit import FitResult
+from ..fitting.params import FittedPhong
 from ..fitting.transport import TransportFitOptions, caster_comparison, distance_sentence, transport_fit
 from ..reference.image import Reference, combine_references
 from ..reference.phong_bsdf import export_fitted_xml
@@ -28,6 +29,25 @@ def fitted_params(scene: Scene, fits: dict[str, FitResult]) -> list[PhongParams]
         i = scene.material_index(name)
         params[i] = f.params.to_phong_params(k_e=scene.materials[i].phong.k_e)
     return params
+
+
+def taken(fits: dict[str, FitResult]) -> dict[str, FitResult]:
+    """The fits a user should take for each material: where the verdict's culprit is the light transport
+    (phongval.analysis.culprit), the material's own Phong parameters (its `take`: rho/pi for a Lambertian, or the
+    intrinsic fit), K_A = K_D as the units table sets for a diffuse material, instead of the scene fit that absorbed
+    the caster's missing transport; every other fit as it is. What fitted.xml and materials.mtl export."""
+    out = {}
+    for name, f in fits.items():
+        take = (f.extra.get("verdict") or {}).get("take")
+        if not take:
+            out[name] = f
+            continue
+        has_s = take.get("n") is not None and max(take["k_s"]) > 0
+        params = FittedPhong(model="A+D+S" if has_s else "A+D", k_a=take["k_d"], k_d=take["k_d"],
+                             k_s=take["k_s"] if has_s else 0.0, n=take["n"] if has_s else None,
+                             sigma_model=f.params.sigma_model)
+        out[name] = dataclasses.replace(f, params=params)
+    return out
 
 
 def plugin_params(fits: dict[str, FitResult]) -> dict[str, PhongParams]:
@@ -56,13 +76,13 @@ def write_fitted_xml(scene: Scene, fits: dict, path: str, relative_to: str | Non
 
 
 def export_fitted(scene: Scene, fits: dict, stage: str, out: str) -> str | None:
-    """fitted.xml in the report: the scene with every fitted material replaced by the plugin with its fitted
-    parameters (paths relative to `out`, where it is published). None, with a warning, when the scene's form does
+    """fitted.xml in the report: the scene with every fitted material replaced by the plugin with the parameters to
+    take for it (`taken`: its own where the scene fit absorbed transport, else the fitted ones; paths relative to `out`, where it is published). None, with a warning, when the scene's form does
     not allow it (a material defined in an included file, say): the rest of the report does not depend on it."""
     if not fits:
         return None
     try:
-        write_fitted_xml(scene, fits, os.path.join(stage, "fitted.xml"), relative_to=out)
+        write_fitted_xml(scene, taken(fits), os.path.join(stage, "fitted.xml"), relative_to=out)
     except PhongvalError as exc:
         log.warning("fitted.xml not written: %s", exc)
         return str(exc)

@@ -25,8 +25,8 @@ from ..report.page import write_material_report
 from ..report.spp import spp_context
 from ..report.verdict import anomalies
 from ..scene.model import Scene
-from .bsdf_view import lobe_sentences, lobe_view, scene_bsdfs
-from .export import fitted_params
+from .bsdf_view import intrinsic_table, lobe_sentences, lobe_view, scene_bsdfs
+from .export import fitted_params, taken
 from .fit_json import FIT_JSON_SCHEMA
 from .options import ValidateConfig
 from .results import FitRun
@@ -137,6 +137,7 @@ def write_reports(stage: str, label: str, run: FitRun, caster: RayCaster, centre
                 lobes[name], ctx["extra_figures"] = lobe_view(physical[name], f, v, lv,
                                                                os.path.join(stage, f"{name.replace(os.sep, '_')}_files"))
             ctx["lobe_sentences"] = lobe_sentences(lobes[name])
+            ctx["extra_tables"] = [intrinsic_table(lobes[name])]
         mat = scene.materials[m]
         ctx["bsdf"] = mat.bsdf
         ctx["exact_k_d"] = (1 / np.pi) if "k_d_texture" in f.extra else np.asarray(mat.phong.k_d, float)
@@ -155,7 +156,7 @@ def write_reports(stage: str, label: str, run: FitRun, caster: RayCaster, centre
                         "n": "-", "reduced_chi2": "-", "chi2_noise": "-", "flip": "-", "anomalies": "-",
                         "verdict": "-", "departure": "-", "departure_value": None})
     write_index(stage, entries)
-    write_mtl(os.path.join(stage, "materials.mtl"), fits)
+    write_mtl(os.path.join(stage, "materials.mtl"), taken(fits), fits)
     return departures, entries, splits, lobes, crossovers
 
 

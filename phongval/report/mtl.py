@@ -11,14 +11,24 @@ import math
 from ..imageio import atomic_path
 
 
-def write_mtl(path: str, fits: dict) -> str:
+def write_mtl(path: str, fits: dict, scene_fits: dict | None = None) -> str:
     """The fitted materials as Wavefront MTL (Ka, Kd, Ks = pi x phongval's K; Ns = n; see the module docstring).
     A material whose K_D scales a bitmap texture (fit.extra["k_d_texture"], phongval.reference.textures) gets
-    `map_Kd <file>` (the bitmap's absolute path) beside Kd = pi k_d, which MTL multiplies by the map."""
+    `map_Kd <file>` (the bitmap's absolute path) beside Kd = pi k_d, which MTL multiplies by the map. scene_fits:
+    the scene fits where `fits` holds the parameters to take instead (phongval.pipeline.export.taken); a material
+    whose two differ gets the scene fit as a comment."""
     lines = ["# phongval fit: Kd = pi K_D (albedo), Ka = pi K_A, Ks = pi K_S, Ns = n", ""]
     for name, fit in fits.items():
         p = fit.params
         lines.append(f"newmtl {name}")
+        scene_fit = (scene_fits or {}).get(name)
+        if scene_fit is not None and scene_fit.params != p:
+            q = scene_fit.params
+            lines.append(f"# the material's own Phong ({(fit.extra.get('verdict') or {}).get('take', {}).get('source')}); "
+                         f"the scene fit, which absorbed the caster's missing light transport, was: "
+                         + "; ".join(f"{mtl} " + " ".join(f"{math.pi * float(v):.6g}" for v in k)
+                                     for k, mtl in ((q.k_a, "Ka"), (q.k_d, "Kd"), (q.k_s, "Ks")))
+                         + f"; Ns {q.n if q.n is not None else 0:.6g}")
         for k, mtl in ((p.k_a, "Ka"), (p.k_d, "Kd"), (p.k_s, "Ks")):
             lines.append(f"{mtl} " + " ".join(f"{math.pi * float(v):.6g}" for v in k))
         tex = fit.extra.get("k_d_texture") or {}

@@ -143,6 +143,7 @@ def report_sections(fit, dep, context) -> list[tuple[str, list[str], list[list[s
     tf = context.get("transport_fit")
     if tf:
         out.append(transport_fit_table(tf))
+    out += list(context.get("extra_tables", []))  # (title, header, rows) made by the caller (the BSDF-space view)
     return out
 
 
