@@ -240,3 +240,25 @@ def test_a_lambertian_in_a_room_blames_the_transport_and_gives_rho_over_pi(tmp_p
     assert again("--fail-above", f"{worst * 0.99:.6g}").returncode == 3
     r = again("--fail-above", "-1")
     assert r.returncode != 0 and "--fail-above -1.0: expected a fraction >= 0" in r.stderr
+
+
+def test_several_scenes_get_a_top_index_and_scene_indexes_that_link_up(tmp_path):
+    from PIL import Image
+
+    from cli_here import run_here
+
+    out = tmp_path / "reps"
+    env = {**os.environ, "PHONGVAL_CACHE": str(tmp_path / "cache")}
+    scenes = [os.path.join(SCENES, f"{n}.xml") for n in ("diffuse_spot", "diffuse_directional")]
+    r = run_here(["validate", *scenes, "--resolution", "32x24", "--spp", "8", "--no-posterior", "--out", str(out)],
+                 tmp_path, env)
+    assert r.returncode == 0, r.stderr
+    top = (out / "index.html").read_text()
+    for label in ("diffuse_spot", "diffuse_directional"):
+        doc = json.loads((out / label / "fit.json").read_text())
+        for name in doc["materials"]:
+            assert f"href='{label}/{name}.html'" in top  # every material of every scene, linked from the top
+        page = (out / label / "index.html").read_text()
+        assert f"<h1>phongval report: {label}</h1>" in page and "href='../index.html'" in page
+        assert "src='scene.png'" in page
+        assert Image.open(out / label / "scene.png").size == (32, 24)  # the whole frame, at its own size

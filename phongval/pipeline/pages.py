@@ -17,11 +17,12 @@ from ..errors import PhongvalError
 from ..fitting.data import material_variance
 from ..fitting.fit import FitResult
 from ..fitting.summary import within_noise
+from ..imageio import atomic_path
 from ..reference.correspondence import Correspondence
 from ..reference.image import Reference
 from ..report.index import write_index
 from ..report.mtl import write_mtl
-from ..report.page import write_material_report
+from ..report.page import SCENE_IMAGE, scene_png, write_material_report
 from ..report.spp import spp_context
 from ..report.verdict import anomalies
 from ..scene.model import Scene
@@ -93,8 +94,8 @@ def scene_lighting_error(scene: Scene, config: ValidateConfig, caster: RayCaster
 
 def write_reports(stage: str, label: str, run: FitRun, caster: RayCaster, centres, corr: Correspondence,
                    timings: dict, fitted_ref: Reference | None, made_by: dict, config_variant: str | None,
-                   light_err: dict | None = None, transport: dict | None = None, spp_auto: dict | None = None
-                   ) -> tuple[dict, list[dict], dict, dict, dict]:
+                   light_err: dict | None = None, transport: dict | None = None, spp_auto: dict | None = None,
+                   up: str | None = None) -> tuple[dict, list[dict], dict, dict, dict]:
     """Departures, exact splits (with fitted_ref, Mitsuba's render of the fitted Phong) and report pages of every
     fitted material, the scene's index and MTL, into `stage`; the last of the returned dicts is each material's
     equal-error crossover (phongval.analysis.spp, from spp_auto's doublings or the fixed reference)."""
@@ -155,7 +156,10 @@ def write_reports(stage: str, label: str, run: FitRun, caster: RayCaster, centre
         entries.append({"scene": label, "material": name, "model": f"not fitted: {why}", "k_d": "-", "k_s": "-",
                         "n": "-", "reduced_chi2": "-", "chi2_noise": "-", "flip": "-", "anomalies": "-",
                         "verdict": "-", "departure": "-", "departure_value": None})
-    write_index(stage, entries)
+    with atomic_path(os.path.join(stage, SCENE_IMAGE)) as tmp:  # the scene's index shows the whole frame
+        with open(tmp, "wb") as fh:
+            fh.write(scene_png(ref.mean))
+    write_index(stage, entries, title=f"phongval report: {label}", scene_image=SCENE_IMAGE, up=up)
     write_mtl(os.path.join(stage, "materials.mtl"), taken(fits), fits)
     return departures, entries, splits, lobes, crossovers
 

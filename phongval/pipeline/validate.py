@@ -80,7 +80,8 @@ def _measure(scene: Scene, config: ValidateConfig, label: str, timings: dict,
 
 
 def _write_folder(stage: str, out: str, scene_path: str, label: str, key: str, config: ValidateConfig,
-                  m: _Measured, timings: dict, made_by: dict, progress: Progress | None, t_all: float):
+                  m: _Measured, timings: dict, made_by: dict, progress: Progress | None, t_all: float,
+                  up: str | None = None):
     """Every report file into `stage`, fit.json last; returns (fit.json's document, departures)."""
     run = m.run
     t = time.perf_counter()
@@ -102,7 +103,7 @@ def _write_folder(stage: str, out: str, scene_path: str, label: str, key: str, c
     with clock.stage("pages"):
         departures, entries, splits, lobes, crossovers = write_reports(
             stage, label, run, m.caster, m.centres, m.corr, timings, fitted_ref, made_by, config.reference.variant,
-            light_err, transport, m.spp_auto)
+            light_err, transport, m.spp_auto, up=up)
         fitted_xml_error = export_fitted(run.scene, run.fits, stage, out)
     timings["analysis_and_report_s"] = time.perf_counter() - t
     timings["total_s"] = time.perf_counter() - t_all
@@ -141,11 +142,13 @@ def fit(scene_path: str, config: ValidateConfig = ValidateConfig(), progress: Pr
 
 
 def validate(scene_path: str, out: str | None = None, config: ValidateConfig = ValidateConfig(),
-             progress: Progress | None = None, command: str | None = None) -> ValidationResult:
+             progress: Progress | None = None, command: str | None = None, up: str | None = None
+             ) -> ValidationResult:
     """Validate one scene into folder `out` (default reports/<scene name>): reference, correspondence check, fits,
     departure analysis, reports and fit.json. When `out` already holds the results of the same inputs (run key)
     and config.report.force is False, they are reused as they are. The folder is published whole or not at all.
-    command: what to record as the command that made the report (the CLI passes its argv)."""
+    command: what to record as the command that made the report (the CLI passes its argv); up: the index one level
+    up that the scene's index links (validate_many's)."""
     label = scene_label(scene_path)
     out = out or os.path.join("reports", label)
     key = run_key(scene_path, config)
@@ -164,7 +167,7 @@ def validate(scene_path: str, out: str | None = None, config: ValidateConfig = V
     # complete (fit.json last), so a failure or an interrupt leaves `out` as it was: no half-written report
     with Staged(out) as stage:
         doc, departures = _write_folder(stage, out, scene_path, label, key, config, m, timings, made_by, progress,
-                                        t_all)
+                                        t_all, up)
         publish(stage, out)
     return ValidationResult(scene_path=scene_path, label=label, out=out, document=doc, reused=False,
                             fits=m.run.fits, departures=departures, correspondence=m.corr)
@@ -178,7 +181,7 @@ def validate_many(scene_paths: list[str], out: str = "reports", config: Validate
     results, entries = [], []
     for path in scene_paths:
         label = scene_label(path)
-        r = validate(path, os.path.join(out, label), config, progress, command)
+        r = validate(path, os.path.join(out, label), config, progress, command, up="../index.html")
         results.append(r)
         for e in r.index_entries:
             entries.append({**e, **{k: f"{label}/{e[k]}" if e.get(k) else None for k in ("page", "md", "thumb")}})

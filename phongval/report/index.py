@@ -61,7 +61,7 @@ def _linked_png(src: str, alt: str, style: str = "") -> str:
 def write_index_pages(folder: str, title: str, intro: tuple[str, str], header: list[str], rows: list[IndexRow],
                       figures: list[tuple[str, str, bytes]] = (), width: int = 1200) -> tuple[str, str]:
     """index.html and index.md of `folder`: the heading `title`, the intro ((HTML-escaped text, Markdown text)),
-    the figures ((caption, file name beside index.md, PNG bytes); embedded in the HTML), and one table whose HTML
+    the figures ((caption, file name beside index.md, PNG bytes or None); linked, as in the Markdown), and one table whose HTML
     form sorts by any column when its header is clicked (the first column holds the thumbnails when any row has
     one). The one index writer of phongval: validate's report folders and batch runs write theirs through it."""
     thumbs = any(r.thumb is not None for r in rows)
@@ -98,7 +98,8 @@ def write_index_pages(folder: str, title: str, intro: tuple[str, str], header: l
     return paths
 
 
-def write_index(folder: str, entries: list[dict]) -> tuple[str, str]:
+def write_index(folder: str, entries: list[dict], title: str = "phongval reports", scene_image: str | None = None,
+                up: str | None = None) -> tuple[str, str]:
     """index.html and index.md linking every material report, ranked by sigma_model / signal (RANK_KEY), worst
     first, with the culprit and anomalies marked; materials not fitted come last. The HTML
     table sorts by any column (click its header) and shows a thumbnail (reference | Phong) per material. Entries
@@ -121,5 +122,9 @@ def write_index(folder: str, entries: list[dict]) -> tuple[str, str]:
              "grow with the samples. 'who departs' names the culprit (the material, the caster's light transport, "
              "both, or none beyond the noise; each page says why). Click a column header to sort by it; empty cells "
              "stay last. The thumbnail shows the reference (left) and the Phong fit (right).")
-    return write_index_pages(folder, "phongval reports", (html.escape(intro), intro), [c for _, c in INDEX_COLUMNS],
-                             rows)
+    h_intro, m_intro = html.escape(intro), intro
+    if up:  # a scene's index within validate_many's reports: the link up first
+        h_intro = f"<a href='{html.escape(quote(up))}'>all reports</a></p><p>" + h_intro
+        m_intro = f"[all reports]({up.replace('.html', '.md')})\n\n" + m_intro
+    figures = [("The scene (the reference, Mitsuba)", scene_image, None)] if scene_image else []
+    return write_index_pages(folder, title, (h_intro, m_intro), [c for _, c in INDEX_COLUMNS], rows, figures)

@@ -44,6 +44,19 @@ def thumbnail_png(reference: np.ndarray, phong: np.ndarray, mask: np.ndarray, wi
     return png_bytes((np.clip(tonemap(small, scale or 1.0), 0, 1) * 255).astype(np.uint8))
 
 
+SCENE_IMAGE = "scene.png"  # the reference's whole frame, on the scene's index
+SCENE_IMAGE_WIDTH = 480  # pixels at most
+
+
+def scene_png(reference: np.ndarray, width: int = SCENE_IMAGE_WIDTH) -> bytes:
+    """The reference's whole frame as an sRGB PNG (exposure at its 99.5th percentile), at most `width` wide."""
+    finite = reference[np.isfinite(reference).all(axis=-1)]
+    scale = float(np.percentile(finite, 99.5)) if finite.size else 1.0
+    step = max(1, int(np.ceil(reference.shape[1] / width)))
+    small = np.nan_to_num(reference[::step, ::step])
+    return png_bytes((np.clip(tonemap(small, scale or 1.0), 0, 1) * 255).astype(np.uint8))
+
+
 def write_material_report(folder: str, scene_label: str, fit, dep, reference_mean: np.ndarray, context: dict
                           ) -> tuple[str, str]:
     """Write <material>.html and <material>.md, both showing the PNGs of <material>_files/."""
