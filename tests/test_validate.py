@@ -243,9 +243,8 @@ def test_a_lambertian_in_a_room_blames_the_transport_and_gives_rho_over_pi(tmp_p
 
 
 def test_several_scenes_get_a_top_index_and_scene_indexes_that_link_up(tmp_path):
-    from PIL import Image
-
     from cli_here import run_here
+    from PIL import Image
 
     out = tmp_path / "reps"
     env = {**os.environ, "PHONGVAL_CACHE": str(tmp_path / "cache")}

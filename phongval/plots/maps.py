@@ -7,6 +7,8 @@ import numpy as np
 from ..imageio import tonemap
 from .figure import pyplot, save_figure, timed
 
+Z_LIM_MIN = 3.0  # the residual / sigma panel spans at least +-3 sigma
+
 
 @timed
 def figure_strip(ref_mean, phong, dep, path: str) -> bytes:
@@ -17,20 +19,24 @@ def figure_strip(ref_mean, phong, dep, path: str) -> bytes:
     res = np.where(dep.mask, np.nan_to_num(dep.residual).mean(axis=-1), np.nan)  # NaN off the material
     z = np.where(dep.mask, np.nan_to_num(dep.sigma_units).mean(axis=-1), np.nan)
     lim = float(np.nanpercentile(np.abs(res), 99)) if np.isfinite(res).any() else 1.0
+    # residual / sigma on its own symmetric scale (the 99th percentile of |z|, at least Z_LIM_MIN): a fixed +-5
+    # saturated where Phong departs by tens of sigma
+    zlim = max(Z_LIM_MIN, float(np.nanpercentile(np.abs(z), 99))) if np.isfinite(z).any() else Z_LIM_MIN
     panels = [(tonemap(ref_mean, scale), "reference (Mitsuba)", None),
               (tonemap(phong, scale), "Phong fit", None),
-              (res, "reference - Phong", ("RdBu_r", -lim or -1, lim or 1)),
-              (z, "residual / sigma", ("RdBu_r", -5, 5))]
+              (res, "reference - Phong (radiance)", ("RdBu_r", -lim or -1, lim or 1)),
+              (z, "residual / sigma (noise units)", ("RdBu_r", -zlim, zlim))]
     for ax, (img, title, cmap) in zip(axes, panels):
         if cmap:
             im = ax.imshow(img, cmap=cmap[0], vmin=cmap[1], vmax=cmap[2], interpolation="nearest")
-            fig.colorbar(im, ax=ax, fraction=0.046, pad=0.02)
+            cb = fig.colorbar(im, ax=ax, fraction=0.046, pad=0.02)
+            cb.ax.tick_params(labelsize=7)
         else:
             ax.imshow(np.clip(img, 0, 1), interpolation="nearest")
         ax.set_title(title, fontsize=9)
         ax.axis("off")
     # fixed margins: tight_layout would draw the figure once more to measure it (a third of the report's time)
-    fig.subplots_adjust(left=0.01, right=0.97, bottom=0.02, top=0.88, wspace=0.12)
+    fig.subplots_adjust(left=0.01, right=0.96, bottom=0.02, top=0.88, wspace=0.3)
     return save_figure(fig, path, palette=False)  # images: RGB
 
 

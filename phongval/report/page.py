@@ -74,9 +74,12 @@ def write_material_report(folder: str, scene_label: str, fit, dep, reference_mea
     if context.get("split"):
         figs.append(("Departure split: material, transport, total", "split.png",
                      figure_split(context["split"], os.path.join(files, "split.png"))))
-    corner = None if short else figure_corner(fit, os.path.join(files, "corner.png"))
+    known = None
+    if context.get("bsdf") == "diffuse" and context.get("exact_k_d") is not None:  # a Lambertian: K_D = rho/pi
+        known = {"k_d.g": float(np.broadcast_to(np.atleast_1d(context["exact_k_d"]), (3,))[1])}
+    corner = None if short else figure_corner(fit, os.path.join(files, "corner.png"), known)
     if corner:
-        figs.append(("Posterior (corner plot)", "corner.png", corner))
+        figs.append(("Posterior (corner plot)", "corner.png", corner))  # the caption browser tests look for
     if context.get("spp_figure"):  # written by the caller into <material>_files/ (phongval.analysis.spp)
         figs.append((SPP_CAPTION, "spp.png", context["spp_figure"]))
     sections = report_sections(fit, dep, context)

@@ -92,6 +92,39 @@ def _timing_rows(timings: dict) -> list[list[str]]:
     return rows
 
 
+PER_PARAMETER_KEYS = ("tau", "per_parameter", "interval_scale")  # shown as the per-parameter table
+
+
+def _cell(v) -> str:
+    if isinstance(v, float):
+        return f"{v:.4g}"
+    if isinstance(v, list) and all(isinstance(x, (int, float)) for x in v):
+        return ", ".join(_cell(x) for x in v)
+    return "-" if v is None else str(v)
+
+
+def _flat(d: dict, prefix: str = "") -> list[list[str]]:
+    """Rows (dotted key, value) of a nested dict: a table, never a printed Python dict; a list of records (nlopt's
+    stages) as one row of `key: value` pairs each."""
+    rows = []
+    for k, v in d.items():
+        key = f"{prefix}{k}"
+        if isinstance(v, dict):
+            rows += _flat(v, key + ".") if v else [[key, "-"]]
+        elif isinstance(v, list) and v and all(isinstance(x, dict) for x in v):
+            rows += [[f"{key}[{i}]", ", ".join(f"{a}: {_cell(b)}" for a, b in x.items())] for i, x in enumerate(v)]
+        else:
+            rows.append([key, _cell(v)])
+    return rows
+
+
+def _per_parameter_rows(d: dict) -> list[list[str]]:
+    per, tau, scale = d.get("per_parameter") or {}, d.get("tau") or {}, d.get("interval_scale") or {}
+    names = list(dict.fromkeys(list(tau) + list(per)))
+    return [[n, _cell(tau.get(n)), _cell((per.get(n) or {}).get("rhat")), _cell((per.get(n) or {}).get("ess_bulk")),
+             _cell((per.get(n) or {}).get("ess_tail")), _cell(scale.get(n))] for n in names] or [["-"] * 6]
+
+
 def report_sections(fit, dep, context) -> list[tuple[str, list[str], list[list[str]]]]:
     """(title, header, rows) tables shared by the HTML and Markdown pages."""
     c = fit.chi2
@@ -110,8 +143,9 @@ def report_sections(fit, dep, context) -> list[tuple[str, list[str], list[list[s
         ("Models compared", ["model", "free parameters", "BIC", "AIC", "chi-square"],
          [[m, str(v["k"]), f"{v['bic']:.6g}", f"{v['aic']:.6g}", f"{v['chi2']:.6g}"] for m, v in fit.models.items()]),
         ("Chain diagnostics", ["quantity", "value"],
-         [[k, f"{v:.4g}" if isinstance(v, float) else str(v)] for k, v in d.items() if k != "tau"]
-         + [[f"tau {k}", f"{v:.3g}" if v is not None else "-"] for k, v in (d.get("tau") or {}).items()]),
+         _flat({k: v for k, v in d.items() if k not in PER_PARAMETER_KEYS})),
+        ("Chain diagnostics per parameter", ["parameter", "tau (steps)", "R-hat", "bulk ESS", "tail ESS",
+                                             "interval scale (sandwich)"], _per_parameter_rows(d)),
         ("What would fix the departure: the model family on these pixels (Laplace 68% widths)",
          ["member", "model", "K_S (g)", "n [68%]", "BIC (minus classic)", "noise-only red. chi2", "residual RMS",
           f"residual RMS, theta_o > {GRAZING_DEG:.0f} deg"],
