@@ -265,3 +265,56 @@ def test_index_sorts_by_a_clicked_column(report_dir, browser, tmp_path):
     assert page.get_attribute("table.pv-index", "data-sorted") == "material desc"
     page.screenshot(path=str(artifacts_dir(tmp_path) / "index_sorted.png"))
     context.close()
+
+
+def test_viewer_readout_zoom_colour_bar_and_wipe_labels(report_dir, browser, tmp_path):
+    """The pointer's pixel is read out with the values NumPy decodes from the page's own images; zoom scales the
+    canvas pixel-exactly; the residual's colour bar and the wipe's side labels show in their modes only."""
+    context, page, errors = _viewer_page(browser, report_dir)
+    sel = ".pv-viewer canvas"
+    h, w = int(page.get_attribute(sel, "height")), int(page.get_attribute(sel, "width"))
+    ref, ph = _embedded_linear(page, "reference (RGBE)"), _embedded_linear(page, "Phong (RGBE)")
+    box = page.locator(sel).bounding_box()
+    x, y = w // 3, h // 2
+    page.mouse.move(box["x"] + (x + 0.5) * box["width"] / w, box["y"] + (y + 0.5) * box["height"] / h)
+    assert page.get_attribute(".pv-readout", "data-pixel") == f"{x},{y}"
+    text = page.text_content(".pv-readout")
+    shown = [float(v) for v in re.findall(r"[-+]?\d+\.?\d*(?:e[-+]?\d+)?", text.split(":", 1)[1])]
+    # after "pixel (x, y):", reference rgb, Phong rgb, residual: 4 significant digits each (toPrecision(4))
+    assert len(shown) == 7, text
+    np.testing.assert_allclose(shown[0:3], ref[y, x], rtol=1e-3, atol=1e-12)
+    np.testing.assert_allclose(shown[3:6], ph[y, x], rtol=1e-3, atol=1e-12)
+    np.testing.assert_allclose(shown[6], (ref[y, x] - ph[y, x]).mean(), rtol=2e-3, atol=1e-6)
+    assert not page.is_visible(".pv-bar") and not page.is_visible(".pv-wipe-sides")
+    page.click("button[data-mode='residual']")
+    assert page.is_visible(".pv-bar") and not page.is_visible(".pv-wipe-sides")
+    page.click("button[data-mode='wipe']")
+    assert page.is_visible(".pv-wipe-sides") and not page.is_visible(".pv-bar")
+    assert "reference" in page.text_content(".pv-wipe-sides span:first-child")
+    assert "Phong" in page.text_content(".pv-wipe-sides span:last-child")
+    width1 = page.locator(sel).bounding_box()["width"]
+    page.select_option(".pv-zoom", "4")
+    assert page.locator(sel).bounding_box()["width"] == pytest.approx(4 * width1, rel=1e-3)
+    assert page.eval_on_selector(sel, "c => getComputedStyle(c).imageRendering") == "pixelated"
+    page.screenshot(path=str(artifacts_dir(tmp_path) / "viewer_zoom.png"), full_page=False)
+    assert errors == []
+    context.close()
+
+
+def test_the_page_opens_with_its_warnings_then_the_culprit(report_dir, browser, tmp_path):
+    """The rough plastic's page: the first verdict sentence is fit.json's culprit sentence, and any warnings box
+    stands above it."""
+    import json
+
+    doc = json.loads((report_dir / "fit.json").read_text())
+    v = doc["materials"]["blue_plastic"]["verdict"]
+    assert v["culprit"] in ("none", "material", "transport", "both", "undetermined")
+    context = browser.new_context(viewport=VIEWPORT)
+    page = context.new_page()
+    page.goto((report_dir / "blue_plastic.html").as_uri(), wait_until="load")
+    first = page.locator("p.verdict").first
+    assert first.text_content() == v["sentence"]
+    if page.locator(".pv-warnings").count():
+        assert page.locator(".pv-warnings").bounding_box()["y"] < first.bounding_box()["y"]
+    page.screenshot(path=str(artifacts_dir(tmp_path) / "verdict.png"))
+    context.close()

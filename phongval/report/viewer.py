@@ -68,6 +68,9 @@ def _data_uri(png: bytes) -> str:
     return "data:image/png;base64," + base64.b64encode(png).decode()
 
 
+ZOOMS = (1, 2, 4, 8)  # the viewer's zoom factors over its display width (pixel-exact: nearest neighbour)
+
+
 def comparison_html(viewer_id: str, reference: np.ndarray, phong: np.ndarray, mask: np.ndarray | None = None,
                     exposure: float = 0.0, width_px: int = 960) -> str:
     """The HTML of one comparison viewer. reference, phong : (H, W, 3) linear radiance; mask : (H, W) bool, the
@@ -92,9 +95,16 @@ def comparison_html(viewer_id: str, reference: np.ndarray, phong: np.ndarray, ma
         f"<label>exposure <input type='range' class='pv-ev' min='-10' max='10' step='0.25' value='{cfg['ev']}'>"
         f"<output class='pv-ev-out'>{cfg['ev']:+.2f} EV</output></label>"
         f"<label class='pv-wipe-label'>wipe <input type='range' class='pv-wipe' min='0' max='1' step='0.005' "
-        f"value='0.5'></label></div>"
-        f"<canvas class='pv-canvas' width='{W}' height='{H}' style='width:{width_px}px;max-width:100%;"
-        f"image-rendering:pixelated' data-mode='reference'></canvas>"
+        f"value='0.5'></label>"
+        f"<label>zoom <select class='pv-zoom'>" + "".join(f"<option value='{z}'>{z}x</option>" for z in ZOOMS)
+        + "</select></label></div>"
+        f"<div class='pv-wipe-sides' hidden><span>&#9664; reference (Mitsuba)</span><span>Phong fit &#9654;</span>"
+        f"</div><div class='pv-frame' style='max-width:100%;overflow:auto'>"
+        f"<canvas class='pv-canvas' width='{W}' height='{H}' style='width:{width_px}px;"
+        f"image-rendering:pixelated' data-mode='reference' data-width='{width_px}'></canvas></div>"
+        f"<div class='pv-bar' hidden><span>{-lim:.3g}</span><span class='pv-bar-ramp'></span><span>+{lim:.3g}</span>"
+        f"<span> radiance, reference - Phong (mean of RGB)</span></div>"
+        f"<output class='pv-readout'>pixel: move the pointer over the image</output>"
         f"<p class='pv-caption'>Reference: Mitsuba's mean radiance. Phong: the fitted model in phongval's caster. "
         f"Residual: reference - Phong (mean of RGB), blue negative, red positive, full scale +-{lim:.3g}; the "
         f"material's pixels are outlined. Exposure scales radiance by 2^EV before the sRGB transfer.</p>"
@@ -131,9 +141,20 @@ function setup(v){
    o[q+3]=255;}
   ctx.putImageData(out,0,0);cv.setAttribute('data-mode',mode);evo.textContent=(ev.value>=0?'+':'')+
    parseFloat(ev.value).toFixed(2)+' EV';}
+ var bar=v.querySelector('.pv-bar'),sides=v.querySelector('.pv-wipe-sides'),zoom=v.querySelector('.pv-zoom');
+ var ro=v.querySelector('.pv-readout');
+ function f3(a,p){return '('+[a[3*p],a[3*p+1],a[3*p+2]].map(function(t){return t.toPrecision(4);}).join(', ')+')';}
+ function readout(e){var r=cv.getBoundingClientRect(),x=Math.floor((e.clientX-r.left)*w/r.width),
+  y=Math.floor((e.clientY-r.top)*h/r.height);if(x<0||y<0||x>=w||y>=h)return;var p=y*w+x;
+  var d=(ref[3*p]+ref[3*p+1]+ref[3*p+2]-ph[3*p]-ph[3*p+1]-ph[3*p+2])/3;
+  ro.textContent='pixel ('+x+', '+y+'): reference '+f3(ref,p)+', Phong '+f3(ph,p)+', residual '+d.toPrecision(4)+
+   (mk[4*p]>0?'':' (not this material)');ro.setAttribute('data-pixel',x+','+y);}
+ cv.addEventListener('mousemove',readout);
+ zoom.addEventListener('change',function(){cv.style.width=(parseFloat(cv.getAttribute('data-width'))*
+  parseFloat(zoom.value))+'px';v.setAttribute('data-zoom',zoom.value);});
  v.querySelectorAll('button[data-mode]').forEach(function(b){b.addEventListener('click',function(){
   mode=b.getAttribute('data-mode');v.querySelectorAll('button[data-mode]').forEach(function(c){
-   c.classList.toggle('pv-on',c===b);});draw();});});
+   c.classList.toggle('pv-on',c===b);});bar.hidden=mode!=='residual';sides.hidden=mode!=='wipe';draw();});});
  ev.addEventListener('input',draw);wipe.addEventListener('input',draw);draw();
  v.setAttribute('data-ready','1');}
 window.addEventListener('load',function(){document.querySelectorAll('.pv-viewer').forEach(setup);});
@@ -142,5 +163,9 @@ window.addEventListener('load',function(){document.querySelectorAll('.pv-viewer'
 
 VIEWER_STYLE = (".pv-controls{margin:.4em 0}.pv-controls button{margin-right:.3em;padding:3px 10px}"
                 ".pv-controls button.pv-on{background:#335;color:#fff}.pv-controls label{margin-left:1em}"
-                ".pv-caption{font-size:12px;color:#555}")
+                ".pv-caption{font-size:12px;color:#555}.pv-bar{font-size:12px;margin:.2em 0}.pv-bar-ramp{display:"
+                "inline-block;width:240px;height:10px;margin:0 .4em;background:linear-gradient(90deg,#00f,#fff,#f00)}"
+                ".pv-wipe-sides{display:flex;justify-content:space-between;max-width:960px;font-size:12px}"
+                ".pv-wipe-sides[hidden],.pv-bar[hidden]{display:none}.pv-readout{display:block;font-size:12px;"
+                "font-family:monospace;margin:.2em 0}")
 __all__ += ["VIEWER_STYLE"]
