@@ -131,3 +131,12 @@ def test_exact_split_of_a_phong_material_has_no_material_error(tmp_path):
     o = r.document["materials"]["clay"]["optimum"]
     assert o["k_s"][1] == pytest.approx(0.4, rel=0.05) and o["n"] == pytest.approx(20.0, rel=0.05)
     assert (tmp_path / "rep" / "fitted.xml").is_file() and r.document["fitted_xml"] == "fitted.xml"
+
+
+def test_a_generic_scene_file_is_named_after_its_folder():
+    from phongval.pipeline.stages import scene_label
+
+    assert scene_label("reference_scenes/public/cornell_box_forms/scene.xml") == "cornell_box_forms"
+    assert scene_label("downloads/staircase/Scene.xml") == "staircase"
+    assert scene_label("reference_scenes/diffuse_spot.xml") == "diffuse_spot"
+    assert scene_label("scene.xml") == os.path.basename(os.getcwd())  # in the working folder: that folder's name

@@ -32,8 +32,14 @@ from .results import FitRun
 log = logging.getLogger("phongval")
 
 
+GENERIC_SCENE_NAMES = ("scene", "main")  # public scenes often live as <name>/scene.xml
+
+
 def scene_label(path: str) -> str:
-    return os.path.splitext(os.path.basename(path))[0]
+    """The scene's name in reports: the file's stem, or its folder's name for a generic one (scene.xml)."""
+    stem = os.path.splitext(os.path.basename(path))[0]
+    folder = os.path.basename(os.path.dirname(os.path.abspath(path)))
+    return folder if stem.lower() in GENERIC_SCENE_NAMES and folder else stem
 
 
 # ------------------------------------------------------------------------------------------------------ stages

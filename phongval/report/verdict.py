@@ -28,7 +28,8 @@ def anomalies(fit, context: dict | None = None) -> list[str]:
     if d.get("not_identifiable"):
         out.append("not identifiable: " + str(d["not_identifiable"]))
     k_d = float(max(p.k_d))
-    if k_d > 1.02 / math.pi:  # a diffuse albedo pi K_D above 1 (2% for noise): more light out than in
+    textured = bool((getattr(fit, "extra", None) or {}).get("k_d_texture"))  # K_D scales a texture: not an albedo
+    if k_d > 1.02 / math.pi and not textured:  # a diffuse albedo pi K_D above 1 (2% for noise): more light out than in
         out.append(f"K_D = {k_d:.4g} above 1/pi: a diffuse albedo above 1")
     if p.n is not None and max(p.k_s) > 0:
         # the lobe's albedo at normal incidence, K_S int (V.R)^n / cos(theta_i) cos(theta_o) dw ~ K_S 2 pi / (n + 1)
