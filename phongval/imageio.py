@@ -11,7 +11,8 @@ import numpy as np
 
 from .errors import InputError, OutputError
 
-__all__ = ["write_image", "read_exr", "srgb_encode", "tonemap", "atomic_path", "check_output", "deferred_interrupt"]
+__all__ = ["write_image", "read_exr", "srgb_encode", "tonemap", "atomic_path", "check_output", "deferred_interrupt",
+           "material_box"]
 
 
 def srgb_encode(linear: np.ndarray) -> np.ndarray:
@@ -170,3 +171,18 @@ def write_text(path: str, text: str) -> None:
 def tonemap(img: np.ndarray, scale: float) -> np.ndarray:
     """sRGB-encoded img / scale (NaN and infinities as 0): the display form of a linear radiance image."""
     return srgb_encode(np.nan_to_num(img) / scale)
+
+
+MATERIAL_BOX_MARGIN = 0.1  # of the box's larger side, on every side: the material's surroundings stay in view
+
+
+def material_box(mask: np.ndarray, margin: float = MATERIAL_BOX_MARGIN) -> tuple[slice, slice]:
+    """(rows, columns) slices of the bounding box of mask's True pixels, widened by `margin` of its larger side and
+    clipped to the image; the whole image when the mask is empty. A material's figures and viewer show this box."""
+    ys, xs = np.nonzero(mask)
+    H, W = mask.shape
+    if not len(ys):
+        return slice(0, H), slice(0, W)
+    pad = int(np.ceil(margin * max(ys.max() - ys.min() + 1, xs.max() - xs.min() + 1)))
+    return (slice(max(0, ys.min() - pad), min(H, ys.max() + 1 + pad)),
+            slice(max(0, xs.min() - pad), min(W, xs.max() + 1 + pad)))

@@ -23,10 +23,10 @@ PACKAGE = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__)
 LAYERS = [
     {"analysis.culprit", "analysis.spp", "analysis.sweeps", "clock", "data", "errors", "fitting.config",
      "fitting.model", "fitting.nnls", "pipeline.provenance", "plots", "reference.direct", "reference.noise",
-     "report.viewer", "scene.resolver", "threads"},
+     "scene.resolver", "threads"},
     {"_mitsuba", "caster._embree", "fitting.data", "imageio", "reference.image", "scene.envmap", "scene.xml"},
     {"batch.survey", "fitting.statistics", "pipeline.fit_json", "pipeline.publish", "plots.figure", "reference.cache",
-     "reference.phong_bsdf", "report.index", "report.mtl", "scene.files", "scene.model", "testing"},
+     "reference.phong_bsdf", "report.index", "report.mtl", "report.viewer", "scene.files", "scene.model", "testing"},
     {"bsdf.lobes", "caster.camera", "caster.lights", "fitting.invariants", "fitting.optimum", "fitting.params",
      "fitting.sandwich", "fitting.table", "plots.angles", "plots.corner", "plots.maps", "plots.spp", "plots.study",
      "reference.mitsuba_scene", "reference.phong_albedo", "scene.area_lights", "scene.traverse"},

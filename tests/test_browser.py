@@ -5,6 +5,7 @@ copy of the page with a broken image and a failing script is caught. Screenshots
 $PHONGVAL_TEST_ARTIFACTS when it names a folder, else in the test's tmp_path."""
 
 import base64
+import math
 import os
 import re
 import shutil
@@ -240,7 +241,7 @@ def test_viewer_controls_change_the_displayed_image(report_dir, browser, tmp_pat
     page.click("button[data-mode='wipe']")
     page.eval_on_selector(".pv-wipe", "(e) => { e.value = 0.25; e.dispatchEvent(new Event('input')); }")
     wiped = shown()
-    cut = round(0.25 * w)
+    cut = math.floor(0.25 * w + 0.5)  # JavaScript's Math.round (half up), not Python's round (half to even)
     left, right = expected("reference (RGBE)", ev0 + 2), expected("Phong (RGBE)", ev0 + 2)
     assert np.abs(wiped[:, :cut] - left[:, :cut]).max() <= SRGB_TOL
     assert np.abs(wiped[:, cut + 1:] - right[:, cut + 1:]).max() <= SRGB_TOL

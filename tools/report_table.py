@@ -1,4 +1,4 @@
-"""The README's table of the committed reports: one row per material of every report folder under a directory
+"""The table of the committed reports (docs/reports.md): one row per material of every report folder under a directory
 (default reports/), floors and not-fitted materials included, read from each fit.json.
 
     python tools/report_table.py [REPORTS_DIR]
@@ -41,19 +41,23 @@ def rows(folder: str) -> list[str]:
             # index_entries)
             entry = next((e for e in doc.get("index_entries", []) if e.get("material") == name), {})
             check = entry.get("anomalies", "-")
-            out.append(f"| {scene} | {name} | {m['model']} | {p.value('k_d.g'):.4g} | {p.value('k_s.g'):.4g} "
-                       f"| {n_text} | {fmt(m['chi2']['reduced_chi2_noise_only'], '.3g')} "
+            who = (m.get("verdict") or {}).get("culprit", "-")
+            take = (m.get("verdict") or {}).get("take")
+            take_text = f"{take['k_d'][1]:.4g}" if take else "-"
+            out.append(f"| {scene} | {name} | {who} | {m['model']} | {p.value('k_d.g'):.4g} | {take_text} "
+                       f"| {p.value('k_s.g'):.4g} | {n_text} | {entry.get('departure', '-')} "
+                       f"| {fmt(m['chi2']['reduced_chi2_noise_only'], '.3g')} "
                        f"| {fmt(m['departure']['metrics']['flip'], '.3f')} | {spp} | {conv} | {check} |")
         for name, why in doc.get("not_fitted", {}).items():
-            out.append(f"| {scene} | {name} | not fitted: {' '.join(why.split())[:90]} | | | | | | {spp} | | |")
+            out.append(f"| {scene} | {name} | | not fitted: {' '.join(why.split())[:90]} | | | | | | | | {spp} | | |")
     return out
 
 
 def main() -> int:
     folder = sys.argv[1] if len(sys.argv) > 1 else os.path.join(ROOT, "reports")
-    print("| scene | material | model | K_D (g) | K_S (g) | n [68%] | reduced chi2, noise only | FLIP | spp "
-          "| posterior converged | check |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|")
+    print("| scene | material | who departs | model | K_D (g) | K_D to take (g) | K_S (g) | n [68%] "
+          "| sigma_model / signal [68%] | reduced chi2, noise only | FLIP | spp | posterior converged | check |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     print("\n".join(rows(folder)))
     return 0
 

@@ -65,7 +65,7 @@ def write_material_report(folder: str, scene_label: str, fit, dep, reference_mea
     files = os.path.join(folder, f"{base}_files")
     os.makedirs(files, exist_ok=True)
     short = context.get("short_page")  # why the page is the short one (phongval.pipeline.needs), or None
-    figs = [("Reference, Phong fit and residuals", "strip.png",
+    figs = [("Residuals on the material", "strip.png",
              figure_strip(reference_mean, dep.phong, dep, os.path.join(files, "strip.png")))]
     if not short:
         figs.append(("Residuals by angle, per light", "angles.png",
@@ -120,7 +120,8 @@ def write_material_report(folder: str, scene_label: str, fit, dep, reference_mea
     with atomic_path(html_path) as tmp:
         with open(tmp, "w") as f:
             f.write("\n".join(h))
-    m = [f"# {title}", "", "[index](index.md)", ""]
+    m = [f"# {title}", "", "[index](index.md)", "", f"![reference (left) and Phong fit (right)]({base}_files/thumb.png)",
+         ""]
     if warnings:
         m += [f"> **{WARNINGS_TITLE}**", ">"] + [f"> - {w}" for w in warnings] + [""]
     m += [w + "\n" for w in words]

@@ -18,6 +18,8 @@ import json
 
 import numpy as np
 
+from ..imageio import material_box
+
 __all__ = ["rgbe_encode", "rgbe_decode", "rgbe_stack", "rgbe_unstack", "png_bytes", "comparison_html",
            "VIEWER_SCRIPT"]
 
@@ -74,10 +76,13 @@ ZOOMS = (1, 2, 4, 8)  # the viewer's zoom factors over its display width (pixel-
 def comparison_html(viewer_id: str, reference: np.ndarray, phong: np.ndarray, mask: np.ndarray | None = None,
                     exposure: float = 0.0, width_px: int = 960) -> str:
     """The HTML of one comparison viewer. reference, phong : (H, W, 3) linear radiance; mask : (H, W) bool, the
-    material's pixels (outlined in the residual view; None for all); exposure : the starting EV, so that the
-    material's 99.5th percentile maps to white when the caller chooses it; width_px : the display width."""
+    material's pixels (outlined in the residual view; None for all), whose bounding box (imageio.material_box) the
+    viewer shows; exposure : the starting EV, so that the material's 99.5th percentile maps to white when the caller
+    chooses it; width_px : the display width."""
+    m = np.ones(reference.shape[:2], bool) if mask is None else np.asarray(mask, bool)
+    rows, cols = material_box(m)  # the material's box: the viewer shows the material, not the whole frame
+    reference, phong, m = reference[rows, cols], phong[rows, cols], m[rows, cols]
     H, W = reference.shape[:2]
-    m = np.ones((H, W), bool) if mask is None else np.asarray(mask, bool)
     ref_uri = _data_uri(png_bytes(rgbe_stack(rgbe_encode(reference))))
     ph_uri = _data_uri(png_bytes(rgbe_stack(rgbe_encode(phong))))
     mask_uri = _data_uri(png_bytes(np.repeat((m * 255).astype(np.uint8)[..., None], 3, axis=-1)))
@@ -105,7 +110,7 @@ def comparison_html(viewer_id: str, reference: np.ndarray, phong: np.ndarray, ma
         f"<div class='pv-bar' hidden><span>{-lim:.3g}</span><span class='pv-bar-ramp'></span><span>+{lim:.3g}</span>"
         f"<span> radiance, reference - Phong (mean of RGB)</span></div>"
         f"<output class='pv-readout'>pixel: move the pointer over the image</output>"
-        f"<p class='pv-caption'>Reference: Mitsuba's mean radiance. Phong: the fitted model in phongval's caster. "
+        f"<p class='pv-caption'>The material's bounding box (a 10% margin around it). Reference: Mitsuba's mean radiance. Phong: the fitted model in phongval's caster. "
         f"Residual: reference - Phong (mean of RGB), blue negative, red positive, full scale +-{lim:.3g}; the "
         f"material's pixels are outlined. Exposure scales radiance by 2^EV before the sRGB transfer.</p>"
         f"<img class='pv-src' data-role='reference' alt='reference (RGBE)' src='{ref_uri}' hidden>"

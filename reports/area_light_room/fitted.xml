@@ -21,9 +21,9 @@
     </sensor>
     <bsdf type="twosided" id="walls">
         <bsdf type="phongval_phong">
-            <rgb name="k_d" value="0.19612629308671065, 0.19579679848124643, 0.1945968469845932" />
-            <rgb name="k_s" value="0.0036161453429814834, 0.005200285413905494, 0.00996558006720413" />
-            <float name="n" value="7.052224289855334" />
+            <rgb name="k_d" value="0.1909859392993735, 0.1909859392993735, 0.1909859392993735" />
+            <rgb name="k_s" value="0.0, 0.0, 0.0" />
+            <float name="n" value="1.0" />
             <string name="variant" value="classic" />
         </bsdf>
     </bsdf>
@@ -35,9 +35,9 @@
         <ref id="walls" />
     </shape>
     <bsdf type="phongval_phong" id="plastic">
-        <rgb name="k_d" value="0.07216535530645483, 0.0963778036916369, 0.16900555705539275" />
-        <rgb name="k_s" value="0.12386267483071162, 0.1282267433900357, 0.14150498974928974" />
-        <float name="n" value="12.713909097931559" />
+        <rgb name="k_d" value="0.07223889927014948, 0.09648492109733331, 0.16914760305042742" />
+        <rgb name="k_s" value="0.12327854330147467, 0.1274926629502494, 0.1403348733433776" />
+        <float name="n" value="12.598066832119695" />
         <string name="variant" value="classic" />
     </bsdf>
     <shape type="sphere" id="ball">

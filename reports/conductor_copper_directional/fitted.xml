@@ -18,7 +18,7 @@
         </film>
     </sensor>
     <bsdf type="phongval_phong" id="floor_white">
-        <rgb name="k_d" value="0.15915501699821427, 0.15915501699824358, 0.15915501699824885" />
+        <rgb name="k_d" value="0.15915493811507023, 0.15915493811507023, 0.15915493811507014" />
         <rgb name="k_s" value="0.0, 0.0, 0.0" />
         <float name="n" value="1.0" />
         <string name="variant" value="classic" />
@@ -31,9 +31,9 @@
         <ref id="floor_white" />
     </shape>
     <bsdf type="phongval_phong" id="copper">
-        <rgb name="k_d" value="0.05680834450017006, 0.03690288808403977, 0.03039629299454406" />
-        <rgb name="k_s" value="7.293756414866496, 4.753641734793488, 3.923056742185257" />
-        <float name="n" value="63.50855478553832" />
+        <rgb name="k_d" value="0.0533402317718817, 0.03452385373957258, 0.028363702562904325" />
+        <rgb name="k_s" value="7.058306934367857, 4.596338778235027, 3.794538638064106" />
+        <float name="n" value="60.05601708009396" />
         <string name="variant" value="classic" />
     </bsdf>
     <shape type="sphere" id="ball">

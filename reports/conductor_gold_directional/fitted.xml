@@ -18,7 +18,7 @@
         </film>
     </sensor>
     <bsdf type="phongval_phong" id="floor_white">
-        <rgb name="k_d" value="0.15915501699821555, 0.15915501699824758, 0.1591550169982785" />
+        <rgb name="k_d" value="0.1591549381150698, 0.15915493811507028, 0.1591549381150706" />
         <rgb name="k_s" value="0.0, 0.0, 0.0" />
         <float name="n" value="1.0" />
         <string name="variant" value="classic" />
@@ -31,9 +31,9 @@
         <ref id="floor_white" />
     </shape>
     <bsdf type="phongval_phong" id="gold">
-        <rgb name="k_d" value="0.057628269446268955, 0.04775261592915491, 0.019357135892890162" />
-        <rgb name="k_s" value="7.405911989982077, 6.146587423336266, 2.5004466009063844" />
-        <float name="n" value="63.474838954576775" />
+        <rgb name="k_d" value="0.05367943869890105, 0.04437483118321862, 0.01772741333187198" />
+        <rgb name="k_s" value="7.123936080171652, 5.915631135943481, 2.411942235658679" />
+        <float name="n" value="59.5672391693297" />
         <string name="variant" value="classic" />
     </bsdf>
     <shape type="sphere" id="ball">

@@ -20,7 +20,7 @@
         </film>
     </sensor>
     <bsdf type="phongval_phong" id="floor_white">
-        <rgb name="k_d" value="0.1591549386861905, 0.1591549386863481, 0.1591549386863481" />
+        <rgb name="k_d" value="0.15915493868631045, 0.15915493868635203, 0.15915493868635203" />
         <rgb name="k_s" value="0.0, 0.0, 0.0" />
         <float name="n" value="1.0" />
         <string name="variant" value="classic" />
@@ -33,7 +33,7 @@
         <ref id="floor_white" />
     </shape>
     <bsdf type="phongval_phong" id="clay">
-        <rgb name="k_d" value="0.2546465644765265, 0.09549242102940983, 0.09549242102940983" />
+        <rgb name="k_d" value="0.25465311225974113, 0.09549616140801087, 0.09549616140801087" />
         <rgb name="k_s" value="0.0, 0.0, 0.0" />
         <float name="n" value="1.0" />
         <string name="variant" value="classic" />

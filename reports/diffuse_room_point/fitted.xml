@@ -21,7 +21,7 @@
     </sensor>
     <bsdf type="twosided" id="walls">
         <bsdf type="phongval_phong">
-            <rgb name="k_d" value="0.3774778875115395, 0.37260814365386224, 0.36778923596707547" />
+            <rgb name="k_d" value="0.1909859392993735, 0.1909859392993735, 0.1909859392993735" />
             <rgb name="k_s" value="0.0, 0.0, 0.0" />
             <float name="n" value="1.0" />
             <string name="variant" value="classic" />
@@ -35,9 +35,9 @@
         <ref id="walls" />
     </shape>
     <bsdf type="phongval_phong" id="clay">
-        <rgb name="k_d" value="0.33310480160002187, 0.23756223682506336, 0.1423565582323162" />
-        <rgb name="k_s" value="0.008369042162476137, 0.006181192473844866, 0.003795939719252235" />
-        <float name="n" value="0.12034598485950317" />
+        <rgb name="k_d" value="0.22281691653410393, 0.15915494309189535, 0.09549296964968675" />
+        <rgb name="k_s" value="0.0, 0.0, 0.0" />
+        <float name="n" value="1.0" />
         <string name="variant" value="classic" />
     </bsdf>
     <shape type="sphere" id="ball">

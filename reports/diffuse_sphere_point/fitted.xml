@@ -20,7 +20,7 @@
         </film>
     </sensor>
     <bsdf type="phongval_phong" id="floor_white">
-        <rgb name="k_d" value="0.15915559846292796, 0.1591555992823417, 0.15915560216900196" />
+        <rgb name="k_d" value="0.15915539455757466, 0.15915537741859656, 0.15915540436798262" />
         <rgb name="k_s" value="0.0, 0.0, 0.0" />
         <float name="n" value="1.0" />
         <string name="variant" value="classic" />
@@ -33,7 +33,7 @@
         <ref id="floor_white" />
     </shape>
     <bsdf type="phongval_phong" id="clay">
-        <rgb name="k_d" value="0.22282011724658257, 0.15915716673377842, 0.09549436508446688" />
+        <rgb name="k_d" value="0.22282465099373697, 0.1591611335511432, 0.0954971321100846" />
         <rgb name="k_s" value="0.0, 0.0, 0.0" />
         <float name="n" value="1.0" />
         <string name="variant" value="classic" />

@@ -20,7 +20,7 @@
         </film>
     </sensor>
     <bsdf type="phongval_phong" id="floor_white">
-        <rgb name="k_d" value="0.16254900745623765, 0.16161778147237918, 0.16067907789942576" />
+        <rgb name="k_d" value="0.15915494309189535, 0.15915494309189535, 0.15915494309189535" />
         <rgb name="k_s" value="0.0, 0.0, 0.0" />
         <float name="n" value="1.0" />
         <string name="variant" value="classic" />
@@ -35,9 +35,9 @@
     <bsdf type="dielectric" id="glass" />
     <bsdf type="conductor" id="mirror" />
     <bsdf type="phongval_phong" id="clay">
-        <rgb name="k_d" value="0.17025871459020717, 0.12207464702255261, 0.07351677693147586" />
-        <rgb name="k_s" value="0.014385268407458452, 0.010207841276705433, 0.006085365023740319" />
-        <float name="n" value="0.5367045731342883" />
+        <rgb name="k_d" value="0.22281691653410393, 0.15915494309189535, 0.09549296964968675" />
+        <rgb name="k_s" value="0.0, 0.0, 0.0" />
+        <float name="n" value="1.0" />
         <string name="variant" value="classic" />
     </bsdf>
     <shape type="sphere" id="glass_ball">

@@ -21,9 +21,9 @@
     </sensor>
     <bsdf type="twosided" id="walls">
         <bsdf type="phongval_phong">
-            <rgb name="k_d" value="0.3588581974345634, 0.3573059655105988, 0.3606599537228454" />
-            <rgb name="k_s" value="0.011912847837155344, 0.011143717982016096, 0.01001847514701375" />
-            <float name="n" value="0.24684268265056303" />
+            <rgb name="k_d" value="0.1909859392993735, 0.1909859392993735, 0.1909859392993735" />
+            <rgb name="k_s" value="0.0, 0.0, 0.0" />
+            <float name="n" value="1.0" />
             <string name="variant" value="classic" />
         </bsdf>
     </bsdf>
@@ -35,9 +35,9 @@
         <ref id="walls" />
     </shape>
     <bsdf type="phongval_phong" id="clay">
-        <rgb name="k_d" value="0.31216793792014086, 0.22410955549679726, 0.13633389627859405" />
-        <rgb name="k_s" value="0.03473077656272205, 0.024357804044735455, 0.013650324149905713" />
-        <float name="n" value="0.28650384850181104" />
+        <rgb name="k_d" value="0.22281691653410393, 0.15915494309189535, 0.09549296964968675" />
+        <rgb name="k_s" value="0.0, 0.0, 0.0" />
+        <float name="n" value="1.0" />
         <string name="variant" value="classic" />
     </bsdf>
     <shape type="sphere" id="clay_ball">
@@ -46,9 +46,9 @@
         <ref id="clay" />
     </shape>
     <bsdf type="phongval_phong" id="blue_plastic">
-        <rgb name="k_d" value="0.11654509239420842, 0.1576139133570758, 0.2798412030138054" />
-        <rgb name="k_s" value="0.1378618922851932, 0.14281703067509946, 0.15758706668273786" />
-        <float name="n" value="13.170320497206548" />
+        <rgb name="k_d" value="0.11695103743420916, 0.1581757336958465, 0.28093678757269697" />
+        <rgb name="k_s" value="0.13953704356030552, 0.1442964625084018, 0.15831004575085728" />
+        <float name="n" value="13.544081779723708" />
         <string name="variant" value="classic" />
     </bsdf>
     <shape type="sphere" id="plastic_ball">

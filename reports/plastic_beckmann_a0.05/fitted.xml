@@ -18,7 +18,7 @@
         </film>
     </sensor>
     <bsdf type="phongval_phong" id="floor_white">
-        <rgb name="k_d" value="0.15915486169810444, 0.1591548616735821, 0.15915486162904297" />
+        <rgb name="k_d" value="0.15915456090848543, 0.15915456095546104, 0.1591545608245649" />
         <rgb name="k_s" value="0.0, 0.0, 0.0" />
         <float name="n" value="1.0" />
         <string name="variant" value="classic" />
@@ -31,9 +31,9 @@
         <ref id="floor_white" />
     </shape>
     <bsdf type="phongval_phong" id="plastic">
-        <rgb name="k_d" value="0.08979663188280632, 0.11975086063290839, 0.20961721253798932" />
-        <rgb name="k_s" value="1.4074600399515382, 1.4104227726893932, 1.4192933410089499" />
-        <float name="n" value="219.04302238136592" />
+        <rgb name="k_d" value="0.08981121670525674, 0.11978582067143959, 0.2098162974116022" />
+        <rgb name="k_s" value="1.3865001098167333, 1.3905467912818599, 1.4023944979787306" />
+        <float name="n" value="217.5811775010599" />
         <string name="variant" value="classic" />
     </bsdf>
     <shape type="sphere" id="ball">

@@ -18,7 +18,7 @@
         </film>
     </sensor>
     <bsdf type="phongval_phong" id="floor_white">
-        <rgb name="k_d" value="0.15915551075970835, 0.15915551074446582, 0.1591555107028579" />
+        <rgb name="k_d" value="0.15915528883227884, 0.15915528883200972, 0.15915528862925815" />
         <rgb name="k_s" value="0.0, 0.0, 0.0" />
         <float name="n" value="1.0" />
         <string name="variant" value="classic" />
@@ -31,9 +31,9 @@
         <ref id="floor_white" />
     </shape>
     <bsdf type="phongval_phong" id="plastic">
-        <rgb name="k_d" value="0.08581215872393727, 0.11468993549219046, 0.20139620862821125" />
-        <rgb name="k_s" value="0.1535715054648291, 0.15626524089379618, 0.1642286080887304" />
-        <float name="n" value="19.88183211787026" />
+        <rgb name="k_d" value="0.08583863497738335, 0.11473055712361735, 0.20153247882666786" />
+        <rgb name="k_s" value="0.15377744740797583, 0.15644156187192512, 0.1642283658172086" />
+        <float name="n" value="19.934626533886263" />
         <string name="variant" value="classic" />
     </bsdf>
     <shape type="sphere" id="ball">

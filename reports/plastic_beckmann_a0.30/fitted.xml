@@ -18,7 +18,7 @@
         </film>
     </sensor>
     <bsdf type="phongval_phong" id="floor_white">
-        <rgb name="k_d" value="0.15915551073309603, 0.15915551071686962, 0.15915551078999082" />
+        <rgb name="k_d" value="0.15915528882374433, 0.15915528816078695, 0.15915528984795332" />
         <rgb name="k_s" value="0.0, 0.0, 0.0" />
         <float name="n" value="1.0" />
         <string name="variant" value="classic" />
@@ -31,9 +31,9 @@
         <ref id="floor_white" />
     </shape>
     <bsdf type="phongval_phong" id="plastic">
-        <rgb name="k_d" value="0.07426253527580069, 0.09977742738644833, 0.176411330680528" />
-        <rgb name="k_s" value="0.04210650747945213, 0.044777838087425206, 0.052665776866894165" />
-        <float name="n" value="2.9754074477524526" />
+        <rgb name="k_d" value="0.07438019697819262, 0.09994062153158266, 0.17681782671962187" />
+        <rgb name="k_s" value="0.04219291788925288, 0.04481060129361386, 0.05238911226623279" />
+        <float name="n" value="3.013999058584456" />
         <string name="variant" value="classic" />
     </bsdf>
     <shape type="sphere" id="ball">

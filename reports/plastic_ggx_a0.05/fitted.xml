@@ -18,7 +18,7 @@
         </film>
     </sensor>
     <bsdf type="phongval_phong" id="floor_white">
-        <rgb name="k_d" value="0.15915486166314063, 0.15915486165007034, 0.15915486154638991" />
+        <rgb name="k_d" value="0.15915528883210492, 0.15915528884503558, 0.1591552880365201" />
         <rgb name="k_s" value="0.0, 0.0, 0.0" />
         <float name="n" value="1.0" />
         <string name="variant" value="classic" />
@@ -31,9 +31,9 @@
         <ref id="floor_white" />
     </shape>
     <bsdf type="phongval_phong" id="plastic">
-        <rgb name="k_d" value="0.08975774476263237, 0.11902382568256718, 0.20682386112598944" />
-        <rgb name="k_s" value="1.153635662959923, 1.1565896685796568, 1.1654153021763962" />
-        <float name="n" value="228.9499388133597" />
+        <rgb name="k_d" value="0.08922295425257405, 0.11850348153270059, 0.20644618134097642" />
+        <rgb name="k_s" value="0.9065551750086939, 0.9118153352276838, 0.925814748822826" />
+        <float name="n" value="172.7460097422395" />
         <string name="variant" value="classic" />
     </bsdf>
     <shape type="sphere" id="ball">

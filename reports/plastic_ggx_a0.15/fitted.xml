@@ -18,7 +18,7 @@
         </film>
     </sensor>
     <bsdf type="phongval_phong" id="floor_white">
-        <rgb name="k_d" value="0.1591555107473508, 0.15915551072142375, 0.15915551070349698" />
+        <rgb name="k_d" value="0.15915528884119257, 0.15915528885075275, 0.15915528941492332" />
         <rgb name="k_s" value="0.0, 0.0, 0.0" />
         <float name="n" value="1.0" />
         <string name="variant" value="classic" />
@@ -31,9 +31,9 @@
         <ref id="floor_white" />
     </shape>
     <bsdf type="phongval_phong" id="plastic">
-        <rgb name="k_d" value="0.07876627826540798, 0.10446495816182237, 0.1816003256242996" />
-        <rgb name="k_s" value="0.1267895486332675, 0.12910076501626386, 0.1359678758094454" />
-        <float name="n" value="22.3320586507764" />
+        <rgb name="k_d" value="0.0788099268689865, 0.10452252265756344, 0.18175370585733658" />
+        <rgb name="k_s" value="0.12731670481964774, 0.12961559073442167, 0.1363188846669793" />
+        <float name="n" value="22.517695980208625" />
         <string name="variant" value="classic" />
     </bsdf>
     <shape type="sphere" id="ball">

@@ -18,7 +18,7 @@
         </film>
     </sensor>
     <bsdf type="phongval_phong" id="floor_white">
-        <rgb name="k_d" value="0.1591555107431591, 0.1591555107225988, 0.1591555106955889" />
+        <rgb name="k_d" value="0.15915528882714444, 0.15915528881551666, 0.15915528913584726" />
         <rgb name="k_s" value="0.0, 0.0, 0.0" />
         <float name="n" value="1.0" />
         <string name="variant" value="classic" />
@@ -31,9 +31,9 @@
         <ref id="floor_white" />
     </shape>
     <bsdf type="phongval_phong" id="plastic">
-        <rgb name="k_d" value="0.06139443846063358, 0.08147978615158051, 0.14179231481294943" />
-        <rgb name="k_s" value="0.031577800788168575, 0.0337840994805145, 0.04032105637698848" />
-        <float name="n" value="3.5285410405950404" />
+        <rgb name="k_d" value="0.06154812126567088, 0.08168600093780135, 0.14226631032778694" />
+        <rgb name="k_s" value="0.031755280479959666, 0.03390115695835328, 0.04009833364041955" />
+        <float name="n" value="3.6252601198322507" />
         <string name="variant" value="classic" />
     </bsdf>
     <shape type="sphere" id="ball">

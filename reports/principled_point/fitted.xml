@@ -18,7 +18,7 @@
         </film>
     </sensor>
     <bsdf type="phongval_phong" id="floor_white">
-        <rgb name="k_d" value="0.15915559810850374, 0.159155600559297, 0.15915559836340804" />
+        <rgb name="k_d" value="0.1591553980840594, 0.15915539880139823, 0.15915539159724726" />
         <rgb name="k_s" value="0.0, 0.0, 0.0" />
         <float name="n" value="1.0" />
         <string name="variant" value="classic" />
@@ -31,9 +31,9 @@
         <ref id="floor_white" />
     </shape>
     <bsdf type="phongval_phong" id="principled">
-        <rgb name="k_d" value="0.19652769907736467, 0.07483711591408293, 0.05049940934358491" />
-        <rgb name="k_s" value="0.7947120865309539, 0.3511266678800862, 0.2623794456637871" />
-        <float name="n" value="25.136122028213173" />
+        <rgb name="k_d" value="0.19612744171253035, 0.0746444220302991, 0.050350577537571564" />
+        <rgb name="k_s" value="0.7883118443675319, 0.34748612459720063, 0.2595985827189093" />
+        <float name="n" value="24.5533966455095" />
         <string name="variant" value="classic" />
     </bsdf>
     <shape type="sphere" id="ball">

@@ -20,9 +20,9 @@
         </film>
     </sensor>
     <bsdf type="phongval_phong" id="floor_white">
-        <rgb name="k_d" value="0.17337722852502738, 0.17337713018223433, 0.17337683160855863" />
-        <rgb name="k_s" value="1.2628830928490022, 1.262991108235494, 1.2633109164552065" />
-        <float name="n" value="3.3687325064573996" />
+        <rgb name="k_d" value="0.15915494309189535, 0.15915494309189535, 0.15915494309189535" />
+        <rgb name="k_s" value="0.0, 0.0, 0.0" />
+        <float name="n" value="1.0" />
         <string name="variant" value="classic" />
     </bsdf>
     <shape type="rectangle" id="floor">
@@ -33,9 +33,9 @@
         <ref id="floor_white" />
     </shape>
     <bsdf type="phongval_phong" id="gold">
-        <rgb name="k_d" value="0.13874148752002785, 0.11520534181176459, 0.04821497363570852" />
-        <rgb name="k_s" value="1.789960642476858, 1.4873446414489508, 0.605526948930795" />
-        <float name="n" value="15.833645494338134" />
+        <rgb name="k_d" value="0.12048702262549976, 0.100704815657678, 0.04197018630316541" />
+        <rgb name="k_s" value="1.223960700025596, 1.0029707836139412, 0.4153072842369005" />
+        <float name="n" value="10.587360017040888" />
         <string name="variant" value="classic" />
     </bsdf>
     <shape type="sphere" id="ball">

@@ -18,7 +18,7 @@
         </film>
     </sensor>
     <bsdf type="phongval_phong" id="floor_white">
-        <rgb name="k_d" value="0.15915486617568173, 0.15915486594340097, 0.15915486604300716" />
+        <rgb name="k_d" value="0.15915541950470533, 0.15915541475671338, 0.15915541434753383" />
         <rgb name="k_s" value="0.0, 0.0, 0.0" />
         <float name="n" value="1.0" />
         <string name="variant" value="classic" />
@@ -31,15 +31,15 @@
         <ref id="floor_white" />
     </shape>
     <bsdf type="phongval_phong" id="clay">
-        <rgb name="k_d" value="0.2228161599081218, 0.15915439947752202, 0.09549264252947828" />
+        <rgb name="k_d" value="0.22281274905413614, 0.15915235675573955, 0.0954916317638157" />
         <rgb name="k_s" value="0.0, 0.0, 0.0" />
         <float name="n" value="1.0" />
         <string name="variant" value="classic" />
     </bsdf>
     <bsdf type="phongval_phong" id="plastic">
-        <rgb name="k_d" value="0.05878274650583868, 0.1473476015732067, 0.08829885507088171" />
-        <rgb name="k_s" value="0.34560117093360865, 0.3593622393107159, 0.3502120235016466" />
-        <float name="n" value="50.732794442920884" />
+        <rgb name="k_d" value="0.05877725729149184, 0.14745812376495882, 0.08830754543768803" />
+        <rgb name="k_s" value="0.3446621952905691, 0.35866571463991603, 0.34940289616384546" />
+        <float name="n" value="50.50634649698524" />
         <string name="variant" value="classic" />
     </bsdf>
     <shape type="sphere" id="left">
