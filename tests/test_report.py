@@ -88,3 +88,18 @@ def test_index_ranks_by_sigma_model_over_signal_worst_first(tmp_path):
     order = [line.split("|")[2].strip() for line in md.splitlines() if line.startswith("| s |")]
     assert order == ["bad", "mid", "ok", "skipped"]
     assert "data-v='0.2'" in open(html_path).read() and "who departs" in md
+
+
+def test_index_marks_a_second_scene_that_measured_the_same_fit(tmp_path):
+    def row(scene, material, k_d="0.1147", flip="0.141"):
+        return {"scene": scene, "material": material, "model": "D+S", "chi2_noise": "1735", "departure": "0.0574",
+                "departure_value": 0.0574, "verdict": "material", "k_d": k_d, "k_s": "0.1564", "n": "19.93",
+                "flip": flip, "anomalies": "-"}
+
+    rows = [row("roughplastic_sphere_spot", "blue_plastic"), row("plastic_beckmann_a0.15", "plastic"),
+            row("other", "plastic", flip="0.142")]  # one figure differs: a measurement of its own
+    _, md_path = write_index(str(tmp_path), rows)
+    checks = {line.split("|")[1].strip(): line.split("|")[-2].strip()
+              for line in open(md_path).read().splitlines() if line.startswith("| ") and "---" not in line}
+    assert checks["plastic_beckmann_a0.15"] == "same measurement as roughplastic_sphere_spot/blue_plastic"
+    assert checks["roughplastic_sphere_spot"] == "-" and checks["other"] == "-"

@@ -98,6 +98,25 @@ def write_index_pages(folder: str, title: str, intro: tuple[str, str], header: l
     return paths
 
 
+DUPLICATE_KEYS = ("model", "k_d", "k_s", "n", "chi2_noise", "flip", "departure")  # the figures, not the names
+
+
+def _mark_duplicates(entries: list[dict]) -> list[dict]:
+    """Entries whose fit equals an earlier one's in every figure the index shows (two scene files that render the
+    same image: independent measurements never agree to four digits in all of them) get "same measurement as
+    <scene>/<material>" in their check column."""
+    seen, out = {}, []
+    for e in entries:
+        key = tuple(str(e.get(k)) for k in DUPLICATE_KEYS)
+        if e.get("departure_value") is not None and key in seen:
+            note = f"same measurement as {seen[key]}"
+            e = {**e, "anomalies": note if e.get("anomalies") in (None, "", "-") else f"{e['anomalies']}; {note}"}
+        else:
+            seen.setdefault(key, f"{e.get('scene')}/{e.get('material')}")
+        out.append(e)
+    return out
+
+
 def write_index(folder: str, entries: list[dict], title: str = "phongval reports", scene_image: str | None = None,
                 up: str | None = None) -> tuple[str, str]:
     """index.html and index.md linking every material report, ranked by sigma_model / signal (RANK_KEY), worst
@@ -105,6 +124,7 @@ def write_index(folder: str, entries: list[dict], title: str = "phongval reports
     table sorts by any column (click its header) and shows a thumbnail (reference | Phong) per material. Entries
     have scene, material, model, page, md, thumb (paths relative to folder) and the headline figures."""
     ranked = sorted(entries, key=lambda e: (not np.isfinite(_rank_value(e)), -np.nan_to_num(_rank_value(e))))
+    ranked = _mark_duplicates(ranked)
     keys = [k for k, _ in INDEX_COLUMNS]
     rows = []
     for e in ranked:

@@ -24,7 +24,12 @@ def param_rows(fit) -> list[tuple[str, str, str, str, str]]:
     for key, col in (("n", "n"), ("sigma_model", "sigma_model")):
         if fit.params.value(key) is not None:
             p = post.get(col)
-            rows.append((key, f"{fit.params.value(key):.6g}", f"{p['median']:.6g}" if p else "-",
+            o = fit.params.value(key)
+            if key == "sigma_model" and p and o < p["ci68"][0]:
+                # at its prior floor, below its own interval: the data bound it from above only
+                rows.append((key, f"{o:.3g} (at its prior floor)", "-", "-", f"< {p['ci95'][1]:.5g} (upper limit)"))
+                continue
+            rows.append((key, f"{o:.6g}", f"{p['median']:.6g}" if p else "-",
                          f"[{p['ci68'][0]:.5g}, {p['ci68'][1]:.5g}]" if p else "-",
                          f"[{p['ci95'][0]:.5g}, {p['ci95'][1]:.5g}]" if p else "-"))
     return rows

@@ -44,7 +44,8 @@ def anomalies(fit, context: dict | None = None) -> list[str]:
         out.append(f"noise-only reduced chi-square {chi:.3g}, far below 1: the reference's noise is overestimated "
                    f"here, so the intervals are too wide and \"within the noise\" says little")
     sm = (getattr(fit, "posterior", None) or {}).get("sigma_model") or {}
-    if sm.get("ci68") and p.sigma_model < sm["ci68"][0]:
+    departs = chi is not None and chi > NOISE_VERDICT  # within the noise, sigma_model at its floor is the answer
+    if departs and sm.get("ci68") and p.sigma_model < sm["ci68"][0]:
         hi = (sm.get("ci95") or sm["ci68"])[1]
         out.append(f"sigma_model at its prior floor ({p.sigma_model:.3g}, below its own 68% interval): only an upper "
                    f"limit, sigma_model < {hi:.3g} (95%)")

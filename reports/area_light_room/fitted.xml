@@ -35,9 +35,9 @@
         <ref id="walls" />
     </shape>
     <bsdf type="phongval_phong" id="plastic">
-        <rgb name="k_d" value="0.07223889927014948, 0.09648492109733331, 0.16914760305042742" />
-        <rgb name="k_s" value="0.12327854330147467, 0.1274926629502494, 0.1403348733433776" />
-        <float name="n" value="12.598066832119695" />
+        <rgb name="k_d" value="0.07223890012086788, 0.09648492168947109, 0.16914760355690936" />
+        <rgb name="k_s" value="0.1232785473176205, 0.12749266656096161, 0.14033487567716502" />
+        <float name="n" value="12.598067681007322" />
         <string name="variant" value="classic" />
     </bsdf>
     <shape type="sphere" id="ball">

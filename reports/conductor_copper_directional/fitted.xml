@@ -18,7 +18,7 @@
         </film>
     </sensor>
     <bsdf type="phongval_phong" id="floor_white">
-        <rgb name="k_d" value="0.15915493811507023, 0.15915493811507023, 0.15915493811507014" />
+        <rgb name="k_d" value="0.15915493811507025, 0.15915493811507023, 0.15915493811507017" />
         <rgb name="k_s" value="0.0, 0.0, 0.0" />
         <float name="n" value="1.0" />
         <string name="variant" value="classic" />
@@ -31,9 +31,9 @@
         <ref id="floor_white" />
     </shape>
     <bsdf type="phongval_phong" id="copper">
-        <rgb name="k_d" value="0.0533402317718817, 0.03452385373957258, 0.028363702562904325" />
-        <rgb name="k_s" value="7.058306934367857, 4.596338778235027, 3.794538638064106" />
-        <float name="n" value="60.05601708009396" />
+        <rgb name="k_d" value="0.05334023175661936, 0.034523853483792465, 0.028363702705995093" />
+        <rgb name="k_s" value="7.058306876707068, 4.5963387683677945, 3.7945386036378137" />
+        <float name="n" value="60.05601680470518" />
         <string name="variant" value="classic" />
     </bsdf>
     <shape type="sphere" id="ball">

@@ -18,7 +18,7 @@
         </film>
     </sensor>
     <bsdf type="phongval_phong" id="floor_white">
-        <rgb name="k_d" value="0.1591549381150698, 0.15915493811507028, 0.1591549381150706" />
+        <rgb name="k_d" value="0.15915493811506984, 0.1591549381150703, 0.1591549381150706" />
         <rgb name="k_s" value="0.0, 0.0, 0.0" />
         <float name="n" value="1.0" />
         <string name="variant" value="classic" />
@@ -31,9 +31,9 @@
         <ref id="floor_white" />
     </shape>
     <bsdf type="phongval_phong" id="gold">
-        <rgb name="k_d" value="0.05367943869890105, 0.04437483118321862, 0.01772741333187198" />
-        <rgb name="k_s" value="7.123936080171652, 5.915631135943481, 2.411942235658679" />
-        <float name="n" value="59.5672391693297" />
+        <rgb name="k_d" value="0.05367943998590739, 0.04437483195716252, 0.017727413832763654" />
+        <rgb name="k_s" value="7.123936141033904, 5.915631198722927, 2.411942265703725" />
+        <float name="n" value="59.56724021011004" />
         <string name="variant" value="classic" />
     </bsdf>
     <shape type="sphere" id="ball">

@@ -24,19 +24,19 @@
         </film>
     </sensor>
     <bsdf type="phongval_phong" id="white">
-        <rgb name="k_d" value="0.28196102237342974, 0.22245319958315032, 0.21212802834108724" />
+        <rgb name="k_d" value="0.2819610224539287, 0.22245319949892972, 0.21212802837063027" />
         <rgb name="k_s" value="0.0, 0.0, 0.0" />
         <float name="n" value="1.0" />
         <string name="variant" value="classic" />
     </bsdf>
     <bsdf type="phongval_phong" id="green">
-        <rgb name="k_d" value="0.03355632879032018, 0.12031369078777934, 0.02432679138597204" />
+        <rgb name="k_d" value="0.03355632878437834, 0.12031369083532238, 0.02432679138234552" />
         <rgb name="k_s" value="0.0, 0.0, 0.0" />
         <float name="n" value="1.0" />
         <string name="variant" value="classic" />
     </bsdf>
     <bsdf type="phongval_phong" id="red">
-        <rgb name="k_d" value="0.18145653202345094, 0.01369157889483624, 0.014123445935313714" />
+        <rgb name="k_d" value="0.18145653209973694, 0.013691578892536289, 0.014123445940631961" />
         <rgb name="k_s" value="0.0, 0.0, 0.0" />
         <float name="n" value="1.0" />
         <string name="variant" value="classic" />

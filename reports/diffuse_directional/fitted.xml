@@ -33,7 +33,7 @@
         <ref id="floor_white" />
     </shape>
     <bsdf type="phongval_phong" id="clay">
-        <rgb name="k_d" value="0.25465311225974113, 0.09549616140801087, 0.09549616140801087" />
+        <rgb name="k_d" value="0.2546531124017766, 0.09549616140943991, 0.09549616140943991" />
         <rgb name="k_s" value="0.0, 0.0, 0.0" />
         <float name="n" value="1.0" />
         <string name="variant" value="classic" />

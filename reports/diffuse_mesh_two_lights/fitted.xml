@@ -20,7 +20,7 @@
         </film>
     </sensor>
     <bsdf type="phongval_phong" id="floor_white">
-        <rgb name="k_d" value="0.15920863419392436, 0.15920863419392436, 0.15920847649511763" />
+        <rgb name="k_d" value="0.1592086341503529, 0.1592086341503529, 0.15920847645048816" />
         <rgb name="k_s" value="0.0, 0.0, 0.0" />
         <float name="n" value="1.0" />
         <string name="variant" value="classic" />
@@ -33,7 +33,7 @@
         <ref id="floor_white" />
     </shape>
     <bsdf type="phongval_phong" id="clay">
-        <rgb name="k_d" value="0.19109685365097834, 0.19109685365097834, 0.06370173086822437" />
+        <rgb name="k_d" value="0.19109685366458992, 0.19109685366458992, 0.06370173091180627" />
         <rgb name="k_s" value="0.0, 0.0, 0.0" />
         <float name="n" value="1.0" />
         <string name="variant" value="classic" />

@@ -20,7 +20,7 @@
         </film>
     </sensor>
     <bsdf type="phongval_phong" id="floor_white">
-        <rgb name="k_d" value="0.15915539455757466, 0.15915537741859656, 0.15915540436798262" />
+        <rgb name="k_d" value="0.1591553945785748, 0.15915537743974928, 0.1591554043890607" />
         <rgb name="k_s" value="0.0, 0.0, 0.0" />
         <float name="n" value="1.0" />
         <string name="variant" value="classic" />
@@ -33,7 +33,7 @@
         <ref id="floor_white" />
     </shape>
     <bsdf type="phongval_phong" id="clay">
-        <rgb name="k_d" value="0.22282465099373697, 0.1591611335511432, 0.0954971321100846" />
+        <rgb name="k_d" value="0.22282465107421362, 0.15916113344179134, 0.09549713212760254" />
         <rgb name="k_s" value="0.0, 0.0, 0.0" />
         <float name="n" value="1.0" />
         <string name="variant" value="classic" />

@@ -20,7 +20,7 @@
         </film>
     </sensor>
     <bsdf type="phongval_phong" id="floor_white">
-        <rgb name="k_d" value="0.15915120256137016, 0.1591512020973186, 0.15915120317385317" />
+        <rgb name="k_d" value="0.1591512025338979, 0.1591512020698463, 0.15915120314638084" />
         <rgb name="k_s" value="0.0, 0.0, 0.0" />
         <float name="n" value="1.0" />
         <string name="variant" value="classic" />
@@ -33,7 +33,7 @@
         <ref id="floor_white" />
     </shape>
     <bsdf type="phongval_phong" id="clay">
-        <rgb name="k_d" value="0.06366487907785186, 0.19099056726165908, 0.12732812016472367" />
+        <rgb name="k_d" value="0.0636648791179283, 0.19099056718285085, 0.1273281202557291" />
         <rgb name="k_s" value="0.0, 0.0, 0.0" />
         <float name="n" value="1.0" />
         <string name="variant" value="classic" />

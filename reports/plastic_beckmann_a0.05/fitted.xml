@@ -18,7 +18,7 @@
         </film>
     </sensor>
     <bsdf type="phongval_phong" id="floor_white">
-        <rgb name="k_d" value="0.15915456090848543, 0.15915456095546104, 0.1591545608245649" />
+        <rgb name="k_d" value="0.15915456093826424, 0.15915456098523892, 0.15915456085434662" />
         <rgb name="k_s" value="0.0, 0.0, 0.0" />
         <float name="n" value="1.0" />
         <string name="variant" value="classic" />
@@ -31,9 +31,9 @@
         <ref id="floor_white" />
     </shape>
     <bsdf type="phongval_phong" id="plastic">
-        <rgb name="k_d" value="0.08981121670525674, 0.11978582067143959, 0.2098162974116022" />
-        <rgb name="k_s" value="1.3865001098167333, 1.3905467912818599, 1.4023944979787306" />
-        <float name="n" value="217.5811775010599" />
+        <rgb name="k_d" value="0.08981121661495355, 0.11978582069716368, 0.20981629736122637" />
+        <rgb name="k_s" value="1.3865000933896514, 1.390546778225487, 1.402394477530259" />
+        <float name="n" value="217.5811744846882" />
         <string name="variant" value="classic" />
     </bsdf>
     <shape type="sphere" id="ball">

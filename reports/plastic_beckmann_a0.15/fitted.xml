@@ -18,7 +18,7 @@
         </film>
     </sensor>
     <bsdf type="phongval_phong" id="floor_white">
-        <rgb name="k_d" value="0.15915528883227884, 0.15915528883200972, 0.15915528862925815" />
+        <rgb name="k_d" value="0.1591552887902904, 0.1591552887900211, 0.15915528858726655" />
         <rgb name="k_s" value="0.0, 0.0, 0.0" />
         <float name="n" value="1.0" />
         <string name="variant" value="classic" />
@@ -31,9 +31,9 @@
         <ref id="floor_white" />
     </shape>
     <bsdf type="phongval_phong" id="plastic">
-        <rgb name="k_d" value="0.08583863497738335, 0.11473055712361735, 0.20153247882666786" />
-        <rgb name="k_s" value="0.15377744740797583, 0.15644156187192512, 0.1642283658172086" />
-        <float name="n" value="19.934626533886263" />
+        <rgb name="k_d" value="0.08583863509108655, 0.11473055722261986, 0.20153247899839694" />
+        <rgb name="k_s" value="0.15377745017119415, 0.15644156659858324, 0.16422836800683255" />
+        <float name="n" value="19.93462735344293" />
         <string name="variant" value="classic" />
     </bsdf>
     <shape type="sphere" id="ball">

@@ -18,7 +18,7 @@
         </film>
     </sensor>
     <bsdf type="phongval_phong" id="floor_white">
-        <rgb name="k_d" value="0.15915528882374433, 0.15915528816078695, 0.15915528984795332" />
+        <rgb name="k_d" value="0.15915528878175653, 0.15915528811880128, 0.15915528980596894" />
         <rgb name="k_s" value="0.0, 0.0, 0.0" />
         <float name="n" value="1.0" />
         <string name="variant" value="classic" />
@@ -31,9 +31,9 @@
         <ref id="floor_white" />
     </shape>
     <bsdf type="phongval_phong" id="plastic">
-        <rgb name="k_d" value="0.07438019697819262, 0.09994062153158266, 0.17681782671962187" />
-        <rgb name="k_s" value="0.04219291788925288, 0.04481060129361386, 0.05238911226623279" />
-        <float name="n" value="3.013999058584456" />
+        <rgb name="k_d" value="0.07438019701032751, 0.09994062150911145, 0.176817826805281" />
+        <rgb name="k_s" value="0.04219291792729289, 0.04481060121523091, 0.052389112037825036" />
+        <float name="n" value="3.013999072335321" />
         <string name="variant" value="classic" />
     </bsdf>
     <shape type="sphere" id="ball">

@@ -18,7 +18,7 @@
         </film>
     </sensor>
     <bsdf type="phongval_phong" id="floor_white">
-        <rgb name="k_d" value="0.15915528883210492, 0.15915528884503558, 0.1591552880365201" />
+        <rgb name="k_d" value="0.1591552887901166, 0.15915528880304705, 0.15915528799452786" />
         <rgb name="k_s" value="0.0, 0.0, 0.0" />
         <float name="n" value="1.0" />
         <string name="variant" value="classic" />
@@ -31,9 +31,9 @@
         <ref id="floor_white" />
     </shape>
     <bsdf type="phongval_phong" id="plastic">
-        <rgb name="k_d" value="0.08922295425257405, 0.11850348153270059, 0.20644618134097642" />
-        <rgb name="k_s" value="0.9065551750086939, 0.9118153352276838, 0.925814748822826" />
-        <float name="n" value="172.7460097422395" />
+        <rgb name="k_d" value="0.08922295437896158, 0.11850348151343965, 0.2064461812198716" />
+        <rgb name="k_s" value="0.9065551999858936, 0.9118153582402753, 0.9258147601674259" />
+        <float name="n" value="172.74601368775959" />
         <string name="variant" value="classic" />
     </bsdf>
     <shape type="sphere" id="ball">

@@ -18,7 +18,7 @@
         </film>
     </sensor>
     <bsdf type="phongval_phong" id="floor_white">
-        <rgb name="k_d" value="0.15915528884119257, 0.15915528885075275, 0.15915528941492332" />
+        <rgb name="k_d" value="0.15915528879920485, 0.15915528880876503, 0.1591552893729324" />
         <rgb name="k_s" value="0.0, 0.0, 0.0" />
         <float name="n" value="1.0" />
         <string name="variant" value="classic" />
@@ -31,9 +31,9 @@
         <ref id="floor_white" />
     </shape>
     <bsdf type="phongval_phong" id="plastic">
-        <rgb name="k_d" value="0.0788099268689865, 0.10452252265756344, 0.18175370585733658" />
-        <rgb name="k_s" value="0.12731670481964774, 0.12961559073442167, 0.1363188846669793" />
-        <float name="n" value="22.517695980208625" />
+        <rgb name="k_d" value="0.07880992682958844, 0.10452252269047642, 0.18175370579312336" />
+        <rgb name="k_s" value="0.12731670555464594, 0.12961559126124278, 0.1363188848268472" />
+        <float name="n" value="22.517696017519075" />
         <string name="variant" value="classic" />
     </bsdf>
     <shape type="sphere" id="ball">

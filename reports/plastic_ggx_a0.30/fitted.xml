@@ -18,7 +18,7 @@
         </film>
     </sensor>
     <bsdf type="phongval_phong" id="floor_white">
-        <rgb name="k_d" value="0.15915528882714444, 0.15915528881551666, 0.15915528913584726" />
+        <rgb name="k_d" value="0.15915528878515525, 0.15915528877352814, 0.15915528909385762" />
         <rgb name="k_s" value="0.0, 0.0, 0.0" />
         <float name="n" value="1.0" />
         <string name="variant" value="classic" />
@@ -31,9 +31,9 @@
         <ref id="floor_white" />
     </shape>
     <bsdf type="phongval_phong" id="plastic">
-        <rgb name="k_d" value="0.06154812126567088, 0.08168600093780135, 0.14226631032778694" />
-        <rgb name="k_s" value="0.031755280479959666, 0.03390115695835328, 0.04009833364041955" />
-        <float name="n" value="3.6252601198322507" />
+        <rgb name="k_d" value="0.06154812176237231, 0.08168600149826678, 0.1422663109048177" />
+        <rgb name="k_s" value="0.03175528172218984, 0.03390115776040627, 0.040098334546556064" />
+        <float name="n" value="3.6252605411158565" />
         <string name="variant" value="classic" />
     </bsdf>
     <shape type="sphere" id="ball">

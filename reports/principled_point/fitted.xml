@@ -18,7 +18,7 @@
         </film>
     </sensor>
     <bsdf type="phongval_phong" id="floor_white">
-        <rgb name="k_d" value="0.1591553980840594, 0.15915539880139823, 0.15915539159724726" />
+        <rgb name="k_d" value="0.15915539810516127, 0.15915539882247617, 0.159155391618326" />
         <rgb name="k_s" value="0.0, 0.0, 0.0" />
         <float name="n" value="1.0" />
         <string name="variant" value="classic" />
@@ -31,9 +31,9 @@
         <ref id="floor_white" />
     </shape>
     <bsdf type="phongval_phong" id="principled">
-        <rgb name="k_d" value="0.19612744171253035, 0.0746444220302991, 0.050350577537571564" />
-        <rgb name="k_s" value="0.7883118443675319, 0.34748612459720063, 0.2595985827189093" />
-        <float name="n" value="24.5533966455095" />
+        <rgb name="k_d" value="0.1961274418278265, 0.07464442201991751, 0.05035057755802347" />
+        <rgb name="k_s" value="0.7883118468003378, 0.34748612524771416, 0.2595985814094522" />
+        <float name="n" value="24.553396725087545" />
         <string name="variant" value="classic" />
     </bsdf>
     <shape type="sphere" id="ball">

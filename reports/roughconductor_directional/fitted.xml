@@ -33,9 +33,9 @@
         <ref id="floor_white" />
     </shape>
     <bsdf type="phongval_phong" id="gold">
-        <rgb name="k_d" value="0.12048702262549976, 0.100704815657678, 0.04197018630316541" />
-        <rgb name="k_s" value="1.223960700025596, 1.0029707836139412, 0.4153072842369005" />
-        <float name="n" value="10.587360017040888" />
+        <rgb name="k_d" value="0.12048702277306148, 0.10070481598913021, 0.04197018635849114" />
+        <rgb name="k_s" value="1.2239607052881032, 1.0029707846833662, 0.4153072863460761" />
+        <float name="n" value="10.5873600632225" />
         <string name="variant" value="classic" />
     </bsdf>
     <shape type="sphere" id="ball">

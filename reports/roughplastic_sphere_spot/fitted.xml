@@ -20,7 +20,7 @@
         </film>
     </sensor>
     <bsdf type="phongval_phong" id="floor_white">
-        <rgb name="k_d" value="0.1591552888322788, 0.15915528883200972, 0.15915528862925818" />
+        <rgb name="k_d" value="0.1591552887902904, 0.1591552887900211, 0.15915528858726655" />
         <rgb name="k_s" value="0.0, 0.0, 0.0" />
         <float name="n" value="1.0" />
         <string name="variant" value="classic" />
@@ -33,9 +33,9 @@
         <ref id="floor_white" />
     </shape>
     <bsdf type="phongval_phong" id="blue_plastic">
-        <rgb name="k_d" value="0.0858386349874198, 0.1147305571360092, 0.20153247885376727" />
-        <rgb name="k_s" value="0.1537774475223097, 0.15644156198286577, 0.16422836590561868" />
-        <float name="n" value="19.93462656753819" />
+        <rgb name="k_d" value="0.08583863489922292, 0.11473055702384137, 0.20153247877867786" />
+        <rgb name="k_s" value="0.15377744768155566, 0.15644156411386634, 0.16422836553820028" />
+        <float name="n" value="19.934626623557307" />
         <string name="variant" value="classic" />
     </bsdf>
     <shape type="sphere" id="ball">

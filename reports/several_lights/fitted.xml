@@ -18,7 +18,7 @@
         </film>
     </sensor>
     <bsdf type="phongval_phong" id="floor_white">
-        <rgb name="k_d" value="0.15915541950470533, 0.15915541475671338, 0.15915541434753383" />
+        <rgb name="k_d" value="0.15915541950126078, 0.15915541475327488, 0.1591554143441054" />
         <rgb name="k_s" value="0.0, 0.0, 0.0" />
         <float name="n" value="1.0" />
         <string name="variant" value="classic" />
@@ -31,15 +31,15 @@
         <ref id="floor_white" />
     </shape>
     <bsdf type="phongval_phong" id="clay">
-        <rgb name="k_d" value="0.22281274905413614, 0.15915235675573955, 0.0954916317638157" />
+        <rgb name="k_d" value="0.2228127490629986, 0.15915235688803853, 0.09549163177434" />
         <rgb name="k_s" value="0.0, 0.0, 0.0" />
         <float name="n" value="1.0" />
         <string name="variant" value="classic" />
     </bsdf>
     <bsdf type="phongval_phong" id="plastic">
-        <rgb name="k_d" value="0.05877725729149184, 0.14745812376495882, 0.08830754543768803" />
-        <rgb name="k_s" value="0.3446621952905691, 0.35866571463991603, 0.34940289616384546" />
-        <float name="n" value="50.50634649698524" />
+        <rgb name="k_d" value="0.05877725715413151, 0.14745812355646484, 0.08830754542259873" />
+        <rgb name="k_s" value="0.34466219170520673, 0.35866570819658994, 0.34940288868129776" />
+        <float name="n" value="50.50634531849762" />
         <string name="variant" value="classic" />
     </bsdf>
     <shape type="sphere" id="left">
