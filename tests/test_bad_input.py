@@ -435,3 +435,14 @@ def test_any_os_error_is_one_line(monkeypatch, capsys):
     monkeypatch.setattr(cli_main, "cmd_render", unreadable)
     assert cli.main(["render", SCENE, "--out", "o.png"]) == 2
     assert capsys.readouterr().err == "phongval: error: meshes/ball.ply: permission denied\n"
+
+
+def test_a_missing_posterior_samples_file_is_one_line(tmp_path):
+    from phongval.pipeline.fit_json import read_samples
+
+    doc = {"schema": FIT_JSON_SCHEMA, "materials": {"clay": {"correlations": {
+        "names": ["k_d.g"], "samples": {"file": "posterior_samples.npz", "array": "m0", "rows": 3, "dtype": "float32"}}}}}
+    path = tmp_path / "fit.json"
+    with pytest.raises(InputError, match=r"fit.json: materials.clay.correlations.samples: cannot read array 'm0' of "
+                                         r".*posterior_samples.npz .*expected the samples file written beside fit.json"):
+        read_samples(str(path), doc)

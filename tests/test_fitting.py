@@ -298,6 +298,11 @@ def test_fit_cli_writes_json_usable_as_params(tmp_path):
                 "diagnostics", "pixels", "timings"):
         assert key in m
     assert doc["reference"]["spp"] == 64 and "blue_plastic" in r.stdout
+    # the posterior draws beside it (fit.json schema 3): posterior_samples.npz for a file named fit.json
+    from phongval.pipeline.fit_json import read_samples
+    assert m["correlations"]["samples"]["file"] == "posterior_samples.npz" and "samples_thinned" not in m["correlations"]
+    draws = read_samples(str(out), doc)["blue_plastic"]
+    assert draws.shape == (m["correlations"]["samples"]["rows"], len(m["correlations"]["names"]))
     png = tmp_path / "fit.png"
     r2 = run_here(["render", scene, "--params", str(out), "--resolution", "64x48", "--out", str(png)], tmp_path, env)
     assert r2.returncode == 0 and png.exists(), r2.stderr

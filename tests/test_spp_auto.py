@@ -188,6 +188,8 @@ def test_the_last_doublings_fits_get_the_posterior_a_new_fit_would(tmp_path):
     assert a.params == b.params and a.model == b.model
     for key in ("k_d.g", "k_s.g", "n", "log10_sigma_model"):
         assert a.posterior[key] == b.posterior[key], key
-    assert a.correlations == b.correlations
+    assert {k: v for k, v in a.correlations.items() if k != "samples_thinned"} == \
+        {k: v for k, v in b.correlations.items() if k != "samples_thinned"}
+    np.testing.assert_array_equal(a.correlations["samples_thinned"], b.correlations["samples_thinned"])  # the draws
     assert a.diagnostics == b.diagnostics
     assert a.extra["family"] == b.extra["family"]

@@ -190,6 +190,11 @@ def fit_json(result: FitResult) -> dict:
     """One material's entry of fit.json (the pixel index stays in memory)."""
     d = result.to_dict()
     d.pop("pixel_index", None)
+    corr = d.get("correlations")
+    if isinstance(corr, dict) and corr.get("samples_thinned") is not None:
+        # JSON as it stands (a caller that dumps it gets the draws inline, which read_samples reads); the report
+        # writers move them to the binary samples file (fit_json.move_samples)
+        d["correlations"] = {**corr, "samples_thinned": np.asarray(corr["samples_thinned"]).tolist()}
     return d
 
 
