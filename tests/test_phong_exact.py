@@ -1,7 +1,8 @@
 """Every Phong-exact material of every bundled scene (issue 12 item 3): a diffuse BSDF under delta lights with
 direct lighting only (the `direct` integrator, or `path` with max_depth 2), floors included, fitted through the CLI
-as a user would. Phong is exact there, so the fit must give K_D = rho / pi and model D; where BIC adds a specular
-term only to absorb Mitsuba's float32 bias, the term must stay below 1e-3 of the diffuse signal and be flagged."""
+as a user would. Phong is exact there, so the fit must give K_D = rho / pi and model D; a specular term BIC would
+add only to absorb Mitsuba's float32 bias is left out (2 of the 15 scenes need that rule at these sizes: with it
+disabled they fit D+S)."""
 
 from __future__ import annotations
 
@@ -16,11 +17,6 @@ from phongval.testing import KD_RTOL, phong_exact_materials  # K_D = rho / pi wi
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SCENES = os.path.join(ROOT, "reference_scenes")
-# issue 12 item 3: a specular term kept by BIC must stay far below the diffuse one: 1e-3 of it under the measured
-# weights of then; under the default weights (phongval.fitting.weights, "unlimited": the pixels weighted equally,
-# the brightest carrying the estimate) the same term is larger: diffuse_directional's clay at 64x48 256 spp
-# 3.1e-3 (`phongval fit ... --no-posterior`; 6.6e-4 with --weights measured), its K_D within 0.3% of rho/pi either way
-TINY_SPECULAR = 5e-3
 ISSUE_12_SCENE = "diffuse_mesh_two_lights.xml"  # its floor fitted K_D = 0, K_S = 1e16 (issue 12)
 K_S_MAX_EXACT = 1.0  # where Phong is exact the true K_S is 0; a bias-absorbing term is far below 1 (issue 12)
 
@@ -62,10 +58,10 @@ def test_phong_exact_material_gives_rho_over_pi_and_model_d(tmp_path, monkeypatc
         # issue 12: a K far outside the prior box (K_S = 1e16, 4.5e21) is never a fitted value
         assert m["model"] == "D" or max(m["optimum"]["k_s"]) < K_S_MAX_EXACT, (mat, m["model"], m["optimum"])
         d = m["diagnostics"]
-        if m["model"] != "D":
-            # only a bias-absorbing specular term is allowed, and it must say so
-            assert m["model"] == "D+S" and d["specular_fraction"] < TINY_SPECULAR, (mat, m["model"], d)
-            assert "specular_absorbs_bias" in d, (mat, d)
+        # model D: a specular term BIC keeps only to absorb Mitsuba's float32 bias (under
+        # fitting.summary.TINY_SPECULAR of the diffuse signal, n unconstrained) is left out, and left_out says why
+        # (fitting.fit._without_a_bias_lobe)
+        assert m["model"] == "D", (mat, m["model"], m["left_out"], d.get("specular_fraction"))
         assert not d["flags"], (mat, d["flags"])
 
 

@@ -15,9 +15,9 @@ from .data import MaterialData, model_image
 from .invariants import check_invariants
 from .params import FittedPhong
 from .posterior import sample_posterior
-from .selection import available_terms, choose_model, fit_models, sigma_bounds
+from .selection import available_terms, choose_model, fit_models, outside_prior, sigma_bounds
 from .statistics import quantize_variance
-from .summary import fit_notes, optimum_summary
+from .summary import TINY_SPECULAR, fit_notes, optimum_summary, specular_fraction
 from .table import statistics_table
 from .weights import weighted
 
@@ -81,6 +81,7 @@ def fit_material(data: MaterialData, config: FitConfig = FitConfig(), progress=N
         models = fit_models(sel_data, sel_stats, available, s_bounds, config)
     with clock.stage("model choice"):
         choice, reason, left_out = choose_model(models, available, left_out)
+        choice, reason = _without_a_bias_lobe(sel_data, models, choice, reason, left_out)
     if select == config.weights:
         best = models[choice]
     else:
@@ -120,6 +121,25 @@ def fit_material(data: MaterialData, config: FitConfig = FitConfig(), progress=N
         timings={"statistics_s": t_stats, "optimum_s": t_opt, "invariants_s": t_inv, "posterior_s": t_post,
                  "evaluations": sum(models[m]["evals"] for m in models) + (best["evals"] if best is not models[choice]
                                                                            else 0)})
+
+
+def _without_a_bias_lobe(data: MaterialData, models: dict, choice: str, reason: str, left_out: dict
+                         ) -> tuple[str, str]:
+    """A chosen specular term that carries under TINY_SPECULAR of the diffuse signal is no highlight: BIC keeps it
+    over many pixels to absorb a small systematic (Mitsuba's float32 bias, a little light the caster does not
+    transport), and its n is then unconstrained (a posterior that ran 10,000 steps without converging on a
+    diffuse clay). The best model without S is kept instead, and left_out says why (changed in place)."""
+    if "S" not in models[choice]["terms"]:
+        return choice, reason
+    alt = [m for m in models if "S" not in models[m]["terms"] and not outside_prior(models[m])]
+    frac = specular_fraction(data, models[choice])
+    if frac >= TINY_SPECULAR or not alt:
+        return choice, reason
+    new = min(alt, key=lambda m: models[m]["bic"])
+    left_out["k_s, n"] = (f"the specular term of {choice} carried {frac:.2g} of the diffuse signal (below "
+                          f"{TINY_SPECULAR:g}): it absorbed a small systematic, not a highlight, and its n was no "
+                          f"measurement")
+    return new, reason + f"; {new} kept since the specular term of {choice} only absorbed a bias"
 
 
 def _selection(data: MaterialData, model: dict, dof: int) -> dict:

@@ -18,6 +18,14 @@ NOISE_VERDICT = 2.0  # noise-only reduced chi-square up to which Phong "reproduc
 TINY_SPECULAR = 5e-3
 
 
+def specular_fraction(data: MaterialData, model: dict) -> float:
+    """The specular term's share of a fitted model's image: sum |specular| over sum |the rest|, over the pixels and
+    channels (inf where the rest is 0)."""
+    _, spec, image = model_image(data, model["thetas"], 10.0 ** model["u"] if "S" in model["terms"] else None)
+    rest = float(np.sum(np.abs(image - spec)))
+    return float(np.sum(np.abs(spec))) / rest if rest > 0 else math.inf
+
+
 def optimum_summary(data: MaterialData, best: dict, v_hi: float) -> tuple[dict, dict, list[str], dict]:
     """(optimum, chi-square figures, parameters at a prior bound, pixel sums for the invariants) of the chosen
     model. The reported chi-square figures are summed over the pixels once, from the residuals."""
