@@ -103,3 +103,19 @@ def test_index_marks_a_second_scene_that_measured_the_same_fit(tmp_path):
               for line in open(md_path).read().splitlines() if line.startswith("| ") and "---" not in line}
     assert checks["plastic_beckmann_a0.15"] == "same measurement as roughplastic_sphere_spot/blue_plastic"
     assert checks["roughplastic_sphere_spot"] == "-" and checks["other"] == "-"
+
+
+def test_a_thumbnail_fits_its_box_whatever_the_material_shape():
+    import io
+
+    from PIL import Image
+
+    from phongval.report.page import THUMB_HEIGHT, THUMB_WIDTH, thumbnail_png
+
+    img = np.full((300, 400, 3), 0.5)
+    shapes = ((slice(0, 300), slice(10, 14)), (slice(100, 104), slice(0, 400)), (slice(0, 300), slice(0, 400)))
+    for rows, cols in shapes:
+        mask = np.zeros((300, 400), bool)
+        mask[rows, cols] = True  # a side wall seen edge-on, a thin floor strip, the whole frame
+        w, h = Image.open(io.BytesIO(thumbnail_png(img, img, mask))).size
+        assert w <= THUMB_WIDTH and h <= THUMB_HEIGHT, (w, h)

@@ -59,15 +59,17 @@ def _linked_png(src: str, alt: str, style: str = "") -> str:
 
 
 def write_index_pages(folder: str, title: str, intro: tuple[str, str], header: list[str], rows: list[IndexRow],
-                      figures: list[tuple[str, str, bytes]] = (), width: int = 1200) -> tuple[str, str]:
+                      figures: list[tuple[str, str, bytes]] = (), width: int = 1400) -> tuple[str, str]:
     """index.html and index.md of `folder`: the heading `title`, the intro ((HTML-escaped text, Markdown text)),
-    the figures ((caption, file name beside index.md, PNG bytes or None); linked, as in the Markdown), and one table whose HTML
-    form sorts by any column when its header is clicked (the first column holds the thumbnails when any row has
-    one). The one index writer of phongval: validate's report folders and batch runs write theirs through it."""
+    the figures ((caption, file name beside index.md, PNG bytes or None); linked, as in the Markdown), and one
+    table whose HTML form sorts by any column when its header is clicked (the first column holds the thumbnails
+    when any row has one). The one index writer of phongval: validate's report folders and batch runs write theirs
+    through it."""
     thumbs = any(r.thumb is not None for r in rows)
     h = [f"<!doctype html><html><head><meta charset='utf-8'><title>{html.escape(title.split(':')[0])}</title><style>"
          f"body{{font-family:sans-serif;max-width:{width}px;margin:1em auto}}td,th{{border:1px solid #ccc;padding:2px "
-         "6px;font-size:13px}table{border-collapse:collapse}td.pv-bad{color:#a00}th[data-dir=asc]:after{content:' "
+         "6px;font-size:13px}table{border-collapse:collapse;width:100%}td.pv-bad{color:#a00;min-width:16em}"
+         "th[data-dir=asc]:after{content:' "
          "\\25B2'}th[data-dir=desc]:after{content:' \\25BC'}</style></head><body>"
          f"<h1>{html.escape(title)}</h1><p>{intro[0]}</p>"]
     m = [f"# {title}", "", intro[1], ""]

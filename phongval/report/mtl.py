@@ -24,7 +24,8 @@ def write_mtl(path: str, fits: dict, scene_fits: dict | None = None) -> str:
         scene_fit = (scene_fits or {}).get(name)
         if scene_fit is not None and scene_fit.params != p:
             q = scene_fit.params
-            lines.append(f"# the material's own Phong ({(fit.extra.get('verdict') or {}).get('take', {}).get('source')}); "
+            source = ((fit.extra.get("verdict") or {}).get("take") or {}).get("source")
+            lines.append(f"# the material's own Phong ({source}); "
                          f"the scene fit, which absorbed the caster's missing light transport, was: "
                          + "; ".join(f"{mtl} " + " ".join(f"{math.pi * float(v):.6g}" for v in k)
                                      for k, mtl in ((q.k_a, "Ka"), (q.k_d, "Kd"), (q.k_s, "Ks")))

@@ -25,21 +25,24 @@ from .verdict import anomalies, verdict
 from .viewer import VIEWER_SCRIPT, VIEWER_STYLE, comparison_html, png_bytes
 
 THUMB_WIDTH = 160  # pixels, reference | Phong side by side
+THUMB_HEIGHT = 80  # pixels at most: a tall, thin material (a side wall) stays a row's height
 WARNINGS_TITLE = "Check before trusting the numbers"  # the box above the verdict
 
 
 SPP_CAPTION = "Error against run time: posterior widths and the reference's noise against spp and seconds"
 
 
-def thumbnail_png(reference: np.ndarray, phong: np.ndarray, mask: np.ndarray, width: int = THUMB_WIDTH) -> bytes:
-    """A small sRGB PNG: the reference and the Phong fit side by side, cropped to the material's bounding box."""
+def thumbnail_png(reference: np.ndarray, phong: np.ndarray, mask: np.ndarray, width: int = THUMB_WIDTH,
+                  height: int = THUMB_HEIGHT) -> bytes:
+    """A small sRGB PNG (at most width x height): the reference and the Phong fit side by side, cropped to the
+    material's bounding box."""
     ys, xs = np.nonzero(mask)
     if len(ys):
         sl = (slice(ys.min(), ys.max() + 1), slice(xs.min(), xs.max() + 1))
         reference, phong, mask = reference[sl], phong[sl], mask[sl]
     scale = float(np.percentile(reference[mask], 99.5)) if mask.any() else 1.0
     pair = np.concatenate([reference, phong], axis=1)
-    step = max(1, int(np.ceil(pair.shape[1] / width)))
+    step = max(1, int(np.ceil(pair.shape[1] / width)), int(np.ceil(pair.shape[0] / height)))
     small = pair[::step, ::step]
     return png_bytes((np.clip(tonemap(small, scale or 1.0), 0, 1) * 255).astype(np.uint8))
 
@@ -120,8 +123,8 @@ def write_material_report(folder: str, scene_label: str, fit, dep, reference_mea
     with atomic_path(html_path) as tmp:
         with open(tmp, "w") as f:
             f.write("\n".join(h))
-    m = [f"# {title}", "", "[index](index.md)", "", f"![reference (left) and Phong fit (right)]({base}_files/thumb.png)",
-         ""]
+    m = [f"# {title}", "", "[index](index.md)", "",
+         f"![reference (left) and Phong fit (right)]({base}_files/thumb.png)", ""]
     if warnings:
         m += [f"> **{WARNINGS_TITLE}**", ">"] + [f"> - {w}" for w in warnings] + [""]
     m += [w + "\n" for w in words]
