@@ -68,7 +68,7 @@ def write_index_pages(folder: str, title: str, intro: tuple[str, str], header: l
     thumbs = any(r.thumb is not None for r in rows)
     h = [f"<!doctype html><html><head><meta charset='utf-8'><title>{html.escape(title.split(':')[0])}</title><style>"
          f"body{{font-family:sans-serif;max-width:{width}px;margin:1em auto}}td,th{{border:1px solid #ccc;padding:2px "
-         "6px;font-size:13px}table{border-collapse:collapse;width:100%}td.pv-bad{color:#a00;min-width:10em}"
+         "6px;font-size:13px}table{border-collapse:collapse;width:100%}td.pv-bad{color:#a00}"
          "th[data-dir=asc]:after{content:' "
          "\\25B2'}th[data-dir=desc]:after{content:' \\25BC'}</style></head><body>"
          f"<h1>{html.escape(title)}</h1><p>{intro[0]}</p>"]
@@ -84,7 +84,7 @@ def write_index_pages(folder: str, title: str, intro: tuple[str, str], header: l
         cells = [f"<td data-v=''>{r.thumb or ''}</td>"] if thumbs else []
         md = [c.replace("|", "\\|") for c in r.cells]
         for j, (c, v) in enumerate(zip(r.cells, values)):
-            shown = html.escape(c)
+            shown = html.escape(c).replace("_", "_<wbr>")  # long scene and material names may wrap there
             if r.link is not None and r.link[0] == j and r.link[1]:
                 shown = f"<a href='{html.escape(r.link[1])}'>{shown}</a>"
                 if r.link[2]:
