@@ -66,8 +66,7 @@ def _k_d_off(fit, exact_k_d) -> bool:
     """The fitted K_D (green) differs from the exact one by more than K_D_OFF and two posterior sd. A model without
     the diffuse term (A: under a constant unoccluded sky the two terms predict the same image) is judged by its
     K_A, which the units table sets equal to K_D for a diffuse material."""
-    exact = np.atleast_1d(np.asarray(exact_k_d, float))
-    e = float(exact[min(1, len(exact) - 1)])
+    e = float(np.broadcast_to(np.asarray(exact_k_d, float), (3,))[1])
     term = "k_d" if "D" in fit.model else "k_a"
     k = float(np.asarray(getattr(fit.params, term), float)[1])
     sd = float(((fit.posterior or {}).get(f"{term}.g") or {}).get("std") or 0.0)
@@ -85,7 +84,7 @@ def culprit_of(fit, dep, *, within_noise: bool, lambertian: bool, exact_k_d=None
                lobe: dict | None = None, split: dict | None = None, lighting_error: dict | None = None) -> Culprit:
     """The culprit of a material's departure (module docstring). fit: its FitResult; dep: its Departure;
     within_noise: fitting.summary.within_noise(fit); lambertian: its BSDF is a diffuse one, whose exact K_D is
-    exact_k_d (rho/pi, or the texture's scale 1/pi when textured); lobe: the BSDF-space record
+    exact_k_d (rho/pi, or the texture's scale 1/pi when textured; a number or r, g, b); lobe: the BSDF-space record
     (phongval.pipeline.bsdf_view) or None; split: the exact split or None; lighting_error: the scene's or None."""
     model = fit.model
     absorbed_k_d = lambertian and exact_k_d is not None and _k_d_off(fit, exact_k_d)
@@ -108,20 +107,21 @@ def culprit_of(fit, dep, *, within_noise: bool, lambertian: bool, exact_k_d=None
         return Culprit(which, "split", f"{lead}: of the departure, the exact split gives {100 * m:.0f}% to the "
                        f"Phong lobe and {100 * t:.0f}% to the light transport; {scene_words}.", numbers)
     if lambertian and exact_k_d is not None:
-        exact = np.atleast_1d(np.asarray(exact_k_d, float))
-        fitted = np.asarray(fit.params.k_d, float)
-        what = "K_D(x) = T(x)/pi: the texture's scale 1/pi" if textured else f"K_D = rho/pi = {_fmt3(exact)}"
-        ratio = float(fitted[1] / exact[min(1, len(exact) - 1)]) if exact[min(1, len(exact) - 1)] > 0 else math.nan
+        exact = np.broadcast_to(np.asarray(exact_k_d, float), (3,))
+        name = "K_D(x) = T(x)/pi" if textured else f"K_D = rho/pi = {_fmt3(exact)}"
+        what = f"{name}: the texture's scale 1/pi" if textured else name
+        ratio = float(fit.params.k_d[1] / exact[1]) if exact[1] > 0 else math.nan
         absorbed = "K_A and K_D" + (" and a K_S lobe" if fit.params.n is not None and max(fit.params.k_s) > 0 else "")
         numbers = {**numbers, "exact_k_d": exact.tolist(), "scene_fit_k_d_ratio": ratio}
-        take = {"k_d": np.broadcast_to(exact, (3,)).tolist(), "k_s": [0.0, 0.0, 0.0], "n": None,
+        take = {"k_d": exact.tolist(), "k_s": [0.0, 0.0, 0.0], "n": None,
                 "source": "exact for a Lambertian BSDF" + (" (the K_D texture's scale)" if textured else "")}
         how = (f"the scene fit matches the image within the reference noise (noise-only reduced chi-square "
                f"{numbers['reduced_chi2_noise_only']:.3g}) only because its {absorbed} absorb it" if within_noise
                else f"{scene_words}, which the fit's {absorbed} absorb")
         return Culprit("transport", "lambertian", f"Phong is exact for this material (a Lambertian BSDF: {what}); "
-                       f"the caster's light transport departs: {how} (its K_D is {ratio:.3g}x the exact one). Take {what.split(':')[0]} for the material; the scene "
-                       f"fit's values stand in for the missing transport.", numbers, take)
+                       f"the caster's light transport departs: {how} (its K_D is {ratio:.3g}x the exact one). Take "
+                       f"{name} for the material; the scene fit's values stand in for the missing transport.",
+                       numbers, take)
     intrinsic = ((lobe or {}).get("intrinsic") or {}).get("phong")
     if intrinsic and intrinsic.get("nongrazing_relative_rms") is not None:
         r = float(intrinsic["nongrazing_relative_rms"])

@@ -24,6 +24,7 @@ from ..report.index import write_index
 from ..report.mtl import write_mtl
 from ..report.page import SCENE_IMAGE, scene_png, write_material_report
 from ..report.spp import spp_context
+from ..report.tables import sigma_model_upper_limit
 from ..report.verdict import anomalies
 from ..scene.model import Scene
 from .bsdf_view import intrinsic_table, lobe_sentences, lobe_view, scene_bsdfs
@@ -64,9 +65,10 @@ def _departure_cells(f: FitResult) -> dict:
     value = f.params.sigma_model if f.diagnostics.get("converged", True) else post.get("median", f.params.sigma_model)
     if not signal > 0 or value is None:
         return {"departure": "-", "departure_value": None}
+    limit = sigma_model_upper_limit(f) if f.diagnostics.get("converged", True) else None
+    if limit is not None:  # at its prior floor: an upper limit only (95%)
+        return {"departure": f"< {limit / signal:.3g}", "departure_value": value / signal}
     lo, hi = post.get("ci68") or (None, None)
-    if lo is not None and value < lo:  # at its prior floor: an upper limit only (95%)
-        return {"departure": f"< {(post.get('ci95') or (lo, hi))[1] / signal:.3g}", "departure_value": value / signal}
     shown = f"{value / signal:.3g}" + (f" [{lo / signal:.3g}, {hi / signal:.3g}]" if lo is not None else "")
     return {"departure": shown, "departure_value": value / signal}
 
@@ -141,7 +143,9 @@ def write_reports(stage: str, label: str, run: FitRun, caster: RayCaster, centre
             ctx["extra_tables"] = [intrinsic_table(lobes[name])]
         mat = scene.materials[m]
         ctx["bsdf"] = mat.bsdf
-        ctx["exact_k_d"] = (1 / np.pi) if "k_d_texture" in f.extra else np.asarray(mat.phong.k_d, float)
+        # (3,): rho/pi, or the texture's scale 1/pi where K_D scales a texture
+        ctx["exact_k_d"] = np.broadcast_to(np.asarray(1 / np.pi if "k_d_texture" in f.extra else mat.phong.k_d,
+                                                      float), (3,))
         ctx["culprit"] = culprit_of(f, dep, within_noise=within_noise(f), lambertian=mat.bsdf == "diffuse",
                                     exact_k_d=ctx["exact_k_d"],
                                     textured="k_d_texture" in f.extra, lobe=lobes.get(name),

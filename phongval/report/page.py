@@ -16,7 +16,7 @@ from urllib.parse import quote
 
 import numpy as np
 
-from ..imageio import atomic_path, tonemap
+from ..imageio import atomic_path, material_box, tonemap
 from ..plots.angles import figure_angles
 from ..plots.corner import figure_corner
 from ..plots.maps import figure_split, figure_strip
@@ -32,19 +32,22 @@ WARNINGS_TITLE = "Check before trusting the numbers"  # the box above the verdic
 SPP_CAPTION = "Error against run time: posterior widths and the reference's noise against spp and seconds"
 
 
+def _srgb_png(image: np.ndarray, scale: float, width: int, height: int | None = None) -> bytes:
+    """An sRGB PNG of linear `image`, exposed so that `scale` maps to white, subsampled to at most width (and
+    height) pixels."""
+    step = max(1, int(np.ceil(image.shape[1] / width)), int(np.ceil(image.shape[0] / height)) if height else 1)
+    small = np.nan_to_num(image[::step, ::step])
+    return png_bytes((np.clip(tonemap(small, scale or 1.0), 0, 1) * 255).astype(np.uint8))
+
+
 def thumbnail_png(reference: np.ndarray, phong: np.ndarray, mask: np.ndarray, width: int = THUMB_WIDTH,
                   height: int = THUMB_HEIGHT) -> bytes:
     """A small sRGB PNG (at most width x height): the reference and the Phong fit side by side, cropped to the
     material's bounding box."""
-    ys, xs = np.nonzero(mask)
-    if len(ys):
-        sl = (slice(ys.min(), ys.max() + 1), slice(xs.min(), xs.max() + 1))
-        reference, phong, mask = reference[sl], phong[sl], mask[sl]
+    box = material_box(mask, margin=0.0)
+    reference, phong, mask = reference[box], phong[box], mask[box]
     scale = float(np.percentile(reference[mask], 99.5)) if mask.any() else 1.0
-    pair = np.concatenate([reference, phong], axis=1)
-    step = max(1, int(np.ceil(pair.shape[1] / width)), int(np.ceil(pair.shape[0] / height)))
-    small = pair[::step, ::step]
-    return png_bytes((np.clip(tonemap(small, scale or 1.0), 0, 1) * 255).astype(np.uint8))
+    return _srgb_png(np.concatenate([reference, phong], axis=1), scale, width, height)
 
 
 SCENE_IMAGE = "scene.png"  # the reference's whole frame, on the scene's index
@@ -54,10 +57,7 @@ SCENE_IMAGE_WIDTH = 480  # pixels at most
 def scene_png(reference: np.ndarray, width: int = SCENE_IMAGE_WIDTH) -> bytes:
     """The reference's whole frame as an sRGB PNG (exposure at its 99.5th percentile), at most `width` wide."""
     finite = reference[np.isfinite(reference).all(axis=-1)]
-    scale = float(np.percentile(finite, 99.5)) if finite.size else 1.0
-    step = max(1, int(np.ceil(reference.shape[1] / width)))
-    small = np.nan_to_num(reference[::step, ::step])
-    return png_bytes((np.clip(tonemap(small, scale or 1.0), 0, 1) * 255).astype(np.uint8))
+    return _srgb_png(reference, float(np.percentile(finite, 99.5)) if finite.size else 1.0, width)
 
 
 def write_material_report(folder: str, scene_label: str, fit, dep, reference_mean: np.ndarray, context: dict
@@ -79,7 +79,7 @@ def write_material_report(folder: str, scene_label: str, fit, dep, reference_mea
                      figure_split(context["split"], os.path.join(files, "split.png"))))
     known = None
     if context.get("bsdf") == "diffuse" and context.get("exact_k_d") is not None:  # a Lambertian: K_D = rho/pi
-        known = {"k_d.g": float(np.broadcast_to(np.atleast_1d(context["exact_k_d"]), (3,))[1])}
+        known = {"k_d.g": float(np.broadcast_to(context["exact_k_d"], (3,))[1])}
     corner = None if short else figure_corner(fit, os.path.join(files, "corner.png"), known)
     if corner:
         figs.append(("Posterior (corner plot)", "corner.png", corner))  # the caption browser tests look for

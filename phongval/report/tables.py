@@ -8,6 +8,15 @@ import numpy as np
 from ..fitting.family import GRAZING_DEG, MEMBERS
 
 
+def sigma_model_upper_limit(fit) -> float | None:
+    """sigma_model's 95% upper limit where its optimum lies below its own 68% interval (at its prior floor: the data
+    bound it from above only), else None. The parameters table, the warnings and the index show it so."""
+    post = (getattr(fit, "posterior", None) or {}).get("sigma_model") or {}
+    if post.get("ci68") and fit.params.sigma_model < post["ci68"][0]:
+        return float((post.get("ci95") or post["ci68"])[1])
+    return None
+
+
 def param_rows(fit) -> list[tuple[str, str, str, str, str]]:
     rows = []
     post = fit.posterior or {}
@@ -25,9 +34,9 @@ def param_rows(fit) -> list[tuple[str, str, str, str, str]]:
         if fit.params.value(key) is not None:
             p = post.get(col)
             o = fit.params.value(key)
-            if key == "sigma_model" and p and o < p["ci68"][0]:
-                # at its prior floor, below its own interval: the data bound it from above only
-                rows.append((key, f"{o:.3g} (at its prior floor)", "-", "-", f"< {p['ci95'][1]:.5g} (upper limit)"))
+            limit = sigma_model_upper_limit(fit) if key == "sigma_model" else None
+            if limit is not None:
+                rows.append((key, f"{o:.3g} (at its prior floor)", "-", "-", f"< {limit:.5g} (upper limit)"))
                 continue
             rows.append((key, f"{o:.6g}", f"{p['median']:.6g}" if p else "-",
                          f"[{p['ci68'][0]:.5g}, {p['ci68'][1]:.5g}]" if p else "-",

@@ -9,7 +9,7 @@ import numpy as np
 
 from ..fitting.family import family_sentences
 from ..fitting.summary import NOISE_VERDICT
-from .tables import family_table
+from .tables import family_table, sigma_model_upper_limit
 
 MIN_BIN_FRACTION = 0.02  # an angle bin speaks for the verdict when it holds at least this share of the pixels
 LOW_CHI2 = 0.5  # a noise-only reduced chi-square below this says the stated noise is too large (1 is exact)
@@ -43,10 +43,9 @@ def anomalies(fit, context: dict | None = None) -> list[str]:
     if chi is not None and chi < LOW_CHI2:
         out.append(f"noise-only reduced chi-square {chi:.3g}, far below 1: the reference's noise is overestimated "
                    f"here, so the intervals are too wide and \"within the noise\" says little")
-    sm = (getattr(fit, "posterior", None) or {}).get("sigma_model") or {}
     departs = chi is not None and chi > NOISE_VERDICT  # within the noise, sigma_model at its floor is the answer
-    if departs and sm.get("ci68") and p.sigma_model < sm["ci68"][0]:
-        hi = (sm.get("ci95") or sm["ci68"])[1]
+    hi = sigma_model_upper_limit(fit) if departs else None
+    if hi is not None:
         out.append(f"sigma_model at its prior floor ({p.sigma_model:.3g}, below its own 68% interval): only an upper "
                    f"limit, sigma_model < {hi:.3g} (95%)")
     ctx = context or {}
@@ -55,7 +54,7 @@ def anomalies(fit, context: dict | None = None) -> list[str]:
                    f"what the lobe misses")
     exact = ctx.get("exact_k_d")
     if exact is not None and ctx.get("bsdf") == "diffuse":
-        e = np.broadcast_to(np.atleast_1d(np.asarray(exact, float)), (3,))
+        e = np.broadcast_to(np.asarray(exact, float), (3,))
         ratio = float(np.asarray(p.k_d, float)[1] / e[1]) if e[1] > 0 else 0.0
         if ratio > 1.02:
             out.append(f"the fitted K_D (green) is {ratio:.3g}x the BSDF's own rho/pi: a diffuse albedo above the "
