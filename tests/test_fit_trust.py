@@ -281,6 +281,30 @@ def test_steps_cap_is_honoured_exactly_and_the_diagnosis_is_real():
     assert abs(post["median"] - FLOOR_RHO / math.pi) < 3 * post["std"]
 
 
+def test_a_chain_that_cannot_converge_within_the_cap_is_stopped_at_the_first_check_that_shows_it():
+    # a narrow curved ridge, y = exp(a) to 1% over 0 < a < 12 (the shape of a K_S lobe narrowing onto a few pixels,
+    # K_S growing as exp(n)): the ensemble's linear moves creep along it, its estimated tau grows with the chain
+    # (about steps / 10 here), and 50 tau passes 2x the 1000-step cap at the 500-step check; a chain that mixes (the
+    # test above) is unaffected
+    import emcee
+
+    from phongval.fitting import posterior as P
+
+    def ridge(x):
+        a, y = x[:, 0], x[:, 1]
+        inside = (a > 0) & (a < 12) & (y > 0)
+        return np.where(inside, -0.5 * ((y - np.exp(a)) / (1e-2 * np.exp(a))) ** 2, -np.inf)
+
+    sampler = emcee.EnsembleSampler(8, 2, ridge, vectorize=True, moves=[(emcee.moves.DEMove(), 1.0)])
+    sampler.random_state = np.random.RandomState(0).get_state()
+    start = np.array([1.0, math.e]) + 1e-3 * np.random.default_rng(0).standard_normal((8, 2))
+    config = F.FitConfig(min_steps=250, max_steps=1000)
+    steps, converged, tau = P._run_chain(sampler, start, config, None)
+    assert not converged and steps < config.max_steps and steps % F.CHUNK == 0, (steps, tau)
+    assert np.max(P.AUTOCORR_TOL * tau) > P.HOPELESS * config.max_steps  # the rule that stopped it, recomputed
+    assert "stopped at" in P._not_converged_reason(steps, config.max_steps, float(np.max(tau)), 1.5)
+
+
 def test_an_undefined_correlation_is_null_and_flagged():
     flat = np.random.default_rng(0).standard_normal((500, 3))
     flat[:, 1] = 0.25  # a parameter the walkers do not move

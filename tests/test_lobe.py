@@ -224,6 +224,15 @@ def test_diffuse_slices_are_circles(clay, tmp_path):
     assert open(png, "rb").read(8) == b"\x89PNG\r\n\x1a\n"
 
 
+def test_the_half_disc_puts_a_value_at_its_log_radius_and_angle():
+    """plots.lobes.polar_xy, from its definition: radius log10(v / rmin) / log10(rmax / rmin), angle from the normal
+    (up), positive to the right; a value below rmin at the centre."""
+    rmin, rmax = 1e-3, 1.0  # three decades
+    x, y = plots_lobes.polar_xy(np.radians([0.0, 90.0, -30.0, 45.0]), np.array([1.0, 1e-1, 1e-2, 1e-5]), rmin, rmax)
+    np.testing.assert_allclose(x, [0.0, 2 / 3, -0.5 / 3, 0.0], atol=1e-12)
+    np.testing.assert_allclose(y, [1.0, 0.0, math.sqrt(3) / 2 / 3, 0.0], atol=1e-12)
+
+
 def test_observed_ranges():
     l60 = at(60.0, 180.0)
     views = [at(t, 0.0) for t in (10.0, 25.0, 40.0)] + [at(20.0, 180.0)]  # mirror side 10..40, light side 20

@@ -228,10 +228,16 @@ def _max_rhat(sampler, tau: np.ndarray, steps: int) -> float:
     return max(vals) if vals else float("nan")
 
 
+HOPELESS = 2.0  # a chain whose 50 tau already exceeds this many times the cap is stopped at that check
+
+
 def _run_chain(sampler, start: np.ndarray, config: FitConfig, progress) -> tuple[int, bool, np.ndarray]:
     """Run emcee in chunks of CHUNK steps until the chain is converged -- 50 autocorrelation times long (emcee's
     criterion) and every R-hat below RHAT_MAX (ArviZ), checked from min(min_steps, max_steps) on -- or exactly
-    max_steps is reached: (steps, converged, tau (ndim,))."""
+    max_steps is reached, or, at a check, 50 tau exceeds HOPELESS x max_steps: tau estimated from a chain shorter
+    than it is biased low (emcee's documentation), so such a chain cannot converge within the cap, and its last
+    steps would cost most of the run (a bias-absorbing K_S lobe that narrows onto a few pixels: tau 1340 at the
+    10,000-step cap). Returns (steps, converged, tau (ndim,))."""
     first_check = min(config.min_steps, config.max_steps)
     state, steps = start, 0
     tau = np.full(start.shape[1], np.nan)
@@ -249,6 +255,8 @@ def _run_chain(sampler, start: np.ndarray, config: FitConfig, progress) -> tuple
         # estimate for the tau to report (each costs an FFT per walker and parameter over the whole chain)
         tau = sampler.get_autocorr_time(tol=0)
         if np.any(AUTOCORR_TOL * tau > steps):  # emcee's test exactly (a NaN tau does not raise there either)
+            if np.any(AUTOCORR_TOL * tau > HOPELESS * config.max_steps):
+                break
             continue
         if _max_rhat(sampler, tau, steps) < RHAT_MAX:
             converged = True
@@ -311,10 +319,16 @@ def _chain_diagnostics(sampler, steps: int, converged: bool, tau: np.ndarray, na
                                  "tail; minimum over the parameters): ArviZ, " + _arviz_version(),
                    "criterion": f"chain longer than {AUTOCORR_TOL} autocorrelation times (emcee get_autocorr_time(tol={AUTOCORR_TOL})) and "
                                 f"every R-hat below {RHAT_MAX} (ArviZ)",
-                   "reason": "" if converged else (f"cap of {config.max_steps} steps reached before 50 tau "
-                                                   f"({50 * tmax:.0f} steps) with R-hat below {RHAT_MAX} (max "
-                                                   f"{rhat:.4f})")}
+                   "reason": "" if converged else _not_converged_reason(steps, config.max_steps, tmax, rhat)}
     return chain, diagnostics, flags
+
+
+def _not_converged_reason(steps: int, cap: int, tmax: float, rhat: float) -> str:
+    if steps < cap:  # stopped early by _run_chain's HOPELESS rule
+        return (f"stopped at {steps} of the {cap}-step cap: 50 tau ({AUTOCORR_TOL * tmax:.0f} steps) already "
+                f"exceeds {HOPELESS:g}x the cap (tau from a short chain is biased low), R-hat max {rhat:.4f}")
+    return (f"cap of {cap} steps reached before 50 tau ({AUTOCORR_TOL * tmax:.0f} steps) with R-hat below "
+            f"{RHAT_MAX} (max {rhat:.4f})")
 
 
 def _arviz_version() -> str:

@@ -35,37 +35,28 @@ def plot_lobe_slices(slices: LobeSlices, path: str, observed=None, title: str = 
     phys = luminance(slices.physical)
     lum = {c: luminance(getattr(slices, c)) for c in ("ambient", "diffuse", "specular", "total")}
     cols = tuple(c for c in ("ambient", "diffuse", "specular", "total") if c != "ambient" or np.any(lum[c] > 0))
-    fig, axes = plt.subplots(K, len(cols), subplot_kw={"projection": "polar"},
-                             figsize=(2.75 * len(cols) + 1.0, 1.75 * K + 1.3), squeeze=False)
+    fig, axes = plt.subplots(K, len(cols), figsize=(2.75 * len(cols) + 1.0, 1.75 * K + 1.3), squeeze=False)
     fig.subplots_adjust(left=0.08, right=0.86, top=1 - 0.75 / (1.75 * K + 1.3), bottom=0.1, wspace=0.1, hspace=0.12)
     # one logarithmic scale for every panel, RADIAL_DECADES deep: a grazing lobe many times the normal one leaves
     # every row readable
     rmax = max(float(np.max(lum["total"])), float(np.max(phys)), 1e-12) * 1.15
     rmin = rmax * 10.0 ** -RADIAL_DECADES
     ticks = 10.0 ** np.arange(np.ceil(np.log10(rmin)), np.floor(np.log10(rmax)) + 1)
-    clip = lambda x: np.maximum(x, rmin)  # noqa: E731  (below the scale: drawn at its centre)
     for r in range(K):
         for c, name in enumerate(cols):
             ax = axes[r, c]
-            ax.set_theta_zero_location("N")
-            ax.set_theta_direction(-1)
-            ax.set_thetamin(-90)
-            ax.set_thetamax(90)
-            ax.set_rscale("log")
-            ax.set_ylim(rmin, rmax)
-            ax.set_yticks(ticks)
-            ax.set_yticklabels([f"{t:.0e}".replace("e-0", "e-").replace("e+0", "e") for t in ticks], fontsize=5)
-            ax.set_rlabel_position(88)
-            ax.set_xticks(np.radians([-60, -30, 0, 30, 60]))
-            ax.tick_params(labelsize=6)
+            _half_disc(ax, ticks, rmin, rmax)
             rng = observed[r]
             if rng is not None:
-                ax.fill_between(np.radians(np.linspace(rng[0], rng[1], 50)), rmin, rmax, color="gold", alpha=0.25,
-                                lw=0)
-            ax.plot(slices.theta_o, clip(phys[r]), "--", color="0.35", lw=1.0)
-            ax.plot(slices.theta_o, clip(lum[name][r]), color="C0" if name != "total" else "C3", lw=1.4)
+                from matplotlib.patches import Wedge
+
+                ax.add_patch(Wedge((0.0, 0.0), 1.0, 90.0 - rng[1], 90.0 - rng[0], color="gold", alpha=0.25, lw=0))
+            ax.plot(*polar_xy(slices.theta_o, phys[r], rmin, rmax), "--", color="0.35", lw=1.0)
+            ax.plot(*polar_xy(slices.theta_o, lum[name][r], rmin, rmax), color="C0" if name != "total" else "C3",
+                    lw=1.4)
             ti = float(slices.incidence[r])
-            ax.annotate("", xy=(0, rmin), xytext=(-ti, 0.95 * rmax),
+            tail = polar_xy(np.array([-ti]), np.array([0.95 * rmax]), rmin, rmax)
+            ax.annotate("", xy=(0.0, 0.0), xytext=(float(tail[0][0]), float(tail[1][0])),
                         arrowprops=dict(arrowstyle="->", color="orange", lw=1.2))
             if r == 0:
                 ax.set_title(f"R_{name}", fontsize=9)
@@ -84,3 +75,36 @@ def plot_lobe_slices(slices: LobeSlices, path: str, observed=None, title: str = 
         fig.suptitle(title, fontsize=10)
     write_png(figure_png(fig, dpi, palette=True), path)
     return path
+
+
+def polar_xy(theta: np.ndarray, value: np.ndarray, rmin: float, rmax: float) -> tuple[np.ndarray, np.ndarray]:
+    """A slice's points on the panel's half disc: angle theta (rad) from the normal (up), positive to the right
+    (the mirror side), radius log10(value / rmin) / log10(rmax / rmin) in [0, 1] (a value below rmin at the
+    centre)."""
+    rho = np.log10(np.maximum(np.asarray(value, float), rmin) / rmin) / math.log10(rmax / rmin)
+    return rho * np.sin(theta), rho * np.cos(theta)
+
+
+ANGLE_TICKS_DEG = (-60, -30, 0, 30, 60)
+
+
+def _half_disc(ax, ticks: np.ndarray, rmin: float, rmax: float) -> None:
+    """A polar panel's frame on plain axes (matplotlib's polar axes took 0.1 s each to draw): the rim, a dotted
+    circle and label per radial tick, a spoke and label per ANGLE_TICKS_DEG."""
+    phi = np.linspace(-math.pi / 2, math.pi / 2, 91)
+    ax.plot(np.sin(phi), np.cos(phi), color="0.2", lw=0.8)
+    ax.plot([-1.0, 1.0], [0.0, 0.0], color="0.2", lw=0.8)
+    for t in ticks:
+        x, y = polar_xy(phi, np.full_like(phi, t), rmin, rmax)
+        ax.plot(x, y, ":", color="0.6", lw=0.5)
+        ax.text(float(x[-1]) + 0.02, -0.02, f"{t:.0e}".replace("e-0", "e-").replace("e+0", "e"), fontsize=5,
+                ha="center", va="top", color="0.3")
+    for deg in ANGLE_TICKS_DEG:
+        a = math.radians(deg)
+        ax.plot([0.0, math.sin(a)], [0.0, math.cos(a)], ":", color="0.6", lw=0.5)
+        ax.text(1.1 * math.sin(a), 1.1 * math.cos(a), f"{deg}\N{DEGREE SIGN}", fontsize=6, ha="center",
+                va="center")
+    ax.set_xlim(-1.2, 1.2)
+    ax.set_ylim(-0.12, 1.2)
+    ax.set_aspect("equal")
+    ax.axis("off")
