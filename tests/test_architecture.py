@@ -193,6 +193,9 @@ def test_no_import_cycle():
             visit(m, [])
 
 
+PUBLIC_UNDERSCORE = {("os", "_exit")}  # the standard library's documented names that begin with an underscore
+
+
 @pytest.mark.parametrize("name", sorted(MODULES))
 def test_no_private_name_taken_from_another_module(name):
     tree = MODULES[name][0]
@@ -202,6 +205,8 @@ def test_no_private_name_taken_from_another_module(name):
         if isinstance(node, ast.Attribute) and _private(node.attr):
             base = node.value
             if isinstance(base, ast.Name) and base.id in ("self", "cls"):
+                continue
+            if (ast.unparse(base), node.attr) in PUBLIC_UNDERSCORE:
                 continue
             bad.append((ast.unparse(base), node.attr, node.lineno))
     assert bad == [], f"{name} takes private names of other modules: {bad}"

@@ -3,6 +3,7 @@ prints what it returns; bad input becomes one line on stderr and exit status 2, 
 
 from __future__ import annotations
 
+import contextlib
 import json
 import logging
 import math
@@ -414,5 +415,25 @@ def main(argv: list[str] | None = None) -> int:
         _restore_logging(handler)
 
 
+def run() -> None:
+    """The console script and `python -m phongval`: `main`, then the process ends at once with its status, its
+    output and logs flushed. Every file phongval writes is closed (and published) before main returns, so what is
+    skipped is only the interpreter's teardown of the modules Mitsuba, numba, SciPy and matplotlib load: 0.4-0.5 s
+    after a validate here (0.03 s for Mitsuba alone), paid on every run. An in-process caller of `main` (the tests,
+    a notebook) keeps its interpreter."""
+    try:
+        code = main()
+    except SystemExit as exc:  # argparse's --help, --version and usage errors
+        code = exc.code
+    if isinstance(code, str):  # sys.exit("message") semantics: the message to stderr, status 1
+        print(code, file=sys.stderr)
+        code = 1
+    logging.shutdown()
+    for stream in (sys.stdout, sys.stderr):
+        with contextlib.suppress(Exception):  # a closed pipe (phongval ... | head) must not change the status
+            stream.flush()
+    os._exit(0 if code is None else int(code))
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    run()
