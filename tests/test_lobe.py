@@ -357,3 +357,31 @@ def test_bsdf_space_view_leaves_out_a_bsdf_that_reads_a_mesh_attribute(tmp_path)
     assert res.returncode == 0, res.stderr[-2000:]
     assert res.stdout.strip().endswith("['plain']")  # after Mitsuba's own log lines
     assert "'blended': its BSDF reads a mesh attribute" in res.stderr
+
+
+def test_a_figure_pauses_the_cyclic_collector_and_restores_it_as_it_was(tmp_path):
+    """plots.figure.timed: the collector is off while a figure draws (the draw sees gc.isenabled() False) and is left
+    as the caller had it, on or off, also when the figure fails."""
+    import gc
+
+    from phongval.plots.figure import timed
+
+    seen = []
+
+    @timed
+    def draw(fail: bool):
+        seen.append(gc.isenabled())
+        if fail:
+            raise ValueError("a failing figure")
+
+    was = gc.isenabled()
+    try:
+        for state in (True, False):
+            gc.enable() if state else gc.disable()
+            draw(False)
+            with pytest.raises(ValueError):
+                draw(True)
+            assert gc.isenabled() is state
+        assert seen == [False] * 4
+    finally:
+        gc.enable() if was else gc.disable()

@@ -4,6 +4,7 @@ prints what it returns; bad input becomes one line on stderr and exit status 2, 
 from __future__ import annotations
 
 import contextlib
+import gc
 import json
 import logging
 import math
@@ -420,7 +421,12 @@ def run() -> None:
     output and logs flushed. Every file phongval writes is closed (and published) before main returns, so what is
     skipped is only the interpreter's teardown of the modules Mitsuba, numba, SciPy and matplotlib load: 0.4-0.5 s
     after a validate here (0.03 s for Mitsuba alone), paid on every run. An in-process caller of `main` (the tests,
-    a notebook) keeps its interpreter."""
+    a notebook) keeps its interpreter.
+
+    Before main, every object the imports made (phongval's modules, Mitsuba's, numba's, SciPy's: they live as long
+    as the process) is moved out of the cyclic garbage collector's reach (gc.freeze), so its full collections walk
+    only what the run allocates: 0.4 s less of the bundled default scene's 12.3 s."""
+    gc.freeze()
     try:
         code = main()
     except SystemExit as exc:  # argparse's --help, --version and usage errors

@@ -5,7 +5,9 @@ tests/test_architecture.py). matplotlib is imported on first use (it takes ~0.5 
 
 from __future__ import annotations
 
+import contextlib
 import functools
+import gc
 import io
 
 from .. import clock
@@ -17,12 +19,29 @@ MAX_FIGURE_WIDTH = 1024  # pixels: a figure strip of four images, each about 250
 
 
 def timed(draw):
-    """A figure function, its wall time counted as the run's "figures" stage (phongval.clock)."""
+    """A figure function, its wall time counted as the run's "figures" stage (phongval.clock), drawn with the cyclic
+    garbage collector paused (`no_cyclic_gc`)."""
     @functools.wraps(draw)
     def run(*args, **kwargs):
-        with clock.stage("figures"):
+        with clock.stage("figures"), no_cyclic_gc():
             return draw(*args, **kwargs)
     return run
+
+
+@contextlib.contextmanager
+def no_cyclic_gc():
+    """The block runs with Python's cyclic garbage collector paused, and it is resumed as it was. A figure allocates
+    tens of thousands of matplotlib objects, which trigger collections, and each full collection walks every object
+    of the process (Mitsuba's, numba's and SciPy's among them): the same corner plot took 0.39-0.59 s with the
+    collector on and 0.36-0.37 s paused. Nothing is lost: the figure's cycles are collected at the next collection
+    after it."""
+    was = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if was:
+            gc.enable()
 
 
 def pyplot():
