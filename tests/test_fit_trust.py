@@ -305,6 +305,29 @@ def test_a_chain_that_cannot_converge_within_the_cap_is_stopped_at_the_first_che
     assert "stopped at" in P._not_converged_reason(steps, config.max_steps, float(np.max(tau)), 1.5)
 
 
+def test_the_ambient_diffuse_cosine_is_the_weighted_pixel_sum_and_names_a_degeneracy():
+    """fitting.degeneracy: the cosine from the statistics' binned sums equals the one summed over the pixels directly
+    (numpy, below); where D is proportional to A (every pixel alike: a constant unoccluded light) it is 1, and the
+    degeneracy is named with the factor 1 / sqrt(1 - c^2) and the terms the model kept."""
+    from phongval.fitting.degeneracy import AD_DEGENERATE, ambient_diffuse_cosine, ambient_diffuse_degeneracy
+
+    data = dataclasses.replace(floor_data(sigma_rel=1e-3), A=np.array([0.2, 0.3, 0.4]), ambient_kind="unit")
+    stats = F.sufficient_stats(data)
+    a = np.broadcast_to(data.A, data.y.shape)
+    w = 1.0 / data.lik_var
+    direct = np.sum(w * a * data.D, 0) / np.sqrt(np.sum(w * a * a, 0) * np.sum(w * data.D * data.D, 0))
+    # the statistics quantize the variance in 10% bins (VARIANCE_BIN): the weights differ by up to 5% per pixel
+    np.testing.assert_allclose(ambient_diffuse_cosine(stats), direct, rtol=1e-2)
+    named = ambient_diffuse_degeneracy(stats, ["D", "A"], "A+D") is not None
+    assert named == (float(np.max(direct)) > AD_DEGENERATE)
+    flat = dataclasses.replace(data, D=3.0 * a)  # D = 3 A on every pixel: the two terms predict the same image
+    stats = F.sufficient_stats(flat)
+    np.testing.assert_allclose(ambient_diffuse_cosine(stats), 1.0, rtol=1e-12)
+    deg = ambient_diffuse_degeneracy(stats, ["D", "A"], "A")
+    assert deg["model_keeps"] == ["A"] and deg["uncertainty_factor"] > 1e6
+    assert ambient_diffuse_degeneracy(stats, ["D"], "D") is None  # no ambient term offered: nothing to confuse
+
+
 def test_an_undefined_correlation_is_null_and_flagged():
     flat = np.random.default_rng(0).standard_normal((500, 3))
     flat[:, 1] = 0.25  # a parameter the walkers do not move

@@ -53,6 +53,18 @@ def _dep(rel_by_theta_o):
                                                   "alpha": empty}}, metrics={"smape": 0.1})
 
 
+def test_a_degeneracy_of_the_ambient_and_diffuse_terms_is_a_warning():
+    both = {"terms": ["k_a", "k_d"], "cosine": [0.968, 0.968, 0.968], "uncertainty_factor": 3.98,
+            "model_keeps": ["A", "D"]}
+    found = anomalies(_fit(model="A+D", degeneracy=both))
+    assert len(found) == 1 and found[0].startswith("K_A and K_D are degenerate") and "cosine 0.9680" in found[0]
+    assert "3.98x less certain" in found[0]
+    one = {**both, "cosine": [1.0, 1.0, 1.0], "model_keeps": ["A"]}
+    found = anomalies(_fit(model="A", k_d=0.0, degeneracy=one))
+    assert found[0].startswith("K_D = 0 is not the material's answer") and "kept A alone" in found[0]
+    assert anomalies(_fit(model="A+D")) == []  # no degeneracy recorded: no warning
+
+
 def test_verdict_within_the_noise():
     words = verdict(_fit(chi_noise=NOISE_VERDICT * 0.9), _dep([0.01, 0.01, 0.01]))
     assert len(words) == 1 and words[0].startswith("Phong (D) reproduces this material within the reference noise")

@@ -12,6 +12,7 @@ from .. import clock
 from ..errors import PhongvalError
 from .config import FitConfig
 from .data import MaterialData, model_image
+from .degeneracy import ambient_diffuse_degeneracy
 from .invariants import check_invariants
 from .params import FittedPhong
 from .posterior import sample_posterior
@@ -106,6 +107,9 @@ def fit_material(data: MaterialData, config: FitConfig = FitConfig(), progress=N
         flags.update(diagnostics.pop("flags"))
     t_post = time.perf_counter() - t3
     diagnostics.update(fit_notes(data, best, at_bound, pixels))
+    degenerate = ambient_diffuse_degeneracy(stats, available, choice)
+    if degenerate:  # the scene cannot tell K_A from K_D (fitting.degeneracy); the report names it
+        diagnostics["degeneracy"] = degenerate
     diagnostics["invariants"] = invariants
     diagnostics["weights"] = weights
     diagnostics["flags"] = flags

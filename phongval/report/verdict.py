@@ -59,10 +59,27 @@ def anomalies(fit, context: dict | None = None) -> list[str]:
         if ratio > 1.02:
             out.append(f"the fitted K_D (green) is {ratio:.3g}x the BSDF's own rho/pi: a diffuse albedo above the "
                        f"material's, light the caster does not transport")
+    deg = d.get("degeneracy")
+    if deg:
+        out.append(degeneracy_sentence(deg, p))
     left = ctx.get("correspondence", {}).get("mismatched_pixels", 0)
     if left:
         out.append(f"{left} pixels left out where Mitsuba and the caster disagree")
     return out
+
+
+def degeneracy_sentence(deg: dict, p) -> str:
+    """The warning for diagnostics.degeneracy (phongval.fitting.degeneracy): K_A and K_D predict the same image."""
+    cos = max(abs(c) for c in deg["cosine"] if c is not None)
+    why = (f"the ambient and diffuse terms predict nearly the same image over this material's pixels (cosine "
+           f"{cos:.4f} between their columns: N.L varies little across it under this light)")
+    if len(deg["model_keeps"]) == 2:
+        return (f"K_A and K_D are degenerate: {why}, so the data fix K_A I_AL + K_D N.L, not each term; each alone is "
+                f"{deg['uncertainty_factor']:.3g}x less certain than with the other known")
+    kept = deg["model_keeps"][0] if deg["model_keeps"] else None
+    dropped = {"A": "K_A", "D": "K_D"}[{"A": "D", "D": "A"}[kept]] if kept else "K_A and K_D"
+    return (f"{dropped} = 0 is not the material's answer: {why}, so the scene cannot separate them and the model "
+            f"choice kept {kept or 'neither'} alone")
 
 
 def _worst_bin(dep, n_pixels: int):
