@@ -46,6 +46,19 @@ def test_a_lambertian_that_departs_is_the_transport_and_rho_over_pi_is_the_answe
     assert c.numbers["scene_fit_k_d_ratio"] == pytest.approx(2.0, rel=1e-12)
 
 
+def test_a_lambertian_lit_by_the_ambient_alone_says_k_d_was_not_measured():
+    # a constant environment is Phong's ambient light: no other light reaches the material, the fit is model A and
+    # K_D is left out (fitting.selection.available_terms), which the sentence must not read as K_D = 0x rho/pi
+    why = "no light source other than the ambient reaches the material's pixels (the diffuse basis is 0)"
+    f = _fit(k_d=(0.0, 0.0, 0.0))
+    f.model, f.left_out = "A", {"k_d": why}
+    c = culprit_of(f, DEP, within_noise=False, lambertian=True, exact_k_d=RHO_OVER_PI)
+    assert (c.culprit, c.decided_by) == ("transport", "lambertian")
+    assert "0x the exact one" not in c.sentence and "which the fit's K_A absorbs" in c.sentence
+    assert "its K_D is left out, not measured as 0: " + why in c.sentence
+    np.testing.assert_allclose(c.take["k_d"], RHO_OVER_PI, rtol=1e-12)
+
+
 @pytest.mark.parametrize("ratio, culprit", [(1.38, "transport"), (1 + K_D_OFF / 2, "none")])
 def test_a_lambertian_within_the_noise_with_another_k_d_absorbed_the_transport(ratio, culprit):
     c = culprit_of(_fit(k_d=ratio * RHO_OVER_PI, chi=1.5), DEP, within_noise=True, lambertian=True,

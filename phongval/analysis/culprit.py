@@ -111,15 +111,23 @@ def culprit_of(fit, dep, *, within_noise: bool, lambertian: bool, exact_k_d=None
         name = "K_D(x) = T(x)/pi" if textured else f"K_D = rho/pi = {_fmt3(exact)}"
         what = f"{name}: the texture's scale 1/pi" if textured else name
         ratio = float(fit.params.k_d[1] / exact[1]) if exact[1] > 0 else math.nan
-        absorbed = "K_A and K_D" + (" and a K_S lobe" if fit.params.n is not None and max(fit.params.k_s) > 0 else "")
+        terms = str(getattr(fit, "model", "A+D")).split("+")
+        parts = [t for t, has in (("K_A", "A" in terms), ("K_D", "D" in terms),
+                                  ("a K_S lobe", fit.params.n is not None and max(fit.params.k_s) > 0)) if has]
+        parts = parts or ["K_A", "K_D"]
+        absorbed = (", ".join(parts[:-1]) + " and " if len(parts) > 1 else "") + parts[-1] + (
+            " absorbs" if len(parts) == 1 else " absorb")
         numbers = {**numbers, "exact_k_d": exact.tolist(), "scene_fit_k_d_ratio": ratio}
         take = {"k_d": exact.tolist(), "k_s": [0.0, 0.0, 0.0], "n": None,
                 "source": "exact for a Lambertian BSDF" + (" (the K_D texture's scale)" if textured else "")}
+        k_d_words = (f"its K_D is {ratio:.3g}x the exact one" if "D" in terms else
+                     "its K_D is left out, not measured as 0: " + str((getattr(fit, "left_out", None) or {}).get(
+                         "k_d", "the model choice kept no diffuse term")))
         how = (f"the scene fit matches the image within the reference noise (noise-only reduced chi-square "
-               f"{numbers['reduced_chi2_noise_only']:.3g}) only because its {absorbed} absorb it" if within_noise
-               else f"{scene_words}, which the fit's {absorbed} absorb")
+               f"{numbers['reduced_chi2_noise_only']:.3g}) only because its {absorbed} it" if within_noise
+               else f"{scene_words}, which the fit's {absorbed}")
         return Culprit("transport", "lambertian", f"Phong is exact for this material (a Lambertian BSDF: {what}); "
-                       f"the caster's light transport departs: {how} (its K_D is {ratio:.3g}x the exact one). Take "
+                       f"the caster's light transport departs: {how} ({k_d_words}). Take "
                        f"{name} for the material; the scene fit's values stand in for the missing transport.",
                        numbers, take)
     intrinsic = ((lobe or {}).get("intrinsic") or {}).get("phong")
