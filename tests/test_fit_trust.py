@@ -305,6 +305,32 @@ def test_a_chain_that_cannot_converge_within_the_cap_is_stopped_at_the_first_che
     assert "stopped at" in P._not_converged_reason(steps, config.max_steps, float(np.max(tau)), 1.5)
 
 
+def test_tau_from_the_chain_thinned_by_a_quarter_of_tau_is_the_whole_chains():
+    # posterior._run_chain estimates tau on the chain thinned by a quarter of the last check's tau (emcee's
+    # get_autocorr_time(thin=...)): on a correlated 4-d Gaussian sampled by emcee's stretch move (tau ~ 30-60), the
+    # thinned estimate is within 10% of the whole chain's and, for tau's use as a stopping rule, not shorter by more
+    # than 5% (5 seeds read 0.99-1.06 of it)
+    import emcee
+
+    from phongval.fitting import posterior as P
+
+    cov = np.array([[1.0, 0.9, 0, 0], [0.9, 1.0, 0, 0], [0, 0, 1.0, -0.5], [0, 0, -0.5, 1.0]])
+    prec = np.linalg.inv(cov)
+
+    def gauss(x):
+        return -0.5 * np.einsum("ij,jk,ik->i", x, prec, x)
+
+    sampler = emcee.EnsembleSampler(16, 4, gauss, vectorize=True)
+    sampler.random_state = np.random.RandomState(3).get_state()
+    sampler.run_mcmc(np.random.default_rng(3).standard_normal((16, 4)), 6000, progress=False)
+    whole = sampler.get_autocorr_time(tol=0, discard=1000)
+    k = P.check_thin(whole)
+    thinned = sampler.get_autocorr_time(tol=0, discard=1000, thin=k)
+    assert k >= 4, whole
+    np.testing.assert_allclose(thinned, whole, rtol=0.10)
+    assert np.all(thinned >= 0.95 * whole), (thinned, whole)
+
+
 def test_the_ambient_diffuse_cosine_is_the_weighted_pixel_sum_and_names_a_degeneracy():
     """fitting.degeneracy: the cosine from the statistics' binned sums equals the one summed over the pixels directly
     (numpy, below); where D is proportional to A (every pixel alike: a constant unoccluded light) it is 1, and the

@@ -231,6 +231,12 @@ def _max_rhat(sampler, tau: np.ndarray, steps: int) -> float:
 HOPELESS = 2.0  # a chain whose 50 tau already exceeds this many times the cap is stopped at that check
 
 
+def check_thin(tau: np.ndarray) -> int:
+    """The thinning of the next convergence check's tau estimate: a quarter of the largest finite tau (1 if none)."""
+    finite = tau[np.isfinite(tau)]
+    return max(1, int(np.max(finite) // 4)) if finite.size else 1
+
+
 def _run_chain(sampler, start: np.ndarray, config: FitConfig, progress) -> tuple[int, bool, np.ndarray]:
     """Run emcee in chunks of CHUNK steps until the chain is converged -- 50 autocorrelation times long (emcee's
     criterion) and every R-hat below RHAT_MAX (ArviZ), checked from min(min_steps, max_steps) on -- or exactly
@@ -239,7 +245,7 @@ def _run_chain(sampler, start: np.ndarray, config: FitConfig, progress) -> tuple
     steps would cost most of the run (a bias-absorbing K_S lobe that narrows onto a few pixels: tau 1340 at the
     10,000-step cap). Returns (steps, converged, tau (ndim,))."""
     first_check = min(config.min_steps, config.max_steps)
-    state, steps = start, 0
+    state, steps, thin = start, 0, 1
     tau = np.full(start.shape[1], np.nan)
     converged = False
     while steps < config.max_steps:
@@ -252,8 +258,12 @@ def _run_chain(sampler, start: np.ndarray, config: FitConfig, progress) -> tuple
             continue
         # emcee's criterion, get_autocorr_time(tol=50), raises AutocorrError when any 50 tau exceed the steps; the
         # estimate is taken once (tol=0) and the same test applied to it, where a raise would have needed a second
-        # estimate for the tau to report (each costs an FFT per walker and parameter over the whole chain)
-        tau = sampler.get_autocorr_time(tol=0)
+        # estimate for the tau to report (each costs an FFT per walker and parameter over the whole chain). The
+        # chain is thinned by a quarter of the last check's tau (emcee's own `thin`, which returns thin x the
+        # thinned chain's tau): the FFTs shrink by that factor, and for an AR(1) chain of tau 40 thinned by 10 the
+        # estimate reads 40.8 (k (1 + phi^k) / (1 - phi^k)), a little long, never short
+        tau = sampler.get_autocorr_time(tol=0, thin=thin)
+        thin = check_thin(tau)
         if np.any(AUTOCORR_TOL * tau > steps):  # emcee's test exactly (a NaN tau does not raise there either)
             if np.any(AUTOCORR_TOL * tau > HOPELESS * config.max_steps):
                 break
