@@ -65,6 +65,25 @@ def test_a_degeneracy_of_the_ambient_and_diffuse_terms_is_a_warning():
     assert anomalies(_fit(model="A+D")) == []  # no degeneracy recorded: no warning
 
 
+def test_a_posterior_pair_correlated_beyond_0_95_is_named_once():
+    names = ["k_a.g", "k_d.g", "k_s.g", "log10_n", "log10_sigma_model"]
+    m = np.eye(5)
+    m[0, 1] = m[1, 0] = -0.97  # K_A and K_D: named by the degeneracy where it is recorded
+    m[2, 3] = m[3, 2] = 0.96  # K_S and n along a highlight that does not fix both
+    m[2, 4] = m[4, 2] = 0.95  # not beyond 0.95
+    fit = _fit(model="A+D+S", k_s=0.1, n=20.0)
+    fit.correlations = {"names": names, "matrix": m.tolist()}
+    found = anomalies(fit)
+    assert found == ["posterior correlation above 0.95 between k_a.g and k_d.g (-0.970); k_s.g and log10_n (+0.960): "
+                     "the data fix a combination of each pair, not each alone; read their intervals together (the "
+                     "corner plot)"]
+    fit.diagnostics["degeneracy"] = {"terms": ["k_a", "k_d"], "cosine": [0.97] * 3, "uncertainty_factor": 4.1,
+                                     "model_keeps": ["A", "D"]}
+    found = anomalies(fit)
+    assert found[0].startswith("K_A and K_D are degenerate") and "k_a.g and k_d.g" not in found[1]
+    assert "k_s.g and log10_n (+0.960)" in found[1]
+
+
 def test_verdict_within_the_noise():
     words = verdict(_fit(chi_noise=NOISE_VERDICT * 0.9), _dep([0.01, 0.01, 0.01]))
     assert len(words) == 1 and words[0].startswith("Phong (D) reproduces this material within the reference noise")

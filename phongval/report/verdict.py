@@ -62,9 +62,35 @@ def anomalies(fit, context: dict | None = None) -> list[str]:
     deg = d.get("degeneracy")
     if deg:
         out.append(degeneracy_sentence(deg, p))
+    pairs = correlated_pairs(getattr(fit, "correlations", None) or {}, skip_ambient_diffuse=bool(deg))
+    if pairs:
+        out.append("posterior correlation above " + f"{CORRELATED:g} between " + "; ".join(
+            f"{a} and {b} ({r:+.3f})" for a, b, r in pairs) + ": the data fix a combination of each pair, not each "
+            "alone; read their intervals together (the corner plot)")
     left = ctx.get("correspondence", {}).get("mismatched_pixels", 0)
     if left:
         out.append(f"{left} pixels left out where Mitsuba and the caster disagree")
+    return out
+
+
+CORRELATED = 0.95  # a pair of posterior parameters correlated beyond this is named in the warnings
+
+
+def correlated_pairs(correlations: dict, skip_ambient_diffuse: bool = False) -> list[tuple[str, str, float]]:
+    """(name, name, r) of every pair in the posterior's correlation matrix with |r| > CORRELATED, in the matrix's
+    order; skip_ambient_diffuse leaves out K_A and K_D of the same channel (diagnostics.degeneracy names them)."""
+    names, matrix = correlations.get("names") or [], correlations.get("matrix") or []
+    out = []
+    for i in range(len(names)):
+        for j in range(i + 1, len(names)):
+            r = matrix[i][j] if i < len(matrix) and j < len(matrix[i]) else None
+            if r is None or abs(r) <= CORRELATED:
+                continue
+            a, b = names[i], names[j]
+            if skip_ambient_diffuse and {a.split(".")[0], b.split(".")[0]} == {"k_a", "k_d"} and \
+                    a.split(".")[-1] == b.split(".")[-1]:
+                continue
+            out.append((a, b, float(r)))
     return out
 
 
