@@ -36,6 +36,22 @@ def test_image_metrics_closed_forms():
     assert image_metrics(ref, test)["flip"] > 0.01  # FLIP sees the change where it is
 
 
+def test_flip_of_a_very_dark_or_black_reference_does_not_end_the_process():
+    """flip-evaluator exits the interpreter (status 255, "Start exposure must be smaller than stop exposure!") when
+    the reference's largest luminance is below its clamped median (~1.25e-7): issue 25's abort after every fit. A
+    reference that dark is scaled, both images alike; HDR-FLIP compares them at exposures 2^c, so the error equals
+    that of the same pair scaled to ordinary radiance (the independent value here). A black reference gives NaN."""
+    from phongval.analysis.departure import flip_map
+
+    rng = np.random.default_rng(1)
+    ref = rng.uniform(0.1, 1.0, (24, 32, 3))
+    test = ref * rng.uniform(0.8, 1.2, ref.shape)
+    ordinary = flip_map(ref, test)
+    dark = flip_map(1e-9 * ref, 1e-9 * test)  # before the fix this call ended pytest itself
+    np.testing.assert_allclose(dark, ordinary, atol=1e-5)
+    assert np.all(np.isnan(flip_map(np.zeros_like(ref), test)))
+
+
 def test_image_metrics_count_nonfinite_pixels_and_leave_them_out():
     """A NaN or an infinity is neither averaged as 0 nor allowed to poison a metric: the metrics equal those of the
     same images with those pixels masked out, and the count says how many there were."""

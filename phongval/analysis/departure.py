@@ -25,15 +25,29 @@ ANGLE_BIN_DEG = 10.0
 REL_MSE_EPS = 1e-2  # relative MSE denominator floor, as a fraction of the squared reference maximum
 
 
+FLIP_LUMINANCE = np.array([0.2126, 0.7152, 0.0722])  # linear sRGB (Rec. 709) luminance, as FLIP weighs it
+FLIP_RESCALE_BELOW = 1e-3  # a reference whose largest luminance is below this is scaled to 1 for FLIP (flip_map)
+
+
 def flip_map(reference: np.ndarray, test: np.ndarray) -> np.ndarray:
-    """The per-pixel HDR-FLIP error (H, W) of test against reference, both clamped at 0 (flip-evaluator). FLIP needs
-    a whole image, so a non-finite pixel is evaluated as 0 here; image_metrics leaves such pixels out of every
-    average and counts them."""
+    """The per-pixel HDR-FLIP error (H, W) of test against reference, both clamped at 0 (flip-evaluator); NaN
+    everywhere for a black reference. FLIP needs a whole image, so a non-finite pixel is evaluated as 0 here;
+    image_metrics leaves such pixels out of every average and counts them. A very dark reference is scaled (both
+    images alike, which leaves HDR-FLIP's error as it is) so that FLIP's exposure range exists."""
     import flip_evaluator as flip  # heavy (its CUDA/C++ extension); only the report's metrics need it
 
-    ref = np.maximum(np.where(np.isfinite(reference), reference, 0.0), 0).astype(np.float32)
-    tst = np.maximum(np.where(np.isfinite(test), test, 0.0), 0).astype(np.float32)
-    err, _, _ = flip.evaluate(ref, tst, "HDR", applyMagma=False)
+    ref = np.maximum(np.where(np.isfinite(reference), reference, 0.0), 0)
+    tst = np.maximum(np.where(np.isfinite(test), test, 0.0), 0)
+    top = float(np.max(ref @ FLIP_LUMINANCE)) if ref.size else 0.0
+    if top <= 0.0:  # a black reference: FLIP has no exposure to evaluate at (and would end the process)
+        return np.full(ref.shape[:2], np.nan)
+    if top < FLIP_RESCALE_BELOW:
+        # FLIP's exposures run from log2(x / max) to log2(x / median), its median clamped at ~1.25e-7 (measured:
+        # stopExposure 24.08 for any image whose median is 0); below that maximum they are reversed and FLIP exits
+        # the whole process ("Start exposure must be smaller than stop exposure!", status 255). HDR-FLIP compares
+        # the images at exposures 2^c, so scaling both by one factor shifts c and leaves the error as it is
+        ref, tst = ref / top, tst / top
+    err, _, _ = flip.evaluate(ref.astype(np.float32), tst.astype(np.float32), "HDR", applyMagma=False)
     return np.asarray(err)
 
 
