@@ -92,6 +92,26 @@ def test_a_flipped_one_sided_normal_fails_the_correspondence():
     assert c.mismatched_pixels == flipped and c.normal_flips == 0  # each flipped pixel left out, none excused
 
 
+def test_a_few_disagreeing_pixels_are_left_out_and_the_check_passes_up_to_the_stated_share():
+    # issue 25: 51 pixels of a public OBJ with opposite normals rejected a whole scene. Flip the normals of k of
+    # clay's pixels: up to DISAGREE_SHARE of the hit pixels they are left out and the check passes; beyond it fails
+    from phongval.caster import RayCaster
+    from phongval.reference.correspondence import DISAGREE_SHARE
+
+    scene = load_scene(scene_path("diffuse_sphere_point.xml"), resolution=(40, 30))
+    caster = RayCaster(scene)
+    g = caster.primary(1)
+    clay = np.nonzero(g.material == scene.material_index("clay"))[0]
+    hits = check_correspondence(scene, caster=caster, gbuffer=g).hit_pixels
+    for k, ok in ((int(DISAGREE_SHARE * hits), True), (int(DISAGREE_SHARE * hits) + 1, False)):
+        on = np.zeros(len(g.n_sh), bool)
+        on[clay[:k]] = True
+        c = check_correspondence(scene, caster=caster, gbuffer=dataclasses.replace(
+            g, n_sh=np.where(on[:, None], -g.n_sh, g.n_sh)))
+        assert c.mismatched_pixels == k and c.max_normal_error == pytest.approx(2.0, abs=1e-9), c.to_dict()
+        assert c.passed is ok and c.to_dict()["disagree_share"] == pytest.approx(k / hits, rel=1e-12)
+
+
 def test_a_flipped_two_sided_normal_is_counted_not_failed():
     # walls is twosided: the caster orients its normal towards the viewer, so a flip changes no pixel; it is counted
     scene = load_scene(scene_path("diffuse_room_point.xml"), resolution=(40, 30))

@@ -229,14 +229,10 @@ def validation_summary(result: ValidationResult) -> list[str]:
         steps = ", ".join(f"{st['spp']}" for st in auto["stages"])
         lines.append(f"spp auto: {auto['spp']} spp ({steps}); stopped: {auto['rule']}")
     c = doc["correspondence"]
-    mm = c.get("mismatched_pixels", 0)
     lines.append(f"correspondence: {c['mask_mismatches']} mask mismatches, position {c['max_position_error']:.1e} "
                  f"of the scene size, normals {c['max_normal_error']:.1e}"
                  + (f", {c['normal_flips']} flipped normals on two-sided materials" if c.get("normal_flips") else "")
-                 + f" ({'pass' if c['passed'] else 'FAIL'}"
-                 + (f": {mm} pixels disagree and are left out of the fit" if mm else "")
-                 + (f", {c['edge_ties']} of them on edges two shapes share)" if c.get("edge_ties") else ")"
-                    if mm else ")")
+                 + f" ({'pass' if c['passed'] else 'FAIL'}" + _left_out_words(c) + ")"
                  + (f"; {c['perturbed_normals']} pixels of bump- or normal-mapped materials, whose normals Mitsuba "
                     f"perturbs, not compared" if c.get("perturbed_normals") else ""))
     t = doc["timings"]
@@ -414,6 +410,19 @@ def main(argv: list[str] | None = None) -> int:
     finally:
         handler.flush()
         _restore_logging(handler)
+
+
+def _left_out_words(c: dict) -> str:
+    """The correspondence line's account of the pixels left out: edge ties, and the share that disagrees against
+    the share that still passes."""
+    mm, ties = c.get("mismatched_pixels", 0), c.get("edge_ties", 0)
+    if not mm:
+        return ""
+    parts = [f"{ties} on edges two shapes share"] if ties else []
+    if mm - ties:
+        parts.append(f"{mm - ties} where the renderers disagree, {100 * c.get('disagree_share', 0):.2g}% of the hit "
+                     f"pixels (at most {100 * c.get('disagree_share_max', 0):.2g}% passes)")
+    return f": {mm} pixels left out of the fit, " + " and ".join(parts)
 
 
 def run() -> None:

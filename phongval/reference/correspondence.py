@@ -74,6 +74,12 @@ NORMAL_TOLERANCE = 1e-5  # 1 - n_caster . n_mitsuba (one-sided materials), 1 - |
 EDGE_TIE = 1e-6  # a barycentric coordinate this close to 0 puts the caster's hit on a triangle's edge
 
 
+# the check fails when more than this share of the hit pixels disagree: a camera or transform error moves nearly every
+# pixel, while a few pixels where the two renderers resolve a mesh differently (a flipped one-sided normal on a
+# public OBJ, a NaN vertex normal) are left out of the fit with the reason, not a reason to reject the scene
+DISAGREE_SHARE = 0.05
+
+
 @dataclass(frozen=True)
 class Correspondence:
     """How exactly the ray caster's G-buffer at pixel centres matches Mitsuba's AOVs."""
@@ -93,8 +99,19 @@ class Correspondence:
 
     @property
     def passed(self) -> bool:
-        return (self.mask_mismatches == 0 and self.shape_mismatches == 0
-                and self.max_position_error <= self.position_tolerance and self.max_normal_error <= NORMAL_TOLERANCE)
+        """At most DISAGREE_SHARE of the hit pixels disagree (they are left out of the fit); without the per-pixel
+        record, every pixel must agree."""
+        if self.mismatch is None:
+            return (self.mask_mismatches == 0 and self.shape_mismatches == 0
+                    and self.max_position_error <= self.position_tolerance
+                    and self.max_normal_error <= NORMAL_TOLERANCE)
+        return self.disagree_share <= DISAGREE_SHARE
+
+    @property
+    def disagree_share(self) -> float:
+        """The share of the hit pixels where the renderers disagree (mask, shape, position or normal); edge ties,
+        left out of the fit as well, are no disagreement about the scene and do not count."""
+        return max(self.mismatched_pixels - self.edge_ties, 0) / max(self.hit_pixels, 1)
 
     @property
     def mismatched_pixels(self) -> int:
@@ -102,7 +119,8 @@ class Correspondence:
 
     def to_dict(self) -> dict:
         d = {f.name: getattr(self, f.name) for f in dataclasses.fields(self) if f.name != "mismatch"}
-        return {**d, "mismatched_pixels": self.mismatched_pixels, "passed": self.passed}
+        return {**d, "mismatched_pixels": self.mismatched_pixels, "disagree_share": self.disagree_share,
+                "disagree_share_max": DISAGREE_SHARE, "passed": self.passed}
 
 
 def _on_triangle_edge(caster, g, idx: np.ndarray) -> np.ndarray:
