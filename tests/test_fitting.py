@@ -332,3 +332,16 @@ def test_a_material_with_fewer_pixels_than_the_full_model_needs_is_refused():
             assert F.material_data(scene, basis, ref, "clay", "direct").n_pixels == count
             seen["fitted"] = count
     assert set(seen) == {"refused", "fitted"}, seen  # both sides of the bound were exercised
+
+
+def test_unique_rows_is_numpys_row_wise_unique():
+    """fitting.table.unique_rows against np.unique(axis=0) itself (the independent computation), on rows of mixed
+    signs and ranges, one and three columns."""
+    from phongval.fitting.table import unique_rows
+
+    rng = np.random.default_rng(5)
+    for keys in (rng.integers(-300, -200, (5000, 2)), rng.integers(-7, 9, (4000, 3)), rng.integers(0, 3, (100, 1))):
+        fine, idx = unique_rows(keys)
+        want, inv = np.unique(keys, axis=0, return_inverse=True)
+        np.testing.assert_array_equal(fine, want)
+        np.testing.assert_array_equal(idx, inv.reshape(-1))

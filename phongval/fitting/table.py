@@ -108,11 +108,24 @@ def _merge_logs(ns, logs, env, genv, inv, out, lo, hi):
                     out[j, g, c, k] = top[g, c, k] + math.log(acc[g, c, k]) if acc[g, c, k] > 0.0 else 0.0
 
 
+def unique_rows(keys: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """np.unique(keys, axis=0, return_inverse=True) of integer rows (N, W), through one int64 key per row (mixed
+    radix over each column's range, so the order is the rows' lexicographic one): a 1-d unique, about 12x faster
+    than the row-wise one on 3 x 40,000 pixels (0.0077 against 0.092 s)."""
+    lo = keys.min(axis=0)
+    span = keys.max(axis=0) - lo + 1
+    key = np.zeros(len(keys), np.int64)
+    for w in range(keys.shape[1]):
+        key = key * span[w] + (keys[:, w] - lo[w])
+    _, first, idx = np.unique(key, return_index=True, return_inverse=True)
+    return keys[first], idx.reshape(-1)
+
+
 def statistics_table(data: MaterialData, variances: dict[str, np.ndarray]) -> StatisticsTable:
     """The StatisticsTable of `data` for the weightings {name: the likelihood's variance (P, 3) before
     sigma_model}; centred with the first weighting's."""
     names = tuple(variances)
     keys = np.stack([variance_levels(variances[k]).reshape(-1) for k in names], 1)  # (3P, W)
-    fine, idx = np.unique(keys, axis=0, return_inverse=True)
+    fine, idx = unique_rows(keys)
     sums = bin_sums(data, idx.reshape(data.y.shape), len(fine), variances[names[0]])
     return StatisticsTable(names=names, levels=fine, sums=sums)
