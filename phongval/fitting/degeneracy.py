@@ -41,10 +41,10 @@ def ambient_diffuse_degeneracy(stats: SufficientStats, available: list[str], mod
     if "A" not in available or "D" not in available:
         return None
     c = ambient_diffuse_cosine(stats)
-    finite = np.isfinite(c)
-    if not finite.any() or float(np.max(np.abs(c[finite]))) <= AD_DEGENERATE:
+    finite = np.abs(c[np.isfinite(c)])
+    worst = float(np.max(finite)) if finite.size else 0.0
+    if worst <= AD_DEGENERATE:
         return None
-    worst = float(np.max(np.abs(c[finite])))
     kept = [t for t in ("A", "D") if t in model.split("+")]
     return {"terms": ["k_a", "k_d"], "cosine": [float(x) if math.isfinite(x) else None for x in c],
             "uncertainty_factor": 1.0 / math.sqrt(max(1.0 - worst * worst, 1e-300)), "model_keeps": kept}

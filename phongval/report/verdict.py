@@ -61,7 +61,7 @@ def anomalies(fit, context: dict | None = None) -> list[str]:
                        f"material's, light the caster does not transport")
     deg = d.get("degeneracy")
     if deg:
-        out.append(degeneracy_sentence(deg, p))
+        out.append(degeneracy_sentence(deg))
     pairs = correlated_pairs(getattr(fit, "correlations", None) or {}, skip_ambient_diffuse=bool(deg))
     if pairs:
         out.append("posterior correlation above " + f"{CORRELATED:g} between " + "; ".join(
@@ -86,26 +86,26 @@ def correlated_pairs(correlations: dict, skip_ambient_diffuse: bool = False) -> 
             r = matrix[i][j] if i < len(matrix) and j < len(matrix[i]) else None
             if r is None or abs(r) <= CORRELATED:
                 continue
-            a, b = names[i], names[j]
-            if skip_ambient_diffuse and {a.split(".")[0], b.split(".")[0]} == {"k_a", "k_d"} and \
-                    a.split(".")[-1] == b.split(".")[-1]:
+            (ta, _, ca), (tb, _, cb) = names[i].partition("."), names[j].partition(".")
+            if skip_ambient_diffuse and {ta, tb} == {"k_a", "k_d"} and ca == cb:
                 continue
-            out.append((a, b, float(r)))
+            out.append((names[i], names[j], float(r)))
     return out
 
 
-def degeneracy_sentence(deg: dict, p) -> str:
-    """The warning for diagnostics.degeneracy (phongval.fitting.degeneracy): K_A and K_D predict the same image."""
+def degeneracy_sentence(deg: dict) -> str:
+    """The warning for diagnostics.degeneracy (phongval.fitting.degeneracy): K_A and K_D predict the same image.
+    Every model has A or D, so model_keeps names one term or both."""
     cos = max(abs(c) for c in deg["cosine"] if c is not None)
     why = (f"the ambient and diffuse terms predict nearly the same image over this material's pixels (cosine "
            f"{cos:.4f} between their columns: N.L varies little across it under this light)")
     if len(deg["model_keeps"]) == 2:
         return (f"K_A and K_D are degenerate: {why}, so the data fix K_A I_AL + K_D N.L, not each term; each alone is "
                 f"{deg['uncertainty_factor']:.3g}x less certain than with the other known")
-    kept = deg["model_keeps"][0] if deg["model_keeps"] else None
-    dropped = {"A": "K_A", "D": "K_D"}[{"A": "D", "D": "A"}[kept]] if kept else "K_A and K_D"
+    kept = deg["model_keeps"][0]
+    dropped = "K_D" if kept == "A" else "K_A"
     return (f"{dropped} = 0 is not the material's answer: {why}, so the scene cannot separate them and the model "
-            f"choice kept {kept or 'neither'} alone")
+            f"choice kept {kept} alone")
 
 
 def _worst_bin(dep, n_pixels: int):
