@@ -22,13 +22,26 @@ RECOVER_TOL = 1e-6  # issue 4: noiseless synthetic data recover the parameters t
 MITSUBA_F32 = 1e-4  # Mitsuba's float32 direct lighting on diffuse_sphere_point.xml: 4e-5..9e-5 below the closed form
 
 
+_NOISELESS: dict = {}
+
+
+def _noiseless(name, material, truth, res, k):
+    """(scene, basis, image) of the scene with `truth` on `material`, made once per process (the coverage test's
+    replicates differ only in their noise)."""
+    key = (name, material, repr(truth), res, k)
+    if key not in _NOISELESS:
+        scene = load_scene(os.path.join(SCENES, name), resolution=res)
+        basis = compute_basis(scene, supersample=k)
+        params = [m.phong for m in scene.materials]
+        params[scene.material_index(material)] = truth
+        _NOISELESS.clear()  # one at a time: a basis can be large
+        _NOISELESS[key] = scene, basis, basis.radiance(params)
+    return _NOISELESS[key]
+
+
 def synthetic(name, material, truth, sigma, seed=None, res=(48, 36), k=2, integrator="direct"):
     """A Phong image of the scene with `truth` on `material` (the caster's own basis), plus Gaussian noise."""
-    scene = load_scene(os.path.join(SCENES, name), resolution=res)
-    basis = compute_basis(scene, supersample=k)
-    params = [m.phong for m in scene.materials]
-    params[scene.material_index(material)] = truth
-    img = basis.radiance(params)
+    scene, basis, img = _noiseless(name, material, truth, tuple(res), k)
     noisy = img if seed is None else img + sigma * np.random.default_rng(seed).standard_normal(img.shape)
     ref = Reference(mean=noisy, variance=np.full_like(img, sigma ** 2))
     return F.material_data(scene, basis, ref, material, integrator)
@@ -144,7 +157,7 @@ def _one_thread():
     numba.set_num_threads(1)  # two worker processes on two cores: no oversubscription
 
 
-COVERAGE_SEEDS = 1000
+COVERAGE_SEEDS = 2000  # for a power of 0.8 against 63% and 73% coverage (test_coverage_band_false_alarm_and_power)
 COVERAGE_FALSE_ALARM = 1e-3  # issue 23 item 2: the chance that a calibrated posterior fails any of the checks
 COVERAGE_CHECKS = 6  # the 68% and 95% intervals of k_d.g, k_s.g and log10_n
 
@@ -181,21 +194,22 @@ def coverage_power(n: int, level: float, true: float) -> float:
 
 def test_coverage_band_false_alarm_and_power():
     """The coverage test's operating figures, from scipy's binomial (an exact sum, not the normal approximation):
-    at COVERAGE_SEEDS = 1000 the band of the 68% interval is [624, 735] draws and of the 95% interval [922, 974]; a
-    calibrated posterior fails one of the six checks with probability at most 1e-3 (each tail at most 8.3e-5); a
-    68% interval whose true coverage is 63% or 73% is caught with probability 0.33 and 0.35 (0.8 needs 2000 draws:
-    0.83 and 0.86 there, about 13 minutes of this machine at 0.8 s a replicate on two cores)."""
+    at COVERAGE_SEEDS = 2000 the band of the 68% interval is [1281, 1438] draws and of the 95% interval [1861,
+    1935]; a calibrated posterior fails one of the six checks with probability at most 1e-3 (7.95e-4: each tail at
+    most 8.3e-5); a 68% interval whose true coverage is 63% or 73% is caught with probability 0.83 and 0.86 (at
+    1000 draws it was 0.33 and 0.35; 1900 draws would give 0.80 and 0.83)."""
     from scipy.stats import binom
 
     lo, hi = coverage_band(COVERAGE_SEEDS, 0.68)
-    assert (lo, hi) == (624, 735)
-    assert coverage_band(COVERAGE_SEEDS, 0.95) == (922, 974)
+    assert (lo, hi) == (1281, 1438)
+    assert coverage_band(COVERAGE_SEEDS, 0.95) == (1861, 1935)
     each = [binom.cdf(lo - 1, COVERAGE_SEEDS, p) + binom.sf(h, COVERAGE_SEEDS, p)
             for p, (lo, h) in ((0.68, (lo, hi)), (0.95, coverage_band(COVERAGE_SEEDS, 0.95)))]
     assert 1 - np.prod([(1 - e) ** 3 for e in each]) <= COVERAGE_FALSE_ALARM  # the six checks together
-    assert coverage_power(COVERAGE_SEEDS, 0.68, 0.63) == pytest.approx(0.334, abs=5e-3)
-    assert coverage_power(COVERAGE_SEEDS, 0.68, 0.73) == pytest.approx(0.349, abs=5e-3)
-    assert coverage_power(2000, 0.68, 0.63) >= 0.8 and coverage_power(2000, 0.68, 0.73) >= 0.8
+    assert coverage_power(COVERAGE_SEEDS, 0.68, 0.63) == pytest.approx(0.829, abs=5e-3)
+    assert coverage_power(COVERAGE_SEEDS, 0.68, 0.73) == pytest.approx(0.860, abs=5e-3)
+    assert coverage_power(COVERAGE_SEEDS, 0.68, 0.63) >= 0.8 and coverage_power(COVERAGE_SEEDS, 0.68, 0.73) >= 0.8
+    assert coverage_power(1000, 0.68, 0.63) == pytest.approx(0.334, abs=5e-3)  # the 1000 draws before
 
 
 def _coverage_one(seed):
@@ -218,8 +232,8 @@ def test_posterior_intervals_cover_the_truth():
     reports): the number of draws whose 68% and 95% credible intervals cover the truth must lie in the exact
     binomial band of a calibrated interval (coverage_band: Sidak over the six checks, so a calibrated posterior
     fails this test with probability at most 1e-3 on any machine, whatever its seeds give; the power against a
-    68% interval covering 63% or 73% is 0.33 and 0.35 at 1000 draws, test_coverage_band_false_alarm_and_power).
-    Both cores."""
+    68% interval covering 63% or 73% is 0.83 and 0.86 at 2000 draws, test_coverage_band_false_alarm_and_power).
+    Both cores; each worker makes the scene, its basis and the noiseless image once (`_noiseless`)."""
     from concurrent.futures import ProcessPoolExecutor
 
     with ProcessPoolExecutor(2, initializer=_one_thread) as pool:
