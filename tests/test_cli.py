@@ -151,6 +151,7 @@ def test_define_sets_a_scene_parameter_without_a_default(tmp_path):
     missing = run("render", str(path), "--out", str(tmp_path / "b.exr"))
     assert missing.returncode == 2 and "Traceback" not in missing.stderr and "rho" in missing.stderr
     assert len(missing.stderr.strip().splitlines()) == 1
+    assert "undefined parameter: $rho (give it a value with -D rho=VALUE)" in missing.stderr  # what to do about it
     bad = run("render", str(path), "--out", str(tmp_path / "c.exr"), "-D", "rho")
     assert bad.returncode == 2 and "expected NAME=VALUE" in bad.stderr
     # the values enter validate's run key, so a report made with another value is not reused

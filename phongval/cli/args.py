@@ -275,7 +275,7 @@ def _add_survey(sub) -> None:
     s.add_argument("folder", metavar="FOLDER", help="searched recursively for scenes (an *.xml no other file "
                                                     "<include>s, rooted at <scene>, reaching a <sensor>)")
     s.add_argument("--resolution", type=_resolution, default=SurveyOptions.resolution, metavar="WxH",
-                   help="film size of each validation (default %(default)s)")
+                   help="film size of each validation (default {}x{})".format(*SurveyOptions.resolution))
     s.add_argument("--spp", type=_positive_int, default=SurveyOptions.spp, metavar="N",
                    help="samples per pixel of each reference (default %(default)s)")
     s.add_argument("--timeout", type=float, default=SurveyOptions.timeout, metavar="S",

@@ -79,7 +79,7 @@ def write_material_report(folder: str, scene_label: str, fit, dep, reference_mea
                      figure_split(context["split"], os.path.join(files, "split.png"))))
     known = None
     if context.get("bsdf") == "diffuse" and context.get("exact_k_d") is not None:  # a Lambertian: K_D = rho/pi
-        known = {"k_d.g": float(np.broadcast_to(context["exact_k_d"], (3,))[1])}
+        known = {f"k_d.{c}": float(v) for c, v in zip("rgb", np.broadcast_to(context["exact_k_d"], (3,)))}
     corner = None if short else figure_corner(fit, os.path.join(files, "corner.png"), known)
     if corner:
         figs.append(("Posterior (corner plot)", "corner.png", corner))  # the caption browser tests look for

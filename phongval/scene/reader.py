@@ -10,6 +10,7 @@ phongval.scene.bsdf_reading for materials and phongval.scene.instances for shape
 from __future__ import annotations
 
 import os
+import re
 import warnings
 
 import numpy as np
@@ -120,6 +121,9 @@ def load_scene(path: str, area_light_samples: int = DEFAULT_AREA_LIGHT_SAMPLES, 
         parsed = parse_scene(mi, path, params)
     except RuntimeError as exc:  # Mitsuba raises RuntimeError for every load failure
         msg = clean_mitsuba_message(exc)
+        undefined = re.search(r"undefined parameter: \$(\w+)", msg)
+        if undefined:  # a `$name` with no <default>: the value is the user's to give, as with Mitsuba's own -D
+            msg += f" (give it a value with -D {undefined.group(1)}=VALUE)"
         raise SceneError(msg if path in msg else f"{path}: {msg}") from None
     notes: list[str] = []
     cam, sample_count, rfilter = _read_camera(mi, ms, path, resolution, notes)
