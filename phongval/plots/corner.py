@@ -32,11 +32,12 @@ def figure_corner(fit, path: str, known: dict | None = None) -> bytes | None:
     """The posterior's corner plot (the `corner` package) over K_A, K_D, K_S, log10 n and log10 sigma_model, the
     three channels overlaid in CHANNEL_COLOURS. A K axis is the ratio to each channel's own posterior median, so
     that channels whose K differ tenfold share a panel and each shows its spread and its correlations; log10 n and
-    log10 sigma_model are the channels' common parameters (their own panels in SHARED_COLOUR). The 2-D panels draw the contours enclosing 68% and 95%
-    of each channel's samples; each diagonal is titled, per channel, with the median and the 68% interval in the
-    parameter's own units. The fitted optimum is marked in OPTIMUM_COLOUR, and known: {parameter ("k_d.r"...):
-    value} the answers the BSDF gives (a Lambertian's K_D = rho/pi) dashed in KNOWN_COLOUR. Written as PNG to
-    `path`; returns its bytes, or None when the fit holds fewer than 10 posterior samples."""
+    log10 sigma_model are the channels' common parameters (their own panels in SHARED_COLOUR). The 2-D panels draw
+    the contours enclosing 68% and 95% of each channel's samples; each diagonal is titled, per channel, with the
+    median and the 68% interval in the parameter's own units. The fitted optimum is marked in OPTIMUM_COLOUR, and
+    known: {parameter ("k_d.r"...): value} the answers the BSDF gives (a Lambertian's K_D = rho/pi) dashed in
+    KNOWN_COLOUR. Written as PNG to `path`; returns its bytes, or None when the fit holds fewer than 10 posterior
+    samples."""
     samples = fit.correlations.get("samples_thinned")
     samples = np.asarray(samples if samples is not None else [], dtype=float)
     names = list(fit.correlations.get("names") or [])
