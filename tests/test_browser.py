@@ -106,7 +106,7 @@ def report_dir(tmp_path_factory) -> Path:
     """A small validate run of the bundled rough-plastic sphere, blue_plastic only."""
     tmp = tmp_path_factory.mktemp("browser")
     out = tmp / "rep"
-    env = {**os.environ, "PHONGVAL_CACHE": str(tmp / "cache")}
+    env = dict(os.environ)  # the session's reference cache (conftest.py)
     r = subprocess.run([sys.executable, "-m", "phongval", "validate",
                         str(ROOT / "reference_scenes" / "roughplastic_sphere_spot.xml"), "--resolution",
                         "64x48", "--spp", "32", "--batches", "4", "--steps", "500", "--material", "blue_plastic",

@@ -170,7 +170,7 @@ def test_define_reaches_every_scene_load_of_validate(tmp_path):
     path.write_text(DEFINE_SCENE.replace('value="9"', 'value="24"').replace(
         "<sensor", '<integrator type="direct"/>\n    <sensor', 1))
     out = tmp_path / "rep"
-    env = {**os.environ, "PHONGVAL_CACHE": str(tmp_path / "cache")}
+    env = dict(os.environ)  # the session's reference cache (conftest.py)
     r = run_here(["validate", str(path), "-D", "rho=0.5", "--spp", "16", "--batches", "4", "--no-posterior",
                   "--out", str(out)], tmp_path, env)
     assert r.returncode in (0, 1), r.stderr

@@ -46,8 +46,7 @@ def _numbers(obj, path=""):
 
 @pytest.mark.slow
 @pytest.mark.parametrize("name", SCENES)
-def test_validate_stays_finite_and_recovers_or_diagnoses(tmp_path, monkeypatch, name):
-    monkeypatch.setenv("PHONGVAL_CACHE", str(tmp_path / "cache"))
+def test_validate_stays_finite_and_recovers_or_diagnoses(tmp_path, name):
     out = tmp_path / "rep"
     # the default --steps (10000): every Phong-exact fit here converges by 4000 steps (measured), so convergence is
     # tested, not excused
@@ -82,9 +81,8 @@ def test_validate_stays_finite_and_recovers_or_diagnoses(tmp_path, monkeypatch, 
         assert why and "\n" not in why
 
 
-def test_sharp_conductor_isdiagnoses(tmp_path, monkeypatch):
+def test_sharp_conductor_isdiagnoses(tmp_path):
     """alpha = 0.002 (n ~ 5e5): the optimum is finite; its n is large or the fit says why it is not trusted."""
-    monkeypatch.setenv("PHONGVAL_CACHE", str(tmp_path / "cache"))
     out = tmp_path / "rep"
     assert cli.main(["validate", os.path.join(EXTREME, "sharp_conductor.xml"), "--resolution", "48x36", "--spp",
                      "32", "--batches", "4", "--no-posterior", "--material", "mirror_gold", "--out", str(out)]) == 0

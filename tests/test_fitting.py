@@ -301,7 +301,7 @@ def test_fit_cli_writes_json_usable_as_params(tmp_path):
     from cli_here import run_here
 
     out = tmp_path / "fit.json"
-    env = {**os.environ, "PHONGVAL_CACHE": str(tmp_path / "cache")}
+    env = dict(os.environ)  # the session's reference cache (conftest.py)
     scene = os.path.join(SCENES, "roughplastic_sphere_spot.xml")
     r = run_here(["fit", scene, "--resolution", "64x48", "--spp", "64", "--batches", "8", "--material",
                   "blue_plastic", "--out", str(out)], tmp_path, env)

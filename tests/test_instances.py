@@ -216,7 +216,7 @@ def test_instances_match_mitsubas_aovs_with_signed_normals(request, which, varia
 
 def test_validate_fits_rho_over_pi_on_instanced_materials(smooth, tmp_path):
     out = tmp_path / "rep"
-    env = {**os.environ, "PHONGVAL_CACHE": str(tmp_path / "cache")}
+    env = dict(os.environ)  # the session's reference cache (conftest.py)
     from cli_here import run_here  # the command line's entry point in this process
 
     r = run_here(["validate", str(smooth / "instanced.xml"), "--resolution", "48x36", "--spp", "32",

@@ -71,7 +71,7 @@ def test_failed_correspondence_writes_the_report_and_exits_1(tmp_path):
     """degenerate_mesh.xml has NaN-normal triangles that Mitsuba renders black and the caster shades: the check
     fails, the report says so, and validate exits 1 (not 0 as if all were well)."""
     out = tmp_path / "rep"
-    env = {**os.environ, "PHONGVAL_CACHE": str(tmp_path / "cache")}
+    env = dict(os.environ)  # the session's reference cache (conftest.py)
     r = subprocess.run([sys.executable, "-m", "phongval", "validate",
                         os.path.join(SCENES, "extreme", "degenerate_mesh.xml"), "--resolution", "48x36", "--spp",
                         "16", "--batches", "4", "--steps", "300", "--out", str(out)],

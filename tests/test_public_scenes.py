@@ -59,8 +59,7 @@ def test_cornell_box_is_mitsubas_own():
 
 
 @pytest.mark.parametrize("name", VALIDATED)
-def test_public_scene_validates(tmp_path, monkeypatch, capsys, name):
-    monkeypatch.setenv("PHONGVAL_CACHE", str(tmp_path / "cache"))
+def test_public_scene_validates(tmp_path, capsys, name):
     path = os.path.join(PUBLIC, name)
     scene = _load(path)
     out = tmp_path / "rep"
@@ -80,10 +79,9 @@ def test_public_scene_validates(tmp_path, monkeypatch, capsys, name):
             np.testing.assert_allclose(k_d, np.array(rho) / math.pi, rtol=K_D_RTOL, err_msg=mat)
 
 
-def test_envmap_scene_validates(tmp_path, monkeypatch, capsys):
+def test_envmap_scene_validates(tmp_path, capsys):
     # lit by an environment map alone (phongval.scene.envmap: median-cut directional lights), the scene validates end to
     # end: every material fitted or carrying a reason; only the floor's edge ties disagree (see ENVMAP_EDGE_TIES)
-    monkeypatch.setenv("PHONGVAL_CACHE", str(tmp_path / "cache"))
     path = os.path.join(PUBLIC, "cornell_box_envmap.xml")
     scene = _load(path)
     assert scene.environment is not None and len(scene.lights) == 64

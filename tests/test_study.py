@@ -27,7 +27,7 @@ def test_study_time_laws(tmp_path):
 
 
 def test_study_cli_writes_files(tmp_path):
-    env = {**os.environ, "PHONGVAL_CACHE": str(tmp_path / "cache")}
+    env = dict(os.environ)  # the session's reference cache (conftest.py)
     out = tmp_path / "study"
     from cli_here import run_here  # the command line's entry point in this process
 

@@ -84,7 +84,7 @@ def test_angle_bins_count_and_average():
 
 def test_validate_end_to_end(tmp_path):
     out = tmp_path / "rep"
-    env = {**os.environ, "PHONGVAL_CACHE": str(tmp_path / "cache")}
+    env = dict(os.environ)  # the session's reference cache (conftest.py)
     r = subprocess.run([sys.executable, "-m", "phongval", "validate",
                         os.path.join(SCENES, "roughplastic_sphere_spot.xml"), "--resolution", "64x48", "--spp", "64",
                         "--batches", "8", "--steps", "1000", "--out", str(out)], capture_output=True, text=True,
@@ -195,7 +195,7 @@ def test_a_material_lit_by_a_constant_sky_alone_is_fitted_as_the_ambient_term(tm
     path = tmp_path / "sky.xml"
     path.write_text(SKY)
     out = tmp_path / "rep"
-    env = {**os.environ, "PHONGVAL_CACHE": str(tmp_path / "cache")}
+    env = dict(os.environ)  # the session's reference cache (conftest.py)
     r = subprocess.run([sys.executable, "-m", "phongval", "validate", str(path), "--spp", str(SKY_SPP), "--batches", "8",
                         "--no-posterior", "--out", str(out)], capture_output=True, text=True, env=env, timeout=900)
     assert r.returncode == 0, r.stderr
@@ -219,7 +219,7 @@ def test_a_lambertian_in_a_room_blames_the_transport_and_gives_rho_over_pi(tmp_p
     from cli_here import run_here
 
     out = tmp_path / "rep"
-    env = {**os.environ, "PHONGVAL_CACHE": str(tmp_path / "cache")}
+    env = dict(os.environ)  # the session's reference cache (conftest.py)
     r = run_here(["validate", os.path.join(SCENES, "plastic_and_clay_room.xml"), "--resolution", "64x48", "--spp",
                   "32", "--steps", "500", "--out", str(out)], tmp_path, env)
     assert r.returncode == 0, r.stderr
@@ -263,7 +263,7 @@ def test_several_scenes_get_a_top_index_and_scene_indexes_that_link_up(tmp_path)
     from PIL import Image
 
     out = tmp_path / "reps"
-    env = {**os.environ, "PHONGVAL_CACHE": str(tmp_path / "cache")}
+    env = dict(os.environ)  # the session's reference cache (conftest.py)
     scenes = [os.path.join(SCENES, f"{n}.xml") for n in ("diffuse_spot", "diffuse_directional")]
     r = run_here(["validate", *scenes, "--resolution", "32x24", "--spp", "8", "--no-posterior", "--out", str(out)],
                  tmp_path, env)
