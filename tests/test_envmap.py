@@ -135,11 +135,17 @@ def test_miss_rays_match_a_mitsuba_render(folder):
     assert abs(np.median(q) - want) <= NOISE_SIGMAS * se, (np.median(q), want, se)
 
 
+ENV_MEAN_TOL = 5e-3  # issue 25 item 1: the environment's lighting within 0.5% of the closed form, over the image
+CONVERGENCE = 4.0  # k = 1 -> 8 gives each pixel 64x the directions per region: its error must fall at least 4x
+
+
 @pytest.mark.parametrize("n", [8, 64])
 def test_constant_map_lights_a_plane_like_the_closed_form(folder, n):
     # a constant map of radiance L over a diffuse plane facing the map's pole: an unoccluded Lambertian
     # surface returns rho L (int over the hemisphere of L cos = pi L, times rho / pi); the constant emitter of the
-    # same L gives the same through K_A I_AL = (rho / pi) (pi L)
+    # same L gives the same through K_A I_AL = (rho / pi) (pi L), exactly. The map is a quadrature of sampled
+    # directions (envmap.region_samples, a pixel's k x k samples taking a run of each region's): unbiased, so the
+    # image's mean is rho L to the table's own quadrature error, and each pixel's error falls as k grows
     L = np.array([0.8, 1.0, 1.2])
     rho = 0.5
     path = write_map(os.path.join(folder, "constant.exr"), np.broadcast_to(L, (9, 16, 3)).astype(np.float32))
@@ -149,17 +155,23 @@ def test_constant_map_lights_a_plane_like_the_closed_form(folder, n):
         folder, path, name="constant_emitter.xml",
         emitter=f'<emitter type="constant"><rgb name="radiance" value="{L[0]}, {L[1]}, {L[2]}"/></emitter>', **view))
     want = rho * L
-    for scene in (env, const):
-        img = render(scene)
-        assert np.abs(img - want).max() <= GEOMETRY_RTOL * want.max()
+    assert np.abs(render(const) - want).max() <= GEOMETRY_RTOL * want.max()
+    rms = {}
+    for k in (1, 8):
+        rel = render(env, supersample=k) / want - 1
+        rms[k] = float(np.sqrt(np.mean(rel ** 2)))
+        if n == 64:
+            assert abs(rel.mean()) <= ENV_MEAN_TOL, (k, rel.mean())
+    assert rms[8] * CONVERGENCE <= rms[1], rms
 
 
-def test_bright_patch_lights_like_its_directional_light(folder):
+def test_bright_patch_lights_the_plane_by_its_moment_and_the_sphere_as_mitsuba_does(folder):
     # a black 32x17 map with a 2x2-texel bright patch 50 degrees from the pole, turned 35 degrees about the pole:
     # over a plane facing the pole the caster must give rho / pi n . int L w dw (the patch lies wholly above the
     # horizon), computed here by integrating Mitsuba's own eval on Gauss-Legendre nodes mapped to the world by
-    # Mitsuba's to_world; and at N = 1 the whole picture, shadow included, is the one directional light of that
-    # irradiance and direction
+    # Mitsuba's to_world: to ENV_MEAN_TOL over the image, at N = 1 and 4. The patch is 22 degrees across, so a
+    # sphere on the plane casts a soft shadow, which one directional light of its moment could not give: against
+    # Mitsuba's own direct render (analysis.lighting_error), the caster's bias stays within ENV_MEAN_TOL
     H, W = 17, 32
     img = np.zeros((H, W, 3), np.float32)
     img[4:6, 10:12] = (1000.0, 800.0, 600.0)
@@ -177,18 +189,11 @@ def test_bright_patch_lights_like_its_directional_light(folder):
     rho = 0.5
     want = rho / np.pi * moment[:, 1]  # n = +Y
     for n in (1, 4):
-        got = render(load_scene(xml, env_lights=n))
-        assert np.abs(got - want).max() <= FLOAT32_RTOL * want.max()
-    d = moment[1] / np.linalg.norm(moment[1])
-    e = moment @ d
-    vec = lambda v: ", ".join(repr(float(x)) for x in v)  # noqa: E731
-    sun = (f'<emitter type="directional"><vector name="direction" value="{vec(-d)}"/>'
-           f'<rgb name="irradiance" value="{vec(e)}"/></emitter>')
-    pair = [load_scene(env_scene_xml(folder, path, emitter=e_, name=f"patch_{i}.xml", width=40, height=30),
-                       env_lights=1) for i, e_ in enumerate((em, sun))]
-    a, b = render(pair[0]), render(pair[1])
-    assert np.abs(a - b).max() <= FLOAT32_RTOL * b.max()
-    assert (b == 0).mean() > 0.02  # the comparison includes the sphere's shadow (and the sky's black misses)
+        got = render(load_scene(xml, env_lights=n), supersample=4)
+        assert abs(float(np.mean(got / want - 1))) <= ENV_MEAN_TOL, n
+    sphere = env_scene_xml(folder, path, emitter=em, name="patch_sphere.xml", width=40, height=30)
+    err = lighting_error(load_scene(sphere, env_lights=1), supersample=4, spp=256, batches=8)
+    assert abs(err.bias) <= ENV_MEAN_TOL, err.to_dict()
 
 
 def test_quadrature_power_is_the_maps_integral(folder):
@@ -290,3 +295,26 @@ def test_bad_environment_input(folder):
     for n in (0, 4 * 8 + 1):
         with pytest.raises(InputError, match="--env-lights: expected an integer from 1 to 32"):
             load_scene(ok, env_lights=n)
+
+
+def test_diffuse_sphere_under_envmap_is_fitted_to_rho_over_pi_within_the_lighting_error(folder):
+    """A known answer under an environment map (issues 23 item 5, 25 item 1): the benchmark's sky scene at 48x36,
+    its sphere Lambertian (rho (0.7, 0.5, 0.3)) under Mitsuba's direct integrator, where the Phong answer is K_D = rho / pi
+    and no specular term. The fitted K_D departs from it by at most what the report states of the caster's light
+    transport: the lighting error's |bias| + excess (lighting_error, measured on the white-Lambertian scene; the
+    default 64 directional lights from the map)."""
+    from phongval import fitting as F
+
+    path = write_map(os.path.join(folder, "sky_fit.exr"), sky_map())
+    scene = load_scene(env_scene_xml(folder, path, width=48, height=36, name="sky_fit.xml"))
+    err = lighting_error(scene, supersample=2, spp=512, batches=8)
+    ref = render_reference(scene, "direct", spp=512, batches=8)
+    data = F.material_data(scene, compute_basis(scene, supersample=2), ref, "clay", "direct")
+    r = F.fit_material(data, F.FitConfig(posterior=False))
+    assert "D" in r.model and "S" not in r.model, r.model
+    rel = np.asarray(r.params.k_d) / (np.array([0.7, 0.5, 0.3]) / math.pi) - 1
+    bound = abs(err.bias) + err.excess
+    print(f"K_D / (rho / pi) - 1 = {rel}, lighting error |bias| + excess = {bound:.4f}, model {r.model}")
+    assert np.all(np.abs(rel) <= bound), (rel, err.to_dict())
+    # and within issue 25's 0.5% (with one fixed direction per region it read 3.7-6.7% high)
+    assert np.all(np.abs(rel) <= ENV_MEAN_TOL), rel

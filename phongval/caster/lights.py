@@ -51,6 +51,27 @@ def specular_power(h, n):
     return pow1m(h, n)
 
 
+NO_TABLE = np.zeros((0, 3))
+
+
+def light_table(light) -> tuple[np.ndarray, np.ndarray]:
+    """(directions (K, 3), irradiance (K, 3)) a sample takes one of (DirectionalLight.samples), or (0, 3) twice."""
+    samples = getattr(light, "samples", None)
+    if samples is None:
+        return NO_TABLE, NO_TABLE
+    return np.ascontiguousarray(samples[0], float), np.ascontiguousarray(samples[1], float)
+
+
+@nb.njit(cache=True, inline="always")
+def table_index(pixel, sub, li, k):
+    """The entry of light li's table of k that sample `sub` (0-based, within its pixel) of image pixel `pixel`
+    takes: a run of consecutive entries from a start hashed from (pixel, light), so that a pixel's k x k samples
+    take distinct, spread entries (the table is in van der Corput order) and the pixels' starts are uniform."""
+    h = (np.int64(pixel) * np.int64(2654435761) + np.int64(li) * np.int64(2246822519) + np.int64(374761393))
+    h = (h ^ (h >> np.int64(15))) & np.int64(0xFFFFFFFF)
+    return (h + np.int64(sub)) % np.int64(k)
+
+
 def light_code(light):
     """(kind, position, direction, intensity, attenuation, cutoff, beam, falloff model, sd) for the kernels."""
     if isinstance(light, DirectionalLight):
@@ -119,13 +140,18 @@ def half_terms(lx, ly, lz, Vx, Vy, Vz, Nx, Ny, Nz):
 
 
 @nb.njit(nogil=True, cache=True)
-def _light_rows(kind, pos, dirn, inten, att, cutoff, beam, model, sd, p, N, V, ng, active, extent, offset_rel,
-                L, dist, I, ndl, h, origin, tmax, lit, half, hb, vh, lo, hi):
+def _light_rows(kind, pos, dirn, inten, att, cutoff, beam, model, sd, t_dir, t_irr, li, pixel, sub, p, N, V, ng,
+                active, extent, offset_rel, L, dist, I, ndl, h, origin, tmax, lit, half, hb, vh, lo, hi):
+    nt = t_dir.shape[0]
     for ii in range(lo, hi):
         i = np.int64(ii)
+        d, it = dirn, inten
+        if nt > 0:  # an environment region: this sample's own direction from its table
+            e = table_index(pixel[i], sub[i], li, nt)
+            d, it = t_dir[e], t_irr[e]
         (L[i, 0], L[i, 1], L[i, 2], dist[i], I[i, 0], I[i, 1], I[i, 2], ndl[i], h[i], origin[i, 0], origin[i, 1],
          origin[i, 2], tmax[i], lit[i]) = light_sample(
-            kind, pos, dirn, inten, att, cutoff, beam, model, sd, p[i, 0], p[i, 1], p[i, 2], N[i, 0], N[i, 1],
+            kind, pos, d, it, att, cutoff, beam, model, sd, p[i, 0], p[i, 1], p[i, 2], N[i, 0], N[i, 1],
             N[i, 2], V[i, 0], V[i, 1], V[i, 2], ng[i, 0], ng[i, 1], ng[i, 2], extent, offset_rel)
         if not active[i]:
             lit[i] = False
@@ -139,11 +165,11 @@ def _light_rows(kind, pos, dirn, inten, att, cutoff, beam, model, sd, p, N, V, n
                 hb[i], vh[i] = np.inf, 0.0
 
 
-def light_kernel(kind, pos, dirn, inten, att, cutoff, beam, model, sd, p, N, V, ng, active, extent, offset_rel,
-                 *out):
-    """One light at every sample p (N, 3) into the buffers `out` (light_buffers), both cores."""
-    over_range(_light_rows, p.shape[0], kind, pos, dirn, inten, att, cutoff, beam, model, sd, p, N, V, ng, active,
-               extent, offset_rel, *out)
+def light_kernel(light, li, pixel, sub, p, N, V, ng, active, extent, offset_rel, *out):
+    """Light `light` (index li in the scene's lights) at every sample p (N, 3) of image pixels `pixel` (N,), `sub`
+    (N,) the sample's index within its pixel, into the buffers `out` (light_buffers), both cores."""
+    over_range(_light_rows, p.shape[0], *light_code(light), *light_table(light), np.int64(li), pixel, sub, p, N, V,
+               ng, active, extent, offset_rel, *out)
 
 
 @nb.njit(cache=True)
@@ -169,9 +195,18 @@ def light_buffers(n, half: bool = False):
 
 
 def pack_lights(lights):
+    """The lights as arrays for the fused kernel: light_code's fields, then the tables (light_table) padded to the
+    longest, (nl, K, 3) each, and their lengths (nl,)."""
     codes = [light_code(light) for light in lights]
     nl = len(codes)
     kind = np.array([c[0] for c in codes], np.int64)
     vec = lambda j: np.array([c[j] for c in codes], np.float64).reshape(nl, 3)  # noqa: E731
     sca = lambda j: np.array([c[j] for c in codes], np.float64)  # noqa: E731
-    return (kind, vec(1), vec(2), vec(3), vec(4), sca(5), sca(6), np.array([c[7] for c in codes], np.int64), sca(8))
+    tables = [light_table(light) for light in lights]
+    kmax = max([len(t[0]) for t in tables], default=0)
+    t_dir, t_irr = np.zeros((nl, kmax, 3)), np.zeros((nl, kmax, 3))
+    t_len = np.zeros(nl, np.int64)
+    for i, (d, e) in enumerate(tables):
+        t_dir[i, :len(d)], t_irr[i, :len(e)], t_len[i] = d, e, len(d)
+    return (kind, vec(1), vec(2), vec(3), vec(4), sca(5), sca(6), np.array([c[7] for c in codes], np.int64), sca(8),
+            t_dir, t_irr, t_len)

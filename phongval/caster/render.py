@@ -15,7 +15,7 @@ from ..scene.envmap import env_lookup
 from ..scene.model import PhongParams, Scene
 from ._embree import INTERSECT16, OCCLUDED16, PACKET, call_packet, packet_buffers, packet_occluded, packet_prim, set_ray
 from .camera import camera_dir, camera_frame
-from .lights import light_sample, pack_lights, pow1m
+from .lights import light_sample, pack_lights, pow1m, table_index
 from .raycast import OFFSET_RELATIVE, RayCaster, hit_normals, nearest_hit, quadric_t
 from .shading import DEFAULT_TILE_SAMPLES, RENDER_MODES, WIREFRAME_WIDTH, param_table
 
@@ -28,7 +28,7 @@ _BLOCK = 64  # pixels per work item of the fused lit kernel
 def _lit_rows(fn_isect, fn_occl, tris, args, has_tris, R, tx, ty, full_w, full_h, origin, near, far, y0, y1, width, k,
               offx, offy, embree_rows, v0, e1, e2, ng, F, VN, has_vn, tri_mat, q_kind, q_from, q_mat, q_flip,
               twosided, k_e, k_a, k_d, k_s, k_n, ambient, background, env_data, env_inv, l_kind, l_pos, l_dir, l_int,
-              l_att, l_cut, l_beam, l_model, l_sd, extent, offset_rel, shadows, nthreads, out):
+              l_att, l_cut, l_beam, l_model, l_sd, t_dir, t_irr, t_len, extent, offset_rel, shadows, nthreads, out):
     """The lit image of pixel rows y0..y1, fused: each thread takes whole pixels and, 16 camera samples at a time,
     traces a primary packet, refines the hits in float64, shades them, traces one shadow packet per light, and
     writes the mean of each pixel's k*k samples into `out` (row-major pixels of the band)."""
@@ -59,6 +59,8 @@ def _lit_rows(fn_isect, fn_occl, tris, args, has_tris, R, tx, ty, full_w, full_h
         acc = np.empty((PACKET, 3))
         con = np.empty((PACKET, 3))
         pix = np.empty(PACKET, np.int64)
+        gpix = np.empty(PACKET, np.int64)  # the image pixel and the sample's index within it (lights.table_index)
+        gsub = np.empty(PACKET, np.int64)
         mat = np.empty(PACKET, np.int64)
         live = np.zeros(PACKET, np.bool_)
         for blk in range(c, nblocks, nthreads):
@@ -80,6 +82,8 @@ def _lit_rows(fn_isect, fn_occl, tris, args, has_tris, R, tx, ty, full_w, full_h
                     valid[j] = 0
                     if j < m:
                         pix[j] = pp
+                        gpix[j] = row * width + col
+                        gsub[j] = sj * k + si
                         fx = col + (si + 0.5) * inv_k + offx
                         fy = row + (sj + 0.5) * inv_k + offy
                         si += 1
@@ -141,8 +145,12 @@ def _lit_rows(fn_isect, fn_occl, tris, args, has_tris, R, tx, ty, full_w, full_h
                         if j >= m or not live[j]:
                             continue
                         mm = mat[j]
+                        ldir, lint = l_dir[li], l_int[li]
+                        if t_len[li] > 0:  # an environment region: this sample's own direction from its table
+                            e = table_index(gpix[j], gsub[j], li, t_len[li])
+                            ldir, lint = t_dir[li, e], t_irr[li, e]
                         (lx, ly, lz, dd, ir, ig, ib, ndl, h, sx, sy, sz, tmax, lit) = light_sample(
-                            l_kind[li], l_pos[li], l_dir[li], l_int[li], l_att[li], l_cut[li], l_beam[li], l_model[li],
+                            l_kind[li], l_pos[li], ldir, lint, l_att[li], l_cut[li], l_beam[li], l_model[li],
                             l_sd[li], P[j, 0], P[j, 1], P[j, 2], NN[j, 0], NN[j, 1], NN[j, 2], -D[j, 0], -D[j, 1],
                             -D[j, 2], G[j, 0], G[j, 1], G[j, 2], extent, offset_rel)
                         if not lit:

@@ -18,7 +18,7 @@ import numpy as np
 
 from ..scene.envmap import miss_radiance
 from ..scene.model import PhongParams, Scene
-from .lights import accumulate_light, light_buffers, light_code, light_kernel, pow1m, specular_power
+from .lights import accumulate_light, light_buffers, light_kernel, pow1m, specular_power
 from .raycast import OFFSET_RELATIVE, GBuffer, RayCaster
 
 RENDER_MODES = ("lit", "unlit", "wireframe")
@@ -99,9 +99,22 @@ def light_geometry(caster: RayCaster, g: GBuffer, N: np.ndarray, reflect: np.nda
     p = np.ascontiguousarray(g.p)
     V = np.ascontiguousarray(g.view)
     buf = light_buffers(len(g))
-    for light in caster.scene.lights:
-        light_kernel(*light_code(light), p, N, V, g.n_geo, reflect, caster.extent, OFFSET_RELATIVE, *buf)
+    pixel, sub = np.ascontiguousarray(g.pixel, np.int64), sub_index(g.pixel)
+    for li, light in enumerate(caster.scene.lights):
+        light_kernel(light, li, pixel, sub, p, N, V, g.n_geo, reflect, caster.extent, OFFSET_RELATIVE, *buf)
         yield LightSample(*buf)
+
+
+def sub_index(pixel: np.ndarray) -> np.ndarray:
+    """(N,) int64: each sample's index within the run of samples of its pixel (a G-buffer keeps a pixel's k x k
+    samples contiguous, in the order the fused lit kernel walks them): what picks its direction from an
+    environment region's table (lights.table_index)."""
+    pixel = np.asarray(pixel)
+    n = len(pixel)
+    if n == 0:
+        return np.zeros(0, np.int64)
+    starts = np.flatnonzero(np.r_[True, pixel[1:] != pixel[:-1]])
+    return np.arange(n, dtype=np.int64) - np.repeat(starts, np.diff(np.r_[starts, n]))
 
 
 def sample_terms(caster: RayCaster, g: GBuffer, shadows: bool = True, half: bool = True) -> SampleTerms:
@@ -119,8 +132,9 @@ def sample_terms(caster: RayCaster, g: GBuffer, shadows: bool = True, half: bool
     buf = light_buffers(n, half)
     p = np.ascontiguousarray(g.p)
     V = np.ascontiguousarray(g.view)
+    pixel, sub = np.ascontiguousarray(g.pixel, np.int64), sub_index(g.pixel)
     for li, light in enumerate(scene.lights):
-        light_kernel(*light_code(light), p, N, V, g.n_geo, reflect, caster.extent, OFFSET_RELATIVE, *buf)
+        light_kernel(light, li, pixel, sub, p, N, V, g.n_geo, reflect, caster.extent, OFFSET_RELATIVE, *buf)
         L, dist, I, ndl, h, origin, tmax, lit, _, hb, vh = buf
         occ = caster.occluded(origin, L, tmax, mask=lit) if shadows else np.zeros(n, np.bool_)
         accumulate_light(li, ndl, I, h, lit, occ, diffuse, spec_h, spec_w, half, hb, vh, spec_hb, spec_vh)

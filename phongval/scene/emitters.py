@@ -8,7 +8,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import SceneError
-from .envmap import DEFAULT_ENV_LIGHTS, EnvironmentMap, median_cut, read_envmap
+from .envmap import DEFAULT_ENV_LIGHTS, EnvironmentMap, median_cut, read_envmap, region_samples
 from .model import DEFAULT_AREA_LIGHT_SAMPLES, DirectionalLight, PointLight, SpotLight, vector
 from .traverse import ParameterReader, matrix4
 
@@ -75,11 +75,14 @@ def _constant(mi, em, p, name: str, options: EmitterOptions) -> EmitterReading:
 
 def _envmap(mi, em, p, name: str, options: EmitterOptions) -> EmitterReading:
     """Mitsuba's envmap: options.env_lights shadowed directional lights, one per median-cut region of the map
-    (phongval.scene.envmap), and the map itself for the camera rays that miss."""
+    (phongval.scene.envmap), each carrying its region's importance-sampled directions (region_samples), which
+    the caster shades with, and the map itself for the camera rays that miss."""
     env = read_envmap(p, name, options.path)
     quad = median_cut(env, options.env_lights)
+    dirs, irr = region_samples(env, quad)
     return EmitterReading(tuple(DirectionalLight(name=f"{name}#env{k}", direction=vector(-quad.directions[k]),
-                                                 irradiance=vector(quad.irradiance[k]))
+                                                 irradiance=vector(quad.irradiance[k]),
+                                                 samples=(np.ascontiguousarray(-dirs[k]), np.ascontiguousarray(irr[k])))
                                 for k in range(len(quad.directions))), None, (), env)
 
 

@@ -26,10 +26,19 @@ its irradiance (QUADRATURE_WEIGHTINGS):
 - ``moment``: d . int L w dw per channel, the projection of the region's first moment: the irradiance of a diffuse
   surface that sees the whole region above its horizon is then exact, where ``power`` overestimates it by the
   factor int L dw / |int L w dw| (1 + about (angular size)^2 / 24).
-benchmarks/bench_envmap.py measures both against Mitsuba on a sun-and-sky map: at N >= 64 they agree within the
+benchmarks/bench_envmap.py measured both against Mitsuba on a sun-and-sky map: at N >= 64 they agree within the
 reference's noise (lighting error 0.9% at N = 64, 0.5% at 128), ``moment`` is far better at N <= 8 and ``power``
-at N = 16 to 32. ``moment`` is the default because it is exact where the analytic cases say it must be
-(tests/test_envmap.py), and N = 64 (DEFAULT_ENV_LIGHTS) is the knee of that curve.
+at N = 16 to 32. ``moment`` is the default because it is exact where the analytic cases say it must be, and N = 64
+(DEFAULT_ENV_LIGHTS) is the knee of that curve.
+
+The caster does not shade with the centroids, though: one fixed direction per region biases every pixel alike
+where a region straddles the point's horizon or is partly hidden (K_D of a diffuse sphere under that sky read
+3.7-6.7% high at N = 64). Each region carries ENV_SAMPLES directions drawn by the map's own luminance
+(`region_samples`: a cell by its power, a point in it by the bilinear luminance times sin theta, each with the
+estimate L / pdf), and each caster sample takes one of them, a pixel's k x k samples a run of consecutive ones
+(phongval.caster.lights.table_index), shadow ray included: an unbiased quadrature whose error falls as the
+samples grow and averages out over pixels (the same sphere: K_D within 0.25% of rho/pi; tests/test_envmap.py).
+The centroids and irradiances remain each light's direction and strength for whatever reads the light as one.
 """
 
 from __future__ import annotations
@@ -46,6 +55,7 @@ from ..errors import InputError, SceneError
 __all__ = [
     "EnvironmentMap", "EnvQuadrature", "read_envmap", "median_cut", "cell_power", "env_lookup",
     "miss_radiance", "QUADRATURE_WEIGHTINGS", "DEFAULT_ENV_LIGHTS", "DEFAULT_WEIGHTING", "LUMINANCE",
+    "region_samples", "ENV_SAMPLES",
 ]
 
 DEFAULT_ENV_LIGHTS = 64  # the knee of the measured error-against-N curve (benchmarks/bench_envmap.py (a))
@@ -323,6 +333,84 @@ def median_cut(env: EnvironmentMap, n: int, weighting: str = DEFAULT_WEIGHTING) 
         a.setflags(write=False)
     return EnvQuadrature(directions=dirs, irradiance=irr, power=pw, solid_angle=omega,
                          regions=np.array(regions, np.int64).reshape(-1, 4), weighting=weighting)
+
+
+# ------------------------------------------------------------------------------------------ region samples
+ENV_SAMPLES = 256  # directions per median-cut region; each caster sample takes one, a pixel's k x k a run of them
+
+
+def _van_der_corput(k: int) -> np.ndarray:
+    """A permutation of range(k) in the order of the base-2 radical inverse of 0, 1, 2, ...: any run of
+    consecutive entries of the reordered list is spread over [0, k)."""
+    bits = max(1, (k - 1).bit_length())
+    rev = np.array([int(f"{i:0{bits}b}"[::-1], 2) for i in range(1 << bits)])
+    return rev[rev < k]
+
+
+def _linear_inverse(A: np.ndarray, B: np.ndarray, u: np.ndarray) -> np.ndarray:
+    """x in [0, 1] with int_0^x (A (1 - y) + B y) dy = u (A + B) / 2: inverse CDF of the linear density from A to
+    B (both >= 0, not both 0)."""
+    diff = A - B
+    root = np.sqrt(np.maximum(A * A * (1 - u) + B * B * u, 0.0))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        x = np.where(np.abs(diff) > 1e-9 * (A + B), (A - root) / np.where(diff == 0, 1.0, diff), u)
+    return np.clip(x, 0.0, 1.0)
+
+
+def region_samples(env: EnvironmentMap, quad: EnvQuadrature, k: int = ENV_SAMPLES, seed: int = 0
+                   ) -> tuple[np.ndarray, np.ndarray]:
+    """(directions, irradiance), each (N, k, 3): per median-cut region of `quad`, k world directions towards the
+    map drawn by the map's own luminance: a cell with probability proportional to the luminance of its power
+    (`cell_power`), stratified over the region (the j-th at [(j + U) / k] of its CDF), then a point of the cell
+    with density proportional to the bilinear luminance Mitsuba interpolates there (each axis by the inverse CDF
+    of a linear density); put in van der Corput order. Each carries the estimate L(w) / p(w), p the solid-angle
+    density it was drawn with, so that for any integrand g over the region the mean over the k of estimate x g(w)
+    is an unbiased estimate of int L g dw; its luminance varies only with sin theta across a cell. It is the
+    caster's per-sample quadrature of the map, whose error falls as the samples grow and, being unbiased,
+    averages out over pixels, where one fixed direction per region (the centroid, EnvQuadrature.directions)
+    biases every pixel alike (a sky region straddling a point's horizon: K_D 4-7% high under
+    benchmarks/bench_envmap.py's sky with 64 fixed directions)."""
+    H, W, _ = env.data.shape
+    th0, dth, ph0, dph = _cell_geometry(H, W)
+    energy = cell_power(env) @ LUMINANCE
+    lum = env.scale * (env.data @ LUMINANCE)  # (H, W): each texel's luminance, as Mitsuba scales it
+    rot = env.to_world[:3, :3]
+    rng = np.random.default_rng(seed)
+    order = _van_der_corput(k)
+    n = len(quad.regions)
+    dirs = np.repeat(quad.directions[:, None, :], k, axis=1)  # a black region keeps its centroid, with nothing
+    irr = np.zeros((n, k, 3))
+    for r, (r0, r1, c0, c1) in enumerate(quad.regions):
+        e = energy[r0:r1, c0:c1].reshape(-1)
+        total = float(e.sum())
+        if not total > 0:
+            continue
+        cdf = np.cumsum(e) / total
+        u = (np.arange(k) + rng.random(k)) / k
+        cell = np.minimum(np.searchsorted(cdf, u, side="right"), len(e) - 1)
+        jj, ii = np.divmod(cell, c1 - c0)
+        row, col = jj + r0, ii + c0
+        a, b = lum[row, col], lum[row, (col + 1) % W]  # the corners as _corners takes them
+        c, d = lum[row + 1, col], lum[row + 1, (col + 1) % W]
+        # theta by the linear density through the rows' luminance times sin theta at the cell's edges (the solid
+        # angle), then phi by the bilinear luminance along that row: q(s, t) = q_t(t) f(s, t) / ((C + D) / 2)
+        top, bottom = (a + b) * np.sin(th0[row]), (c + d) * np.sin(th0[row] + dth)
+        t = _linear_inverse(top, bottom, rng.random(k))
+        left, right = a * (1 - t) + c * t, b * (1 - t) + d * t
+        sx = _linear_inverse(left, right, rng.random(k))
+        f = left * (1 - sx) + right * sx  # the bilinear luminance at the point
+        q_t = (top * (1 - t) + bottom * t) / (0.5 * (top + bottom))
+        theta, phi = th0[row] + t * dth, ph0[col] + sx * dph
+        st = np.sin(theta)
+        w = np.stack([np.sin(phi) * st, np.cos(theta), -np.cos(phi) * st], 1) @ rot.T
+        w /= np.linalg.norm(w, axis=1, keepdims=True)
+        # p(w) = (P_cell / P_region) q(s, t) / (sin theta dtheta dphi), q = q_t f / ((left + right) / 2)
+        p_cell = e[cell] / total
+        with np.errstate(invalid="ignore", divide="ignore"):
+            q = q_t * f / (0.5 * (left + right))
+            est = env.radiance(w) * np.where(q > 0, st * dth * dph / (q * p_cell), 0.0)[:, None]
+        dirs[r], irr[r] = w[order], est[order]
+    return dirs, irr
 
 
 # ------------------------------------------------------------------------------------------- lighting error

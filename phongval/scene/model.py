@@ -129,10 +129,15 @@ class SpotLight:
 
 @dataclass(frozen=True)
 class DirectionalLight:
-    """A directional light: no attenuation. direction : unit vector the light travels along; L = -direction."""
+    """A directional light: no attenuation. direction : unit vector the light travels along; L = -direction.
+    samples : for a region of an environment map (phongval.scene.envmap.region_samples), (directions (K, 3) the
+    light travels along, irradiance (K, 3)): the caster's sample takes one of them, a pixel's samples a run of them
+    (phongval.caster.lights.table_index), instead of (direction, irradiance), which stay the region's centroid and
+    moment for what reads the light as one; None for a plain directional light."""
     name: str
     direction: np.ndarray
     irradiance: np.ndarray
+    samples: tuple | None = None
 
 
 Light = PointLight | SpotLight | DirectionalLight
