@@ -97,5 +97,5 @@ def test_envmap_scene_validates(tmp_path, capsys):
     # the report measures the light model's own error (a white Lambertian copy against Mitsuba) and shows it
     le = doc["lighting_error"]
     assert le["env_lights"] == 64 and le["pixels"] > 0 and 0 <= le["excess"] <= le["rms"]
-    assert "light model (64 environment directions) departs" in (out / f"{next(iter(doc['materials']))}.html"
+    assert "light model (64 sampled environment regions) departs" in (out / f"{next(iter(doc['materials']))}.html"
                                                                      ).read_text()

@@ -98,7 +98,8 @@ def _add_scene_options(p: argparse.ArgumentParser):
                    help="spot falloff model: Mitsuba's linear ramp (exact) or the seed's (D.L)^sd (default "
                         f"{SceneOptions.spot_falloff})")
     p.add_argument("--env-lights", type=_positive_int, default=SceneOptions.env_lights, metavar="N",
-                   help=f"directional lights per envmap emitter (median cut; default {SceneOptions.env_lights})")
+                   help=f"regions per envmap emitter (median cut; each lights a caster sample from one of its "
+                        f"luminance-sampled directions; default {SceneOptions.env_lights})")
 
 
 def _add_reference_options(p: argparse.ArgumentParser, spp: int = QUICK_SPP, batches: int = QUICK_BATCHES,

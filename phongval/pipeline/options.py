@@ -45,7 +45,7 @@ class SceneOptions:
     resolution: tuple[int, int] | None = None
     area_samples: int = 16
     spot_falloff: str = "mitsuba"
-    env_lights: int = DEFAULT_ENV_LIGHTS  # directional lights per envmap emitter (median cut, phongval.scene.envmap)
+    env_lights: int = DEFAULT_ENV_LIGHTS  # regions per envmap emitter (median cut, sampled: phongval.scene.envmap)
     parameters: tuple[tuple[str, str], ...] = ()  # the scene's $name values (-D NAME=VALUE), sorted pairs
 
     def __post_init__(self):

@@ -82,7 +82,7 @@ def scene_lighting_error(scene: Scene, config: ValidateConfig, caster: RayCaster
     residual is the light model rather than Phong. None for scenes of delta lights only (exact by construction)."""
     if getattr(scene, "environment", None) is None:
         return None
-    log.info("lighting error of %d environment directions (white Lambertian render)", len(scene.lights))
+    log.info("lighting error of %d sampled environment regions (white Lambertian render)", len(scene.lights))
     t = time.perf_counter()
     k = config.caster.supersample if isinstance(config.caster.supersample, int) else 4
     try:

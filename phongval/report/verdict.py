@@ -174,7 +174,7 @@ def verdict(fit, dep, context: dict | None = None) -> list[str]:
                    f"are left out of every metric.")
     le = (context or {}).get("lighting_error")
     if le:
-        out.append(f"The caster's light model ({le['env_lights']} environment directions) departs from Mitsuba's "
+        out.append(f"The caster's light model ({le['env_lights']} sampled environment regions) departs from Mitsuba's "
                    f"lighting by {100 * le['excess']:.2g}% RMS beyond the noise ({100 * le['rms']:.2g}% measured, "
                    f"{100 * le['noise']:.2g}% noise), on a white Lambertian copy of the scene: residuals of that "
                    f"size are the light model's, not Phong's.")
