@@ -318,3 +318,28 @@ def test_diffuse_sphere_under_envmap_is_fitted_to_rho_over_pi_within_the_lightin
     assert np.all(np.abs(rel) <= bound), (rel, err.to_dict())
     # and within issue 25's 0.5% (with one fixed direction per region it read 3.7-6.7% high)
     assert np.all(np.abs(rel) <= ENV_MEAN_TOL), rel
+
+
+SAMPLED_POWER_TOL = 0.02  # 256 directions per region, stratified over its cells: measured 0.01-0.9% on these maps
+
+
+@pytest.mark.parametrize("kind", ["random", "pole_row", "pole_texel"])
+def test_region_samples_integrate_the_maps_power(kind):
+    # the mean of a region's estimates L / pdf is an unbiased estimate of int L dw over it (envmap.region_samples),
+    # so their sum over the regions is the map's closed-form power (cell_power), to the sampling error: also where
+    # the light sits on the pole row, whose solid angle vanishes at one edge (a linear density in theta there drew
+    # nothing, or had an unbounded ratio)
+    from phongval.scene.envmap import region_samples
+
+    data = {"random": np.random.default_rng(3).random((9, 16, 3)) + 0.1,
+            "pole_row": np.zeros((9, 16, 3)), "pole_texel": np.zeros((9, 16, 3))}[kind]
+    if kind == "pole_row":
+        data[0] = 1.0
+    if kind == "pole_texel":
+        data[0, 3] = 5.0
+    env = EnvironmentMap(name="m", data=data, scale=1.0, to_world=np.eye(4))
+    quad = median_cut(env, 8 if kind == "random" else 1)
+    dirs, irr = region_samples(env, quad)
+    assert np.allclose(np.linalg.norm(dirs, axis=-1), 1.0)
+    est = irr.mean(axis=1).sum(axis=0)
+    np.testing.assert_allclose(est, cell_power(env).sum(axis=(0, 1)), rtol=SAMPLED_POWER_TOL)

@@ -37,7 +37,7 @@ where a region straddles the point's horizon or is partly hidden (K_D of a diffu
 (`region_samples`: a cell by its power, a point in it by the bilinear luminance times sin theta, each with the
 estimate L / pdf), and each caster sample takes one of them, a pixel's k x k samples a run of consecutive ones
 (phongval.caster.lights.table_index), shadow ray included: an unbiased quadrature whose error falls as the
-samples grow and averages out over pixels (the same sphere: K_D within 0.25% of rho/pi; tests/test_envmap.py).
+samples grow and averages out over pixels (the same sphere: K_D within 0.35% of rho/pi; tests/test_envmap.py).
 The centroids and irradiances remain each light's direction and strength for whatever reads the light as one.
 """
 
@@ -337,6 +337,7 @@ def median_cut(env: EnvironmentMap, n: int, weighting: str = DEFAULT_WEIGHTING) 
 
 # ------------------------------------------------------------------------------------------ region samples
 ENV_SAMPLES = 256  # directions per median-cut region; each caster sample takes one, a pixel's k x k a run of them
+THETA_BINS = 32  # sub-rows of a cell on which its theta marginal is tabulated (region_samples)
 
 
 def _van_der_corput(k: int) -> np.ndarray:
@@ -362,8 +363,9 @@ def region_samples(env: EnvironmentMap, quad: EnvQuadrature, k: int = ENV_SAMPLE
     """(directions, irradiance), each (N, k, 3): per median-cut region of `quad`, k world directions towards the
     map drawn by the map's own luminance: a cell with probability proportional to the luminance of its power
     (`cell_power`), stratified over the region (the j-th at [(j + U) / k] of its CDF), then a point of the cell
-    with density proportional to the bilinear luminance Mitsuba interpolates there (each axis by the inverse CDF
-    of a linear density); put in van der Corput order. Each carries the estimate L(w) / p(w), p the solid-angle
+    with density close to the bilinear luminance Mitsuba interpolates there times sin theta (theta from its
+    marginal tabulated on THETA_BINS sub-rows, phi by the inverse CDF of the linear density along that row); put
+    in van der Corput order. Each carries the estimate L(w) / p(w), p the solid-angle
     density it was drawn with, so that for any integrand g over the region the mean over the k of estimate x g(w)
     is an unbiased estimate of int L g dw; its luminance varies only with sin theta across a cell. It is the
     caster's per-sample quadrature of the map, whose error falls as the samples grow and, being unbiased,
@@ -392,14 +394,21 @@ def region_samples(env: EnvironmentMap, quad: EnvQuadrature, k: int = ENV_SAMPLE
         row, col = jj + r0, ii + c0
         a, b = lum[row, col], lum[row, (col + 1) % W]  # the corners as _corners takes them
         c, d = lum[row + 1, col], lum[row + 1, (col + 1) % W]
-        # theta by the linear density through the rows' luminance times sin theta at the cell's edges (the solid
-        # angle), then phi by the bilinear luminance along that row: q(s, t) = q_t(t) f(s, t) / ((C + D) / 2)
-        top, bottom = (a + b) * np.sin(th0[row]), (c + d) * np.sin(th0[row] + dth)
-        t = _linear_inverse(top, bottom, rng.random(k))
+        # theta by the cell's marginal (A (1 - t) + B t) sin(theta0 + t dtheta), A and B the rows' luminance (over
+        # phi), tabulated on THETA_BINS sub-rows and drawn piecewise constant: the estimate's ratio of the true
+        # marginal to the drawn one stays near 1, at the poles too; then phi by the bilinear luminance along that
+        # row, exactly: q(s, t) = q_t(t) f(s, t) / ((left + right) / 2)
+        mid = (np.arange(THETA_BINS) + 0.5) / THETA_BINS
+        m = (((a + b)[:, None] * (1 - mid) + (c + d)[:, None] * mid)
+             * np.sin(th0[row][:, None] + dth * mid[None, :]))  # (k, THETA_BINS)
+        cum = np.cumsum(m, axis=1)
+        ub = rng.random(k) * cum[:, -1]
+        sub = np.minimum((cum < ub[:, None]).sum(axis=1), THETA_BINS - 1)
+        t = (sub + rng.random(k)) / THETA_BINS
+        q_t = m[np.arange(k), sub] * THETA_BINS / cum[:, -1]
         left, right = a * (1 - t) + c * t, b * (1 - t) + d * t
         sx = _linear_inverse(left, right, rng.random(k))
         f = left * (1 - sx) + right * sx  # the bilinear luminance at the point
-        q_t = (top * (1 - t) + bottom * t) / (0.5 * (top + bottom))
         theta, phi = th0[row] + t * dth, ph0[col] + sx * dph
         st = np.sin(theta)
         w = np.stack([np.sin(phi) * st, np.cos(theta), -np.cos(phi) * st], 1) @ rot.T
