@@ -56,7 +56,7 @@ NO_TABLE = np.zeros((0, 3))
 
 def light_table(light) -> tuple[np.ndarray, np.ndarray]:
     """(directions (K, 3), irradiance (K, 3)) a sample takes one of (DirectionalLight.samples), or (0, 3) twice."""
-    samples = getattr(light, "samples", None)
+    samples = light.samples if isinstance(light, DirectionalLight) else None  # only directional lights carry one
     if samples is None:
         return NO_TABLE, NO_TABLE
     return np.ascontiguousarray(samples[0], float), np.ascontiguousarray(samples[1], float)
